@@ -1,0 +1,78 @@
+"""Exceptions shared by every layer of SPG.
+
+Every error a user can provoke derives from :class:`SPGError`; the command line prints its message
+and exits non-zero without a traceback.  Estimation that can fail either returns a result whose
+``accepted``/``reason`` fields are honest or raises one of the specific subclasses below.
+"""
+
+from __future__ import annotations
+
+
+class SPGError(Exception):
+    """Base class of every error SPG reports to its user."""
+
+
+class InputError(SPGError, ValueError):
+    """Bad input: a file, line or field that cannot be used.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong.
+    source : str, optional
+        The file (or other source) the input came from.
+    line : int, optional
+        1-based line number in ``source``.
+    field : str, optional
+        The field or key that is wrong.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        source: str | None = None,
+        line: int | None = None,
+        field: str | None = None,
+    ) -> None:
+        self.source = source
+        self.line = line
+        self.field = field
+        self.detail = message
+        where = ""
+        if source is not None:
+            where = f"{source}"
+            if line is not None:
+                where += f", line {line}"
+            where += ": "
+        if field is not None:
+            message = f"{field}: {message}"
+        super().__init__(where + message)
+
+
+class ShapeError(InputError):
+    """An array argument has the wrong shape or contains non-finite values."""
+
+
+class DegenerateGeometry(SPGError):
+    """The geometry of the problem does not determine the unknowns (e.g. coplanar control)."""
+
+
+class ConvergenceError(SPGError):
+    """An iterative adjustment did not converge."""
+
+
+class CalibrationRejected(SPGError):
+    """A camera calibration was computed but failed an acceptance rule."""
+
+
+class GrossErrorSuspected(SPGError):
+    """Data snooping found an observation that is very probably a blunder."""
+
+
+class DeviceFault(SPGError):
+    """A device (camera, chair, interlock relay) failed or answered wrongly."""
+
+
+class StageRefused(SPGError):
+    """The session state machine refused an action; the message names the missing step."""
