@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import sys
 
+# Command modules, imported for their registration side effect: add yours to this list.
+from spg.cli import (  # noqa: F401
+    _render,
+)
 from spg.cli.app import app
 from spg.errors import SPGError
-
-# Command modules (imported for their registration side effect).
-from spg.cli import _render  # noqa: F401  (must stay first: shared output helpers)
 
 __all__ = ["app", "main"]
 

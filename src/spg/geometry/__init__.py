@@ -1,0 +1,1 @@
+"""Pure photogrammetric mathematics: no I/O, no configuration, no global state."""
