@@ -16,6 +16,7 @@ c = −206.265 mm) and points in front of the camera have ``R3 < 0``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -26,7 +27,29 @@ from spg.geometry.distortion import BrownDistortion
 from spg.geometry.pixel import PixelGeometry
 from spg.geometry.rotation import angles_from_matrix, matrix_from_angles
 
-__all__ = ["Camera", "Exterior", "Interior"]
+__all__ = ["Camera", "Exterior", "Interior", "ProjectiveCamera"]
+
+
+@runtime_checkable
+class ProjectiveCamera(Protocol):
+    """What intersection and monitoring need of any calibrated camera (DLT or collinearity).
+
+    The camera's model is ``undistort(x_observed) ≅ P · [X, Y, Z, 1]ᵀ`` (homogeneous, image mm):
+    a 3×4 projective matrix on the distortion-corrected observation (Eq. 2.48-2.51).
+    """
+
+    @property
+    def projection_matrix(self) -> FloatArray:
+        """``(3, 4)`` matrix P mapping homogeneous object mm to homogeneous ideal image mm."""
+        ...
+
+    def undistort(self, image_mm: FloatArray) -> FloatArray:
+        """``(N, 2)`` observed image mm → ideal (distortion-corrected) image mm."""
+        ...
+
+    def project(self, points: FloatArray) -> FloatArray:
+        """``(N, 3)`` object mm → ``(N, 2)`` observed image mm (distortion applied)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -156,6 +179,28 @@ class Camera:
             raise InputError("this camera has no pixel geometry", field="pixel")
         return self.pixel.to_pixel(self.project(points))
 
+    @property
+    def projection_matrix(self) -> FloatArray:
+        """``(3, 4)`` ``P = K·[R | −R·Xc]`` with ``K = [[c, 0, xp], [0, c, yp], [0, 0, 1]]``."""
+        K = np.array(
+            [
+                [self.interior.c, 0.0, self.interior.xp],
+                [0.0, self.interior.c, self.interior.yp],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+        R = self.exterior.rotation
+        return K @ np.hstack([R, -(R @ self.exterior.centre)[:, None]])
+
+    def undistort(self, image_mm: FloatArray) -> FloatArray:
+        """``(N, 2)`` observed image mm → ideal image mm (Eq. 2.48-2.49)."""
+        xy = as_array(image_mm, (None, 2), "image_mm")
+        d = self.interior.distortion
+        if d is None or d.is_zero:
+            return xy.copy()
+        pp = np.array([self.interior.xp, self.interior.yp])
+        return d.undistort(xy - pp) + pp
+
     def dlt_parameters(self) -> FloatArray:
         """The 11 DLT parameters ``b11 … b33`` (Eq. 2.50-2.51) of this camera's ideal projection.
 
@@ -167,15 +212,7 @@ class Camera:
             When the object-space origin lies in the camera's principal plane, where the DLT's
             normalisation ``b34 = 1`` is impossible.
         """
-        K = np.array(
-            [
-                [self.interior.c, 0.0, self.interior.xp],
-                [0.0, self.interior.c, self.interior.yp],
-                [0, 0, 1],
-            ]
-        )
-        R = self.exterior.rotation
-        P = K @ np.hstack([R, -(R @ self.exterior.centre)[:, None]])
+        P = self.projection_matrix
         if abs(P[2, 3]) < 1e-12 * np.abs(P).max():
             raise DegenerateGeometry(
                 "the object origin lies in the camera's principal plane: b34 cannot be 1"
