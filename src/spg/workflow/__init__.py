@@ -1,0 +1,1 @@
+"""The treatment workflow: calibration, system check, positioning and monitoring (thesis ch. 8)."""
