@@ -32,25 +32,19 @@ def main(argv: list[str] | None = None) -> int:
         The process exit status.
     """
     try:
-        status = app(args=argv, prog_name="spg", standalone_mode=False)
+        app(args=argv, prog_name="spg")
     except SPGError as exc:
         print(f"spg: error: {exc}", file=sys.stderr)
         return 2
-    except SystemExit as exc:  # typer.Exit inside commands
-        return int(exc.code or 0) if not isinstance(exc.code, str) else 1
+    except SystemExit as exc:  # typer/click always end by raising SystemExit
+        code = exc.code
+        if code is None:
+            return 0
+        if isinstance(code, int):
+            return code
+        print(code, file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("spg: interrupted", file=sys.stderr)
         return 130
-    except Exception as exc:  # click usage errors and the like
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            return exc.exit_code
-        if isinstance(exc, click.exceptions.Exit):
-            return exc.exit_code
-        if isinstance(exc, click.exceptions.Abort):
-            print("spg: aborted", file=sys.stderr)
-            return 1
-        raise
-    return status if isinstance(status, int) else 0
+    return 0
