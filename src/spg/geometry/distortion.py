@@ -92,11 +92,16 @@ class BrownDistortion:
         if self.is_zero:
             return ideal.copy()
         xy = ideal.copy()
-        for _ in range(max_iter):
-            new = ideal - self.correction(xy)
-            if np.max(np.abs(new - xy), initial=0.0) < tol:
-                return new
-            xy = new
+        # A diverging iteration overflows; stop at the first non-finite iterate and report it as
+        # non-convergence rather than as a warning or a shape error.
+        with np.errstate(over="ignore", invalid="ignore"):
+            for _ in range(max_iter):
+                new = ideal - self.correction(xy)
+                if np.max(np.abs(new - xy), initial=0.0) < tol:
+                    return new
+                if not np.all(np.isfinite(new)):
+                    break
+                xy = new
         raise ConvergenceError(
             "lens distortion could not be inverted: the model is too strong for the image area"
         )
