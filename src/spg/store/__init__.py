@@ -1,0 +1,55 @@
+"""SPG's record store: SQLite through SQLAlchemy, Alembic migrations, a hash-chained audit log.
+
+The workflow writes every result through :class:`RecordStore` (thesis §8.1.5, §8.3, §8.4, §8.5:
+"the full results … are stored for possible later reference"); :func:`verify` checks the audit
+chain and the records it covers.  See ``docs/RECORDS.md``.
+"""
+
+from spg.store.audit import AuditReport, verify
+from spg.store.db import MonitoringEnd, PermitState, PlanItemKind, PositioningOutcome
+from spg.store.records import (
+    CalibrationCheckRecord,
+    CalibrationRecord,
+    ChairExchangeRecord,
+    FrameFigures,
+    FrameTable,
+    MonitoringEventRecord,
+    MonitoringRecord,
+    MonitoringSummaryRecord,
+    OperatorActionRecord,
+    PermitChangeRecord,
+    PlanPoint,
+    PlanRecord,
+    PositioningIterationRecord,
+    PositioningRecord,
+    PositioningResultRecord,
+    SystemCheckRecord,
+)
+from spg.store.recordstore import RecordStore, StoreError
+
+__all__ = [
+    "AuditReport",
+    "CalibrationCheckRecord",
+    "CalibrationRecord",
+    "ChairExchangeRecord",
+    "FrameFigures",
+    "FrameTable",
+    "MonitoringEnd",
+    "MonitoringEventRecord",
+    "MonitoringRecord",
+    "MonitoringSummaryRecord",
+    "OperatorActionRecord",
+    "PermitChangeRecord",
+    "PermitState",
+    "PlanItemKind",
+    "PlanPoint",
+    "PlanRecord",
+    "PositioningIterationRecord",
+    "PositioningOutcome",
+    "PositioningRecord",
+    "PositioningResultRecord",
+    "RecordStore",
+    "StoreError",
+    "SystemCheckRecord",
+    "verify",
+]

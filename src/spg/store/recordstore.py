@@ -1,0 +1,180 @@
+"""The record store: every result of the treatment workflow, kept in SQLite with an audit chain.
+
+:class:`RecordStore` is the one object the workflow writes its records through (thesis §8.1.5:
+"the full results … are stored for possible later reference").  Its methods take plain values
+(ids, floats, text, mappings, numpy arrays), so the store imports neither geometry nor workflow.
+
+Every write is one transaction that also appends its audit entry (:mod:`spg.store.audit`) and is
+committed before the method returns: a crash loses nothing that was reported as done.  Records
+are never changed; the database refuses updates and deletes.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from sqlalchemy import select
+
+from spg.store import db, queries
+from spg.store.audit import AuditReport, verify_connection
+from spg.store.convert import (
+    json_object,
+    text,
+)
+from spg.store.core import StoreError
+from spg.store.records import (
+    CalibrationCheckRecord,
+    CalibrationRecord,
+    ChairExchangeRecord,
+    FrameTable,
+    MonitoringRecord,
+    OperatorActionRecord,
+    PermitChangeRecord,
+    PlanRecord,
+    PositioningRecord,
+    SystemCheckRecord,
+)
+from spg.store.write_calibration import CalibrationWrites
+from spg.store.write_monitoring import MonitoringWrites
+from spg.store.write_positioning import PositioningWrites
+
+__all__ = ["RecordStore", "StoreError"]
+
+
+class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
+    """SPG's treatment records in one SQLite file, with a hash-chained audit log.
+
+    Open it with :meth:`open`; use it as a context manager or call :meth:`close`.
+    Every ``record_*``/``start_*``/``finish_*`` method is one committed transaction and returns
+    the new record's id; every read method returns frozen records (:mod:`spg.store.records`).
+    Times: each write takes an optional timezone-aware ``at`` (default: now, from the clock).
+    The write methods are grouped by thesis stage in :mod:`~spg.store.write_calibration`,
+    :mod:`~spg.store.write_positioning` and :mod:`~spg.store.write_monitoring`.
+    """
+
+    # --------------------------------------------------------------------------- operator
+
+    def record_operator_action(
+        self,
+        *,
+        operator: str,
+        action: str,
+        detail: Mapping[str, Any] | None = None,
+        at: dt.datetime | None = None,
+    ) -> int:
+        """Record what an operator did (confirmed targets, renamed one, stopped treatment …).
+
+        Returns
+        -------
+        int
+            The action id.
+        """
+        who = text(operator, "operator", max_length=128)
+        what = text(action, "action", max_length=128)
+        now = self._now(at)
+        with self._write("operator action") as session:
+            row = db.OperatorAction(
+                created_at=now, operator=who, action=what, detail=json_object(detail, "detail")
+            )
+            rows = [self._add(session, row)]
+            self._audit(
+                session, "operator_action", {"id": row.id, "operator": who, "action": what}, rows
+            )
+            return row.id
+
+    # ------------------------------------------------------------------------------------ reads
+
+    def calibration(self, calibration_id: int) -> CalibrationRecord:
+        """The calibration ``calibration_id`` (InputError if unknown)."""
+        with self._read() as session:
+            return queries.calibration(session, calibration_id)
+
+    def latest_calibration(
+        self, station: str, *, camera: str | None = None, accepted_only: bool = True
+    ) -> CalibrationRecord | None:
+        """The last calibration recorded at ``station`` (of ``camera``), by default accepted."""
+        with self._read() as session:
+            return queries.latest_calibration(session, station, camera, accepted_only)
+
+    def calibrations(
+        self, *, station: str | None = None, camera: str | None = None, accepted_only: bool = False
+    ) -> tuple[CalibrationRecord, ...]:
+        """Calibrations in recording order, optionally of one station and/or camera."""
+        with self._read() as session:
+            return queries.calibrations(session, station, camera, accepted_only)
+
+    def calibration_check(self, check_id: int) -> CalibrationCheckRecord:
+        """The calibration check ``check_id``."""
+        with self._read() as session:
+            return queries.calibration_check(session, check_id)
+
+    def latest_calibration_check(self) -> CalibrationCheckRecord | None:
+        """The last calibration check recorded."""
+        with self._read() as session:
+            return queries.latest_calibration_check(session)
+
+    def system_check(self, check_id: int) -> SystemCheckRecord:
+        """The system check ``check_id``."""
+        with self._read() as session:
+            return queries.system_check(session, check_id)
+
+    def latest_system_check(
+        self, calibration_ids: Sequence[int] | None = None
+    ) -> SystemCheckRecord | None:
+        """The last system check, or the last one for exactly the set ``calibration_ids``."""
+        with self._read() as session:
+            return queries.latest_system_check(session, calibration_ids)
+
+    def plan(self, plan_id: int) -> PlanRecord:
+        """The plan ``plan_id`` with its points."""
+        with self._read() as session:
+            return queries.plan(session, plan_id)
+
+    def positioning(self, run_id: int) -> PositioningRecord:
+        """The positioning run ``run_id`` with its iterations and result."""
+        with self._read() as session:
+            return queries.positioning(session, run_id)
+
+    def chair_exchanges(
+        self, *, positioning_run_id: int | None = None
+    ) -> tuple[ChairExchangeRecord, ...]:
+        """Chair exchanges in order, optionally of one positioning run."""
+        with self._read() as session:
+            return queries.chair_exchanges(session, positioning_run_id)
+
+    def monitoring(self, monitoring_id: int) -> MonitoringRecord:
+        """The monitoring run ``monitoring_id`` with its events and summary."""
+        with self._read() as session:
+            return queries.monitoring(session, monitoring_id)
+
+    def frames(self, monitoring_id: int) -> FrameTable:
+        """The frames of monitoring run ``monitoring_id`` as columns."""
+        with self._read() as session:
+            return queries.frames(session, monitoring_id)
+
+    def permit_changes(self, *, monitoring_id: int | None = None) -> tuple[PermitChangeRecord, ...]:
+        """Permit changes in order, optionally of one monitoring run."""
+        with self._read() as session:
+            return queries.permit_changes(session, monitoring_id)
+
+    def operator_actions(self) -> tuple[OperatorActionRecord, ...]:
+        """Operator actions in order."""
+        with self._read() as session:
+            return queries.operator_actions(session)
+
+    def audit_head(self) -> tuple[int, str] | None:
+        """Index and hash of the newest audit entry (``None`` for an empty log)."""
+        with self._read() as session:
+            head = session.execute(
+                select(db.AuditEntry.index, db.AuditEntry.hash)
+                .order_by(db.AuditEntry.index.desc())
+                .limit(1)
+            ).first()
+            return None if head is None else (head[0], head[1])
+
+    def verify(self) -> AuditReport:
+        """Verify the audit chain and the rows it covers (see :func:`spg.store.audit.verify`)."""
+        with self.read_connection() as connection:
+            return verify_connection(connection)

@@ -1,0 +1,249 @@
+"""Writing the records of calibration, calibration check and system check (thesis §8.1, §8.3)."""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from numpy.typing import ArrayLike
+
+from spg.errors import InputError
+from spg.store import db
+from spg.store.audit import RowRange
+from spg.store.convert import (
+    finite,
+    json_object,
+    matrix,
+    names,
+    nonnegative,
+    optional_int,
+    text,
+    whole,
+)
+from spg.store.core import StoreCore
+
+__all__ = ["CalibrationWrites"]
+
+
+class CalibrationWrites(StoreCore):
+    """Record methods for camera calibration (§8.1.5), its check and the system check (§8.3)."""
+
+    # -------------------------------------------------------------------- calibration, §8.1
+
+    def record_calibration(
+        self,
+        *,
+        camera: str,
+        station: str,
+        point_ids: Sequence[str],
+        image_mm: ArrayLike,
+        residuals_mm: ArrayLike | None,
+        parameters: Mapping[str, float],
+        std_devs: Mapping[str, float],
+        sigma0_mm: float | None,
+        dof: int,
+        iterations: int,
+        accepted: bool,
+        reason: str | None = None,
+        channel: int | None = None,
+        threshold: int | None = None,
+        details: Mapping[str, Any] | None = None,
+        at: dt.datetime | None = None,
+    ) -> int:
+        """Record one DLT calibration of ``camera`` at ``station``, accepted or rejected (§8.1.5).
+
+        Parameters
+        ----------
+        camera, station : str
+            Names; a camera or station is created on first use.
+        point_ids : sequence of str
+            The control targets observed (N distinct ids).
+        image_mm : (N, 2) array_like
+            Their image coordinates, mm.
+        residuals_mm : (N, 2) array_like or None
+            Image residuals, mm; ``None`` if the adjustment did not get that far.
+        parameters, std_devs : mapping of str to float
+            Parameters (``b11`` … ``b33``, ``k1`` … ``p2``) and standard deviations of those
+            estimated; ``std_devs`` keys must be parameter keys.
+        sigma0_mm : float or None
+            A-posteriori σ̂0, mm (required when accepted).
+        dof, iterations : int
+            Degrees of freedom and iterations of the adjustment.
+        accepted : bool
+            Whether the calibration passed the rejection rules; a rejected one needs a ``reason``.
+        reason : str, optional
+            Why it was rejected (or a remark).
+        channel, threshold : int, optional
+            Camera channel and image threshold used (§8.1.2-8.1.3).
+        details : mapping, optional
+            Other values (aspect ratio, …), JSON-ready.
+        at : datetime, optional
+            When it was computed.
+
+        Returns
+        -------
+        int
+            The calibration id.
+        """
+        camera = text(camera, "camera", max_length=64)
+        station = text(station, "station", max_length=64)
+        ids = names(point_ids, "point_ids")
+        image = matrix(image_mm, 2, "image_mm", rows=len(ids))
+        residuals = (
+            None if residuals_mm is None else matrix(residuals_mm, 2, "residuals_mm", rows=len(ids))
+        )
+        params = {
+            text(k, "parameters"): finite(v, f"parameters.{k}") for k, v in parameters.items()
+        }
+        sigmas = {text(k, "std_devs"): nonnegative(v, f"std_devs.{k}") for k, v in std_devs.items()}
+        if not set(sigmas) <= set(params):
+            extra = ", ".join(sorted(set(sigmas) - set(params)))
+            raise InputError(
+                f"standard deviations of unknown parameters: {extra}", field="std_devs"
+            )
+        accepted = bool(accepted)
+        sigma0 = None if sigma0_mm is None else nonnegative(sigma0_mm, "sigma0_mm")
+        if accepted and (sigma0 is None or not params):
+            raise InputError(
+                "an accepted calibration needs parameters and sigma0_mm", field="accepted"
+            )
+        if not accepted and reason is None:
+            raise InputError("a rejected calibration needs a reason", field="reason")
+        points = [
+            {
+                "id": pid,
+                "x_mm": float(image[i, 0]),
+                "y_mm": float(image[i, 1]),
+                "vx_mm": None if residuals is None else float(residuals[i, 0]),
+                "vy_mm": None if residuals is None else float(residuals[i, 1]),
+            }
+            for i, pid in enumerate(ids)
+        ]
+        now = self._now(at)
+        with self._write("calibration") as session:
+            rows: list[RowRange] = []
+            row = db.Calibration(
+                created_at=now,
+                camera_id=self._named(session, db.Camera, camera, now, rows),
+                station_id=self._named(session, db.Station, station, now, rows),
+                channel=optional_int(channel, "channel", minimum=0),
+                threshold=optional_int(threshold, "threshold", minimum=0),
+                parameters=params,
+                std_devs=sigmas,
+                points=points,
+                sigma0_mm=sigma0,
+                dof=whole(dof, "dof", minimum=0),
+                iterations=whole(iterations, "iterations", minimum=0),
+                accepted=accepted,
+                reason=None if reason is None else text(reason, "reason"),
+                details=json_object(details, "details"),
+            )
+            rows.append(self._add(session, row))
+            summary = {"id": row.id, "camera": camera, "station": station, "accepted": accepted}
+            self._audit(session, "calibration", summary | {"sigma0_mm": sigma0}, rows)
+            return row.id
+
+    def record_calibration_check(
+        self,
+        *,
+        calibration_ids: Sequence[int],
+        targets: Sequence[str],
+        discrepancies_mm: ArrayLike,
+        rmse_mm: float,
+        max_mm: float,
+        limit_mm: float,
+        passed: bool,
+        at: dt.datetime | None = None,
+    ) -> int:
+        """Record a calibration check: control targets re-intersected from all cameras (§8.1.5).
+
+        Parameters
+        ----------
+        calibration_ids : sequence of int
+            The calibrations checked (must exist).
+        targets : sequence of str
+            Control target ids (N).
+        discrepancies_mm : (N, 3) array_like
+            Intersected minus surveyed coordinates, mm.
+        rmse_mm, max_mm, limit_mm : float
+            RMS and largest discrepancy, and the limit applied, mm.
+        passed : bool
+            Must agree with ``max_mm <= limit_mm``.
+
+        Returns
+        -------
+        int
+            The check id.
+        """
+        ids = names(targets, "targets")
+        d = matrix(discrepancies_mm, 3, "discrepancies_mm", rows=len(ids))
+        rmse, largest = nonnegative(rmse_mm, "rmse_mm"), nonnegative(max_mm, "max_mm")
+        limit = nonnegative(limit_mm, "limit_mm")
+        _agree(bool(passed), largest, limit)
+        now = self._now(at)
+        with self._write("calibration check") as session:
+            row = db.CalibrationCheck(
+                created_at=now,
+                calibration_ids=self._calibration_ids(session, calibration_ids),
+                discrepancies_mm=[{"id": t, "d_mm": d[i].tolist()} for i, t in enumerate(ids)],
+                rmse_mm=rmse,
+                max_mm=largest,
+                limit_mm=limit,
+                passed=bool(passed),
+            )
+            rows = [self._add(session, row)]
+            payload = {"id": row.id, "calibration_ids": row.calibration_ids, "passed": row.passed}
+            self._audit(session, "calibration_check", payload | {"max_mm": largest}, rows)
+            return row.id
+
+    def record_system_check(
+        self,
+        *,
+        calibration_ids: Sequence[int],
+        targets: Sequence[str],
+        discrepancies_mm: ArrayLike,
+        max_mm: float,
+        limit_mm: float,
+        passed: bool,
+        reason: str | None = None,
+        at: dt.datetime | None = None,
+    ) -> int:
+        """Record a system check: chair targets at chair zero against their survey (§8.3).
+
+        Parameters are as for :meth:`record_calibration_check`; ``reason`` says why it failed.
+
+        Returns
+        -------
+        int
+            The check id.
+        """
+        ids = names(targets, "targets")
+        d = matrix(discrepancies_mm, 3, "discrepancies_mm", rows=len(ids))
+        largest, limit = nonnegative(max_mm, "max_mm"), nonnegative(limit_mm, "limit_mm")
+        _agree(bool(passed), largest, limit)
+        now = self._now(at)
+        with self._write("system check") as session:
+            row = db.SystemCheck(
+                created_at=now,
+                calibration_ids=self._calibration_ids(session, calibration_ids),
+                discrepancies_mm=[{"id": t, "d_mm": d[i].tolist()} for i, t in enumerate(ids)],
+                max_mm=largest,
+                limit_mm=limit,
+                passed=bool(passed),
+                reason=None if reason is None else text(reason, "reason"),
+            )
+            rows = [self._add(session, row)]
+            payload = {"id": row.id, "calibration_ids": row.calibration_ids, "passed": row.passed}
+            self._audit(session, "system_check", payload | {"max_mm": largest}, rows)
+            return row.id
+
+
+def _agree(passed: bool, largest: float, limit: float) -> None:
+    """A check that passed must have its largest discrepancy within the limit, and vice versa."""
+    if passed != (largest <= limit):
+        state = "passed" if passed else "failed"
+        raise InputError(
+            f"check {state} but max_mm {largest:g} vs limit_mm {limit:g} says otherwise",
+            field="passed",
+        )
