@@ -270,3 +270,13 @@ def test_clean_data_has_no_suspects_and_unredundant_observation_is_untested():
     s2 = snoop(A2, res2.residuals, None, res2.sigma0)
     assert s2.redundancy[5] == pytest.approx(0.0, abs=1e-9)
     assert s2.w[5] == 0.0
+
+
+def test_singular_normals_carry_the_condition_number():
+    from spg.geometry.lsq import SingularNormals
+
+    A = np.column_stack([np.ones(10), np.arange(10.0), np.arange(10.0) + 1e-9 * np.arange(10.0)])
+    with pytest.raises(SingularNormals) as info:
+        linear_lsq(A, np.zeros(10))
+    assert info.value.condition > 1e12
+    assert isinstance(info.value, DegenerateGeometry)

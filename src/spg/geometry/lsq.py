@@ -39,6 +39,7 @@ from spg.geometry._validate import FloatArray, as_array
 __all__ = [
     "DEFAULT_MAX_CONDITION",
     "LSQResult",
+    "SingularNormals",
     "Snooping",
     "critical_value",
     "gauss_newton",
@@ -53,6 +54,14 @@ DEFAULT_MAX_CONDITION = 1e12
 # Relative precision to which vᵀPv can be evaluated: a residual ``computed − observed`` of 0.003 mm
 # taken between values of 3000 mm keeps only ~11 significant digits.
 _COST_PRECISION = 1e-9
+
+
+class SingularNormals(DegenerateGeometry):
+    """The normal matrix is singular or too ill-conditioned to solve; carries its ``condition``."""
+
+    def __init__(self, message: str, condition: float) -> None:
+        super().__init__(message)
+        self.condition = condition
 
 
 @dataclass(frozen=True)
@@ -177,9 +186,10 @@ def _equilibrate(A_w: FloatArray) -> tuple[FloatArray, FloatArray]:
         raise DegenerateGeometry("the design matrix contains non-finite values")
     dead = np.flatnonzero(d <= 1e-300)
     if dead.size:
-        raise DegenerateGeometry(
+        raise SingularNormals(
             f"unknown(s) {', '.join(str(int(i)) for i in dead)} have no influence on the "
-            "observations (zero column in the design matrix): condition number inf"
+            "observations (zero column in the design matrix): condition number inf",
+            math.inf,
         )
     return N / np.outer(d, d), d
 
@@ -189,11 +199,12 @@ def _cofactor(Ns: FloatArray, d: FloatArray, max_condition: float) -> tuple[Floa
     eigval, eigvec = np.linalg.eigh(Ns)
     lmin, lmax = float(eigval[0]), float(eigval[-1])
     condition = lmax / lmin if lmin > 0 else math.inf
-    if not condition <= max_condition:
-        raise DegenerateGeometry(
+    if lmin <= 0 or not condition <= max_condition:
+        raise SingularNormals(
             "the normal equations are singular or nearly so: condition number "
             f"{condition:.3g} exceeds {max_condition:.3g} (the unknowns are not determined by "
-            "this geometry)"
+            "this geometry)",
+            condition,
         )
     Qs = (eigvec / eigval) @ eigvec.T
     return Qs / np.outer(d, d), condition
@@ -268,8 +279,8 @@ def linear_lsq(
     Raises
     ------
     DegenerateGeometry
-        When ``M < U`` or the normal matrix is (nearly) singular; the message gives the
-        condition number.
+        When ``M < U``; :class:`SingularNormals` (a DegenerateGeometry carrying
+        ``condition``) when the normal matrix is (nearly) singular.
     ShapeError
         For inconsistent shapes or non-finite input.
     """
@@ -337,8 +348,8 @@ def gauss_newton(
     Raises
     ------
     DegenerateGeometry
-        When ``M < U``, a column of the design matrix vanishes, or the normal matrix is
-        (nearly) singular (the message gives the condition number).
+        When ``M < U``; :class:`SingularNormals` (a DegenerateGeometry carrying ``condition``)
+        when a column of the design matrix vanishes or the normal matrix is (nearly) singular.
     ConvergenceError
         When the residuals become non-finite, or no damped step can reduce the cost.
     """
@@ -377,8 +388,8 @@ def gauss_newton(
         try:
             gn_step = np.linalg.solve(Ns, -gs) / d
         except np.linalg.LinAlgError:
-            raise DegenerateGeometry(
-                "the normal equations are singular: condition number inf"
+            raise SingularNormals(
+                "the normal equations are singular: condition number inf", math.inf
             ) from None
         change = float(np.linalg.norm(A_w @ gn_step))
         if change <= limit:
