@@ -25,8 +25,9 @@ def make_cameras(distorted: bool = True) -> list[Camera]:
         ((2600.0, 250.0, 1100.0), BrownDistortion(k1=4e-4) if distorted else None),
         ((1700.0, 2100.0, 200.0), None),
     ]
+    up = (0.0, 0.0, 1.0)
     return [
-        Camera(Interior(-25.0, 0.01, -0.02, dist), Exterior.look_at(c, (0, 0, 0), (0, 0, 1)), RASTER)
+        Camera(Interior(-25.0, 0.01, -0.02, dist), Exterior.look_at(c, (0, 0, 0), up), RASTER)
         for c, dist in stations
     ]
 

@@ -54,7 +54,7 @@ def _calibration_scene(seed: int, spurious: int = 3, drop: tuple[int, ...] = (2,
 
 @pytest.mark.parametrize("seed", range(5))
 def test_a_slightly_moved_camera_is_still_identified(seed: int) -> None:
-    pred, det, labels, ids = _calibration_scene(seed)
+    pred, det, labels, _ = _calibration_scene(seed)
     assert pred.hidden == ()
     result = identify_by_prediction(det, pred.pixel, pred.ids, gate_px=8.0)
     names = result.names()
@@ -211,8 +211,9 @@ def test_an_inconsistent_result_cannot_be_built(proposal: PredictedIdentificatio
         dataclasses.replace(proposal, unassigned=())
     twice = (proposal.assignments[0], dataclasses.replace(proposal.assignments[0], detection=2))
     with pytest.raises(InputError, match="more than one"):
-        dataclasses.replace(proposal, assignments=(*twice, *proposal.assignments[1:]),
-                            unassigned=())
+        dataclasses.replace(
+            proposal, assignments=(*twice, *proposal.assignments[1:]), unassigned=()
+        )
 
 
 def test_works_with_a_moved_camera_predicted_from_the_old_one() -> None:
