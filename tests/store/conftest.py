@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import sqlite3
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -209,3 +210,17 @@ def record_treatment(store: RecordStore, seed: int = 0, n_frames: int = 120) -> 
     )
     store.record_operator_action(operator="op", action="end treatment", detail={"why": "moved"})
     return Treatment(cals, check, system, plan, run, monitoring, range(first.start, second.stop))
+
+
+def tamper(path: Path, *statements: str) -> None:
+    """Edit the file behind the store's back: drop every trigger, then run ``statements``."""
+    raw = sqlite3.connect(path)
+    try:
+        triggers = raw.execute("SELECT name FROM sqlite_master WHERE type = 'trigger'").fetchall()
+        for (name,) in triggers:
+            raw.execute(f"DROP TRIGGER {name}")
+        for statement in statements:
+            raw.execute(statement)
+        raw.commit()
+    finally:
+        raw.close()

@@ -14,21 +14,7 @@ from hypothesis import strategies as st
 from spg.store import AuditReport, RecordStore, verify
 from spg.store.audit import GENESIS, canonical_json, entry_hash
 
-from .conftest import TickingClock, record_treatment
-
-
-def tamper(path: Path, *statements: str) -> None:
-    """Edit the file behind the store's back: drop every trigger, then run ``statements``."""
-    raw = sqlite3.connect(path)
-    try:
-        triggers = raw.execute("SELECT name FROM sqlite_master WHERE type = 'trigger'").fetchall()
-        for (name,) in triggers:
-            raw.execute(f"DROP TRIGGER {name}")
-        for statement in statements:
-            raw.execute(statement)
-        raw.commit()
-    finally:
-        raw.close()
+from .conftest import TickingClock, record_treatment, tamper
 
 
 def reverify(path: Path) -> AuditReport:

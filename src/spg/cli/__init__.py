@@ -11,6 +11,7 @@ import sys
 # Command modules, imported for their registration side effect: add yours to this list.
 from spg.cli import (  # noqa: F401
     _render,
+    audit,
 )
 from spg.cli.app import app
 from spg.errors import SPGError

@@ -25,9 +25,16 @@ from spg.store.records import (
     PositioningResultRecord,
     SystemCheckRecord,
 )
-from spg.store.recordstore import RecordStore, StoreError
+from spg.store.recordstore import (
+    DEFAULT_DATABASE,
+    RecordStore,
+    StoreError,
+    default_database,
+    verify_file,
+)
 
 __all__ = [
+    "DEFAULT_DATABASE",
     "AuditReport",
     "CalibrationCheckRecord",
     "CalibrationRecord",
@@ -51,5 +58,7 @@ __all__ = [
     "RecordStore",
     "StoreError",
     "SystemCheckRecord",
+    "default_database",
     "verify",
+    "verify_file",
 ]

@@ -22,10 +22,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from spg.errors import InputError, SPGError
 from spg.store import db, queries
 from spg.store.audit import RowRange, append_entry
-from spg.store.convert import (
-    aware,
-    json_value,
-)
+from spg.store.convert import aware, json_value
 from spg.store.engine import READ_ONLY, database_url, make_engine
 from spg.store.migrate import current_revision, head_revision, known_revisions, upgrade
 

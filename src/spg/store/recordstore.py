@@ -12,17 +12,16 @@ are never changed; the database refuses updates and deletes.
 from __future__ import annotations
 
 import datetime as dt
+import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import select
 
 from spg.store import db, queries
 from spg.store.audit import AuditReport, verify_connection
-from spg.store.convert import (
-    json_object,
-    text,
-)
+from spg.store.convert import json_object, text
 from spg.store.core import StoreError
 from spg.store.records import (
     CalibrationCheckRecord,
@@ -40,7 +39,10 @@ from spg.store.write_calibration import CalibrationWrites
 from spg.store.write_monitoring import MonitoringWrites
 from spg.store.write_positioning import PositioningWrites
 
-__all__ = ["RecordStore", "StoreError"]
+__all__ = ["DEFAULT_DATABASE", "RecordStore", "StoreError", "default_database", "verify_file"]
+
+#: The records database used when none is named (in the current directory).
+DEFAULT_DATABASE = "spg-records.sqlite"
 
 
 class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
@@ -178,3 +180,32 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
         """Verify the audit chain and the rows it covers (see :func:`spg.store.audit.verify`)."""
         with self.read_connection() as connection:
             return verify_connection(connection)
+
+
+def default_database(environ: Mapping[str, str] | None = None) -> Path:
+    """The records database to use when none is named: ``$SPG_DB``, else ``spg-records.sqlite``.
+
+    Parameters
+    ----------
+    environ : mapping, optional
+        The environment to read (default ``os.environ``).
+
+    Returns
+    -------
+    pathlib.Path
+        Relative paths are relative to the current directory.
+    """
+    env = os.environ if environ is None else environ
+    return Path(env.get("SPG_DB") or DEFAULT_DATABASE)
+
+
+def verify_file(target: str | os.PathLike[str]) -> AuditReport:
+    """Verify the audit log of an existing records database, changing nothing in it.
+
+    Raises
+    ------
+    InputError
+        The file is missing, not an SPG record store, or of another schema revision.
+    """
+    with RecordStore.open(target, create=False, migrate=False) as store:
+        return store.verify()
