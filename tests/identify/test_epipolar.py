@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from spg.errors import DegenerateGeometry, ShapeError
 from spg.geometry.camera import Camera, Exterior, Interior
+from spg.geometry.dlt import DLTCamera
 from spg.identify.epipolar import camera_centre, epipolar_distance, fundamental_matrix, in_front
 
 from .scenes import make_cameras
@@ -94,3 +95,12 @@ def test_bad_shapes_are_rejected() -> None:
         epipolar_distance(np.eye(3), np.zeros((2, 3)), np.zeros((2, 2)))
     with pytest.raises(ShapeError):
         in_front(make_cameras()[0].projection_matrix, np.zeros((2, 2)))
+
+
+def test_in_front_holds_for_a_dlt_camera_of_either_sign() -> None:
+    """The DLT normalises ``b34 = 1``, which may flip the sign of P; the rule must not care."""
+    rng = np.random.default_rng(4)
+    X = rng.uniform(-4000, 4000, size=(200, 3))
+    for cam in make_cameras():
+        dlt = DLTCamera.from_camera(cam)
+        np.testing.assert_array_equal(in_front(dlt.projection_matrix, X), cam.in_front(X))

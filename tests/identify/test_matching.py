@@ -7,6 +7,7 @@ import pytest
 
 from spg.errors import InputError, ShapeError
 from spg.geometry.camera import Camera, Exterior, Interior
+from spg.geometry.dlt import DLTCamera
 from spg.identify.matching import AmbiguityKind, MatchResult, MatchSettings, match_targets
 
 from .scenes import RASTER, Scene, build_scene, make_cameras
@@ -55,8 +56,10 @@ def test_missing_views_and_spurious_detections(seed: int) -> None:
     # every target seen three times is found with three rays
     for t in range(2, len(scene.targets)):
         assert t in found
-    rays = {next(iter(lab)): p.rays for p, lab in zip(result.points, _labels(scene, result),
-                                                      strict=True)}
+    rays = {
+        next(iter(lab)): p.rays
+        for p, lab in zip(result.points, _labels(scene, result), strict=True)
+    }
     assert all(rays[t] == 3 for t in range(2, len(scene.targets)))
     # the two-ray targets are either matched or reported ambiguous, never wrongly matched
     for t in (0, 1):
@@ -158,8 +161,13 @@ def test_two_cameras_alone_match_by_pairs() -> None:
 
 def test_four_cameras_prefer_four_rays_without_false_competitions() -> None:
     cams = make_cameras()
-    cams.append(Camera(Interior(-25.0), Exterior.look_at((2400.0, -300.0, -1400.0), (0, 0, 0),
-                                                         (0, 0, 1)), RASTER))
+    cams.append(
+        Camera(
+            Interior(-25.0),
+            Exterior.look_at((2400.0, -300.0, -1400.0), (0, 0, 0), (0, 0, 1)),
+            RASTER,
+        )
+    )
     scene = build_scene(8, cameras=cams, hidden={3: [2]})
     result = match_targets(scene.cameras, scene.image_mm)
     _assert_no_mixed_point(scene, result)
@@ -211,8 +219,9 @@ def test_points_behind_the_cameras_are_not_candidates() -> None:
 def test_too_many_combinations_are_refused() -> None:
     scene = build_scene(0, spurious=30)
     with pytest.raises(InputError, match="combinations"):
-        match_targets(scene.cameras, scene.image_mm,
-                      MatchSettings(epipolar_gate_mm=1.0, max_candidates=500))
+        match_targets(
+            scene.cameras, scene.image_mm, MatchSettings(epipolar_gate_mm=1.0, max_candidates=500)
+        )
 
 
 def test_bad_input_is_rejected() -> None:
@@ -233,3 +242,12 @@ def test_bad_input_is_rejected() -> None:
         MatchSettings(volume_radius_mm=100.0)
     with pytest.raises(InputError, match="volume_radius_mm"):
         MatchSettings(volume_centre_mm=(0.0, 0.0, 0.0), volume_radius_mm=-5.0)
+
+
+def test_dlt_cameras_match_like_collinearity_cameras() -> None:
+    scene = build_scene(12, spurious=1, hidden={2: [5]})
+    dlt = [DLTCamera.from_camera(c) for c in scene.cameras]
+    a = match_targets(scene.cameras, scene.image_mm)
+    b = match_targets(dlt, scene.image_mm)
+    assert [p.detections for p in a.points] == [p.detections for p in b.points]
+    np.testing.assert_allclose(a.xyz, b.xyz, atol=1e-6)

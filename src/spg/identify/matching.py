@@ -93,8 +93,9 @@ class MatchSettings:
             object.__setattr__(self, "volume_centre_mm", tuple(float(v) for v in centre))
             r = self.volume_radius_mm
             if r is None or not np.isfinite(r) or r <= 0:
-                raise InputError(f"must be a positive distance in mm, got {r}",
-                                 field="volume_radius_mm")
+                raise InputError(
+                    f"must be a positive distance in mm, got {r}", field="volume_radius_mm"
+                )
 
 
 @dataclass(frozen=True)
