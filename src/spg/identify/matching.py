@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike
 from spg.errors import InputError
 from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import ProjectiveCamera
-from spg.identify._intersect import intersect_batch
+from spg.geometry.intersection import intersect
 from spg.identify.epipolar import epipolar_distance, fundamental_matrix, in_front
 
 __all__ = [
@@ -226,15 +226,16 @@ def match_targets(
     if len(image_mm) != k:
         raise InputError(f"{len(image_mm)} detection sets for {k} cameras", field="image_mm")
     P = np.array([np.asarray(c.projection_matrix, dtype=np.float64) for c in cameras])
-    ideal = []
+    observed, ideal = [], []
     for i, (cam, obs) in enumerate(zip(cameras, image_mm, strict=True)):
         xy = as_array(obs, (None, 2), f"image_mm[{i}]")
+        observed.append(xy)
         ideal.append(cam.undistort(xy) if len(xy) else xy.reshape(0, 2))
     counts = [len(x) for x in ideal]
 
     gated = _gate(P, ideal, cfg.epipolar_gate_mm)
     groups = _combinations(counts, gated, cfg.max_candidates)
-    candidates = _score(P, ideal, groups)
+    candidates = _score(cameras, P, observed, groups)
     if cfg.volume_centre_mm is not None and cfg.volume_radius_mm is not None:
         centre = np.array(cfg.volume_centre_mm)
         radius = cfg.volume_radius_mm
@@ -355,21 +356,28 @@ def _combinations(
 
 
 def _score(
-    P: FloatArray, ideal: list[FloatArray], groups: list[tuple[tuple[int, int], ...]]
+    cameras: Sequence[ProjectiveCamera],
+    P: FloatArray,
+    observed: list[FloatArray],
+    groups: list[tuple[tuple[int, int], ...]],
 ) -> list[_Candidate]:
-    """Intersect every combination (batched by camera set) and drop points behind a camera."""
-    by_cams: dict[tuple[int, ...], list[tuple[tuple[int, int], ...]]] = {}
-    for g in groups:
-        by_cams.setdefault(tuple(c for c, _ in g), []).append(g)
-    out: list[_Candidate] = []
-    for cams, members in by_cams.items():
-        x = np.array([[ideal[c][d] for c, d in g] for g in members])  # (n, len(cams), 2)
-        X, sigma0 = intersect_batch(P[list(cams)], x)
-        ok = np.isfinite(X).all(axis=1) & np.isfinite(sigma0)
-        for c in cams:
-            ok[ok] &= in_front(P[c], X[ok])
-        out.extend(_Candidate(g, X[n], float(sigma0[n])) for n, g in enumerate(members) if ok[n])
-    return out
+    """Intersect every combination in one batch (§2.3) and drop points behind a camera."""
+    if not groups:
+        return []
+    obs = np.full((len(cameras), len(groups), 2), np.nan)
+    for n, g in enumerate(groups):
+        for c, d in g:
+            obs[c, n] = observed[c][d]
+    batch = intersect(cameras, obs)
+    ok = batch.intersected.copy()
+    for c in range(len(cameras)):
+        mine = ok & ~np.isnan(obs[c, :, 0])
+        ok[mine] = in_front(P[c], batch.points[mine])
+    return [
+        _Candidate(g, batch.points[n], float(batch.sigma0[n]))
+        for n, g in enumerate(groups)
+        if ok[n]
+    ]
 
 
 def _components(
