@@ -188,3 +188,20 @@ def test_sqlite_url_is_accepted(tmp_path: Path) -> None:
         assert store.source == str(path)
         assert store.verify().ok
     assert path.exists()
+
+
+def test_every_table_refuses_update_and_delete(store: RecordStore, db_path: Path) -> None:
+    raw = sqlite3.connect(db_path)
+    try:
+        triggers = {
+            (table, name)
+            for name, table in raw.execute(
+                "SELECT name, tbl_name FROM sqlite_master WHERE type = 'trigger'"
+            )
+        }
+    finally:
+        raw.close()
+    expected = {
+        (table, f"{table}_no_{op}") for table in Base.metadata.tables for op in ("update", "delete")
+    }
+    assert triggers == expected
