@@ -6,6 +6,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from spg.errors import InputError, ShapeError
 from spg.geometry.camera import Camera, Exterior
@@ -228,3 +230,20 @@ def test_works_with_a_moved_camera_predicted_from_the_old_one() -> None:
     result = identify_by_prediction(det, pred.pixel, pred.ids, gate_px=8.0)
     assert len(result.assignments) == 0
     assert len(result.missing) == len(pred.ids)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_naming_follows_the_detections_when_they_are_reordered(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pred = rng.uniform(0, 511, size=(10, 2))
+    det = np.vstack(
+        [pred[:8] + rng.normal(scale=2.0, size=(8, 2)), rng.uniform(0, 511, size=(3, 2))]
+    )
+    ids = [f"T{k}" for k in range(10)]
+    a = identify_by_prediction(det, pred, ids, gate_px=6.0)
+    perm = rng.permutation(len(det))
+    b = identify_by_prediction(det[perm], pred, ids, gate_px=6.0)
+    assert {perm[d]: n for d, n in b.names().items()} == a.names()
+    assert all(x.distance_px <= 6.0 for x in a.assignments)
+    assert len(a.assignments) + len(a.unassigned) == len(det)
