@@ -12,6 +12,7 @@ import sys
 from spg.cli import (  # noqa: F401
     _render,
     audit,
+    calibrate,
 )
 from spg.cli.app import app
 from spg.errors import SPGError
