@@ -1,0 +1,1 @@
+"""The treatment room: beam frame, camera stations, control frame, chair and patient head."""
