@@ -5,10 +5,13 @@ from __future__ import annotations
 import datetime as dt
 import sqlite3
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from spg.errors import InputError, ShapeError
 from spg.store import (
@@ -508,3 +511,58 @@ def test_two_stores_writing_at_once_keep_one_chain(db_path: Path) -> None:
         assert report.ok, report.reason
         assert report.entries == 1 + 75
         assert len(store.operator_actions()) == 75
+
+
+def test_a_reader_sees_a_snapshot_and_never_blocks_a_writer(db_path: Path) -> None:
+    from sqlalchemy import func, select
+
+    from spg.store import db
+
+    with RecordStore.open(db_path) as reader, RecordStore.open(db_path) as writer:
+        writer.record_operator_action(operator="a", action="first")
+        with reader.read_connection() as snapshot:
+            query = select(func.count()).select_from(db.OperatorAction)
+            assert snapshot.execute(query).scalar_one() == 1
+            writer.record_operator_action(operator="a", action="second")  # not blocked
+            assert snapshot.execute(query).scalar_one() == 1  # still the snapshot
+        assert len(reader.operator_actions()) == 2
+
+
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[RecordStore, int]]:
+    path = tmp_path_factory.mktemp("shared") / "records.sqlite"
+    with RecordStore.open(path) as store:
+        yield store, calibrate(store, "cam0", "3", np.random.default_rng(5))
+
+
+finite_mm = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
+frame_figures = st.tuples(
+    st.floats(min_value=0, max_value=1e9, allow_nan=False),
+    st.floats(min_value=0, max_value=1e3, allow_nan=False),
+    st.sampled_from(PermitState),
+    st.none() | finite_mm,
+    st.none() | finite_mm,
+    st.none() | finite_mm,
+    st.none() | st.sampled_from(["no_target", "moved", "late_frame", "exception"]),
+)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(frame_figures, min_size=1, max_size=40), st.integers(0, 10**6))
+def test_frames_round_trip_exactly(
+    shared: tuple[RecordStore, int], rows: list[tuple[object, ...]], first: int
+) -> None:
+    store, cal = shared
+    mid = store.start_monitoring(calibration_ids=[cal], targets=["1"], tolerance_mm=2.0)
+    figures = [FrameFigures(first + i, *row) for i, row in enumerate(rows)]  # type: ignore[arg-type]
+    ids = store.record_frames(mid, figures)
+    assert len(ids) == len(figures)
+    table = store.frames(mid)
+    np.testing.assert_array_equal(table.frame, [f.frame for f in figures])
+    np.testing.assert_array_equal(table.timestamp_s, [f.timestamp_s for f in figures])
+    np.testing.assert_array_equal(table.processing_ms, [f.processing_ms for f in figures])
+    for column in ("max_displacement_mm", "tumour_displacement_mm", "entry_displacement_mm"):
+        expected = [np.nan if getattr(f, column) is None else getattr(f, column) for f in figures]
+        np.testing.assert_array_equal(getattr(table, column), expected)
+    assert list(table.permit_on) == [f.permit is PermitState.ON for f in figures]
+    assert table.fault == tuple(f.fault for f in figures)

@@ -41,7 +41,7 @@ E = TypeVar("E", bound=enum.Enum)
 
 def finite(value: Any, field: str) -> float:
     """``value`` as a finite Python float."""
-    if isinstance(value, bool | np.bool_):
+    if isinstance(value, bool | np.bool_ | str | bytes):
         raise InputError(f"expected a number, got {value!r}", field=field)
     try:
         number = float(value)
