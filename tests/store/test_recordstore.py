@@ -294,6 +294,7 @@ def _calibration_args(**changes: object) -> dict[str, object]:
         ({"std_devs": {"b11": -1.0}}, InputError, "std_devs.b11: must be ≥ 0"),
         ({"std_devs": {"k9": 1.0}}, InputError, "std_devs: standard deviations of unknown"),
         ({"sigma0_mm": None}, InputError, "accepted: an accepted calibration needs"),
+        ({"residuals_mm": None}, InputError, "accepted: an accepted calibration needs"),
         ({"parameters": {}, "std_devs": {}}, InputError, "accepted: an accepted calibration"),
         ({"accepted": False}, InputError, "reason: a rejected calibration needs a reason"),
         ({"dof": 1.5}, InputError, "dof: expected an integer"),

@@ -29,8 +29,6 @@ __all__ = ["CalibrationWrites"]
 class CalibrationWrites(StoreCore):
     """Record methods for camera calibration (§8.1.5), its check and the system check (§8.3)."""
 
-    # -------------------------------------------------------------------- calibration, §8.1
-
     def record_calibration(
         self,
         *,
@@ -104,9 +102,10 @@ class CalibrationWrites(StoreCore):
             )
         accepted = bool(accepted)
         sigma0 = None if sigma0_mm is None else nonnegative(sigma0_mm, "sigma0_mm")
-        if accepted and (sigma0 is None or not params):
+        if accepted and (sigma0 is None or not params or residuals is None):
             raise InputError(
-                "an accepted calibration needs parameters and sigma0_mm", field="accepted"
+                "an accepted calibration needs parameters, residuals_mm and sigma0_mm",
+                field="accepted",
             )
         if not accepted and reason is None:
             raise InputError("a rejected calibration needs a reason", field="reason")

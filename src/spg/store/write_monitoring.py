@@ -34,8 +34,6 @@ __all__ = ["MonitoringWrites"]
 class MonitoringWrites(StoreCore):
     """Record methods for monitoring with the beam on (§8.5) and the beam permit."""
 
-    # ------------------------------------------------------------------------- monitoring, §8.5
-
     def start_monitoring(
         self,
         *,

@@ -31,8 +31,6 @@ __all__ = ["PositioningWrites"]
 class PositioningWrites(StoreCore):
     """Record methods for plans, positioning runs and iterations, and chair exchanges (§8.4)."""
 
-    # ------------------------------------------------------------------------ positioning, §8.4
-
     def record_plan(
         self,
         *,
