@@ -1,0 +1,707 @@
+"""The 7-parameter similarity transform between two coordinate frames (Eq. 8.1-8.2).
+
+``new = t + s·R·old`` (Eq. 8.1), e.g. ``beam = t + s·R·scan`` maps the CT scan coordinates of
+the reference targets, the tumour and the entry point into the beam frame (§8.4.2).  With both
+point sets reduced to their centroids the translation drops out (Eq. 8.2):
+``new⁰ = s·R·old⁰``.
+
+The adjustment (:func:`fit_similarity`)
+---------------------------------------
+1. **Closed form** (Umeyama, 1991, doi:10.1109/34.88573; Horn, 1987): the SVD of the
+   cross-covariance of the reduced points gives the least-squares rotation (a proper one, det +1)
+   and scale.  This is the provisional solution, and on its own the non-iterative transform of
+   the monitoring loop (§8.5, :func:`similarity_closed_form`).
+2. **Iterative least squares** (Gauss-Newton, :func:`spg.geometry.lsq.gauss_newton`) on
+   Thompson's Rodrigues parameters and the scale, with the coordinates reduced to their centroids
+   (§8.4.2).  The unknowns are ``x = (a, b, c, s, t⁰x, t⁰y, t⁰z)``: the Rodrigues parameters of a
+   rotation *relative to the provisional one*, ``R = R(a, b, c)·R₀`` with
+   ``R(a, b, c) = (I − S)⁻¹(I + S)`` (:func:`~spg.geometry.rotation.matrix_from_rodrigues`),
+   and the translation of the reduced systems ``t⁰`` (zero at the solution, but it carries three
+   of the seven degrees of freedom and their share of the redundancy).  Relative parameters keep
+   the iteration well defined for any rotation — Rodrigues parameters of the rotation itself are
+   infinite at 180°, which a scan frame can well be from the beam frame — and the reported
+   Rodrigues parameters of ``R`` and their standard deviations follow by propagation.
+   The observations are the *new* coordinates (unit weights); the old ones are held fixed.
+
+Results: the transform, scale, rotation, Rodrigues parameters, translation and their standard
+deviations from ``σ̂0²·N⁻¹``, the residuals ``v = transformed − observed new`` per point, σ̂0
+(Eq. 2.27), the mean discrepancy-vector length (Fig. 9.5), and data snooping
+(:func:`spg.geometry.lsq.snoop`) naming the gross-error suspects — a misidentified reference
+target shows up as the largest standardized residual.
+
+Frames
+------
+Every :class:`Similarity` carries its ``source`` and ``target`` frame; composing transforms whose
+frames do not chain raises :class:`FrameMismatch`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from spg.errors import ConvergenceError, DegenerateGeometry, InputError
+from spg.geometry._validate import FloatArray, as_array
+from spg.geometry.lsq import LSQResult, Snooping, gauss_newton, snoop
+from spg.geometry.rotation import (
+    matrix_from_rodrigues,
+    quaternion_from_matrix,
+    rodrigues_from_matrix,
+)
+
+__all__ = [
+    "FrameMismatch",
+    "ScaleMode",
+    "Similarity",
+    "SimilarityFit",
+    "Suspect",
+    "TransformedPoints",
+    "fit_similarity",
+    "similarity_closed_form",
+]
+
+_AXES = ("X", "Y", "Z")
+_I3 = np.eye(3)
+_I3.setflags(write=False)
+
+
+def _det3(M: FloatArray) -> float:
+    """Determinant of a 3×3 matrix, written out (~10× cheaper than ``np.linalg.det``)."""
+    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+    return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
+
+
+def _cross(u: FloatArray, v: FloatArray) -> FloatArray:
+    """``u × v`` for two 3-vectors, written out (``np.cross`` costs ~15 µs)."""
+    a, b, c = u.tolist()
+    d, e, f = v.tolist()
+    return np.array([b * f - c * e, c * d - a * f, a * e - b * d])
+
+
+def _skew(v: FloatArray) -> FloatArray:
+    """``[v]×`` without argument checks (inner loops; :func:`rotation.skew` is the public one)."""
+    x, y, z = float(v[0]), float(v[1]), float(v[2])
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+class FrameMismatch(InputError):
+    """Two transforms (or a transform and points) do not share the frame they must share."""
+
+
+class ScaleMode(enum.Enum):
+    """Whether the scale factor is an unknown (Eq. 8.1) or held at a given value (Fig. 9.5)."""
+
+    FREE = "free"
+    FIXED = "fixed"
+
+
+# ---------------------------------------------------------------------------------------------
+# the transform itself
+
+
+@dataclass(frozen=True)
+class Similarity:
+    """``new = t + s·R·old`` from frame ``source`` to frame ``target`` (Eq. 8.1).
+
+    Parameters
+    ----------
+    scale : float
+        ``s`` (dimensionless, positive).
+    rotation : (3, 3) array_like
+        ``R``, a proper rotation.
+    translation : (3,) array_like
+        ``t`` in mm of the target frame.
+    source, target : str
+        Frame names, e.g. ``"scan"`` and ``"beam"`` for ``beam_from_scan``.
+    """
+
+    scale: float
+    rotation: FloatArray
+    translation: FloatArray
+    source: str
+    target: str
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise InputError(f"must be positive and finite, got {self.scale}", field="scale")
+        R = as_array(self.rotation, (3, 3), "rotation").copy()
+        if float(np.abs(R @ R.T - _I3).max()) > 1e-9 or _det3(R) < 0:
+            raise InputError("must be a proper rotation matrix", field="rotation")
+        t = as_array(self.translation, (3,), "translation").copy()
+        R.setflags(write=False)
+        t.setflags(write=False)
+        object.__setattr__(self, "rotation", R)
+        object.__setattr__(self, "translation", t)
+        object.__setattr__(self, "scale", float(self.scale))
+
+    @classmethod
+    def identity(cls, frame: str) -> Similarity:
+        """The identity of ``frame``."""
+        return cls(1.0, np.eye(3), np.zeros(3), frame, frame)
+
+    @property
+    def name(self) -> str:
+        """``"<target>_from_<source>"``."""
+        return f"{self.target}_from_{self.source}"
+
+    @property
+    def rodrigues(self) -> FloatArray:
+        """Thompson's Rodrigues parameters (a, b, c) of ``R`` (infinite at 180°: raises)."""
+        return rodrigues_from_matrix(self.rotation)
+
+    def apply(self, points: ArrayLike) -> FloatArray:
+        """Transform ``(N, 3)`` points (mm, source frame) into the target frame."""
+        p = as_array(points, (None, 3), "points")
+        return self.translation + self.scale * (p @ self.rotation.T)
+
+    def inverse(self) -> Similarity:
+        """``old = R⁻¹·(new − t)/s``: the transform from ``target`` back to ``source``."""
+        Rt = self.rotation.T
+        s = 1.0 / self.scale
+        return Similarity(s, Rt, -s * (Rt @ self.translation), self.target, self.source)
+
+    def compose(self, first: Similarity) -> Similarity:
+        """``self ∘ first``: apply ``first``, then ``self``.
+
+        Raises
+        ------
+        FrameMismatch
+            Unless ``first.target == self.source``.
+        """
+        if first.target != self.source:
+            raise FrameMismatch(
+                f"cannot apply {self.name} after {first.name}: {first.target!r} is not "
+                f"{self.source!r}"
+            )
+        return Similarity(
+            self.scale * first.scale,
+            self.rotation @ first.rotation,
+            self.translation + self.scale * (self.rotation @ first.translation),
+            first.source,
+            self.target,
+        )
+
+    def __matmul__(self, first: Similarity) -> Similarity:
+        """``beam_from_room @ room_from_scan`` is ``beam_from_scan`` (see :meth:`compose`)."""
+        return self.compose(first)
+
+    def as_matrix(self) -> FloatArray:
+        """The 4×4 homogeneous matrix acting on column vectors."""
+        M = np.eye(4)
+        M[:3, :3] = self.scale * self.rotation
+        M[:3, 3] = self.translation
+        return M
+
+
+# ---------------------------------------------------------------------------------------------
+# results
+
+
+@dataclass(frozen=True)
+class Suspect:
+    """A point whose coordinates fail the data-snooping test.
+
+    Attributes
+    ----------
+    index : int
+        Row of the point in the input.
+    id : str
+        The point's id (its row number as text when no ids were given).
+    w : float
+        The largest standardized residual of its three coordinates (signed).
+    axis : str
+        ``"X"``, ``"Y"`` or ``"Z"``: the coordinate of that residual.
+    """
+
+    index: int
+    id: str
+    w: float
+    axis: str
+
+
+@dataclass(frozen=True)
+class TransformedPoints:
+    """Points carried through a fitted transform with propagated uncertainty.
+
+    Attributes
+    ----------
+    points : (N, 3) ndarray of float64
+        Coordinates in the target frame, mm.
+    covariance : (N, 3, 3) ndarray of float64
+        Their covariance from the transform parameters' covariance, mm².
+    std : (N, 3) ndarray of float64
+        Standard deviations, mm.
+    frame : str
+        The frame of ``points``.
+    """
+
+    points: FloatArray
+    covariance: FloatArray
+    std: FloatArray
+    frame: str
+
+
+@dataclass(frozen=True)
+class SimilarityFit:
+    """A least-squares similarity transform and its statistics (Eq. 8.1-8.2, §8.4.2).
+
+    Attributes
+    ----------
+    transform : Similarity
+        ``new = t + s·R·old`` with its frames.
+    scale_mode : ScaleMode
+    scale_std : float
+        Standard deviation of the scale (0 when held fixed).
+    rodrigues : (3,) ndarray of float64
+        Thompson's Rodrigues parameters (a, b, c) of ``R``; ``inf`` at exactly 180°.
+    rodrigues_std : (3,) ndarray of float64
+        Their standard deviations.
+    translation_std : (3,) ndarray of float64
+        Standard deviations of ``t``, mm.
+    residuals : (N, 3) ndarray of float64
+        ``v = transformed − observed new``, mm.
+    sigma0 : float
+        A-posteriori standard deviation of unit weight, mm (Eq. 2.27).
+    dof : int
+        ``3N − 7`` (``3N − 6`` with the scale fixed).
+    iterations : int
+        Gauss-Newton linearisations after the closed-form provisional values.
+    mean_discrepancy : float
+        Mean length of the discrepancy vectors ``|v_i|``, mm (the thesis' Fig. 9.5 measure).
+    ids : tuple of str
+        Point ids (row numbers as text when none were given).
+    suspects : tuple of Suspect
+        Points with a standardized residual beyond the critical value, largest ``|w|`` first.
+    snooping : Snooping
+        The full data-snooping result (per coordinate, in point-major order X, Y, Z).
+    parameters : (U,) ndarray of float64
+        The adjusted unknowns ``(a, b, c[, s], t⁰x, t⁰y, t⁰z)`` relative to the provisional
+        rotation and the centroids (see the module notes).
+    covariance : (U, U) ndarray of float64
+        Their covariance, ``σ²·N⁻¹``.
+    centroid : (3,) ndarray of float64
+        Centre of gravity of the old points (source frame, mm), to which the adjustment was
+        reduced (Eq. 8.2); transformed points are least uncertain there.
+    """
+
+    transform: Similarity
+    scale_mode: ScaleMode
+    scale_std: float
+    rodrigues: FloatArray
+    rodrigues_std: FloatArray
+    translation_std: FloatArray
+    residuals: FloatArray
+    sigma0: float
+    dof: int
+    iterations: int
+    mean_discrepancy: float
+    ids: tuple[str, ...]
+    suspects: tuple[Suspect, ...]
+    snooping: Snooping
+    parameters: FloatArray
+    covariance: FloatArray
+    centroid: FloatArray
+    _rotation0: FloatArray = field(repr=False)
+
+    @property
+    def scale(self) -> float:
+        """``s``."""
+        return self.transform.scale
+
+    @property
+    def rotation(self) -> FloatArray:
+        """``R`` (3, 3)."""
+        return self.transform.rotation
+
+    @property
+    def translation(self) -> FloatArray:
+        """``t`` (3,), mm: ``new = t + s·R·old``."""
+        return self.transform.translation
+
+    @property
+    def source(self) -> str:
+        """The frame of the old coordinates."""
+        return self.transform.source
+
+    @property
+    def target(self) -> str:
+        """The frame of the new coordinates."""
+        return self.transform.target
+
+    @property
+    def ranking(self) -> tuple[Suspect, ...]:
+        """Every point by its largest ``|w|``, largest first, significant or not.
+
+        With σ̂0 (no a-priori σ) two swapped targets inflate σ̂0 and mask each other: neither
+        need exceed the critical value, but they still head this ranking — the first point to
+        check when σ̂0 is implausibly large (§8.4.2: "very poor residuals").
+        """
+        w = np.abs(np.asarray(self.snooping.w)).reshape(-1, 3)
+        axis = np.argmax(w, axis=1)
+        order = np.argsort(-w.max(axis=1), kind="stable")
+        return tuple(
+            Suspect(int(i), self.ids[i], float(self.snooping.w[3 * i + axis[i]]), _AXES[axis[i]])
+            for i in order
+        )
+
+    @property
+    def discrepancies(self) -> FloatArray:
+        """``(N,)`` lengths of the discrepancy vectors ``|v_i|``, mm."""
+        return np.sqrt(np.einsum("ij,ij->i", self.residuals, self.residuals))
+
+    def apply(self, points: ArrayLike) -> FloatArray:
+        """Transform ``(N, 3)`` points from the source into the target frame, mm."""
+        return self.transform.apply(points)
+
+    def apply_with_std(self, points: ArrayLike) -> TransformedPoints:
+        """Transform points (e.g. tumour and entry point) with propagated uncertainty.
+
+        ``p_new = c_new + t⁰ + s·R(a, b, c)·R₀·(p − c_old)``; its covariance is
+        ``J·Σx·Jᵀ`` with ``J`` the derivatives with respect to the adjusted unknowns.  The
+        points themselves are taken as error-free in the source frame.
+
+        Parameters
+        ----------
+        points : (N, 3) array_like
+            Points in the source frame, mm.
+
+        Returns
+        -------
+        TransformedPoints
+        """
+        p = as_array(points, (None, 3), "points")
+        d = p - self.centroid
+        J = _jacobian(
+            self.parameters, d, self._rotation0, self.scale_mode is ScaleMode.FREE, self.scale
+        )  # (3N, U)
+        J = J.reshape(p.shape[0], 3, -1)
+        cov = np.einsum("nij,jk,nlk->nil", J, self.covariance, J)
+        out = self.apply(p)
+        std = np.sqrt(np.einsum("nii->ni", cov))
+        for a in (out, cov, std):
+            a.setflags(write=False)
+        return TransformedPoints(points=out, covariance=cov, std=std, frame=self.target)
+
+
+# ---------------------------------------------------------------------------------------------
+# closed form
+
+
+def _checked_pair(old: ArrayLike, new: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    a = as_array(old, (None, 3), "old")
+    b = as_array(new, (a.shape[0], 3), "new")
+    if a.shape[0] < 3:
+        raise DegenerateGeometry(f"a similarity transform needs at least 3 points, got {len(a)}")
+    return a, b
+
+
+def _umeyama(
+    old0: FloatArray, new0: FloatArray, fixed_scale: float | None
+) -> tuple[float, FloatArray]:
+    """Scale and proper rotation of ``new⁰ ≈ s·R·old⁰`` (reduced coordinates), Umeyama (1991)."""
+    n = old0.shape[0]
+    cross = new0.T @ old0 / n
+    U, D, Vt = np.linalg.svd(cross)
+    var_old = float(np.einsum("ij,ij->", old0, old0)) / n
+    # Collinear points leave the rotation about their line undetermined: two singular values
+    # vanish.  (Coplanar points are fine: the sign fix below picks the proper rotation.)
+    if var_old <= 0 or D[1] <= 1e-12 * max(D[0], 1e-300):
+        raise DegenerateGeometry(
+            "the points are collinear (or coincide): the rotation about their line is undetermined"
+        )
+    sign = 1.0 if _det3(U) * _det3(Vt) > 0 else -1.0
+    R = (U * np.array([1.0, 1.0, sign])) @ Vt
+    if fixed_scale is not None:
+        return fixed_scale, R
+    s = float(D[0] + D[1] + sign * D[2]) / var_old
+    if not s > 0:
+        raise DegenerateGeometry("the closed-form scale is not positive: the point sets disagree")
+    return s, R
+
+
+def similarity_closed_form(
+    old: ArrayLike,
+    new: ArrayLike,
+    *,
+    source: str,
+    target: str,
+    scale: ScaleMode = ScaleMode.FREE,
+    fixed_scale: float = 1.0,
+) -> Similarity:
+    """The non-iterative least-squares similarity ``new ≈ t + s·R·old`` (§8.5, Umeyama 1991).
+
+    The monitoring loop's transform: one SVD, no statistics.  It is the exact least-squares
+    solution for unit weights on the new coordinates (the same estimate as
+    :func:`fit_similarity`).
+
+    Parameters
+    ----------
+    old : (N, 3) array_like
+        Points in the source frame, mm (N ≥ 3, not collinear).
+    new : (N, 3) array_like
+        The same points in the target frame, mm.
+    source, target : str
+        Frame names.
+    scale : ScaleMode, optional
+        FREE (default) or FIXED at ``fixed_scale``.
+    fixed_scale : float, optional
+        The scale used when ``scale`` is FIXED.
+
+    Returns
+    -------
+    Similarity
+
+    Raises
+    ------
+    DegenerateGeometry
+        Fewer than 3 points, or collinear points.
+    """
+    a, b = _checked_pair(old, new)
+    fixed = _fixed(scale, fixed_scale)
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    s, R = _umeyama(a - ca, b - cb, fixed)
+    return Similarity(s, R, cb - s * (R @ ca), source, target)
+
+
+def _fixed(scale: ScaleMode, fixed_scale: float) -> float | None:
+    if not isinstance(scale, ScaleMode):
+        raise InputError(f"must be a ScaleMode, got {scale!r}", field="scale")
+    if scale is ScaleMode.FREE:
+        return None
+    if not (math.isfinite(fixed_scale) and fixed_scale > 0):
+        raise InputError(f"must be positive and finite, got {fixed_scale}", field="fixed_scale")
+    return float(fixed_scale)
+
+
+# ---------------------------------------------------------------------------------------------
+# iterative least squares
+
+
+def _jacobian(
+    x: FloatArray, old0: FloatArray, R0: FloatArray, free_scale: bool, fixed_scale: float
+) -> FloatArray:
+    """``(3N, U)`` derivatives of ``t⁰ + s·R(g)·R₀·old⁰`` with respect to ``(g[, s], t⁰)``.
+
+    From ``(I − S)·R = I + S``: ``dR = (I − S)⁻¹·dS·(I + R)``, and with ``dS = ½[e_k]×``
+    ``∂(R·p)/∂g = −½·(I − S)⁻¹·[(I + R)·p]×``.
+    """
+    g = x[:3]
+    s = x[3] if free_scale else fixed_scale
+    S = 0.5 * _skew(g)
+    Rg = _cayley(g)
+    M = np.linalg.inv(_I3 - S)
+    p = old0 @ R0.T  # R₀·old⁰
+    q = p + p @ Rg.T  # (I + R)·p
+    n = old0.shape[0]
+    u = 7 if free_scale else 6
+    J = np.zeros((n, 3, u))
+    Q = np.zeros((n, 3, 3))  # [q]× per point
+    Q[:, 0, 1], Q[:, 0, 2] = -q[:, 2], q[:, 1]
+    Q[:, 1, 0], Q[:, 1, 2] = q[:, 2], -q[:, 0]
+    Q[:, 2, 0], Q[:, 2, 1] = -q[:, 1], q[:, 0]
+    J[:, :, :3] = -0.5 * s * np.einsum("ij,njk->nik", M, Q)
+    if free_scale:
+        J[:, :, 3] = p @ Rg.T
+    J[:, :, u - 3 :] = np.eye(3)
+    return J.reshape(3 * n, u)
+
+
+def _model(
+    x: FloatArray, old0: FloatArray, R0: FloatArray, free_scale: bool, fixed_scale: float
+) -> FloatArray:
+    """``(N, 3)`` reduced new coordinates ``t⁰ + s·R(g)·R₀·old⁰``."""
+    s = x[3] if free_scale else fixed_scale
+    R = _cayley(x[:3]) @ R0
+    return x[-3:] + s * (old0 @ R.T)
+
+
+def _cayley(g: FloatArray) -> FloatArray:
+    """Thompson's ``R = (I − S)⁻¹(I + S)`` for the adjustment's inner loop.
+
+    The closed form of :func:`spg.geometry.rotation.matrix_from_rodrigues` without its argument
+    checks (the tests hold the two equal).
+    """
+    S = 0.5 * _skew(g)
+    return _I3 + (2.0 / (1.0 + 0.25 * float(g @ g))) * (S + S @ S)
+
+
+def _rodrigues_and_jacobian(g: FloatArray, R0: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Rodrigues parameters of ``R(g)·R₀`` and their ``(3, 3)`` derivative with respect to ``g``.
+
+    With Gibbs vectors ``ρ = abc/2`` (``ρ = tan(θ/2)·axis``) rotations compose as quaternions
+    ``(1, ρ_g)⊗(1, ρ₀)``: ``ρ = (ρ_g + ρ₀ + ρ_g × ρ₀)/(1 − ρ_g·ρ₀)``.  Its derivative with
+    respect to ``ρ_g`` is ``(I − [ρ₀]×)/d + n·ρ₀ᵀ/d²`` (``n``, ``d`` numerator and denominator),
+    which equals ``∂abc/∂g``.  At 180° (``d = 0``) the parameters are infinite.
+    """
+    q0 = quaternion_from_matrix(R0)
+    rho_g = 0.5 * g
+    if q0[0] <= 1e-15:
+        rho0 = np.full(3, np.inf)
+        return rho0, np.full((3, 3), np.inf)
+    rho0 = q0[1:] / q0[0]
+    num = rho_g + rho0 + _cross(rho_g, rho0)
+    den = 1.0 - float(rho_g @ rho0)
+    if abs(den) <= 1e-15:
+        return np.full(3, np.inf), np.full((3, 3), np.inf)
+    D = (_I3 - _skew(rho0)) / den + np.outer(num, rho0) / den**2
+    return 2.0 * num / den, D
+
+
+def fit_similarity(
+    old: ArrayLike,
+    new: ArrayLike,
+    *,
+    source: str,
+    target: str,
+    ids: Sequence[str] | None = None,
+    scale: ScaleMode = ScaleMode.FREE,
+    fixed_scale: float = 1.0,
+    a_priori_sigma: float | None = None,
+    alpha: float = 0.001,
+    max_iterations: int = 20,
+    tolerance: float = 1e-12,
+) -> SimilarityFit:
+    """Least-squares similarity ``new = t + s·R·old`` with statistics (Eq. 8.1-8.2, §8.4.2).
+
+    Parameters
+    ----------
+    old : (N, 3) array_like
+        Points in the source frame (e.g. scan), mm; N ≥ 3 and not collinear.
+    new : (N, 3) array_like
+        The same points observed in the target frame (e.g. beam), mm.
+    source, target : str
+        Frame names carried by the result.
+    ids : sequence of str, optional
+        Point ids for the suspects list; row numbers when omitted.
+    scale : ScaleMode, optional
+        FREE (default: 7 parameters) or FIXED at ``fixed_scale`` (6 parameters).
+    fixed_scale : float, optional
+        Scale held when ``scale`` is FIXED (default 1).
+    a_priori_sigma : float, optional
+        A-priori standard deviation of the new coordinates, mm.  When given the covariances use
+        it and data snooping uses Baarda's w-test; otherwise σ̂0 and Pope's τ-test.
+    alpha : float, optional
+        Significance level of the data-snooping test per coordinate (default 0.001).
+    max_iterations : int, optional
+        Most Gauss-Newton linearisations.
+    tolerance : float, optional
+        Convergence tolerance of :func:`spg.geometry.lsq.gauss_newton`.
+
+    Returns
+    -------
+    SimilarityFit
+
+    Raises
+    ------
+    DegenerateGeometry
+        Fewer than 3 points, collinear points, or singular normal equations.
+    ConvergenceError
+        When the adjustment does not converge.
+    InputError
+        Mismatched ids, a non-positive ``fixed_scale`` or ``a_priori_sigma``.
+    """
+    a, b = _checked_pair(old, new)
+    n = a.shape[0]
+    fixed = _fixed(scale, fixed_scale)
+    free = fixed is None
+    if ids is None:
+        names = tuple(str(i) for i in range(n))
+    else:
+        names = tuple(str(i) for i in ids)
+        if len(names) != n:
+            raise InputError(f"{len(names)} ids for {n} points", field="ids")
+    if a_priori_sigma is not None and not (math.isfinite(a_priori_sigma) and a_priori_sigma > 0):
+        raise InputError(f"must be positive, got {a_priori_sigma}", field="a_priori_sigma")
+    # §8.4.2: reduce both systems to their centres of gravity (Eq. 8.2).
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    a0, b0 = a - ca, b - cb
+    s0, R0 = _umeyama(a0, b0, fixed)  # provisional values
+    hold = 1.0 if fixed is None else fixed
+    x0 = np.concatenate([np.zeros(3), [s0] if free else [], np.zeros(3)])
+
+    def residual(x: FloatArray) -> FloatArray:
+        return (_model(x, a0, R0, free, hold) - b0).ravel()  # v = transformed − observed
+
+    def jacobian(x: FloatArray) -> FloatArray:
+        return _jacobian(x, a0, R0, free, hold)
+
+    lsq: LSQResult = gauss_newton(
+        residual, jacobian, x0, max_iterations=max_iterations, tolerance=tolerance
+    )
+    if not lsq.converged:
+        raise ConvergenceError(
+            f"the similarity adjustment did not converge in {max_iterations} iterations"
+        )
+    x = lsq.x
+    sigma2 = lsq.sigma0**2 if a_priori_sigma is None else float(a_priori_sigma) ** 2
+    cov = sigma2 * lsq.cofactor
+    g = x[:3]
+    s = float(x[3]) if free else hold
+    R = matrix_from_rodrigues(g) @ R0
+    t0 = x[-3:]
+    translation = cb + t0 - s * (R @ ca)
+    transform = Similarity(s, R, translation, source, target)
+
+    abc, D = _rodrigues_and_jacobian(g, R0)
+    if np.all(np.isfinite(D)):
+        abc_std = np.sqrt(np.diag(D @ cov[:3, :3] @ D.T))
+    else:  # a rotation of exactly 180°: Rodrigues parameters are infinite
+        abc_std = np.full(3, np.inf)
+    # t = c_new + t⁰ − s·R(g)·R₀·c_old: propagate through the same Jacobian as any point.
+    Jt = _jacobian(x, -ca[None, :], R0, free, hold)  # derivatives of t⁰ + s·R·(−c_old)
+    t_cov = Jt @ cov @ Jt.T
+    v = lsq.residuals.reshape(n, 3)
+    sn = snoop(
+        lsq.jacobian,
+        lsq.residuals,
+        None,
+        lsq.sigma0,
+        alpha=alpha,
+        a_priori_sigma=a_priori_sigma,
+        cofactor=lsq.cofactor,
+    )
+    # Residuals at the rounding level of the coordinates (noise-free data) are not normally
+    # distributed and carry no information: no point can be a gross-error suspect then.
+    spread = math.sqrt(float(np.einsum("ij,ij->", b0, b0)) / n)
+    resolved = (a_priori_sigma is not None) or lsq.sigma0 > 1e-10 * spread
+    suspects = _suspects(sn, names) if resolved else ()
+    for arr in (abc, abc_std, v, cov):
+        arr.setflags(write=False)
+    return SimilarityFit(
+        transform=transform,
+        scale_mode=ScaleMode.FREE if free else ScaleMode.FIXED,
+        scale_std=float(math.sqrt(cov[3, 3])) if free else 0.0,
+        rodrigues=abc,
+        rodrigues_std=abc_std,
+        translation_std=np.sqrt(np.diag(t_cov)),
+        residuals=v,
+        sigma0=lsq.sigma0,
+        dof=lsq.dof,
+        iterations=lsq.iterations,
+        mean_discrepancy=float(np.mean(np.sqrt(np.einsum("ij,ij->i", v, v)))),
+        ids=names,
+        suspects=suspects,
+        snooping=sn,
+        parameters=x,
+        covariance=cov,
+        _rotation0=R0,
+        centroid=ca,
+    )
+
+
+def _suspects(sn: Snooping, names: tuple[str, ...]) -> tuple[Suspect, ...]:
+    """One entry per point with a coordinate beyond the critical value, largest ``|w|`` first."""
+    seen: set[int] = set()
+    out = []
+    for k in sn.suspects:  # already sorted by |w|
+        point, axis = divmod(k, 3)
+        if point in seen:
+            continue
+        seen.add(point)
+        out.append(Suspect(point, names[point], float(sn.w[k]), _AXES[axis]))
+    return tuple(out)
