@@ -10,6 +10,8 @@ points in front of a camera is not in its principal plane).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from spg.errors import DegenerateGeometry
@@ -42,18 +44,19 @@ _POWER = {"k1": 2, "k2": 4, "k3": 6, "p1": 1, "p2": 1}
 _COEFF_INDEX = {name: i for i, name in enumerate(BrownDistortion.NAMES)}
 
 
-def _normaliser(points: FloatArray) -> tuple[FloatArray, float]:
-    """``(T, s)``: the similarity ``T`` (homogeneous) with ``T·[p, 1] = [s·(p − p̄), 1]``."""
-    dim = points.shape[1]
-    centre = points.mean(axis=0)
-    rms = float(np.sqrt(((points - centre) ** 2).sum(axis=1).mean()))
+def _normaliser(points: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+    """``(T, centre, s)``: the similarity ``T·[p, 1] = [s·(p − centre), 1]`` (homogeneous)."""
+    n, dim = points.shape
+    centre = points.sum(axis=0) / n
+    reduced = points - centre
+    rms = math.sqrt(float(np.einsum("ij,ij->", reduced, reduced)) / n)
     if rms == 0.0:
         raise DegenerateGeometry("all points coincide")
-    s = np.sqrt(dim) / rms
+    s = math.sqrt(dim) / rms
     T = np.eye(dim + 1)
     T[:dim, :dim] *= s
     T[:dim, dim] = -s * centre
-    return T, s
+    return T, centre, s
 
 
 class DLTProblem:
@@ -61,15 +64,27 @@ class DLTProblem:
 
     def __init__(self, control: FloatArray, image_mm: FloatArray, names: tuple[str, ...]):
         self.n = control.shape[0]
-        self.T_obj, self.s_obj = _normaliser(control)
-        self.T_img, self.s_img = _normaliser(image_mm)
-        self.X3 = (control - control.mean(axis=0)) * self.s_obj
-        self.Xh = np.column_stack([self.X3, np.ones(self.n)])
-        self.obs = (image_mm - image_mm.mean(axis=0)) * self.s_img
+        self.T_obj, obj_centre, self.s_obj = _normaliser(control)
+        self.T_img, img_centre, self.s_img = _normaliser(image_mm)
+        self.Xh = np.ones((self.n, 4))
+        self.Xh[:, :3] = (control - obj_centre) * self.s_obj
+        self.X3 = self.Xh[:, :3]
+        self.obs = (image_mm - img_centre) * self.s_img
         self.names = names
         self.k = len(names)
-        self.coeff_cols = [_COEFF_INDEX[n] for n in names]
-        self.T_img_inv = np.linalg.inv(self.T_img)
+        self.radial = [int(n[1]) for n in names if n[0] == "k"]  # orders j of k_j·r^(2j)
+        self.decentring = "p1" in names
+        if self.decentring != ("p2" in names) or len(self.radial) + 2 * self.decentring != self.k:
+            raise ValueError(f"unsupported coefficient set {names}")
+        # Estimated coefficients are ordered like BrownDistortion.NAMES: k's first, then p1, p2.
+        if list(names) != sorted(names, key=_COEFF_INDEX.__getitem__):
+            raise ValueError(f"coefficients must be in the order {BrownDistortion.NAMES}")
+        # Inverse similarity of the image normalisation: x = x_n / s + centre.
+        self.T_img_inv = np.eye(3)
+        self.T_img_inv[:2, :2] /= self.s_img
+        self.T_img_inv[:2, 2] = img_centre
+        # vec_r(A·X·B) = (A ⊗ Bᵀ)·vec_r(X): the linear map from normalised to raw P.
+        self.to_raw_matrix = np.kron(self.T_img_inv, self.T_obj.T)
 
     # --- linear solution ---------------------------------------------------------------
 
@@ -86,9 +101,12 @@ class DLTProblem:
         A[0::2, 8:12] = -self.obs[:, :1] * Xh
         A[1::2, 4:8] = Xh
         A[1::2, 8:12] = -self.obs[:, 1:] * Xh
-        _, s, vt = np.linalg.svd(A, full_matrices=False)
-        condition = float((s[0] / s[10]) ** 2) if s[10] > 0 else np.inf
-        p = vt[-1]
+        # Eigen-decomposition of AᵀA instead of the SVD of A: the same null vector and
+        # (s1/s11)² = λ1/λ11 directly, at a third of the cost; the normalisation keeps AᵀA well
+        # conditioned, and Gauss-Newton refines the solution anyway.
+        eigval, eigvec = np.linalg.eigh(A.T @ A)
+        condition = float(eigval[-1] / eigval[1]) if eigval[1] > 0 else np.inf
+        p = eigvec[:, 0]
         if abs(p[11]) < 1e-9:
             return None, condition
         return b_of((p / p[11]).reshape(3, 4)), condition
@@ -107,7 +125,7 @@ class DLTProblem:
     def to_raw(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Raw parameters ``[b, coefficients]`` and the Jacobian ``∂raw/∂theta``."""
         P_n = projection_from_b(theta[:11])
-        K = np.kron(self.T_img_inv, self.T_obj.T)  # vec_r(A·X·B) = (A ⊗ Bᵀ)·vec_r(X)
+        K = self.to_raw_matrix
         q = K @ P_n.ravel()
         if abs(q[11]) <= 1e-12 * float(np.abs(q).max()):
             raise DegenerateGeometry(
@@ -149,11 +167,6 @@ class DLTProblem:
         dpp[1, 8:11] = (m2 - 2.0 * pp[1] * m3) / n3
         return pp, dpp
 
-    def _coefficients(self, theta: FloatArray) -> FloatArray:
-        c = np.zeros(5)
-        c[self.coeff_cols] = theta[11:]
-        return c
-
     def residual(self, theta: FloatArray) -> FloatArray:
         """``v = (projection − Δ(observed − pp)) − observed``, interleaved ``x1, y1, x2, …``."""
         x, y, _ = self._projection(theta)
@@ -162,9 +175,56 @@ class DLTProblem:
         v[:, 1] = y - self.obs[:, 1]
         if self.k:
             pp, _ = self._principal_point(theta[:11])
-            delta, _, _ = _brown(self.obs - pp, self._coefficients(theta))
-            v -= delta
+            v -= self._distortion(self.obs - pp, theta[11:], derivatives=False)[0]
         return v.ravel()
+
+    def _distortion(
+        self, red: FloatArray, coefficients: FloatArray, *, derivatives: bool
+    ) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
+        """Δ of Eq. 2.45 at reduced ``(n, 2)`` coordinates, only for the estimated terms.
+
+        With ``derivatives``, also ``∂Δ/∂coefficients`` as ``(2n, k)`` rows interleaved like the
+        residuals and ``∂Δ/∂(x̄, ȳ)`` as ``(n, 2, 2)``.  Written term by term because numpy's
+        per-call overhead, not arithmetic, dominates at 6-40 points.
+        """
+        x, y = red[:, 0], red[:, 1]
+        r2 = x * x + y * y
+        rho = np.zeros(self.n)
+        drho = np.zeros(self.n)  # ∂ρ/∂(r²)
+        power = np.ones(self.n)
+        for j, k in zip(self.radial, coefficients, strict=False):
+            drho += j * k * power
+            power = power * r2
+            rho += k * power
+        delta = red * rho[:, None]
+        if self.decentring:
+            p1, p2 = coefficients[-2], coefficients[-1]
+            xy2 = 2.0 * x * y
+            delta[:, 0] += p1 * (r2 + 2.0 * x * x) + p2 * xy2
+            delta[:, 1] += p1 * xy2 + p2 * (r2 + 2.0 * y * y)
+        if not derivatives:
+            return delta, None, None
+        d_coeff = np.empty((self.n, 2, self.k))
+        power = np.ones(self.n)
+        for col, _ in enumerate(self.radial):
+            power = power * r2
+            d_coeff[:, :, col] = red * power[:, None]
+        d_red = np.empty((self.n, 2, 2))
+        cross = 2.0 * x * y * drho
+        d_red[:, 0, 0] = rho + 2.0 * x * x * drho
+        d_red[:, 1, 1] = rho + 2.0 * y * y * drho
+        if self.decentring:
+            p1, p2 = coefficients[-2], coefficients[-1]
+            d_coeff[:, 0, -2] = r2 + 2.0 * x * x
+            d_coeff[:, 1, -2] = 2.0 * x * y
+            d_coeff[:, 0, -1] = 2.0 * x * y
+            d_coeff[:, 1, -1] = r2 + 2.0 * y * y
+            cross = cross + 2.0 * p1 * y + 2.0 * p2 * x
+            d_red[:, 0, 0] += 6.0 * p1 * x + 2.0 * p2 * y
+            d_red[:, 1, 1] += 2.0 * p1 * x + 6.0 * p2 * y
+        d_red[:, 0, 1] = cross
+        d_red[:, 1, 0] = cross
+        return delta, d_coeff.reshape(2 * self.n, self.k), d_red
 
     def jacobian(self, theta: FloatArray) -> FloatArray:
         """``(2n, 11 + k)`` derivatives of :meth:`residual`."""
@@ -177,37 +237,9 @@ class DLTProblem:
         J[1::2, 8:11] = -y[:, None] * Xw[:, :3]
         if self.k:
             pp, dpp = self._principal_point(theta[:11])
-            _, d_coeff, d_red = _brown(self.obs - pp, self._coefficients(theta))
-            J[:, 11:] = -d_coeff[:, :, self.coeff_cols].reshape(2 * self.n, self.k)
+            _, d_coeff, d_red = self._distortion(self.obs - pp, theta[11:], derivatives=True)
+            assert d_coeff is not None and d_red is not None
+            J[:, 11:] = -d_coeff
             # v = … − Δ(obs − pp(β)): ∂v/∂β = +∂Δ/∂x̄ · ∂pp/∂β.
             J[:, :11] += (d_red @ dpp).reshape(2 * self.n, 11)
         return J
-
-
-def _brown(red: FloatArray, c: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Δ of Eq. 2.45 at reduced ``(N, 2)`` coordinates and its derivatives.
-
-    Returns ``Δ (N, 2)``, ``∂Δ/∂[k1 k2 k3 p1 p2] (N, 2, 5)`` and ``∂Δ/∂(x̄, ȳ) (N, 2, 2)``.
-    """
-    k1, k2, k3, p1, p2 = c
-    x, y = red[:, 0], red[:, 1]
-    r2 = x * x + y * y
-    rho = r2 * (k1 + r2 * (k2 + r2 * k3))
-    drho = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # ∂ρ/∂(r²)
-    n = red.shape[0]
-    delta = np.empty((n, 2))
-    delta[:, 0] = x * rho + p1 * (r2 + 2 * x * x) + 2 * p2 * x * y
-    delta[:, 1] = y * rho + 2 * p1 * x * y + p2 * (r2 + 2 * y * y)
-    dc = np.empty((n, 2, 5))
-    dc[:, 0, 0], dc[:, 1, 0] = x * r2, y * r2
-    dc[:, 0, 1], dc[:, 1, 1] = x * r2**2, y * r2**2
-    dc[:, 0, 2], dc[:, 1, 2] = x * r2**3, y * r2**3
-    dc[:, 0, 3], dc[:, 1, 3] = r2 + 2 * x * x, 2 * x * y
-    dc[:, 0, 4], dc[:, 1, 4] = 2 * x * y, r2 + 2 * y * y
-    dr = np.empty((n, 2, 2))
-    cross = 2 * x * y * drho + 2 * p1 * y + 2 * p2 * x
-    dr[:, 0, 0] = rho + 2 * x * x * drho + 6 * p1 * x + 2 * p2 * y
-    dr[:, 0, 1] = cross
-    dr[:, 1, 0] = cross
-    dr[:, 1, 1] = rho + 2 * y * y * drho + 2 * p1 * x + 6 * p2 * y
-    return delta, dc, dr

@@ -181,17 +181,17 @@ def _apply(W: FloatArray | None, a: FloatArray) -> FloatArray:
 def _equilibrate(A_w: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Return ``(Ns, d)``: the equilibrated normal matrix and the scale ``d = sqrt(diag N)``."""
     N = A_w.T @ A_w
-    d = np.sqrt(np.diag(N))
-    if not np.all(np.isfinite(d)):
+    d = np.sqrt(N.diagonal())
+    if not math.isfinite(float(d.sum())):
         raise DegenerateGeometry("the design matrix contains non-finite values")
-    dead = np.flatnonzero(d <= 1e-300)
-    if dead.size:
+    if not float(d.min()) > 1e-300:
+        dead = np.flatnonzero(d <= 1e-300)
         raise SingularNormals(
             f"unknown(s) {', '.join(str(int(i)) for i in dead)} have no influence on the "
             "observations (zero column in the design matrix): condition number inf",
             math.inf,
         )
-    return N / np.outer(d, d), d
+    return N / (d[:, None] * d), d
 
 
 def _cofactor(Ns: FloatArray, d: FloatArray, max_condition: float) -> tuple[FloatArray, float]:
@@ -207,7 +207,7 @@ def _cofactor(Ns: FloatArray, d: FloatArray, max_condition: float) -> tuple[Floa
             condition,
         )
     Qs = (eigvec / eigval) @ eigvec.T
-    return Qs / np.outer(d, d), condition
+    return Qs / (d[:, None] * d), condition
 
 
 def _result(
@@ -226,8 +226,8 @@ def _result(
     vtpv = float(b @ b)
     sigma0 = math.sqrt(vtpv / dof) if dof > 0 else math.nan
     covariance = sigma0**2 * Q
-    q_diag = np.sqrt(np.diag(Q))
-    correlation = Q / np.outer(q_diag, q_diag)
+    q_diag = np.sqrt(Q.diagonal())
+    correlation = Q / (q_diag[:, None] * q_diag)
     std = sigma0 * q_diag
     for a in (x, Q, covariance, std, correlation, r, J):
         a.setflags(write=False)
