@@ -280,3 +280,19 @@ def test_singular_normals_carry_the_condition_number():
         linear_lsq(A, np.zeros(10))
     assert info.value.condition > 1e12
     assert isinstance(info.value, DegenerateGeometry)
+
+
+def test_callers_arrays_stay_writable():
+    A, l, _ = _line_fit(np.random.default_rng(13))
+    linear_lsq(A, l)
+    A[0, 0] = 5.0  # would raise if the result had frozen the caller's array
+    buf = np.zeros(3)
+
+    def residual(x):
+        buf[:] = x - 1.0
+        return buf
+
+    res = gauss_newton(residual, lambda x: np.eye(3), np.zeros(3))
+    np.testing.assert_allclose(res.x, 1.0)
+    buf[:] = 7.0
+    assert np.all(res.residuals == 0.0)

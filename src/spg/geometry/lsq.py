@@ -229,6 +229,8 @@ def _result(
     q_diag = np.sqrt(Q.diagonal())
     correlation = Q / (q_diag[:, None] * q_diag)
     std = sigma0 * q_diag
+    # The caller's functions may return views of their own buffers: keep private copies.
+    r, J = r.copy(), J.copy()
     for a in (x, Q, covariance, std, correlation, r, J):
         a.setflags(write=False)
     return LSQResult(
@@ -357,7 +359,7 @@ def gauss_newton(
     if max_iterations < 1:
         raise InputError(f"must be at least 1, got {max_iterations}", field="max_iterations")
     u = x.size
-    r = np.asarray(residual_fn(x), dtype=np.float64)
+    r = np.array(residual_fn(x), dtype=np.float64)
     if r.ndim != 1:
         raise InputError(f"residual_fn must return shape (M,), got {r.shape}", field="residual_fn")
     m = r.size
@@ -397,7 +399,7 @@ def gauss_newton(
             # rounding made the cost worse.
             converged = True
             x_new = x + gn_step
-            r_new = np.asarray(residual_fn(x_new), dtype=np.float64)
+            r_new = np.array(residual_fn(x_new), dtype=np.float64)
             b_new = _apply(W, r_new)
             cost_new = float(b_new @ b_new)
             if math.isfinite(cost_new) and cost_new <= cost:
@@ -406,7 +408,7 @@ def gauss_newton(
         while True:
             step = gn_step if lam == 0.0 else np.linalg.solve(Ns + lam * eye, -gs) / d
             x_new = x + step
-            r_new = np.asarray(residual_fn(x_new), dtype=np.float64)
+            r_new = np.array(residual_fn(x_new), dtype=np.float64)
             b_new = _apply(W, r_new)
             cost_new = float(b_new @ b_new)
             if math.isfinite(cost_new) and (cost_new < cost or not damping):
