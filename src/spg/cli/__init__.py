@@ -13,6 +13,7 @@ from spg.cli import (  # noqa: F401
     _render,
     audit,
     calibrate,
+    imaging,
 )
 from spg.cli.app import app
 from spg.errors import SPGError

@@ -1,0 +1,163 @@
+"""``spg detect`` (find and centre targets on an image) and ``spg render`` (draw a scene)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from spg.cli._render import console, emit_json
+from spg.cli.app import app
+from spg.errors import InputError
+from spg.formats import write_points
+from spg.imaging.detect import DetectOptions, detect
+from spg.imaging.io import read_grey, write_grey, write_rgb
+from spg.imaging.overlay import draw_overlay
+from spg.imaging.refine import RefineMethod
+from spg.imaging.scene import load_scene, render_scene
+from spg.imaging.search import SearchMethod, SizeGate
+from spg.imaging.threshold import Polarity, ThresholdMethod, binary_view
+
+
+@app.command("detect")
+def detect_command(
+    image: Annotated[Path, typer.Argument(help="8-bit grey image (PNG, TIFF, PGM …).")],
+    threshold: Annotated[
+        int | None, typer.Option("--threshold", "-t", help="Grey level t, 0-255 (target ≥ t).")
+    ] = None,
+    auto_threshold: Annotated[
+        bool, typer.Option("--auto-threshold", help="Suggest t from the image (the default).")
+    ] = False,
+    auto_method: Annotated[
+        ThresholdMethod, typer.Option("--auto-method", help="How to suggest t.")
+    ] = ThresholdMethod.PLATEAU,
+    polarity: Annotated[
+        Polarity, typer.Option("--polarity", help="Targets brighter or darker than the surround.")
+    ] = Polarity.BRIGHT,
+    min_size: Annotated[
+        tuple[int, int], typer.Option("--min-size", help="Smallest extent W H, pixels.")
+    ] = (1, 1),
+    max_size: Annotated[
+        tuple[int, int] | None, typer.Option("--max-size", help="Largest extent W H, pixels.")
+    ] = None,
+    method: Annotated[
+        SearchMethod, typer.Option("--method", help="The thesis' chain code or the fast path.")
+    ] = SearchMethod.COMPONENTS,
+    refine: Annotated[
+        RefineMethod, typer.Option("--refine", help="Least-squares refinement of the centres.")
+    ] = RefineMethod.NONE,
+    overlay: Annotated[
+        Path | None, typer.Option("--overlay", help="Write circles and numbers over the image.")
+    ] = None,
+    binary: Annotated[
+        Path | None, typer.Option("--binary", help="Write the thresholded (binary) view.")
+    ] = None,
+    json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Find and centre the targets on a grey image (thesis §4.2.3, §4.3.1).
+
+    Positions are (x, y) = (column, row) in pixels, the centre of the top-left pixel at (0, 0).
+    """
+    if threshold is not None and auto_threshold:
+        raise InputError("give --threshold or --auto-threshold, not both", field="threshold")
+    gate = SizeGate.from_sizes(min_size, max_size)
+    grey = read_grey(image)
+    result = detect(
+        grey,
+        DetectOptions(
+            threshold=threshold,
+            auto=auto_method,
+            polarity=polarity,
+            gate=gate,
+            method=method,
+            refine=refine,
+        ),
+    )
+    targets = result.targets
+    if overlay is not None:
+        names = [str(i + 1) for i in range(len(targets))]
+        write_rgb(
+            overlay,
+            draw_overlay(
+                grey, targets.xy, names, boxes=result.rejected if len(result.rejected) else None
+            ),
+        )
+    if binary is not None:
+        write_grey(binary, binary_view(grey, result.threshold, polarity))
+    if json_output:
+        out = result.as_dict()
+        out["file"] = str(image)
+        emit_json(out)
+        return
+    console.print(
+        f"{image}: {len(targets)} targets at threshold {result.threshold} "
+        f"({result.threshold_source}), {result.method.value} search, "
+        f"{len(result.rejected)} rejected by size",
+        soft_wrap=True,
+    )
+    if len(targets):
+        table = Table("#", "x", "y", "w", "h", "area", "sum", "peak", "flags")
+        for i, t in enumerate(targets, start=1):
+            table.add_row(
+                str(i),
+                f"{t.x:.3f}",
+                f"{t.y:.3f}",
+                str(t.width),
+                str(t.height),
+                str(t.area),
+                f"{t.sum:.0f}",
+                str(t.peak),
+                ",".join(t.flags.names()) + (" refined" if t.refined else ""),
+            )
+        console.print(table)
+
+
+@app.command("render")
+def render_command(
+    scene: Annotated[Path, typer.Argument(help="Scene file (JSON, see docs/IMAGING.md).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Image to write (8-bit grey PNG).")],
+    truth: Annotated[
+        Path | None,
+        typer.Option("--truth", help="Also write 'id column row' of each visible target."),
+    ] = None,
+    json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Render a scene of circular retro-reflective targets through its camera."""
+    parsed = load_scene(scene)
+    rendering = render_scene(parsed)
+    write_grey(out, rendering.image)
+    t = rendering.truth
+    visible = {i: t.ellipse_px[k] for k, i in enumerate(t.ids) if t.visible[k]}
+    if truth is not None:
+        try:
+            write_points(truth, visible)
+        except OSError as exc:
+            raise InputError(f"cannot write the file: {exc}", source=str(truth)) from None
+    if json_output:
+        emit_json(
+            {
+                "image": str(out),
+                "width": int(rendering.image.shape[1]),
+                "height": int(rendering.image.shape[0]),
+                "seed": parsed.seed,
+                "targets": [
+                    {
+                        "id": i,
+                        "x": float(t.ellipse_px[k, 0]),
+                        "y": float(t.ellipse_px[k, 1]),
+                        "projected_x": float(t.projected_px[k, 0]),
+                        "projected_y": float(t.projected_px[k, 1]),
+                        "visible": bool(t.visible[k]),
+                    }
+                    for k, i in enumerate(t.ids)
+                ],
+            }
+        )
+        return
+    console.print(
+        f"{out}: {rendering.image.shape[1]} × {rendering.image.shape[0]}, "
+        f"{len(visible)} of {len(t.ids)} targets visible (seed {parsed.seed})",
+        soft_wrap=True,
+    )

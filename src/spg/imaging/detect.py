@@ -1,0 +1,169 @@
+"""One call from a grey image to its targets: threshold, search, centre, refine, flag (§4.3.1).
+
+This is what ``spg detect`` runs and what the calibration and positioning stages call::
+
+    detection = detect(image, DetectOptions(threshold=120, gate=SizeGate(2, 2, 15, 15)))
+    detection.targets.xy        # (K, 2) centres (column, row), pixels
+
+The threshold is either given (the operator's or a camera's preset, §9.5) or suggested from the
+image (:func:`spg.imaging.threshold.suggest_threshold`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from spg.imaging._checks import GreyImage, as_grey, check_threshold
+from spg.imaging.centroid import block_moments
+from spg.imaging.refine import NoiseModel, RefineMethod, refine_gaussian
+from spg.imaging.search import SearchMethod, SizeGate, search
+from spg.imaging.targets import FlagRules, TargetList, flag_targets
+from spg.imaging.threshold import Polarity, ThresholdMethod, binary_view, suggest_threshold
+
+__all__ = ["DetectOptions", "Detection", "detect"]
+
+
+@dataclass(frozen=True)
+class DetectOptions:
+    """How to detect targets.
+
+    Parameters
+    ----------
+    threshold : int, optional
+        Grey level t (0-255); ``None`` suggests one with ``auto``.
+    auto : ThresholdMethod
+        The suggestion method used when ``threshold`` is None.
+    polarity : Polarity
+    gate : SizeGate
+        Preset target sizes.
+    method : SearchMethod
+        The thesis' chain-code search or the fast component labelling.
+    refine : RefineMethod
+        NONE: the thesis' weighted centre of gravity.  GAUSSIAN: least-squares refinement.
+    noise : NoiseModel, optional
+        Weights the refinement (ignored without refinement).
+    rules : FlagRules
+    """
+
+    threshold: int | None = None
+    auto: ThresholdMethod = ThresholdMethod.PLATEAU
+    polarity: Polarity = Polarity.BRIGHT
+    gate: SizeGate = field(default_factory=SizeGate)
+    method: SearchMethod = SearchMethod.COMPONENTS
+    refine: RefineMethod = RefineMethod.NONE
+    noise: NoiseModel | None = None
+    rules: FlagRules = field(default_factory=FlagRules)
+
+    def __post_init__(self) -> None:
+        if self.threshold is not None:
+            object.__setattr__(self, "threshold", check_threshold(self.threshold))
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Targets found on one image.
+
+    Attributes
+    ----------
+    threshold : int
+        The threshold used.
+    threshold_source : str
+        ``"given"``, or the suggestion method's name (``"otsu"``, ``"plateau"``).
+    polarity : Polarity
+    method : SearchMethod
+    refine : RefineMethod
+        The refinement asked for; ``targets.refined`` says where it was used.
+    targets : TargetList
+    rejected : (M, 4) int64
+        Extents discarded by the size gate.
+    shape : (int, int)
+        Image ``(rows, columns)``.
+    """
+
+    threshold: int
+    threshold_source: str
+    polarity: Polarity
+    method: SearchMethod
+    refine: RefineMethod
+    targets: TargetList
+    rejected: NDArray[np.int64]
+    shape: tuple[int, int]
+
+    def as_dict(self) -> dict[str, object]:
+        """The JSON form: ``threshold``, ``targets`` (records), ``method`` and the rest."""
+        return {
+            "threshold": self.threshold,
+            "threshold_source": self.threshold_source,
+            "polarity": self.polarity.value,
+            "method": self.method.value,
+            "refine": self.refine.value,
+            "image": {"width": self.shape[1], "height": self.shape[0]},
+            "targets": self.targets.as_dicts(),
+            "rejected": len(self.rejected),
+        }
+
+
+def detect(image: GreyImage, options: DetectOptions | None = None) -> Detection:
+    """Find and centre the targets on a grey image (§4.2.3, §4.3.1).
+
+    Parameters
+    ----------
+    image : (H, W) uint8
+    options : DetectOptions, optional
+
+    Returns
+    -------
+    Detection
+    """
+    opts = options or DetectOptions()
+    grey = as_grey(image)
+    if opts.threshold is None:
+        suggestion = suggest_threshold(
+            grey,
+            opts.auto,
+            opts.polarity,
+            min_size=(opts.gate.min_width, opts.gate.min_height),
+            max_size=None
+            if opts.gate.max_width is None or opts.gate.max_height is None
+            else (opts.gate.max_width, opts.gate.max_height),
+        )
+        t, source = suggestion.threshold, opts.auto.value
+    else:
+        t, source = opts.threshold, "given"
+    extents = search(binary_view(grey, t, opts.polarity), opts.method, opts.gate)
+    boxes = extents.boxes
+    moments = block_moments(grey, boxes, t, opts.polarity)
+    saturated_level = 255 if opts.polarity is Polarity.BRIGHT else 0
+    flags = flag_targets(
+        boxes, moments.area, moments.peak, moments.sum == 0, grey.shape, saturated_level, opts.rules
+    )
+    xy = moments.xy
+    refined = np.zeros(len(boxes), dtype=bool)
+    if opts.refine is RefineMethod.GAUSSIAN and len(boxes):
+        half = np.column_stack([(boxes[:, 2] + 1) // 2 + 2, (boxes[:, 3] + 1) // 2 + 2])
+        fit = refine_gaussian(grey, moments.xy, half, noise=opts.noise, polarity=opts.polarity)
+        xy = fit.xy
+        refined = fit.accepted
+    targets = TargetList(
+        xy=xy,
+        boxes=boxes,
+        area=moments.area,
+        sum=moments.sum,
+        peak=moments.peak,
+        flags=flags,
+        refined=refined,
+        xy_cog=moments.xy,
+    )
+    return Detection(
+        threshold=t,
+        threshold_source=source,
+        polarity=opts.polarity,
+        method=opts.method,
+        refine=opts.refine,
+        targets=targets,
+        rejected=extents.rejected,
+        shape=(int(grey.shape[0]), int(grey.shape[1])),
+    )
