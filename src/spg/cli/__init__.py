@@ -13,6 +13,7 @@ from spg.cli import (  # noqa: F401
     _render,
     audit,
     calibrate,
+    core_commands,
     imaging,
 )
 from spg.cli.app import app
