@@ -1,0 +1,478 @@
+"""``spg intersect``, ``spg transform`` and ``spg align``: the photogrammetric core on files.
+
+* ``intersect`` — least-squares intersection of targets from two or more calibrated cameras
+  (§8.1.5, §8.3), optionally checked against surveyed control (§9.1, Fig. 9.4);
+* ``transform`` — the 7-parameter similarity between two point sets (Eq. 8.1-8.2, §8.4.2), with
+  further points (tumour, entry) carried across with their standard deviations;
+* ``align`` — translations and rotations that put tumour and entry point on the beam line
+  (Eq. 8.3-8.8) and the collimator angle (§8.4.5).
+
+Each command parses its files, calls one library function and prints one JSON object
+(``--json``) or a readable report in the style of the thesis' Appendix B.  Bad input raises
+:class:`~spg.errors.InputError`; :func:`spg.cli.main` turns it into one line and exit status 2.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from spg.calfile import load_calibration
+from spg.cli._render import console, emit_json
+from spg.cli.app import app
+from spg.errors import InputError
+from spg.formats import PointTable, match_ids, read_points
+from spg.geometry.alignment import Alignment, align
+from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.intersection import (
+    ControlCheck,
+    Intersections,
+    check_against_control,
+    intersect,
+)
+from spg.geometry.motion import PatientMotion
+from spg.geometry.similarity import ScaleMode, SimilarityFit, TransformedPoints, fit_similarity
+
+_JSON_HELP = "Print one JSON object instead of a report."
+
+
+def _num(value: float) -> float | None:
+    """A JSON number, or null for NaN/inf."""
+    return float(value) if math.isfinite(value) else None
+
+
+def _fmt(value: float | None, digits: int = 4) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+# ---------------------------------------------------------------------------------------------
+# intersect
+
+
+def _read_cameras(
+    calibrations: list[Path], observations: list[Path]
+) -> tuple[list[ProjectiveCamera], list[PointTable], tuple[str, ...], np.ndarray]:
+    """Cameras, observation tables, all target ids and the ``(C, N, 2)`` image-mm array."""
+    if len(observations) != len(calibrations):
+        raise InputError(
+            f"{len(calibrations)} --camera option(s) but {len(observations)} observation "
+            "file(s): give --camera CAL.json OBS for every camera",
+            field="--camera",
+        )
+    cameras: list[ProjectiveCamera] = []
+    tables: list[PointTable] = []
+    image_mm: list[np.ndarray] = []
+    for cal, obs in zip(calibrations, observations, strict=True):
+        camera = load_calibration(cal)
+        if camera.pixel is None:
+            raise InputError(
+                "the calibration has no pixel geometry, so pixel observations cannot be "
+                "converted to image mm",
+                source=str(cal),
+                field="pixel",
+            )
+        table = read_points(obs, 2)
+        cameras.append(camera)
+        tables.append(table)
+        image_mm.append(camera.pixel.to_image_mm(table.values))  # Eq. 2.52-2.53
+    ids = tuple(dict.fromkeys(i for t in tables for i in t.ids))
+    column = {i: k for k, i in enumerate(ids)}
+    obs_mm = np.full((len(cameras), len(ids), 2), np.nan)
+    for c, (table, xy) in enumerate(zip(tables, image_mm, strict=True)):
+        obs_mm[c, [column[i] for i in table.ids]] = xy
+    return cameras, tables, ids, obs_mm
+
+
+def _check(
+    control: Path, ids: tuple[str, ...], result: Intersections, tables: list[PointTable]
+) -> tuple[list[str], ControlCheck | None]:
+    """Compare the intersected targets with the surveyed control (surveyed − computed)."""
+    surveyed = read_points(control, 3)
+    known = set(surveyed.ids)
+    for table in tables:  # every observed target must be a control target (§9.1)
+        for point_id, line in zip(table.ids, table.lines, strict=True):
+            if point_id not in known:
+                raise InputError(
+                    f"id {point_id!r} has no partner in {surveyed.source}",
+                    source=table.source,
+                    line=line,
+                )
+    done = [k for k, ok in enumerate(result.intersected) if ok]
+    if not done:
+        return [], None
+    checked = [ids[k] for k in done]
+    return checked, check_against_control(result.points[done], surveyed.subset(checked).values)
+
+
+def intersect_json(
+    ids: tuple[str, ...],
+    result: Intersections,
+    checked: list[str] | None = None,
+    check: ControlCheck | None = None,
+) -> dict[str, Any]:
+    """The ``--json`` object of ``spg intersect`` (keys of issue 2)."""
+    points = []
+    for k, pid in enumerate(ids):
+        p, s = result.points[k], result.std[k]
+        points.append(
+            {
+                "id": pid,
+                "X": _num(p[0]),
+                "Y": _num(p[1]),
+                "Z": _num(p[2]),
+                "sX": _num(s[0]),
+                "sY": _num(s[1]),
+                "sZ": _num(s[2]),
+                "rays": int(result.rays[k]),
+                "sigma0": _num(result.sigma0[k]),
+            }
+        )
+    out: dict[str, Any] = {"points": points}
+    if checked is not None:
+        rows = []
+        if check is not None:
+            for pid, d, v in zip(checked, check.discrepancies, check.vector, strict=True):
+                rows.append(
+                    {
+                        "id": pid,
+                        "dX": float(d[0]),
+                        "dY": float(d[1]),
+                        "dZ": float(d[2]),
+                        "vector": float(v),
+                    }
+                )
+        out["check"] = rows
+        out["rmse"] = (
+            None
+            if check is None
+            else {
+                "dX": float(check.rmse[0]),
+                "dY": float(check.rmse[1]),
+                "dZ": float(check.rmse[2]),
+                "vector": check.rmse_vector,
+            }
+        )
+    return out
+
+
+def _intersect_report(
+    ids: tuple[str, ...],
+    result: Intersections,
+    checked: list[str] | None,
+    check: ControlCheck | None,
+) -> None:
+    table = Table(title="Intersected targets (mm)", title_justify="left")
+    for name in ("id", "X", "Y", "Z", "sX", "sY", "sZ", "rays", "sigma0"):
+        table.add_column(name, justify="right")
+    for k, pid in enumerate(ids):
+        p, s = result.points[k], result.std[k]
+        if result.intersected[k]:
+            table.add_row(
+                pid,
+                *(f"{v:.3f}" for v in p),
+                *(f"{v:.3f}" for v in s),
+                str(result.rays[k]),
+                _fmt(float(result.sigma0[k]), 5),
+            )
+        else:
+            table.add_row(
+                pid,
+                result.status[k].value.replace("_", " "),
+                "",
+                "",
+                "",
+                "",
+                "",
+                str(result.rays[k]),
+                "-",
+            )
+    console.print(table)
+    if checked is None:
+        return
+    if check is None:
+        console.print("check: no target was intersected")
+        return
+    table = Table(
+        title="Discrepancies, surveyed − computed (mm)", title_justify="left", show_footer=True
+    )
+    table.add_column("target", footer="RMSE", justify="right")
+    for j, name in enumerate(("dX", "dY", "dZ")):
+        table.add_column(name, footer=f"{check.rmse[j]:.2f}", justify="right")
+    table.add_column("vector", footer=f"{check.rmse_vector:.2f}", justify="right")
+    for pid, d, v in zip(checked, check.discrepancies, check.vector, strict=True):
+        table.add_row(pid, f"{d[0]:.2f}", f"{d[1]:.2f}", f"{d[2]:.2f}", f"{v:.2f}")
+    console.print(table)
+
+
+@app.command("intersect")
+def intersect_command(
+    camera: Annotated[
+        list[Path],
+        typer.Option(
+            "--camera",
+            help="CAL.json OBS: a calibration file followed by its observation file "
+            "(id column row, pixels); repeat for every camera.",
+            dir_okay=False,
+        ),
+    ],
+    observations: Annotated[
+        list[Path],
+        typer.Argument(
+            metavar="OBS", help="The observation file after each --camera CAL.json.", dir_okay=False
+        ),
+    ],
+    check: Annotated[
+        Path | None,
+        typer.Option(
+            "--check", help="Surveyed control (id X Y Z, mm) to compare with.", dir_okay=False
+        ),
+    ] = None,
+    json_output: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+) -> None:
+    """Intersect targets seen by two or more calibrated cameras (§8.1.5, §8.3)."""
+    cameras, tables, ids, obs_mm = _read_cameras(camera, observations)
+    result = intersect(cameras, obs_mm)
+    checked: list[str] | None = None
+    control: ControlCheck | None = None
+    if check is not None:
+        checked, control = _check(check, ids, result, tables)
+    if json_output:
+        emit_json(intersect_json(ids, result, checked, control))
+    else:
+        _intersect_report(ids, result, checked, control)
+
+
+# ---------------------------------------------------------------------------------------------
+# transform
+
+
+def transform_json(
+    fit: SimilarityFit, moved: TransformedPoints | None, moved_ids: tuple[str, ...]
+) -> dict[str, Any]:
+    """The ``--json`` object of ``spg transform`` (keys of issue 2)."""
+    transformed = []
+    if moved is not None:
+        for pid, p, s in zip(moved_ids, moved.points, moved.std, strict=True):
+            transformed.append(
+                {
+                    "id": pid,
+                    "X": float(p[0]),
+                    "Y": float(p[1]),
+                    "Z": float(p[2]),
+                    "sX": float(s[0]),
+                    "sY": float(s[1]),
+                    "sZ": float(s[2]),
+                }
+            )
+    return {
+        "scale": fit.scale,
+        "scale_std": fit.scale_std,
+        "rotation": fit.rotation.tolist(),
+        "rodrigues": [_num(v) for v in fit.rodrigues],
+        "rodrigues_std": [_num(v) for v in fit.rodrigues_std],
+        "translation": fit.translation.tolist(),
+        "sigma0": _num(fit.sigma0),
+        "dof": fit.dof,
+        "iterations": fit.iterations,
+        "residuals": [
+            {"id": pid, "vx": float(v[0]), "vy": float(v[1]), "vz": float(v[2])}
+            for pid, v in zip(fit.ids, fit.residuals, strict=True)
+        ],
+        "mean_discrepancy": fit.mean_discrepancy,
+        "suspects": [{"id": s.id, "w": s.w, "axis": s.axis} for s in fit.suspects],
+        "transformed": transformed,
+    }
+
+
+def _transform_report(
+    fit: SimilarityFit, moved: TransformedPoints | None, moved_ids: tuple[str, ...]
+) -> None:
+    mode = "free" if fit.scale_mode is ScaleMode.FREE else "held fixed"
+    console.print(
+        f"[bold]Three-dimensional similarity transformation[/bold] (Rodrigues parameters), "
+        f"{len(fit.ids)} common points, scale {mode}",
+        soft_wrap=True,
+    )
+    table = Table(title="Transformation parameters", title_justify="left")
+    for name in ("parameter", "value", "std"):
+        table.add_column(name, justify="right")
+    table.add_row("scale", f"{fit.scale:.8f}", f"{fit.scale_std:.8f}")
+    for name, v, s in zip("abc", fit.rodrigues, fit.rodrigues_std, strict=True):
+        table.add_row(name, f"{v:.8f}", _fmt(float(s), 8))
+    for name, v, s in zip(("tX", "tY", "tZ"), fit.translation, fit.translation_std, strict=True):
+        table.add_row(name + " (mm)", f"{v:.4f}", f"{s:.4f}")
+    console.print(table)
+    console.print(
+        "rotation matrix:\n"
+        + "\n".join("  " + "  ".join(f"{v: .9f}" for v in row) for row in fit.rotation)
+    )
+    w = np.asarray(fit.snooping.w).reshape(-1, 3)
+    table = Table(title="Residuals, transformed − observed (mm)", title_justify="left")
+    for name in ("id", "vx", "vy", "vz", "|v|", "max |w|"):
+        table.add_column(name, justify="right")
+    for k, pid in enumerate(fit.ids):
+        v = fit.residuals[k]
+        table.add_row(
+            pid,
+            *(f"{c:.3f}" for c in v),
+            f"{fit.discrepancies[k]:.3f}",
+            f"{np.abs(w[k]).max():.2f}",
+        )
+    console.print(table)
+    console.print(
+        f"sigma0 = {_fmt(fit.sigma0)} mm, degrees of freedom = {fit.dof}, "
+        f"iterations = {fit.iterations}, mean discrepancy vector = {fit.mean_discrepancy:.3f} mm",
+        soft_wrap=True,
+    )
+    console.print(f"data snooping: {fit.snooping.test}", soft_wrap=True)
+    for s in fit.suspects:
+        console.print(f"  suspect: point {s.id} {s.axis}, w = {s.w:.2f}")
+    if moved is not None:
+        table = Table(title=f"Transformed points ({moved.frame}, mm)", title_justify="left")
+        for name in ("id", "X", "Y", "Z", "sX", "sY", "sZ"):
+            table.add_column(name, justify="right")
+        for pid, p, s in zip(moved_ids, moved.points, moved.std, strict=True):
+            table.add_row(pid, *(f"{c:.3f}" for c in p), *(f"{c:.3f}" for c in s))
+        console.print(table)
+
+
+@app.command("transform")
+def transform_command(
+    old: Annotated[
+        Path,
+        typer.Option(
+            "--from", help="Points in the old frame, e.g. scan (id X Y Z, mm).", dir_okay=False
+        ),
+    ],
+    new: Annotated[
+        Path,
+        typer.Option(
+            "--to",
+            help="The same points in the new frame, e.g. beam (id X Y Z, mm).",
+            dir_okay=False,
+        ),
+    ],
+    fixed_scale: Annotated[
+        bool, typer.Option("--fixed-scale", help="Hold the scale at 1 (6 parameters).")
+    ] = False,
+    apply: Annotated[
+        Path | None,
+        typer.Option(
+            "--apply", help="Further old-frame points to transform (tumour, entry).", dir_okay=False
+        ),
+    ] = None,
+    sigma: Annotated[
+        float | None,
+        typer.Option(
+            "--sigma",
+            help="A-priori std of the new coordinates, mm: Baarda's test instead of Pope's "
+            "(needed to name two swapped targets, which inflate sigma0).",
+        ),
+    ] = None,
+    json_output: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+) -> None:
+    """Fit new = t + s·R·old to common points (Eq. 8.1-8.2) and transform further points."""
+    old_table, new_table = match_ids(read_points(old, 3), read_points(new, 3))
+    if sigma is not None and not (math.isfinite(sigma) and sigma > 0):
+        raise InputError(f"must be a positive number of mm, got {sigma}", field="--sigma")
+    fit = fit_similarity(
+        old_table.values,
+        new_table.values,
+        source=old.stem,
+        target=new.stem,
+        ids=new_table.ids,
+        scale=ScaleMode.FIXED if fixed_scale else ScaleMode.FREE,
+        a_priori_sigma=sigma,
+    )
+    moved: TransformedPoints | None = None
+    moved_ids: tuple[str, ...] = ()
+    if apply is not None:
+        extra = read_points(apply, 3)
+        moved, moved_ids = fit.apply_with_std(extra.values), extra.ids
+    if json_output:
+        emit_json(transform_json(fit, moved, moved_ids))
+    else:
+        _transform_report(fit, moved, moved_ids)
+
+
+# ---------------------------------------------------------------------------------------------
+# align
+
+
+def _motion_json(motion: PatientMotion) -> dict[str, Any]:
+    return {
+        "translation": motion.translation.tolist(),
+        "alpha_deg": math.degrees(motion.alpha),
+        "beta_deg": math.degrees(motion.beta),
+        "gamma_deg": math.degrees(motion.gamma),
+    }
+
+
+def align_json(result: Alignment) -> dict[str, Any]:
+    """The ``--json`` object of ``spg align`` (keys of issue 2)."""
+    return {
+        "translation": result.translation.tolist(),
+        "alpha_deg": result.alpha_deg,
+        "beta_deg": result.beta_deg,
+        "collimator_deg": result.collimator_deg,
+        "six_dof": _motion_json(result.six_dof),
+        "entry_after": result.entry_after.tolist(),
+    }
+
+
+def _align_report(result: Alignment) -> None:
+    t = result.translation
+    console.print("[bold]Alignment with the beam[/bold] (beam frame; degrees right-handed)")
+    table = Table(title_justify="left")
+    for name in ("quantity", "chair (5 axes)", "couch (6 axes)"):
+        table.add_column(name, justify="right")
+    t6 = result.six_dof.translation
+    for k, axis in enumerate("XYZ"):
+        table.add_row(f"{axis} translation (mm)", f"{t[k]:.3f}", f"{t6[k]:.3f}")
+    table.add_row("alpha about +Y (deg)", f"{result.alpha_deg:.4f}", f"{result.alpha_deg:.4f}")
+    table.add_row("beta about +X (deg)", f"{result.beta_deg:.4f}", f"{result.beta_deg:.4f}")
+    table.add_row("gamma about +Z (deg)", "0.0000", f"{result.gamma_deg:.4f}")
+    console.print(table)
+    e = result.entry_after
+    console.print(
+        f"tumour-entry distance d = {result.distance:.3f} mm; entry point after the motion "
+        f"({e[0]:.3f}, {e[1]:.3f}, {e[2]:.3f}) mm",
+        soft_wrap=True,
+    )
+    if result.collimator_deg is None:
+        console.print("collimator angle: no second tumour point given")
+    else:
+        console.print(
+            f"collimator angle lambda = {result.collimator_deg:.4f} deg (counter-clockwise "
+            "from vertical, seen from the beam delivery system; 0 after the 6-axis motion)",
+            soft_wrap=True,
+        )
+
+
+@app.command("align")
+def align_command(
+    tumour: Annotated[
+        tuple[float, float, float],
+        typer.Option("--tumour", help="X Y Z of the tumour point, beam frame, mm."),
+    ],
+    entry: Annotated[
+        tuple[float, float, float],
+        typer.Option("--entry", help="X Y Z of the entry point, beam frame, mm."),
+    ],
+    second_tumour_point: Annotated[
+        tuple[float, float, float] | None,
+        typer.Option("--second-tumour-point", help="X Y Z on the tumour axis (collimator)."),
+    ] = None,
+    json_output: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+) -> None:
+    """Translations and rotations that put tumour and entry point on the beam (Eq. 8.3-8.8)."""
+    result = align(tumour, entry, second_tumour_point)
+    if json_output:
+        emit_json(align_json(result))
+    else:
+        _align_report(result)
