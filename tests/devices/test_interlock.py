@@ -53,7 +53,7 @@ def test_request_needs_a_reason_and_a_fresh_heartbeat(clock: FakeClock) -> None:
     interlock, module, _ = make(clock)
     with pytest.raises(StageRefused, match="reason"):
         interlock.request_permit("  ")
-    with pytest.raises(StageRefused, match="no heartbeat within 100 ms .last never"):
+    with pytest.raises(StageRefused, match=r"no heartbeat within 100 ms \(last never"):
         interlock.request_permit("go")
     interlock.heartbeat()
     clock.advance(0.15)
@@ -135,7 +135,7 @@ def test_welded_relay_is_reported_loudly(clock: FakeClock) -> None:
     raise_permit(interlock)
     module.stick(True)
     with pytest.raises(
-        InterlockFault, match="still reads CLOSED .* open the interlock chain by hand"
+        InterlockFault, match=r"still reads CLOSED .* open the interlock chain by hand"
     ):
         interlock.drop("treatment complete")
     assert interlock.state is PermitState.FAULT
