@@ -190,8 +190,8 @@ def align(
             raise DegenerateGeometry(
                 "the tumour axis lies along the beam: the collimator angle is undefined"
             )
-        collimator = _half_open(math.atan2(-ux, uy))  # §8.4.5: Rz(λ)·(0, 1, 0) ∥ the axis
-        gamma = -collimator
+        collimator = _half_open(math.atan2(-ux, uy)) + 0.0  # §8.4.5: Rz(λ)·(0,1,0) ∥ the axis
+        gamma = 0.0 - collimator  # (+ 0.0 and 0.0 − keep −0.0 out of reports)
         second_after.setflags(write=False)
     entry_after.setflags(write=False)
     return Alignment(
