@@ -15,7 +15,7 @@ from spg.room.elements import (
     station_camera,
 )
 from spg.room.frames import RigidTransform
-from spg.room.model import SceneContents, perturbed_camera, standard_room
+from spg.room.model import MountingError, SceneContents, perturbed_camera, standard_room
 from spg.room.presets import NAC_TREATMENT_STATIONS, LayoutName, layout, nac_stations
 
 
@@ -155,16 +155,19 @@ def test_ring_light():
 
 
 def test_perturbed_camera_is_near_nominal_and_seeded():
-    nominal = standard_room().nominal_cameras()["camera1"]
-    a = perturbed_camera(nominal, np.random.default_rng(5), distortion=BrownDistortion(k1=1e-4))
-    b = perturbed_camera(nominal, np.random.default_rng(5), distortion=BrownDistortion(k1=1e-4))
+    nominal = standard_room().nominal_cameras()["cam1"]
+    error = MountingError(distortion=BrownDistortion(k1=1e-4))
+    a = perturbed_camera(nominal, np.random.default_rng(5), error)
+    b = perturbed_camera(nominal, np.random.default_rng(5), error)
     assert a == b
     shift = np.linalg.norm(a.exterior.centre - nominal.exterior.centre)
-    assert 0.0 < shift < 100.0
+    assert 0.0 < shift < 30.0
     px = a.project_pixel(np.zeros((1, 3)))[0]
-    assert np.all(np.abs(px - 256.0) < 40.0)
+    assert 0.0 < np.abs(px - 256.0).max() < 15.0
+    exact = perturbed_camera(nominal, np.random.default_rng(5), MountingError.none())
+    np.testing.assert_allclose(exact.projection_matrix, nominal.projection_matrix, atol=1e-9)
     with pytest.raises(InputError):
-        perturbed_camera(nominal, np.random.default_rng(5), position_sigma_mm=-1.0)
+        MountingError(position_sigma_mm=-1.0)
 
 
 def test_layout_validation_and_cameras():

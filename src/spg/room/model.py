@@ -40,6 +40,7 @@ from spg.room.visibility import DEFAULT_MAX_INCIDENCE_DEG, Ellipsoid, visible
 
 __all__ = [
     "CHAIR_TARGET_DIAMETER_MM",
+    "MountingError",
     "Room",
     "Scene",
     "SceneContents",
@@ -215,8 +216,8 @@ class Room:
     # ----------------------------------------------------------------- cameras
     @property
     def camera_names(self) -> tuple[str, ...]:
-        """``camera1``, ``camera2``, … in the layout's camera order."""
-        return tuple(f"camera{k}" for k in range(1, len(self.layout.active) + 1))
+        """The camera names in the layout's camera order (``cam1``, ``cam2``, … by default)."""
+        return self.layout.camera_names
 
     def nominal_cameras(self) -> dict[str, Camera]:
         """Each active station's camera at its design position (ideal lens), by camera name."""
@@ -325,18 +326,53 @@ def standard_room(
     )
 
 
+@dataclass(frozen=True)
+class MountingError:
+    """How far a real camera is from its station's design (standard deviations).
+
+    The mount, the taped zoom and the lens are never exactly as designed, which is why every
+    camera is calibrated (§8.1).  The defaults move a thesis camera's image by about 3 pixels
+    (1σ per axis) from the nominal prediction.
+
+    Parameters
+    ----------
+    position_sigma_mm : float
+        Perspective centre, per coordinate, mm.
+    angle_sigma_deg : float
+        Attitude, per rotation-vector component, degrees.
+    principal_distance_sigma_mm, principal_point_sigma_mm : float
+        Interior orientation, mm.
+    distortion : BrownDistortion, optional
+        Lens distortion of the true camera (none by default).
+    """
+
+    position_sigma_mm: float = 5.0
+    angle_sigma_deg: float = 0.1
+    principal_distance_sigma_mm: float = 0.02
+    principal_point_sigma_mm: float = 0.01
+    distortion: BrownDistortion | None = None
+
+    def __post_init__(self) -> None:
+        for name in (
+            "position_sigma_mm",
+            "angle_sigma_deg",
+            "principal_distance_sigma_mm",
+            "principal_point_sigma_mm",
+        ):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise InputError(f"must be non-negative, got {value}", field=name)
+
+    @classmethod
+    def none(cls) -> MountingError:
+        """Cameras exactly as designed (ideal lens)."""
+        return cls(0.0, 0.0, 0.0, 0.0)
+
+
 def perturbed_camera(
-    camera: Camera,
-    rng: np.random.Generator,
-    *,
-    position_sigma_mm: float = 15.0,
-    angle_sigma_deg: float = 0.5,
-    principal_distance_sigma_mm: float = 0.05,
-    principal_point_sigma_mm: float = 0.02,
-    distortion: BrownDistortion | None = None,
+    camera: Camera, rng: np.random.Generator, error: MountingError | None = None
 ) -> Camera:
-    """A "true" camera near a nominal one: the mount, the taped zoom and the lens are never
-    exactly as designed, which is why every camera is calibrated (§8.1).
+    """A "true" camera drawn near a nominal one with the given :class:`MountingError`.
 
     Parameters
     ----------
@@ -344,28 +380,16 @@ def perturbed_camera(
         The nominal camera.
     rng : numpy.random.Generator
         Seeded generator.
-    position_sigma_mm, angle_sigma_deg : float
-        Standard deviations of the perspective centre (per coordinate) and of the attitude
-        (rotation vector components).
-    principal_distance_sigma_mm, principal_point_sigma_mm : float
-        Standard deviations of the interior orientation.
-    distortion : BrownDistortion, optional
-        Lens distortion of the true camera (none by default).
+    error : MountingError, optional
+        Default :class:`MountingError()`.
     """
-    for name, value in (
-        ("position_sigma_mm", position_sigma_mm),
-        ("angle_sigma_deg", angle_sigma_deg),
-        ("principal_distance_sigma_mm", principal_distance_sigma_mm),
-        ("principal_point_sigma_mm", principal_point_sigma_mm),
-    ):
-        if not np.isfinite(value) or value < 0:
-            raise InputError(f"must be non-negative, got {value}", field=name)
-    centre = camera.exterior.centre + rng.normal(0.0, position_sigma_mm, 3)
-    dR = matrix_from_axis_angle(np.radians(rng.normal(0.0, angle_sigma_deg, 3)))
+    e = error if error is not None else MountingError()
+    centre = camera.exterior.centre + rng.normal(0.0, e.position_sigma_mm, 3)
+    dR = matrix_from_axis_angle(np.radians(rng.normal(0.0, e.angle_sigma_deg, 3)))
     exterior = Exterior.from_matrix(centre, dR @ camera.exterior.rotation)
-    c = camera.interior.c + rng.normal(0.0, principal_distance_sigma_mm)
-    xp, yp = camera.interior.xp + rng.normal(0.0, principal_point_sigma_mm, 2)
-    interior = Interior(c=float(c), xp=float(xp), yp=float(yp), distortion=distortion)
+    c = camera.interior.c + rng.normal(0.0, e.principal_distance_sigma_mm)
+    xp, yp = camera.interior.xp + rng.normal(0.0, e.principal_point_sigma_mm, 2)
+    interior = Interior(c=float(c), xp=float(xp), yp=float(yp), distortion=e.distortion)
     return Camera(interior=interior, exterior=exterior, pixel=camera.pixel)
 
 

@@ -78,12 +78,16 @@ class RoomLayout:
         Station numbers that carry a camera, in camera order (camera 1 is ``active[0]``).
     cameras : Mapping[int, CameraModel]
         The camera model on each active station.
+    camera_names : tuple of str, optional
+        Names of the cameras on ``active``, in order; default ``cam1``, ``cam2``, … (the names
+        of ``room.toml``).
     """
 
     name: LayoutName
     stations: tuple[Station, ...]
     active: tuple[int, ...]
     cameras: Mapping[int, CameraModel] = field(default_factory=dict)
+    camera_names: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         numbers = [s.number for s in self.stations]
@@ -98,6 +102,13 @@ class RoomLayout:
         if no_camera:
             raise InputError(f"active station {no_camera[0]} has no camera", field="cameras")
         object.__setattr__(self, "cameras", dict(self.cameras))
+        names = tuple(self.camera_names) or tuple(f"cam{k}" for k in range(1, len(self.active) + 1))
+        if len(names) != len(self.active) or len(set(names)) != len(names) or not all(names):
+            raise InputError(
+                "camera names must be distinct, non-empty and one per active station",
+                field="camera_names",
+            )
+        object.__setattr__(self, "camera_names", names)
 
     def station(self, number: int) -> Station:
         """The station with ``number``."""
@@ -106,12 +117,17 @@ class RoomLayout:
                 return s
         raise InputError(f"no station {number} in layout {self.name.value}", field="station")
 
-    def with_cameras(self, active: tuple[int, ...], model: CameraModel | None = None) -> RoomLayout:
+    def with_cameras(
+        self,
+        active: tuple[int, ...],
+        model: CameraModel | None = None,
+        camera_names: tuple[str, ...] = (),
+    ) -> RoomLayout:
         """The same stations with cameras on ``active`` (all ``model``, default the current)."""
         cameras = {
             n: model if model is not None else self.cameras.get(n, THESIS_CAMERA) for n in active
         }
-        return RoomLayout(self.name, self.stations, active, cameras)
+        return RoomLayout(self.name, self.stations, active, cameras, camera_names)
 
 
 def nac_stations() -> tuple[Station, ...]:
