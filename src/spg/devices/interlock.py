@@ -162,6 +162,17 @@ class HeartbeatInterlock:
 
     # -- the API used by the monitoring loop ---------------------------------------------------
 
+    def read_back(self) -> bool:
+        """Read the relay now (True = closed), serialised with the keeper's I/O.
+
+        Raises
+        ------
+        DeviceFault
+            The relay cannot be read.
+        """
+        with self._relay_lock:
+            return self.relay.read()
+
     def heartbeat(self) -> PermitState:
         """Refresh the permit (a time stamp, no I/O); returns the present state."""
         self._last_beat = self._clock()

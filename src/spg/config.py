@@ -1,0 +1,572 @@
+"""The room configuration, ``room.toml``: which devices SPG talks to (docs/CONFIG.md).
+
+The file is parsed once into frozen dataclasses; an unknown key, a wrong type or a value out of
+range is an :class:`~spg.errors.InputError` naming the file and the key (``chair.baud``).
+Everything is optional: the default is the fully simulated room (simulated chair, simulated
+relay, three simulated cameras), so ``spg`` runs on one computer without hardware.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from spg.errors import InputError
+from spg.room.chair import ChairAxes
+from spg.room.presets import LayoutName, layout
+
+__all__ = [
+    "CameraConfig",
+    "CameraKind",
+    "CameraPreset",
+    "ChairKind",
+    "InterlockKind",
+    "ModbusInterlockConfig",
+    "RoomConfig",
+    "SerialChairConfig",
+    "SerialInterlockConfig",
+    "SimChairConfig",
+    "SimInterlockConfig",
+    "StationConfig",
+    "Tolerances",
+    "default_config",
+    "load_config",
+    "parse_config",
+]
+
+
+class ChairKind(enum.Enum):
+    """How the chair is reached."""
+
+    SIM = "sim"
+    SERIAL = "serial"
+
+
+class InterlockKind(enum.Enum):
+    """How the permit relay is reached."""
+
+    SIM = "sim"
+    MODBUS = "modbus"
+    SERIAL = "serial"
+
+
+class CameraKind(enum.Enum):
+    """Where a camera's images come from."""
+
+    SIM = "sim"  #: rendered from the simulated room
+    FILES = "files"  #: recorded image files replayed in order
+    OPENCV = "opencv"  #: a live camera or stream through OpenCV VideoCapture
+
+
+class CameraPreset(enum.Enum):
+    """Camera body of a simulated camera (:mod:`spg.room.elements`)."""
+
+    THESIS = "thesis"  #: 6.0 × 4.5 mm chip digitised to 512 × 512, 12.5-75 mm zoom, 25 fps
+    MACHINE_VISION = "machine-vision"  #: a modern 2048 × 1536 camera, 60-120 fps
+
+
+@dataclass(frozen=True)
+class SimChairConfig:
+    """The simulated chair (``[chair] kind = "sim"``)."""
+
+    load_kg: float = 70.0
+    seed: int = 0
+    speed_mm_s: float = 20.0
+    speed_deg_s: float = 3.0
+    roll_axis: bool = False
+    zero: ChairAxes = field(default_factory=ChairAxes)
+
+    @property
+    def kind(self) -> ChairKind:
+        """Always :attr:`ChairKind.SIM`."""
+        return ChairKind.SIM
+
+
+@dataclass(frozen=True)
+class SerialChairConfig:
+    """A chair controller on a serial port (``[chair] kind = "serial"``)."""
+
+    port: str
+    baud: int = 9600
+    ack_timeout_s: float = 0.5
+    move_timeout_s: float = 120.0
+
+    @property
+    def kind(self) -> ChairKind:
+        """Always :attr:`ChairKind.SERIAL`."""
+        return ChairKind.SERIAL
+
+
+@dataclass(frozen=True)
+class SimInterlockConfig:
+    """The in-process simulated permit relay (``[interlock] kind = "sim"``)."""
+
+    heartbeat_timeout_ms: float = 100.0
+    watchdog_ms: float = 100.0
+
+    @property
+    def kind(self) -> InterlockKind:
+        """Always :attr:`InterlockKind.SIM`."""
+        return InterlockKind.SIM
+
+
+@dataclass(frozen=True)
+class ModbusInterlockConfig:
+    """A Modbus TCP relay module (``[interlock] kind = "modbus"``)."""
+
+    host: str
+    port: int = 502
+    coil: int = 0
+    unit: int = 1
+    timeout_ms: float = 200.0
+    heartbeat_timeout_ms: float = 100.0
+
+    @property
+    def kind(self) -> InterlockKind:
+        """Always :attr:`InterlockKind.MODBUS`."""
+        return InterlockKind.MODBUS
+
+
+@dataclass(frozen=True)
+class SerialInterlockConfig:
+    """A DCON serial relay module (``[interlock] kind = "serial"``)."""
+
+    port: str
+    baud: int = 9600
+    address: int = 1
+    channel: int = 0
+    timeout_ms: float = 200.0
+    heartbeat_timeout_ms: float = 100.0
+
+    @property
+    def kind(self) -> InterlockKind:
+        """Always :attr:`InterlockKind.SERIAL`."""
+        return InterlockKind.SERIAL
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """A camera station converging on the isocentre (``[[stations]]``), beam frame.
+
+    It replaces the layout's station with the same number, or adds one.
+    """
+
+    number: int
+    distance_mm: float
+    azimuth_deg: float
+    elevation_deg: float
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """One camera (``[[cameras]]``).
+
+    ``paths`` (files: file names or glob patterns, resolved against the config file's folder),
+    ``index`` or ``url`` (opencv) and ``model``/``seed`` (sim) apply to one kind each.
+    """
+
+    name: str
+    station: int
+    channel: int
+    kind: CameraKind = CameraKind.SIM
+    model: CameraPreset = CameraPreset.MACHINE_VISION
+    seed: int = 0
+    paths: tuple[Path, ...] = ()
+    index: int | None = None
+    url: str | None = None
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Acceptance limits used by the workflow (``[tolerances]``), mm and degrees."""
+
+    monitoring_mm: float = 2.0  # §8.5: the largest tolerated movement during treatment
+    positioning_mm: float = 0.5  # §8.4.5: tumour point within this of the isocentre
+    positioning_deg: float = 0.5  # §8.4.5: entry direction within this of the beam line
+    system_check_mm: float = 1.0  # §8.3: chair targets within this of their surveyed position
+    max_positioning_moves: int = 5  # §8.4.5: iterations before positioning gives up
+
+
+ChairConfig = SimChairConfig | SerialChairConfig
+InterlockConfig = SimInterlockConfig | ModbusInterlockConfig | SerialInterlockConfig
+
+
+def _default_cameras() -> tuple[CameraConfig, ...]:
+    return tuple(CameraConfig(name=f"cam{i}", station=i, channel=i - 1, seed=i) for i in (1, 2, 3))
+
+
+@dataclass(frozen=True)
+class RoomConfig:
+    """The whole room: devices, stations and tolerances.
+
+    Attributes
+    ----------
+    source : str
+        Where it came from (a file path, or ``"<default>"``).
+    name : str
+        A label for reports.
+    layout : LayoutName
+        The station layout (:func:`spg.room.presets.layout`): the NAC room or a laboratory.
+    chair, interlock : dataclass
+        One of the ``*ChairConfig`` / ``*InterlockConfig`` classes; ``.kind`` says which.
+    cameras : tuple of CameraConfig
+        In grab order.
+    stations : tuple of StationConfig
+        Stations defined in the file, replacing or adding to the layout's.
+    tolerances : Tolerances
+    """
+
+    source: str = "<default>"
+    name: str = "simulated room"
+    layout: LayoutName = LayoutName.NAC
+    chair: ChairConfig = field(default_factory=SimChairConfig)
+    interlock: InterlockConfig = field(default_factory=SimInterlockConfig)
+    cameras: tuple[CameraConfig, ...] = field(default_factory=_default_cameras)
+    stations: tuple[StationConfig, ...] = ()
+    tolerances: Tolerances = field(default_factory=Tolerances)
+
+    @property
+    def simulated(self) -> bool:
+        """True when no real device is configured."""
+        return (
+            self.chair.kind is ChairKind.SIM
+            and self.interlock.kind is InterlockKind.SIM
+            and all(c.kind is CameraKind.SIM for c in self.cameras)
+        )
+
+
+def default_config() -> RoomConfig:
+    """The fully simulated room."""
+    return RoomConfig()
+
+
+# ---------------------------------------------------------------------------------------------
+# Parsing
+
+_T = TypeVar("_T")
+_E = TypeVar("_E", bound=enum.Enum)
+
+
+class _Table:
+    """Take typed values out of one TOML table; leftover keys are errors."""
+
+    def __init__(self, data: Any, path: str, source: str) -> None:
+        if not isinstance(data, dict):
+            raise InputError("must be a table", source=source, field=path or "<root>")
+        self._data = dict(data)
+        self._path = path
+        self.source = source
+
+    def key(self, name: str) -> str:
+        return f"{self._path}.{name}" if self._path else name
+
+    def error(self, name: str, message: str) -> InputError:
+        return InputError(message, source=self.source, field=self.key(name))
+
+    def has(self, name: str) -> bool:
+        return name in self._data
+
+    def _take(self, name: str, default: Any) -> Any:
+        return self._data.pop(name, default)
+
+    def string(self, name: str, default: str | None = None) -> str:
+        value = self._take(name, default)
+        if value is None:
+            raise self.error(name, "is required")
+        if not isinstance(value, str) or not value.strip():
+            raise self.error(name, f"must be a non-empty string, got {value!r}")
+        return value
+
+    def integer(self, name: str, default: int, lo: int, hi: int) -> int:
+        value = self._take(name, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(name, f"must be an integer, got {value!r}")
+        if not lo <= value <= hi:
+            raise self.error(name, f"must be within {lo}..{hi}, got {value}")
+        return value
+
+    def number(self, name: str, default: float, lo: float, hi: float) -> float:
+        value = self._take(name, default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(name, f"must be a number, got {value!r}")
+        value = float(value)
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise self.error(name, f"must be within {lo:g}..{hi:g}, got {value:g}")
+        return value
+
+    def boolean(self, name: str, default: bool) -> bool:
+        value = self._take(name, default)
+        if not isinstance(value, bool):
+            raise self.error(name, f"must be true or false, got {value!r}")
+        return value
+
+    def choice(self, name: str, enum_type: type[_E], default: _E) -> _E:
+        value = self._take(name, default.value)
+        allowed = ", ".join(repr(e.value) for e in enum_type)
+        try:
+            return enum_type(value)
+        except ValueError:
+            raise self.error(name, f"must be one of {allowed}, got {value!r}") from None
+
+    def table(self, name: str) -> _Table:
+        return _Table(self._take(name, {}), self.key(name), self.source)
+
+    def tables(self, name: str) -> list[_Table]:
+        value = self._take(name, [])
+        if not isinstance(value, list):
+            raise self.error(name, "must be an array of tables ([[...]])")
+        return [_Table(v, f"{self.key(name)}[{i}]", self.source) for i, v in enumerate(value)]
+
+    def strings(self, name: str) -> list[str]:
+        value = self._take(name, [])
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise self.error(name, "must be a list of strings")
+        return list(value)
+
+    def done(self, context: str = "") -> None:
+        """Raise on the first key nobody took."""
+        for name in self._data:
+            where = f" for {context}" if context else ""
+            raise self.error(name, f"unknown key{where}")
+
+
+def _parse_zero(table: _Table) -> ChairAxes:
+    axes = ChairAxes(
+        x_mm=table.number("x_mm", 0.0, -1000.0, 1000.0),
+        y_mm=table.number("y_mm", 0.0, -2000.0, 2000.0),
+        z_mm=table.number("z_mm", 0.0, -1000.0, 1000.0),
+        rotation_deg=table.number("rotation_deg", 0.0, -360.0, 360.0),
+        backrest_deg=table.number("backrest_deg", 0.0, -180.0, 180.0),
+        roll_deg=table.number("roll_deg", 0.0, -180.0, 180.0),
+    )
+    table.done("the chair's zero position")
+    return axes
+
+
+def _parse_chair(t: _Table) -> ChairConfig:
+    kind = t.choice("kind", ChairKind, ChairKind.SIM)
+    config: ChairConfig
+    if kind is ChairKind.SIM:
+        config = SimChairConfig(
+            load_kg=t.number("load_kg", 70.0, 0.0, 250.0),
+            seed=t.integer("seed", 0, 0, 2**32 - 1),
+            speed_mm_s=t.number("speed_mm_s", 20.0, 0.1, 1e6),
+            speed_deg_s=t.number("speed_deg_s", 3.0, 0.01, 1e6),
+            roll_axis=t.boolean("roll_axis", False),
+            zero=_parse_zero(t.table("zero")),
+        )
+    else:
+        config = SerialChairConfig(
+            port=t.string("port"),
+            baud=t.integer("baud", 9600, 300, 4_000_000),
+            ack_timeout_s=t.number("ack_timeout_s", 0.5, 0.01, 60.0),
+            move_timeout_s=t.number("move_timeout_s", 120.0, 0.1, 3600.0),
+        )
+    t.done(f'kind = "{kind.value}"')
+    return config
+
+
+def _parse_interlock(t: _Table) -> InterlockConfig:
+    kind = t.choice("kind", InterlockKind, InterlockKind.SIM)
+    heartbeat = t.number("heartbeat_timeout_ms", 100.0, 10.0, 10_000.0)
+    config: InterlockConfig
+    if kind is InterlockKind.SIM:
+        config = SimInterlockConfig(
+            heartbeat_timeout_ms=heartbeat,
+            watchdog_ms=t.number("watchdog_ms", 100.0, 10.0, 60_000.0),
+        )
+    elif kind is InterlockKind.MODBUS:
+        config = ModbusInterlockConfig(
+            host=t.string("host"),
+            port=t.integer("port", 502, 1, 65535),
+            coil=t.integer("coil", 0, 0, 65535),
+            unit=t.integer("unit", 1, 1, 247),
+            timeout_ms=t.number("timeout_ms", 200.0, 1.0, 10_000.0),
+            heartbeat_timeout_ms=heartbeat,
+        )
+    else:
+        config = SerialInterlockConfig(
+            port=t.string("port"),
+            baud=t.integer("baud", 9600, 300, 4_000_000),
+            address=t.integer("address", 1, 0, 255),
+            channel=t.integer("channel", 0, 0, 7),
+            timeout_ms=t.number("timeout_ms", 200.0, 1.0, 10_000.0),
+            heartbeat_timeout_ms=heartbeat,
+        )
+    t.done(f'kind = "{kind.value}"')
+    return config
+
+
+def _parse_station(t: _Table) -> StationConfig:
+    station = StationConfig(
+        number=t.integer("number", 0, 1, 99),
+        distance_mm=t.number("distance_mm", 2750.0, 300.0, 20_000.0),
+        azimuth_deg=t.number("azimuth_deg", 0.0, -360.0, 360.0),
+        elevation_deg=t.number("elevation_deg", 0.0, -90.0, 90.0),
+    )
+    t.done("a station")
+    return station
+
+
+def _parse_camera(t: _Table, base: Path) -> CameraConfig:
+    name = t.string("name")
+    station = t.integer("station", 0, 1, 99)
+    channel = t.integer("channel", 0, 0, 255)
+    kind = t.choice("kind", CameraKind, CameraKind.SIM)
+    if kind is CameraKind.SIM:
+        camera = CameraConfig(
+            name=name,
+            station=station,
+            channel=channel,
+            kind=kind,
+            model=t.choice("model", CameraPreset, CameraPreset.MACHINE_VISION),
+            seed=t.integer("seed", 0, 0, 2**32 - 1),
+        )
+    elif kind is CameraKind.FILES:
+        patterns = t.strings("paths")
+        if not patterns:
+            raise t.error("paths", "must list at least one file or glob pattern")
+        camera = CameraConfig(
+            name=name,
+            station=station,
+            channel=channel,
+            kind=kind,
+            paths=tuple(p if p.is_absolute() else base / p for p in map(Path, patterns)),
+        )
+    else:
+        has_index, has_url = t.has("index"), t.has("url")
+        if has_index == has_url:
+            raise t.error("index", "give exactly one of index (device number) or url")
+        camera = CameraConfig(
+            name=name,
+            station=station,
+            channel=channel,
+            kind=kind,
+            index=t.integer("index", 0, 0, 255) if has_index else None,
+            url=t.string("url") if has_url else None,
+        )
+    t.done(f'a camera of kind = "{kind.value}"')
+    return camera
+
+
+def _parse_tolerances(t: _Table) -> Tolerances:
+    tolerances = Tolerances(
+        monitoring_mm=t.number("monitoring_mm", 2.0, 0.01, 50.0),
+        positioning_mm=t.number("positioning_mm", 0.5, 0.01, 50.0),
+        positioning_deg=t.number("positioning_deg", 0.5, 0.01, 45.0),
+        system_check_mm=t.number("system_check_mm", 1.0, 0.01, 50.0),
+        max_positioning_moves=t.integer("max_positioning_moves", 5, 1, 100),
+    )
+    t.done("tolerances")
+    return tolerances
+
+
+def _unique(names: list[_T], what: str, source: str, key: str) -> None:
+    seen: set[_T] = set()
+    for i, name in enumerate(names):
+        if name in seen:
+            raise InputError(f"{what} {name!r} is defined twice", source=source, field=key % i)
+        seen.add(name)
+
+
+def parse_config(
+    data: dict[str, Any], source: str = "<string>", base: Path | None = None
+) -> RoomConfig:
+    """Validate parsed TOML into a :class:`RoomConfig`.
+
+    Parameters
+    ----------
+    data : dict
+        The result of :func:`tomllib.loads`.
+    source : str
+        Named in error messages.
+    base : Path, optional
+        Folder that relative file paths are resolved against (the config file's folder).
+
+    Raises
+    ------
+    InputError
+        An unknown key, a wrong type, a missing required key or a value out of range; the
+        message names ``source`` and the dotted key.
+    """
+    root = _Table(data, "", source)
+    base = base or Path.cwd()
+    room = root.table("room")
+    name = room.string("name", "simulated room")
+    layout_name = room.choice("layout", LayoutName, LayoutName.NAC)
+    room.done("[room]")
+    chair = _parse_chair(root.table("chair")) if root.has("chair") else SimChairConfig()
+    interlock = (
+        _parse_interlock(root.table("interlock")) if root.has("interlock") else SimInterlockConfig()
+    )
+    stations = tuple(_parse_station(t) for t in root.tables("stations"))
+    _unique([s.number for s in stations], "station", source, "stations[%d].number")
+    cameras = (
+        tuple(_parse_camera(t, base) for t in root.tables("cameras"))
+        if root.has("cameras")
+        else _default_cameras()
+    )
+    if not cameras:
+        raise InputError("at least one camera is needed", source=source, field="cameras")
+    _unique([c.name for c in cameras], "camera", source, "cameras[%d].name")
+    known = {s.number for s in layout(layout_name).stations} | {s.number for s in stations}
+    for i, camera in enumerate(cameras):
+        if camera.station not in known:
+            stations_text = ", ".join(str(n) for n in sorted(known))
+            raise InputError(
+                f"no station {camera.station} in layout {layout_name.value!r} "
+                f"(stations: {stations_text})",
+                source=source,
+                field=f"cameras[{i}].station",
+            )
+    seen_channels: dict[int, str] = {}
+    for i, camera in enumerate(cameras):
+        if camera.channel in seen_channels:
+            raise InputError(
+                f"channel {camera.channel} is already used by camera "
+                f"{seen_channels[camera.channel]!r}",
+                source=source,
+                field=f"cameras[{i}].channel",
+            )
+        seen_channels[camera.channel] = camera.name
+    tolerances = _parse_tolerances(root.table("tolerances"))
+    root.done()
+    return RoomConfig(
+        source=source,
+        name=name,
+        layout=layout_name,
+        chair=chair,
+        interlock=interlock,
+        cameras=cameras,
+        stations=stations,
+        tolerances=tolerances,
+    )
+
+
+def load_config(path: Path | str | None = None) -> RoomConfig:
+    """Read and validate ``room.toml``; ``None`` gives the fully simulated room.
+
+    Raises
+    ------
+    InputError
+        The file cannot be read, is not TOML, or fails validation.
+    """
+    if path is None:
+        return default_config()
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(
+            f"cannot read the room configuration: {exc.strerror}", source=str(path)
+        ) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        line = getattr(exc, "lineno", None)
+        raise InputError(f"not valid TOML: {exc}", source=str(path), line=line) from None
+    return parse_config(data, source=str(path), base=path.resolve().parent)
