@@ -14,6 +14,7 @@ from spg.cli import (  # noqa: F401
     audit,
     calibrate,
     core_commands,
+    devices,
     imaging,
 )
 from spg.cli.app import app

@@ -35,7 +35,7 @@ app.add_typer(sim_app, name="sim")
 
 
 def _quiet_pymodbus() -> None:
-    """pymodbus logs every connection failure with a packet dump; our messages say enough."""
+    """Silence pymodbus, which logs every connection failure with a packet dump."""
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
 
