@@ -1,0 +1,608 @@
+"""Stage 1: calibrating the cameras and checking the calibrations (thesis §8.1, §9.1).
+
+Per camera, in the thesis' order:
+
+1. **Choosing the camera data** (§8.1.2) — :func:`preview_calibration`: the operator gives the
+   channel and the station; SPG predicts where the visible control targets must appear, from the
+   station's parameter file (its previous calibration) or, on first use, from the station's
+   nominal geometry.  The predictions are returned (the circles on the live image) so that a
+   wrong channel or station, or a camera that has moved, is obvious.
+2. **Thresholding, capturing and searching** (§8.1.3) — :func:`capture_control`: the threshold is
+   the one this camera kept from its last calibration, else its configured default, else one
+   suggested from the image; it is kept with the new calibration.
+3. **Identification** (§8.1.4): by an optimal assignment to the predicted positions
+   (:func:`spg.identify.predicted.identify_by_prediction`).  From nominal geometry the pattern is
+   first shifted onto the detections and re-predicted from a provisional DLT, so a first
+   calibration is identified automatically too.  The operator confirms, renames or eliminates
+   through the returned :class:`~spg.identify.predicted.PredictedIdentification`.
+4. **Calibration** (§8.1.5) — :func:`calibrate_from_capture`: the DLT from the previous
+   parameters, with the core's rejection rules (too few points, degenerate control, no
+   convergence, σ̂0 above 0.010 mm).  Accepted or rejected, the full result is recorded; only an
+   accepted one overwrites the station's parameter file and enters the session.
+
+:func:`calibrate_camera` runs 1-4 in one call.  :func:`check_calibrations` is the calibration
+check: the control targets re-intersected from every camera's stored observations and compared
+with their survey (§8.1.5, §9.1).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from spg.calfile import read_calibration, save_calibration
+from spg.errors import CalibrationRejected, InputError, StageRefused
+from spg.geometry._validate import FloatArray
+from spg.geometry.camera import Camera, ProjectiveCamera
+from spg.geometry.dlt import DLTCalibration, DLTCamera, calibrate_dlt
+from spg.geometry.intersection import intersect
+from spg.identify.predicted import PredictedIdentification, Prediction, identify_by_prediction
+from spg.workflow._capture import Capture, capture, dominant_shift, predict_facing
+from spg.workflow.context import CameraSlot, SceneKind, WorkflowContext, station_file
+from spg.workflow.session import Stage
+
+__all__ = [
+    "CalibrationCapture",
+    "CalibrationCheck",
+    "CalibrationPreview",
+    "CameraCalibration",
+    "PredictionSource",
+    "calibrate_camera",
+    "calibrate_from_capture",
+    "capture_control",
+    "check_calibrations",
+    "preview_calibration",
+]
+
+#: Fewest control targets the calibration check must re-intersect.
+_MIN_COMMON_TARGETS = 6
+
+Review = Callable[[PredictedIdentification], PredictedIdentification]
+
+
+class PredictionSource(enum.Enum):
+    """Where the predicted positions of a calibration come from."""
+
+    PREVIOUS = "previous"  #: the station's parameter file (§8.1.2)
+    NOMINAL = "nominal"  #: the station's design geometry (first use, §9.6 (i))
+
+
+@dataclass(frozen=True)
+class CalibrationPreview:
+    """The camera data chosen and the control targets' predicted positions (§8.1.2).
+
+    Attributes
+    ----------
+    camera : str
+    channel, station : int
+    source : PredictionSource
+    source_file : Path or None
+        The parameter file predicted from (``PREVIOUS``).
+    initial : DLTCamera
+        The camera predicted from; also the provisional values of the adjustment (§8.1.5).
+    prediction : Prediction
+        Ids and pixel positions of the control targets that should be visible.
+    """
+
+    camera: str
+    channel: int
+    station: int
+    source: PredictionSource
+    source_file: Path | None
+    initial: DLTCamera
+    prediction: Prediction
+
+
+@dataclass(frozen=True)
+class CalibrationCapture:
+    """The searched image and the automatic identification, awaiting confirmation (§8.1.3-4).
+
+    Attributes
+    ----------
+    preview : CalibrationPreview
+    capture : Capture
+        Threshold, detections (pixels and image mm).
+    identification : PredictedIdentification
+        The automatic naming (unconfirmed).
+    shift_px : (2,) ndarray
+        Shift applied to nominal predictions before naming (zero for ``PREVIOUS``).
+    """
+
+    preview: CalibrationPreview
+    capture: Capture
+    identification: PredictedIdentification
+    shift_px: FloatArray
+
+    @property
+    def found_fraction(self) -> float:
+        """Fraction of the predicted control targets that were named."""
+        predicted = len(self.preview.prediction.ids)
+        return len(self.identification.assignments) / predicted if predicted else 0.0
+
+    @property
+    def warning(self) -> str:
+        """A hint for the operator when the predictions do not fit the image, else ``""``."""
+        if self.found_fraction >= 0.75:
+            return ""
+        n = len(self.identification.assignments)
+        return (
+            f"only {n} of {len(self.preview.prediction.ids)} predicted control targets were "
+            f"found at their predicted positions: wrong channel or station, or the camera has "
+            f"moved (§8.1.2); correct the camera data or name the targets by hand"
+        )
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """The outcome of one camera's calibration (§8.1.5), as recorded.
+
+    Attributes
+    ----------
+    camera : str
+    channel, station : int
+    calibration_id : int
+        The record's id (accepted or rejected).
+    accepted : bool
+    reason : str
+        Why it was rejected (empty when accepted).
+    sigma0_mm : float
+        σ̂0 of the adjustment, image mm (NaN when not adjusted).
+    points : int
+        Control targets used.
+    threshold : int
+    parameter_file : Path or None
+        The station's parameter file, overwritten when accepted.
+    result : DLTCalibration or None
+        The adjustment (None when too few targets were identified to try).
+    identification : PredictedIdentification
+        The naming it used, with the operator's edits.
+    """
+
+    camera: str
+    channel: int
+    station: int
+    calibration_id: int
+    accepted: bool
+    reason: str
+    sigma0_mm: float
+    points: int
+    threshold: int
+    parameter_file: Path | None
+    result: DLTCalibration | None
+    identification: PredictedIdentification
+
+
+@dataclass(frozen=True)
+class CalibrationCheck:
+    """The calibration check (§8.1.5, §9.1): control targets re-intersected, minus surveyed.
+
+    Attributes
+    ----------
+    check_id : int
+    passed : bool
+    calibration_ids : tuple of int
+    targets : tuple of str
+        Control targets intersected (seen by at least two cameras).
+    discrepancies_mm : (N, 3) ndarray
+        Intersected minus surveyed, mm (the record's convention).
+    rmse_mm : float
+        Root mean square of the discrepancy vectors, mm.
+    rmse_xyz_mm : (3,) ndarray
+        RMS per coordinate (Fig. 9.4), mm.
+    max_mm : float
+        Largest discrepancy vector, mm.
+    limit_mm : float
+    """
+
+    check_id: int
+    passed: bool
+    calibration_ids: tuple[int, ...]
+    targets: tuple[str, ...]
+    discrepancies_mm: FloatArray
+    rmse_mm: float
+    rmse_xyz_mm: FloatArray
+    max_mm: float
+    limit_mm: float
+
+    @property
+    def vectors_mm(self) -> FloatArray:
+        """``(N,)`` discrepancy vector lengths, mm."""
+        return np.linalg.norm(self.discrepancies_mm, axis=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. camera data and predictions (§8.1.2)
+
+
+def _as_dlt(camera: ProjectiveCamera, slot: CameraSlot) -> DLTCamera:
+    if isinstance(camera, DLTCamera):
+        return (
+            camera
+            if camera.pixel is not None
+            else DLTCamera(camera.b, camera.distortion, slot.pixel)
+        )
+    if isinstance(camera, Camera):
+        return DLTCamera(camera.dlt_parameters(), camera.interior.distortion, slot.pixel)
+    return DLTCamera.from_projection_matrix(camera.projection_matrix, None, slot.pixel)
+
+
+def preview_calibration(ctx: WorkflowContext, channel: int, station: int) -> CalibrationPreview:
+    """Choose the camera data and predict the visible control targets (§8.1.2).
+
+    Parameters
+    ----------
+    ctx : WorkflowContext
+    channel : int
+        The frame-grabber channel of the camera to calibrate.
+    station : int
+        The station the operator says it sits on.
+
+    Raises
+    ------
+    InputError
+        An unknown channel, or a station with neither a parameter file nor a nominal geometry.
+    StageRefused
+        Never: calibration is always allowed; the call checks it for uniformity.
+    """
+    ctx.session.require(Stage.CALIBRATION)
+    slot = ctx.slot(channel=channel)
+    path = station_file(ctx.calibration_dir, station)
+    source_file: Path | None
+    if path.is_file():
+        initial = _as_dlt(read_calibration(path).camera, slot)
+        source, source_file = PredictionSource.PREVIOUS, path
+    else:
+        if station not in ctx.nominal:
+            known = ", ".join(str(s) for s in sorted(ctx.nominal))
+            raise InputError(
+                f"station {station} has no parameter file and no nominal geometry "
+                f"(stations: {known})",
+                field="station",
+            )
+        initial = _as_dlt(ctx.nominal[station], slot)
+        source, source_file = PredictionSource.NOMINAL, None
+    prediction = predict_facing(initial, slot.pixel, ctx.survey.control)
+    return CalibrationPreview(slot.name, channel, station, source, source_file, initial, prediction)
+
+
+# ---------------------------------------------------------------------------------------------
+# 2-3. capture, search and identify (§8.1.3-8.1.4)
+
+
+def _refined_prediction(
+    ctx: WorkflowContext, preview: CalibrationPreview, detected_px: FloatArray
+) -> tuple[Prediction, FloatArray]:
+    """Nominal predictions shifted onto the image, then re-predicted from a provisional DLT."""
+    cfg = ctx.settings
+    pred = preview.prediction
+    shift = dominant_shift(detected_px, pred.pixel, cfg.nominal_gate_px)
+    first = identify_by_prediction(
+        detected_px, pred.pixel + shift, pred.ids, gate_px=cfg.nominal_gate_px
+    )
+    if len(first.assignments) < 6:
+        return Prediction(pred.ids, pred.pixel + shift, pred.hidden), shift
+    slot = ctx.slot(channel=preview.channel)
+    control = ctx.survey.control.as_dict()
+    camera: DLTCamera = preview.initial
+    named = first
+    for _ in range(2):  # provisional DLT → re-predict → re-name: converges in one or two
+        ids, px = named.named_positions()
+        provisional = calibrate_dlt(
+            np.array([control[i] for i in ids]),
+            slot.pixel.to_image_mm(px),
+            ids,
+            initial=camera,
+            pixel=slot.pixel,
+            sigma0_limit=math.inf,
+        )
+        if provisional.camera is None:
+            break
+        camera = provisional.camera
+        refined = predict_facing(camera, slot.pixel, ctx.survey.control)
+        named = identify_by_prediction(
+            detected_px, refined.pixel, refined.ids, gate_px=cfg.control_gate_px
+        )
+        if len(named.assignments) < 6:
+            break
+        pred = refined
+    return pred, shift
+
+
+def capture_control(
+    ctx: WorkflowContext, preview: CalibrationPreview, *, threshold: int | None = None
+) -> CalibrationCapture:
+    """Capture and search the camera's image and name the control targets (§8.1.3-8.1.4).
+
+    Parameters
+    ----------
+    ctx : WorkflowContext
+    preview : CalibrationPreview
+    threshold : int, optional
+        The operator's threshold; default the one the camera kept, else its configured default,
+        else one suggested from the image.
+
+    Returns
+    -------
+    CalibrationCapture
+        With the automatic, unconfirmed identification and a :attr:`~CalibrationCapture.warning`
+        when the predictions do not fit.
+
+    Raises
+    ------
+    DeviceFault
+        When the camera rig fails.
+    """
+    ctx.setup.prepare(SceneKind.CALIBRATION)
+    slot = ctx.slot(channel=preview.channel)
+    if threshold is None:
+        threshold = ctx.threshold(slot.name)
+    frame = ctx.grab()[slot.name]
+    found = capture(frame, slot.pixel, threshold, ctx.settings.target_size_px)
+    detected = found.pixel
+    if preview.source is PredictionSource.NOMINAL:
+        prediction, shift = _refined_prediction(ctx, preview, detected)
+    else:
+        prediction, shift = preview.prediction, np.zeros(2)
+    identification = identify_by_prediction(
+        detected, prediction.pixel, prediction.ids, gate_px=ctx.settings.control_gate_px
+    )
+    return CalibrationCapture(preview, found, identification, shift)
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. the calibration (§8.1.5)
+
+
+def _identification_detail(capture_: CalibrationCapture, ident: PredictedIdentification) -> dict:
+    return {
+        "prediction": capture_.preview.source.value,
+        "prediction_file": None
+        if capture_.preview.source_file is None
+        else str(capture_.preview.source_file),
+        "predicted": len(capture_.preview.prediction.ids),
+        "detections": ident.n_detections,
+        "shift_px": [float(v) for v in capture_.shift_px],
+        "missing": list(ident.missing),
+        "unassigned": list(ident.unassigned),
+        "eliminated": list(ident.eliminated),
+        "edits": [
+            {
+                "kind": e.kind.value,
+                "detection": e.detection,
+                "target": e.target_id,
+                "previous": e.previous_id,
+            }
+            for e in ident.edits
+        ],
+        "threshold_source": capture_.capture.threshold_source,
+    }
+
+
+def calibrate_from_capture(
+    ctx: WorkflowContext,
+    capture_: CalibrationCapture,
+    identification: PredictedIdentification | None = None,
+) -> CameraCalibration:
+    """Calibrate the camera by the DLT from a confirmed identification and record it (§8.1.5).
+
+    Parameters
+    ----------
+    ctx : WorkflowContext
+    capture_ : CalibrationCapture
+    identification : PredictedIdentification, optional
+        The operator's (edited and) confirmed naming; default the automatic one, which must then
+        have been confirmed.
+
+    Returns
+    -------
+    CameraCalibration
+        Accepted or rejected (``reason``); both are recorded, only an accepted one replaces the
+        station's parameter file and becomes the camera's current calibration.
+
+    Raises
+    ------
+    StageRefused
+        When the identification is not confirmed.
+    """
+    ctx.session.require(Stage.CALIBRATION)
+    ident = identification if identification is not None else capture_.identification
+    if not ident.confirmed:
+        raise StageRefused(
+            "calibration needs the operator to confirm the identification of the control targets"
+        )
+    preview = capture_.preview
+    slot = ctx.slot(channel=preview.channel)
+    control = ctx.survey.control.as_dict()
+    unknown = [a.target_id for a in ident.assignments if a.target_id not in control]
+    ids, px = ident.named_positions()
+    keep = [k for k, i in enumerate(ids) if i in control]
+    ids = tuple(ids[k] for k in keep)
+    image_mm = slot.pixel.to_image_mm(px[keep]) if keep else np.zeros((0, 2))
+    detail = _identification_detail(capture_, ident)
+    detail["not_control_targets"] = unknown
+    if ident.edits:
+        ctx.record_action("calibration: identification edited", {"camera": slot.name, **detail})
+    ctx.record_action("calibration: identification confirmed", {"camera": slot.name})
+
+    result: DLTCalibration | None = None
+    if len(ids) < ctx.settings.min_control_points:
+        reason = (
+            f"only {len(ids)} control targets identified; at least "
+            f"{ctx.settings.min_control_points} are needed: repeat the capture and "
+            "identification (§8.1.5)"
+        )
+        if unknown:
+            reason += f" ({', '.join(unknown)} are not control targets)"
+        accepted, sigma0 = False, math.nan
+    else:
+        result = calibrate_dlt(
+            np.array([control[i] for i in ids]),
+            image_mm,
+            ids,
+            initial=preview.initial,
+            pixel=slot.pixel,
+            sigma0_limit=ctx.settings.sigma0_limit_mm,
+        )
+        accepted, reason, sigma0 = result.accepted, result.reason, float(result.sigma0)
+        if accepted:
+            detail["removed"] = list(result.removed)
+            detail["condition"] = float(result.condition)
+        else:
+            reason = f"{reason}: repeat the image capture and identification (§8.1.5)"
+    if result is not None and accepted:
+        used = set(result.ids)
+        rows = [k for k, i in enumerate(ids) if i in used]
+        record_ids = tuple(ids[k] for k in rows)
+        record_xy = image_mm[rows]
+        residuals = dict(zip(result.ids, result.residuals, strict=True))
+        record_v = np.array([residuals[i] for i in record_ids])
+    else:
+        record_ids, record_xy, record_v = ids, image_mm, None
+    calibration_id = ctx.store.record_calibration(
+        camera=slot.name,
+        station=str(preview.station),
+        point_ids=record_ids,
+        image_mm=record_xy.reshape(-1, 2),
+        residuals_mm=record_v,
+        parameters=dict(result.parameters) if result is not None and accepted else {},
+        std_devs={k: v for k, v in result.std.items() if math.isfinite(v)}
+        if result is not None and accepted
+        else {},
+        sigma0_mm=sigma0 if accepted else (sigma0 if math.isfinite(sigma0) else None),
+        dof=result.dof if result is not None else 0,
+        iterations=result.iterations if result is not None else 0,
+        accepted=accepted,
+        reason=None if accepted else reason,
+        channel=preview.channel,
+        threshold=capture_.capture.threshold,
+        details=detail,
+    )
+    parameter_file: Path | None = None
+    if accepted and result is not None:
+        ctx.calibration_dir.mkdir(parents=True, exist_ok=True)
+        parameter_file = station_file(ctx.calibration_dir, preview.station)
+        save_calibration(parameter_file, result)
+        ctx.session = ctx.session.calibrated(slot.name, calibration_id)
+    return CameraCalibration(
+        camera=slot.name,
+        channel=preview.channel,
+        station=preview.station,
+        calibration_id=calibration_id,
+        accepted=accepted,
+        reason="" if accepted else reason,
+        sigma0_mm=sigma0,
+        points=len(result.ids) if result is not None else len(ids),
+        threshold=capture_.capture.threshold,
+        parameter_file=parameter_file,
+        result=result,
+        identification=ident,
+    )
+
+
+def calibrate_camera(
+    ctx: WorkflowContext,
+    channel: int,
+    station: int,
+    *,
+    threshold: int | None = None,
+    review: Review | None = None,
+) -> CameraCalibration:
+    """Calibrate one camera: camera data, capture, identification, DLT and record (§8.1).
+
+    Parameters
+    ----------
+    ctx : WorkflowContext
+    channel, station : int
+        The camera data (§8.1.2).
+    threshold : int, optional
+        See :func:`capture_control`.
+    review : callable, optional
+        The operator's review of the automatic identification: takes it and returns it edited
+        and confirmed (``lambda i: i.eliminate(3).confirm()``).  Default: confirm as proposed.
+
+    Returns
+    -------
+    CameraCalibration
+    """
+    preview = preview_calibration(ctx, channel, station)
+    captured = capture_control(ctx, preview, threshold=threshold)
+    ident = (review or (lambda i: i.confirm()))(captured.identification)
+    return calibrate_from_capture(ctx, captured, ident)
+
+
+# ---------------------------------------------------------------------------------------------
+# the calibration check (§8.1.5, §9.1)
+
+
+def check_calibrations(ctx: WorkflowContext, *, limit_mm: float | None = None) -> CalibrationCheck:
+    """Re-intersect the control targets from all cameras and compare with the survey (§8.1.5).
+
+    Each camera's stored observations (the image coordinates its calibration used) and its
+    calibrated parameters give the control targets seen by two or more cameras; their
+    discrepancies from the surveyed coordinates decide whether the cameras must be recalibrated.
+
+    Parameters
+    ----------
+    ctx : WorkflowContext
+    limit_mm : float, optional
+        Largest acceptable discrepancy vector (default ``ctx.settings.calibration_check_mm``).
+
+    Raises
+    ------
+    StageRefused
+        When a camera has no accepted calibration, or the system check demanded recalibration.
+    CalibrationRejected
+        When fewer than six control targets were seen by two or more cameras.
+    """
+    ctx.session.require(Stage.CALIBRATION_CHECK)
+    limit = ctx.settings.calibration_check_mm if limit_mm is None else float(limit_mm)
+    cameras = ctx.calibrated_cameras()
+    records = [ctx.store.calibration(ctx.session.calibrations[n]) for n in cameras]
+    control = ctx.survey.control
+    index = {i: k for k, i in enumerate(control.ids)}
+    obs = np.full((len(records), len(control), 2), np.nan)
+    for c, record in enumerate(records):
+        for pid, xy in zip(record.point_ids, record.image_mm, strict=True):
+            if pid in index:
+                obs[c, index[pid]] = xy
+    result = intersect(list(cameras.values()), obs)
+    ok = result.intersected
+    targets = tuple(i for i, good in zip(control.ids, ok, strict=True) if good)
+    d = result.points[ok] - control.points[ok]
+    vectors = np.linalg.norm(d, axis=1)
+    if len(targets) < _MIN_COMMON_TARGETS:
+        raise CalibrationRejected(
+            f"the calibration check needs at least {_MIN_COMMON_TARGETS} control targets seen "
+            f"by two or more cameras, found {len(targets)}: recalibrate the cameras (§8.1.5)"
+        )
+    rmse = float(np.sqrt(np.mean(vectors**2)))
+    rmse_xyz = np.sqrt(np.mean(d**2, axis=0))
+    largest = float(vectors.max())
+    passed = largest <= limit
+    ids = tuple(r.id for r in records)
+    check_id = ctx.store.record_calibration_check(
+        calibration_ids=ids,
+        targets=targets,
+        discrepancies_mm=d,
+        rmse_mm=rmse,
+        max_mm=largest,
+        limit_mm=limit,
+        passed=passed,
+    )
+    ctx.session = ctx.session.calibration_checked(ids, passed)
+    return CalibrationCheck(
+        check_id=check_id,
+        passed=passed,
+        calibration_ids=ids,
+        targets=targets,
+        discrepancies_mm=d,
+        rmse_mm=rmse,
+        rmse_xyz_mm=rmse_xyz,
+        max_mm=largest,
+        limit_mm=limit,
+    )
