@@ -220,7 +220,9 @@ class CalibrationWrites(StoreCore):
         ids = names(targets, "targets")
         d = matrix(discrepancies_mm, 3, "discrepancies_mm", rows=len(ids))
         largest, limit = nonnegative(max_mm, "max_mm"), nonnegative(limit_mm, "limit_mm")
-        _agree(bool(passed), largest, limit)
+        # §8.3: a chair target that cannot be found fails the check whatever the discrepancies
+        # of the others; such a failure must say why.
+        _agree(bool(passed), largest, limit, failed_for=reason)
         now = self._now(at)
         with self._write("system check") as session:
             row = db.SystemCheck(
@@ -238,8 +240,13 @@ class CalibrationWrites(StoreCore):
             return row.id
 
 
-def _agree(passed: bool, largest: float, limit: float) -> None:
-    """A check that passed must have its largest discrepancy within the limit, and vice versa."""
+def _agree(passed: bool, largest: float, limit: float, failed_for: str | None = None) -> None:
+    """A check that passed must have its largest discrepancy within the limit, and vice versa.
+
+    A check may also fail within the limit when ``failed_for`` gives another reason.
+    """
+    if not passed and largest <= limit and failed_for:
+        return
     if passed != (largest <= limit):
         state = "passed" if passed else "failed"
         raise InputError(
