@@ -184,3 +184,18 @@ def test_encode_refuses_what_cannot_be_sent() -> None:
         frame("A $ B")
     with pytest.raises(TypeError):
         encode("POS 1")  # type: ignore[arg-type]
+
+
+def test_the_documented_exchange_is_valid() -> None:
+    """docs/CHAIR_PROTOCOL.md's example frames decode (checksums included)."""
+    import re
+    from pathlib import Path
+
+    doc = Path(__file__).resolve().parents[2] / "docs" / "CHAIR_PROTOCOL.md"
+    if not doc.exists():
+        pytest.skip("docs/CHAIR_PROTOCOL.md not present")
+    lines = re.findall(r"^\s+(SPG|chair) → (\$.*\*[0-9A-F]{2})$", doc.read_text(), flags=re.M)
+    assert len(lines) >= 6
+    for sender, text in lines:
+        wire = text.encode("ascii") + b"\r\n"
+        (decode_host if sender == "SPG" else decode_chair)(wire)
