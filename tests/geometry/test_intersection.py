@@ -303,3 +303,52 @@ def test_monitoring_refuses_a_missing_target(cams: list[Camera], targets: np.nda
         fast.intersect_into(obs, np.empty(3))
     with pytest.raises(ShapeError):
         fast.intersect_into(obs[:2], np.empty(3))
+
+
+# --- the monitoring path's lens shortcut ---------------------------------------------------------
+
+
+class _ShiftedLens:
+    """A ProjectiveCamera with a non-Brown correction: the intersector must call undistort()."""
+
+    def __init__(self, cam: Camera) -> None:
+        self._cam = cam
+
+    @property
+    def projection_matrix(self) -> np.ndarray:
+        return self._cam.projection_matrix
+
+    def undistort(self, image_mm: np.ndarray) -> np.ndarray:
+        return np.asarray(image_mm) * 1.001
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        return self._cam.project(points) / 1.001
+
+
+def test_monitoring_uses_each_cameras_own_undistortion(targets: np.ndarray) -> None:
+    from spg.geometry.dlt import DLTCamera
+    from spg.geometry.intersection import _scalar_lens
+
+    base = nac_cameras(distortion=True)
+    mixed = [DLTCamera.from_camera(base[0]), base[1], _ShiftedLens(nac_cameras(False)[2])]
+    assert _scalar_lens(mixed[0]) is not None  # DLT lens unpacked and verified
+    assert _scalar_lens(mixed[1]) is not None  # collinearity camera likewise
+    assert _scalar_lens(mixed[2]) is None  # unknown model: falls back to undistort()
+    obs = observe(mixed, targets) + np.random.default_rng(12).normal(0, SIGMA, (3, 8, 2))  # type: ignore[arg-type]
+    batch = intersect(mixed, obs)  # type: ignore[arg-type]
+    fast = MonitoringIntersector(mixed)  # type: ignore[arg-type]
+    for n in range(8):
+        point, sigma0 = fast.intersect(obs[:, n])
+        np.testing.assert_allclose(point, batch.points[n], atol=1e-8)
+        assert sigma0 == pytest.approx(batch.sigma0[n], rel=1e-6)
+
+
+def test_a_camera_whose_undistort_disagrees_is_not_short_cut() -> None:
+    from spg.geometry.intersection import _scalar_lens
+
+    class Odd(Camera):
+        def undistort(self, image_mm: np.ndarray) -> np.ndarray:
+            return super().undistort(image_mm) + 1e-6
+
+    cam = nac_cameras()[0]
+    assert _scalar_lens(Odd(cam.interior, cam.exterior)) is None

@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError, ShapeError
 from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.distortion import BrownDistortion
 from spg.geometry.lsq import DEFAULT_MAX_CONDITION
 
 __all__ = [
@@ -588,7 +589,7 @@ class MonitoringIntersector:
         Largest accepted condition number of the normal matrix.
     """
 
-    __slots__ = ("_cameras", "_coef", "_max_condition", "_max_it", "_tol")
+    __slots__ = ("_cameras", "_coef", "_lens", "_max_condition", "_max_it", "_tol")
 
     def __init__(
         self,
@@ -601,6 +602,7 @@ class MonitoringIntersector:
         P = _projection_matrices(cameras)
         self._cameras = tuple(cameras)
         self._coef = [tuple(float(v) for v in Pc.ravel()) for Pc in P]
+        self._lens = [_scalar_lens(cam) for cam in cameras]
         self._max_it = int(max_iterations)
         self._tol = float(tolerance)
         self._max_condition = float(max_condition)
@@ -637,8 +639,8 @@ class MonitoringIntersector:
         C = len(self._cameras)
         obs = as_array(image_mm, (C, 2), "image_mm")
         xy = [
-            tuple(float(t) for t in cam.undistort(obs[c : c + 1])[0])
-            for c, cam in enumerate(self._cameras)
+            _undistort_one(lens, cam, obs, c)
+            for c, (cam, lens) in enumerate(zip(self._cameras, self._lens, strict=True))
         ]
         # Linear solution with unit-length rows (step 1 of the module notes).
         n11 = n12 = n13 = n22 = n23 = n33 = g1 = g2 = g3 = 0.0
@@ -748,3 +750,58 @@ class MonitoringIntersector:
             (c12 * g1 + c22 * g2 + c23 * g3) * inv,
             (c13 * g1 + c23 * g2 + c33 * g3) * inv,
         )
+
+
+# Brown coefficients and principal point of a camera whose undistort() is the standard
+# ``x + Δ(x − pp)`` (Eq. 2.45, 2.48-2.51), for scalar evaluation in the monitoring loop.
+_Lens = tuple[float, float, float, float, float, float, float]
+
+
+def _scalar_lens(cam: ProjectiveCamera) -> _Lens | None:
+    """Unpack the camera's lens for scalar undistortion, or None to call ``cam.undistort``.
+
+    A camera's ``undistort`` costs ~15 µs per call in argument checks and small-array overhead,
+    which for 8 targets × 3 cameras per frame is most of the monitoring budget.  The lens is
+    read from the attributes that :class:`~spg.geometry.camera.Camera` (``interior``) and
+    :class:`~spg.geometry.dlt.DLTCamera` (``distortion``, ``principal_point``) expose, and the
+    scalar formula is *verified against the camera's own method* on a grid across the chip;
+    any other camera, or any disagreement, falls back to ``cam.undistort``.
+    """
+    interior = getattr(cam, "interior", None)
+    if interior is not None:
+        lens, pp = getattr(interior, "distortion", None), (interior.xp, interior.yp)
+    elif hasattr(cam, "principal_point"):
+        lens, pp = getattr(cam, "distortion", None), tuple(cam.principal_point)
+    else:
+        return None
+    if lens is None:
+        coef: _Lens = (0.0, 0.0, 0.0, 0.0, 0.0, float(pp[0]), float(pp[1]))
+    elif isinstance(lens, BrownDistortion):
+        coef = (lens.k1, lens.k2, lens.k3, lens.p1, lens.p2, float(pp[0]), float(pp[1]))
+    else:
+        return None
+    grid = np.array([[x, y] for x in (-3.0, -1.0, 0.0, 1.5, 3.0) for y in (-2.5, 0.0, 0.7, 2.5)])
+    want = as_array(cam.undistort(grid), grid.shape, "undistort")
+    got = np.array([_brown(coef, x, y) for x, y in grid])
+    return coef if np.allclose(got, want, rtol=0.0, atol=1e-13) else None
+
+
+def _brown(lens: _Lens, x: float, y: float) -> tuple[float, float]:
+    """``x + Δ(x − pp)`` with Brown's Δ (Eq. 2.45) in scalar arithmetic."""
+    k1, k2, k3, p1, p2, xp, yp = lens
+    u, v = x - xp, y - yp
+    r2 = u * u + v * v
+    radial = r2 * (k1 + r2 * (k2 + r2 * k3))
+    return (
+        x + u * radial + p1 * (r2 + 2.0 * u * u) + 2.0 * p2 * u * v,
+        y + v * radial + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * v * v),
+    )
+
+
+def _undistort_one(
+    lens: _Lens | None, cam: ProjectiveCamera, obs: FloatArray, c: int
+) -> tuple[float, float]:
+    if lens is None:
+        x, y = cam.undistort(obs[c : c + 1])[0]
+        return float(x), float(y)
+    return _brown(lens, float(obs[c, 0]), float(obs[c, 1]))
