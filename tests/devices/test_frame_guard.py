@@ -151,7 +151,7 @@ def test_fingerprint_sees_small_changes_and_shapes():
     rng = np.random.default_rng(1)
     a = rng.integers(0, 255, (512, 512), dtype=np.uint8)
     b = a.copy()
-    b[3, 3] ^= 1  # a sampled pixel (stride 7, offset 3)
+    b[3, 3] ^= 1  # a sampled pixel (stride 6, offset 3)
     assert image_fingerprint(a) != image_fingerprint(b)
     assert image_fingerprint(a) == image_fingerprint(a.copy())
     assert image_fingerprint(np.zeros((4, 8), np.uint8)) != image_fingerprint(

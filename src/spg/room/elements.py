@@ -221,7 +221,7 @@ class CameraModel:
 #: a 12.5-75 mm zoom and CCIR video at 25 frames per second.  The zoom is set to its shortest,
 #: 12.5 mm (the §8.5 example uses 13 mm): from 2.8-3 m the 60 cm control frame seen along its
 #: diagonal, and from above, must fit the 4.5 mm chip height for calibration; the head then
-#: covers about a seventh of the width and an 8 mm target spans about 3 × 4 pixels.
+#: spans about 60 pixels (an eighth of the width) and an 8 mm target spans about 3 × 4 pixels.
 THESIS_CAMERA = CameraModel(
     name="ccir-512",
     chip_width_mm=6.0,

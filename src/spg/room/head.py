@@ -13,7 +13,7 @@ Frames
 :data:`PATIENT_FROM_SCAN` says how the head sits on the support: upright, facing +Z (towards the
 beam delivery system; the backrest pivot lies behind, at −Z), the patient's left towards +X.
 At the chair's axis origin, therefore, ``beam_from_scan = PATIENT_FROM_SCAN`` and the tumour lies
-about 45 mm from the isocentre, so positioning has real work to do.
+about 56 mm from the isocentre, so positioning has real work to do.
 
 The head is an ellipsoid (half-width 76 mm, half-length 98 mm, half-height 112 mm).  The reference
 targets (§8.2.1: circular, 8-10 mm) sit on the face and forehead where they move least, spread
