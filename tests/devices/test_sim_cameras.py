@@ -260,3 +260,24 @@ def test_simulator_validation(room):
         SimulatedCameras(room, frame_rate_hz=0.0)
     with pytest.raises(InputError, match="camera_seeds"):
         SimulatedCameras(room, camera_seeds={"cam7": 1})
+
+
+def test_lens_distortion_is_rendered_and_calibrated(room):
+    """A lens with k1 bends the control frame's image; the DLT with k1 takes it out again."""
+    from spg.geometry.distortion import BrownDistortion
+    from spg.geometry.dlt import DistortionModel
+
+    error = MountingError(distortion=BrownDistortion(k1=2e-3))
+    rig = simulated_rig(room, seed=12, contents=SceneContents.calibration(), mounting_error=error)
+    frame = rig.grab()[1]
+    camera = rig.source.true_cameras["cam2"]
+    assert camera.pixel is not None
+    targets = room.control_frame.targets_beam()
+    ids, xy = _named_detections(camera, frame, targets)
+    control = targets.subset(ids).points
+    image_mm = camera.pixel.to_image_mm(xy)
+    plain = calibrate_dlt(control, image_mm, ids, pixel=camera.pixel)
+    bent = calibrate_dlt(control, image_mm, ids, pixel=camera.pixel, distortion=DistortionModel.K1)
+    assert bent.accepted, bent.reason
+    assert bent.sigma0 < 0.3 * plain.sigma0
+    assert bent.parameters["k1"] == pytest.approx(2e-3, rel=0.15)
