@@ -12,6 +12,7 @@ import sys
 from spg.cli import (  # noqa: F401
     _render,
     audit,
+    bundle,
     calibrate,
     core_commands,
     devices,

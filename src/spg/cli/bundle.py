@@ -1,0 +1,116 @@
+"""``spg bundle`` and ``spg survey``: bundle adjustment (§2.2) and control-frame survey (§6.2).
+
+``spg bundle PROJECT.json [--json] [--report FILE]`` reads a project (docs/BUNDLE.md), runs
+:func:`spg.geometry.bundle.adjust_bundle` and prints the Appendix-A style report, or one JSON
+object with ``--json``; ``--report`` also writes the report to a file.
+
+``spg survey STATIONS OBSERVATIONS [--json] [--report FILE]`` reads the theodolite files
+(:mod:`spg.surveyfile`) and runs :func:`spg.geometry.survey.adjust_survey`.
+
+Exit status 0 when the adjustment converged, 1 when it did not (the result is still printed),
+2 for bad input or a datum defect (the message names what is missing).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from spg.bundlefile import format_report, read_project, result_to_json
+from spg.cli._render import console, emit_json
+from spg.cli.app import app
+from spg.errors import InputError
+from spg.formats import read_points
+from spg.geometry.bundle import adjust_bundle
+from spg.geometry.survey import VerticalAngle, adjust_survey
+from spg.surveyfile import read_observations, read_stations, survey_to_json
+
+
+def _write(path: Path, text: str) -> None:
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot write the report: {exc}", source=str(path)) from None
+
+
+@app.command("bundle")
+def bundle_command(
+    project: Annotated[
+        Path, typer.Argument(help="PROJECT.json: cameras, images, points, observations.")
+    ],
+    json_output: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object instead of the report.")
+    ] = False,
+    report: Annotated[
+        Path | None,
+        typer.Option("--report", help="Also write the text report to this file.", dir_okay=False),
+    ] = None,
+) -> None:
+    """Adjust a bundle of images with additional parameters (§2.2); exit 1 if not converged."""
+    problem, options = read_project(project)
+    result = adjust_bundle(problem, options)
+    text = format_report(result, f"BUNDLE ADJUSTMENT {project.name}")
+    if report is not None:
+        _write(report, text)
+    if json_output:
+        emit_json(result_to_json(result))
+    else:
+        console.print(text, end="", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(0 if result.converged else 1)
+
+
+@app.command("survey")
+def survey_command(
+    stations: Annotated[Path, typer.Argument(help="STATIONS: name X Y Z (mm).")],
+    observations: Annotated[
+        Path, typer.Argument(help="OBSERVATIONS: station target Hz V (degrees).")
+    ],
+    vertical: Annotated[
+        VerticalAngle,
+        typer.Option("--vertical", help="How the vertical angles are counted."),
+    ] = VerticalAngle.ZENITH,
+    control: Annotated[
+        Path | None,
+        typer.Option("--control", help="Targets of known position: id X Y Z (mm).", dir_okay=False),
+    ] = None,
+    max_off_axis: Annotated[
+        float,
+        typer.Option(
+            "--max-off-axis",
+            help="Directions further off a fictitious image's axis "
+            "(degrees) only orient the station.",
+        ),
+    ] = 30.0,
+    json_output: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object instead of the report.")
+    ] = False,
+    report: Annotated[
+        Path | None,
+        typer.Option("--report", help="Also write the text report to this file.", dir_okay=False),
+    ] = None,
+) -> None:
+    """Coordinate targets from theodolite angles by fictitious images (§6.2)."""
+    if not 0.0 < max_off_axis < 90.0:
+        raise InputError(f"must lie in (0, 90) degrees, got {max_off_axis}", field="--max-off-axis")
+    st = read_stations(stations)
+    obs = read_observations(observations, vertical)
+    known = None
+    if control is not None:
+        table = read_points(control, 3)
+        known = {n: table.values[k] for k, n in enumerate(table.ids)}
+    result = adjust_survey(st, obs, control=known, max_off_axis=math.radians(max_off_axis))
+    text = format_report(result.bundle, "THEODOLITE SURVEY (fictitious images, F = 206.265 mm)")
+    text += f"sigma0 = {result.sigma0_arcsec:.2f} seconds of arc\n"
+    if result.orientation_only:
+        pairs = ", ".join(f"{s}->{t}" for s, t in result.orientation_only)
+        text += f"used only to orient the circles: {pairs}\n"
+    if report is not None:
+        _write(report, text)
+    if json_output:
+        emit_json(survey_to_json(result))
+    else:
+        console.print(text, end="", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(0 if result.bundle.converged else 1)
