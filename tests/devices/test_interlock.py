@@ -236,3 +236,24 @@ def test_keeper_thread_drops_the_permit_when_the_loop_stops() -> None:
         assert interlock.state is PermitState.FAULT
         assert relay.read() is False
         assert interlock.changes[-1].reason.startswith("heartbeat missed")
+
+
+def test_records_are_passed_on_outside_the_relay_lock(clock: FakeClock) -> None:
+    """A slow record store must not hold up the keeper's refresh (the module would trip)."""
+    locked: list[bool] = []
+    holder: list[HeartbeatInterlock] = []
+
+    def on_change(change: PermitChange) -> None:
+        if holder:
+            locked.append(holder[0]._relay_lock.locked())
+
+    interlock = HeartbeatInterlock(
+        SimulatedRelay(RelayModule(0.1, clock=clock)),
+        clock=clock,
+        start_keeper=False,
+        on_change=on_change,
+    )
+    holder.append(interlock)
+    raise_permit(interlock)
+    interlock.drop("done")
+    assert locked and not any(locked)

@@ -114,14 +114,20 @@ class HeartbeatInterlock:
 
     # -- records -------------------------------------------------------------------------------
 
-    def _record(self, state: PermitState, reason: str) -> PermitChange:
+    def _record(self, state: PermitState, reason: str, *, notify: bool = True) -> PermitChange:
         change = PermitChange(time_s=self._wall_clock(), state=state, reason=reason)
         with self._state_lock:
             self._state = state
             self._changes.append(change)
+        if notify:
+            self._notify(change)
+        return change
+
+    def _notify(self, change: PermitChange) -> None:
+        # Never called with the relay lock held: a slow record store must not delay the
+        # keeper's refresh (the module watchdog would trip).
         if self._on_change is not None:
             self._on_change(change)
-        return change
 
     @property
     def state(self) -> PermitState:
@@ -226,7 +232,10 @@ class HeartbeatInterlock:
                 except DeviceFault as exc:
                     problem = f"relay {self.relay.description} did not close on command: {exc}"
             if problem is None:
-                return self._record(PermitState.ON, f"requested: {reason}")
+                change = self._record(PermitState.ON, f"requested: {reason}", notify=False)
+        if problem is None:
+            self._notify(change)
+            return change
         raise self._fault(f"permit request refused: {problem}")
 
     def drop(self, reason: str) -> PermitChange:
