@@ -1,0 +1,1 @@
+"""Simulators that speak the same protocols as the real devices (cameras, chair, relay)."""
