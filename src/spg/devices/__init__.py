@@ -1,1 +1,4 @@
-"""Devices SPG talks to — cameras, chair, interlock relay — behind small protocols, with real drivers and simulators (in :mod:`spg.devices.sim`)."""
+"""Devices SPG talks to — cameras, chair, interlock relay — behind small protocols.
+
+Real drivers live here; simulators that speak the same protocols live in :mod:`spg.devices.sim`.
+"""
