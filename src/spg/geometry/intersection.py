@@ -564,7 +564,7 @@ def check_against_control(computed: ArrayLike, surveyed: ArrayLike) -> ControlCh
 
 
 class MonitoringIntersector:
-    """Intersection of one target at a time with no array allocation, for the monitoring loop.
+    """Intersection of one target at a time in scalar arithmetic, for the monitoring loop.
 
     §8.5 processes the reference targets *sequentially*: each target is centred in its window in
     all cameras, intersected at once and compared with its desired position, so that a movement
