@@ -15,7 +15,7 @@ Levels are grey levels above the black level for an unvignetted pixel; they may 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -194,20 +194,27 @@ def random_distractors(
 ) -> tuple[Distractor, ...]:
     """A plausible set of distractors that keeps clear of the boxes in ``avoid``.
 
-    Diffuse surfaces are 10-50 grey levels, glossy streaks 40-90 px long at 120-230 grey
+    Diffuse surfaces are 10-35 grey levels, glossy streaks 40-90 px long at 120-230 grey
     levels, the sun patch 70-140 px across at 400 (saturating).  A shape that would come within
-    ``margin`` pixels of an ``avoid`` box (``(N, 4)`` left, top, width, height) is redrawn;
-    after 50 tries it is left out.
+    ``margin`` pixels of an ``avoid`` box (``(N, 4)`` left, top, width, height) is redrawn
+    (for the sun patch, the reach of its blooming — half its height above and below — counts
+    too), and bright shapes keep clear of each other; after 50 tries a shape is left out.
     """
-    keep_clear = np.asarray(avoid, dtype=np.int64).reshape(-1, 4)
+    clear = [np.asarray(b, dtype=np.int64) for b in np.asarray(avoid).reshape(-1, 4)]
     out: list[Distractor] = []
 
-    def place(make: object) -> None:
+    def place(make: Callable[[], Distractor]) -> None:
         for _ in range(50):
-            d = make()  # type: ignore[operator]
+            d = make()
             box = distractor_boxes([d])[0]
-            if not _overlaps(box, keep_clear, margin):
+            if isinstance(d, SunPatch):
+                # A saturating patch blooms up and down its columns: keep targets clear of that.
+                box = box + np.array([0, -box[3] // 2, 0, box[3]])
+            if not _overlaps(box, np.array(clear).reshape(-1, 4), margin):
                 out.append(d)
+                if not isinstance(d, DiffuseSurface):
+                    # Bright shapes that touch make one blob whose block could cover a target.
+                    clear.append(box)
                 return
 
     def surface() -> DiffuseSurface:
@@ -215,7 +222,7 @@ def random_distractors(
         sx, sy = rng.uniform(20, 0.4 * width), rng.uniform(20, 0.4 * height)
         corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float) * [sx, sy] / 2
         corners += rng.normal(0, 4, corners.shape)
-        return DiffuseSurface(corners + np.array([cx, cy]), float(rng.uniform(10, 50)))
+        return DiffuseSurface(corners + np.array([cx, cy]), float(rng.uniform(10, 35)))
 
     def streak() -> GlossyReflection:
         return GlossyReflection(

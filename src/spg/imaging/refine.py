@@ -10,9 +10,9 @@ with six unknowns (x0, y0, σx, σy, A, b) by Levenberg-Marquardt, for all K tar
 (batched normal equations, no per-target Python loop).  With a :class:`NoiseModel` the fit is
 weighted by the inverse variance of each pixel under the current model (photon noise + read
 noise + quantisation), which makes it the maximum-likelihood estimate to first order, and
-saturated pixels are left out.  A fit that does not converge, or lands more than
-``max_shift`` pixels from its start, is not used: the target keeps its centre of gravity and is
-reported as not refined.
+saturated pixels are left out.  A fit that does not converge, lands more than ``max_shift``
+pixels from its start, or finds no spot standing 3 σ above the noise is not used: the target
+keeps its centre of gravity and is reported as not refined.
 
 :func:`cramer_rao_bound` gives the lower bound on the standard deviation of any unbiased
 estimate from the Fisher information ``F = Jᵀ·diag(1/σ²)·J`` (the benchmark prints it beside
@@ -251,8 +251,16 @@ def refine_gaussian(
     n_used = mask.sum(axis=(1, 2))
     rms = np.sqrt(cost / np.maximum(n_used - 6, 1))
     shift = np.hypot(p[:, 0] - c[:, 0], p[:, 1] - c[:, 1])
+    # The spot must stand out of the noise: peak height at least 3 σ (and 1 grey level).
+    height = np.max(mu - p[:, 5][:, None, None], axis=(1, 2))
+    if noise is None:
+        sigma_noise = rms
+    else:
+        sigma_noise = np.sqrt(noise.variance(p[:, 5]))
+    significant = (height >= 1.0) & (height >= 3.0 * sigma_noise)
     accepted = (
-        converged
+        significant
+        & converged
         & np.all(np.isfinite(p), axis=1)
         & (shift <= max_shift)
         & (p[:, 2] > 0.1)

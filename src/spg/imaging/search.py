@@ -23,11 +23,11 @@ Where the two agree, and where they cannot
     For targets whose extents are apart — every real target image — the two give the same
     extents, hence (through :mod:`spg.imaging.centroid`) the same centres; the tests prove it.
     They differ, by design, where the thesis' routine has quirks: a component reached twice
-    through its starting pixel (two lobes joined only there) is traced only up to the first
-    return, and the block erasure also erases or cuts any other target inside or across the
-    block.  The fast path drops components lying wholly inside an earlier target's block, as
-    the erasure would, but keeps crossing ones whole; :mod:`spg.imaging.detect` flags both kinds
-    as ``MERGED``.
+    through its starting pixel (two lobes joined only there, as in a one-pixel-thin diagonal
+    sliver) is traced only up to the first return, and the block erasure also erases or cuts
+    any other target inside or across the block.  The fast path drops components lying wholly
+    inside an earlier target's block, as the erasure would, but keeps crossing ones whole, and
+    :mod:`spg.imaging.detect` flags targets whose extents touch or overlap as ``MERGED``.
 """
 
 from __future__ import annotations

@@ -576,22 +576,40 @@ def background_electrons(
 
 
 def _bloom(e: FloatArray, full_well: float) -> None:
-    """Spill charge beyond the full well half up, half down the column, in place."""
+    """Spill charge beyond the full well along each column, in place (CCD blooming).
+
+    Each over-full run of pixels keeps a full well per pixel; its excess goes half up and half
+    down the column, filling the neighbours in turn to the full well.  Charge pushed past the
+    first or last row is lost.  Only columns with an over-full pixel are visited.
+    """
     if e.max(initial=0.0) <= full_well:
         return
-    over = np.flatnonzero((e > full_well).any(axis=0))
-    if over.size == 0:
+    for c in np.flatnonzero((e > full_well).any(axis=0)).tolist():
+        col = e[:, c].copy()
+        for _ in range(col.size):  # each pass settles one over-full run
+            over = np.flatnonzero(col > full_well)
+            if over.size == 0:
+                break
+            i = j = int(over[0])
+            while j + 1 < col.size and col[j + 1] > full_well:
+                j += 1
+            excess = float(np.sum(col[i : j + 1] - full_well))
+            col[i : j + 1] = full_well
+            _spill(col[:i][::-1], 0.5 * excess, full_well)
+            _spill(col[j + 1 :], 0.5 * excess, full_well)
+        e[:, c] = col
+
+
+def _spill(cells: FloatArray, amount: float, full_well: float) -> None:
+    """Fill ``cells`` (a view, nearest first) to the full well with ``amount`` of charge."""
+    if cells.size == 0 or amount <= 0:
         return
-    sub = e[:, over]
-    for _ in range(e.shape[0]):
-        excess = np.maximum(sub - full_well, 0.0)
-        if not excess.any():
-            break
-        sub -= excess
-        half = 0.5 * excess
-        sub[1:] += half[:-1]
-        sub[:-1] += half[1:]  # charge pushed past the first or last row is lost
-    e[:, over] = sub
+    room = np.maximum(full_well - cells, 0.0)
+    filled = np.cumsum(room)
+    n = int(np.searchsorted(filled, amount))  # cells [0, n) fill up completely
+    cells[:n] += room[:n]
+    if n < cells.size:
+        cells[n] += amount - (filled[n - 1] if n else 0.0)
 
 
 def _digitise(e: FloatArray, sensor: Sensor) -> NDArray[np.uint8]:
