@@ -42,7 +42,7 @@ from spg.geometry.bundle_result import (
     PointEstimates,
     Suspect,
 )
-from spg.geometry.bundle_stats import Precision, cofactor_camera, precision
+from spg.geometry.bundle_stats import Precision, precision
 from spg.geometry.camera import Exterior
 
 __all__ = ["adjust_bundle"]
@@ -140,8 +140,8 @@ def _check_datum(
         raise DegenerateGeometry(
             describe_singular_system(layout, state, _reduced_matrix(blocks), options.max_condition)
         ) from None
-    if sol.S.size:
-        _, condition = cofactor_camera(sol.S)
+    if sol.factor is not None:
+        condition = sol.factor.condition
         if not condition <= options.max_condition:
             raise DegenerateGeometry(
                 describe_singular_system(layout, state, sol.S, options.max_condition)
@@ -290,7 +290,10 @@ def _result(
         except SingularBlock:
             _check_datum(layout, state, blocks, options)
             raise
-        Q_cc, condition = cofactor_camera(sol.S)
+        if sol.factor is None:
+            Q_cc, condition = np.zeros((0, 0)), 1.0
+        else:
+            Q_cc, condition = sol.factor.inverse(), sol.factor.condition
         if not condition <= options.max_condition:
             raise DegenerateGeometry(
                 describe_singular_system(layout, state, sol.S, options.max_condition)

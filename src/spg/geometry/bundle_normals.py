@@ -25,15 +25,24 @@ unknowns at all.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
+from scipy.linalg import lapack
 from scipy.linalg.blas import dsyrk
 
 from spg.geometry._validate import FloatArray
 
-__all__ = ["NormalBlocks", "ReducedSolution", "dense_chunk", "point_chunks", "solve_reduced"]
+__all__ = [
+    "NormalBlocks",
+    "ReducedSolution",
+    "SPDFactor",
+    "dense_chunk",
+    "factor_spd",
+    "point_chunks",
+    "solve_reduced",
+]
 
 # Floats in one dense chunk of Y (about 32 MB).
 _CHUNK_FLOATS = 4_000_000
@@ -117,6 +126,45 @@ def dense_chunk(
 
 
 @dataclass(frozen=True)
+class SPDFactor:
+    """Cholesky factor of an equilibrated symmetric positive-definite matrix.
+
+    ``S = D·Ss·D`` with ``D = diag(d)`` and ``Ss = RᵀR``; ``condition`` is LAPACK's estimate
+    (``dpocon``, 1-norm) of the condition number of ``Ss``.
+    """
+
+    R: FloatArray
+    d: FloatArray
+    condition: float
+
+    def solve(self, rhs: FloatArray) -> FloatArray:
+        """``S⁻¹·rhs``."""
+        x, _ = lapack.dpotrs(self.R, rhs / self.d, lower=0)
+        return np.asarray(x / self.d, dtype=np.float64)
+
+    def inverse(self) -> FloatArray:
+        """``S⁻¹``."""
+        inv, _ = lapack.dpotri(self.R, lower=0)
+        upper = np.triu(inv)
+        Q = upper + np.triu(upper, 1).T
+        return np.asarray(Q / np.outer(self.d, self.d), dtype=np.float64)
+
+
+def factor_spd(S: FloatArray) -> SPDFactor:
+    """Equilibrate and factor ``S``; raises :class:`SingularBlock` when it is not definite."""
+    d = np.sqrt(np.diag(S))
+    if not np.all(d > 0) or not np.all(np.isfinite(d)):
+        raise SingularBlock("camera", np.flatnonzero(~(d > 0)))
+    Ss = S / np.outer(d, d)
+    R, info = lapack.dpotrf(Ss, lower=0, clean=1)
+    if info != 0:
+        raise SingularBlock("camera", np.zeros(0, dtype=np.int64))
+    rcond, _ = lapack.dpocon(R, float(np.abs(Ss).sum(axis=0).max()))
+    condition = 1.0 / rcond if rcond > 0 else math.inf
+    return SPDFactor(np.asarray(R, dtype=np.float64), d, condition)
+
+
+@dataclass(frozen=True)
 class ReducedSolution:
     """One solution of the (damped) partitioned normal equations.
 
@@ -132,6 +180,8 @@ class ReducedSolution:
         Per-observation ``W_o·L_i⁻ᵀ``.
     S : (C, C) ndarray
         The reduced camera-side matrix (Eq. 2.40 before inversion), damped as solved.
+    factor : SPDFactor or None
+        Its Cholesky factor (``None`` without camera-side unknowns).
     """
 
     dc: FloatArray
@@ -139,6 +189,7 @@ class ReducedSolution:
     Linv: FloatArray
     Y: FloatArray
     S: FloatArray
+    factor: SPDFactor | None
 
 
 class SingularBlock(Exception):
@@ -195,7 +246,7 @@ def solve_reduced(blocks: NormalBlocks, lam: float) -> ReducedSolution:
     C = blocks.n_camera
     if C == 0:
         dp = np.einsum("mji,mj->mi", Linv, z)
-        return ReducedSolution(np.zeros(0), dp, Linv, Y, np.zeros((0, 0)))
+        return ReducedSolution(np.zeros(0), dp, Linv, Y, np.zeros((0, 0)), None)
     S = blocks.U.copy()
     if lam > 0.0:
         S[np.diag_indices(C)] *= 1.0 + lam
@@ -208,24 +259,12 @@ def solve_reduced(blocks: NormalBlocks, lam: float) -> ReducedSolution:
         rhs -= Yd @ z[lo:hi].ravel()
     upper = np.triu(upper)
     S -= upper + np.triu(upper, 1).T
-    dc = _solve_spd(S, rhs)
+    factor = factor_spd(S)
+    dc = factor.solve(rhs)
     dc_pad = np.append(dc, 0.0)
     t = np.einsum("nkj,nk->nj", Y, dc_pad[blocks.G])
     T = np.add.reduceat(t, blocks.ptr[:-1], axis=0)
     dp = np.einsum("mji,mj->mi", Linv, z - T)  # Eq. 2.44 with the damped blocks
-    return ReducedSolution(dc, dp, Linv, Y, S)
+    return ReducedSolution(dc, dp, Linv, Y, S, factor)
 
 
-def _solve_spd(S: FloatArray, rhs: FloatArray) -> FloatArray:
-    """Solve ``S·x = rhs`` by Cholesky on the equilibrated matrix."""
-    d = np.sqrt(np.diag(S))
-    if not np.all(d > 0) or not np.all(np.isfinite(d)):
-        raise SingularBlock("camera", np.flatnonzero(~(d > 0)))
-    Ss = S / np.outer(d, d)
-    try:
-        factor = scipy.linalg.cho_factor(Ss, lower=False, check_finite=False)
-    except np.linalg.LinAlgError:
-        raise SingularBlock("camera", np.zeros(0, dtype=np.int64)) from None
-    if np.min(np.abs(np.diag(factor[0]))) ** 2 < 1e-14:
-        raise SingularBlock("camera", np.zeros(0, dtype=np.int64))
-    return scipy.linalg.cho_solve(factor, rhs / d, check_finite=False) / d

@@ -28,7 +28,7 @@ from spg.geometry.bundle_normals import NormalBlocks, ReducedSolution, dense_chu
 from spg.geometry.bundle_problem import BundleOptions, SnoopingTest
 from spg.geometry.lsq import critical_value
 
-__all__ = ["Precision", "cofactor_camera", "precision"]
+__all__ = ["Precision", "precision"]
 
 
 @dataclass(frozen=True)
@@ -56,18 +56,6 @@ class Precision:
     prior_redundancy: float
     critical: float
     test: str
-
-
-def cofactor_camera(S: FloatArray) -> tuple[FloatArray, float]:
-    """``(S⁻¹, condition)`` from the equilibrated eigen-decomposition of ``S``."""
-    if S.shape[0] == 0:
-        return np.zeros((0, 0)), 1.0
-    d = np.sqrt(np.diag(S))
-    Ss = S / np.outer(d, d)
-    eigval, eigvec = np.linalg.eigh(Ss)
-    condition = float(eigval[-1] / eigval[0]) if eigval[0] > 0 else math.inf
-    Qs = (eigvec / eigval) @ eigvec.T
-    return Qs / np.outer(d, d), condition
 
 
 def precision(
