@@ -42,8 +42,9 @@ from spg.geometry import similarity as sim
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import DLTCamera
-from spg.geometry.intersection import MonitoringIntersector, intersect
+from spg.geometry.intersection import intersect
 from spg.geometry.lsq import gauss_newton
+from spg.geometry.monitoring_intersection import MonitoringIntersector
 from spg.geometry.rotation import matrix_from_axis_angle
 from spg.geometry.similarity import fit_similarity, similarity_closed_form
 

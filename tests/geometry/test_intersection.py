@@ -13,12 +13,13 @@ from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.intersection import (
     Intersections,
-    MonitoringIntersector,
     TargetStatus,
+    check_against_control,
     intersect,
     intersect_target,
 )
 from spg.geometry.lsq import gauss_newton
+from spg.geometry.monitoring_intersection import MonitoringIntersector
 
 SIGMA = 0.001  # image mm, about a tenth of a pixel (the thesis' σ̂0 is 0.0013-0.0039 mm)
 
@@ -240,8 +241,6 @@ def test_rays_along_one_line_are_degenerate() -> None:
     assert np.all(np.isnan(result.points[0]))
     with pytest.raises(DegenerateGeometry, match="do not fix the point"):
         intersect_target(cams, observe(cams, pts[:1])[:, 0])
-    with pytest.raises(DegenerateGeometry):
-        MonitoringIntersector(cams).intersect_into(observe(cams, pts[:1])[:, 0], np.empty(3))
 
 
 def test_too_few_rays_raise_for_a_single_target(cams: list[Camera], targets: np.ndarray) -> None:
@@ -258,15 +257,11 @@ def test_not_converged_is_reported(cams: list[Camera], targets: np.ndarray) -> N
     assert np.all(np.isnan(result.points))
     with pytest.raises(ConvergenceError):
         intersect_target(cams, obs[:, 0], max_iterations=1)
-    with pytest.raises(ConvergenceError):
-        MonitoringIntersector(cams, max_iterations=1).intersect_into(obs[:, 0], np.empty(3))
 
 
 def test_needs_two_cameras(cams: list[Camera]) -> None:
     with pytest.raises(DegenerateGeometry, match="at least 2 cameras"):
         intersect(cams[:1], np.zeros((1, 1, 2)))
-    with pytest.raises(DegenerateGeometry):
-        MonitoringIntersector(cams[:1])
 
 
 def test_rejects_objects_that_are_not_cameras(cams: list[Camera]) -> None:
@@ -295,60 +290,17 @@ def test_bad_a_priori_sigma(cams: list[Camera], targets: np.ndarray, sigma: floa
         intersect(cams, observe(cams, targets), a_priori_sigma=sigma)
 
 
-def test_monitoring_refuses_a_missing_target(cams: list[Camera], targets: np.ndarray) -> None:
-    obs = observe(cams, targets[:1])[:, 0].copy()
-    obs[2] = np.nan
-    fast = MonitoringIntersector(cams)
+def test_control_check_is_surveyed_minus_computed() -> None:
+    computed = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    surveyed = np.array([[0.3, -0.4, 0.0], [1.0, 1.0, 2.0]])
+    check = check_against_control(computed, surveyed)
+    np.testing.assert_allclose(check.discrepancies, surveyed - computed)
+    np.testing.assert_allclose(check.vector, [0.5, 1.0])
+    np.testing.assert_allclose(check.rmse, np.sqrt([0.09 / 2, 0.16 / 2, 1.0 / 2]))
+    assert check.rmse_vector == pytest.approx(math.sqrt((0.25 + 1.0) / 2))
+    # Fig. 9.4: the vector RMSE is the root sum of squares of the axis RMSEs.
+    assert check.rmse_vector == pytest.approx(float(np.linalg.norm(check.rmse)))
+    with pytest.raises(InputError):
+        check_against_control(np.zeros((0, 3)), np.zeros((0, 3)))
     with pytest.raises(ShapeError):
-        fast.intersect_into(obs, np.empty(3))
-    with pytest.raises(ShapeError):
-        fast.intersect_into(obs[:2], np.empty(3))
-
-
-# --- the monitoring path's lens shortcut ---------------------------------------------------------
-
-
-class _ShiftedLens:
-    """A ProjectiveCamera with a non-Brown correction: the intersector must call undistort()."""
-
-    def __init__(self, cam: Camera) -> None:
-        self._cam = cam
-
-    @property
-    def projection_matrix(self) -> np.ndarray:
-        return self._cam.projection_matrix
-
-    def undistort(self, image_mm: np.ndarray) -> np.ndarray:
-        return np.asarray(image_mm) * 1.001
-
-    def project(self, points: np.ndarray) -> np.ndarray:
-        return self._cam.project(points) / 1.001
-
-
-def test_monitoring_uses_each_cameras_own_undistortion(targets: np.ndarray) -> None:
-    from spg.geometry.dlt import DLTCamera
-    from spg.geometry.intersection import _scalar_lens
-
-    base = nac_cameras(distortion=True)
-    mixed = [DLTCamera.from_camera(base[0]), base[1], _ShiftedLens(nac_cameras(False)[2])]
-    assert _scalar_lens(mixed[0]) is not None  # DLT lens unpacked and verified
-    assert _scalar_lens(mixed[1]) is not None  # collinearity camera likewise
-    assert _scalar_lens(mixed[2]) is None  # unknown model: falls back to undistort()
-    obs = observe(mixed, targets) + np.random.default_rng(12).normal(0, SIGMA, (3, 8, 2))  # type: ignore[arg-type]
-    batch = intersect(mixed, obs)  # type: ignore[arg-type]
-    fast = MonitoringIntersector(mixed)  # type: ignore[arg-type]
-    for n in range(8):
-        point, sigma0 = fast.intersect(obs[:, n])
-        np.testing.assert_allclose(point, batch.points[n], atol=1e-8)
-        assert sigma0 == pytest.approx(batch.sigma0[n], rel=1e-6)
-
-
-def test_a_camera_whose_undistort_disagrees_is_not_short_cut() -> None:
-    from spg.geometry.intersection import _scalar_lens
-
-    class Odd(Camera):
-        def undistort(self, image_mm: np.ndarray) -> np.ndarray:
-            return super().undistort(image_mm) + 1e-6
-
-    cam = nac_cameras()[0]
-    assert _scalar_lens(Odd(cam.interior, cam.exterior)) is None
+        check_against_control(np.zeros((2, 3)), np.zeros((3, 3)))
