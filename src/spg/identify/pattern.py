@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry, InputError
 from spg.geometry._validate import FloatArray, as_array
+from spg.geometry.similarity import similarity_closed_form
 
 __all__ = [
     "PatternMatch",
@@ -175,20 +176,12 @@ def fit_similarity(scan_mm: ArrayLike, beam_mm: ArrayLike) -> SimilarityFit:
         raise InputError(f"{len(A)} scan points for {len(B)} beam points", field="beam_mm")
     if len(A) < 3:
         raise InputError(f"a similarity needs ≥ 3 points, got {len(A)}", field="scan_mm")
-    ma, mb = A.mean(axis=0), B.mean(axis=0)
-    a, b = A - ma, B - mb
-    spread = np.linalg.svd(a, compute_uv=False)
-    if spread[1] <= 1e-9 * max(spread[0], 1e-300):
-        raise DegenerateGeometry("the scan points are collinear: the rotation is undetermined")
-    U, S, Vt = np.linalg.svd(b.T @ a)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U) * np.linalg.det(Vt)) or 1.0])
-    R = U @ D @ Vt
-    s = float(np.trace(np.diag(S) @ D) / np.sum(a**2))
-    t = mb - s * R @ ma
-    residuals = B - (t + s * A @ R.T)
-    for arr in (R, t, residuals):
-        arr.setflags(write=False)
-    return SimilarityFit(s, R, t, residuals)
+    # The geometry layer's closed form (the monitoring loop's transform) is the estimate; this
+    # wrapper only adds the residuals the pattern search ranks namings by.
+    fit = similarity_closed_form(A, B, source="scan", target="beam")
+    residuals = B - fit.apply(A)
+    residuals.setflags(write=False)
+    return SimilarityFit(fit.scale, fit.rotation, fit.translation, residuals)
 
 
 @dataclass(frozen=True)
