@@ -166,7 +166,7 @@ class WorkflowSettings:
     system_check_mm: float = 1.0
     positioning_mm: float = 0.5
     positioning_deg: float = 0.5
-    aim_fraction: float = 0.5
+    aim_fraction: float = 0.2
     max_positioning_moves: int = 5
     transform_residual_mm: float = 3.0
     min_control_points: int = 8

@@ -229,9 +229,19 @@ class SimulatedRoom:
         return tuple(out)
 
     def survey(self) -> Survey:
-        """Control targets on their mounts and chair targets at the configured zero (§8.3)."""
+        """Control targets on their mounts and chair targets at the configured zero (§8.3).
+
+        The chair targets "will have been initially coordinated in the beam system during the
+        survey of the beam line" (§8.3): the survey measured the real chair at its zero, so it
+        includes the chair's deformation there; what the system check then tests is that the
+        chair returns to that zero and that the cameras have not moved.
+        """
+        axes = self.chair_model.zero
         zero = RigidTransform(
-            "beam", "patient", beam_from_patient(self.chair_model.zero, self.chair_geometry)
+            "beam",
+            "patient",
+            self.chair_model.deformation.perturbation(axes)
+            @ beam_from_patient(axes, self.chair_geometry),
         )
         return Survey(
             control=self.room.control_frame.targets_beam(),

@@ -1,0 +1,460 @@
+"""Stage 3: initial patient positioning (thesis §8.4).
+
+Given the patient's plan and a confirmed naming of the reference targets
+(:mod:`spg.workflow.references`), :func:`position_patient` repeats until the patient is aligned:
+
+1. **Coordinate the reference targets** (§8.4.1): least-squares intersection of the named
+   targets from every camera.
+2. **Tumour and entry point in the beam system** (§8.4.2): the similarity transform scan → beam
+   (Eq. 8.1-8.2) on the reference targets.  A discrepancy beyond the limit fails the run and
+   names the target — "if an incorrect target identification occurred … very poor residuals will
+   result" — as does a target whose rays do not meet.
+3. **Alignment** (§8.4.3, Eq. 8.3-8.8): translations −Xt, −Yt, −Zt and the rotations α, β that
+   put the entry point on the beam axis (:func:`spg.geometry.alignment.align`).
+4. **Move** (§8.4.4): the motion goes to the chair through its protocol; SPG waits for it.
+5. **Check** (§8.4.5): the targets are found again near where the move must have taken them
+   (the thresholds of the last determination), re-coordinated and the errors re-computed: the
+   tumour's distance from the isocentre and the entry direction's angle from the beam axis.
+
+The run ends when both are within a fraction (``aim_fraction``) of the tolerances, or within the
+tolerances when no move is left; otherwise after the last move it fails.  The collimator angle λ
+(§8.4.5) is reported, and only an aligned run lets the session allow the beam.  Every iteration,
+every chair exchange and the outcome are recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from spg.devices.protocols import ChairMoveResult
+from spg.errors import InputError, SPGError, StageRefused
+from spg.geometry._validate import FloatArray
+from spg.geometry.alignment import Alignment, align
+from spg.geometry.dlt import DLTCamera
+from spg.geometry.intersection import intersect
+from spg.geometry.motion import PatientMotion
+from spg.geometry.rotation import rot_z
+from spg.geometry.similarity import SimilarityFit, fit_similarity
+from spg.identify.predicted import identify_by_prediction
+from spg.plan import Plan
+from spg.store import PlanItemKind, PlanPoint, PositioningOutcome
+from spg.workflow._capture import capture
+from spg.workflow._chair import move_chair
+from spg.workflow.context import SceneKind, WorkflowContext
+from spg.workflow.references import ReferenceIdentification
+from spg.workflow.session import Stage
+
+__all__ = ["PositioningIteration", "PositioningResult", "position_patient", "record_plan"]
+
+#: Largest σ̂0 of a reference target's intersection, image mm (the thesis' 0.010 of §4.3.2):
+#: rays that do not meet mean a target named differently in two images.
+_RAY_SIGMA0_MM = 0.010
+#: Fewest reference targets the transform needs (four give it redundancy, §8.4.2).
+_MIN_REFERENCES = 4
+
+
+@dataclass(frozen=True)
+class PositioningIteration:
+    """One determination of the patient's position and the move it led to (§8.4.2-8.4.5).
+
+    Attributes
+    ----------
+    number : int
+        1, 2, …
+    ids : tuple of str
+        Reference targets coordinated.
+    references_beam_mm : (N, 3) ndarray
+        Their intersected positions, beam mm.
+    transform : SimilarityFit
+        ``beam_from_scan`` (Eq. 8.1) with residuals and σ̂0.
+    tumour_beam_mm, entry_beam_mm : (3,) ndarray
+        Tumour and entry point in the beam system, mm.
+    second_tumour_beam_mm : (3,) ndarray or None
+    tumour_error_mm : float
+        Distance of the tumour point from the isocentre, mm.
+    entry_axis_error_deg : float
+        Angle between the tumour → entry direction and the +Z beam axis, degrees.
+    within_tolerance : bool
+    alignment : Alignment
+        The motion that would align the patient now (Eq. 8.3-8.8).
+    move : ChairMoveResult or None
+        The chair's report when :attr:`alignment` was sent.
+    """
+
+    number: int
+    ids: tuple[str, ...]
+    references_beam_mm: FloatArray
+    transform: SimilarityFit
+    tumour_beam_mm: FloatArray
+    entry_beam_mm: FloatArray
+    second_tumour_beam_mm: FloatArray | None
+    tumour_error_mm: float
+    entry_axis_error_deg: float
+    within_tolerance: bool
+    alignment: Alignment
+    move: ChairMoveResult | None = None
+
+
+@dataclass(frozen=True)
+class PositioningResult:
+    """How positioning ended, with what monitoring needs to start (§8.4-8.5).
+
+    Attributes
+    ----------
+    run_id, plan_id : int
+        Record ids.
+    plan : Plan
+    entry_id : str
+    outcome : PositioningOutcome
+        ``ALIGNED``, ``MAX_ITERATIONS`` or ``FAILED``.
+    reason : str
+        Why not aligned (empty when aligned).
+    iterations : tuple of PositioningIteration
+    collimator_deg : float or None
+        λ (§8.4.5) after the last determination; None without a second tumour point.
+    calibration_ids : tuple of int
+    cameras : dict of str to DLTCamera
+        The calibrated cameras used.
+    thresholds : dict of str to int
+        The thresholds of the last determination, per camera.
+    image_mm : (C, N, 2) ndarray
+        The last determination's image coordinates of :attr:`reference_ids` per camera (NaN:
+        unseen) — the expected positions for the monitoring windows (§8.5).
+    image_px : (C, N, 2) ndarray
+        The same in pixels.
+    """
+
+    run_id: int
+    plan_id: int
+    plan: Plan
+    entry_id: str
+    outcome: PositioningOutcome
+    reason: str
+    iterations: tuple[PositioningIteration, ...]
+    collimator_deg: float | None
+    calibration_ids: tuple[int, ...]
+    cameras: dict[str, DLTCamera]
+    thresholds: dict[str, int]
+    image_mm: FloatArray
+    image_px: FloatArray
+
+    @property
+    def aligned(self) -> bool:
+        """True when the patient ended within tolerance."""
+        return self.outcome is PositioningOutcome.ALIGNED
+
+    @property
+    def last(self) -> PositioningIteration | None:
+        """The last determination (None if none succeeded)."""
+        return self.iterations[-1] if self.iterations else None
+
+    @property
+    def reference_ids(self) -> tuple[str, ...]:
+        """The reference targets of the last determination."""
+        last = self.last
+        return () if last is None else last.ids
+
+    @property
+    def references_beam_mm(self) -> FloatArray:
+        """Their positions in the beam system at the end, mm (monitoring's expected positions)."""
+        last = self.last
+        return np.zeros((0, 3)) if last is None else last.references_beam_mm
+
+
+def _xyz(p: FloatArray) -> tuple[float, float, float]:
+    return (float(p[0]), float(p[1]), float(p[2]))
+
+
+def record_plan(ctx: WorkflowContext, plan: Plan) -> int:
+    """Record the patient plan (§8.2.2) and return its id."""
+    points = [
+        PlanPoint(i, PlanItemKind.REFERENCE, _xyz(p))
+        for i, p in zip(plan.reference_ids, plan.references_scan, strict=True)
+    ]
+    points.append(PlanPoint(plan.tumour_id, PlanItemKind.TUMOUR, _xyz(plan.tumour_scan)))
+    if plan.second_tumour_id is not None and plan.second_tumour_scan is not None:
+        points.append(
+            PlanPoint(
+                plan.second_tumour_id, PlanItemKind.TUMOUR_AXIS, _xyz(plan.second_tumour_scan)
+            )
+        )
+    points += [PlanPoint(i, PlanItemKind.ENTRY, _xyz(p)) for i, p in plan.entries_scan.items()]
+    return ctx.store.record_plan(patient_id=plan.patient, points=points, source=plan.source)
+
+
+# ---------------------------------------------------------------------------------------------
+# one determination
+
+
+class _Failed(SPGError):
+    """A determination that cannot be used; the run fails with this reason."""
+
+
+def _errors(tumour: FloatArray, entry: FloatArray) -> tuple[float, float]:
+    """Tumour distance from the isocentre (mm) and entry-axis angle from +Z (degrees)."""
+    axis = entry - tumour
+    cos = float(np.clip(axis[2] / np.linalg.norm(axis), -1.0, 1.0))
+    return float(np.linalg.norm(tumour)), math.degrees(math.acos(cos))
+
+
+def _determine(
+    ctx: WorkflowContext,
+    plan: Plan,
+    entry_scan: FloatArray,
+    cameras: dict[str, DLTCamera],
+    ids: tuple[str, ...],
+    obs: FloatArray,
+    number: int,
+) -> PositioningIteration:
+    """Intersect, transform and compare (§8.4.1-8.4.3)."""
+    result = intersect(list(cameras.values()), obs)
+    ok = result.intersected
+    bad_rays = [
+        (i, float(s))
+        for i, s, good in zip(ids, result.sigma0, ok, strict=True)
+        if good and s > _RAY_SIGMA0_MM
+    ]
+    if bad_rays:
+        bad_id, bad_sigma0 = max(bad_rays, key=lambda x: x[1])
+        raise _Failed(
+            f"the rays of reference target {bad_id} do not meet (σ̂0 {bad_sigma0:.4f} mm, "
+            f"limit {_RAY_SIGMA0_MM} mm): it is probably named differently in two images"
+        )
+    named = tuple(i for i, good in zip(ids, ok, strict=True) if good)
+    if len(named) < _MIN_REFERENCES:
+        raise _Failed(
+            f"only {len(named)} reference targets were coordinated (seen by two cameras); "
+            f"the transform needs {_MIN_REFERENCES}"
+        )
+    index = {i: k for k, i in enumerate(plan.reference_ids)}
+    scan = plan.references_scan[[index[i] for i in named]]
+    points = result.points[ok]
+    fit = fit_similarity(scan, points, source="scan", target="beam", ids=named)  # Eq. 8.1-8.2
+    discrepancy = fit.discrepancies
+    worst = int(np.argmax(discrepancy))
+    if discrepancy[worst] > ctx.settings.transform_residual_mm:
+        suspect = fit.suspects[0].id if fit.suspects else named[worst]
+        raise _Failed(
+            f"the scan → beam transform does not fit: reference target {named[worst]} is "
+            f"{discrepancy[worst]:.1f} mm off (limit {ctx.settings.transform_residual_mm:g} mm, "
+            f"σ̂0 {fit.sigma0:.2f} mm); prime suspect {suspect}: a misidentification? (§8.4.2)"
+        )
+    extra = [plan.tumour_scan, entry_scan]
+    if plan.second_tumour_scan is not None:
+        extra.append(plan.second_tumour_scan)
+    moved = fit.apply(np.vstack(extra))
+    tumour, entry = moved[0], moved[1]
+    second = moved[2] if len(moved) > 2 else None
+    tumour_error, axis_error = _errors(tumour, entry)
+    within = (
+        tumour_error <= ctx.settings.positioning_mm and axis_error <= ctx.settings.positioning_deg
+    )
+    return PositioningIteration(
+        number=number,
+        ids=named,
+        references_beam_mm=points,
+        transform=fit,
+        tumour_beam_mm=tumour,
+        entry_beam_mm=entry,
+        second_tumour_beam_mm=second,
+        tumour_error_mm=tumour_error,
+        entry_axis_error_deg=axis_error,
+        within_tolerance=within,
+        alignment=align(tumour, entry, second),  # Eq. 8.3-8.8
+    )
+
+
+def _expected(
+    last: PositioningIteration, move: ChairMoveResult, motion: PatientMotion
+) -> FloatArray:
+    """Where the move must have taken the reference targets (beam mm)."""
+    moved = motion.apply(last.references_beam_mm)
+    # A five-axis chair realises the pose up to a turn about the beam axis (room.chair).
+    return moved @ rot_z(-math.radians(move.dropped_roll_deg)).T
+
+
+def _reobserve(
+    ctx: WorkflowContext,
+    cameras: dict[str, DLTCamera],
+    ids: tuple[str, ...],
+    expected_beam: FloatArray,
+) -> tuple[FloatArray, FloatArray, dict[str, int]]:
+    """Search the images again and name the targets near their expected positions (§8.4.5)."""
+    frames = ctx.grab()
+    obs = np.full((len(cameras), len(ids), 2), np.nan)
+    px = np.full((len(cameras), len(ids), 2), np.nan)
+    thresholds: dict[str, int] = {}
+    for c, (name, camera) in enumerate(cameras.items()):
+        slot = ctx.slot(name=name)
+        found = capture(frames[name], slot.pixel, ctx.threshold(name), ctx.settings.target_size_px)
+        thresholds[name] = found.threshold
+        predicted = slot.pixel.to_pixel(camera.project(expected_beam))
+        named = identify_by_prediction(
+            found.pixel, predicted, ids, gate_px=ctx.settings.reference_gate_px
+        )
+        column = {i: k for k, i in enumerate(ids)}
+        for a in named.assignments:
+            obs[c, column[a.target_id]] = found.image_mm[a.detection]
+            px[c, column[a.target_id]] = found.pixel[a.detection]
+    return obs, px, thresholds
+
+
+# ---------------------------------------------------------------------------------------------
+# the run
+
+
+def position_patient(
+    ctx: WorkflowContext,
+    plan: Plan,
+    identification: ReferenceIdentification,
+    *,
+    entry_id: str | None = None,
+) -> PositioningResult:
+    """Position the patient (§8.4) from a confirmed naming of the reference targets.
+
+    Parameters
+    ----------
+    ctx : WorkflowContext
+    plan : Plan
+    identification : ReferenceIdentification
+        From :func:`~spg.workflow.references.identify_references`, confirmed by the operator.
+    entry_id : str, optional
+        The entry point to treat through (default the plan's first).
+
+    Returns
+    -------
+    PositioningResult
+        ``ALIGNED`` lets the session allow the beam; ``FAILED`` and ``MAX_ITERATIONS`` say why
+        in ``reason``.
+
+    Raises
+    ------
+    StageRefused
+        Without a passed system check for the current calibrations, or an unconfirmed naming.
+    InputError
+        An entry point the plan does not have.
+    DeviceFault
+        When the chair or a camera fails; the run is recorded as aborted first.
+    """
+    ctx.session.require(Stage.POSITIONING)
+    if not identification.confirmed:
+        raise StageRefused(
+            "positioning needs the operator to confirm the identification of the reference targets"
+        )
+    entry_name, entry_scan = plan.entry(entry_id)
+    cameras = ctx.calibrated_cameras()
+    if tuple(cameras) != identification.cameras:
+        raise InputError("the identification was made with other cameras", field="identification")
+    calibration_ids = tuple(ctx.session.calibrations[n] for n in cameras)
+    check = ctx.store.latest_system_check(sorted(calibration_ids))
+    assert check is not None and check.passed  # the session said so
+    cfg = ctx.settings
+    plan_id = record_plan(ctx, plan)
+    run_id = ctx.store.start_positioning(
+        plan_id=plan_id,
+        system_check_id=check.id,
+        entry_point=entry_name,
+        tolerance_mm=cfg.positioning_mm,
+        tolerance_deg=cfg.positioning_deg,
+        max_iterations=cfg.max_positioning_moves + 1,
+    )
+    ctx.record_action(
+        "positioning: identification confirmed",
+        {"run_id": run_id, "mode": identification.mode.value, "ids": list(identification.ids)},
+    )
+    ctx.setup.prepare(SceneKind.TREATMENT)
+    ids = identification.ids
+    obs = identification.image_mm
+    px = np.stack([identification.pixel(n) for n in cameras])
+    thresholds = {n: identification.captures[n].threshold for n in cameras}
+    iterations: list[PositioningIteration] = []
+    outcome, reason = PositioningOutcome.FAILED, ""
+    try:
+        for number in range(1, cfg.max_positioning_moves + 2):
+            try:
+                it = _determine(ctx, plan, entry_scan, cameras, ids, obs, number)
+            except SPGError as exc:  # _Failed, or a degenerate/diverging transform
+                reason = str(exc)
+                break
+            aimed = (
+                it.tumour_error_mm <= cfg.aim_fraction * cfg.positioning_mm
+                and it.entry_axis_error_deg <= cfg.aim_fraction * cfg.positioning_deg
+            )
+            moves_left = number <= cfg.max_positioning_moves
+            done = aimed or (it.within_tolerance and not moves_left)
+            if done or not moves_left:
+                _record_iteration(ctx, run_id, it, None)
+                iterations.append(it)
+                if done:
+                    outcome = PositioningOutcome.ALIGNED
+                else:
+                    outcome = PositioningOutcome.MAX_ITERATIONS
+                    reason = (
+                        f"not within {cfg.positioning_mm:g} mm and {cfg.positioning_deg:g}° "
+                        f"after {cfg.max_positioning_moves} moves (tumour {it.tumour_error_mm:.2f}"
+                        f" mm, entry axis {it.entry_axis_error_deg:.2f}°)"
+                    )
+                break
+            motion = it.alignment.motion
+            _record_iteration(ctx, run_id, it, motion)
+            move = move_chair(ctx, motion, run_id=run_id)  # §8.4.4
+            iterations.append(replace(it, move=move))
+            ids = it.ids
+            obs, px, thresholds = _reobserve(ctx, cameras, ids, _expected(it, move, motion))
+    except SPGError as exc:  # a device failed: the run is aborted, the beam stays off
+        ctx.store.finish_positioning(
+            run_id=run_id, outcome=PositioningOutcome.ABORTED, reason=str(exc)
+        )
+        ctx.session = ctx.session.positioned(str(plan_id), within_tolerance=False)
+        raise
+    last = iterations[-1] if iterations else None
+    collimator = None if last is None else last.alignment.collimator_deg
+    ctx.store.finish_positioning(
+        run_id=run_id,
+        outcome=outcome,
+        collimator_deg=collimator,
+        reason=reason or None,
+    )
+    aligned = outcome is PositioningOutcome.ALIGNED
+    ctx.session = ctx.session.positioned(str(plan_id), within_tolerance=aligned)
+    if last is not None:
+        keep = [ids.index(i) for i in last.ids] if ids else []
+        obs, px = obs[:, keep], px[:, keep]
+    return PositioningResult(
+        run_id=run_id,
+        plan_id=plan_id,
+        plan=plan,
+        entry_id=entry_name,
+        outcome=outcome,
+        reason=reason,
+        iterations=tuple(iterations),
+        collimator_deg=collimator,
+        calibration_ids=calibration_ids,
+        cameras=cameras,
+        thresholds=thresholds,
+        image_mm=obs,
+        image_px=px,
+    )
+
+
+def _record_iteration(
+    ctx: WorkflowContext, run_id: int, it: PositioningIteration, motion: PatientMotion | None
+) -> None:
+    ctx.store.record_iteration(
+        run_id=run_id,
+        number=it.number,
+        transform_sigma0_mm=float(it.transform.sigma0),
+        scale=float(it.transform.scale),
+        tumour_beam_mm=it.tumour_beam_mm,
+        entry_beam_mm=it.entry_beam_mm,
+        tumour_error_mm=it.tumour_error_mm,
+        entry_axis_error_deg=it.entry_axis_error_deg,
+        within_tolerance=it.within_tolerance,
+        reference_residuals_mm=dict(zip(it.ids, it.transform.residuals, strict=True)),
+        move_translation_mm=None if motion is None else motion.translation,
+        move_alpha_deg=None if motion is None else math.degrees(motion.alpha),
+        move_beta_deg=None if motion is None else math.degrees(motion.beta),
+    )
