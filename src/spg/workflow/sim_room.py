@@ -25,14 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from spg.config import (
-    CameraPreset,
     ChairKind,
     InterlockKind,
     RoomConfig,
     SimChairConfig,
     SimInterlockConfig,
 )
-from spg.devices.cameras import GuardedRig
+from spg.devices.cameras import GuardedRig, room_for_config
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import Chair
 from spg.devices.serial_chair import SerialChair
@@ -44,11 +43,9 @@ from spg.errors import InputError
 from spg.geometry._validate import FloatArray
 from spg.plan import Plan
 from spg.room.chair import ChairGeometry, beam_from_patient
-from spg.room.elements import MACHINE_VISION_CAMERA, THESIS_CAMERA, CameraModel, Station
 from spg.room.frames import RigidTransform
 from spg.room.head import make_plan
-from spg.room.model import Room, SceneContents, standard_room
-from spg.room.presets import RoomLayout, layout
+from spg.room.model import Room, SceneContents
 from spg.store import RecordStore
 from spg.workflow.context import (
     CameraSlot,
@@ -58,12 +55,7 @@ from spg.workflow.context import (
     WorkflowSettings,
 )
 
-__all__ = ["ChairLink", "SimulatedRoom", "simulated_layout"]
-
-_MODELS: dict[CameraPreset, CameraModel] = {
-    CameraPreset.THESIS: THESIS_CAMERA,
-    CameraPreset.MACHINE_VISION: MACHINE_VISION_CAMERA,
-}
+__all__ = ["ChairLink", "SimulatedRoom"]
 
 
 class ChairLink(enum.Enum):
@@ -71,27 +63,6 @@ class ChairLink(enum.Enum):
 
     IN_PROCESS = "in-process"  #: message objects straight to the model (fast tests)
     PTY = "pty"  #: the wire protocol over a pseudo-terminal, through the serial driver
-
-
-def simulated_layout(config: RoomConfig) -> RoomLayout:
-    """The configured stations and cameras as a room layout (camera names from ``room.toml``)."""
-    base = layout(config.layout)
-    stations = {s.number: s for s in base.stations}
-    for s in config.stations:
-        stations[s.number] = Station.polar(s.number, s.distance_mm, s.azimuth_deg, s.elevation_deg)
-    active = tuple(c.station for c in config.cameras)
-    if len(set(active)) != len(active):
-        raise InputError(
-            "two cameras on one station cannot be simulated", source=config.source, field="cameras"
-        )
-    cameras = {c.station: _MODELS[c.model] for c in config.cameras}
-    return RoomLayout(
-        base.name,
-        tuple(stations[n] for n in sorted(stations)),
-        active,
-        cameras,
-        tuple(c.name for c in config.cameras),
-    )
 
 
 class _ScaledClock:
@@ -152,7 +123,7 @@ class SimulatedRoom:
         assert isinstance(config.chair, SimChairConfig)
         self.config = config
         self.seed = int(seed)
-        room = standard_room(room_layout=simulated_layout(config))
+        room = room_for_config(config)
         rng = np.random.default_rng([self.seed, 7])
         if seat_patient:
             room = room.with_seating(_random_seating(room, rng))
@@ -181,6 +152,7 @@ class SimulatedRoom:
             self.chair = SimulatedChair(
                 self.chair_model, sleep=lambda s: time.sleep(s / time_scale), poll_s=0.5
             )
+        # The simulator of spg.devices.cameras.open_rig, on this room with its seated patient.
         self.rig: GuardedRig = simulated_rig(
             room,
             seed=self.seed,
