@@ -73,9 +73,7 @@ def test_detect_json_finds_the_rendered_targets(
     ]
     assert main([*args, "--json", "--overlay", str(overlay), "--binary", str(binary)]) == 0
     found = json.loads(capsys.readouterr().out)
-    assert (
-        found["threshold"] == 60 and found["method"] == "components" and found["refine"] == "none"
-    )
+    assert found["threshold"] == 60 and found["method"] == "contours" and found["refine"] == "none"
     xy = np.array([[t["x"], t["y"]] for t in found["targets"]])
     truth = np.array([[t["x"], t["y"]] for t in report["targets"]])
     assert len(xy) == 6
@@ -85,13 +83,14 @@ def test_detect_json_finds_the_rendered_targets(
     with Image.open(overlay) as img:
         assert img.mode == "RGB" and img.size == (256, 200)
     assert set(np.unique(read_grey(binary)).tolist()) <= {0, 255}
-    # The thesis' chain-code search gives the same targets and centres.
-    assert main([*args, "--json", "--method", "chaincode"]) == 0
-    thesis = json.loads(capsys.readouterr().out)
-    assert thesis["method"] == "chaincode"
-    assert [(t["x"], t["y"]) for t in thesis["targets"]] == [
-        (t["x"], t["y"]) for t in found["targets"]
-    ]
+    # The thesis' chain-code search and the labelling give the same targets and centres.
+    for method in ("chaincode", "components"):
+        assert main([*args, "--json", "--method", method]) == 0
+        other = json.loads(capsys.readouterr().out)
+        assert other["method"] == method
+        assert [(t["x"], t["y"]) for t in other["targets"]] == [
+            (t["x"], t["y"]) for t in found["targets"]
+        ]
     assert main([*args, "--json", "--refine", "gaussian"]) == 0
     refined = json.loads(capsys.readouterr().out)
     assert refined["refine"] == "gaussian" and all(t["refined"] for t in refined["targets"])

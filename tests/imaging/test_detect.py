@@ -32,17 +32,18 @@ def frame_render(frame_camera: Camera, control_frame: Discs) -> Rendering:
     return render(frame_camera, control_frame, rng=np.random.default_rng(40))
 
 
-def test_every_visible_control_target_is_found_by_both_searches(frame_render: Rendering) -> None:
+def test_every_visible_control_target_is_found_by_every_search(frame_render: Rendering) -> None:
     truth = frame_render.truth
     assert truth.visible.sum() == 20  # the front and right faces
     thesis = detect(
         frame_render.image, DetectOptions(threshold=50, gate=GATE, method=SearchMethod.CHAINCODE)
     )
-    fast = detect(frame_render.image, DetectOptions(threshold=50, gate=GATE))
-    assert len(thesis.targets) == len(fast.targets) == 20
-    np.testing.assert_array_equal(thesis.targets.boxes, fast.targets.boxes)
-    np.testing.assert_array_equal(thesis.targets.xy, fast.targets.xy)
-    assert not np.any(fast.targets.flags)
+    assert len(thesis.targets) == 20
+    for method in (SearchMethod.COMPONENTS, SearchMethod.CONTOURS):
+        fast = detect(frame_render.image, DetectOptions(threshold=50, gate=GATE, method=method))
+        np.testing.assert_array_equal(thesis.targets.boxes, fast.targets.boxes)
+        np.testing.assert_array_equal(thesis.targets.xy, fast.targets.xy)
+        assert not np.any(fast.targets.flags)
 
 
 def test_centres_agree_with_the_camera_model_projection(
@@ -134,7 +135,7 @@ def test_auto_threshold_and_dark_polarity(frame_render: Rendering) -> None:
 
 def test_detection_json_form(frame_render: Rendering) -> None:
     d = detect(frame_render.image, DetectOptions(threshold=50, gate=GATE)).as_dict()
-    assert d["threshold"] == 50 and d["method"] == "components" and len(d["targets"]) == 20
+    assert d["threshold"] == 50 and d["method"] == "contours" and len(d["targets"]) == 20
     record = d["targets"][0]
     assert set(record) >= {"x", "y", "width", "height", "area", "sum", "peak", "flags"}
 

@@ -15,6 +15,7 @@ from spg.imaging.search import (
     search,
     search_chaincode,
     search_components,
+    search_contours,
     trace_edge,
 )
 
@@ -104,11 +105,10 @@ def test_chaincode_and_components_agree_on_separate_targets(seed: int) -> None:
     """
     rng = np.random.default_rng(seed)
     image, truth = _ellipse_scene(rng, 4, 5, int(rng.integers(6, 14)))
-    thesis = search_chaincode(image)
-    fast = search_components(image)
-    np.testing.assert_array_equal(thesis.boxes, truth)
-    np.testing.assert_array_equal(fast.boxes, truth)
-    assert thesis.method is SearchMethod.CHAINCODE and fast.method is SearchMethod.COMPONENTS
+    for method in SearchMethod:
+        found = search(image, method)
+        np.testing.assert_array_equal(found.boxes, truth)
+        assert found.method is method
 
 
 def test_size_gate_discards_too_small_and_too_large_extents() -> None:
@@ -123,7 +123,7 @@ def test_size_gate_discards_too_small_and_too_large_extents() -> None:
         assert sorted(found.rejected.tolist()) == [[2, 2, 1, 1], [5, 15, 30, 13]]
 
 
-def test_target_inside_another_block_is_erased_by_both() -> None:
+def test_target_inside_another_block_is_erased_by_all() -> None:
     image = np.zeros((20, 20), np.uint8)
     image[2:15, 2:15] = 1
     image[4:13, 4:13] = 0  # a ring …
@@ -131,6 +131,13 @@ def test_target_inside_another_block_is_erased_by_both() -> None:
     image[17, 17] = 1
     for method in SearchMethod:
         assert search(image, method).boxes.tolist() == [[2, 2, 13, 13], [17, 17, 1, 1]]
+    # Not in a hole but in the block: a "C" with a dot in its mouth.
+    c_shape = np.zeros((12, 12), np.uint8)
+    c_shape[1:10, 1:10] = 1
+    c_shape[3:8, 5:10] = 0
+    c_shape[5, 8] = 1
+    for method in SearchMethod:
+        assert search(c_shape, method).boxes.tolist() == [[1, 1, 9, 9]]
 
 
 def test_thesis_quirk_lobes_joined_at_the_start_pixel() -> None:
@@ -150,6 +157,7 @@ def test_thesis_quirk_lobes_joined_at_the_start_pixel() -> None:
     assert thesis[0] == [4, 1, 3, 3]
     assert len(thesis) == 2
     assert search_components(image).boxes.tolist() == [[1, 1, 6, 4]]
+    assert search_contours(image).boxes.tolist() == [[1, 1, 6, 4]]
 
 
 def test_dense_binaries_use_opencv_statistics_with_the_same_result() -> None:
@@ -158,8 +166,8 @@ def test_dense_binaries_use_opencv_statistics_with_the_same_result() -> None:
     image[640:643, 10:14] = 1
     image[5:8, 650:652] = 1
     want = [[650, 5, 2, 3], [100, 50, 500, 550], [10, 640, 4, 3]]
-    assert search_components(image).boxes.tolist() == want
-    assert search_chaincode(image).boxes.tolist() == want
+    for method in SearchMethod:
+        assert search(image, method).boxes.tolist() == want
 
 
 def test_empty_binary_gives_no_targets_and_bad_input_is_rejected() -> None:

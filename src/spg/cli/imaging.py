@@ -43,8 +43,9 @@ def detect_command(
         tuple[int, int] | None, typer.Option("--max-size", help="Largest extent W H, pixels.")
     ] = None,
     method: Annotated[
-        SearchMethod, typer.Option("--method", help="The thesis' chain code or the fast path.")
-    ] = SearchMethod.COMPONENTS,
+        SearchMethod,
+        typer.Option("--method", help="The thesis' chain code, or a fast path (same targets)."),
+    ] = SearchMethod.CONTOURS,
     refine: Annotated[
         RefineMethod, typer.Option("--refine", help="Least-squares refinement of the centres.")
     ] = RefineMethod.NONE,

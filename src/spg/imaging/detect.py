@@ -40,7 +40,8 @@ class DetectOptions:
     gate : SizeGate
         Preset target sizes.
     method : SearchMethod
-        The thesis' chain-code search or the fast component labelling.
+        The thesis' chain-code search, or a fast path: OpenCV border following (CONTOURS, the
+        default) or component labelling (COMPONENTS); all give the same targets.
     refine : RefineMethod
         NONE: the thesis' weighted centre of gravity.  GAUSSIAN: least-squares refinement.
     noise : NoiseModel, optional
@@ -52,7 +53,7 @@ class DetectOptions:
     auto: ThresholdMethod = ThresholdMethod.PLATEAU
     polarity: Polarity = Polarity.BRIGHT
     gate: SizeGate = field(default_factory=SizeGate)
-    method: SearchMethod = SearchMethod.COMPONENTS
+    method: SearchMethod = SearchMethod.CONTOURS
     refine: RefineMethod = RefineMethod.NONE
     noise: NoiseModel | None = None
     rules: FlagRules = field(default_factory=FlagRules)

@@ -13,21 +13,25 @@ The thesis routine (:func:`search_chaincode`)
     zero) so it is not met again, and targets whose extent is below or above the preset sizes are
     discarded.
 
-The fast path (:func:`search_components`)
-    Labels the 8-connected components with OpenCV's ``connectedComponents`` and takes each
-    component's bounding box.  (In the OpenCV build we use, ``connectedComponentsWithStats`` is
-    several times slower than labelling and taking the extents of the sparse foreground pixels
-    ourselves; for dense binaries, where that is no longer true, it is used instead.)
+The fast paths
+    :func:`search_components` labels the 8-connected components with OpenCV's
+    ``connectedComponents`` and takes each component's bounding box.  (In the OpenCV build we
+    use, ``connectedComponentsWithStats`` is several times slower than labelling and taking the
+    extents of the sparse foreground pixels ourselves; for dense binaries, where that is no
+    longer true, it is used instead.)  :func:`search_contours` follows the components' outer
+    borders with ``cv2.findContours`` — chain coding again, in a well-kept library — and is the
+    fastest (about 1 ms on 2048 × 2048 against 1.5-2 for the labelling); it is the default.
 
-Where the two agree, and where they cannot
-    For targets whose extents are apart — every real target image — the two give the same
+Where they agree, and where they cannot
+    For targets whose extents are apart — every real target image — all three give the same
     extents, hence (through :mod:`spg.imaging.centroid`) the same centres; the tests prove it.
-    They differ, by design, where the thesis' routine has quirks: a component reached twice
-    through its starting pixel (two lobes joined only there, as in a one-pixel-thin diagonal
-    sliver) is traced only up to the first return, and the block erasure also erases or cuts
-    any other target inside or across the block.  The fast path drops components lying wholly
-    inside an earlier target's block, as the erasure would, but keeps crossing ones whole, and
-    :mod:`spg.imaging.detect` flags targets whose extents touch or overlap as ``MERGED``.
+    The fast paths differ from the thesis' routine, by design, where it has quirks: a
+    component reached twice through its starting pixel (two lobes joined only there, as in a
+    one-pixel-thin diagonal sliver) is traced only up to the first return, and the block
+    erasure also erases or cuts any other target inside or across the block.  The fast paths
+    drop components lying wholly inside an earlier target's block, as the erasure would, but
+    keep crossing ones whole, and :mod:`spg.imaging.detect` flags targets whose extents touch
+    or overlap as ``MERGED``.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ __all__ = [
     "search",
     "search_chaincode",
     "search_components",
+    "search_contours",
     "trace_edge",
 ]
 
@@ -61,6 +66,7 @@ class SearchMethod(enum.Enum):
 
     CHAINCODE = "chaincode"
     COMPONENTS = "components"
+    CONTOURS = "contours"
 
 
 @dataclass(frozen=True)
@@ -376,12 +382,49 @@ def _gated(boxes: BoxArray, gate: SizeGate, method: SearchMethod) -> Extents:
     return Extents(np.ascontiguousarray(boxes[ok]), np.ascontiguousarray(boxes[~ok]), method)
 
 
+def search_contours(binary: NDArray[np.generic], gate: SizeGate | None = None) -> Extents:
+    """The fastest path: OpenCV's border following (Suzuki & Abe 1985) of the outer edges.
+
+    ``cv2.findContours`` with ``RETR_EXTERNAL`` chain-codes the outer border of every
+    8-connected component — the thesis' own idea, in a well-kept library — and skips
+    components inside another's hole; each border's bounding rectangle is the component's
+    extent.  Results are those of :func:`search_components`.
+
+    Parameters
+    ----------
+    binary : (H, W) array
+        The thresholded image; non-zero pixels are target pixels.
+    gate : SizeGate, optional
+    """
+    gate = gate or SizeGate()
+    b = _as_binary(binary)
+    contours, _ = cv2.findContours(b, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    k = len(contours)
+    boxes = np.empty((k, 4), dtype=np.int64)
+    first = np.empty(k, dtype=np.int64)
+    w = b.shape[1]
+    for i, c in enumerate(contours):
+        pts = c.reshape(-1, 2)
+        x0, y0, bw, bh = cv2.boundingRect(c)
+        boxes[i] = (x0, y0, bw, bh)
+        # The component's first pixel in scan order: its top row's leftmost pixel, which lies on
+        # the outer border (an end point of the compressed top run).
+        first[i] = y0 * w + int(pts[pts[:, 1] == y0, 0].min())
+    scan = np.argsort(first, kind="stable")
+    boxes = boxes[scan]
+    # Pixel counts are not at hand: every box of 3 × 3 or more may hold another component.
+    boxes = boxes[~_inside_earlier(boxes, np.zeros(k, dtype=np.int64))]
+    return _gated(boxes, gate, SearchMethod.CONTOURS)
+
+
 def search(
     binary: NDArray[np.generic],
-    method: SearchMethod = SearchMethod.COMPONENTS,
+    method: SearchMethod = SearchMethod.CONTOURS,
     gate: SizeGate | None = None,
 ) -> Extents:
     """Find target extents with the chosen routine (see the module notes)."""
     if method is SearchMethod.CHAINCODE:
         return search_chaincode(binary, gate)
-    return search_components(binary, gate)
+    if method is SearchMethod.COMPONENTS:
+        return search_components(binary, gate)
+    return search_contours(binary, gate)

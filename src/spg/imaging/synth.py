@@ -45,7 +45,7 @@ from scipy.special import ndtr
 from spg.errors import InputError
 from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import Camera
-from spg.imaging.conic import DiscConics, disc_conics, ellipse_centre_px, plane_basis
+from spg.imaging.conic import DiscConics, disc_conics, plane_basis
 from spg.imaging.distractors import Distractor, draw_distractors
 from spg.imaging.refine import NoiseModel
 
@@ -312,6 +312,8 @@ class _Layout:
     level_e: FloatArray
     projected_px: FloatArray
     ellipse_px: FloatArray
+    # (K, 3, 3): local affine map, pixel offset from the ellipse centre → ideal reduced mm
+    local: FloatArray
 
     @property
     def boxes(self) -> NDArray[np.int64]:
@@ -336,25 +338,38 @@ def _layout(camera: Camera, discs: Discs, settings: RenderSettings) -> _Layout:
     disc_boxes = np.zeros((k, 4), dtype=np.int64)
     margin = math.ceil(4.0 * settings.optics.psf_sigma_px) + 1
     level = np.zeros(k)
-    projected = camera.project_pixel(discs.centres)
-    ellipse = projected.copy()
     conics = DiscConics(
         np.zeros((k, 3, 3)), np.zeros((k, 3, 3)), np.zeros((k, 2)), np.zeros((k, 2))
     )
+    local = np.zeros((k, 3, 3))
     idx = np.flatnonzero(usable)
-    if idx.size:
+    if idx.size == 0:
+        projected = camera.project_pixel(discs.centres)
+        ellipse = projected.copy()
+    else:
         u, v = plane_basis(discs.normals[idx])
         sub = disc_conics(
             camera, discs.centres[idx], discs.normals[idx], discs.diameters[idx], basis=(u, v)
         )
         for name in ("homography", "conic", "centre", "projected"):
             getattr(conics, name)[idx] = getattr(sub, name)
-        ellipse[idx] = ellipse_centre_px(camera, sub)
         r = 0.5 * discs.diameters[idx][:, None, None]
         rim = discs.centres[idx][:, None, :] + r * (
             _RIM_COS[None, :, None] * u[:, None, :] + _RIM_SIN[None, :, None] * v[:, None, :]
         )
-        rim_px = camera.project_pixel(rim.reshape(-1, 3)).reshape(idx.size, _RIM_POINTS, 2)
+        # One projection (one inversion of the distortion) for the centres and the rims.
+        both = camera.project_pixel(np.concatenate([discs.centres, rim.reshape(-1, 3)]))
+        projected = both[:k]
+        rim_px = both[k:].reshape(idx.size, _RIM_POINTS, 2)
+        # The ellipse centre lies a tiny perspective shift (≪ 0.01 px) from the projected centre:
+        # map the shift through the local affine inverse of the distortion (its error is of the
+        # order of the shift squared).
+        ideal0, jac = _local_affine(camera, projected[idx])
+        ellipse = projected.copy()
+        ellipse[idx] += np.linalg.solve(jac, (sub.centre - ideal0)[:, :, None])[:, :, 0]
+        local[idx, :2, :2] = jac
+        local[idx, :2, 2] = sub.centre
+        local[idx, 2, 2] = 1.0
         # The polygon through the rim points lies inside the ellipse by at most r·(1 − cos(π/n))
         # of its size; one extra pixel all round covers that.
         lo = np.floor(rim_px.min(axis=1)).astype(np.int64) - 1
@@ -380,7 +395,27 @@ def _layout(camera: Camera, discs: Discs, settings: RenderSettings) -> _Layout:
         )
         level[~usable] = 0.0
         disc_boxes[~usable] = 0
-    return _Layout(conics, usable, disc_boxes, margin, level, projected, ellipse)
+    return _Layout(conics, usable, disc_boxes, margin, level, projected, ellipse, local)
+
+
+def _local_affine(camera: Camera, centres_px: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Ideal reduced mm at each pixel ``(K, 2)`` and the Jacobian ∂ideal/∂pixel ``(K, 2, 2)``."""
+    k = centres_px.shape[0]
+    step = 0.5
+    probes = np.concatenate(
+        [
+            centres_px,
+            centres_px + np.array([step, 0.0]),
+            centres_px - np.array([step, 0.0]),
+            centres_px + np.array([0.0, step]),
+            centres_px - np.array([0.0, step]),
+        ]
+    )
+    ideal = _pixel_to_ideal(camera, probes).reshape(5, k, 2)
+    jac = np.empty((k, 2, 2))
+    jac[:, :, 0] = (ideal[1] - ideal[2]) / (2 * step)
+    jac[:, :, 1] = (ideal[3] - ideal[4]) / (2 * step)
+    return ideal[0], jac
 
 
 def _pixel_to_ideal(camera: Camera, pixel: FloatArray) -> FloatArray:
@@ -419,8 +454,8 @@ def _coverage_exact(
 
 
 def _coverage_fast(
-    camera: Camera,
     homographies: FloatArray,
+    local: FloatArray,
     centres_px: FloatArray,
     boxes: NDArray[np.int64],
     s: int,
@@ -428,27 +463,12 @@ def _coverage_fast(
     """Sub-sample coverage ``(K, hmax·s, wmax·s)`` of K boxes at once.
 
     As :func:`_coverage_exact`, but with the pixel → ideal-image map (the distortion)
-    linearised at each ellipse centre — targets span a few pixels, so the neglected
-    second-order term is far below a thousandth of a pixel — and all boxes in one batch.
+    linearised at each ellipse centre (``local``: pixel offset → ideal reduced mm) — targets
+    span a few pixels, so the neglected second-order term is far below a thousandth of a pixel
+    — and all boxes in one batch.
     """
     k = boxes.shape[0]
-    step = 0.5
-    probes = np.concatenate(
-        [
-            centres_px,
-            centres_px + np.array([step, 0.0]),
-            centres_px - np.array([step, 0.0]),
-            centres_px + np.array([0.0, step]),
-            centres_px - np.array([0.0, step]),
-        ]
-    )
-    ideal = _pixel_to_ideal(camera, probes).reshape(5, k, 2)
-    T = np.zeros((k, 3, 3))  # local pixel offset from the centre → ideal reduced mm
-    T[:, :2, 0] = (ideal[1] - ideal[2]) / (2 * step)
-    T[:, :2, 1] = (ideal[3] - ideal[4]) / (2 * step)
-    T[:, :2, 2] = ideal[0]
-    T[:, 2, 2] = 1.0
-    M = np.linalg.inv(homographies) @ T  # local pixel offset → unit-disc plane (homogeneous)
+    M = np.linalg.inv(homographies) @ local  # local pixel offset → unit-disc plane (homogeneous)
     hmax, wmax = int(boxes[:, 3].max()), int(boxes[:, 2].max())
     off = _subsample_offsets(s)
     dx = (boxes[:, 0:1, None] + np.arange(wmax)[None, :, None] + off).reshape(k, -1)
@@ -505,7 +525,7 @@ def _target_patches(
     discs = layout.discs[idx]
     if settings.quality is RenderQuality.FAST:
         cov = _coverage_fast(
-            camera, layout.conics.homography[idx], layout.ellipse_px[idx], discs, s
+            layout.conics.homography[idx], layout.local[idx], layout.ellipse_px[idx], discs, s
         )
         hmax, wmax = cov.shape[1] // s, cov.shape[2] // s
         blurred = _blur_matrix(hmax, s, m, sigma) @ cov @ _blur_matrix(wmax, s, m, sigma).T

@@ -87,9 +87,18 @@ def weight_lut(threshold: int, polarity: Polarity = Polarity.BRIGHT) -> NDArray[
 def binary_view(
     image: GreyImage, threshold: int, polarity: Polarity = Polarity.BRIGHT
 ) -> NDArray[np.uint8]:
-    """The thresholded ("binary") image for threshold t: ``(H, W)`` uint8 of 0 and 255 (§4.2.3)."""
+    """The thresholded ("binary") image for threshold t: ``(H, W)`` uint8 of 0 and 255 (§4.2.3).
+
+    The same mapping as :func:`threshold_lut` (the thesis' ILUT), computed with
+    ``cv2.threshold``, which is several times faster than a table look-up on large images.
+    """
     grey = as_grey(image)
-    return np.asarray(cv2.LUT(grey, threshold_lut(threshold, polarity)), dtype=np.uint8)
+    t = check_threshold(threshold)
+    if polarity is Polarity.BRIGHT:  # g ≥ t  ⟺  g > t − 1
+        _, out = cv2.threshold(grey, t - 1, 255, cv2.THRESH_BINARY)
+    else:  # g ≤ t  ⟺  not g > t
+        _, out = cv2.threshold(grey, t, 255, cv2.THRESH_BINARY_INV)
+    return np.asarray(out, dtype=np.uint8)
 
 
 def remap_gain_offset(image: GreyImage, gain: float, offset: float = 0.0) -> GreyImage:
