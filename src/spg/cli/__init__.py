@@ -17,6 +17,7 @@ from spg.cli import (  # noqa: F401
     core_commands,
     devices,
     imaging,
+    workflow,
 )
 from spg.cli.app import app
 from spg.errors import SPGError

@@ -52,8 +52,10 @@ __all__ = [
     "CalibrationPreview",
     "CameraCalibration",
     "PredictionSource",
+    "RoomCalibration",
     "calibrate_camera",
     "calibrate_from_capture",
+    "calibrate_room",
     "capture_control",
     "check_calibrations",
     "preview_calibration",
@@ -606,3 +608,74 @@ def check_calibrations(ctx: WorkflowContext, *, limit_mm: float | None = None) -
         max_mm=largest,
         limit_mm=limit,
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# the whole room
+
+
+@dataclass(frozen=True)
+class RoomCalibration:
+    """Every camera calibrated, then the calibration check (§8.1.5: "all three cameras are
+    calibrated in this way").
+
+    Attributes
+    ----------
+    calibrations : tuple of CameraCalibration
+    check : CalibrationCheck or None
+        None when a calibration was rejected (the check needs them all).
+    """
+
+    calibrations: tuple[CameraCalibration, ...]
+    check: CalibrationCheck | None
+
+    @property
+    def ok(self) -> bool:
+        """Every calibration accepted and the check passed."""
+        return self.check is not None and self.check.passed
+
+
+def calibrate_room(
+    ctx: WorkflowContext,
+    *,
+    stations: dict[str, int] | None = None,
+    thresholds: dict[str, int] | None = None,
+    review: Review | None = None,
+) -> RoomCalibration:
+    """Calibrate every camera at its station and check the calibrations (§8.1).
+
+    Parameters
+    ----------
+    ctx : WorkflowContext
+    stations : dict of str to int, optional
+        A station other than the configured one, by camera name.
+    thresholds : dict of str to int, optional
+        The operator's thresholds by camera name (see :func:`capture_control`).
+    review : callable, optional
+        The operator's review of each identification (default: confirm as proposed).
+
+    Returns
+    -------
+    RoomCalibration
+    """
+    stations = dict(stations or {})
+    thresholds = dict(thresholds or {})
+    unknown = sorted((set(stations) | set(thresholds)) - set(ctx.camera_names))
+    if unknown:
+        raise InputError(
+            f"no camera {', '.join(unknown)}; cameras: {', '.join(ctx.camera_names)}",
+            field="camera",
+        )
+    done = tuple(
+        calibrate_camera(
+            ctx,
+            slot.channel,
+            stations.get(slot.name, slot.station),
+            threshold=thresholds.get(slot.name),
+            review=review,
+        )
+        for slot in ctx.cameras
+    )
+    if not all(c.accepted for c in done):
+        return RoomCalibration(done, None)
+    return RoomCalibration(done, check_calibrations(ctx))

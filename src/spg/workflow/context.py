@@ -23,6 +23,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from spg.config import RoomConfig
 from spg.devices.protocols import CameraRig, Chair, Frame, Interlock
 from spg.errors import DeviceFault, InputError, StageRefused
 from spg.geometry.camera import ProjectiveCamera
@@ -43,6 +44,7 @@ __all__ = [
     "WorkflowSettings",
     "camera_from_record",
     "restore_session",
+    "settings_from_config",
     "station_file",
 ]
 
@@ -206,6 +208,17 @@ class WorkflowSettings:
         lo, hi = self.target_size_px
         if not 1 <= lo <= hi:
             raise InputError(f"must be 1 <= min <= max, got {lo, hi}", field="target_size_px")
+
+
+def settings_from_config(config: RoomConfig) -> WorkflowSettings:
+    """The workflow settings with the tolerances of ``room.toml`` (``[tolerances]``)."""
+    t = config.tolerances
+    return WorkflowSettings(
+        system_check_mm=t.system_check_mm,
+        positioning_mm=t.positioning_mm,
+        positioning_deg=t.positioning_deg,
+        max_positioning_moves=t.max_positioning_moves,
+    )
 
 
 def station_file(directory: Path, station: int) -> Path:

@@ -120,6 +120,46 @@ class DemoResult:
     monitoring: MonitoringSummary | None
     audit: AuditReport
 
+    def shortfalls(self, *, tolerance_mm: float = 0.5, tolerance_deg: float = 0.5) -> list[str]:
+        """The issue's required figures that this run missed (empty when all are met).
+
+        Timing (processing p99 ≤ 1 ms) is not among them: it depends on the machine and is
+        reported by :meth:`figures` and the monitoring benchmark.
+        """
+        out = []
+        if not all(c.accepted for c in self.calibrations):
+            out.append("a calibration was rejected")
+        if not self.calibration_check.passed:
+            out.append("the calibration check failed")
+        if not self.system_check.passed:
+            out.append(f"the system check failed: {self.system_check.reason}")
+        if not self.positioning.aligned:
+            out.append(f"positioning did not align the patient: {self.positioning.reason}")
+        if self.true_tumour_error_mm > tolerance_mm:
+            out.append(
+                f"true tumour error {self.true_tumour_error_mm:.3f} mm > {tolerance_mm:g} mm"
+            )
+        if self.true_entry_axis_error_deg > tolerance_deg:
+            out.append(
+                f"true entry-axis error {self.true_entry_axis_error_deg:.3f}° > {tolerance_deg:g}°"
+            )
+        m = self.monitoring
+        if m is None:
+            out.append("monitoring did not run")
+        else:
+            if m.movement_frame is None:
+                out.append("the patient never moved beyond the tolerance (max_frames too small?)")
+            elif m.beam_off_frame is None or m.beam_off_frame > m.movement_frame + 1:
+                out.append(
+                    f"beam off at frame {m.beam_off_frame}, more than one frame after the "
+                    f"movement (frame {m.movement_frame})"
+                )
+            if m.false_holds:
+                out.append(f"{m.false_holds} false hold(s)")
+        if not self.audit.ok:
+            out.append(f"the audit chain is broken: {self.audit.reason}")
+        return out
+
     def figures(self) -> dict[str, Any]:
         """The ``--json`` object: the keys of issue 6 and a few more."""
         p = self.positioning
@@ -254,8 +294,13 @@ def _treat(
     moves = ctx.settings.max_positioning_moves + 1
     report(DemoStage.POSITIONING, 0, moves)
     identification = identify_references(ctx, sim.plan).confirm()
-    positioned = position_patient(ctx, sim.plan, identification)
-    report(DemoStage.POSITIONING, moves, moves)
+    positioned = position_patient(
+        ctx,
+        sim.plan,
+        identification,
+        progress=lambda it: report(DemoStage.POSITIONING, it.number, moves),
+    )
+    report(DemoStage.POSITIONING, len(positioned.iterations), len(positioned.iterations))
     tumour_error, axis_error = sim.true_alignment_error(positioned.entry_id)
 
     summary: MonitoringSummary | None = None
@@ -332,5 +377,5 @@ def _monitor(
     finally:
         interlock.close()
         sim.cameras.set_motion(None)
-    report(DemoStage.MONITORING, cfg.max_frames, cfg.max_frames)
+    report(DemoStage.MONITORING, summary.frames, summary.frames)
     return summary

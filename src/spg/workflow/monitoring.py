@@ -437,6 +437,8 @@ class _Loop:
                 note = self._drop(f"{fault.value}: {message}")  # beam off first …
                 self._row(index, (t1 - t0) * 1e3, fault)
                 self._hold(index, fault, message + note, frame_row=True)  # … then the records
+                if fault.is_movement:
+                    self._follow_truth(index)
                 return
             self.beam_frames += 1
             self._row(index, (t1 - t0) * 1e3, None)
@@ -448,6 +450,23 @@ class _Loop:
                 if self.progress is not None:
                     self.progress(log.n)
             index += 1
+
+    def _follow_truth(self, index: int) -> None:
+        """After a movement hold that came before the truth crossed the tolerance, keep asking
+        the simulator (beam already off, nothing processed or recorded) for up to
+        ``truth_followup_frames`` grabs, so that ``movement_frame`` is known.
+        """
+        if self.truth is None or self.movement_frame is not None:
+            return
+        for k in range(1, self.settings.truth_followup_frames + 1):
+            try:
+                frames = self.rig.grab()
+                values = np.asarray(self.truth(frames[0].frame_number), dtype=np.float64)
+            except Exception:
+                return
+            if float(values[self.p.truth_rows].max()) > self._tol:
+                self.movement_frame = index + k
+                return
 
     def _dose_complete(self) -> bool:
         s = self.settings

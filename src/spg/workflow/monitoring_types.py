@@ -194,6 +194,10 @@ class MonitoringSettings:
     noise_allowance_mm : float
         With a truth source, a movement hold whose true displacement is below ``tolerance −
         noise_allowance`` counts as a false hold.
+    truth_followup_frames : int
+        With a truth source, after a movement hold that came before the true displacement
+        exceeded the tolerance (within the noise), keep grabbing this many frames — beam off,
+        nothing processed — to find ``movement_frame``.
     """
 
     tolerance_mm: float = DEFAULT_TOLERANCE_MM
@@ -206,6 +210,7 @@ class MonitoringSettings:
     max_frames: int | None = None
     batch_frames: int = 50
     noise_allowance_mm: float = 0.25
+    truth_followup_frames: int = 10
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tolerance_mm) and self.tolerance_mm > 0):
@@ -228,6 +233,10 @@ class MonitoringSettings:
             )
         if not (math.isfinite(self.noise_allowance_mm) and self.noise_allowance_mm >= 0):
             raise InputError("must be ≥ 0", field="noise_allowance_mm")
+        if int(self.truth_followup_frames) != self.truth_followup_frames or (
+            self.truth_followup_frames < 0
+        ):
+            raise InputError("must be an integer ≥ 0", field="truth_followup_frames")
 
 
 @dataclass(frozen=True)
@@ -307,7 +316,8 @@ class MonitoringSummary:
     processing_ms_p50, processing_ms_p99, processing_ms_max : float or None
         Frame arrival to decision, ms.
     movement_frame : int or None
-        First frame whose *true* displacement exceeded the tolerance (truth source only).
+        First frame whose *true* displacement exceeded the tolerance (truth source only; may
+        be one after ``beam_off_frame`` when the hold came within the noise before it).
     beam_off_frame : int or None
         Frame at which the loop dropped the permit because of a movement or fault.
     false_holds : int

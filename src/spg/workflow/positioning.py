@@ -25,6 +25,7 @@ every chair exchange and the outcome are recorded.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -44,10 +45,20 @@ from spg.store import PlanItemKind, PlanPoint, PositioningOutcome
 from spg.workflow._capture import capture
 from spg.workflow._chair import move_chair
 from spg.workflow.context import SceneKind, WorkflowContext
-from spg.workflow.references import ReferenceIdentification
+from spg.workflow.references import (
+    OperatorNaming,
+    ReferenceIdentification,
+    identify_references,
+)
 from spg.workflow.session import Stage
 
-__all__ = ["PositioningIteration", "PositioningResult", "position_patient", "record_plan"]
+__all__ = [
+    "PositioningIteration",
+    "PositioningResult",
+    "identify_and_position",
+    "position_patient",
+    "record_plan",
+]
 
 #: Largest σ̂0 of a reference target's intersection, image mm (the thesis' 0.010 of §4.3.2):
 #: rays that do not meet mean a target named differently in two images.
@@ -312,6 +323,7 @@ def position_patient(
     identification: ReferenceIdentification,
     *,
     entry_id: str | None = None,
+    progress: Callable[[PositioningIteration], None] | None = None,
 ) -> PositioningResult:
     """Position the patient (§8.4) from a confirmed naming of the reference targets.
 
@@ -323,6 +335,8 @@ def position_patient(
         From :func:`~spg.workflow.references.identify_references`, confirmed by the operator.
     entry_id : str, optional
         The entry point to treat through (default the plan's first).
+    progress : callable, optional
+        Called with each determination once it is recorded (and its move done).
 
     Returns
     -------
@@ -388,6 +402,8 @@ def position_patient(
             if done or not moves_left:
                 _record_iteration(ctx, run_id, it, None)
                 iterations.append(it)
+                if progress is not None:
+                    progress(it)
                 if done:
                     outcome = PositioningOutcome.ALIGNED
                 else:
@@ -402,6 +418,8 @@ def position_patient(
             _record_iteration(ctx, run_id, it, motion)
             move = move_chair(ctx, motion, run_id=run_id)  # §8.4.4
             iterations.append(replace(it, move=move))
+            if progress is not None:
+                progress(iterations[-1])
             ids = it.ids
             obs, px, thresholds = _reobserve(ctx, cameras, ids, _expected(it, move, motion))
     except SPGError as exc:  # a device failed: the run is aborted, the beam stays off
@@ -458,3 +476,26 @@ def _record_iteration(
         move_alpha_deg=None if motion is None else math.degrees(motion.alpha),
         move_beta_deg=None if motion is None else math.degrees(motion.beta),
     )
+
+
+def identify_and_position(
+    ctx: WorkflowContext,
+    plan: Plan,
+    *,
+    confirmed: bool,
+    operator_ids: OperatorNaming | None = None,
+    entry_id: str | None = None,
+) -> tuple[ReferenceIdentification, PositioningResult | None]:
+    """Name the reference targets and, if the operator confirmed, position the patient.
+
+    The command line's form of §8.4.1-8.4.5: the naming is always returned so that it can be
+    shown; positioning runs only with ``confirmed`` and a naming that was found.
+
+    Returns
+    -------
+    (ReferenceIdentification, PositioningResult or None)
+    """
+    identification = identify_references(ctx, plan, operator_ids=operator_ids)
+    if not confirmed or not identification.ok:
+        return identification, None
+    return identification, position_patient(ctx, plan, identification.confirm(), entry_id=entry_id)

@@ -53,6 +53,7 @@ from spg.workflow.context import (
     Survey,
     WorkflowContext,
     WorkflowSettings,
+    settings_from_config,
 )
 
 __all__ = ["ChairLink", "SimulatedRoom"]
@@ -235,13 +236,7 @@ class SimulatedRoom:
     ) -> WorkflowContext:
         """A workflow context on this room."""
         if settings is None:
-            t = self.config.tolerances
-            settings = WorkflowSettings(
-                system_check_mm=t.system_check_mm,
-                positioning_mm=t.positioning_mm,
-                positioning_deg=t.positioning_deg,
-                max_positioning_moves=t.max_positioning_moves,
-            )
+            settings = settings_from_config(self.config)
         return WorkflowContext(
             cameras=self.slots(),
             rig=self.rig,
