@@ -10,6 +10,7 @@ import pytest
 from spg.errors import InputError
 from spg.geometry.camera import Camera
 from spg.geometry.distortion import BrownDistortion
+from spg.imaging.photometry import bloom
 from spg.imaging.synth import (
     Discs,
     FrameRenderer,
@@ -18,7 +19,6 @@ from spg.imaging.synth import (
     RenderQuality,
     RenderSettings,
     Sensor,
-    _bloom,
     render,
     target_boxes,
 )
@@ -124,7 +124,7 @@ def test_targets_not_seen_are_not_drawn() -> None:
 def test_blooming_conserves_charge_and_spreads_along_columns() -> None:
     e = np.zeros((20, 5))
     e[10, 2] = 5.5
-    _bloom(e, 1.0)
+    bloom(e, 1.0)
     assert e.sum() == pytest.approx(5.5) and e.max() <= 1.0 + 1e-12
     assert np.count_nonzero(e[:, 2]) >= 5 and np.count_nonzero(e[:, [0, 1, 3, 4]]) == 0
     cam = thesis_camera(np.array([0.0, 0.0, 3000.0]), np.zeros(3))
