@@ -29,8 +29,9 @@ Everything is deterministic given the ``numpy.random.Generator`` passed in.
 
 The data types live in :mod:`spg.imaging.render_types`, the rasterising in
 :mod:`spg.imaging.raster` and light and sensor in :mod:`spg.imaging.photometry`; this module
-puts them together.  Conventions: object space in mm, pixels ``(column, row)`` with the centre of the top-left pixel
-at ``(0, 0)``; grey levels ("DN") and electrons as stated per field.
+puts them together.  Conventions: object space in mm, pixels ``(column, row)`` with the
+centre of the top-left pixel at ``(0, 0)``; grey levels ("DN") and electrons as stated per
+field.
 """
 
 from __future__ import annotations
