@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from spg.errors import InputError
-from spg.imaging.scene import load_scene, parse_scene, render_scene
+from spg.imaging.io import load_scene
+from spg.imaging.scene import parse_scene, render_scene
 from spg.imaging.synth import RenderQuality
 
 EXAMPLE: dict[str, Any] = {

@@ -13,10 +13,10 @@ from spg.cli.app import app
 from spg.errors import InputError
 from spg.formats import write_points
 from spg.imaging.detect import DetectOptions, detect
-from spg.imaging.io import read_grey, write_grey, write_rgb
+from spg.imaging.io import load_scene, read_grey, write_grey, write_rgb
 from spg.imaging.overlay import draw_overlay
 from spg.imaging.refine import RefineMethod
-from spg.imaging.scene import load_scene, render_scene
+from spg.imaging.scene import render_scene
 from spg.imaging.search import SearchMethod, SizeGate
 from spg.imaging.threshold import Polarity, ThresholdMethod, binary_view
 

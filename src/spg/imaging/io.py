@@ -1,4 +1,4 @@
-"""Reading and writing 8-bit grey images (PNG and whatever Pillow reads) with clear errors.
+"""Reading and writing 8-bit grey images (PNG and whatever Pillow reads), and scene files.
 
 This is the one module of :mod:`spg.imaging` that touches files; the rest takes arrays.  Every
 failure — a missing or unreadable file, a file that is not an image, a colour or palette image,
@@ -7,6 +7,7 @@ a bit depth other than 8, an empty image — raises :class:`~spg.errors.InputErr
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +16,9 @@ from PIL import Image, UnidentifiedImageError
 
 from spg.errors import InputError, ShapeError
 from spg.imaging._checks import GreyImage, as_grey
+from spg.imaging.scene import Scene, parse_scene
 
-__all__ = ["read_grey", "write_grey", "write_rgb"]
+__all__ = ["load_scene", "read_grey", "write_grey", "write_rgb"]
 
 # Pillow modes that are grey but not 8 bits deep, and what to call them in the message.
 _OTHER_DEPTHS = {
@@ -96,3 +98,19 @@ def _save(img: Image.Image, path: str | Path) -> None:
         img.save(path)
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"cannot write the image: {exc}", source=str(path)) from None
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and parse a scene file."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("no such file", source=source) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the file: {exc}", source=source) from None
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc.msg}", source=source, line=exc.lineno) from None
+    return parse_scene(obj, source)

@@ -1,17 +1,16 @@
 """The scene file that ``spg render`` reads: a camera, its targets and rendering options (JSON).
 
-The format is documented in ``docs/IMAGING.md``.  Millimetres and degrees throughout; every
+The format is documented in ``docs/IMAGING.md``; :func:`spg.imaging.io.load_scene` reads the
+file, :func:`parse_scene` checks the decoded object.  Millimetres and degrees throughout; every
 unknown key, missing field or ill-typed value raises :class:`~spg.errors.InputError` naming the
 file and the key (``camera.interior.c``).
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,7 +38,7 @@ from spg.imaging.synth import (
     target_boxes,
 )
 
-__all__ = ["Scene", "load_scene", "parse_scene", "render_scene"]
+__all__ = ["Scene", "parse_scene", "render_scene"]
 
 
 @dataclass(frozen=True)
@@ -311,22 +310,6 @@ def parse_scene(obj: Any, source: str = "<scene>") -> Scene:
     except SPGError as exc:  # degenerate camera set-ups and the like
         raise InputError(str(exc), source=source) from None
     return Scene(camera, discs, settings, distractors, randomise, seed, source)
-
-
-def load_scene(path: str | Path) -> Scene:
-    """Read and parse a scene file."""
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=source) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=source) from None
-    try:
-        obj = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg}", source=source, line=exc.lineno) from None
-    return parse_scene(obj, source)
 
 
 def render_scene(scene: Scene, *, keep_expected: bool = False) -> Rendering:
