@@ -571,7 +571,10 @@ class _Loop:
         measured = np.fmax(np.fmax(log.max_mm[:n], log.tumour_mm[:n]), log.entry_mm[:n])
         finite = np.isfinite(measured)
         truth = log.truth_mm[:n]
-        both = finite & np.isfinite(truth)
+        # Measured against true only where the frame was evaluated in full (a hold frame stops
+        # at the first failing target, so its figures cover only the points before it).
+        complete = np.isfinite(log.tumour_mm[:n]) & np.isfinite(log.entry_mm[:n])
+        both = complete & np.isfinite(truth)
         assert self.end is not None
         return MonitoringSummary(
             end=self.end,

@@ -325,7 +325,8 @@ class MonitoringSummary:
     max_displacement_mm : float or None
         Largest measured displacement of a monitored point over the run.
     max_true_error_mm : float or None
-        Largest |measured − true| displacement over frames with both (truth source only).
+        Largest |measured − true| displacement (the largest over the monitored points) over
+        the frames evaluated in full (truth source only).
     monitored : tuple of str
         Target ids monitored, in processing order.
     excluded : tuple of (str, str)
