@@ -454,7 +454,7 @@ def calibrate_from_capture(
         if accepted:
             detail["removed"] = list(result.removed)
             detail["condition"] = float(result.condition)
-        else:
+        elif "repeat the image capture" not in reason:
             reason = f"{reason}: repeat the image capture and identification (§8.1.5)"
     if result is not None and accepted:
         used = set(result.ids)
