@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,10 +20,13 @@ from spg.geometry._validate import FloatArray
 
 __all__ = [
     "PointTable",
+    "data_lines",
     "format_points",
     "match_ids",
+    "parse_numbers",
     "parse_points",
     "read_points",
+    "read_text",
     "write_points",
 ]
 
@@ -71,6 +74,60 @@ class PointTable:
         )
 
 
+def data_lines(text: str) -> Iterator[tuple[int, list[str]]]:
+    """Yield ``(line number, fields)`` of every non-empty line, ``#`` comments removed.
+
+    Fields are separated by whitespace and/or commas; line numbers are 1-based.
+    """
+    for number, raw in enumerate(text.splitlines(), start=1):
+        content = raw.split("#", 1)[0].strip()
+        if content:
+            yield number, [f for f in _SPLIT.split(content) if f]
+
+
+def parse_numbers(
+    fields: Sequence[str], *, first_position: int, source: str, line: int
+) -> list[float]:
+    """Convert ``fields`` to finite floats, or raise :class:`InputError` naming the field.
+
+    Parameters
+    ----------
+    fields : sequence of str
+        The numeric fields of one line.
+    first_position : int
+        1-based position of ``fields[0]`` on its line (for the message).
+    source : str
+        File name for the message.
+    line : int
+        1-based line number for the message.
+    """
+    values = []
+    for position, field in enumerate(fields, start=first_position):
+        try:
+            value = float(field)
+        except ValueError:
+            raise InputError(
+                f"field {position} ({field!r}) is not a number", source=source, line=line
+            ) from None
+        if not math.isfinite(value):
+            raise InputError(
+                f"field {position} ({field!r}) is not finite", source=source, line=line
+            )
+        values.append(value)
+    return values
+
+
+def read_text(path: str | Path) -> str:
+    """The UTF-8 text of ``path``; a missing or unreadable file raises :class:`InputError`."""
+    p = Path(path)
+    try:
+        return p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("no such file", source=str(p)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
+
+
 def parse_points(text: str, columns: int, source: str = "<text>") -> PointTable:
     """Parse point text with ``columns`` numeric columns after the id.
 
@@ -91,11 +148,7 @@ def parse_points(text: str, columns: int, source: str = "<text>") -> PointTable:
     rows: list[list[float]] = []
     lines: list[int] = []
     seen: dict[str, int] = {}
-    for number, raw in enumerate(text.splitlines(), start=1):
-        content = raw.split("#", 1)[0].strip()
-        if not content:
-            continue
-        fields = [f for f in _SPLIT.split(content) if f]
+    for number, fields in data_lines(text):
         if len(fields) != columns + 1:
             raise InputError(
                 f"expected an id and {columns} numbers, found {len(fields)} field(s)",
@@ -109,19 +162,7 @@ def parse_points(text: str, columns: int, source: str = "<text>") -> PointTable:
                 source=source,
                 line=number,
             )
-        values = []
-        for position, field in enumerate(fields[1:], start=2):
-            try:
-                value = float(field)
-            except ValueError:
-                raise InputError(
-                    f"field {position} ({field!r}) is not a number", source=source, line=number
-                ) from None
-            if not math.isfinite(value):
-                raise InputError(
-                    f"field {position} ({field!r}) is not finite", source=source, line=number
-                )
-            values.append(value)
+        values = parse_numbers(fields[1:], first_position=2, source=source, line=number)
         seen[point_id] = number
         ids.append(point_id)
         rows.append(values)
@@ -133,14 +174,7 @@ def parse_points(text: str, columns: int, source: str = "<text>") -> PointTable:
 
 def read_points(path: str | Path, columns: int) -> PointTable:
     """Read a point file; see :func:`parse_points`.  Unreadable files raise :class:`InputError`."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=str(p)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
-    return parse_points(text, columns, source=str(p))
+    return parse_points(read_text(path), columns, source=str(path))
 
 
 def match_ids(first: PointTable, second: PointTable) -> tuple[PointTable, PointTable]:

@@ -20,19 +20,17 @@ naming the file and line.
 
 from __future__ import annotations
 
-import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from spg.errors import InputError
+from spg.formats import data_lines, parse_numbers, read_text
 from spg.geometry._validate import FloatArray
 
 __all__ = ["Plan", "format_plan", "parse_plan", "read_plan", "write_plan"]
 
-_SPLIT = re.compile(r"[,\s]+")
 _KINDS = ("reference", "tumour", "second-tumour", "entry")
 
 
@@ -99,11 +97,7 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
     tumour: tuple[str, list[float]] | None = None
     second: tuple[str, list[float]] | None = None
     entries: dict[str, FloatArray] = {}
-    for number, raw in enumerate(text.splitlines(), start=1):
-        content = raw.split("#", 1)[0].strip()
-        if not content:
-            continue
-        fields = [f for f in _SPLIT.split(content) if f]
+    for number, fields in data_lines(text):
         keyword = fields[0].lower()
         if keyword == "patient":
             if len(fields) != 2:
@@ -131,19 +125,7 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
                 source=source,
                 line=number,
             )
-        values = []
-        for position, field in enumerate(fields[2:], start=3):
-            try:
-                value = float(field)
-            except ValueError:
-                raise InputError(
-                    f"field {position} ({field!r}) is not a number", source=source, line=number
-                ) from None
-            if not math.isfinite(value):
-                raise InputError(
-                    f"field {position} ({field!r}) is not finite", source=source, line=number
-                )
-            values.append(value)
+        values = parse_numbers(fields[2:], first_position=3, source=source, line=number)
         seen[point_id] = number
         if keyword == "reference":
             refs.append((point_id, values))
@@ -176,14 +158,7 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
 
 def read_plan(path: str | Path) -> Plan:
     """Read and validate a plan file."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=str(p)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
-    return parse_plan(text, source=str(p))
+    return parse_plan(read_text(path), source=str(path))
 
 
 def format_plan(plan: Plan) -> str:
