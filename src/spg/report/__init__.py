@@ -1,0 +1,25 @@
+"""Reports of the records: thesis-style text (calibration, checks, transformation, monitoring)
+and PNG plots (residual vectors per camera, the monitoring trace).
+
+Every function takes the stored records (:mod:`spg.store.records`) or a monitoring trace and
+returns text or writes a file; none reads configuration or talks to a device.
+"""
+
+from spg.report.calibration import (
+    calibration_check_report,
+    calibration_report,
+    system_check_report,
+)
+from spg.report.monitoring import monitoring_report
+from spg.report.plots import monitoring_plot, residual_plot
+from spg.report.transformation import transformation_report
+
+__all__ = [
+    "calibration_check_report",
+    "calibration_report",
+    "monitoring_plot",
+    "monitoring_report",
+    "residual_plot",
+    "system_check_report",
+    "transformation_report",
+]
