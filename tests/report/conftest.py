@@ -4,6 +4,7 @@ and a monitoring run on the synthetic scene, all written through the real record
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +25,7 @@ from tests.workflow.test_monitoring_scene import (
 
 @dataclass
 class Records:
+    path: Path
     store: RecordStore
     calibrations: list[int]
     check: int
@@ -139,4 +141,4 @@ def records(tmp_path_factory) -> Records:
             records=MonitoringRecords(store, cal, run),
         )
         assert summary.monitoring_id is not None
-        yield Records(store, cal, check, system, plan, run, summary.monitoring_id)
+        yield Records(path, store, cal, check, system, plan, run, summary.monitoring_id)

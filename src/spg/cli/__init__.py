@@ -17,6 +17,8 @@ from spg.cli import (  # noqa: F401
     core_commands,
     devices,
     imaging,
+    monitor,
+    report,
     workflow,
 )
 from spg.cli.app import app

@@ -36,6 +36,8 @@ Timing: processing time runs from the frame's arrival (``grab`` returned) to the
 heartbeat or drop, the records and the truth are outside it.  The hot path allocates nothing
 but a few small Python objects: buffers are prepared once, per-target arithmetic is on floats.
 Figures go into preallocated columns and reach the record store in batches between frames.
+Python's automatic garbage collection is suspended while the loop runs (a collection pause can
+take milliseconds) and the young generations are collected between frames after each batch.
 
 Public API
 ----------
@@ -48,6 +50,7 @@ after the run (:meth:`~spg.workflow.session.Session.held` after a hold).
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -447,6 +450,7 @@ class _Loop:
                 return
             if self.rec.pending(log) >= batch:
                 self.rec.flush(log)
+                gc.collect(1)  # between frames, never inside one (see run_monitoring)
                 if self.progress is not None:
                     self.progress(log.n)
             index += 1
@@ -693,13 +697,23 @@ def run_monitoring(
     )
     recorder.start(prepared.monitored_ids, cfg.tolerance_mm, prepared.record_settings(cfg))
     error: BaseException | None = None
+    # A collection pause of Python's garbage collector costs up to milliseconds; with automatic
+    # collection suspended none can fall between a frame's arrival and its decision.  The loop
+    # creates no reference cycles; the young generations are collected between frames after
+    # each recorded batch, and the collector's state is restored on the way out.
+    collecting = gc.isenabled()
+    gc.disable()
     try:
         loop.run()
     except BaseException as exc:  # KeyboardInterrupt, or a failure outside the frame's try
         error = exc
         raise
     finally:
-        loop.shutdown(error)
+        try:
+            loop.shutdown(error)
+        finally:
+            if collecting:
+                gc.enable()
     return loop.summary()
 
 

@@ -1,0 +1,228 @@
+"""``spg monitor``: monitor the patient with the beam on (thesis §8.5) in the configured room.
+
+Positioning does not carry over between commands, so ``spg monitor`` without ``--plan`` is
+refused by the session ("monitoring needs a positioning within tolerance …").  With ``--plan
+FILE --yes`` it first re-determines the patient's position through positioning (§8.4.5: a
+patient still in place needs no move) and then monitors until the dose (``--beam-on`` seconds
+of beam, or ``--max-frames``), Ctrl-C (an operator stop: the permit is dropped and the run
+ends normally), or a movement or fault.  In the simulated room the patient breathes and, with
+``--sim-movement-after``, moves.
+
+Exit status: 0 dose complete or operator stop; 1 the beam was held (movement or fault), the
+identification was not confirmed or the patient is not aligned; 2 refused or bad input.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn
+
+from spg.cli._render import console, emit_json, err_console
+from spg.cli.app import app
+from spg.config import load_config
+from spg.plan import read_plan
+from spg.report.plots import monitoring_plot
+from spg.store import RecordStore, default_database
+from spg.workflow.monitoring import MonitoringSettings
+from spg.workflow.monitoring_stage import MonitorStageResult, SimulatedPatient, run_monitor_stage
+from spg.workflow.rooms import open_room
+
+
+def _result_json(r: MonitorStageResult) -> dict[str, Any]:
+    p = r.positioning
+    return {
+        "identified": None if r.identification is None else list(r.identification.ids),
+        "positioning": None
+        if p is None
+        else {
+            "run_id": p.run_id,
+            "outcome": p.outcome.value,
+            "iterations": len(p.iterations),
+            "reason": p.reason,
+        },
+        "monitoring": None if r.summary is None else r.summary.figures(),
+    }
+
+
+def _print(r: MonitorStageResult) -> None:
+    p = r.positioning
+    if p is not None:
+        console.print(
+            f"positioning run {p.run_id}: {p.outcome.value} after {len(p.iterations)} "
+            f"determination(s){'' if p.aligned else ': ' + p.reason}",
+            soft_wrap=True,
+        )
+    s = r.summary
+    if s is None:
+        return
+    f = s.figures()
+    console.print(
+        f"monitoring {f['monitoring_id'] or ''}: {f['end']} — {f['reason']}", soft_wrap=True
+    )
+    console.print(
+        f"  frames {f['frames']} (beam on {f['beam_on_frames']}), processing p50 "
+        f"{f['processing_ms_p50'] or 0:.3f} ms, p99 {f['processing_ms_p99'] or 0:.3f} ms",
+        soft_wrap=True,
+    )
+    console.print(
+        f"  targets {', '.join(f['monitored'])}; windows "
+        + ", ".join(f"{c} {w}×{h}" for c, (w, h) in f["windows_px"].items()),
+        soft_wrap=True,
+    )
+    for target, why in f["excluded"]:
+        console.print(f"  not monitored: {target}: {why}", soft_wrap=True)
+    if f["movement_frame"] is not None or f["beam_off_frame"] is not None:
+        console.print(
+            f"  true movement at frame {f['movement_frame']}, beam off at frame "
+            f"{f['beam_off_frame']}, false holds {f['false_holds']}",
+            soft_wrap=True,
+        )
+
+
+@app.command("monitor")
+def monitor_command(
+    plan: Annotated[
+        Path | None,
+        typer.Option(
+            "--plan",
+            help="Re-determine the patient's position with this plan first.",
+            dir_okay=False,
+        ),
+    ] = None,
+    yes: Annotated[
+        bool, typer.Option("--yes", help="Confirm the identification of the reference targets.")
+    ] = False,
+    entry: Annotated[
+        str | None, typer.Option("--entry", help="Entry point (default: the plan's first).")
+    ] = None,
+    beam_on: Annotated[float, typer.Option("--beam-on", help="Dose: seconds of beam.")] = 5.0,
+    max_frames: Annotated[
+        int | None, typer.Option("--max-frames", help="Dose: frames with the beam on.")
+    ] = None,
+    tolerance: Annotated[
+        float | None,
+        typer.Option("--tolerance", help="Movement tolerance, mm (default: room.toml)."),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Write the monitoring trace as a PNG.", dir_okay=False),
+    ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config", help="room.toml (default: the fully simulated room).", dir_okay=False
+        ),
+    ] = None,
+    db: Annotated[
+        Path | None,
+        typer.Option(
+            "--db",
+            help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
+            dir_okay=False,
+        ),
+    ] = None,
+    calibrations: Annotated[
+        Path | None,
+        typer.Option(
+            "--calibrations",
+            help="Stations' parameter files (default: spg-calibrations/ beside the database).",
+            file_okay=False,
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option("--sim-seed", help="Seed of the simulated room.")] = 0,
+    sway: Annotated[float, typer.Option("--sim-sway", help="Simulated breathing sway, mm.")] = 0.2,
+    movement_after: Annotated[
+        float | None,
+        typer.Option("--sim-movement-after", help="Simulated sudden movement after this many s."),
+    ] = None,
+    movement_mm: Annotated[
+        float, typer.Option("--sim-movement-mm", help="Size of the simulated movement, mm.")
+    ] = 3.0,
+    json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5)."""
+    room_config = load_config(config)
+    settings = MonitoringSettings(
+        tolerance_mm=tolerance if tolerance is not None else room_config.tolerances.monitoring_mm,
+        beam_on_s=beam_on,
+        max_frames=max_frames,
+    )
+    patient_plan = read_plan(plan) if plan is not None else None
+    database = db if db is not None else default_database()
+    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
+    patient = SimulatedPatient(sway, movement_after, movement_mm, seed)
+    stop = threading.Event()
+    # Ctrl-C is the operator's stop: the loop drops the permit and ends normally.
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
+    room = open_room(room_config, seed=seed)
+    try:
+        with (
+            RecordStore.open(database) as store,
+            Progress(
+                TextColumn("monitoring"),
+                BarColumn(),
+                TextColumn("{task.completed} frames"),
+                console=err_console,
+                transient=True,
+                disable=json_output,
+            ) as bar,
+        ):
+            task = bar.add_task("monitoring", total=None)
+            ctx = room.context(store, directory, operator="spg command line")
+            interlock = room.interlock()
+            try:
+                result = run_monitor_stage(
+                    ctx,
+                    interlock,
+                    plan=patient_plan,
+                    confirmed=yes,
+                    entry_id=entry,
+                    settings=settings,
+                    room=room,
+                    patient=patient,
+                    stop=stop.is_set,
+                    progress=lambda done: bar.update(task, completed=done),
+                )
+            finally:
+                interlock.close()
+    finally:
+        room.close()
+        if main:
+            signal.signal(signal.SIGINT, previous)
+    s = result.summary
+    if plot is not None and s is not None:
+        monitoring_plot(
+            s.trace,
+            settings.tolerance_mm,
+            plot,
+            beam_off_frame=s.beam_off_frame,
+            movement_frame=s.movement_frame,
+        )
+    if json_output:
+        emit_json(_result_json(result))
+    else:
+        _print(result)
+    if s is None:
+        if result.positioning is None:
+            err_console.print(
+                "spg: monitoring not started: the identification is not confirmed (--yes)"
+                if result.identification is not None and result.identification.ok
+                else "spg: monitoring not started: the reference targets were not identified"
+            )
+        else:
+            err_console.print(
+                f"spg: monitoring not started: the patient is not aligned: "
+                f"{result.positioning.reason}",
+                soft_wrap=True,
+            )
+        raise typer.Exit(1)
+    if s.held:
+        err_console.print(f"spg: beam held: {s.reason}", soft_wrap=True)
+        raise typer.Exit(1)
+    raise typer.Exit(0)

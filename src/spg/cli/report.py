@@ -1,0 +1,177 @@
+"""``spg report …``: thesis-style reports and plots from the records database.
+
+``spg report calibration ID``, ``calibration-check [ID]``, ``system-check [ID]``,
+``positioning ID`` (the scan → beam transformation), ``monitoring ID [--plot PNG]`` print plain
+text (or write it with ``--out``); ``spg report residuals --out PNG [ID …]`` plots the residual
+vectors of calibrations (default: the latest accepted calibration of every camera).  The
+database is only read.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from spg.cli.app import app
+from spg.errors import InputError
+from spg.report import (
+    calibration_check_report,
+    calibration_report,
+    monitoring_plot,
+    monitoring_report,
+    residual_plot,
+    system_check_report,
+    transformation_report,
+)
+from spg.store import CalibrationRecord, RecordStore, default_database
+
+report_app = typer.Typer(
+    name="report",
+    help="Thesis-style reports and plots of the recorded calibrations, checks, positioning and "
+    "monitoring.",
+    no_args_is_help=True,
+)
+app.add_typer(report_app, name="report")
+
+DbOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--db",
+        help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
+        dir_okay=False,
+    ),
+]
+OutOption = Annotated[
+    Path | None, typer.Option("--out", help="Write the report to this file.", dir_okay=False)
+]
+
+
+def _store(db: Path | None) -> RecordStore:
+    return RecordStore.open(
+        db if db is not None else default_database(), create=False, migrate=False
+    )
+
+
+def _emit(text: str, out: Path | None) -> None:
+    if out is None:
+        typer.echo(text, nl=False)
+        return
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text, encoding="utf-8")
+    typer.echo(f"wrote {out}")
+
+
+@report_app.command("calibration")
+def calibration_command(
+    calibration_id: Annotated[int, typer.Argument(help="Calibration id.")],
+    db: DbOption = None,
+    out: OutOption = None,
+) -> None:
+    """One DLT calibration: parameters, orientation, residuals, σ̂0 (§8.1.5, Appendix B)."""
+    with _store(db) as store:
+        text = calibration_report(store.calibration(calibration_id))
+    _emit(text, out)
+
+
+@report_app.command("calibration-check")
+def calibration_check_command(
+    check_id: Annotated[int | None, typer.Argument(help="Check id (default: the latest).")] = None,
+    db: DbOption = None,
+    out: OutOption = None,
+) -> None:
+    """The control targets re-intersected from every camera (§8.1.5, Fig. 9.4)."""
+    with _store(db) as store:
+        record = (
+            store.calibration_check(check_id)
+            if check_id is not None
+            else store.latest_calibration_check()
+        )
+        if record is None:
+            raise InputError("the records hold no calibration check", field="check_id")
+        cals = {i: store.calibration(i) for i in record.calibration_ids}
+        text = calibration_check_report(record, cals)
+    _emit(text, out)
+
+
+@report_app.command("system-check")
+def system_check_command(
+    check_id: Annotated[int | None, typer.Argument(help="Check id (default: the latest).")] = None,
+    db: DbOption = None,
+    out: OutOption = None,
+) -> None:
+    """The chair targets at chair zero against their survey (§8.3)."""
+    with _store(db) as store:
+        record = (
+            store.system_check(check_id) if check_id is not None else store.latest_system_check()
+        )
+        if record is None:
+            raise InputError("the records hold no system check", field="check_id")
+        text = system_check_report(record)
+    _emit(text, out)
+
+
+@report_app.command("positioning")
+def positioning_command(
+    run_id: Annotated[int, typer.Argument(help="Positioning run id.")],
+    db: DbOption = None,
+    out: OutOption = None,
+) -> None:
+    """The scan → beam transformation of every determination, the moves and λ (§8.4)."""
+    with _store(db) as store:
+        run = store.positioning(run_id)
+        text = transformation_report(run, store.plan(run.plan_id))
+    _emit(text, out)
+
+
+@report_app.command("monitoring")
+def monitoring_command(
+    monitoring_id: Annotated[int, typer.Argument(help="Monitoring run id.")],
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Also write the trace as a PNG.", dir_okay=False)
+    ] = None,
+    db: DbOption = None,
+    out: OutOption = None,
+) -> None:
+    """A monitoring run: end, processing times, events, permit changes (§8.5)."""
+    with _store(db) as store:
+        record = store.monitoring(monitoring_id)
+        frames = store.frames(monitoring_id)
+        text = monitoring_report(record, frames, store.permit_changes(monitoring_id=monitoring_id))
+        if plot is not None:
+            beam_off = None if record.summary is None else record.summary.beam_off_frame
+            monitoring_plot(
+                frames,
+                record.tolerance_mm,
+                plot,
+                beam_off_frame=beam_off,
+                title=f"Monitoring run {monitoring_id}",
+            )
+    _emit(text, out)
+    if plot is not None:
+        typer.echo(f"wrote {plot}")
+
+
+@report_app.command("residuals")
+def residuals_command(
+    out: Annotated[Path, typer.Option("--out", help="The PNG to write.", dir_okay=False)],
+    calibration_ids: Annotated[
+        list[int] | None,
+        typer.Argument(help="Calibration ids (default: the latest accepted of every camera)."),
+    ] = None,
+    db: DbOption = None,
+) -> None:
+    """Residual vectors of calibrations, one panel per camera (as Fig. 9.4, 9.7)."""
+    with _store(db) as store:
+        if calibration_ids:
+            cals = [store.calibration(i) for i in calibration_ids]
+        else:
+            latest: dict[str, CalibrationRecord] = {}
+            for cal in store.calibrations(accepted_only=True):
+                latest[cal.camera] = cal
+            cals = [latest[k] for k in sorted(latest)]
+        if not cals:
+            raise InputError("the records hold no accepted calibration", field="calibration_ids")
+        residual_plot(cals, out)
+    typer.echo(f"wrote {out}")

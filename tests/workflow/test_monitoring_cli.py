@@ -1,0 +1,112 @@
+"""``spg monitor`` across separate invocations: refused without a positioning, and with
+``--plan --yes`` a re-determination, then monitoring until the beam is held."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from spg.cli import main
+from spg.plan import write_plan
+from spg.room.head import make_plan, standard_head
+from spg.store import RecordStore
+
+CAMERA = """
+[[cameras]]
+name = "cam{i}"
+station = {i}
+channel = {c}
+model = "thesis"
+seed = {i}
+"""
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory) -> dict[str, Path]:
+    tmp = tmp_path_factory.mktemp("monitor-cli")
+    config = tmp / "room.toml"
+    config.write_text(
+        '[room]\nname = "test room"\n' + "".join(CAMERA.format(i=i, c=i - 1) for i in (1, 2, 3)),
+        encoding="utf-8",
+    )
+    plan = tmp / "plan.txt"
+    write_plan(plan, make_plan(standard_head(), np.random.default_rng(0), ct_noise_mm=0.1))
+    paths = {"config": config, "db": tmp / "records.sqlite", "plan": plan, "dir": tmp}
+    assert _run(paths, "calibrate-room")[0] == 0
+    return paths
+
+
+def _run(room, *args: str, capsys=None) -> tuple[int, str, str]:
+    code = main([*args, "--config", str(room["config"]), "--db", str(room["db"])])
+    if capsys is None:
+        return code, "", ""
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_monitor_is_refused_until_positioned(room, capsys):
+    code, _, err = _run(room, "monitor", capsys=capsys)
+    assert code == 2
+    assert "monitoring needs a passed system check" in err
+    assert _run(room, "system-check")[0] == 0
+    capsys.readouterr()
+    code, _, err = _run(room, "monitor", capsys=capsys)
+    assert code == 2
+    assert "monitoring needs a positioning within tolerance" in err
+    assert "--plan FILE --yes" in err
+    code, _, err = _run(room, "monitor", "--plan", str(room["plan"]), capsys=capsys)
+    assert code == 1 and "not confirmed" in err
+
+
+def test_monitor_holds_the_beam_on_movement(room, capsys):
+    png = room["dir"] / "trace.png"
+    code, out, err = _run(
+        room,
+        "monitor",
+        "--plan",
+        str(room["plan"]),
+        "--yes",
+        "--beam-on",
+        "4",
+        "--sim-movement-after",
+        "1.0",
+        "--plot",
+        str(png),
+        "--json",
+        capsys=capsys,
+    )
+    assert code == 1, err
+    assert "spg: beam held: " in err
+    data = json.loads(out)
+    assert data["positioning"]["outcome"] == "aligned"
+    m = data["monitoring"]
+    assert m["end"] == "movement" and m["false_holds"] == 0
+    assert m["beam_off_frame"] - m["movement_frame"] <= 1
+    assert png.stat().st_size > 1000
+    with RecordStore.open(room["db"], create=False) as store:
+        rec = store.monitoring(m["monitoring_id"])
+        assert rec.summary is not None and rec.summary.beam_off_frame == m["beam_off_frame"]
+        assert len(store.frames(m["monitoring_id"]).frame) == m["frames"]
+        assert [p.state.value for p in store.permit_changes(monitoring_id=rec.id)] == ["on", "off"]
+
+
+def test_stage_refuses_a_positioning_that_did_not_align():
+    from types import SimpleNamespace
+
+    from spg.errors import StageRefused
+    from spg.store import PositioningOutcome
+    from spg.workflow.monitoring_stage import reference_from_positioning, room_frame_interval_s
+
+    failed = SimpleNamespace(
+        aligned=False,
+        last=None,
+        run_id=4,
+        outcome=PositioningOutcome.MAX_ITERATIONS,
+        reason="tumour 0.8 mm from the isocentre after 5 moves",
+    )
+    with pytest.raises(StageRefused, match=r"run 4 ended max_iterations: tumour 0\.8 mm"):
+        reference_from_positioning(failed)  # type: ignore[arg-type]
+    assert room_frame_interval_s(object()) is None
