@@ -56,15 +56,18 @@ def _check_figures(figures: dict) -> None:
     assert figures["records"]["audit_ok"]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2])
-def test_demo_meets_the_figures(seed, tmp_path):
-    stages = []
-    result = run_demo(
+def _run(seed, keep=None, stages=None):
+    return run_demo(
         DemoSettings(seed=seed, link=ChairLink.IN_PROCESS, movement_after_s=(0.3, 0.6)),
-        keep=tmp_path,
-        progress=lambda stage, done, total: stages.append(stage),
+        keep=keep,
+        progress=lambda stage, done, total: stages.append(stage) if stages is not None else None,
     )
+
+
+@pytest.mark.slow
+def test_demo_meets_the_figures_and_keeps_its_records(tmp_path):
+    stages: list[DemoStage] = []
+    result = _run(1, tmp_path, stages)
     assert result.shortfalls() == []
     _check_figures(json.loads(json.dumps(result.figures(), default=float)))
     assert list(dict.fromkeys(stages)) == list(DemoStage)
@@ -75,7 +78,18 @@ def test_demo_meets_the_figures(seed, tmp_path):
         "station-2.json",
         "station-3.json",
     ]
+    reports = {p.name for p in (tmp_path / "reports").iterdir()}
+    assert {"positioning.txt", "monitoring.txt", "residuals.png", "monitoring.png"} <= reports
+    assert "Determination 1" in (tmp_path / "reports" / "positioning.txt").read_text()
     assert main(["audit", "verify", "--db", str(result.database)]) == 0
+
+
+@pytest.mark.slow
+def test_demo_meets_the_figures_in_a_temporary_directory():
+    result = _run(2)
+    assert result.shortfalls() == []
+    assert result.database is None and result.audit.ok
+    _check_figures(json.loads(json.dumps(result.figures(), default=float)))
 
 
 @pytest.mark.slow

@@ -34,6 +34,15 @@ import numpy as np
 from spg.config import RoomConfig, default_config
 from spg.devices.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.plan import write_plan
+from spg.report import (
+    calibration_check_report,
+    calibration_report,
+    monitoring_plot,
+    monitoring_report,
+    residual_plot,
+    system_check_report,
+    transformation_report,
+)
 from spg.store import AuditReport, RecordStore
 from spg.workflow.calibration import (
     CalibrationCheck,
@@ -54,7 +63,7 @@ from spg.workflow.references import identify_references
 from spg.workflow.sim_room import ChairLink, SimulatedRoom
 from spg.workflow.system_check import SystemCheck, run_system_check
 
-__all__ = ["DemoResult", "DemoSettings", "DemoStage", "run_demo"]
+__all__ = ["DemoResult", "DemoSettings", "DemoStage", "run_demo", "write_reports"]
 
 
 class DemoStage(enum.Enum):
@@ -216,9 +225,8 @@ def _motion(settings: DemoSettings, rng: np.random.Generator) -> PatientMotionMo
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
     lo, hi = settings.movement_after_s
-    sway = PatientMotionModel.breathing(
-        amplitude_mm=settings.sway_mm, period_s=4.0, phase_rad=float(rng.uniform(0, 2 * np.pi))
-    )
+    # Phase 0: the sway starts from the position the patient was aligned in.
+    sway = PatientMotionModel.breathing(amplitude_mm=settings.sway_mm, period_s=4.0)
     return sway.with_sudden(
         SuddenMovement(
             at_s=float(rng.uniform(lo, hi)),
@@ -241,8 +249,9 @@ def run_demo(
     settings : DemoSettings, optional
     keep : Path, optional
         Directory for the records database (``spg-records.sqlite``), the stations' parameter
-        files (``calibrations/``) and the simulated patient's plan (``plan.txt``); created if
-        needed.  By default a temporary directory, removed at the end.
+        files (``calibrations/``), the simulated patient's plan (``plan.txt``) and the
+        thesis-style reports and plots (``reports/``); created if needed.  By default a
+        temporary directory, removed at the end (and no reports are written).
     progress : callable, optional
         ``progress(stage, done, total)`` after each step.
 
@@ -259,11 +268,56 @@ def run_demo(
     try:
         with RecordStore.open(database) as store:
             result = _treat(cfg, sim, store, directory, report)
+            if keep is not None:
+                write_reports(store, result, directory / "reports")
     finally:
         sim.close()
         if keep is None:
             shutil.rmtree(directory, ignore_errors=True)
     return result if keep is not None else _without_database(result)
+
+
+def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> list[Path]:
+    """Write the thesis-style reports and the plots of a demo run (``spg report`` does the same
+    for any record); returns the files written.
+    """
+    directory.mkdir(parents=True, exist_ok=True)
+    records = {c.calibration_id: store.calibration(c.calibration_id) for c in result.calibrations}
+    texts = {f"calibration-{r.camera}.txt": calibration_report(r) for r in records.values()}
+    texts["calibration-check.txt"] = calibration_check_report(
+        store.calibration_check(result.calibration_check.check_id), records
+    )
+    texts["system-check.txt"] = system_check_report(
+        store.system_check(result.system_check.check_id)
+    )
+    run = store.positioning(result.positioning.run_id)
+    texts["positioning.txt"] = transformation_report(run, store.plan(run.plan_id))
+    written = []
+    for name, text in texts.items():
+        path = directory / name
+        path.write_text(text, encoding="utf-8")
+        written.append(path)
+    written.append(residual_plot(list(records.values()), directory / "residuals.png"))
+    m = result.monitoring
+    if m is not None and m.monitoring_id is not None:
+        record = store.monitoring(m.monitoring_id)
+        frames = store.frames(m.monitoring_id)
+        path = directory / "monitoring.txt"
+        path.write_text(
+            monitoring_report(record, frames, store.permit_changes(monitoring_id=record.id)),
+            encoding="utf-8",
+        )
+        written.append(path)
+        written.append(
+            monitoring_plot(
+                m.trace,
+                record.tolerance_mm,
+                directory / "monitoring.png",
+                beam_off_frame=m.beam_off_frame,
+                movement_frame=m.movement_frame,
+            )
+        )
+    return written
 
 
 def _without_database(result: DemoResult) -> DemoResult:
