@@ -50,13 +50,9 @@ from spg.workflow.calibration import (
     calibrate_camera,
     check_calibrations,
 )
-from spg.workflow.monitoring import (
-    MonitoringRecords,
-    MonitoringReference,
-    MonitoringSettings,
-    MonitoringSummary,
-    monitor_session,
-)
+from spg.workflow.context import WorkflowContext
+from spg.workflow.monitoring import MonitoringSettings, MonitoringSummary
+from spg.workflow.monitoring_stage import monitor_positioned
 from spg.workflow.monitoring_truth import SimulatorTruth
 from spg.workflow.positioning import PositioningResult, position_patient
 from spg.workflow.references import identify_references
@@ -377,22 +373,12 @@ def _treat(
 def _monitor(
     cfg: DemoSettings,
     sim: SimulatedRoom,
-    ctx: Any,
+    ctx: WorkflowContext,
     positioned: PositioningResult,
     report: Progress,
 ) -> MonitoringSummary:
-    last = positioned.last
-    assert last is not None
-    ids = last.ids
-    reference = MonitoringReference(
-        target_ids=ids,
-        targets_beam_mm=last.references_beam_mm,
-        tumour_beam_mm=last.tumour_beam_mm,
-        entry_beam_mm=last.entry_beam_mm,
-        diameters_mm=sim.room.head.reference.subset(ids).diameters_mm,
-        seen=~np.isnan(positioned.image_mm[..., 0]),
-        plan_id=str(positioned.plan_id),
-    )
+    """§8.5 through the monitoring stage, with the simulator's truth for the figures."""
+    ids = positioned.reference_ids
     head = sim.room.head
     truth = SimulatorTruth(
         sim.cameras,
@@ -401,32 +387,26 @@ def _monitor(
         ),
         sim.true_beam_from_scan(),
     )
-    rng = np.random.default_rng([cfg.seed, 11])
-    sim.cameras.set_motion(_motion(cfg, rng))
-    names = ctx.camera_names
+    sim.cameras.set_motion(_motion(cfg, np.random.default_rng([cfg.seed, 11])))
     interlock = sim.interlock()
     try:
         report(DemoStage.MONITORING, 0, cfg.max_frames)
-        summary, ctx.session = monitor_session(
-            ctx.session,
-            ctx.rig,
+        summary = monitor_positioned(
+            ctx,
+            positioned,
             interlock,
-            [positioned.cameras[n] for n in names],
-            reference,
-            [positioned.thresholds[n] for n in names],
-            permit_reason=(
-                f"spg demo: positioning run {positioned.run_id} aligned, "
-                f"plan {positioned.plan_id} entry {positioned.entry_id}"
-            ),
             settings=MonitoringSettings(
                 tolerance_mm=sim.config.tolerances.monitoring_mm,
                 frame_interval_s=sim.cameras.frame_interval_s,
                 max_frames=cfg.max_frames,
             ),
-            camera_names=names,
+            permit_reason=(
+                f"spg demo: positioning run {positioned.run_id} aligned, "
+                f"plan {positioned.plan_id} entry {positioned.entry_id}"
+            ),
             truth=truth,
-            records=MonitoringRecords(ctx.store, positioned.calibration_ids, positioned.run_id),
             progress=lambda done: report(DemoStage.MONITORING, done, cfg.max_frames),
+            diameters_mm=head.reference.subset(ids).diameters_mm,
         )
     finally:
         interlock.close()
