@@ -369,7 +369,8 @@ def position_command(
             _print_positioning(result)
     if result is None:
         if not json_output:
-            err_console.print("spg: positioning not started: the identification is not confirmed")
+            why = ident.reason if not ident.ok else "the identification is not confirmed"
+            err_console.print(f"spg: positioning not started: {why}")
         raise typer.Exit(1)
     raise typer.Exit(0 if result.aligned else 1)
 

@@ -32,7 +32,7 @@ from spg.geometry.dlt import B_NAMES, DLTCamera
 from spg.geometry.pixel import PixelGeometry
 from spg.room.elements import TargetSet
 from spg.store import CalibrationRecord, RecordStore
-from spg.workflow.session import Session, Stage
+from spg.workflow.session import Session
 
 __all__ = [
     "CameraSlot",
@@ -352,8 +352,16 @@ class WorkflowContext:
         return frames
 
     def calibration_record(self, name: str) -> CalibrationRecord:
-        """The current accepted calibration of camera ``name``."""
-        self.session.require(Stage.CALIBRATION_CHECK)
+        """The current accepted calibration of camera ``name``.
+
+        Raises
+        ------
+        StageRefused
+            When the camera has no accepted calibration in this session.
+        """
+        self.slot(name=name)
+        if name not in self.session.calibrations:
+            raise StageRefused(f"camera {name} has no accepted calibration")
         return self.store.calibration(self.session.calibrations[name])
 
     def calibrated_cameras(self) -> dict[str, DLTCamera]:
