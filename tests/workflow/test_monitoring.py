@@ -561,3 +561,27 @@ def test_guard_with_frame_interval_sees_a_time_gap_as_dropped():
     guard = GuardSettings(frame_interval_s=INTERVAL_S)
     summary, il, _ = run(script=Script(gap_s={9: 2 * INTERVAL_S}), guard=guard)
     assert_dropped(summary, il, Fault.FRAME_FAULT, 9)
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_garbage_collector_state_is_restored(monkeypatch, enabled):
+    import gc
+
+    seen: list[bool] = []
+    original = monitoring_windows.WindowCentring.measure
+
+    def spy(self, images):
+        seen.append(gc.isenabled())
+        if len(seen) == 5:
+            raise RuntimeError("boom")
+        return original(self, images)
+
+    monkeypatch.setattr(monitoring_windows.WindowCentring, "measure", spy)
+    (gc.enable if enabled else gc.disable)()
+    try:
+        summary, _, _ = run()
+        assert gc.isenabled() is enabled
+    finally:
+        gc.enable()
+    assert summary.fault is Fault.EXCEPTION
+    assert not any(seen)  # never collecting automatically inside the loop

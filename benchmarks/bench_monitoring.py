@@ -1,0 +1,412 @@
+"""Benchmark of the §8.5 monitoring loop over 10,000 frames: processing time and the demo figures.
+
+The simulated treatment room (three 2048 × 1536 machine-vision cameras at 100 frames/s by
+default, or the thesis' 512 × 512 CCIR cameras with ``--camera thesis``), a patient seated at a
+seeded pose with eight reference targets, breathing sway throughout and, after ``--frames``
+frames, a sudden movement of 3 mm.  Rendering 10,000 frames of three cameras would take
+minutes, so a bank of ``--bank`` rendered grabs (with sway) is replayed with fresh frame numbers
+and capture times through the rig's frame guard; the frames of the movement are rendered live.
+The loop itself (``run_monitoring``) runs unchanged, with the heartbeat interlock on a simulated
+relay and its keeper thread.
+
+Printed: the monitoring figures of the issue (frames, processing p50 / p99, movement frame,
+beam-off frame, false holds) and the spread of the processing time (quartiles, p99.9, max,
+frames over 1 ms), with the ratio against a straightforward implementation from the library's
+general routines measured on the same frames in the same run (``WindowPlan.centre`` per
+camera, ``MonitoringIntersector`` per target, ``similarity_closed_form``), and the frame guard's
+cost per grab (inside ``grab``, outside the processing time).
+
+    uv run --frozen python benchmarks/bench_monitoring.py [--frames 10000] [--camera mv|thesis]
+        [--bank 120] [--seed 3] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import resource
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from spg.config import CameraConfig, CameraPreset, RoomConfig
+from spg.devices.cameras import GuardedRig
+from spg.devices.frame_guard import FrameGuard, GuardSettings
+from spg.devices.interlock import HeartbeatInterlock
+from spg.devices.protocols import Frame
+from spg.devices.sim.cameras import SimulatedCameras
+from spg.devices.sim.patient_motion import PatientMotionModel, SuddenMovement
+from spg.devices.sim.relay import RelayModule, SimulatedRelay
+from spg.geometry.dlt import DLTCamera
+from spg.geometry.monitoring_intersection import MonitoringIntersector
+from spg.geometry.similarity import ScaleMode, similarity_closed_form
+from spg.imaging.centroid import WindowPlan
+from spg.imaging.threshold import suggest_threshold
+from spg.workflow import monitoring as monitoring_module
+from spg.workflow.context import SceneKind
+from spg.workflow.monitoring import (
+    MonitoringReference,
+    MonitoringSettings,
+    MonitoringSummary,
+    prepare_monitoring,
+    run_monitoring,
+)
+from spg.workflow.monitoring_truth import SimulatorTruth
+from spg.workflow.sim_room import SimulatedRoom
+
+
+@dataclass
+class Bench:
+    sim: SimulatedCameras
+    cameras: list[DLTCamera]
+    names: tuple[str, ...]
+    reference: MonitoringReference
+    thresholds: list[int]
+    truth: SimulatorTruth
+    bank: list[tuple[tuple[Frame, ...], np.ndarray]]
+
+
+def build(seed: int, preset: CameraPreset, bank_size: int) -> tuple[Bench, SimulatedRoom]:
+    cameras_cfg = tuple(
+        CameraConfig(name=f"cam{i}", station=i, channel=i - 1, model=preset, seed=i)
+        for i in (1, 2, 3)
+    )
+    room = SimulatedRoom(RoomConfig(cameras=cameras_cfg), seed=seed)
+    room.prepare(SceneKind.TREATMENT)
+    sim = room.cameras
+    sway = PatientMotionModel.breathing(0.3, period_s=4.0, phase_rad=0.7)
+    sim.set_motion(sway)
+    first = sim.read()  # the end of positioning: reference, thresholds, visibility
+    grab = sim.last
+    assert grab is not None
+    head = room.room.head
+    ids = head.reference.ids
+    entry = next(iter(head.entries))
+    pose = grab.beam_from_scan
+    reference = MonitoringReference(
+        ids,
+        pose.apply(head.reference.points),
+        pose.apply(head.tumour[None])[0],
+        pose.apply(head.entries[entry][None])[0],
+        head.reference.diameters_mm,
+        seen=np.array([[i in grab.renders[n].ids for i in ids] for n in sim.cameras]),
+        neighbours_beam_mm=room.room.chair_targets.transformed(grab.beam_from_patient).points,
+    )
+    truth = SimulatorTruth(
+        sim, np.vstack([head.reference.points, head.tumour, head.entries[entry]]), pose
+    )
+    bank = []
+    for _ in range(bank_size):
+        frames = sim.read()
+        assert sim.last is not None
+        bank.append((frames, truth(sim.last.frame_number)))
+    bench = Bench(
+        sim=sim,
+        cameras=[DLTCamera.from_camera(sim.true_cameras[n]) for n in sim.cameras],
+        names=tuple(sim.cameras),
+        reference=reference,
+        thresholds=[suggest_threshold(f.image).threshold for f in first],
+        truth=truth,
+        bank=bank,
+    )
+    return bench, room
+
+
+class ReplaySource:
+    """The bank, replayed with fresh numbers and times, then the live movement (a FrameSource)."""
+
+    def __init__(self, bench: Bench, switch: int, movement: PatientMotionModel) -> None:
+        self.bench = bench
+        self.switch = switch
+        self.movement = movement
+        self.k = -1
+        self.interval = bench.sim.frame_interval_s
+        self.live_number: int | None = None
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return self.bench.names
+
+    def read(self) -> tuple[Frame, ...]:
+        self.k += 1
+        k = self.k
+        if k < self.switch:
+            frames, _ = self.bench.bank[k % len(self.bench.bank)]
+        else:
+            if k == self.switch:
+                self.bench.sim.set_motion(self.movement)
+            frames = self.bench.sim.read()
+            assert self.bench.sim.last is not None
+            self.live_number = self.bench.sim.last.frame_number
+        stamp = k * self.interval
+        return tuple(Frame(f.camera, k, stamp, f.image) for f in frames)
+
+    def truth(self, number: int) -> np.ndarray:
+        if number < self.switch:
+            return self.bench.bank[number % len(self.bench.bank)][1]
+        assert self.live_number is not None
+        return self.bench.truth(self.live_number)
+
+    def close(self) -> None:
+        pass
+
+
+def percentiles(ms: np.ndarray) -> dict[str, float]:
+    q = np.percentile(ms, [25, 50, 75, 90, 99, 99.9])
+    return {
+        "p25": float(q[0]),
+        "p50": float(q[1]),
+        "p75": float(q[2]),
+        "iqr": float(q[2] - q[0]),
+        "p90": float(q[3]),
+        "p99": float(q[4]),
+        "p99_9": float(q[5]),
+        "max": float(ms.max()),
+        "over_1ms": int((ms > 1.0).sum()),
+        "n": int(ms.size),
+    }
+
+
+def peer_times(bench: Bench, frames: int) -> np.ndarray:
+    """The same decisions from the library's general routines, ms per frame."""
+    layout = prepare_monitoring(bench.cameras, bench.names, bench.reference, bench.thresholds)
+    rays = layout.usable_rays()
+    monitored = list(layout.monitored)
+    plans = []
+    for c, cam in enumerate(bench.cameras):
+        mine = [r for r in rays if r.camera == c]
+        assert cam.pixel is not None
+        plans.append(
+            (
+                [r.target for r in mine],
+                WindowPlan(
+                    (cam.pixel.height, cam.pixel.width),
+                    np.array([r.predicted_px for r in mine]),
+                    np.array([r.half_px for r in mine]),
+                ),
+            )
+        )
+    intersector = MonitoringIntersector(bench.cameras)
+    ref = bench.reference.targets_beam_mm
+    points = np.vstack([bench.reference.tumour_beam_mm, bench.reference.entry_beam_mm])
+    obs = np.full((len(bench.cameras), len(ref), 2), np.nan)
+    out = np.empty(3)
+    times = []
+    for i in range(frames):
+        grab, _ = bench.bank[i % len(bench.bank)]
+        t0 = time.perf_counter()
+        for c, (targets, plan) in enumerate(plans):
+            found = plan.centre(grab[c].image, bench.thresholds[c])
+            if not found.all_present:
+                raise RuntimeError("peer: a target is absent")
+            pixel = bench.cameras[c].pixel
+            assert pixel is not None
+            obs[c, targets] = pixel.to_image_mm(found.xy)
+        current = np.empty((len(monitored), 3))
+        for n, k in enumerate(monitored):
+            seen = [r.camera for r in rays if r.target == k]
+            sub = (
+                MonitoringIntersector([bench.cameras[c] for c in seen])
+                if len(seen) < 3
+                else intersector
+            )
+            sub.intersect_into(obs[seen, k], out)
+            current[n] = out
+            if np.linalg.norm(out - ref[k]) > 2.0:
+                raise RuntimeError("peer: a target moved")
+        fit = similarity_closed_form(
+            ref[monitored], current, source="beam", target="beam", scale=ScaleMode.FIXED
+        )
+        moved = np.linalg.norm(fit.apply(points) - points, axis=1)
+        if np.any(moved > 2.0):
+            raise RuntimeError("peer: tumour or entry moved")
+        times.append((time.perf_counter() - t0) * 1e3)
+    return np.array(times)
+
+
+def guard_cost(bench: Bench, frames: int) -> np.ndarray:
+    """The frame guard's check of one grab, ms (inside ``grab``, outside the processing time)."""
+    guard = FrameGuard(bench.names, GuardSettings(frame_interval_s=bench.sim.frame_interval_s))
+    times = []
+    for i in range(frames):
+        grab, _ = bench.bank[i % len(bench.bank)]
+        fresh = tuple(Frame(f.camera, i, i * 0.01, f.image) for f in grab)
+        t0 = time.perf_counter()
+        guard.check(fresh)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return np.array(times)
+
+
+def monitor_once(bench: Bench, frames: int, movement: PatientMotionModel) -> MonitoringSummary:
+    """One monitoring run over the replayed bank and the live movement."""
+    source = ReplaySource(bench, frames, movement)
+    rig = GuardedRig(source, GuardSettings(frame_interval_s=bench.sim.frame_interval_s))
+    interlock = HeartbeatInterlock(SimulatedRelay(RelayModule(0.5)), heartbeat_timeout_s=0.5)
+    gc.collect()
+    try:
+        return run_monitoring(
+            rig,
+            interlock,
+            bench.cameras,
+            bench.reference,
+            bench.thresholds,
+            permit_reason="benchmark",
+            settings=MonitoringSettings(
+                frame_interval_s=bench.sim.frame_interval_s, max_frames=frames + 500
+            ),
+            truth=source.truth,
+        )
+    finally:
+        interlock.close()
+        bench.sim.set_motion(PatientMotionModel.breathing(0.3, period_s=4.0, phase_rad=0.7))
+
+
+def preemption_attribution(
+    bench: Bench, frames: int, movement: PatientMotionModel
+) -> dict[str, Any]:
+    """A second run with each frame's processing wrapped: thread CPU time and involuntary
+    context switches (Linux ``getrusage(RUSAGE_THREAD)``), to tell the loop's own cost from
+    the time the operating system gave the CPU to another process.  The wrapper costs a few
+    microseconds, so the first run's figures are the ones reported."""
+    original = monitoring_module._Loop._process
+    cpu: list[float] = []
+    switches: list[int] = []
+    waits: list[int] = []
+
+    def wrapped(self: Any, frames_: Any) -> Any:
+        c0 = time.thread_time()
+        r0 = resource.getrusage(resource.RUSAGE_THREAD)
+        try:
+            return original(self, frames_)
+        finally:
+            r1 = resource.getrusage(resource.RUSAGE_THREAD)
+            switches.append(r1.ru_nivcsw - r0.ru_nivcsw)
+            waits.append(r1.ru_nvcsw - r0.ru_nvcsw)  # blocked: e.g. waiting for the GIL
+            cpu.append((time.thread_time() - c0) * 1e3)
+
+    monitoring_module._Loop._process = wrapped  # type: ignore[method-assign]
+    try:
+        summary = monitor_once(bench, frames, movement)
+    finally:
+        monitoring_module._Loop._process = original  # type: ignore[method-assign]
+    wall = np.asarray(summary.trace.processing_ms)
+    n = min(len(wall), len(cpu))
+    wall, cpu_ms = wall[:n], np.array(cpu[:n])
+    preempted = np.array(switches[:n]) > 0
+    blocked = np.array(waits[:n]) > 0
+    undisturbed = ~preempted & ~blocked
+    slow = wall > 1.0
+    return {
+        "cpu_ms": percentiles(cpu_ms),
+        "wall_ms": percentiles(wall),
+        "wall_ms_undisturbed": percentiles(wall[undisturbed]),
+        "preempted_frames": int(preempted.sum()),
+        "blocked_frames": int(blocked.sum()),
+        "slow_frames": int(slow.sum()),
+        "slow_frames_disturbed": int((slow & ~undisturbed).sum()),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=10_000, help="frames before the movement")
+    parser.add_argument("--bank", type=int, default=120, help="rendered grabs replayed")
+    parser.add_argument("--camera", choices=("mv", "thesis"), default="mv")
+    # Seed 3 seats the patient so that all eight reference targets have windows of their own in
+    # the machine-vision cameras (other seats lose one or two to a neighbour, see the summary).
+    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--peer-frames", type=int, default=2000)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    preset = CameraPreset.MACHINE_VISION if args.camera == "mv" else CameraPreset.THESIS
+
+    t_setup = time.perf_counter()
+    bench, room = build(args.seed, preset, args.bank)
+    setup_s = time.perf_counter() - t_setup
+    interval = bench.sim.frame_interval_s
+    movement = PatientMotionModel.breathing(0.3, period_s=4.0).with_sudden(
+        SuddenMovement(
+            at_s=5 * interval,
+            translation_mm=np.array([2.0, -2.2, 1.0]),
+            rotation_deg=np.array([0.5, -0.8, 0.3]),
+            duration_s=0.3,
+        )
+    )
+    summary = monitor_once(bench, args.frames, movement)
+    attribution = preemption_attribution(bench, args.frames, movement)
+    room.close()
+    ms = np.asarray(summary.trace.processing_ms)
+    peer = peer_times(bench, args.peer_frames)
+    guard = guard_cost(bench, 1000)
+    ours = percentiles(ms)
+    peers = percentiles(peer)
+    results = {
+        "benchmark": "monitoring loop (§8.5)",
+        "camera": args.camera,
+        "image": list(bench.bank[0][0][0].image.shape),
+        "cameras": len(bench.cameras),
+        "targets_monitored": len(summary.monitored),
+        "monitoring": summary.figures(),
+        "processing_ms": ours,
+        "peer_general_routines_ms": peers,
+        "ratio_peer_over_loop_p50": peers["p50"] / ours["p50"],
+        "ratio_peer_over_loop_p99": peers["p99"] / ours["p99"],
+        "frame_guard_ms_per_grab": percentiles(guard),
+        "instrumented_run": attribution,
+        "setup_s": setup_s,
+        "machine": {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "load_average": list(os.getloadavg()),
+        },
+    }
+    if args.json:
+        print(json.dumps(results, indent=2))
+        return 0
+    m = summary.figures()
+    print(
+        f"monitoring benchmark: {args.camera} cameras {results['image']}, "
+        f"{results['targets_monitored']} targets monitored, seed {args.seed}"
+    )
+    print(
+        f"  frames {m['frames']}, movement_frame {m['movement_frame']}, beam_off_frame "
+        f"{m['beam_off_frame']}, false_holds {m['false_holds']}, end {m['end']} ({m['reason']})"
+    )
+    print(
+        f"  processing ms: p50 {ours['p50']:.3f} (IQR {ours['iqr']:.3f}), p90 {ours['p90']:.3f}, "
+        f"p99 {ours['p99']:.3f}, p99.9 {ours['p99_9']:.3f}, max {ours['max']:.3f}, "
+        f"{ours['over_1ms']} of {ours['n']} frames over 1 ms"
+    )
+    print(
+        f"  general routines (peer): p50 {peers['p50']:.3f}, p99 {peers['p99']:.3f} ms — "
+        f"{results['ratio_peer_over_loop_p50']:.1f}× the loop's p50"
+    )
+    g = results["frame_guard_ms_per_grab"]
+    print(f"  frame guard (inside grab): p50 {g['p50']:.3f} ms, p99 {g['p99']:.3f} ms per grab")
+    print(
+        f"  measured vs true displacement: max error {m['max_true_error_mm']:.3f} mm; "
+        f"set-up {setup_s:.1f} s; load average "
+        f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} CPUs"
+    )
+    a = attribution
+    print(
+        f"  instrumented run: thread CPU time p50 {a['cpu_ms']['p50']:.3f}, p99 "
+        f"{a['cpu_ms']['p99']:.3f}, max {a['cpu_ms']['max']:.3f} ms; "
+        f"{a['preempted_frames']} frames preempted and {a['blocked_frames']} blocked (context "
+        f"switches), wall p99 {a['wall_ms_undisturbed']['p99']:.3f} ms, max "
+        f"{a['wall_ms_undisturbed']['max']:.3f} ms without them; "
+        f"{a['slow_frames_disturbed']} of {a['slow_frames']} frames over 1 ms were disturbed"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
