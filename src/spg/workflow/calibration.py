@@ -20,9 +20,8 @@ Per camera, in the thesis' order:
    convergence, σ̂0 above 0.010 mm).  Accepted or rejected, the full result is recorded; only an
    accepted one overwrites the station's parameter file and enters the session.
 
-:func:`calibrate_camera` runs 1-4 in one call.  :func:`check_calibrations` is the calibration
-check: the control targets re-intersected from every camera's stored observations and compared
-with their survey (§8.1.5, §9.1).
+:func:`calibrate_camera` runs 1-4 in one call; :func:`calibrate_room` calibrates every camera and
+then makes the calibration check (:mod:`spg.workflow.calibration_check`, re-exported here).
 """
 
 from __future__ import annotations
@@ -36,13 +35,13 @@ from pathlib import Path
 import numpy as np
 
 from spg.calfile import read_calibration, save_calibration
-from spg.errors import CalibrationRejected, InputError, StageRefused
+from spg.errors import InputError, StageRefused
 from spg.geometry._validate import FloatArray
 from spg.geometry.camera import Camera, ProjectiveCamera
 from spg.geometry.dlt import DLTCalibration, DLTCamera, calibrate_dlt
-from spg.geometry.intersection import intersect
 from spg.identify.predicted import PredictedIdentification, Prediction, identify_by_prediction
 from spg.workflow._capture import Capture, capture, dominant_shift, predict_facing
+from spg.workflow.calibration_check import CalibrationCheck, check_calibrations
 from spg.workflow.context import CameraSlot, SceneKind, WorkflowContext, station_file
 from spg.workflow.session import Stage
 
@@ -60,9 +59,6 @@ __all__ = [
     "check_calibrations",
     "preview_calibration",
 ]
-
-#: Fewest control targets the calibration check must re-intersect.
-_MIN_COMMON_TARGETS = 6
 
 Review = Callable[[PredictedIdentification], PredictedIdentification]
 
@@ -177,44 +173,6 @@ class CameraCalibration:
     parameter_file: Path | None
     result: DLTCalibration | None
     identification: PredictedIdentification
-
-
-@dataclass(frozen=True)
-class CalibrationCheck:
-    """The calibration check (§8.1.5, §9.1): control targets re-intersected, minus surveyed.
-
-    Attributes
-    ----------
-    check_id : int
-    passed : bool
-    calibration_ids : tuple of int
-    targets : tuple of str
-        Control targets intersected (seen by at least two cameras).
-    discrepancies_mm : (N, 3) ndarray
-        Intersected minus surveyed, mm (the record's convention).
-    rmse_mm : float
-        Root mean square of the discrepancy vectors, mm.
-    rmse_xyz_mm : (3,) ndarray
-        RMS per coordinate (Fig. 9.4), mm.
-    max_mm : float
-        Largest discrepancy vector, mm.
-    limit_mm : float
-    """
-
-    check_id: int
-    passed: bool
-    calibration_ids: tuple[int, ...]
-    targets: tuple[str, ...]
-    discrepancies_mm: FloatArray
-    rmse_mm: float
-    rmse_xyz_mm: FloatArray
-    max_mm: float
-    limit_mm: float
-
-    @property
-    def vectors_mm(self) -> FloatArray:
-        """``(N,)`` discrepancy vector lengths, mm."""
-        return np.linalg.norm(self.discrepancies_mm, axis=1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -535,79 +493,6 @@ def calibrate_camera(
     captured = capture_control(ctx, preview, threshold=threshold)
     ident = (review or (lambda i: i.confirm()))(captured.identification)
     return calibrate_from_capture(ctx, captured, ident)
-
-
-# ---------------------------------------------------------------------------------------------
-# the calibration check (§8.1.5, §9.1)
-
-
-def check_calibrations(ctx: WorkflowContext, *, limit_mm: float | None = None) -> CalibrationCheck:
-    """Re-intersect the control targets from all cameras and compare with the survey (§8.1.5).
-
-    Each camera's stored observations (the image coordinates its calibration used) and its
-    calibrated parameters give the control targets seen by two or more cameras; their
-    discrepancies from the surveyed coordinates decide whether the cameras must be recalibrated.
-
-    Parameters
-    ----------
-    ctx : WorkflowContext
-    limit_mm : float, optional
-        Largest acceptable discrepancy vector (default ``ctx.settings.calibration_check_mm``).
-
-    Raises
-    ------
-    StageRefused
-        When a camera has no accepted calibration, or the system check demanded recalibration.
-    CalibrationRejected
-        When fewer than six control targets were seen by two or more cameras.
-    """
-    ctx.session.require(Stage.CALIBRATION_CHECK)
-    limit = ctx.settings.calibration_check_mm if limit_mm is None else float(limit_mm)
-    cameras = ctx.calibrated_cameras()
-    records = [ctx.store.calibration(ctx.session.calibrations[n]) for n in cameras]
-    control = ctx.survey.control
-    index = {i: k for k, i in enumerate(control.ids)}
-    obs = np.full((len(records), len(control), 2), np.nan)
-    for c, record in enumerate(records):
-        for pid, xy in zip(record.point_ids, record.image_mm, strict=True):
-            if pid in index:
-                obs[c, index[pid]] = xy
-    result = intersect(list(cameras.values()), obs)
-    ok = result.intersected
-    targets = tuple(i for i, good in zip(control.ids, ok, strict=True) if good)
-    d = result.points[ok] - control.points[ok]
-    vectors = np.linalg.norm(d, axis=1)
-    if len(targets) < _MIN_COMMON_TARGETS:
-        raise CalibrationRejected(
-            f"the calibration check needs at least {_MIN_COMMON_TARGETS} control targets seen "
-            f"by two or more cameras, found {len(targets)}: recalibrate the cameras (§8.1.5)"
-        )
-    rmse = float(np.sqrt(np.mean(vectors**2)))
-    rmse_xyz = np.sqrt(np.mean(d**2, axis=0))
-    largest = float(vectors.max())
-    passed = largest <= limit
-    ids = tuple(r.id for r in records)
-    check_id = ctx.store.record_calibration_check(
-        calibration_ids=ids,
-        targets=targets,
-        discrepancies_mm=d,
-        rmse_mm=rmse,
-        max_mm=largest,
-        limit_mm=limit,
-        passed=passed,
-    )
-    ctx.session = ctx.session.calibration_checked(ids, passed)
-    return CalibrationCheck(
-        check_id=check_id,
-        passed=passed,
-        calibration_ids=ids,
-        targets=targets,
-        discrepancies_mm=d,
-        rmse_mm=rmse,
-        rmse_xyz_mm=rmse_xyz,
-        max_mm=largest,
-        limit_mm=limit,
-    )
 
 
 # ---------------------------------------------------------------------------------------------
