@@ -48,7 +48,6 @@ from spg.geometry.monitoring_intersection import MonitoringIntersector
 from spg.geometry.similarity import ScaleMode, similarity_closed_form
 from spg.imaging.centroid import WindowPlan
 from spg.imaging.threshold import suggest_threshold
-from spg.workflow import monitoring as monitoring_module
 from spg.workflow.context import SceneKind
 from spg.workflow.monitoring import (
     MonitoringReference,
@@ -57,6 +56,7 @@ from spg.workflow.monitoring import (
     prepare_monitoring,
     run_monitoring,
 )
+from spg.workflow.monitoring_loop import MonitoringLoop
 from spg.workflow.monitoring_truth import SimulatorTruth
 from spg.workflow.sim_room import SimulatedRoom
 
@@ -274,7 +274,7 @@ def preemption_attribution(
     context switches (Linux ``getrusage(RUSAGE_THREAD)``), to tell the loop's own cost from
     the time the operating system gave the CPU to another process.  The wrapper costs a few
     microseconds, so the first run's figures are the ones reported."""
-    original = monitoring_module._Loop._process
+    original = MonitoringLoop._process
     cpu: list[float] = []
     switches: list[int] = []
     waits: list[int] = []
@@ -290,11 +290,11 @@ def preemption_attribution(
             waits.append(r1.ru_nvcsw - r0.ru_nvcsw)  # blocked: e.g. waiting for the GIL
             cpu.append((time.thread_time() - c0) * 1e3)
 
-    monitoring_module._Loop._process = wrapped  # type: ignore[method-assign]
+    MonitoringLoop._process = wrapped  # type: ignore[method-assign]
     try:
         summary = monitor_once(bench, frames, movement)
     finally:
-        monitoring_module._Loop._process = original  # type: ignore[method-assign]
+        MonitoringLoop._process = original  # type: ignore[method-assign]
     wall = np.asarray(summary.trace.processing_ms)
     n = min(len(wall), len(cpu))
     wall, cpu_ms = wall[:n], np.array(cpu[:n])

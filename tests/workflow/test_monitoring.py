@@ -15,7 +15,7 @@ from spg.devices.sim.relay import RelayModule, SimulatedRelay
 from spg.errors import DeviceFault, InputError, StageRefused
 from spg.store import RecordStore
 from spg.store.db import MonitoringEnd
-from spg.workflow import monitoring_geometry, monitoring_windows
+from spg.workflow import monitoring_centring, monitoring_geometry
 from spg.workflow.monitoring import (
     Fault,
     MonitoringRecords,
@@ -274,7 +274,7 @@ def test_rig_exception_of_any_kind_drops_the_permit():
 @pytest.mark.parametrize(
     ("owner", "name"),
     [
-        (monitoring_windows.WindowCentring, "measure"),
+        (monitoring_centring.WindowCentring, "measure"),
         (monitoring_geometry.LinearisedIntersections, "locate"),
         (monitoring_geometry.PointTransfer, "update"),
     ],
@@ -486,7 +486,7 @@ def test_every_frame_event_and_permit_change_is_recorded(store):
 
 
 def test_records_are_complete_after_an_exception(store, monkeypatch):
-    original = monitoring_windows.WindowCentring.measure
+    original = monitoring_centring.WindowCentring.measure
     count = {"n": 0}
 
     def flaky(self, images):
@@ -495,7 +495,7 @@ def test_records_are_complete_after_an_exception(store, monkeypatch):
             raise RuntimeError("boom")
         return original(self, images)
 
-    monkeypatch.setattr(monitoring_windows.WindowCentring, "measure", flaky)
+    monkeypatch.setattr(monitoring_centring.WindowCentring, "measure", flaky)
     cfg = MonitoringSettings(max_frames=100, batch_frames=50)
     summary, _, _ = run(settings=cfg, records=MonitoringRecords(store, _calibrations(store)))
     frames = store.frames(summary.monitoring_id)
@@ -568,7 +568,7 @@ def test_garbage_collector_state_is_restored(monkeypatch, enabled):
     import gc
 
     seen: list[bool] = []
-    original = monitoring_windows.WindowCentring.measure
+    original = monitoring_centring.WindowCentring.measure
 
     def spy(self, images):
         seen.append(gc.isenabled())
@@ -576,7 +576,7 @@ def test_garbage_collector_state_is_restored(monkeypatch, enabled):
             raise RuntimeError("boom")
         return original(self, images)
 
-    monkeypatch.setattr(monitoring_windows.WindowCentring, "measure", spy)
+    monkeypatch.setattr(monitoring_centring.WindowCentring, "measure", spy)
     (gc.enable if enabled else gc.disable)()
     try:
         summary, _, _ = run()

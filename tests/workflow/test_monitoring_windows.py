@@ -1,4 +1,5 @@
-"""Monitoring windows: the Fig. 8.5 sizes, which rays are trusted, and the batched centring."""
+"""Monitoring windows: the Fig. 8.5 sizes, which rays are trusted, and the batched centring
+(:mod:`spg.workflow.monitoring_centring`)."""
 
 from __future__ import annotations
 
@@ -11,13 +12,8 @@ from spg.geometry.dlt import DLTCamera
 from spg.geometry.pixel import PixelGeometry
 from spg.imaging.centroid import centre_windows
 from spg.imaging.threshold import Polarity
-from spg.workflow.monitoring_windows import (
-    CentringStatus,
-    WindowCentring,
-    WindowSettings,
-    plan_windows,
-    ray_status,
-)
+from spg.workflow.monitoring_centring import CentringStatus, WindowCentring, ray_status
+from spg.workflow.monitoring_windows import WindowSettings, plan_windows
 from tests.workflow.test_monitoring_scene import IDS, NAMES, TARGETS, make_cameras
 
 CAMERAS = make_cameras()

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from spg.devices.protocols import PermitChange
 from spg.errors import InputError, ShapeError
@@ -36,7 +36,14 @@ __all__ = [
     "MonitoringSettings",
     "MonitoringSummary",
     "MonitoringTrace",
+    "TruthSource",
 ]
+
+#: The simulator's truth: the rig's frame number → the *true* displacement (mm) of every point of
+#: the reference from where it was at the end of positioning, ``(K + 2,)`` in the order of
+#: :attr:`MonitoringReference.points_beam_mm` (targets, tumour, entry).  The loop takes the
+#: largest over the points it monitors.
+TruthSource = Callable[[int], ArrayLike]
 
 #: §8.5: "if the maximum tolerated movement of the patient's head is say two millimetres".
 DEFAULT_TOLERANCE_MM = 2.0
