@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
 from spg.cli import main
+from spg.config import SimInterlockConfig, default_config
 from spg.plan import read_plan
 from spg.store import RecordStore
 from spg.workflow.demo import DemoSettings, DemoStage, run_demo
@@ -56,9 +58,18 @@ def _check_figures(figures: dict) -> None:
     assert figures["records"]["audit_ok"]
 
 
+#: The permit's heartbeat allows for a test machine busy with other work (the loop's own timing
+#: is the monitoring tests' and benchmark's business).
+LENIENT = replace(
+    default_config(), interlock=SimInterlockConfig(heartbeat_timeout_ms=2000.0, watchdog_ms=2000.0)
+)
+
+
 def _run(seed, keep=None, stages=None):
     return run_demo(
-        DemoSettings(seed=seed, link=ChairLink.IN_PROCESS, movement_after_s=(0.3, 0.6)),
+        DemoSettings(
+            seed=seed, config=LENIENT, link=ChairLink.IN_PROCESS, movement_after_s=(0.3, 0.6)
+        ),
         keep=keep,
         progress=lambda stage, done, total: stages.append(stage) if stages is not None else None,
     )
@@ -95,12 +106,18 @@ def test_demo_meets_the_figures_in_a_temporary_directory():
 @pytest.mark.slow
 def test_spg_demo_json_over_the_chair_protocol(tmp_path, capsys):
     """The command itself, with the chair simulator on a pseudo-terminal (the default)."""
-    code = main(["demo", "--seed", "3", "--json", "--keep", str(tmp_path)])
+    config = tmp_path / "room.toml"
+    config.write_text(
+        "[interlock]\nkind = 'sim'\nheartbeat_timeout_ms = 2000\nwatchdog_ms = 2000\n",
+        encoding="utf-8",
+    )
+    keep = tmp_path / "kept"
+    code = main(["demo", "--seed", "3", "--json", "--keep", str(keep), "--config", str(config)])
     figures = json.loads(capsys.readouterr().out)
     assert code == 0, figures["shortfalls"]
     assert figures["shortfalls"] == []
     _check_figures(figures)
     moves = figures["positioning"]["iterations"] - 1  # the last determination moves nothing
-    with RecordStore.open(tmp_path / "spg-records.sqlite", create=False) as store:
+    with RecordStore.open(keep / "spg-records.sqlite", create=False) as store:
         sent = [e.sent.split()[0] for e in store.chair_exchanges()]
     assert sent == ["$ZERO"] + ["$MOVE"] * moves

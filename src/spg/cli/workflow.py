@@ -419,9 +419,18 @@ def demo_command(
             file_okay=False,
         ),
     ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config",
+            help="A simulated room.toml (cameras, chair, tolerances; default: the standard one).",
+            dir_okay=False,
+        ),
+    ] = None,
     json_output: JsonOption = False,
 ) -> None:
     """Run the full simulated treatment: calibrate, check, position, monitor (chapter 8)."""
+    settings = DemoSettings(seed=seed, config=load_config(config))
     with Progress(
         TextColumn("{task.description:<30}"),
         BarColumn(),
@@ -436,7 +445,7 @@ def demo_command(
                 tasks[stage] = bars.add_task(stage.value, total=total)
             bars.update(tasks[stage], completed=done, total=total)
 
-        result = run_demo(DemoSettings(seed=seed), keep=keep, progress=progress)
+        result = run_demo(settings, keep=keep, progress=progress)
     figures = result.figures()
     shortfalls = result.shortfalls()
     if json_output:
