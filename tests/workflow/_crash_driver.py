@@ -4,10 +4,12 @@ until it is killed (driven by test_crash.py as a subprocess)."""
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from spg.config import SimInterlockConfig
 from spg.store import RecordStore
 from spg.workflow.calibration import calibrate_room
 from spg.workflow.monitoring import (
@@ -28,7 +30,9 @@ def say(*words: object) -> None:
 
 
 def main(directory: Path) -> None:
-    sim = SimulatedRoom(thesis_config(), seed=1, link=ChairLink.PTY)
+    # A permit heartbeat with room for a busy test machine: the run must last until it is killed.
+    config = replace(thesis_config(), interlock=SimInterlockConfig(2000.0, 2000.0))
+    sim = SimulatedRoom(config, seed=1, link=ChairLink.PTY)
     with RecordStore.open(directory / "spg-records.sqlite") as store:
         ctx = sim.context(store, directory / "calibrations")
         room = calibrate_room(ctx)
