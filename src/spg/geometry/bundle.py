@@ -32,7 +32,12 @@ from spg.geometry.bundle_model import (
     linearise,
     rotations_and_axes,
 )
-from spg.geometry.bundle_normals import NormalBlocks, SingularBlock, solve_reduced
+from spg.geometry.bundle_normals import (
+    NormalBlocks,
+    ReducedSolution,
+    SingularBlock,
+    solve_reduced,
+)
 from spg.geometry.bundle_problem import BundleOptions, BundleProblem
 from spg.geometry.bundle_provisional import provisional_values
 from spg.geometry.bundle_result import (
@@ -48,7 +53,7 @@ from spg.geometry.camera import Exterior
 __all__ = ["adjust_bundle"]
 
 # Observations are evaluated in chunks of this many for the camera-side block U.
-_OBS_CHUNK = 50_000
+_OBS_CHUNK = 32_768
 
 
 @dataclass(frozen=True)
@@ -64,28 +69,49 @@ class _Linear:
 def _residuals(
     layout: Layout, state: State, *, jacobian: bool
 ) -> tuple[FloatArray, _Linear | None]:
+    """Weighted residuals (and design-matrix blocks) of all observations, chunk by chunk.
+
+    The model is evaluated with the full interior template per observation; chunking keeps those
+    wide temporaries bounded, so the memory that stays is the compact blocks only.
+    """
     R, axes = rotations_and_axes(state.exterior)
     axes[layout.local_rotation] = np.eye(3)  # ∂q/∂δ = e × q for incremental rotations
-    img = layout.obs_image
-    lin = linearise(
-        layout.xy,
-        state.interior[layout.obs_camera],
-        state.points[layout.obs_point],
-        state.exterior[img, :3],
-        R[img],
-        axes[img],
-        jacobian=jacobian,
-    )
-    e_w = lin.misclosure * layout.sqrt_w
+    n = len(layout.obs_image)
+    k = 6 + layout.k_int
+    e_w = np.empty((n, 2))
+    Jp = np.empty((n, 2, 3)) if jacobian else np.empty((0, 2, 3))
+    Jc = np.empty((n, 2, k)) if jacobian else np.empty((0, 2, k))
+    depth = np.empty(n)
+    for a in range(0, n, _OBS_CHUNK):
+        b = min(a + _OBS_CHUNK, n)
+        img = layout.obs_image[a:b]
+        cam = layout.obs_camera[a:b]
+        lin = linearise(
+            layout.xy[a:b],
+            state.interior[cam],
+            state.points[layout.obs_point[a:b]],
+            state.exterior[img, :3],
+            R[img],
+            axes[img],
+            jacobian=jacobian,
+            lens=layout.lens,
+        )
+        sw = layout.sqrt_w[a:b]
+        e_w[a:b] = lin.misclosure * sw
+        depth[a:b] = lin.depth
+        if not jacobian:
+            continue
+        Jp[a:b] = (
+            lin.d_point * sw[:, :, None] * (~layout.point_fixed[layout.obs_point[a:b]])[:, None, :]
+        )
+        d_int = np.concatenate([lin.d_interior, np.zeros((b - a, 2, 1))], axis=2)
+        sel = layout.int_select[cam][:, None, :]
+        Jint = np.take_along_axis(d_int, np.broadcast_to(sel, (b - a, 2, sel.shape[2])), axis=2)
+        Jc[a:b, :, :6] = lin.d_exterior * sw[:, :, None]
+        Jc[a:b, :, 6:] = Jint * sw[:, :, None]
     if not jacobian:
         return e_w, None
-    sw = layout.sqrt_w[:, :, None]
-    Jp = lin.d_point * sw * (~layout.point_fixed[layout.obs_point])[:, None, :]
-    d_int = np.concatenate([lin.d_interior, np.zeros((len(img), 2, 1))], axis=2)
-    sel = layout.int_select[layout.obs_camera][:, None, :]
-    Jint = np.take_along_axis(d_int, np.broadcast_to(sel, (len(img), 2, sel.shape[2])), axis=2)
-    Jc = np.concatenate([lin.d_exterior, Jint], axis=2) * sw
-    return e_w, _Linear(e_w, Jp, Jc, lin.depth)
+    return e_w, _Linear(e_w, Jp, Jc, depth)
 
 
 def _cost(layout: Layout, state: State, e_w: FloatArray) -> float:
@@ -130,8 +156,8 @@ def _blocks(layout: Layout, state: State, lin: _Linear) -> NormalBlocks:
 
 def _check_datum(
     layout: Layout, state: State, blocks: NormalBlocks, options: BundleOptions
-) -> None:
-    """Raise DegenerateGeometry with a diagnosis if the undamped normals are singular."""
+) -> ReducedSolution:
+    """The undamped solution; DegenerateGeometry with a diagnosis if the normals are singular."""
     try:
         sol = solve_reduced(blocks, 0.0)
     except SingularBlock as exc:
@@ -146,6 +172,7 @@ def _check_datum(
             raise DegenerateGeometry(
                 describe_singular_system(layout, state, sol.S, options.max_condition)
             )
+    return sol
 
 
 def _reduced_matrix(blocks: NormalBlocks) -> FloatArray:
@@ -216,13 +243,14 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions | None = None) 
     converged = False
     reason = f"stopped after max_iterations = {options.max_iterations} solutions"
     blocks = _blocks(layout, state, lin)
-    _check_datum(layout, state, blocks, options)
+    first: ReducedSolution | None = _check_datum(layout, state, blocks, options)
     while iterations < options.max_iterations:
         if cost <= floor:
             converged, reason = True, "the residuals vanish (to working precision)"
             break
         try:
-            sol = solve_reduced(blocks, lam)
+            sol = first if first is not None else solve_reduced(blocks, lam)
+            first = None
         except SingularBlock:
             if lam == 0.0:
                 _check_datum(layout, state, blocks, options)
@@ -257,9 +285,12 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions | None = None) 
         if lam > 1e12:
             reason = "no damped step lowers vTPv: the model or its provisional values are wrong"
             break
-    e_w, lin = _residuals(layout, state, jacobian=True)
-    assert lin is not None
-    blocks = _blocks(layout, state, lin)
+    # Statistics belong to the returned estimate: linearise once more there.
+    e_w, lin = _residuals(layout, state, jacobian=options.covariance)
+    if lin is None:
+        lin = _Linear(e_w, np.empty((0, 2, 3)), np.empty((0, 2, 0)), np.empty(0))
+    else:
+        blocks = _blocks(layout, state, lin)
     return _result(
         layout, state, blocks, lin, problem, options, converged, reason, iterations, history
     )

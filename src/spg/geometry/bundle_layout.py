@@ -21,6 +21,7 @@ from spg.geometry.bundle_model import (
     EXTERIOR_NAMES,
     INTERIOR_NAMES,
     N_INTERIOR,
+    AdditionalParameters,
     continuous_angles,
     rotations_and_axes,
 )
@@ -194,6 +195,13 @@ class Layout:
             sel[ci, : cols.size] = cols
             gint[ci, : cols.size] = self.int_index[ci, cols]
         self.int_select = sel
+        # Lens models with free coefficients: only their derivatives are computed.
+        self.lens = frozenset(
+            cam.model
+            for ci, cam in enumerate(problem.cameras)
+            if cam.model is not AdditionalParameters.NONE
+            and any(self.int_index[ci, INTERIOR_NAMES.index(n)] >= 0 for n in cam.names[3:])
+        )
         gext = np.where(self.ext_index >= 0, self.ext_index, self.n_camera)
         self.G = np.concatenate([gext[self.obs_image], gint[self.obs_camera]], axis=1)
 

@@ -184,7 +184,13 @@ class Corrected:
     d_interior: FloatArray
 
 
-def corrected(xy: FloatArray, interior: FloatArray, *, jacobian: bool = True) -> Corrected:
+def corrected(
+    xy: FloatArray,
+    interior: FloatArray,
+    *,
+    jacobian: bool = True,
+    lens: frozenset[AdditionalParameters] | None = None,
+) -> Corrected:
     """Apply the raster and lens corrections to observed image coordinates (Eq. 2.48-2.49).
 
     Parameters
@@ -195,6 +201,9 @@ def corrected(xy: FloatArray, interior: FloatArray, *, jacobian: bool = True) ->
         One row of :data:`INTERIOR_NAMES` values per observation.
     jacobian : bool, optional
         Also compute the derivatives (otherwise they are empty arrays).
+    lens : frozenset of AdditionalParameters, optional
+        The lens models whose coefficient derivatives are needed (all by default); leaving one
+        out skips its derivatives, which are then zero.
 
     Returns
     -------
@@ -216,17 +225,21 @@ def corrected(xy: FloatArray, interior: FloatArray, *, jacobian: bool = True) ->
             u += el_hakim_correction(metric, a)
         return Corrected(u, np.empty((0, 2, 2)), np.empty((0, 2, N_INTERIOR)))
     d_int = np.zeros((n, 2, N_INTERIOR))
-    delta_b, d_coef_b, d_xy_b = brown_jacobians(metric, k, p)
-    d_int[:, :, _BROWN] = d_coef_b
-    M = d_xy_b
-    u = metric + delta_b
+    want = lens if lens is not None else frozenset(AdditionalParameters)
+    u = metric.copy()
+    M = np.broadcast_to(np.eye(2), (n, 2, 2)).copy()  # ∂u/∂(x̃, ỹ)
     # The coefficient derivatives are needed even where the coefficients are still zero.
-    d_coef_e, d_xy_e = el_hakim_jacobians(metric, a)
-    d_int[:, :, _ELH] = d_coef_e
-    if np.any(a):
-        u += el_hakim_correction(metric, a)
-        M = M + d_xy_e
-    M = M + np.eye(2)  # ∂u/∂(x̃, ỹ)
+    if AdditionalParameters.BROWN in want or np.any(interior[:, _BROWN]):
+        delta_b, d_coef_b, d_xy_b = brown_jacobians(metric, k, p)
+        d_int[:, :, _BROWN] = d_coef_b
+        u += delta_b
+        M += d_xy_b
+    if AdditionalParameters.EL_HAKIM in want or np.any(a):
+        d_coef_e, d_xy_e = el_hakim_jacobians(metric, a)
+        d_int[:, :, _ELH] = d_coef_e
+        if np.any(a):
+            u += el_hakim_correction(metric, a)
+            M += d_xy_e
     # ∂(x̃, ỹ)/∂(x̄, ȳ) = [[1 + b1, b2], [0, 1]]
     d_red = np.empty((n, 2, 2))
     d_red[:, :, 0] = M[:, :, 0] * (1.0 + b1)[:, None]
@@ -385,6 +398,7 @@ def linearise(
     axes: FloatArray,
     *,
     jacobian: bool = True,
+    lens: frozenset[AdditionalParameters] | None = None,
 ) -> Linearisation:
     """Evaluate Eq. 2.48-2.49 and its derivatives for N observations.
 
@@ -402,6 +416,8 @@ def linearise(
         Rotation and derivative axes of each observation's image (:func:`rotations_and_axes`).
     jacobian : bool, optional
         Also compute the design-matrix blocks (otherwise they are empty).
+    lens : frozenset of AdditionalParameters, optional
+        Lens models whose coefficient derivatives are needed (see :func:`corrected`).
 
     Returns
     -------
@@ -413,7 +429,7 @@ def linearise(
     with np.errstate(divide="ignore", invalid="ignore"):
         inv3 = 1.0 / q[:, 2]
         ratio = q[:, :2] * inv3[:, None]
-    corr = corrected(xy, interior, jacobian=jacobian)
+    corr = corrected(xy, interior, jacobian=jacobian, lens=lens)
     v = c[:, None] * ratio - corr.u
     depth = q[:, 2] * c
     if not jacobian:

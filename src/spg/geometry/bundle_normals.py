@@ -44,8 +44,8 @@ __all__ = [
     "solve_reduced",
 ]
 
-# Floats in one dense chunk of Y (about 32 MB).
-_CHUNK_FLOATS = 4_000_000
+# Floats in one dense chunk of Y (8 MB): wide enough for BLAS to run at full speed.
+_CHUNK_FLOATS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -143,11 +143,15 @@ class SPDFactor:
         return np.asarray(x / self.d, dtype=np.float64)
 
     def inverse(self) -> FloatArray:
-        """``S⁻¹``."""
-        inv, _ = lapack.dpotri(self.R, lower=0)
-        upper = np.triu(inv)
-        Q = upper + np.triu(upper, 1).T
-        return np.asarray(Q / np.outer(self.d, self.d), dtype=np.float64)
+        """``S⁻¹``.
+
+        By triangular solves on the identity rather than LAPACK's ``potri``: OpenBLAS's
+        ``lauum`` inside ``potri`` stalls for up to 0.2 s on a busy machine even for a 36×36
+        matrix, the solves do not.
+        """
+        Qs, _ = lapack.dpotrs(self.R, np.eye(self.R.shape[0]), lower=0)
+        Qs = 0.5 * (Qs + Qs.T)
+        return np.asarray(Qs / np.outer(self.d, self.d), dtype=np.float64)
 
 
 def factor_spd(S: FloatArray) -> SPDFactor:
@@ -266,5 +270,3 @@ def solve_reduced(blocks: NormalBlocks, lam: float) -> ReducedSolution:
     T = np.add.reduceat(t, blocks.ptr[:-1], axis=0)
     dp = np.einsum("mji,mj->mi", Linv, z - T)  # Eq. 2.44 with the damped blocks
     return ReducedSolution(dc, dp, Linv, Y, S, factor)
-
-

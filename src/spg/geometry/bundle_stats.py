@@ -122,9 +122,10 @@ def precision(
         Qcc_o = Qpad[Gc[:, :, None], Gc[:, None, :]]
         term = np.einsum("nra,nab,nrb->nr", Jc_c, Qcc_o, Jc_c)
         if C:
-            Zpad = np.vstack([Z, np.zeros((1, Z.shape[1]))])
             cols = 3 * local_pt[:, None] + np.arange(3)[None, :]
-            Zg = Zpad[Gc[:, :, None], cols[:, None, :]]  # (n, k, 3)
+            real = Gc < C
+            Zg = Z[np.where(real, Gc, 0)[:, :, None], cols[:, None, :]]  # (n, k, 3)
+            Zg *= real[:, :, None]
             Qcp = -np.einsum("nkj,nji->nki", Zg, Linv_c[local_pt])
             term += 2.0 * np.einsum("nra,nai,nri->nr", Jc_c, Qcp, Jp_c)
         term += np.einsum("nri,nij,nrj->nr", Jp_c, Q_pp[lo:hi][local_pt], Jp_c)
