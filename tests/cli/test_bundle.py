@@ -299,3 +299,20 @@ def test_survey_bad_option_and_empty_file(capsys, tmp_path):
     empty.write_text("# nothing\n")
     assert main(["survey", str(st), str(empty)]) == 2
     assert "no observations" in capsys.readouterr().err
+
+
+def test_survey_with_control_targets(capsys, tmp_path):
+    st, ob, table = _survey_files(tmp_path, seed=2)
+    ctrl = tmp_path / "control.txt"
+    ids = ["1", "12", "23", "34"]
+    ctrl.write_text(
+        "".join(
+            f"{i} " + " ".join(f"{v:.3f}" for v in table.values[table.ids.index(i)]) + "\n"
+            for i in ids
+        )
+    )
+    code = main(["survey", str(st), str(ob), "--control", str(ctrl), "--json"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    res = json.loads(out.out)
+    assert len(res["targets"]) == 36 and "12" not in res["targets"]

@@ -467,3 +467,22 @@ def test_bad_images_points_observations_and_options():
     with pytest.raises(InputError, match="no observations"):
         BundleProblem((cam,), (im,), pts, ObservationSet([], [], np.zeros((0, 2))))
     assert INTERIOR_NAMES[0] == "c"
+
+
+def test_fixed_cameras_reduce_to_intersection():
+    """No camera-side unknowns: the bundle is a multi-ray intersection of every point."""
+    sigma = 0.001
+    net = synthetic_network(np.random.default_rng(21), n_points=15, n_images=4, noise=sigma)
+    p = net.problem
+    images = tuple(
+        dataclasses.replace(im, exterior=Exterior(*net.exterior[j]), fixed=frozenset(
+            {"Xc", "Yc", "Zc", "omega", "kappa", "phi"}))
+        for j, im in enumerate(p.images)
+    )  # fmt: skip
+    res = adjust_bundle(p.replace(images=images), BundleOptions(image_std=sigma))
+    assert res.converged and res.condition == 1.0
+    assert res.dof == 2 * len(p.observations) - 3 * 11
+    free = ~res.points.fixed
+    z = (res.points.xyz - net.points)[free] / res.points.std[free]
+    assert np.all(np.abs(z) < 4.5)
+    assert all(im.correlation.size == 0 for im in res.images)
