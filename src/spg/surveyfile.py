@@ -21,17 +21,14 @@ Every defect raises :class:`~spg.errors.InputError` naming the file and the 1-ba
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 from typing import Any
 
 from spg.errors import InputError
-from spg.formats import read_points
+from spg.formats import data_lines, parse_numbers, read_points, read_text
 from spg.geometry.survey import Station, SurveyResult, TheodoliteObservations, VerticalAngle
 
 __all__ = ["parse_observations", "read_observations", "read_stations", "survey_to_json"]
-
-_SPLIT = re.compile(r"[,\s]+")
 
 
 def read_stations(path: str | Path) -> list[Station]:
@@ -49,28 +46,14 @@ def parse_observations(
     hz: list[float] = []
     vt: list[float] = []
     seen: dict[tuple[str, str], int] = {}
-    for number, raw in enumerate(text.splitlines(), start=1):
-        content = raw.split("#", 1)[0].strip()
-        if not content:
-            continue
-        fields = [f for f in _SPLIT.split(content) if f]
+    for number, fields in data_lines(text):
         if len(fields) != 4:
             raise InputError(
                 f"expected station, target and two angles, found {len(fields)} field(s)",
                 source=source,
                 line=number,
             )
-        values = []
-        for position, field in enumerate(fields[2:], start=3):
-            try:
-                value = float(field)
-            except ValueError:
-                raise InputError(
-                    f"field {position} ({field!r}) is not a number", source=source, line=number
-                ) from None
-            if not math.isfinite(value):
-                raise InputError(f"field {position} is not finite", source=source, line=number)
-            values.append(value)
+        values = parse_numbers(fields[2:], first_position=3, source=source, line=number)
         key = (fields[0], fields[1])
         if key in seen:
             raise InputError(
@@ -101,14 +84,7 @@ def read_observations(
     path: str | Path, vertical: VerticalAngle = VerticalAngle.ZENITH
 ) -> TheodoliteObservations:
     """Read an OBSERVATIONS file; see :func:`parse_observations`."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=str(p)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
-    return parse_observations(text, str(p), vertical)
+    return parse_observations(read_text(path), str(path), vertical)
 
 
 def survey_to_json(result: SurveyResult) -> dict[str, Any]:
