@@ -19,29 +19,16 @@ import json
 import os
 import platform
 import sys
-import time
 import zlib
-from collections.abc import Callable
 
 import numpy as np
 
+from _timing import timeit
 from spg.devices.frame_guard import FrameGuard, GuardSettings
 from spg.devices.protocols import Frame
 from spg.devices.sim.cameras import simulated_rig
 from spg.devices.sim.patient_motion import PatientMotionModel
 from spg.room.model import SceneContents, standard_room
-
-
-def timeit(fn: Callable[[], object], repeat: int) -> dict[str, float]:
-    for _ in range(max(5, repeat // 20)):  # warm-up
-        fn()
-    samples = np.empty(repeat)
-    for i in range(repeat):
-        t0 = time.perf_counter_ns()
-        fn()
-        samples[i] = (time.perf_counter_ns() - t0) / 1e3
-    q05, q25, q50, q75, q95 = np.percentile(samples, [5, 25, 50, 75, 95])
-    return {"median_us": q50, "iqr_us": q75 - q25, "p05_us": q05, "p95_us": q95, "runs": repeat}
 
 
 def _guard_case(shape: tuple[int, int], repeat: int) -> tuple[dict[str, float], dict[str, float]]:

@@ -30,7 +30,6 @@ import json
 import os
 import platform
 import sys
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -38,6 +37,7 @@ import scipy
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from _timing import timeit
 from spg.geometry import similarity as sim
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
@@ -53,18 +53,6 @@ STATIONS = (
     ([3000.0, 0.0, 0.0], (0.0, 1.0, 0.0)),
     ([0.0, 100.0, -3000.0], (0.0, 1.0, 0.0)),
 )
-
-
-def timeit(fn: Callable[[], object], repeat: int) -> dict[str, float]:
-    for _ in range(max(20, repeat // 20)):  # warm-up
-        fn()
-    samples = np.empty(repeat)
-    for i in range(repeat):
-        t0 = time.perf_counter_ns()
-        fn()
-        samples[i] = (time.perf_counter_ns() - t0) / 1e3
-    q05, q25, q50, q75, q95 = np.percentile(samples, [5, 25, 50, 75, 95])
-    return {"median_us": q50, "iqr_us": q75 - q25, "p05_us": q05, "p95_us": q95, "runs": repeat}
 
 
 def intersection_cases(repeat: int, distortion: bool) -> tuple[dict[str, dict], float]:

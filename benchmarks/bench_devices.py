@@ -20,11 +20,8 @@ import logging
 import os
 import platform
 import sys
-import time
-from collections.abc import Callable
 
-import numpy as np
-
+from _timing import timeit
 from spg.devices.chair_protocol import Move, decode_host, encode
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
@@ -32,18 +29,6 @@ from spg.devices.serial_chair import SerialChair
 from spg.devices.sim.chair import ChairModel
 from spg.devices.sim.chair_pty import PtyChairServer
 from spg.devices.sim.relay import ModbusRelaySimulator, RelayModule
-
-
-def timeit(fn: Callable[[], object], repeat: int) -> dict[str, float]:
-    for _ in range(max(5, repeat // 20)):  # warm-up
-        fn()
-    samples = np.empty(repeat)
-    for i in range(repeat):
-        t0 = time.perf_counter_ns()
-        fn()
-        samples[i] = (time.perf_counter_ns() - t0) / 1e3
-    q05, q25, q50, q75, q95 = np.percentile(samples, [5, 25, 50, 75, 95])
-    return {"median_us": q50, "iqr_us": q75 - q25, "p05_us": q05, "p95_us": q95, "runs": repeat}
 
 
 def main() -> None:

@@ -19,14 +19,13 @@ import json
 import os
 import platform
 import sys
-import time
-from collections.abc import Callable
 from importlib.resources import files
 
 import numpy as np
 import scipy
 from scipy.optimize import least_squares
 
+from _timing import timeit
 from spg.formats import parse_points
 from spg.geometry._dlt_problem import DLTProblem
 from spg.geometry.camera import Camera, Exterior, Interior
@@ -35,24 +34,6 @@ from spg.geometry.dlt import DistortionModel, calibrate_dlt
 from spg.geometry.lsq import gauss_newton
 
 TWELVE = ["1", "2", "3", "4", "11", "12", "13", "14", "31", "32", "33", "34"]
-
-
-def timeit(fn: Callable[[], object], repeat: int) -> dict[str, float]:
-    for _ in range(max(20, repeat // 20)):  # warm-up
-        fn()
-    samples = np.empty(repeat)
-    for i in range(repeat):
-        t0 = time.perf_counter_ns()
-        fn()
-        samples[i] = (time.perf_counter_ns() - t0) / 1e3
-    q05, q25, q50, q75, q95 = np.percentile(samples, [5, 25, 50, 75, 95])
-    return {
-        "median_us": q50,
-        "iqr_us": q75 - q25,
-        "p05_us": q05,
-        "p95_us": q95,
-        "runs": repeat,
-    }
 
 
 def main() -> None:
