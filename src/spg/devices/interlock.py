@@ -147,8 +147,8 @@ class HeartbeatInterlock:
         try:
             self.relay.set(False)
             closed = self.relay.read()
-        except DeviceFault as exc:
-            return f"relay {self.relay.description} did not open on command: {exc}"
+        except Exception as exc:  # a driver bug must not skip the open command's verdict
+            return f"relay {self.relay.description} did not open on command: {_describe(exc)}"
         if closed:
             return (
                 f"relay {self.relay.description} still reads CLOSED after the OFF command — "
@@ -157,14 +157,21 @@ class HeartbeatInterlock:
         return None
 
     def _fault(self, reason: str) -> InterlockFault:
-        """Drop to FAULT, open the relay and return the exception describing it."""
-        change = self._record(PermitState.FAULT, reason)
+        """Drop to FAULT, open the relay and return the exception describing it.
+
+        The state changes before the relay I/O (the keeper stops refreshing at once) and the
+        changes are passed to ``on_change`` only after the relay was commanded open: beam off
+        first, then the records, so a slow or failing record store cannot delay the beam-off.
+        """
+        changes = [self._record(PermitState.FAULT, reason, notify=False)]
         with self._relay_lock:
             problem = self._open_and_verify()
         if problem is not None:
-            change = self._record(PermitState.FAULT, problem)
+            changes.append(self._record(PermitState.FAULT, problem, notify=False))
             reason = f"{reason}; {problem}"
-        return InterlockFault(f"beam permit dropped: {reason}", change)
+        for change in changes:
+            self._notify(change)
+        return InterlockFault(f"beam permit dropped: {reason}", changes[-1])
 
     # -- the API used by the monitoring loop ---------------------------------------------------
 
@@ -229,8 +236,10 @@ class HeartbeatInterlock:
                             f"read-back mismatch: relay {self.relay.description} commanded "
                             "CLOSED but reads OPEN"
                         )
-                except DeviceFault as exc:
-                    problem = f"relay {self.relay.description} did not close on command: {exc}"
+                except Exception as exc:  # whatever the driver raises: open it again below
+                    problem = (
+                        f"relay {self.relay.description} did not close on command: {_describe(exc)}"
+                    )
             if problem is None:
                 change = self._record(PermitState.ON, f"requested: {reason}", notify=False)
         if problem is None:
@@ -247,11 +256,13 @@ class HeartbeatInterlock:
             The relay does not read open afterwards (state FAULT); ``change`` is recorded.
         """
         state = PermitState.FAULT if self._state is PermitState.FAULT else PermitState.OFF
-        change = self._record(state, f"dropped: {reason}")
+        change = self._record(state, f"dropped: {reason}", notify=False)
         with self._relay_lock:
             problem = self._open_and_verify()
-        if problem is not None:
-            fault = self._record(PermitState.FAULT, problem)
+        fault = None if problem is None else self._record(PermitState.FAULT, problem, notify=False)
+        self._notify(change)  # beam off first, then the records (see _fault)
+        if fault is not None:
+            self._notify(fault)
             raise InterlockFault(f"beam permit drop: {problem}", fault)
         return change
 
@@ -270,7 +281,7 @@ class HeartbeatInterlock:
                 self._open_and_verify()
                 try:
                     self.relay.close()
-                except DeviceFault:
+                except Exception:  # the link is going away anyway; the module watchdog opens
                     pass
 
     def __enter__(self) -> HeartbeatInterlock:
@@ -322,3 +333,10 @@ class HeartbeatInterlock:
                     problem = f"relay link failed: {exc}"
         if problem is not None:
             self._fault(problem)
+
+
+def _describe(exc: BaseException) -> str:
+    """A relay error for a reason: the message of a DeviceFault, ``Type: message`` otherwise."""
+    if isinstance(exc, DeviceFault):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}"
