@@ -132,11 +132,18 @@ class MonitoringLoop:
                 f"previous one (limit {1e3 * late:.1f} ms)"
             )
             return Fault.LATE_FRAME
-        if self._max_age is not None and self.frame_clock is not None:
+        max_age = self._max_age
+        if max_age is not None and self.frame_clock is not None:
             age = self.frame_clock() - stamp
-            if age > self._max_age:
+            # Both bounds: a frame clock that stopped makes every frame younger than the last,
+            # and "from the future" by more than the limit is as suspect as old.
+            if not -max_age <= age <= max_age:
                 self._detail = (
-                    f"frame {number} is {1e3 * age:.1f} ms old (limit {1e3 * self._max_age:.1f} ms)"
+                    f"frame {number} is {1e3 * age:.1f} ms old (limit {1e3 * max_age:.1f} ms)"
+                    if age > 0.0
+                    else f"frame {number} was captured {-1e3 * age:.1f} ms after the frame "
+                    f"clock's present (limit {1e3 * max_age:.1f} ms): the frame clock stopped "
+                    "or is not the clock of the capture times"
                 )
                 return Fault.LATE_FRAME
         self._last_number = number
@@ -164,9 +171,9 @@ class MonitoringLoop:
             d2 = dx * dx + dy * dy + dz * dz
             if d2 > biggest:
                 biggest = d2
-            if d2 > tol2:
+            if not d2 <= tol2:  # written so that a NaN is a movement, not within tolerance
                 self._fail_target = n
-                self._max = math.sqrt(biggest)
+                self._max = math.sqrt(biggest) if d2 <= biggest else math.sqrt(d2)
                 return Fault.TARGET_MOVED
             D[n, 0] = dx
             D[n, 1] = dy
@@ -178,9 +185,9 @@ class MonitoringLoop:
         tumour, entry = self.p.transfer.update(D, sx / n_targets, sy / n_targets, sz / n_targets)
         self._tumour = tumour
         self._entry = entry
-        if tumour > self._tol:
+        if not tumour <= self._tol:  # NaN is a movement (see the targets' test)
             return Fault.TUMOUR_MOVED
-        if entry > self._tol:
+        if not entry <= self._tol:
             return Fault.ENTRY_MOVED
         return None
 
