@@ -147,6 +147,20 @@ def test_late_frame_against_the_clock():
         guard.validate(frames)
 
 
+def test_frames_ahead_of_a_stopped_clock_are_late():
+    """A stopped rig clock must not make every later frame look fresh (fail closed)."""
+    stopped = [0.0]
+    guard = FrameGuard(CAMS, GuardSettings(max_age_s=0.05), clock=lambda: stopped[0])
+    s = Stream()
+    frames = s.grab()
+    stopped[0] = frames[0].timestamp_s
+    guard.validate(frames)
+    with pytest.raises(FrameFaultError, match="ahead of the rig's clock"):
+        for _ in range(10):
+            guard.validate(s.grab())
+    assert s.k * DT <= 0.05 + 3 * DT  # caught within a few frames of the limit
+
+
 def test_fingerprint_sees_small_changes_and_shapes():
     rng = np.random.default_rng(1)
     a = rng.integers(0, 255, (512, 512), dtype=np.uint8)

@@ -243,14 +243,21 @@ class FrameGuard:
             now = self._clock()
             for frame in frames:
                 age = now - frame.timestamp_s
-                if age > s.max_age_s:
+                # Two-sided: a frame "from the future" means the rig's clock stopped or jumped,
+                # and a one-sided test would then pass every frame however stale (NaN fails too).
+                if not -s.max_age_s <= age <= s.max_age_s:
+                    what = (
+                        f"{1e3 * age:.1f} ms old"
+                        if age > 0
+                        else f"{-1e3 * age:.1f} ms ahead of the rig's clock (has it stopped?)"
+                    )
                     faults.append(
                         FrameFault(
                             FaultKind.LATE,
                             frame.camera,
                             frame.frame_number,
                             f"camera {frame.camera} frame {frame.frame_number} is "
-                            f"{1e3 * age:.1f} ms old (limit {1e3 * s.max_age_s:.1f} ms)",
+                            f"{what} (limit {1e3 * s.max_age_s:.1f} ms)",
                         )
                     )
         return tuple(faults)
