@@ -89,7 +89,7 @@ class _Reader:
         self.source = source
 
     def fail(self, key: str, message: str) -> InputError:
-        return InputError(message, source=self.source, field=key)
+        return InputError(message, source=self.source, field=key or None)
 
     def mapping(self, value: Any, key: str) -> Mapping[str, Any]:
         if not isinstance(value, dict):

@@ -564,6 +564,11 @@ def load_config(path: Path | str | None = None) -> RoomConfig:
         raise InputError(
             f"cannot read the room configuration: {exc.strerror}", source=str(path)
         ) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"not a UTF-8 text file (byte {exc.start}): cannot read the room configuration",
+            source=str(path),
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

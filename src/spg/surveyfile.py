@@ -21,6 +21,7 @@ Every defect raises :class:`~spg.errors.InputError` naming the file and the 1-ba
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -38,9 +39,16 @@ def read_stations(path: str | Path) -> list[Station]:
 
 
 def parse_observations(
-    text: str, source: str = "<observations>", vertical: VerticalAngle = VerticalAngle.ZENITH
+    text: str,
+    source: str = "<observations>",
+    vertical: VerticalAngle = VerticalAngle.ZENITH,
+    stations: Collection[str] | None = None,
 ) -> TheodoliteObservations:
-    """Parse OBSERVATIONS text (``station target horizontal vertical``, degrees)."""
+    """Parse OBSERVATIONS text (``station target horizontal vertical``, degrees).
+
+    With ``stations`` (the names of the STATIONS file) a sighting from any other station is an
+    error naming its line.
+    """
     st: list[str] = []
     tg: list[str] = []
     hz: list[float] = []
@@ -63,6 +71,12 @@ def parse_observations(
             )
         if fields[0] == fields[1]:
             raise InputError("a station cannot observe itself", source=source, line=number)
+        if stations is not None and fields[0] not in stations:
+            raise InputError(
+                f"unknown station {fields[0]!r} (not in the stations file)",
+                source=source,
+                line=number,
+            )
         zen = values[1] if vertical is VerticalAngle.ZENITH else 90.0 - values[1]
         if not 0.0 < zen < 180.0:
             raise InputError(
@@ -81,10 +95,12 @@ def parse_observations(
 
 
 def read_observations(
-    path: str | Path, vertical: VerticalAngle = VerticalAngle.ZENITH
+    path: str | Path,
+    vertical: VerticalAngle = VerticalAngle.ZENITH,
+    stations: Collection[str] | None = None,
 ) -> TheodoliteObservations:
     """Read an OBSERVATIONS file; see :func:`parse_observations`."""
-    return parse_observations(read_text(path), str(path), vertical)
+    return parse_observations(read_text(path), str(path), vertical, stations)
 
 
 def survey_to_json(result: SurveyResult) -> dict[str, Any]:

@@ -76,3 +76,9 @@ def test_motion_is_rigid(t):
 def test_rejections(make):
     with pytest.raises(InputError):
         make()
+
+
+@pytest.mark.parametrize("amplitude", [-0.1, float("nan"), float("inf")])
+def test_breathing_rejects_a_negative_or_non_finite_amplitude(amplitude: float) -> None:
+    with pytest.raises(InputError, match="sway_mm"):
+        PatientMotionModel.breathing(amplitude)

@@ -96,7 +96,7 @@ def survey_command(
     if not 0.0 < max_off_axis < 90.0:
         raise InputError(f"must lie in (0, 90) degrees, got {max_off_axis}", field="--max-off-axis")
     st = read_stations(stations)
-    obs = read_observations(observations, vertical)
+    obs = read_observations(observations, vertical, {s.name for s in st})
     known = None
     if control is not None:
         table = read_points(control, 3)

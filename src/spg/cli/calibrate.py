@@ -31,6 +31,8 @@ def _pixel(
 ) -> PixelGeometry:
     """The raster; without ``--image-size`` the image is 2·cx × 2·cy pixels (Eq. 2.52-2.53)."""
     if size is None:
+        if not all(math.isfinite(c) for c in origin):
+            raise InputError(f"must be finite, got {origin[0]} {origin[1]}", field="--pixel-origin")
         width, height = round(2 * origin[0]), round(2 * origin[1])
         if width <= 0 or height <= 0:
             raise InputError(

@@ -63,7 +63,11 @@ def detect_command(
     """
     if threshold is not None and auto_threshold:
         raise InputError("give --threshold or --auto-threshold, not both", field="threshold")
-    gate = SizeGate.from_sizes(min_size, max_size)
+    try:
+        gate = SizeGate.from_sizes(min_size, max_size)
+    except InputError as exc:
+        option = "--min-size" if (exc.field or "").startswith("min") else "--max-size"
+        raise InputError(f"{exc.field} {exc.detail}", field=option) from None
     grey = read_grey(image)
     result = detect(
         grey,

@@ -25,6 +25,7 @@ from rich.progress import BarColumn, Progress, TextColumn
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
+from spg.errors import InputError
 from spg.plan import read_plan
 from spg.report.plots import monitoring_plot
 from spg.store import RecordStore, default_database
@@ -82,6 +83,14 @@ def _print(r: MonitorStageResult) -> None:
             f"{f['beam_off_frame']}, false holds {f['false_holds']}",
             soft_wrap=True,
         )
+
+
+# MonitoringSettings fields set from this command's options, for errors that name the option.
+_SETTING_OPTIONS = {
+    "tolerance_mm": "--tolerance",
+    "beam_on_s": "--beam-on",
+    "max_frames": "--max-frames",
+}
 
 
 @app.command("monitor")
@@ -147,11 +156,19 @@ def monitor_command(
 ) -> None:
     """Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5)."""
     room_config = load_config(config)
-    settings = MonitoringSettings(
-        tolerance_mm=tolerance if tolerance is not None else room_config.tolerances.monitoring_mm,
-        beam_on_s=beam_on,
-        max_frames=max_frames,
-    )
+    try:
+        settings = MonitoringSettings(
+            tolerance_mm=tolerance
+            if tolerance is not None
+            else room_config.tolerances.monitoring_mm,
+            beam_on_s=beam_on,
+            max_frames=max_frames,
+        )
+    except InputError as exc:
+        option = _SETTING_OPTIONS.get(exc.field or "")
+        if option is None:
+            raise
+        raise InputError(exc.detail, field=option) from None
     patient_plan = read_plan(plan) if plan is not None else None
     database = db if db is not None else default_database()
     directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"

@@ -66,6 +66,11 @@ class Scene:
     source: str
 
 
+#: Largest image side a scene may ask for, pixels: the rendered image and its float working
+#: copies must fit in memory (8192² float32 is 256 MiB; SPG's cameras are 512 × 512).
+MAX_IMAGE_SIDE = 8192
+
+
 class _Reader:
     """Typed access to one JSON object, with errors that name the file and the key path."""
 
@@ -174,6 +179,9 @@ def _camera(r: _Reader) -> Camera:
     re.done()
     rp = r.child("pixel")
     width, height = rp.integer("width"), rp.integer("height")
+    for name, value in (("width", width), ("height", height)):
+        if value > MAX_IMAGE_SIDE:
+            raise rp.fail(name, f"must be at most {MAX_IMAGE_SIDE} pixels, got {value}")
     pixel = PixelGeometry(
         rp.number("sh"),
         rp.number("sv"),

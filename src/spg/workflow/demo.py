@@ -33,6 +33,7 @@ import numpy as np
 
 from spg.config import RoomConfig, default_config
 from spg.devices.sim.patient_motion import PatientMotionModel, SuddenMovement
+from spg.errors import InputError
 from spg.plan import write_plan
 from spg.report import (
     calibration_check_report,
@@ -258,7 +259,12 @@ def run_demo(
     cfg = settings if settings is not None else DemoSettings()
     report = progress or (lambda stage, done, total: None)
     directory = Path(keep) if keep is not None else Path(tempfile.mkdtemp(prefix="spg-demo-"))
-    directory.mkdir(parents=True, exist_ok=True)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(
+            f"cannot create the directory: {exc.strerror}", source=str(directory), field="--keep"
+        ) from None
     database = directory / "spg-records.sqlite"
     sim = SimulatedRoom(cfg.config, seed=cfg.seed, link=cfg.link, ct_noise_mm=cfg.ct_noise_mm)
     try:

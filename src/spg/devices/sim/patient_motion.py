@@ -127,6 +127,8 @@ class PatientMotionModel:
     ) -> PatientMotionModel:
         """A gentle sway, mostly vertical, with a smaller forward-backward part."""
         a = float(amplitude_mm)
+        if not math.isfinite(a) or a < 0:
+            raise InputError(f"must be an amplitude >= 0 mm, got {a}", field="sway_mm")
         return cls(
             sway_amplitude_mm=np.array([0.2 * a, a, 0.5 * a]),
             sway_period_s=period_s,
