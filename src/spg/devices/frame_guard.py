@@ -18,7 +18,8 @@ camera's previous one and the cameras of one grab with each other:
 ``OUT_OF_SYNC``
     The capture times of one grab spread more than ``sync_tolerance_s``.
 ``LATE``
-    A frame older than ``max_age_s`` on the rig's clock.
+    A frame older than ``max_age_s`` on the rig's clock, or more than ``max_age_s`` ahead of
+    it (a stopped clock).
 ``MISSING``
     A camera delivered nothing, an unknown camera appeared, or the order is wrong.
 ``MALFORMED``
