@@ -22,6 +22,7 @@ from spg.devices.sim.chair_pty import LinkFault, PtyChairServer
 from spg.errors import DeviceFault
 from spg.geometry.motion import PatientMotion
 from spg.room.chair import ChairAxes
+import contextlib
 
 ACK_S = 0.1
 
@@ -51,10 +52,8 @@ class ScriptedPeer:
 
     def close(self) -> None:
         for fd in (self.master, self.slave):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
 
 
 @pytest.fixture

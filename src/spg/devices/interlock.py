@@ -22,6 +22,7 @@ to ``on_change`` and returned to the caller for the record store.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable
@@ -279,10 +280,9 @@ class HeartbeatInterlock:
                 self._keeper.join(timeout=2.0)
             with self._relay_lock:
                 self._open_and_verify()
-                try:
+                # The link is going away anyway; the module watchdog opens the relay.
+                with contextlib.suppress(Exception):
                     self.relay.close()
-                except Exception:  # the link is going away anyway; the module watchdog opens
-                    pass
 
     def __enter__(self) -> HeartbeatInterlock:
         return self

@@ -16,6 +16,7 @@ number, so :meth:`SerialChair.stop` works from another thread while a move is ru
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 from collections.abc import Callable
@@ -407,10 +408,8 @@ class SerialChair:
         raise DeviceFault(f"{self.description}: unexpected reply during {what}: {event!r}")
 
     def _stop_quietly(self) -> None:
-        try:
+        with contextlib.suppress(DeviceFault):
             self.stop()
-        except DeviceFault:
-            pass
 
     def move(self, motion: PatientMotion) -> ChairMoveResult:
         """Move the patient by ``motion`` (beam system) and wait for ``DONE``.
@@ -433,10 +432,8 @@ class SerialChair:
         self._closing.set()
         if threading.current_thread() is not self._reader:
             self._reader.join(timeout=1.0)
-        try:
+        with contextlib.suppress(serial.SerialException, OSError):
             self._link.close()
-        except (serial.SerialException, OSError):
-            pass
 
     def __enter__(self) -> SerialChair:
         return self

@@ -19,6 +19,7 @@ relays open" — :class:`DconRelay` refuses a module whose watchdog is disabled.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import threading
 import time
@@ -183,7 +184,5 @@ class DconRelay:
 
     def close(self) -> None:
         """Close the port (the host watchdog then opens the relay)."""
-        try:
+        with contextlib.suppress(serial.SerialException, OSError):
             self._link.close()
-        except (serial.SerialException, OSError):
-            pass

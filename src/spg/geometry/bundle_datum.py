@@ -16,6 +16,8 @@ singular-matrix traceback.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
 from spg.geometry._validate import FloatArray
@@ -80,10 +82,9 @@ def _similarity_directions(layout: Layout, state: State) -> FloatArray:
             if layout.local_rotation[j]:
                 d[3:, 3 + k] = -R[j] @ e / radius  # incremental rotation δ directly
             else:
-                try:
+                # At gimbal lock the angles are left out of the datum direction.
+                with contextlib.suppress(np.linalg.LinAlgError):
                     d[3:, 3 + k] = np.linalg.solve(A, -R[j] @ e) / radius
-                except np.linalg.LinAlgError:  # gimbal lock: leave the angles out
-                    pass
         d[:3, 6] = (centre - g0) / radius
         m = idx >= 0
         G[idx[m]] = d[m]

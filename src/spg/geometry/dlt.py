@@ -22,6 +22,7 @@ in the sign convention of :mod:`spg.geometry.camera` (``c < 0``, the camera look
 
 from __future__ import annotations
 
+import contextlib
 import enum
 from dataclasses import dataclass, field
 
@@ -657,10 +658,9 @@ def _adjust(
     if initial is not None:
         d = initial.distortion or BrownDistortion()
         coefficients = np.array([getattr(d, name) for name in model.names])
-        try:
+        # An unusable previous calibration: start from the linear solution alone.
+        with contextlib.suppress(DegenerateGeometry):
             starts.append(("initial", problem.from_raw(initial.b, coefficients)))
-        except DegenerateGeometry:
-            pass  # an unusable previous calibration: start from the linear solution
     starts.append(("linear", theta_lin))
 
     failure = ""

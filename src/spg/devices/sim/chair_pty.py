@@ -9,6 +9,7 @@ faults on the :class:`~spg.devices.sim.chair.ChairModel`.
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import os
 import select
@@ -111,10 +112,8 @@ class PtyChairServer:
     def _hang_up(self) -> None:
         for fd in (self._master, self._slave):
             if fd >= 0:
-                try:
+                with contextlib.suppress(OSError):
                     os.close(fd)
-                except OSError:
-                    pass
         self._master = self._slave = -1
         self._hung_up.set()
 

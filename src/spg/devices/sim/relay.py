@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import re
 import select
@@ -270,10 +271,8 @@ class ModbusRelaySimulator:
         loop, server, thread = self._loop, self._server, self._thread
         if loop is None or server is None or thread is None:
             return
-        try:
+        with contextlib.suppress(RuntimeError, TimeoutError):
             asyncio.run_coroutine_threadsafe(server.shutdown(), loop).result(timeout=2.0)
-        except (RuntimeError, TimeoutError):
-            pass
         thread.join(timeout=2.0)
         self._server = None
 
@@ -370,10 +369,8 @@ class DconRelaySimulator:
             self._thread.join(timeout=2.0)
         for fd in (self._master, self._slave):
             if fd >= 0:
-                try:
+                with contextlib.suppress(OSError):
                     os.close(fd)
-                except OSError:
-                    pass
         self._master = self._slave = -1
 
     def __enter__(self) -> DconRelaySimulator:
