@@ -3,6 +3,7 @@ documented safe state (docs/CHAIR_PROTOCOL.md)."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import select
@@ -22,7 +23,6 @@ from spg.devices.sim.chair_pty import LinkFault, PtyChairServer
 from spg.errors import DeviceFault
 from spg.geometry.motion import PatientMotion
 from spg.room.chair import ChairAxes
-import contextlib
 
 ACK_S = 0.1
 
