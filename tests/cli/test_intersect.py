@@ -204,3 +204,12 @@ def test_bad_control_file(scene: dict, capsys: pytest.CaptureFixture[str]) -> No
 def test_no_arguments_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
     code, _, err = _run(capsys, ["intersect"])
     _assert_error(code, err, "Usage: spg intersect", "Missing")
+
+
+def test_nothing_intersected_exits_1(scene: dict, capsys: pytest.CaptureFixture[str]) -> None:
+    """The same camera twice gives only degenerate targets: the report, then exit 1."""
+    one = scene["args"][:3]
+    code, out, err = _run(capsys, ["intersect", *one, *one, "--json"])
+    assert code == 1
+    assert all(p["X"] is None for p in json.loads(out)["points"])
+    assert "no target could be intersected" in err

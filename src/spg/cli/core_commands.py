@@ -23,7 +23,7 @@ import typer
 from rich.table import Table
 
 from spg.calfile import load_calibration
-from spg.cli._render import console, emit_json
+from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.formats import PointTable, match_ids, read_points
@@ -245,6 +245,10 @@ def intersect_command(
         emit_json(intersect_json(ids, result, checked, control))
     else:
         _intersect_report(ids, result, checked, control)
+    if not result.intersected.any():
+        # Like a rejected calibration: the report is printed, but nothing usable came out.
+        err_console.print("spg: no target could be intersected (see the status of each target)")
+        raise typer.Exit(1)
 
 
 # ---------------------------------------------------------------------------------------------
