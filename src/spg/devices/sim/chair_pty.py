@@ -140,7 +140,7 @@ class PtyChairServer:
                     return
                 self._write(self.model.poll())
         except OSError:
-            pass
+            pass  # the line was closed under the server: serving ends, as on a real hang-up
         finally:
             if not self._hung_up.is_set():
                 self._hang_up()
@@ -184,6 +184,6 @@ def serve_chair(
         on_ready(server.path)
         try:
             while not stop.wait(0.2) and not server.hung_up:
-                pass
+                pass  # the server thread does the work; this thread only waits to be stopped
         except KeyboardInterrupt:
             return

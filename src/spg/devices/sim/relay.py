@@ -295,7 +295,7 @@ def serve_modbus_relay(
         on_ready(simulator.host, simulator.port)
         try:
             while not stop.wait(0.2):
-                pass
+                pass  # the server thread does the work; this thread only waits to be stopped
         except KeyboardInterrupt:
             return
 
