@@ -5,11 +5,12 @@ Three synthetic networks (known truth, 1 µm image noise, 4 control points, inte
 * the thesis-sized problem: 40 points, 6 images (every point in every image);
 * 1,000 points and 10,000 points seen by 100 images (each point in a random ~20 % of them).
 
-Each is solved from the same provisional values by SPG (:func:`spg.geometry.bundle.adjust_bundle`,
+Each is solved from the same provisional values by SPG (
+:func:`spg.geometry.bundle.adjust.adjust_bundle`,
 Gauss-Newton on the partitioned normals) and by SciPy's trust-region reflective solver with a
 ``jac_sparsity`` pattern (finite-difference Jacobian by column groups, LSMR steps), the classic
 "large-scale bundle adjustment in SciPy" formulation with rotation vectors.  Both minimise the
-same residuals (:func:`spg.geometry.bundle_model.linearise`).  Printed per size: median and
+same residuals (:func:`spg.geometry.bundle.model.linearise`).  Printed per size: median and
 spread of the wall times, the ratio SciPy/SPG, the largest coordinate difference between the two
 solutions relative to the network's extent.  A sweep over 1,000 … 10,000 points then records
 SPG's peak traced memory (tracemalloc), which must grow linearly with the number of points.
@@ -33,10 +34,10 @@ import scipy
 import scipy.sparse
 from scipy.optimize import least_squares
 
-from spg.geometry.bundle import adjust_bundle
-from spg.geometry.bundle_model import corrected
-from spg.geometry.bundle_problem import BundleOptions
-from spg.geometry.bundle_synth import SyntheticNetwork, synthetic_network
+from spg.geometry.bundle.adjust import adjust_bundle
+from spg.geometry.bundle.model import corrected
+from spg.geometry.bundle.problem import BundleOptions
+from spg.geometry.bundle.synthesis import SyntheticNetwork, synthetic_network
 from spg.geometry.rotation import axis_angle_from_matrix, matrix_from_angles
 
 SIZES = {

@@ -26,9 +26,9 @@ import numpy as np
 from _timing import timeit
 from spg.devices.frame_guard import FrameGuard, GuardSettings
 from spg.devices.protocols import Frame
-from spg.devices.sim.cameras import simulated_rig
-from spg.devices.sim.patient_motion import PatientMotionModel
 from spg.room.model import SceneContents, standard_room
+from spg.sim.cameras import simulated_rig
+from spg.sim.patient_motion import PatientMotionModel
 
 
 def _guard_case(shape: tuple[int, int], repeat: int) -> tuple[dict[str, float], dict[str, float]]:

@@ -26,9 +26,9 @@ from spg.devices.chair_protocol import Move, decode_host, encode
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.serial_chair import SerialChair
-from spg.devices.sim.chair import ChairModel
-from spg.devices.sim.chair_pty import PtyChairServer
-from spg.devices.sim.relay import ModbusRelaySimulator, RelayModule
+from spg.sim.chair import ChairModel
+from spg.sim.chair_pty import PtyChairServer
+from spg.sim.relay import ModbusRelaySimulator, RelayModule
 
 
 def main() -> None:

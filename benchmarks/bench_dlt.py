@@ -26,7 +26,7 @@ import scipy
 from scipy.optimize import least_squares
 
 from _timing import timeit
-from spg.formats import parse_points
+from spg.formats.points import parse_points
 from spg.geometry._dlt_problem import DLTProblem
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion

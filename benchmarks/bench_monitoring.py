@@ -40,25 +40,25 @@ from spg.devices.cameras import GuardedRig
 from spg.devices.frame_guard import FrameGuard, GuardSettings
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import Frame
-from spg.devices.sim.cameras import SimulatedCameras
-from spg.devices.sim.patient_motion import PatientMotionModel, SuddenMovement
-from spg.devices.sim.relay import RelayModule, SimulatedRelay
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.monitoring_intersection import MonitoringIntersector
 from spg.geometry.similarity import ScaleMode, similarity_closed_form
 from spg.imaging.centroid import WindowPlan
 from spg.imaging.threshold import suggest_threshold
+from spg.sim.cameras import SimulatedCameras
+from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
+from spg.sim.relay import RelayModule, SimulatedRelay
+from spg.sim.room import SimulatedRoom
+from spg.sim.truth import SimulatorTruth
 from spg.workflow.context import SceneKind
-from spg.workflow.monitoring import (
+from spg.workflow.monitoring.loop import MonitoringLoop
+from spg.workflow.monitoring.run import (
     MonitoringReference,
     MonitoringSettings,
     MonitoringSummary,
     prepare_monitoring,
     run_monitoring,
 )
-from spg.workflow.monitoring_loop import MonitoringLoop
-from spg.workflow.monitoring_truth import SimulatorTruth
-from spg.workflow.sim_room import SimulatedRoom
 
 
 @dataclass

@@ -20,8 +20,8 @@ import platform
 import statistics
 import time
 
-from spg.workflow.demo import DemoSettings, DemoStage, run_demo
-from spg.workflow.sim_room import ChairLink
+from spg.sim.demo import DemoSettings, DemoStage, run_demo
+from spg.sim.room import ChairLink
 
 
 def _one(seed: int) -> tuple[dict[str, float], dict[str, object]]:

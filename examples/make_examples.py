@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from spg.formats import write_points
-from spg.plan import write_plan
-from spg.room.frames import RigidTransform
+from spg.formats.plan import write_plan
+from spg.formats.points import write_points
+from spg.geometry.frames import RigidTransform
 from spg.room.head import make_plan
 from spg.room.model import standard_room
 

@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spg.geometry.bundle import adjust_bundle
-from spg.geometry.bundle_model import AdditionalParameters
-from spg.geometry.bundle_problem import (
+from spg.geometry.bundle.adjust import adjust_bundle
+from spg.geometry.bundle.model import AdditionalParameters
+from spg.geometry.bundle.problem import (
     BundleCamera,
     BundleImage,
     BundleOptions,

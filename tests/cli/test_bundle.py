@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from spg.cli import main
-from spg.formats import parse_points
-from spg.geometry.bundle import adjust_bundle
-from spg.geometry.bundle_synth import synthetic_network
+from spg.formats.points import parse_points
+from spg.geometry.bundle.adjust import adjust_bundle
+from spg.geometry.bundle.synthesis import synthetic_network
 from spg.geometry.survey_synth import ring_of_stations, simulate_survey
 
 TOP_KEYS = {"converged", "sigma0", "dof", "iterations", "points", "images", "cameras"}
@@ -101,7 +101,7 @@ def test_report_on_stdout_and_library_agreement(capsys, tmp_path):
     code, out = _run(capsys, tmp_path, d)
     assert code == 0
     assert "BUNDLE ADJUSTMENT PROJECT.json" in out.out
-    from spg.bundlefile import parse_project
+    from spg.formats.bundle import parse_project
 
     problem, options = parse_project(d)
     res = adjust_bundle(problem, options)

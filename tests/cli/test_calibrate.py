@@ -8,9 +8,9 @@ from importlib.resources import files
 import numpy as np
 import pytest
 
-from spg.calfile import load_calibration
 from spg.cli import main
-from spg.formats import parse_points
+from spg.formats.calibration import load_calibration
+from spg.formats.points import parse_points
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.pixel import PixelGeometry
 

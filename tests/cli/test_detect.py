@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 from spg.cli import main
-from spg.formats import read_points
+from spg.formats.points import read_points
 from spg.imaging.io import read_grey
 
 SCENE = {

@@ -14,10 +14,10 @@ import pytest
 from spg.cli import main
 from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.serial_chair import SerialChair
-from spg.devices.sim.chair import ChairModel
-from spg.devices.sim.chair_pty import PtyChairServer
-from spg.devices.sim.relay import ModbusRelaySimulator, RelayModule
 from spg.room.chair import ChairAxes
+from spg.sim.chair import ChairModel
+from spg.sim.chair_pty import PtyChairServer
+from spg.sim.relay import ModbusRelaySimulator, RelayModule
 
 ONE_CAMERA = """
 [[cameras]]

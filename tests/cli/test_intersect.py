@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spg.calfile import save_calibration
 from spg.cli import main
+from spg.formats.calibration import save_calibration
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.pixel import PixelGeometry

@@ -20,13 +20,13 @@ from spg.devices.cameras import (
 )
 from spg.devices.frame_guard import FaultKind, FrameFaultError, GuardSettings
 from spg.devices.protocols import CameraRig, Frame
-from spg.devices.sim.cameras import SimulatedCameras
 from spg.errors import DeviceFault, InputError
 from spg.imaging.detect import DetectOptions, detect
 from spg.imaging.io import write_grey
 from spg.imaging.search import SizeGate
 from spg.room.model import SceneContents, standard_room
 from spg.room.presets import LayoutName
+from spg.sim.cameras import SimulatedCameras
 
 
 def _noise_frames(n, cams=("cam1", "cam2"), shape=(48, 64), seed=0):

@@ -9,9 +9,9 @@ import pytest
 
 from spg.devices.interlock import HeartbeatInterlock, InterlockFault
 from spg.devices.protocols import Interlock, PermitChange, PermitState
-from spg.devices.sim.relay import RelayModule, SimulatedRelay
 from spg.errors import DeviceFault, InputError, StageRefused
-from tests.devices.conftest import FakeClock
+from spg.sim.relay import RelayModule, SimulatedRelay
+from tests.conftest import FakeClock
 
 
 def make(clock: FakeClock, watchdog_s: float = 0.1, **kwargs):

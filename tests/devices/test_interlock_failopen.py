@@ -7,8 +7,8 @@ import pytest
 
 from spg.devices.interlock import HeartbeatInterlock, InterlockFault
 from spg.devices.protocols import PermitChange, PermitState
-from spg.devices.sim.relay import RelayModule, SimulatedRelay
-from tests.devices.conftest import FakeClock
+from spg.sim.relay import RelayModule, SimulatedRelay
+from tests.conftest import FakeClock
 
 
 def _raised(clock: FakeClock, relay: SimulatedRelay, on_change=None) -> HeartbeatInterlock:

@@ -11,8 +11,8 @@ import pytest
 from spg.devices.interlock import HeartbeatInterlock, InterlockFault
 from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.protocols import PermitState, Relay
-from spg.devices.sim.relay import ModbusRelaySimulator, RelayModule
 from spg.errors import DeviceFault, InputError
+from spg.sim.relay import ModbusRelaySimulator, RelayModule
 
 
 @pytest.fixture

@@ -18,11 +18,11 @@ import pytest
 from spg.devices.chair_protocol import ChairErrorCode, ChairRejected, ChairState, frame
 from spg.devices.protocols import Chair
 from spg.devices.serial_chair import SerialChair
-from spg.devices.sim.chair import ChairFault, ChairModel
-from spg.devices.sim.chair_pty import LinkFault, PtyChairServer
 from spg.errors import DeviceFault
 from spg.geometry.motion import PatientMotion
 from spg.room.chair import ChairAxes
+from spg.sim.chair import ChairFault, ChairModel
+from spg.sim.chair_pty import LinkFault, PtyChairServer
 
 ACK_S = 0.1
 

@@ -12,8 +12,8 @@ import pytest
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import PermitState, Relay
 from spg.devices.serial_relay import DconRelay
-from spg.devices.sim.relay import DconRelaySimulator, RelayModule
 from spg.errors import DeviceFault, InputError
+from spg.sim.relay import DconRelaySimulator, RelayModule
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from spg.errors import DegenerateGeometry, InputError, ShapeError
-from spg.formats import parse_points
+from spg.formats.points import parse_points
 from spg.geometry._dlt_problem import DLTProblem
 from spg.geometry.camera import Camera, Exterior, Interior, ProjectiveCamera
 from spg.geometry.distortion import BrownDistortion

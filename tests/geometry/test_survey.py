@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from spg.errors import InputError
-from spg.formats import parse_points
+from spg.formats.points import parse_points
 from spg.geometry.survey import (
     ARCSEC,
     FICTITIOUS_PRINCIPAL_DISTANCE,

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spg.formats import PointTable, read_points
+from spg.formats.points import PointTable, read_points
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.pixel import PixelGeometry

@@ -11,7 +11,7 @@ import pytest
 
 from spg.geometry.dlt import B_NAMES
 from spg.store import PlanItemKind, PlanPoint, PositioningOutcome, RecordStore
-from spg.workflow.monitoring import MonitoringRecords, MonitoringSettings, run_monitoring
+from spg.workflow.monitoring.run import MonitoringRecords, MonitoringSettings, run_monitoring
 from tests.workflow.test_monitoring_scene import (
     INTERVAL_S,
     THRESHOLDS,

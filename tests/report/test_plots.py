@@ -8,7 +8,7 @@ from PIL import Image
 
 from spg.errors import InputError
 from spg.report import monitoring_plot, residual_plot
-from spg.workflow.monitoring import MonitoringSettings, run_monitoring
+from spg.workflow.monitoring.run import MonitoringSettings, run_monitoring
 from tests.workflow.test_monitoring_scene import (
     INTERVAL_S,
     THRESHOLDS,

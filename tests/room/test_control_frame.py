@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from spg.errors import DegenerateGeometry, InputError
+from spg.geometry.frames import RigidTransform
 from spg.room.control_frame import (
     fit_beam_from_frame,
     load_control_frame,
     nominal_mount,
     survey_common_points,
 )
-from spg.room.frames import RigidTransform
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "control_frame_40.txt"
 
@@ -37,7 +37,7 @@ def test_normals_face_outwards():
 def test_packaged_copy_matches_shared_data():
     if not SHARED.is_file():
         pytest.skip("shared data not present")
-    from spg.formats import read_points
+    from spg.formats.points import read_points
 
     table = read_points(SHARED, 3)
     frame = load_control_frame()

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from spg.errors import InputError
-from spg.plan import format_plan, parse_plan
+from spg.formats.plan import format_plan, parse_plan
 from spg.room.head import PATIENT_FROM_SCAN, HeadModel, make_plan, standard_head
 
 

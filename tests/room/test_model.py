@@ -3,6 +3,7 @@ import pytest
 
 from spg.errors import InputError
 from spg.geometry.distortion import BrownDistortion
+from spg.geometry.frames import RigidTransform
 from spg.room.elements import (
     MACHINE_VISION_CAMERA,
     THESIS_CAMERA,
@@ -14,7 +15,6 @@ from spg.room.elements import (
     TargetSet,
     station_camera,
 )
-from spg.room.frames import RigidTransform
 from spg.room.model import MountingError, SceneContents, perturbed_camera, standard_room
 from spg.room.presets import NAC_TREATMENT_STATIONS, LayoutName, layout, nac_stations
 

@@ -3,9 +3,9 @@ import pytest
 
 from spg.errors import InputError
 from spg.geometry.camera import Camera, Exterior, Interior
+from spg.geometry.frames import RigidTransform
 from spg.geometry.pixel import PixelGeometry
 from spg.room.elements import TargetSet
-from spg.room.frames import RigidTransform
 from spg.room.visibility import Ellipsoid, incidence_deg, visible
 
 

@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from spg.config import SimInterlockConfig
+from spg.sim.room import ChairLink, SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.calibration import calibrate_room
-from spg.workflow.monitoring import (
+from spg.workflow.monitoring.run import (
     MonitoringRecords,
     MonitoringReference,
     MonitoringSettings,
@@ -20,7 +21,6 @@ from spg.workflow.monitoring import (
 )
 from spg.workflow.positioning import position_patient
 from spg.workflow.references import identify_references
-from spg.workflow.sim_room import ChairLink, SimulatedRoom
 from spg.workflow.system_check import run_system_check
 from tests.workflow.conftest import thesis_config
 

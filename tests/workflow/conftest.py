@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from spg.config import CameraPreset, RoomConfig, default_config
+from spg.sim.room import ChairLink, SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.calibration import RoomCalibration, calibrate_room
 from spg.workflow.context import WorkflowContext, WorkflowSettings
-from spg.workflow.sim_room import ChairLink, SimulatedRoom
 from spg.workflow.system_check import SystemCheck, run_system_check
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spg.calfile import read_calibration
 from spg.errors import CalibrationRejected, InputError, StageRefused
+from spg.formats.calibration import read_calibration
 from spg.workflow.calibration import (
     PredictionSource,
     calibrate_camera,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from spg.cli import main
-from spg.plan import write_plan
+from spg.formats.plan import write_plan
 from spg.room.head import make_plan, standard_head
 
 ROOM_TOML = """

@@ -11,12 +11,13 @@ import pytest
 from spg.devices.frame_guard import GuardSettings
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import PermitState
-from spg.devices.sim.relay import RelayModule, SimulatedRelay
 from spg.errors import DeviceFault, InputError, StageRefused
+from spg.geometry import monitoring as monitoring_geometry
+from spg.imaging import window_centring as monitoring_centring
+from spg.sim.relay import RelayModule, SimulatedRelay
 from spg.store import RecordStore
 from spg.store.db import MonitoringEnd
-from spg.workflow import monitoring_centring, monitoring_geometry
-from spg.workflow.monitoring import (
+from spg.workflow.monitoring.run import (
     Fault,
     MonitoringRecords,
     MonitoringSettings,

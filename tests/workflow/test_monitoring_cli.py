@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from spg.cli import main
-from spg.plan import write_plan
+from spg.formats.plan import write_plan
 from spg.room.head import make_plan, standard_head
 from spg.store import RecordStore
 
@@ -98,7 +98,7 @@ def test_stage_refuses_a_positioning_that_did_not_align():
 
     from spg.errors import StageRefused
     from spg.store import PositioningOutcome
-    from spg.workflow.monitoring_stage import reference_from_positioning, room_frame_interval_s
+    from spg.workflow.monitoring.stage import reference_from_positioning, room_frame_interval_s
 
     failed = SimpleNamespace(
         aligned=False,

@@ -8,8 +8,8 @@ import math
 import pytest
 
 from spg.devices.protocols import PermitState
-from spg.workflow import monitoring_geometry
-from spg.workflow.monitoring import Fault, MonitoringSettings
+from spg.geometry import monitoring as monitoring_geometry
+from spg.workflow.monitoring.run import Fault, MonitoringSettings
 from tests.workflow.test_monitoring import assert_dropped, run
 from tests.workflow.test_monitoring_scene import INTERVAL_S
 

@@ -22,7 +22,7 @@ from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.pixel import PixelGeometry
 from spg.geometry.rotation import matrix_from_axis_angle
-from spg.workflow.monitoring_types import MonitoringReference
+from spg.workflow.monitoring.types import MonitoringReference
 
 NAMES = ("cam1", "cam2", "cam3")
 THRESHOLDS = (60, 60, 60)

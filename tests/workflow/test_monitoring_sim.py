@@ -10,18 +10,18 @@ import pytest
 
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import PermitState
-from spg.devices.sim.cameras import simulated_rig
-from spg.devices.sim.patient_motion import PatientMotionModel, SuddenMovement
-from spg.devices.sim.relay import RelayModule, SimulatedRelay
 from spg.geometry.dlt import DLTCamera
+from spg.geometry.frames import RigidTransform
 from spg.imaging.threshold import suggest_threshold
 from spg.room.elements import MACHINE_VISION_CAMERA, THESIS_CAMERA, CameraModel
-from spg.room.frames import RigidTransform
 from spg.room.model import standard_room
 from spg.room.presets import LayoutName, layout
+from spg.sim.cameras import simulated_rig
+from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
+from spg.sim.relay import RelayModule, SimulatedRelay
+from spg.sim.truth import SimulatorTruth
 from spg.store.db import MonitoringEnd
-from spg.workflow.monitoring import MonitoringReference, MonitoringSettings, run_monitoring
-from spg.workflow.monitoring_truth import SimulatorTruth
+from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
 
 
 def monitor(model: CameraModel, seed: int, motion: PatientMotionModel, beam_on_s: float):

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from spg.devices.sim.chair import ChairFault
 from spg.errors import DeviceFault, InputError, StageRefused
+from spg.sim.chair import ChairFault
 from spg.store import PositioningOutcome
 from spg.workflow.context import WorkflowSettings
 from spg.workflow.positioning import identify_and_position, position_patient

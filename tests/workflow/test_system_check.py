@@ -9,8 +9,8 @@ import pytest
 
 from spg.errors import StageRefused
 from spg.geometry.camera import Exterior
+from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes
-from spg.room.frames import RigidTransform
 from spg.workflow.references import identify_references
 from spg.workflow.session import Stage
 from spg.workflow.system_check import run_system_check

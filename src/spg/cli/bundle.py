@@ -1,11 +1,11 @@
 """``spg bundle`` and ``spg survey``: bundle adjustment (§2.2) and control-frame survey (§6.2).
 
 ``spg bundle PROJECT.json [--json] [--report FILE]`` reads a project (docs/BUNDLE.md), runs
-:func:`spg.geometry.bundle.adjust_bundle` and prints the Appendix-A style report, or one JSON
+:func:`spg.geometry.bundle.adjust.adjust_bundle` and prints the Appendix-A style report, or one JSON
 object with ``--json``; ``--report`` also writes the report to a file.
 
 ``spg survey STATIONS OBSERVATIONS [--json] [--report FILE]`` reads the theodolite files
-(:mod:`spg.surveyfile`) and runs :func:`spg.geometry.survey.adjust_survey`.
+(:mod:`spg.formats.survey`) and runs :func:`spg.geometry.survey.adjust_survey`.
 
 Exit status 0 when the adjustment converged, 1 when it did not (the result is still printed),
 2 for bad input or a datum defect (the message names what is missing).
@@ -19,14 +19,14 @@ from typing import Annotated
 
 import typer
 
-from spg.bundlefile import format_report, read_project, result_to_json
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.formats import read_points
-from spg.geometry.bundle import adjust_bundle
+from spg.formats.bundle import format_report, read_project, result_to_json
+from spg.formats.points import read_points
+from spg.formats.survey import read_observations, read_stations, survey_to_json
+from spg.geometry.bundle.adjust import adjust_bundle
 from spg.geometry.survey import VerticalAngle, adjust_survey
-from spg.surveyfile import read_observations, read_stations, survey_to_json
 
 
 def _write(path: Path, text: str) -> None:

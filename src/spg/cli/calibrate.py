@@ -17,11 +17,11 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from spg.calfile import load_calibration, save_calibration
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.formats import match_ids, read_points
+from spg.formats.calibration import load_calibration, save_calibration
+from spg.formats.points import match_ids, read_points
 from spg.geometry.dlt import DistortionModel, DLTCalibration, calibrate_dlt
 from spg.geometry.pixel import PixelGeometry
 

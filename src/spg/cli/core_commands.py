@@ -22,11 +22,11 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from spg.calfile import load_calibration
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.formats import PointTable, match_ids, read_points
+from spg.formats.calibration import load_calibration
+from spg.formats.points import PointTable, match_ids, read_points
 from spg.geometry.alignment import Alignment, align
 from spg.geometry.camera import ProjectiveCamera
 from spg.geometry.intersection import (

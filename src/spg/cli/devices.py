@@ -23,10 +23,10 @@ from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
 from spg.devices.check import check_devices
-from spg.devices.sim.chair import ChairModel
-from spg.devices.sim.chair_pty import serve_chair
-from spg.devices.sim.relay import ModbusRelaySimulator, RelayModule, serve_modbus_relay
 from spg.room.chair import ChairGeometry
+from spg.sim.chair import ChairModel
+from spg.sim.chair_pty import serve_chair
+from spg.sim.relay import ModbusRelaySimulator, RelayModule, serve_modbus_relay
 
 devices_app = typer.Typer(help="The treatment room's devices.", no_args_is_help=True)
 sim_app = typer.Typer(help="Device simulators, each run as its own process.", no_args_is_help=True)

@@ -11,7 +11,7 @@ from rich.table import Table
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.formats import write_points
+from spg.formats.points import write_points
 from spg.imaging.detect import DetectOptions, detect
 from spg.imaging.io import load_scene, read_grey, write_grey, write_rgb
 from spg.imaging.overlay import draw_overlay

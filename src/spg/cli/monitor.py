@@ -26,11 +26,11 @@ from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
-from spg.plan import read_plan
+from spg.formats.plan import read_plan
 from spg.report.plots import monitoring_plot
 from spg.store import RecordStore, default_database
-from spg.workflow.monitoring import MonitoringSettings
-from spg.workflow.monitoring_stage import MonitorStageResult, SimulatedPatient, run_monitor_stage
+from spg.workflow.monitoring.run import MonitoringSettings
+from spg.workflow.monitoring.stage import MonitorStageResult, SimulatedPatient, run_monitor_stage
 from spg.workflow.rooms import open_room
 
 

@@ -24,11 +24,11 @@ from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
-from spg.plan import read_plan
+from spg.formats.plan import read_plan
+from spg.sim.demo import DemoSettings, DemoStage, run_demo
 from spg.store import RecordStore, default_database
 from spg.workflow.calibration import CameraCalibration, calibrate_room
 from spg.workflow.context import WorkflowContext
-from spg.workflow.demo import DemoSettings, DemoStage, run_demo
 from spg.workflow.positioning import PositioningResult, identify_and_position
 from spg.workflow.references import ReferenceIdentification
 from spg.workflow.rooms import open_room

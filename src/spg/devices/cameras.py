@@ -4,7 +4,7 @@
 A rig is a *frame source* (reads one raw frame per camera) wrapped in a :class:`GuardedRig`,
 which passes every grab through :class:`~spg.devices.frame_guard.FrameGuard` so that dropped,
 duplicated, frozen, late or out-of-sync frames raise :class:`~spg.errors.DeviceFault` instead of
-reaching the workflow.  The simulated cameras (:mod:`spg.devices.sim.cameras`) are one more frame
+reaching the workflow.  The simulated cameras (:mod:`spg.sim.cameras`) are one more frame
 source.  :func:`open_rig` builds the rig a configuration asks for.
 
 Recording format (:class:`RecordingSource`, :func:`write_recording`): a directory with one
@@ -40,7 +40,7 @@ from spg.room.model import Room, SceneContents, standard_room
 from spg.room.presets import LayoutName, RoomLayout, layout
 
 if TYPE_CHECKING:
-    from spg.devices.sim.patient_motion import PatientMotionModel
+    from spg.sim.patient_motion import PatientMotionModel
 
 __all__ = [
     "CombinedSource",
@@ -574,7 +574,7 @@ def open_rig(
 ) -> GuardedRig:
     """Open the camera rig a room configuration describes, behind the frame guard.
 
-    ``kind = "sim"`` cameras render the room (:class:`~spg.devices.sim.cameras.SimulatedCameras`,
+    ``kind = "sim"`` cameras render the room (:class:`~spg.sim.cameras.SimulatedCameras`,
     one simulator for all of them, with each camera's ``seed``); ``"files"`` cameras replay one
     video file or a list of image files (glob patterns expanded, sorted); ``"opencv"`` cameras
     open a device index or URL through ``VideoCapture``.
@@ -611,7 +611,7 @@ def open_rig(
     interval: float | None = None
     try:
         if sim:
-            from spg.devices.sim.cameras import SimulatedCameras
+            from spg.sim.cameras import SimulatedCameras
 
             sim_room = room
             if len(sim) != len(config.cameras):

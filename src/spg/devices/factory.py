@@ -26,9 +26,9 @@ from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.protocols import Chair, PermitChange, Relay
 from spg.devices.serial_chair import SerialChair
 from spg.devices.serial_relay import DconRelay
-from spg.devices.sim.chair import ChairModel, SimulatedChair
-from spg.devices.sim.relay import RelayModule, SimulatedRelay
 from spg.room.chair import ChairGeometry
+from spg.sim.chair import ChairModel, SimulatedChair
+from spg.sim.relay import RelayModule, SimulatedRelay
 
 __all__ = ["open_chair", "open_interlock", "open_relay", "sim_chair_model"]
 

@@ -2,7 +2,7 @@
 
 The relay is one coil: writing 1 closes it, writing 0 opens it, reading the coil reads the
 relay back.  The module must have a communication watchdog that opens the relay when the coil is
-not rewritten in time (the simulator, :class:`~spg.devices.sim.relay.ModbusRelaySimulator`,
+not rewritten in time (the simulator, :class:`~spg.sim.relay.ModbusRelaySimulator`,
 does).  :meth:`ModbusRelay.refresh` reads the coil first and rewrites 1 only when it still reads
 closed, so a relay the module has dropped is never closed again by a refresh, even on modules
 that do not latch their watchdog trip.

@@ -15,8 +15,8 @@ import math
 import numpy as np
 
 from spg.errors import DegenerateGeometry
-from spg.geometry._validate import FloatArray
 from spg.geometry.distortion import BrownDistortion
+from spg.geometry.validate import FloatArray
 
 __all__ = ["DLTProblem", "b_of", "projection_from_b"]
 

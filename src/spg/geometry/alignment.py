@@ -43,8 +43,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.motion import PatientMotion
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = ["Alignment", "align"]
 

@@ -22,10 +22,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry, InputError
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.pixel import PixelGeometry
 from spg.geometry.rotation import angles_from_matrix, matrix_from_angles
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = ["Camera", "Exterior", "Interior", "ProjectiveCamera"]
 

@@ -31,11 +31,11 @@ from numpy.typing import ArrayLike
 
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError
 from spg.geometry._dlt_problem import DLTProblem, projection_from_b
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.lsq import SingularNormals, gauss_newton, snoop
 from spg.geometry.pixel import PixelGeometry
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "B_NAMES",

@@ -34,9 +34,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError, ShapeError
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import ProjectiveCamera
 from spg.geometry.lsq import DEFAULT_MAX_CONDITION
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "ControlCheck",

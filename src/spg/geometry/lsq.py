@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError
-from spg.geometry._validate import FloatArray, as_array
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "DEFAULT_MAX_CONDITION",

@@ -18,11 +18,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import ConvergenceError, DegenerateGeometry
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import ProjectiveCamera
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.intersection import _condition, _projection_matrices
 from spg.geometry.lsq import DEFAULT_MAX_CONDITION
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = ["MonitoringIntersector"]
 

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.rotation import rot_x, rot_y, rot_z
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = ["PatientMotion"]
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray, as_array
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = ["PixelGeometry"]
 

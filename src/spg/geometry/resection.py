@@ -27,10 +27,10 @@ import math
 import numpy as np
 
 from spg.errors import DegenerateGeometry
-from spg.geometry._validate import FloatArray, as_array
-from spg.geometry.bundle_model import N_INTERIOR, linearise, rotations_and_axes
+from spg.geometry.bundle.model import N_INTERIOR, linearise, rotations_and_axes
 from spg.geometry.camera import Exterior
 from spg.geometry.lsq import gauss_newton
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = ["grunert_p3p", "resect"]
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from spg.errors import DegenerateGeometry
-from spg.geometry._validate import FloatArray, as_array
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "angles_from_matrix",

@@ -14,7 +14,8 @@ with Y up.
 Each station becomes one *fictitious image*: the directions are projected onto an image plane at
 the fictitious principal distance ``F = 206.265 mm`` perpendicular to the mean direction of the
 station's targets, so that one second of arc is about one micrometre on the image
-(``F·1″ = 0.99999 µm``).  The bundle adjustment (:func:`spg.geometry.bundle.adjust_bundle`) then
+(``F·1″ = 0.99999 µm``).  The bundle adjustment
+(:func:`spg.geometry.bundle.adjust.adjust_bundle`) then
 treats, as the thesis did, the perspective centres (station positions) and the interior
 orientation as fixed and the three rotation angles of every fictitious image as unknown, with all
 observations of equal weight; the targets are the unknown object points.
@@ -37,9 +38,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray, as_array
-from spg.geometry.bundle import adjust_bundle
-from spg.geometry.bundle_problem import (
+from spg.geometry.bundle.adjust import adjust_bundle
+from spg.geometry.bundle.problem import (
     BundleCamera,
     BundleImage,
     BundleOptions,
@@ -47,8 +47,9 @@ from spg.geometry.bundle_problem import (
     ObservationSet,
     PointSet,
 )
-from spg.geometry.bundle_result import BundleResult
+from spg.geometry.bundle.result import BundleResult
 from spg.geometry.camera import Exterior
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "ARCSEC",

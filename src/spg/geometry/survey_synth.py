@@ -16,8 +16,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.survey import ARCSEC, Station, TheodoliteObservations
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = ["ring_of_stations", "simulate_survey"]
 

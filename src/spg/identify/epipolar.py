@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry
-from spg.geometry._validate import FloatArray, as_array
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "camera_centre",

@@ -32,9 +32,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import ProjectiveCamera
 from spg.geometry.intersection import intersect
+from spg.geometry.validate import FloatArray, as_array
 from spg.identify.epipolar import epipolar_distance, fundamental_matrix, in_front
 
 __all__ = [

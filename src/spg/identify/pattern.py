@@ -38,8 +38,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry, InputError
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.similarity import similarity_closed_form
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "PatternMatch",

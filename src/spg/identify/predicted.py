@@ -26,9 +26,9 @@ from numpy.typing import ArrayLike
 from scipy.optimize import linear_sum_assignment
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import ProjectiveCamera
 from spg.geometry.pixel import PixelGeometry
+from spg.geometry.validate import FloatArray, as_array
 from spg.identify.epipolar import in_front
 
 __all__ = [

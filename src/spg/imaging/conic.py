@@ -30,8 +30,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import Camera
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = ["DiscConics", "disc_conics", "ellipse_centre_px", "plane_basis", "tilt_bias_mm"]
 

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray, as_array
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "DiffuseSurface",

@@ -11,8 +11,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray
 from spg.geometry.camera import Camera
+from spg.geometry.validate import FloatArray
 from spg.imaging.distractors import Distractor, draw_distractors
 from spg.imaging.raster import pixel_to_ideal
 from spg.imaging.render_types import RenderSettings, Sensor

@@ -16,8 +16,8 @@ from numpy.typing import NDArray
 from scipy.special import ndtr
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray
 from spg.geometry.camera import Camera
+from spg.geometry.validate import FloatArray
 from spg.imaging.conic import DiscConics, disc_conics, plane_basis
 from spg.imaging.render_types import Discs, RenderQuality, RenderSettings
 

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray, as_array
+from spg.geometry.validate import FloatArray, as_array
 from spg.imaging.refine import NoiseModel
 
 __all__ = [

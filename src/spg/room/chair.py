@@ -43,9 +43,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.motion import PatientMotion
 from spg.geometry.rotation import rot_x, rot_y, rot_z
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "AxesSolution",

@@ -21,11 +21,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry, InputError
-from spg.formats import PointTable, parse_points, read_points
-from spg.geometry._validate import FloatArray, as_array
+from spg.formats.points import PointTable, parse_points, read_points
+from spg.geometry.frames import RigidTransform
 from spg.geometry.rotation import rot_y
+from spg.geometry.validate import FloatArray, as_array
 from spg.room.elements import TargetSet
-from spg.room.frames import RigidTransform
 
 __all__ = [
     "CONTROL_TARGET_DIAMETER_MM",

@@ -26,10 +26,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import Camera, Exterior, Interior
+from spg.geometry.frames import RigidTransform
 from spg.geometry.pixel import PixelGeometry
-from spg.room.frames import RigidTransform
+from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
     "FLOOR_Y_MM",

@@ -24,6 +24,7 @@ import numpy as np
 from spg.errors import InputError
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
+from spg.geometry.frames import RigidTransform
 from spg.geometry.rotation import matrix_from_axis_angle
 from spg.room.control_frame import ControlFrame, load_control_frame
 from spg.room.elements import (
@@ -33,7 +34,6 @@ from spg.room.elements import (
     TargetSet,
     station_camera,
 )
-from spg.room.frames import RigidTransform
 from spg.room.head import PATIENT_FROM_SCAN, HeadModel, standard_head
 from spg.room.presets import LayoutName, RoomLayout, layout
 from spg.room.visibility import DEFAULT_MAX_INCIDENCE_DEG, Ellipsoid, visible

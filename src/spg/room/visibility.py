@@ -17,10 +17,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import InputError
-from spg.geometry._validate import FloatArray, as_array
 from spg.geometry.camera import Camera
+from spg.geometry.frames import RigidTransform
+from spg.geometry.validate import FloatArray, as_array
 from spg.room.elements import TargetSet
-from spg.room.frames import RigidTransform
 
 __all__ = ["DEFAULT_MAX_INCIDENCE_DEG", "Ellipsoid", "incidence_deg", "visible"]
 

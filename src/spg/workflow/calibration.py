@@ -34,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from spg.calfile import read_calibration, save_calibration
 from spg.errors import InputError, StageRefused
-from spg.geometry._validate import FloatArray
+from spg.formats.calibration import read_calibration, save_calibration
 from spg.geometry.camera import Camera, ProjectiveCamera
 from spg.geometry.dlt import DLTCalibration, DLTCamera, calibrate_dlt
+from spg.geometry.validate import FloatArray
 from spg.identify.predicted import PredictedIdentification, Prediction, identify_by_prediction
 from spg.workflow._capture import Capture, capture, dominant_shift, predict_facing
 from spg.workflow.calibration_check import CalibrationCheck, check_calibrations

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from spg.errors import CalibrationRejected
-from spg.geometry._validate import FloatArray
 from spg.geometry.intersection import intersect
+from spg.geometry.validate import FloatArray
 from spg.workflow.context import WorkflowContext
 from spg.workflow.session import Stage
 

@@ -1,7 +1,7 @@
 """Opening the configured treatment room for the workflow (``room.toml``, simulated by default).
 
 :func:`open_room` gives the room the command-line stages run against: the
-:class:`~spg.workflow.sim_room.SimulatedRoom` when every device is simulated, else a
+:class:`~spg.sim.room.SimulatedRoom` when every device is simulated, else a
 :class:`ConfiguredRoom` on the real chair, cameras and permit relay.  Both make a
 :class:`~spg.workflow.context.WorkflowContext` with :meth:`context` and release their devices
 with :meth:`close`.
@@ -16,8 +16,9 @@ from spg.config import RoomConfig
 from spg.devices.cameras import open_rig, room_for_config
 from spg.devices.factory import open_chair, open_interlock
 from spg.devices.protocols import Interlock
+from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient
-from spg.room.frames import RigidTransform
+from spg.sim.room import ChairLink, SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.context import (
     CameraSlot,
@@ -27,7 +28,6 @@ from spg.workflow.context import (
     WorkflowSettings,
     settings_from_config,
 )
-from spg.workflow.sim_room import ChairLink, SimulatedRoom
 
 __all__ = ["ConfiguredRoom", "OpenRoom", "open_room"]
 

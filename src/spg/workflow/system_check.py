@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spg.geometry._validate import FloatArray
 from spg.geometry.intersection import intersect
+from spg.geometry.validate import FloatArray
 from spg.identify.predicted import PredictedIdentification, identify_by_prediction
 from spg.room.chair import ChairAxes
 from spg.workflow._capture import capture, predict_facing

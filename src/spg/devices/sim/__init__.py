@@ -1,1 +1,0 @@
-"""Simulators that speak the same protocols as the real devices (cameras, chair, relay)."""

@@ -1,0 +1,272 @@
+"""Partitioned normal equations of the bundle adjustment (§2.2.1).
+
+The unknowns split into the *camera side* (interior parameters of the cameras and exterior
+orientations of the images, the single-dot part of Eq. 2.29) and the *points* (double-dot part).
+The normal matrix has the structure of Fig. 2.2::
+
+    N = [[U,  W ],      U: camera side (dense, small)
+         [Wᵀ, V ]]      V: block diagonal, one 3×3 block per point
+
+and the point blocks are reduced out (the Schur complement, Eq. 2.40, 2.44)::
+
+    S = U − W·V⁻¹·Wᵀ,    S·ẋ = ċ − W·V⁻¹·c̈,    ẍ_i = V_i⁻¹·(c̈_i − W_iᵀ·ẋ)
+
+Storage is per observation: the design-matrix blocks of one observation are ``(2, 3)`` for its
+point and ``(2, k)`` for its image's free exterior and its camera's free interior parameters, so
+memory grows linearly with the number of observations.  With ``V_i = L_i·L_iᵀ`` (Cholesky) and
+``Y_i = W_i·L_i⁻ᵀ`` the reduction is ``S = U − Σ Y_i·Y_iᵀ``; it is accumulated over chunks of
+points as a dense rank-update (BLAS ``syrk``), so the work is linear in the number of points and
+quadratic in the number of camera-side unknowns, and the transient memory is one chunk.
+
+Fixed point coordinates have their design-matrix columns zeroed and a unit diagonal in ``V``,
+which is the same as deleting them (§2.2.1, last paragraph); fixed camera-side parameters are not
+unknowns at all.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+from scipy.linalg.blas import dsyrk
+
+from spg.geometry.validate import FloatArray
+
+__all__ = [
+    "NormalBlocks",
+    "ReducedSolution",
+    "SPDFactor",
+    "dense_chunk",
+    "factor_spd",
+    "point_chunks",
+    "solve_reduced",
+]
+
+# Floats in one dense chunk of Y (8 MB): wide enough for BLAS to run at full speed.
+_CHUNK_FLOATS = 1_000_000
+
+
+@dataclass(frozen=True)
+class NormalBlocks:
+    """The undamped normal-equation blocks of one linearisation.
+
+    Attributes
+    ----------
+    V : (M, 3, 3) ndarray
+        Point blocks (with unit diagonals for fixed coordinates).
+    bp : (M, 3) ndarray
+        Point part of the right-hand side ``c̈ = −Aᵀ·P·v``.
+    U : (C, C) ndarray
+        Camera-side block.
+    bc : (C,) ndarray
+        Camera-side right-hand side ``ċ``.
+    W : (N, k, 3) ndarray
+        Per-observation mixed blocks ``Jcᵀ·P·Jp``.
+    G : (N, k) ndarray of int
+        Global camera-side index of each local column (``C`` = not an unknown).
+    ptr : (M + 1,) ndarray of int
+        Observations of point ``i`` are ``ptr[i]:ptr[i + 1]`` (observations sorted by point).
+    obs_point : (N,) ndarray of int
+        Point of each observation.
+    """
+
+    V: FloatArray
+    bp: FloatArray
+    U: FloatArray
+    bc: FloatArray
+    W: FloatArray
+    G: np.ndarray
+    ptr: np.ndarray
+    obs_point: np.ndarray
+
+    @property
+    def n_camera(self) -> int:
+        """Number of camera-side unknowns."""
+        return int(self.U.shape[0])
+
+
+def point_chunks(n_points: int, n_camera: int) -> list[tuple[int, int]]:
+    """Ranges of points whose dense ``Y`` chunk stays within the memory budget."""
+    per = max(1, _CHUNK_FLOATS // (3 * (n_camera + 1)))
+    return [(a, min(a + per, n_points)) for a in range(0, n_points, per)]
+
+
+def dense_chunk(
+    Y: FloatArray, G: np.ndarray, obs_point: np.ndarray, lo: int, hi: int, n_camera: int
+) -> FloatArray:
+    """Scatter per-observation ``(k, 3)`` blocks of points ``lo:hi`` into a dense array.
+
+    Parameters
+    ----------
+    Y : (n, k, 3) ndarray
+        Blocks of the observations of points ``lo:hi`` (contiguous, sorted by point).
+    G : (n, k) ndarray of int
+        Their camera-side rows (``n_camera`` = discard).
+    obs_point : (n,) ndarray of int
+        Their points.
+    lo, hi : int
+        The point range.
+    n_camera : int
+        Number of camera-side unknowns.
+
+    Returns
+    -------
+    (n_camera, 3·(hi − lo)) ndarray
+        Blocks of the same point and row are summed (the interior rows of a point's images).
+    """
+    ncol = 3 * (hi - lo)
+    cols = 3 * (obs_point - lo)[:, None] + np.arange(3)[None, :]  # (n, 3)
+    flat = G[:, :, None] * ncol + cols[:, None, :]  # (n, k, 3)
+    dense: FloatArray = np.bincount(
+        flat.ravel(), weights=Y.ravel(), minlength=(n_camera + 1) * ncol
+    ).astype(np.float64, copy=False)
+    return dense.reshape(n_camera + 1, ncol)[:n_camera]
+
+
+@dataclass(frozen=True)
+class SPDFactor:
+    """Cholesky factor of an equilibrated symmetric positive-definite matrix.
+
+    ``S = D·Ss·D`` with ``D = diag(d)`` and ``Ss = RᵀR``; ``condition`` is LAPACK's estimate
+    (``dpocon``, 1-norm) of the condition number of ``Ss``.
+    """
+
+    R: FloatArray
+    d: FloatArray
+    condition: float
+
+    def solve(self, rhs: FloatArray) -> FloatArray:
+        """``S⁻¹·rhs``."""
+        x, _ = lapack.dpotrs(self.R, rhs / self.d, lower=0)
+        return np.asarray(x / self.d, dtype=np.float64)
+
+    def inverse(self) -> FloatArray:
+        """``S⁻¹``.
+
+        By triangular solves on the identity rather than LAPACK's ``potri``: OpenBLAS's
+        ``lauum`` inside ``potri`` stalls for up to 0.2 s on a busy machine even for a 36×36
+        matrix, the solves do not.
+        """
+        Qs, _ = lapack.dpotrs(self.R, np.eye(self.R.shape[0]), lower=0)
+        Qs = 0.5 * (Qs + Qs.T)
+        return np.asarray(Qs / np.outer(self.d, self.d), dtype=np.float64)
+
+
+def factor_spd(S: FloatArray) -> SPDFactor:
+    """Equilibrate and factor ``S``; raises :class:`SingularBlock` when it is not definite."""
+    d = np.sqrt(np.diag(S))
+    if not np.all(d > 0) or not np.all(np.isfinite(d)):
+        raise SingularBlock("camera", np.flatnonzero(~(d > 0)))
+    Ss = S / np.outer(d, d)
+    R, info = lapack.dpotrf(Ss, lower=0, clean=1)
+    if info != 0:
+        raise SingularBlock("camera", np.zeros(0, dtype=np.int64))
+    rcond, _ = lapack.dpocon(R, float(np.abs(Ss).sum(axis=0).max()))
+    condition = 1.0 / rcond if rcond > 0 else math.inf
+    return SPDFactor(np.asarray(R, dtype=np.float64), d, condition)
+
+
+@dataclass(frozen=True)
+class ReducedSolution:
+    """One solution of the (damped) partitioned normal equations.
+
+    Attributes
+    ----------
+    dc : (C,) ndarray
+        Camera-side corrections ẋ.
+    dp : (M, 3) ndarray
+        Point corrections ẍ.
+    Linv : (M, 3, 3) ndarray
+        Inverse Cholesky factors of the (damped) point blocks, ``V_i⁻¹ = Linv_iᵀ·Linv_i``.
+    Y : (N, k, 3) ndarray
+        Per-observation ``W_o·L_i⁻ᵀ``.
+    S : (C, C) ndarray
+        The reduced camera-side matrix (Eq. 2.40 before inversion), damped as solved.
+    factor : SPDFactor or None
+        Its Cholesky factor (``None`` without camera-side unknowns).
+    """
+
+    dc: FloatArray
+    dp: FloatArray
+    Linv: FloatArray
+    Y: FloatArray
+    S: FloatArray
+    factor: SPDFactor | None
+
+
+class SingularBlock(Exception):
+    """A point block or the reduced matrix is not positive definite (carries the culprits)."""
+
+    def __init__(self, kind: str, which: np.ndarray) -> None:
+        super().__init__(kind)
+        self.kind = kind
+        self.which = which
+
+
+def _block_cholesky_inverse(V: FloatArray) -> FloatArray:
+    """Batched ``L⁻¹`` of ``V_i = L_i·L_iᵀ``; raises :class:`SingularBlock` naming the points."""
+    d = np.sqrt(np.einsum("mii->mi", V))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Vs = V / (d[:, :, None] * d[:, None, :])
+    ok = np.all(np.isfinite(Vs), axis=(1, 2)) & np.all(d > 0, axis=1)
+    if ok.all():
+        ev = np.linalg.eigvalsh(Vs)
+        ok = ev[:, 0] > 1e-12
+    if not ok.all():
+        raise SingularBlock("point", np.flatnonzero(~ok))
+    Ls = np.linalg.cholesky(Vs)
+    Lsinv = np.linalg.inv(Ls)
+    # V = D·Vs·D, so L = D·Ls and L⁻¹ = Ls⁻¹·D⁻¹.
+    return np.asarray(Lsinv / d[:, None, :], dtype=np.float64)
+
+
+def solve_reduced(blocks: NormalBlocks, lam: float) -> ReducedSolution:
+    """Solve the partitioned normal equations with Marquardt damping ``λ·diag(N)``.
+
+    Parameters
+    ----------
+    blocks : NormalBlocks
+    lam : float
+        Damping factor (0 for Gauss-Newton).
+
+    Returns
+    -------
+    ReducedSolution
+
+    Raises
+    ------
+    SingularBlock
+        When a point block or the reduced matrix is not positive definite.
+    """
+    V = blocks.V
+    if lam > 0.0:
+        V = V + lam * np.einsum("mij,ij->mij", V, np.eye(3))
+    Linv = _block_cholesky_inverse(V)
+    pt = blocks.obs_point
+    Y = np.einsum("nki,nji->nkj", blocks.W, Linv[pt])  # W_o·L⁻ᵀ
+    z = np.einsum("mij,mj->mi", Linv, blocks.bp)  # L⁻¹·c̈
+    C = blocks.n_camera
+    if C == 0:
+        dp = np.einsum("mji,mj->mi", Linv, z)
+        return ReducedSolution(np.zeros(0), dp, Linv, Y, np.zeros((0, 0)), None)
+    S = blocks.U.copy()
+    if lam > 0.0:
+        S[np.diag_indices(C)] *= 1.0 + lam
+    rhs = blocks.bc.copy()
+    upper = np.zeros((C, C), order="F")
+    for lo, hi in point_chunks(V.shape[0], C):
+        a, b = blocks.ptr[lo], blocks.ptr[hi]
+        Yd = dense_chunk(Y[a:b], blocks.G[a:b], pt[a:b], lo, hi, C)
+        upper = dsyrk(1.0, Yd, beta=1.0, c=upper, overwrite_c=True)
+        rhs -= Yd @ z[lo:hi].ravel()
+    upper = np.triu(upper)
+    S -= upper + np.triu(upper, 1).T
+    factor = factor_spd(S)
+    dc = factor.solve(rhs)
+    dc_pad = np.append(dc, 0.0)
+    t = np.einsum("nkj,nk->nj", Y, dc_pad[blocks.G])
+    T = np.add.reduceat(t, blocks.ptr[:-1], axis=0)
+    dp = np.einsum("mji,mj->mi", Linv, z - T)  # Eq. 2.44 with the damped blocks
+    return ReducedSolution(dc, dp, Linv, Y, S, factor)

@@ -1,0 +1,163 @@
+"""Precision and data snooping of a bundle adjustment from the partitioned normals (Eq. 2.31-2.41).
+
+The cofactor matrix ``Q = N⁻¹`` is never formed whole.  Its parts follow from the reduced
+camera-side matrix ``S`` (Eq. 2.40: ``Ṁ = S⁻¹``) and the point blocks::
+
+    Q_cc   = S⁻¹                                              (Eq. 2.40)
+    Q_cp,i = −Q_cc·W_i·V_i⁻¹                                  (Eq. 2.37)
+    Q_pp,i = V_i⁻¹ + V_i⁻¹·W_iᵀ·Q_cc·W_i·V_i⁻¹                (Eq. 2.41)
+
+With ``Y_i = W_i·L_i⁻ᵀ`` and ``Z_i = Q_cc·Y_i`` (computed chunk by chunk) these are
+``Q_cp,i = −Z_i·L_i⁻¹`` and ``Q_pp,i = L_i⁻ᵀ·(I + Y_iᵀ·Z_i)·L_i⁻¹``.  The redundancy number of
+an image coordinate is ``r = 1 − p·a·Q·aᵀ`` with ``a`` its design-matrix row, which only needs
+the blocks of its own image, camera and point.  Standardized residuals are
+``w = v / (σ·sqrt(q_vv)) = √p·v / (σ·sqrt(r))`` with σ = σ̂0 (Pope's τ) or the a-priori σ0
+(Baarda's w), tested against :func:`spg.geometry.lsq.critical_value`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from spg.geometry.bundle.layout import Layout
+from spg.geometry.bundle.normals import NormalBlocks, ReducedSolution, dense_chunk, point_chunks
+from spg.geometry.bundle.problem import BundleOptions, SnoopingTest
+from spg.geometry.lsq import critical_value
+from spg.geometry.validate import FloatArray
+
+__all__ = ["Precision", "precision"]
+
+
+@dataclass(frozen=True)
+class Precision:
+    """Cofactors and observation statistics (solver order).
+
+    Attributes
+    ----------
+    Q_cc : (C, C) ndarray
+        Cofactor matrix of the camera-side unknowns.
+    Q_pp : (M, 3, 3) ndarray
+        Cofactor blocks of the points (zero rows and columns for fixed coordinates).
+    redundancy : (N, 2) ndarray
+    w : (N, 2) ndarray
+        Standardized residuals.
+    prior_redundancy : float
+    critical : float
+    test : str
+    """
+
+    Q_cc: FloatArray
+    Q_pp: FloatArray
+    redundancy: FloatArray
+    w: FloatArray
+    prior_redundancy: float
+    critical: float
+    test: str
+
+
+def precision(
+    layout: Layout,
+    blocks: NormalBlocks,
+    solution: ReducedSolution,
+    Jc: FloatArray,
+    Jp: FloatArray,
+    e_w: FloatArray,
+    Q_cc: FloatArray,
+    sigma0: float,
+    options: BundleOptions,
+) -> Precision:
+    """Cofactors, redundancy numbers and standardized residuals at the solution.
+
+    Parameters
+    ----------
+    layout : Layout
+    blocks : NormalBlocks
+        Undamped blocks at the solution.
+    solution : ReducedSolution
+        The undamped solution at the solution (for ``Linv`` and ``Y``).
+    Jc, Jp : ndarray
+        Weighted design-matrix blocks ``√p·A`` per observation, ``(N, 2, k)`` and ``(N, 2, 3)``.
+    e_w : (N, 2) ndarray
+        Weighted residuals ``√p·v``.
+    Q_cc : (C, C) ndarray
+        ``S⁻¹``.
+    sigma0 : float
+        σ̂0 (mm).
+    options : BundleOptions
+
+    Returns
+    -------
+    Precision
+    """
+    C = blocks.n_camera
+    M = blocks.V.shape[0]
+    n = Jp.shape[0]
+    Linv = solution.Linv
+    Y = solution.Y
+    pt = blocks.obs_point
+    Qpad = np.zeros((C + 1, C + 1))
+    Qpad[:C, :C] = Q_cc
+    Q_pp = np.empty((M, 3, 3))
+    hat = np.empty((n, 2))  # p·a·Q·aᵀ per coordinate
+    for lo, hi in point_chunks(M, C):
+        a, b = blocks.ptr[lo], blocks.ptr[hi]
+        Linv_c = Linv[lo:hi]
+        if C:
+            Yd = dense_chunk(Y[a:b], blocks.G[a:b], pt[a:b], lo, hi, C)
+            Z = Q_cc @ Yd
+            k3 = hi - lo
+            inner = np.einsum("rpa,rpb->pab", Yd.reshape(C, k3, 3), Z.reshape(C, k3, 3))
+        else:
+            Z = np.zeros((0, 3 * (hi - lo)))
+            inner = np.zeros((hi - lo, 3, 3))
+        inner[:, [0, 1, 2], [0, 1, 2]] += 1.0
+        Q_pp[lo:hi] = np.einsum("pji,pjk,pkl->pil", Linv_c, inner, Linv_c)
+        # Observation terms.
+        Gc = blocks.G[a:b]
+        Jc_c, Jp_c = Jc[a:b], Jp[a:b]
+        local_pt = pt[a:b] - lo
+        Qcc_o = Qpad[Gc[:, :, None], Gc[:, None, :]]
+        term = np.einsum("nra,nab,nrb->nr", Jc_c, Qcc_o, Jc_c)
+        if C:
+            cols = 3 * local_pt[:, None] + np.arange(3)[None, :]
+            real = Gc < C
+            Zg = Z[np.where(real, Gc, 0)[:, :, None], cols[:, None, :]]  # (n, k, 3)
+            Zg *= real[:, :, None]
+            Qcp = -np.einsum("nkj,nji->nki", Zg, Linv_c[local_pt])
+            term += 2.0 * np.einsum("nra,nai,nri->nr", Jc_c, Qcp, Jp_c)
+        term += np.einsum("nri,nij,nrj->nr", Jp_c, Q_pp[lo:hi][local_pt], Jp_c)
+        hat[a:b] = term
+    fixed = layout.point_fixed
+    Q_pp = np.where(fixed[:, :, None] | fixed[:, None, :], 0.0, Q_pp)
+    redundancy = np.clip(1.0 - hat, 0.0, 1.0)
+
+    prior = 0.0
+    if layout.prior_idx.size:
+        prior += float(np.sum(1.0 - layout.prior_w * Q_cc[layout.prior_idx, layout.prior_idx]))
+    if layout.point_weighted.any():
+        diag = np.einsum("mii->mi", Q_pp)
+        prior += float(np.sum((1.0 - layout.point_w * diag)[layout.point_weighted]))
+
+    dof = layout.dof
+    if options.snooping is SnoopingTest.BAARDA_W:
+        sigma = options.image_std
+        critical = critical_value(options.alpha, None)
+        test = (
+            f"Baarda w-test, a-priori sigma {sigma:.6g} mm, alpha0 {options.alpha:g} two-sided, "
+            f"critical |w| {critical:.3f}"
+        )
+    else:
+        sigma = sigma0
+        critical = critical_value(options.alpha, dof) if dof >= 2 else math.inf
+        test = (
+            f"Pope tau-test, a-posteriori sigma0 {sigma:.6g} mm, f {dof}, alpha0 "
+            f"{options.alpha:g} two-sided, critical |tau| {critical:.3f}"
+        )
+    w = np.zeros((n, 2))
+    testable = redundancy > 1e-10
+    if sigma > 0 and math.isfinite(sigma):
+        w[testable] = e_w[testable] / (sigma * np.sqrt(redundancy[testable]))
+    return Precision(Q_cc, Q_pp, redundancy, w, prior, critical, test)

@@ -1,0 +1,239 @@
+"""The two computations of a monitored frame after centring (§8.5): each target's intersection and
+the non-iterative transform that carries the tumour and entry points.
+
+Intersection, linearised at the expected position
+-------------------------------------------------
+§8.5 intersects each reference target and compares it with "the desired position".  The
+least-squares intersection (§8.1.5, :mod:`spg.geometry.intersection`) minimises the image
+residuals ``v = x(X) − x_observed`` by Gauss-Newton: from a starting point ``X₀``,
+``δ = (JᵀJ)⁻¹·Jᵀ·(x_observed − x(X₀))`` (Eq. 2.24-2.25, unit weights, image mm), with ``J``
+the ``(2n, 3)`` derivative of the ``n`` cameras' observed image positions.  In monitoring the
+starting point is known in advance — the target's position at the end of positioning — and the
+target is within a few millimetres of it or the beam goes off.  So ``J`` and ``(JᵀJ)⁻¹Jᵀ`` are
+computed once per target, and each frame costs one ``3 × 2n`` product: the first Gauss-Newton
+step from the desired position, which *is* the displacement the thesis compares with the
+tolerance.
+
+How good is one step?  Its error is the projection's curvature over the step, relative size
+``|δ|/distance``: for a 2 mm movement seen from 3 m about 2 mm · 2/3000 ≈ 1 µm, three orders
+below the centring noise (tested against :func:`spg.geometry.intersection.intersect`).  Lens
+distortion is inside ``J`` and ``x(X₀)`` (the observed image positions), so no undistortion is
+needed per frame.
+
+Each target is evaluated on its own, in processing order, in plain float arithmetic (about a
+microsecond), so that the first target beyond the tolerance stops the frame before the others
+are looked at (§8.5: "any substantial movement is likely to affect the first reference target").
+
+Tumour and entry point (closed form)
+------------------------------------
+After the last target, the rigid transform that carries the targets' reference positions onto
+their current ones is solved in closed form (Umeyama 1991 / Kabsch: one 3×3 SVD, the same
+estimate as :func:`spg.geometry.similarity.similarity_closed_form` with the scale held at 1 — a
+head does not change size, and a free scale would only add noise), and applied to the tumour
+and entry points' reference positions.  Their displacements are checked against the tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from spg.errors import DegenerateGeometry, InputError
+from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.validate import FloatArray, as_array
+from spg.geometry.windows import RayWindow, observation_jacobian
+
+__all__ = ["LinearisedIntersections", "PointTransfer"]
+
+# Largest accepted condition number of a target's normal matrix JᵀJ (two nearly parallel rays).
+_MAX_CONDITION = 1e8
+
+
+class LinearisedIntersections:
+    """Per-target displacement from the image residuals of its rays (see the module notes).
+
+    Parameters
+    ----------
+    cameras : sequence of ProjectiveCamera
+        The calibrated cameras, rig order.
+    points_mm : (K, 3) ndarray
+        Reference positions of the targets, beam mm.
+    rays : sequence of RayWindow
+        The trusted rays, in the order of the centring residuals.
+    targets : sequence of int
+        The monitored targets, in processing order.
+
+    Raises
+    ------
+    DegenerateGeometry
+        When a target's rays do not fix its position.
+    """
+
+    __slots__ = ("_rows", "dx", "dy", "dz", "targets")
+
+    def __init__(
+        self,
+        cameras: Sequence[ProjectiveCamera],
+        points_mm: FloatArray,
+        rays: Sequence[RayWindow],
+        targets: Sequence[int],
+    ) -> None:
+        X = as_array(points_mm, (None, 3), "points_mm")
+        self.targets = tuple(int(k) for k in targets)
+        rows: list[tuple[tuple[int, float, float, float, float, float, float], ...]] = []
+        for k in self.targets:
+            mine = [i for i, r in enumerate(rays) if r.target == k]
+            if len(mine) < 2:
+                raise InputError(f"target {k} has {len(mine)} ray(s); 2 are needed", field="rays")
+            J = np.vstack([observation_jacobian(cameras[rays[i].camera], X[k])[1] for i in mine])
+            N = J.T @ J
+            ev = np.linalg.eigvalsh(N)
+            if not ev[0] > 0 or ev[-1] / ev[0] > _MAX_CONDITION:
+                raise DegenerateGeometry(
+                    f"the rays of target {k} do not fix its position (condition "
+                    f"{ev[-1] / max(ev[0], 1e-300):.3g})"
+                )
+            M = np.linalg.solve(N, J.T)  # (3, 2n): δ = M·(x_observed − x(X₀)), Eq. 2.25
+            rows.append(
+                tuple(
+                    (
+                        i,
+                        float(M[0, 2 * j]),
+                        float(M[1, 2 * j]),
+                        float(M[2, 2 * j]),
+                        float(M[0, 2 * j + 1]),
+                        float(M[1, 2 * j + 1]),
+                        float(M[2, 2 * j + 1]),
+                    )
+                    for j, i in enumerate(mine)
+                )
+            )
+        self._rows = tuple(rows)
+        self.dx = self.dy = self.dz = 0.0
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def rays_of(self, n: int) -> tuple[int, ...]:
+        """Moment rows (rays) of the ``n``-th monitored target."""
+        return tuple(row[0] for row in self._rows[n])
+
+    def locate(self, n: int, moments: Sequence[Sequence[float]]) -> int:
+        """Centre and intersect the ``n``-th monitored target (§8.5 (iii)).
+
+        Parameters
+        ----------
+        n : int
+            Position in :attr:`targets`.
+        moments : sequence of (m0, m1, m2, m3)
+            Every ray's window moments (:meth:`WindowCentring.measure`).
+
+        Returns
+        -------
+        int
+            −1 when the target was located: its displacement from the reference position is
+            then in :attr:`dx`, :attr:`dy`, :attr:`dz` (mm).  Otherwise the ray whose window is
+            empty or has weight on its border (:func:`ray_status` says which); nothing further
+            is computed.
+        """
+        dx = dy = dz = 0.0
+        for i, a0, a1, a2, b0, b1, b2 in self._rows[n]:
+            m0, m1, m2, m3 = moments[i]
+            if m0 == 0.0 or m3 > 0.0:  # §8.5: zero sum ⇒ beam off without further calculation
+                return i
+            u = m1 / m0  # observed − predicted image mm (weighted centre of gravity, §4.3.1)
+            v = m2 / m0
+            dx += a0 * u + b0 * v
+            dy += a1 * u + b1 * v
+            dz += a2 * u + b2 * v
+        self.dx = dx
+        self.dy = dy
+        self.dz = dz
+        return -1
+
+
+def _det3(M: FloatArray) -> float:
+    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+    return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
+
+
+class PointTransfer:
+    """Displacement of fixed points (tumour, entry) from the targets' displacements (§8.5).
+
+    Parameters
+    ----------
+    reference_mm : (K, 3) ndarray
+        Reference positions of the monitored targets, beam mm (K ≥ 3, not collinear).
+    points_mm : (P, 3) ndarray
+        Reference positions of the points carried along (tumour, entry), beam mm.
+
+    Raises
+    ------
+    DegenerateGeometry
+        Fewer than three targets, or collinear ones.
+
+    Notes
+    -----
+    With both point sets reduced to the reference centroid, the cross-covariance of current and
+    reference positions is ``H = Σ(ref⁰ + d − d̄)·ref⁰ᵀ = H₀ + Dᵀ·ref⁰`` (``Σref⁰ = 0``), so a
+    frame costs one ``3 × K × 3`` product and one 3×3 SVD; the points move by
+    ``d̄ + (R − I)·p⁰``.
+    """
+
+    def __init__(self, reference_mm: FloatArray, points_mm: FloatArray) -> None:
+        ref = as_array(reference_mm, (None, 3), "reference_mm")
+        pts = as_array(points_mm, (None, 3), "points_mm")
+        if ref.shape[0] < 3:
+            raise DegenerateGeometry(
+                f"the tumour and entry points need at least 3 monitored targets, got {len(ref)}"
+            )
+        centroid = ref.mean(axis=0)
+        self._ref0 = ref - centroid  # reduced to the centre of gravity (Eq. 8.2)
+        sv = np.linalg.svd(self._ref0, compute_uv=False)
+        if sv[1] <= 1e-6 * max(sv[0], 1e-300):
+            raise DegenerateGeometry("the monitored targets are collinear")
+        self._H0 = self._ref0.T @ self._ref0
+        self._p0 = [tuple(float(v) for v in p) for p in pts - centroid]
+        self._H = np.empty((3, 3))
+        self._R = np.eye(3)
+
+    @property
+    def rotation(self) -> FloatArray:
+        """The last fitted rotation (3, 3) (a copy)."""
+        return self._R.copy()
+
+    def update(
+        self, displacement_mm: FloatArray, mean_x: float, mean_y: float, mean_z: float
+    ) -> list[float]:
+        """Fit the rigid motion to the targets' displacements and carry the points along.
+
+        Parameters
+        ----------
+        displacement_mm : (K, 3) ndarray
+            Current − reference position of each monitored target, mm.
+        mean_x, mean_y, mean_z : float
+            Its column means (the loop has them as floats already).
+
+        Returns
+        -------
+        list of float
+            ``(P,)`` displacement lengths of the points, mm.
+        """
+        H = self._H
+        np.matmul(displacement_mm.T, self._ref0, out=H)
+        H += self._H0  # cross-covariance new⁰ᵀ·old⁰ (Umeyama 1991)
+        U, _, Vt = np.linalg.svd(H)
+        if _det3(U) * _det3(Vt) < 0.0:  # a proper rotation (det +1)
+            U[:, 2] *= -1.0
+        R = self._R
+        np.matmul(U, Vt, out=R)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+        out = []
+        for x, y, z in self._p0:  # d̄ + (R − I)·p⁰
+            vx = mean_x + r00 * x + r01 * y + r02 * z - x
+            vy = mean_y + r10 * x + r11 * y + r12 * z - y
+            vz = mean_z + r20 * x + r21 * y + r22 * z - z
+            out.append(math.sqrt(vx * vx + vy * vy + vz * vz))
+        return out

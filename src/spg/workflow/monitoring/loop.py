@@ -1,0 +1,456 @@
+"""One monitoring run, frame by frame (§8.5): the hot path, the permit actions and the per-frame
+records.  :func:`spg.workflow.monitoring.run.run_monitoring` is the entry point and holds the notes.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from spg.devices.protocols import CameraRig, Interlock, PermitState
+from spg.errors import DeviceFault, InputError
+from spg.imaging.window_centring import CentringStatus, ray_status
+from spg.store.db import MonitoringEnd
+from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
+from spg.workflow.monitoring.setup import PreparedMonitoring
+from spg.workflow.monitoring.types import (
+    Fault,
+    MonitoringEvent,
+    MonitoringSettings,
+    MonitoringSummary,
+    TruthSource,
+)
+
+__all__ = ["MonitoringLoop", "describe_exception"]
+
+
+class MonitoringLoop:
+    """One monitoring run (see :mod:`spg.workflow.monitoring.run` for the notes).
+
+    :meth:`run` is the loop; :meth:`shutdown` must follow it on every way out (it drops the
+    permit if it is still on and writes every record); :meth:`summary` gives the result.
+    """
+
+    def __init__(
+        self,
+        rig: CameraRig,
+        interlock: Interlock,
+        prepared: PreparedMonitoring,
+        settings: MonitoringSettings,
+        permit_reason: str,
+        stop: Callable[[], bool] | None,
+        truth: TruthSource | None,
+        recorder: MonitoringRecorder,
+        frame_clock: Callable[[], float] | None,
+        progress: Callable[[int], None] | None,
+    ) -> None:
+        self.rig = rig
+        self.interlock = interlock
+        self.p = prepared
+        self.settings = settings
+        self.permit_reason = permit_reason
+        self.stop = stop
+        self.truth = truth
+        self.rec = recorder
+        self.frame_clock = frame_clock
+        self.progress = progress
+        capacity = None if settings.max_frames is None else settings.max_frames + 2
+        self.log = FrameLog(capacity)
+        self.events: list[MonitoringEvent] = []
+        # Frame-check state.
+        self._names = prepared.camera_names
+        self._C = len(self._names)
+        self._images: list[Any] = [None] * self._C
+        self._last_number: int | None = None
+        self._last_stamp: float | None = None
+        self._late_after = (
+            None
+            if settings.frame_interval_s is None
+            else settings.late_factor * settings.frame_interval_s
+        )
+        self._max_age = settings.max_frame_age_s
+        if self._max_age is not None and frame_clock is None:
+            raise InputError("max_frame_age_s needs a frame_clock", field="max_frame_age_s")
+        # Per-frame results (floats; no allocation).
+        T = len(prepared.targets)
+        self._D = np.zeros((T, 3))
+        self._tol = float(settings.tolerance_mm)
+        self._tol2 = self._tol * self._tol
+        self._number = -1
+        self._stamp = 0.0
+        self._max = math.nan
+        self._tumour = math.nan
+        self._entry = math.nan
+        self._fail_target = -1
+        self._fail_ray = -1
+        self._detail = ""
+        # Outcome.
+        self.end: MonitoringEnd | None = None
+        self.reason = ""
+        self.fault: Fault | None = None
+        self.beam_off_frame: int | None = None
+        self.armed = False
+        self.beam_frames = 0
+        self.on_stamp = 0.0
+        self.frames = 0
+        self.movement_frame: int | None = None
+        self.hold_truth: float | None = None
+
+    # ------------------------------------------------------------------ the hot path
+    def _process(self, frames: Sequence[Any]) -> Fault | None:
+        """Decide one frame: None for fully healthy, else the fault (details in attributes)."""
+        C = self._C
+        if len(frames) != C:
+            self._detail = f"the rig delivered {len(frames)} frames for {C} cameras"
+            return Fault.FRAME_FAULT
+        images = self._images
+        names = self._names
+        for c in range(C):
+            f = frames[c]
+            if f.camera != names[c]:
+                self._detail = f"frame {c} is from camera {f.camera!r}, {names[c]!r} expected"
+                return Fault.FRAME_FAULT
+            images[c] = f.image
+        first = frames[0]
+        number = first.frame_number
+        stamp = first.timestamp_s
+        self._number = number
+        self._stamp = stamp
+        last = self._last_number
+        if last is not None and number <= last:
+            self._detail = f"frame {number} is not newer than frame {last}"
+            return Fault.FRAME_FAULT
+        late = self._late_after
+        if late is not None and self._last_stamp is not None and stamp - self._last_stamp > late:
+            self._detail = (
+                f"frame {number} came {1e3 * (stamp - self._last_stamp):.1f} ms after the "
+                f"previous one (limit {1e3 * late:.1f} ms)"
+            )
+            return Fault.LATE_FRAME
+        max_age = self._max_age
+        if max_age is not None and self.frame_clock is not None:
+            age = self.frame_clock() - stamp
+            # Both bounds: a frame clock that stopped makes every frame younger than the last,
+            # and "from the future" by more than the limit is as suspect as old.
+            if not -max_age <= age <= max_age:
+                self._detail = (
+                    f"frame {number} is {1e3 * age:.1f} ms old (limit {1e3 * max_age:.1f} ms)"
+                    if age > 0.0
+                    else f"frame {number} was captured {-1e3 * age:.1f} ms after the frame "
+                    f"clock's present (limit {1e3 * max_age:.1f} ms): the frame clock stopped "
+                    "or is not the clock of the capture times"
+                )
+                return Fault.LATE_FRAME
+        self._last_number = number
+        self._last_stamp = stamp
+
+        moments = self.p.centring.measure(images)
+        targets = self.p.targets
+        D = self._D
+        tol2 = self._tol2
+        biggest = 0.0
+        sx = sy = sz = 0.0
+        n_targets = len(targets)
+        for n in range(n_targets):
+            ray = targets.locate(n, moments)
+            if ray >= 0:
+                self._fail_target = n
+                self._fail_ray = ray
+                self._max = math.sqrt(biggest) if n else math.nan
+                if ray_status(moments[ray]) is CentringStatus.ABSENT:
+                    return Fault.TARGET_ABSENT
+                return Fault.TARGET_AT_EDGE
+            dx = targets.dx
+            dy = targets.dy
+            dz = targets.dz
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 > biggest:
+                biggest = d2
+            if not d2 <= tol2:  # written so that a NaN is a movement, not within tolerance
+                self._fail_target = n
+                self._max = math.sqrt(biggest) if d2 <= biggest else math.sqrt(d2)
+                return Fault.TARGET_MOVED
+            D[n, 0] = dx
+            D[n, 1] = dy
+            D[n, 2] = dz
+            sx += dx
+            sy += dy
+            sz += dz
+        self._max = math.sqrt(biggest)
+        tumour, entry = self.p.transfer.update(D, sx / n_targets, sy / n_targets, sz / n_targets)
+        self._tumour = tumour
+        self._entry = entry
+        if not tumour <= self._tol:  # NaN is a movement (see the targets' test)
+            return Fault.TUMOUR_MOVED
+        if not entry <= self._tol:
+            return Fault.ENTRY_MOVED
+        return None
+
+    # ------------------------------------------------------------------ messages
+    def _describe(self, fault: Fault) -> str:
+        """The sentence for a fault found by :meth:`_process` (built off the timed path)."""
+        ids = self.p.monitored_ids
+        if fault in (Fault.TARGET_ABSENT, Fault.TARGET_AT_EDGE):
+            ray = self.p.centring.rays[self._fail_ray]
+            where = f"target {ids[self._fail_target]} in camera {self._names[ray.camera]}"
+            if fault is Fault.TARGET_ABSENT:
+                return f"{where}: no target in its window (moved beyond the tolerance, or no light)"
+            return f"{where}: the target reaches its window's border (it is leaving the window)"
+        if fault is Fault.TARGET_MOVED:
+            return (
+                f"target {ids[self._fail_target]} moved {self._max:.2f} mm from its desired "
+                f"position (tolerance {self._tol:g} mm)"
+            )
+        if fault is Fault.TUMOUR_MOVED:
+            return f"the tumour point moved {self._tumour:.2f} mm (tolerance {self._tol:g} mm)"
+        if fault is Fault.ENTRY_MOVED:
+            return f"the entry point moved {self._entry:.2f} mm (tolerance {self._tol:g} mm)"
+        return self._detail
+
+    # ------------------------------------------------------------------ permit actions
+    def _drop(self, reason: str) -> str:
+        """Drop the permit now; returns a note when the interlock reported a problem."""
+        try:
+            self.interlock.drop(reason)
+        except Exception as exc:  # the permit is FAULT (off) or the relay's watchdog opens it
+            return f"; the interlock reported: {exc}"
+        return ""
+
+    def _arm(self, index: int) -> Fault | None:
+        """The explicit permit request after the first healthy frame."""
+        try:
+            self.interlock.request_permit(self.permit_reason)
+        except Exception as exc:
+            self._detail = f"the permit was refused: {exc}"
+            return Fault.INTERLOCK
+        if self.interlock.state is not PermitState.ON:
+            self._detail = f"the permit request left the interlock {self.interlock.state.value}"
+            return Fault.INTERLOCK
+        self.armed = True
+        self.on_stamp = self._stamp
+        self.rec.permit_changes(index)
+        self._event(index, "permit_on", f"beam permit on: {self.permit_reason}", {})
+        return None
+
+    def _event(self, index: int | None, kind: str, message: str, detail: dict[str, Any]) -> None:
+        self.events.append(MonitoringEvent(index, kind, message))
+        self.rec.event(index, kind, {"message": message, **detail})
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> None:
+        """Grab, decide, act, log — until the dose, a stop, a movement or a fault."""
+        perf = time.perf_counter
+        log = self.log
+        interlock = self.interlock
+        settings = self.settings
+        batch = settings.batch_frames
+        index = 0
+        while True:
+            try:
+                if self.stop is not None and self.stop():
+                    self._finish_normally(index, MonitoringEnd.OPERATOR_STOP, "operator stop")
+                    return
+                frames = self.rig.grab()
+            except DeviceFault as exc:
+                self._hold(index, Fault.FRAME_FAULT, f"camera rig: {exc}", frame_row=False)
+                return
+            except Exception as exc:
+                self._hold(index, Fault.EXCEPTION, describe_exception(exc), frame_row=False)
+                return
+            t0 = perf()  # frame arrival
+            try:
+                fault = self._process(frames)
+            except Exception as exc:
+                fault = Fault.EXCEPTION
+                self._detail = describe_exception(exc)
+            t1 = perf()  # decision
+            if fault is None:
+                state = interlock.heartbeat()
+                if not self.armed:
+                    fault = self._arm(index)
+                elif state is not PermitState.ON:
+                    fault = Fault.INTERLOCK
+                    self._detail = f"the interlock dropped the permit (state {state.value})"
+            if fault is not None:
+                message = self._describe(fault)
+                note = self._drop(f"{fault.value}: {message}")  # beam off first …
+                self._row(index, (t1 - t0) * 1e3, fault)
+                self._hold(index, fault, message + note, frame_row=True)  # … then the records
+                if fault.is_movement:
+                    self._follow_truth(index)
+                return
+            self.beam_frames += 1
+            self._row(index, (t1 - t0) * 1e3, None)
+            if self._dose_complete():
+                self._finish_normally(index, MonitoringEnd.DOSE_COMPLETE, "dose complete")
+                return
+            if self.rec.pending(log) >= batch:
+                self.rec.flush(log)
+                gc.collect(1)  # between frames, never inside one (see run_monitoring)
+                if self.progress is not None:
+                    self.progress(log.n)
+            index += 1
+
+    def _follow_truth(self, index: int) -> None:
+        """After a movement hold that came before the truth crossed the tolerance, keep asking
+        the simulator (beam already off, nothing processed or recorded) for up to
+        ``truth_followup_frames`` grabs, so that ``movement_frame`` is known.
+        """
+        if self.truth is None or self.movement_frame is not None:
+            return
+        for k in range(1, self.settings.truth_followup_frames + 1):
+            try:
+                frames = self.rig.grab()
+                values = np.asarray(self.truth(frames[0].frame_number), dtype=np.float64)
+            except Exception:
+                return
+            if float(values[self.p.truth_rows].max()) > self._tol:
+                self.movement_frame = index + k
+                return
+
+    def _dose_complete(self) -> bool:
+        s = self.settings
+        if s.max_frames is not None and self.beam_frames >= s.max_frames:
+            return True
+        return s.beam_on_s is not None and self._stamp - self.on_stamp >= s.beam_on_s
+
+    def _row(self, index: int, processing_ms: float, fault: Fault | None) -> None:
+        """Log one processed frame (after the decision) and ask the truth about it."""
+        log = self.log
+        r = log.reserve()
+        log.frame[r] = index
+        log.camera_frame[r] = self._number
+        log.timestamp_s[r] = self._stamp
+        log.processing_ms[r] = processing_ms
+        log.max_mm[r] = self._max
+        ok = fault is None or fault in (Fault.TUMOUR_MOVED, Fault.ENTRY_MOVED, Fault.INTERLOCK)
+        log.tumour_mm[r] = self._tumour if ok else math.nan
+        log.entry_mm[r] = self._entry if ok else math.nan
+        log.permit_on[r] = fault is None and self.interlock.state is PermitState.ON
+        log.fault[r] = -1 if fault is None else fault.code
+        self.frames = log.n
+        self._max = self._tumour = self._entry = math.nan
+        if self.truth is not None:
+            values = np.asarray(self.truth(self._number), dtype=np.float64)
+            if values.shape != (self.p.n_points,):
+                raise InputError(
+                    f"the truth source gave shape {values.shape}, ({self.p.n_points},) expected",
+                    field="truth",
+                )
+            true_mm = float(values[self.p.truth_rows].max())
+            log.truth_mm[r] = true_mm
+            if self.movement_frame is None and true_mm > self._tol:
+                self.movement_frame = index
+            if fault is not None:
+                self.hold_truth = true_mm
+
+    def _hold(self, index: int, fault: Fault, message: str, *, frame_row: bool) -> None:
+        """The permit is off (or was never on); record why and end the run."""
+        if not frame_row:
+            message += self._drop(f"{fault.value}: {message}")
+        self.fault = fault
+        self.beam_off_frame = index
+        self.end = MonitoringEnd.MOVEMENT if fault.is_movement else MonitoringEnd.FAULT
+        self.reason = message
+        self.rec.permit_changes(index)
+        self._event(index, fault.value, message, {"armed": self.armed})
+
+    def _finish_normally(self, index: int, end: MonitoringEnd, reason: str) -> None:
+        note = self._drop(reason)
+        self.end = end
+        self.reason = reason + note
+        self.rec.permit_changes(index)
+        self._event(index, end.value, self.reason, {})
+
+    def shutdown(self, error: BaseException | None) -> None:
+        """Every way out: permit off first, then every record written."""
+        problems = []
+        if self.interlock.state is PermitState.ON:
+            why = (
+                "monitoring ended"
+                if error is None
+                else f"monitoring aborted: {describe_exception(error)}"
+            )
+            problems.append(self._drop(why))
+        if self.end is None:
+            self.end = MonitoringEnd.FAULT
+            self.fault = Fault.EXCEPTION
+            self.beam_off_frame = self.log.n
+            self.reason = (
+                "monitoring aborted"
+                if error is None
+                else f"monitoring aborted: {describe_exception(error)}"
+            ) + "".join(problems)
+            self.events.append(MonitoringEvent(self.log.n, Fault.EXCEPTION.value, self.reason))
+        self.rec.flush(self.log)
+        self.rec.permit_changes(self.beam_off_frame)
+        if self.end is not None:
+            self.rec.finish(self.end, self.reason, self.beam_off_frame, self.details())
+
+    def details(self) -> dict[str, Any]:
+        """The summary's figures for the record."""
+        pmax = self.log.processing_percentiles()[2]
+        return {
+            "fault": None if self.fault is None else self.fault.value,
+            "beam_on_frames": self.beam_frames,
+            "movement_frame": self.movement_frame,
+            "false_holds": self.false_holds(),
+            "processing_ms_max": pmax,
+            "monitored": list(self.p.monitored_ids),
+        }
+
+    def false_holds(self) -> int:
+        """Movement holds without a true movement (tolerance − noise allowance)."""
+        if self.fault is None or not self.fault.is_movement or self.hold_truth is None:
+            return 0
+        limit = self._tol - self.settings.noise_allowance_mm
+        return int(self.hold_truth < limit)
+
+    def summary(self) -> MonitoringSummary:
+        """The run's frozen result (after :meth:`shutdown`)."""
+        log = self.log
+        n = log.n
+        p50, p99, pmax = log.processing_percentiles()
+        measured = np.fmax(np.fmax(log.max_mm[:n], log.tumour_mm[:n]), log.entry_mm[:n])
+        finite = np.isfinite(measured)
+        truth = log.truth_mm[:n]
+        # Measured against true only where the frame was evaluated in full (a hold frame stops
+        # at the first failing target, so its figures cover only the points before it).
+        complete = np.isfinite(log.tumour_mm[:n]) & np.isfinite(log.entry_mm[:n])
+        both = complete & np.isfinite(truth)
+        assert self.end is not None
+        return MonitoringSummary(
+            end=self.end,
+            reason=self.reason,
+            fault=self.fault,
+            frames=n,
+            beam_on_frames=self.beam_frames,
+            processing_ms_p50=p50,
+            processing_ms_p99=p99,
+            processing_ms_max=pmax,
+            movement_frame=self.movement_frame,
+            beam_off_frame=self.beam_off_frame,
+            false_holds=self.false_holds(),
+            max_displacement_mm=float(measured[finite].max()) if finite.any() else None,
+            max_true_error_mm=(
+                float(np.abs(measured[both] - truth[both]).max()) if both.any() else None
+            ),
+            monitored=self.p.monitored_ids,
+            excluded=self.p.excluded,
+            windows_px=self.p.windows_px(),
+            events=tuple(self.events),
+            permit_changes=self.rec.permit_changes(self.beam_off_frame),
+            monitoring_id=self.rec.monitoring_id,
+            trace=log.trace(),
+        )
+
+
+def describe_exception(exc: BaseException) -> str:
+    """``Type: message`` of an exception, for reasons and records."""
+    text = str(exc)
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -1,0 +1,123 @@
+"""``spg demo``: the full simulated treatment meets the issue's figures for several seeds."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+
+from spg.cli import main
+from spg.config import SimInterlockConfig, default_config
+from spg.formats.plan import read_plan
+from spg.sim.demo import DemoSettings, DemoStage, run_demo
+from spg.sim.room import ChairLink
+from spg.store import RecordStore
+
+#: The keys ``spg demo --json`` must have (issue 6).
+REQUIRED = {
+    "calibration": None,
+    "calibration_check": {"rmse_mm", "max_mm"},
+    "system_check": {"passed", "max_discrepancy_mm"},
+    "positioning": {
+        "iterations",
+        "transform_sigma0",
+        "tumour_error_mm",
+        "entry_axis_error_deg",
+        "collimator_deg",
+    },
+    "monitoring": {
+        "frames",
+        "processing_ms_p50",
+        "processing_ms_p99",
+        "movement_frame",
+        "beam_off_frame",
+        "false_holds",
+    },
+}
+
+
+def _check_figures(figures: dict) -> None:
+    for key, inner in REQUIRED.items():
+        assert key in figures, key
+        if inner is not None:
+            assert inner <= set(figures[key]), (key, inner - set(figures[key]))
+    assert set(figures["calibration"]) == {"cam1", "cam2", "cam3"}
+    for camera in figures["calibration"].values():
+        assert {"accepted", "sigma0", "points"} <= set(camera)
+        assert camera["accepted"] and camera["points"] >= 12
+    p, m = figures["positioning"], figures["monitoring"]
+    assert p["tumour_error_mm"] <= 0.5 and p["entry_axis_error_deg"] <= 0.5
+    assert figures["system_check"]["passed"]
+    assert m["movement_frame"] is not None
+    # Beam off within a frame of the true movement, and never before the true displacement
+    # exceeded the tolerance minus the measurement noise (no false hold).
+    assert m["beam_off_frame"] is not None
+    assert m["beam_off_frame"] <= m["movement_frame"] + 1
+    assert m["false_holds"] == 0
+    assert figures["records"]["audit_ok"]
+
+
+#: The permit's heartbeat allows for a test machine busy with other work (the loop's own timing
+#: is the monitoring tests' and benchmark's business).
+LENIENT = replace(
+    default_config(), interlock=SimInterlockConfig(heartbeat_timeout_ms=2000.0, watchdog_ms=2000.0)
+)
+
+
+def _run(seed, keep=None, stages=None):
+    return run_demo(
+        DemoSettings(
+            seed=seed, config=LENIENT, link=ChairLink.IN_PROCESS, movement_after_s=(0.3, 0.6)
+        ),
+        keep=keep,
+        progress=lambda stage, done, total: stages.append(stage) if stages is not None else None,
+    )
+
+
+@pytest.mark.slow
+def test_demo_meets_the_figures_and_keeps_its_records(tmp_path):
+    stages: list[DemoStage] = []
+    result = _run(1, tmp_path, stages)
+    assert result.shortfalls() == []
+    _check_figures(json.loads(json.dumps(result.figures(), default=float)))
+    assert list(dict.fromkeys(stages)) == list(DemoStage)
+    assert result.database == tmp_path / "spg-records.sqlite"
+    assert read_plan(tmp_path / "plan.txt").reference_ids == result.positioning.plan.reference_ids
+    assert sorted(p.name for p in (tmp_path / "calibrations").iterdir()) == [
+        "station-1.json",
+        "station-2.json",
+        "station-3.json",
+    ]
+    reports = {p.name for p in (tmp_path / "reports").iterdir()}
+    assert {"positioning.txt", "monitoring.txt", "residuals.png", "monitoring.png"} <= reports
+    assert "Determination 1" in (tmp_path / "reports" / "positioning.txt").read_text()
+    assert main(["audit", "verify", "--db", str(result.database)]) == 0
+
+
+@pytest.mark.slow
+def test_demo_meets_the_figures_in_a_temporary_directory():
+    result = _run(2)
+    assert result.shortfalls() == []
+    assert result.database is None and result.audit.ok
+    _check_figures(json.loads(json.dumps(result.figures(), default=float)))
+
+
+@pytest.mark.slow
+def test_spg_demo_json_over_the_chair_protocol(tmp_path, capsys):
+    """The command itself, with the chair simulator on a pseudo-terminal (the default)."""
+    config = tmp_path / "room.toml"
+    config.write_text(
+        "[interlock]\nkind = 'sim'\nheartbeat_timeout_ms = 2000\nwatchdog_ms = 2000\n",
+        encoding="utf-8",
+    )
+    keep = tmp_path / "kept"
+    code = main(["demo", "--seed", "3", "--json", "--keep", str(keep), "--config", str(config)])
+    figures = json.loads(capsys.readouterr().out)
+    assert code == 0, figures["shortfalls"]
+    assert figures["shortfalls"] == []
+    _check_figures(figures)
+    moves = figures["positioning"]["iterations"] - 1  # the last determination moves nothing
+    with RecordStore.open(keep / "spg-records.sqlite", create=False) as store:
+        sent = [e.sent.split()[0] for e in store.chair_exchanges()]
+    assert sent == ["$ZERO"] + ["$MOVE"] * moves
