@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import shutil
 import sqlite3
 from collections.abc import Iterator
 from pathlib import Path
@@ -212,15 +213,28 @@ def record_treatment(store: RecordStore, seed: int = 0, n_frames: int = 120) -> 
     return Treatment(cals, check, system, plan, run, monitoring, range(first.start, second.stop))
 
 
-def tamper(path: Path, *statements: str) -> None:
-    """Edit the file behind the store's back: drop every trigger, then run ``statements``."""
+def tamper(path: Path, *statements: str, restore_triggers: bool = True) -> None:
+    """Edit the file behind the store's back: drop every trigger, run ``statements``, and (as a
+    careful forger would) put the triggers back."""
     raw = sqlite3.connect(path)
     try:
-        triggers = raw.execute("SELECT name FROM sqlite_master WHERE type = 'trigger'").fetchall()
-        for (name,) in triggers:
+        triggers = raw.execute(
+            "SELECT name, sql FROM sqlite_master WHERE type = 'trigger'"
+        ).fetchall()
+        for name, _sql in triggers:
             raw.execute(f"DROP TRIGGER {name}")
         for statement in statements:
             raw.execute(statement)
+        if restore_triggers:
+            for _name, sql in triggers:
+                raw.execute(sql)
         raw.commit()
     finally:
         raw.close()
+
+
+def copy_store(source: Path, target: Path) -> Path:
+    """Copy a closed records database with its key and anchor file (modes kept)."""
+    for suffix in ("", ".key", ".anchor"):
+        shutil.copy2(source.with_name(source.name + suffix), target.with_name(target.name + suffix))
+    return target

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import sqlite3
 from pathlib import Path
 
@@ -14,7 +13,7 @@ from hypothesis import strategies as st
 from spg.store import AuditReport, RecordStore, verify
 from spg.store.audit import GENESIS, canonical_json, entry_hash
 
-from .conftest import TickingClock, record_treatment, tamper
+from .conftest import TickingClock, copy_store, record_treatment, tamper
 
 
 def reverify(path: Path) -> AuditReport:
@@ -123,8 +122,8 @@ def test_a_rehashed_entry_breaks_the_next_link(treated: Path) -> None:
             WHERE "index" = 9""",
     )
     report = reverify(treated)
-    assert not report.ok and report.first_bad_index == 10
-    assert "previous hash" in (report.reason or "")
+    assert not report.ok and report.first_bad_index == 9
+    assert "not authenticated by the records key" in (report.reason or "")
 
 
 def test_a_deleted_entry_is_found(treated: Path) -> None:
@@ -213,8 +212,8 @@ def test_a_forged_records_reference_is_found(treated: Path) -> None:
         previous = digest
     tamper(treated, *statements)
     report = reverify(treated)
-    assert not report.ok and report.first_bad_index == 4
-    assert "unknown table 'secrets'" in (report.reason or "")
+    assert not report.ok and report.first_bad_index == 4  # the rebuilt entries have no valid MAC
+    assert "not authenticated" in (report.reason or "")
 
 
 @pytest.fixture(scope="module")
@@ -236,8 +235,7 @@ def template(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_any_changed_field_of_any_entry_is_found(
     template: Path, tmp_path_factory: pytest.TempPathFactory, index: int, field: str
 ) -> None:
-    path = tmp_path_factory.mktemp("audit") / "records.sqlite"
-    shutil.copyfile(template, path)
+    path = copy_store(template, tmp_path_factory.mktemp("audit") / "records.sqlite")
     value = {
         "timestamp": "'2030-01-01T00:00:00.000000+00:00'",
         "kind": "'forged'",

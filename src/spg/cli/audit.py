@@ -1,7 +1,10 @@
-"""``spg audit verify``: check the hash chain of the records database.
+"""``spg audit verify``: check the records database, its keyed hash chain and its anchor.
 
-Exit status 0 when the chain and the records it covers are intact, 1 when they are not, 2 when
-the database cannot be read (missing, not an SPG record store, another schema revision).
+Exit status 0 when the file, the chain (authenticated by the records key), the records it covers,
+the anchored heads and the triggers are intact; 1 when anything is not (or the key or the anchor
+file is missing); 2 when the database cannot be read (missing, corrupt, not an SPG record store,
+another schema revision).  With ``--head INDEX:HASH`` (from a printed report) it also checks that
+the chain still holds that entry.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import typer
 
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
+from spg.errors import InputError
 from spg.store import default_database, verify_file
 
 audit_app = typer.Typer(
@@ -21,6 +25,14 @@ audit_app = typer.Typer(
     no_args_is_help=True,
 )
 app.add_typer(audit_app, name="audit")
+
+
+def _parse_head(text: str) -> tuple[int, str]:
+    index, _, digest = text.partition(":")
+    digest = digest.strip().lower()
+    if not index.strip().isdigit() or len(digest) != 64 or set(digest) - set("0123456789abcdef"):
+        raise InputError("expected INDEX:HASH (an entry number and 64 hex digits)", field="--head")
+    return int(index), digest
 
 
 @audit_app.command("verify")
@@ -33,13 +45,21 @@ def verify_command(
             dir_okay=False,
         ),
     ] = None,
+    head: Annotated[
+        str | None,
+        typer.Option(
+            "--head",
+            help="INDEX:HASH of the audit head printed on a report: must still be in the chain.",
+        ),
+    ] = None,
     json_output: Annotated[
         bool, typer.Option("--json", help="Print one JSON object instead of a report.")
     ] = False,
 ) -> None:
     """Verify every audit entry and the record rows it covers; exit 1 if anything was altered."""
     path = db if db is not None else default_database()
-    report = verify_file(path)
+    expected = _parse_head(head) if head is not None else None
+    report = verify_file(path, expect_head=expected)
     if json_output:
         emit_json(
             {
@@ -48,12 +68,15 @@ def verify_command(
                 "first_bad_index": report.first_bad_index,
                 "reason": report.reason,
                 "head_hash": report.head_hash,
+                "head_index": report.head_index,
+                "anchored_index": report.anchored_index,
                 "database": str(path),
             }
         )
     elif report.ok:
         console.print(
-            f"{path}: audit log ok, {report.entries} entries, head {report.head_hash}",
+            f"{path}: audit log ok, {report.entries} entries, head {report.head_hash}, "
+            f"anchored up to entry {report.anchored_index}",
             soft_wrap=True,
         )
     else:

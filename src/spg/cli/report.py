@@ -2,7 +2,9 @@
 
 ``spg report calibration ID``, ``calibration-check [ID]``, ``system-check [ID]``,
 ``positioning ID`` (the scan → beam transformation), ``monitoring ID [--plot PNG]`` print plain
-text (or write it with ``--out``); ``spg report residuals --out PNG [ID …]`` plots the residual
+text (or write it with ``--out``), ending with the audit head of the records (entry and hash:
+kept on paper, it lets ``spg audit verify --head`` prove nothing was removed since);
+``spg report residuals --out PNG [ID …]`` plots the residual
 vectors of calibrations (default: the latest accepted calibration of every camera).  The
 database is only read.
 """
@@ -54,6 +56,19 @@ def _store(db: Path | None) -> RecordStore:
     )
 
 
+def _with_head(store: RecordStore, text: str) -> str:
+    """The report followed by the audit head: kept on paper, it shows any later truncation."""
+    head = store.audit_head()
+    if head is None:
+        return text
+    index, digest = head
+    return (
+        text.rstrip("\n")
+        + f"\n\nRecords {store.source}: audit head entry {index}, hash {digest}\n"
+        + "(spg audit verify finds any change made after this report was printed)\n"
+    )
+
+
 def _emit(text: str, out: Path | None) -> None:
     if out is None:
         typer.echo(text, nl=False)
@@ -71,7 +86,7 @@ def calibration_command(
 ) -> None:
     """One DLT calibration: parameters, orientation, residuals, σ̂0 (§8.1.5, Appendix B)."""
     with _store(db) as store:
-        text = calibration_report(store.calibration(calibration_id))
+        text = _with_head(store, calibration_report(store.calibration(calibration_id)))
     _emit(text, out)
 
 
@@ -91,7 +106,7 @@ def calibration_check_command(
         if record is None:
             raise InputError("the records hold no calibration check", field="check_id")
         cals = {i: store.calibration(i) for i in record.calibration_ids}
-        text = calibration_check_report(record, cals)
+        text = _with_head(store, calibration_check_report(record, cals))
     _emit(text, out)
 
 
@@ -108,7 +123,7 @@ def system_check_command(
         )
         if record is None:
             raise InputError("the records hold no system check", field="check_id")
-        text = system_check_report(record)
+        text = _with_head(store, system_check_report(record))
     _emit(text, out)
 
 
@@ -121,7 +136,7 @@ def positioning_command(
     """The scan → beam transformation of every determination, the moves and λ (§8.4)."""
     with _store(db) as store:
         run = store.positioning(run_id)
-        text = transformation_report(run, store.plan(run.plan_id))
+        text = _with_head(store, transformation_report(run, store.plan(run.plan_id)))
     _emit(text, out)
 
 
@@ -138,7 +153,10 @@ def monitoring_command(
     with _store(db) as store:
         record = store.monitoring(monitoring_id)
         frames = store.frames(monitoring_id)
-        text = monitoring_report(record, frames, store.permit_changes(monitoring_id=monitoring_id))
+        text = _with_head(
+            store,
+            monitoring_report(record, frames, store.permit_changes(monitoring_id=monitoring_id)),
+        )
         if plot is not None:
             beam_off = None if record.summary is None else record.summary.beam_off_frame
             monitoring_plot(

@@ -5,7 +5,6 @@ The workflow writes every result through :class:`RecordStore` (thesis ยง8.1.5, ย
 chain and the records it covers.  See ``docs/RECORDS.md``.
 """
 
-from spg.store.audit import AuditReport, verify
 from spg.store.db import MonitoringEnd, PermitState, PlanItemKind, PositioningOutcome
 from spg.store.records import (
     CalibrationCheckRecord,
@@ -32,6 +31,7 @@ from spg.store.recordstore import (
     default_database,
     verify_file,
 )
+from spg.store.verify import AuditReport, verify
 
 __all__ = [
     "DEFAULT_DATABASE",

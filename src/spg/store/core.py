@@ -21,9 +21,11 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from spg.errors import InputError, SPGError
 from spg.store import db, queries
+from spg.store.anchor import anchor_path_for, append_anchor
 from spg.store.audit import RowRange, append_entry
 from spg.store.convert import aware, json_value
 from spg.store.engine import READ_ONLY, database_url, make_engine
+from spg.store.keys import create_private, key_id, key_path_for, load_key
 from spg.store.migrate import current_revision, head_revision, known_revisions, upgrade
 
 __all__ = ["StoreCore", "StoreError"]
@@ -40,23 +42,63 @@ def _utc_now() -> dt.datetime:
 
 
 def _check_file(path: Path, source: str, create: bool) -> None:
-    """Refuse a missing file (unless ``create``) or one that is not SQLite, before touching it."""
+    """Refuse a missing file (unless ``create``) or one that is not SQLite, before touching it.
+
+    A new file is created here, empty and owner-only (``0600``: records hold patient
+    identifiers); SQLite gives its ``-wal`` and ``-shm`` files the same permissions.
+    """
     if not path.exists():
         if not create:
             raise InputError("no records database here", source=source)
         if not path.parent.is_dir():
             raise InputError(f"directory {path.parent} does not exist", source=source)
+        try:
+            os.close(create_private(path))
+        except FileExistsError:
+            pass  # another process created it first; SQLite opens it below
+        except OSError as exc:
+            raise InputError(f"cannot create: {exc.strerror}", source=source) from exc
         return
     if path.is_dir():
         raise InputError("is a directory, not a records database", source=source)
+    if not path.is_file():
+        raise InputError("is not a regular file (refusing to touch it)", source=source)
     with path.open("rb") as handle:
         header = handle.read(len(SQLITE_MAGIC))
     if header and header != SQLITE_MAGIC:
         raise InputError("is not an SQLite database (refusing to touch it)", source=source)
 
 
-def _prepare(engine: Engine, source: str, migrate: bool, now: dt.datetime) -> None:
-    """Check the schema revision and, if allowed, upgrade to head in one transaction."""
+def _quick_check(engine: Engine, source: str) -> None:
+    """Refuse a structurally broken file (SQLite ``PRAGMA quick_check``) before anything acts."""
+    with engine.connect() as connection:
+        problems = [row[0] for row in connection.exec_driver_sql("PRAGMA quick_check(5)")]
+    if problems != ["ok"]:
+        raise InputError(
+            "is corrupt (SQLite quick_check: " + "; ".join(problems) + "); nothing was written",
+            source=source,
+        )
+
+
+def _keyed(engine: Engine) -> bool:
+    """Whether the database already holds entries authenticated by a records key."""
+    with engine.connect() as connection:
+        columns = {row[1] for row in connection.exec_driver_sql("PRAGMA table_info(audit_entries)")}
+        if "mac" not in columns:
+            return False
+        found = connection.exec_driver_sql(
+            "SELECT 1 FROM audit_entries WHERE mac IS NOT NULL LIMIT 1"
+        ).first()
+        return found is not None
+
+
+def _prepare(
+    engine: Engine, source: str, migrate: bool, now: dt.datetime, key: bytes | None
+) -> tuple[int, str, str] | None:
+    """Check the schema revision and, if allowed, upgrade to head in one transaction.
+
+    Returns the new audit head when an entry was written (creation or migration).
+    """
     with engine.begin() as connection:
         tables = set(inspect(connection).get_table_names())
         current = current_revision(connection) if "alembic_version" in tables else None
@@ -74,8 +116,8 @@ def _prepare(engine: Engine, source: str, migrate: bool, now: dt.datetime) -> No
             )
         head = head_revision()
         if current == head:
-            return
-        if not migrate:
+            return None
+        if not migrate or key is None:
             raise InputError(
                 f"has schema revision {current!r}; this SPG needs {head!r} "
                 "(open it with migration to upgrade it)",
@@ -83,16 +125,28 @@ def _prepare(engine: Engine, source: str, migrate: bool, now: dt.datetime) -> No
             )
         upgrade(connection)
         with Session(bind=connection) as session:
-            append_entry(session, "store.migrated", {"from": current, "to": head}, now)
+            payload = {"from": current, "to": head, "key_id": key_id(key)}
+            return append_entry(session, "store.migrated", payload, now, key=key)
 
 
 class StoreCore:
     """Opening, closing and the transaction helpers shared by the record store's methods."""
 
-    def __init__(self, engine: Engine, source: str, clock: Callable[[], dt.datetime]) -> None:
+    def __init__(
+        self,
+        engine: Engine,
+        source: str,
+        clock: Callable[[], dt.datetime],
+        key: bytes | None = None,
+        key_path: Path | None = None,
+        anchor_path: Path | None = None,
+    ) -> None:
         self._engine = engine
         self._source = source
         self._clock = clock
+        self._key = key
+        self._key_path = key_path
+        self._anchor_path = anchor_path
         self._sessions = sessionmaker(engine, expire_on_commit=False)
         self._reads = sessionmaker(engine.execution_options(**READ_ONLY), expire_on_commit=False)
         self._closed = False
@@ -107,6 +161,8 @@ class StoreCore:
         create: bool = True,
         migrate: bool = True,
         clock: Callable[[], dt.datetime] | None = None,
+        key_path: str | os.PathLike[str] | None = None,
+        anchor_path: str | os.PathLike[str] | None = None,
     ) -> Self:
         """Open (creating or upgrading to the current schema) the records database ``target``.
 
@@ -120,6 +176,11 @@ class StoreCore:
             Upgrade an older schema to this version's (else: InputError).
         clock : callable returning an aware datetime, optional
             Source of record and audit times (injected for deterministic tests).
+        key_path : str or path-like, optional
+            The records key (default: ``$SPG_RECORDS_KEY``, else ``<database>.key``), created
+            ``0600`` on first use by a store opened with ``migrate``.
+        anchor_path : str or path-like, optional
+            The anchor file (default: ``$SPG_ANCHOR``, else ``<database>.anchor``).
 
         Returns
         -------
@@ -129,25 +190,79 @@ class StoreCore:
         ------
         InputError
             Naming the file: not an SQLite database, not an SPG record store, a schema revision
-            unknown to this SPG (a newer one), a missing file with ``create=False``.  Nothing in
-            the file is changed.
+            unknown to this SPG (a newer one), a missing file with ``create=False``, a corrupt
+            file (SQLite ``quick_check``, run when opened with ``migrate``, that is, before a
+            stage writes), a keyed store whose key is missing.  Nothing in the file is changed.
         """
         url = database_url(target)
         source = url.database or str(target)
-        database = url.database
-        if database and database != ":memory:" and not database.startswith("file:"):
+        database = url.database or ""
+        on_disk = database not in ("", ":memory:") and not database.startswith("file:")
+        if on_disk:
             _check_file(Path(database), source, create)
+        elif key_path is None and database not in ("", ":memory:"):
+            raise InputError("a database given by URI needs an explicit key_path", source=source)
         clock = clock or _utc_now
+        keys = Path(key_path) if key_path is not None else None
+        if keys is None and on_disk:
+            keys = key_path_for(database)
+        anchors = Path(anchor_path) if anchor_path is not None else None
+        if anchors is None and on_disk:
+            anchors = anchor_path_for(database)
         engine = make_engine(url)
         try:
-            _prepare(engine, source, migrate, aware(clock(), "clock"))
+            if migrate:
+                _quick_check(engine, source)
+            key = cls._open_key(engine, keys, source, writing=migrate)
+            head = _prepare(engine, source, migrate, aware(clock(), "clock"), key)
+            if head is not None and anchors is not None and key is not None:
+                append_anchor(anchors, key, *head)
         except sqlalchemy.exc.DBAPIError as exc:
             engine.dispose()
-            raise InputError(f"cannot open records database: {exc.orig}", source=source) from exc
+            raise InputError(
+                f"cannot open records database (corrupt or unreadable): {exc.orig}", source=source
+            ) from exc
+        except OSError as exc:
+            engine.dispose()
+            raise InputError(f"cannot write the anchor file {anchors}: {exc}", source=source) from (
+                exc
+            )
         except BaseException:
             engine.dispose()
             raise
-        return cls(engine, source, clock)
+        return cls(engine, source, clock, key, keys, anchors)
+
+    @staticmethod
+    def _open_key(engine: Engine, path: Path | None, source: str, writing: bool) -> bytes | None:
+        """The records key: read, or created for a writer of a store not keyed yet."""
+        if path is None:  # an in-memory database: a key for this process only
+            import secrets
+
+            return secrets.token_bytes(32)
+        keyed = _keyed(engine)
+        key = load_key(path, create=writing and not keyed)
+        if key is None and writing:
+            raise InputError(
+                f"the records key {path} is missing: this store's audit chain is keyed; "
+                "restore the key file (or set $SPG_RECORDS_KEY) before writing",
+                source=source,
+            )
+        return key
+
+    @property
+    def key(self) -> bytes | None:
+        """The records key (``None`` when a read-only opener found none)."""
+        return self._key
+
+    @property
+    def key_path(self) -> Path | None:
+        """The file of the records key (``None`` for an in-memory database)."""
+        return self._key_path
+
+    @property
+    def anchor_path(self) -> Path | None:
+        """The anchor file (``None`` for an in-memory database)."""
+        return self._anchor_path
 
     @property
     def source(self) -> str:
@@ -187,6 +302,8 @@ class StoreCore:
     def _write(self, what: str) -> Iterator[Session]:
         """One write transaction (``BEGIN IMMEDIATE``), committed on leaving the block."""
         self._check_open()
+        if self._key is None:
+            raise StoreError(f"{self._source}: opened read-only (no records key); cannot write")
         try:
             with self._sessions.begin() as session:
                 yield session
@@ -196,6 +313,15 @@ class StoreCore:
             raise InputError(f"cannot record {what}: {exc.orig}", source=self._source) from exc
         except sqlalchemy.exc.DBAPIError as exc:
             raise StoreError(f"{self._source}: cannot record {what}: {exc.orig}") from exc
+        head = session.info.get("spg_head")
+        if head is not None and self._anchor_path is not None:
+            try:
+                append_anchor(self._anchor_path, self._key, *head)
+            except OSError as exc:
+                raise StoreError(
+                    f"{self._source}: {what} was recorded, but its head could not be anchored "
+                    f"in {self._anchor_path}: {exc.strerror}"
+                ) from exc
 
     @contextmanager
     def _read(self) -> Iterator[Session]:
@@ -231,7 +357,11 @@ class StoreCore:
     def _audit(
         self, session: Session, kind: str, payload: Mapping[str, Any], rows: Sequence[RowRange]
     ) -> None:
-        append_entry(session, kind, json_value(payload, "payload"), self._now(), rows)
+        if self._key is None:  # pragma: no cover - _write refuses first
+            raise StoreError(f"{self._source}: no records key")
+        session.info["spg_head"] = append_entry(
+            session, kind, json_value(payload, "payload"), self._now(), rows, key=self._key
+        )
 
     def _named(
         self,

@@ -96,12 +96,15 @@ class PositioningOutcome(enum.Enum):
 
 
 class MonitoringEnd(enum.Enum):
-    """Why monitoring (§8.5) ended: dose complete, operator stop, patient movement, or a fault."""
+    """Why monitoring (§8.5) ended: dose complete, operator stop, patient movement, a fault, or
+    an abnormal end (the process was killed or lost power; closed on the next start).
+    """
 
     DOSE_COMPLETE = "dose_complete"
     OPERATOR_STOP = "operator_stop"
     MOVEMENT = "movement"
     FAULT = "fault"
+    ENDED_ABNORMALLY = "ended_abnormally"
 
 
 class UTCDateTime(TypeDecorator[dt.datetime]):
@@ -155,7 +158,9 @@ class AuditEntry(Base):
     """One entry of the append-only, hash-chained audit log.
 
     ``hash`` is the SHA-256 of the canonical JSON of ``(index, timestamp, kind, payload,
-    previous)``; see :func:`spg.store.audit.entry_hash`.
+    previous)``; see :func:`spg.store.audit.entry_hash`.  ``mac`` is the HMAC-SHA256 of the same
+    text under the records key (:func:`spg.store.audit.entry_mac`); it is ``NULL`` only in entries
+    written before revision ``0002_reliability``.
     """
 
     __tablename__ = "audit_entries"
@@ -166,6 +171,7 @@ class AuditEntry(Base):
     payload: Mapped[dict[str, Any]]
     previous: Mapped[str] = mapped_column(String(64))
     hash: Mapped[str] = mapped_column(String(64), unique=True)
+    mac: Mapped[str | None] = mapped_column(String(64))
 
 
 class Station(Base):

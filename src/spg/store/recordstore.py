@@ -11,6 +11,7 @@ are never changed; the database refuses updates and deletes.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import os
 from collections.abc import Mapping, Sequence
@@ -20,7 +21,7 @@ from typing import Any
 from sqlalchemy import select
 
 from spg.store import db, queries
-from spg.store.audit import AuditReport, verify_connection
+from spg.store.anchor import read_anchors
 from spg.store.convert import json_object, text
 from spg.store.core import StoreError
 from spg.store.records import (
@@ -35,6 +36,7 @@ from spg.store.records import (
     PositioningRecord,
     SystemCheckRecord,
 )
+from spg.store.verify import AuditReport, Trust, verify_connection
 from spg.store.write_calibration import CalibrationWrites
 from spg.store.write_monitoring import MonitoringWrites
 from spg.store.write_positioning import PositioningWrites
@@ -176,10 +178,28 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
             ).first()
             return None if head is None else (head[0], head[1])
 
+    def trust(self) -> Trust:
+        """The records key and the anchored heads this store verifies against."""
+        key_source = f"the records key {self.key_path}" if self.key_path else "the records key"
+        anchor_source = str(self.anchor_path) if self.anchor_path else "no anchor file"
+        anchors = None
+        problem = None
+        path = self.anchor_path
+        if path is not None and self.key is not None and (path.exists() or path.is_symlink()):
+            if not path.is_file():
+                problem = f"anchor file {path} is not a regular file"
+            else:
+                try:
+                    anchors, problem = read_anchors(path, self.key)
+                except OSError as exc:
+                    problem = f"anchor file {path} cannot be read: {exc.strerror}"
+        return Trust(self.key, key_source, anchors, anchor_source, problem)
+
     def verify(self) -> AuditReport:
-        """Verify the audit chain and the rows it covers (see :func:`spg.store.audit.verify`)."""
+        """Verify the records (see :func:`spg.store.verify.verify_connection`)."""
+        trust = self.trust()
         with self.read_connection() as connection:
-            return verify_connection(connection)
+            return verify_connection(connection, trust)
 
 
 def default_database(environ: Mapping[str, str] | None = None) -> Path:
@@ -199,13 +219,43 @@ def default_database(environ: Mapping[str, str] | None = None) -> Path:
     return Path(env.get("SPG_DB") or DEFAULT_DATABASE)
 
 
-def verify_file(target: str | os.PathLike[str]) -> AuditReport:
-    """Verify the audit log of an existing records database, changing nothing in it.
+def verify_file(
+    target: str | os.PathLike[str], *, expect_head: tuple[int, str] | None = None
+) -> AuditReport:
+    """Verify an existing records database (see :meth:`RecordStore.verify`), changing nothing.
+
+    Parameters
+    ----------
+    target : str or path-like
+        The database; its key and anchor file are found as :meth:`RecordStore.open` finds them.
+    expect_head : (int, str), optional
+        An audit head (index, hash) noted elsewhere, e.g. on a printed report: the chain must
+        still hold that entry.
 
     Raises
     ------
     InputError
-        The file is missing, not an SPG record store, or of another schema revision.
+        The file is missing, corrupt beyond opening, not an SPG record store, or of another
+        schema revision.
     """
     with RecordStore.open(target, create=False, migrate=False) as store:
-        return store.verify()
+        report = store.verify()
+    if report.ok and expect_head is not None:
+        index, digest = expect_head
+        problem = _missing_head(target, index, digest)
+        if problem is not None:
+            return dataclasses.replace(report, ok=False, reason=problem)
+    return report
+
+
+def _missing_head(target: str | os.PathLike[str], index: int, digest: str) -> str | None:
+    with RecordStore.open(target, create=False, migrate=False) as store:
+        with store.read_connection() as connection:
+            stored = connection.execute(
+                select(db.AuditEntry.hash).where(db.AuditEntry.index == index)
+            ).scalar_one_or_none()
+    if stored is None:
+        return f"entry {index}, noted on a report, is not in the chain (truncated)"
+    if stored != digest:
+        return f"entry {index} differs from the one noted on a report (the chain was rewritten)"
+    return None
