@@ -217,10 +217,11 @@ class StoreCore:
             head = _prepare(engine, source, migrate, aware(clock(), "clock"), key)
             if head is not None and anchors is not None and key is not None:
                 append_anchor(anchors, key, *head)
-        except sqlalchemy.exc.DBAPIError as exc:
+        except (sqlalchemy.exc.DBAPIError, UnicodeError) as exc:
             engine.dispose()
+            why = exc.orig if isinstance(exc, sqlalchemy.exc.DBAPIError) else exc
             raise InputError(
-                f"cannot open records database (corrupt or unreadable): {exc.orig}", source=source
+                f"cannot open records database (corrupt or unreadable): {why}", source=source
             ) from exc
         except OSError as exc:
             engine.dispose()

@@ -18,6 +18,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import sqlalchemy.exc
 from sqlalchemy import select
 
 from spg.store import db, queries
@@ -198,8 +199,12 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
     def verify(self) -> AuditReport:
         """Verify the records (see :func:`spg.store.verify.verify_connection`)."""
         trust = self.trust()
-        with self.read_connection() as connection:
-            return verify_connection(connection, trust)
+        try:
+            with self.read_connection() as connection:
+                return verify_connection(connection, trust)
+        except (sqlalchemy.exc.DBAPIError, UnicodeError) as exc:  # broken under the snapshot
+            why = exc.orig if isinstance(exc, sqlalchemy.exc.DBAPIError) else exc
+            return AuditReport(False, 0, None, f"the database cannot be read: {why}")
 
 
 def default_database(environ: Mapping[str, str] | None = None) -> Path:
