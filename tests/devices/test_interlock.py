@@ -97,7 +97,7 @@ def test_missed_heartbeat_drops_the_permit(clock: FakeClock) -> None:
     assert interlock.state is PermitState.FAULT
     assert module.read() is False
     assert seen[-1].state is PermitState.FAULT
-    assert seen[-1].reason == "heartbeat missed: last 120 ms ago, limit 100 ms"
+    assert seen[-1].reason == "heartbeat missed by 20 ms (last beat 120 ms ago, limit 100 ms)"
     assert interlock.heartbeat() is PermitState.FAULT
 
 

@@ -13,6 +13,11 @@ Two watchdogs keep the permit honest:
    its own watchdog time, so a crash of SPG, a hung interpreter or a broken cable also drops
    the permit, and a module that tripped does not close again on a refresh.
 
+While the permit is OFF the keeper keeps reading the relay back.  A relay found CLOSED after SPG
+commanded it open — someone else reached the relay module (Modbus has no authentication) — is an
+**alarm**: recorded as a FAULT change (so the record and the operator see it), answered at once
+with an open command, and latched: no permit is granted by this interlock afterwards.
+
 The permit is raised only by :meth:`~HeartbeatInterlock.request_permit` — an explicit request
 with a reason, accepted only with a fresh heartbeat and after the relay has been seen to open and
 close on command.  Nothing in this module ever calls it: not the constructor, not the keeper,
@@ -104,6 +109,9 @@ class HeartbeatInterlock:
         self._changes: list[PermitChange] = []
         self._last_beat: float | None = None
         self._closed = threading.Event()
+        self._commanded_open = False  # the relay was commanded open and read back open
+        self._alarm: str | None = None  # latched: the relay was closed by someone else
+        self.alarms = 0
         self._record(PermitState.OFF, f"interlock opened on {relay.description}")
         with self._relay_lock:
             problem = self._open_and_verify()
@@ -145,6 +153,7 @@ class HeartbeatInterlock:
 
     def _open_and_verify(self) -> str | None:
         """Command the relay open and read it back; a sentence describing a failure, or None."""
+        self._commanded_open = False
         try:
             self.relay.set(False)
             closed = self.relay.read()
@@ -155,6 +164,7 @@ class HeartbeatInterlock:
                 f"relay {self.relay.description} still reads CLOSED after the OFF command — "
                 "open the interlock chain by hand"
             )
+        self._commanded_open = True
         return None
 
     def _fault(self, reason: str) -> InterlockFault:
@@ -217,6 +227,11 @@ class HeartbeatInterlock:
             raise StageRefused("a permit request needs a reason for the record")
         if self._closed.is_set():
             raise StageRefused("the interlock is closed")
+        if self._alarm is not None:
+            raise StageRefused(
+                f"no permit after a relay alarm ({self._alarm}): check who else reaches the "
+                "relay module, then start SPG again"
+            )
         with self._relay_lock:
             if self._state is PermitState.ON:
                 raise StageRefused("the beam permit is already on")
@@ -230,6 +245,7 @@ class HeartbeatInterlock:
                 )
             problem = self._open_and_verify()
             if problem is None:
+                self._commanded_open = False
                 try:
                     self.relay.set(True)
                     if not self.relay.read():
@@ -307,8 +323,36 @@ class HeartbeatInterlock:
         except Exception as exc:  # the keeper must never die with the permit on
             self._fault(f"permit keeper failed: {type(exc).__name__}: {exc}")
 
+    def _watch_off(self) -> None:
+        """Permit OFF: read the relay back; one found CLOSED after SPG opened it is an alarm."""
+        with self._relay_lock:
+            if self._state is PermitState.ON or self._closed.is_set():
+                return
+            if not self._commanded_open:
+                return  # between a drop's record and its open command: not someone else
+            try:
+                closed = self.relay.read()
+            except Exception:  # a lost link while off is harmless: the module opens by itself
+                return
+            if not closed:
+                return
+            self.alarms += 1
+            first = self._alarm is None
+            self._alarm = (
+                f"relay {self.relay.description} found CLOSED while SPG holds the permit OFF"
+            )
+            if not first:  # already recorded: answer with the open command again
+                with contextlib.suppress(Exception):
+                    self.relay.set(False)
+                return
+        self._fault(
+            f"relay alarm: {self._alarm} — someone else closed it (the relay module must sit on "
+            "an isolated link); commanded open"
+        )
+
     def _service(self) -> None:
         if self._state is not PermitState.ON:
+            self._watch_off()
             return
         problem: str | None = None
         with self._relay_lock:
@@ -317,9 +361,10 @@ class HeartbeatInterlock:
             beat = self._last_beat
             age = float("inf") if beat is None else self._clock() - beat
             if age > self.heartbeat_timeout_s:
+                limit_ms = self.heartbeat_timeout_s * 1000
                 problem = (
-                    f"heartbeat missed: last {age * 1000:.0f} ms ago, limit "
-                    f"{self.heartbeat_timeout_s * 1000:.0f} ms"
+                    f"heartbeat missed by {age * 1000 - limit_ms:,.0f} ms (last beat "
+                    f"{age * 1000:,.0f} ms ago, limit {limit_ms:,.0f} ms)"
                 )
             else:
                 try:

@@ -39,8 +39,7 @@ from spg.store.records import (
 )
 from spg.store.verify import AuditReport, Trust, verify_connection
 from spg.store.write_calibration import CalibrationWrites
-from spg.store.write_monitoring import MonitoringWrites
-from spg.store.write_positioning import PositioningWrites
+from spg.store.write_recovery import RecoveryWrites
 
 __all__ = ["DEFAULT_DATABASE", "RecordStore", "StoreError", "default_database", "verify_file"]
 
@@ -48,7 +47,7 @@ __all__ = ["DEFAULT_DATABASE", "RecordStore", "StoreError", "default_database", 
 DEFAULT_DATABASE = "spg-records.sqlite"
 
 
-class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
+class RecordStore(CalibrationWrites, RecoveryWrites):
     """SPG's treatment records in one SQLite file, with a hash-chained audit log.
 
     Open it with :meth:`open`; use it as a context manager or call :meth:`close`.
@@ -56,7 +55,8 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
     the new record's id; every read method returns frozen records (:mod:`spg.store.records`).
     Times: each write takes an optional timezone-aware ``at`` (default: now, from the clock).
     The write methods are grouped by thesis stage in :mod:`~spg.store.write_calibration`,
-    :mod:`~spg.store.write_positioning` and :mod:`~spg.store.write_monitoring`.
+    :mod:`~spg.store.write_positioning` and :mod:`~spg.store.write_monitoring`; the journal and
+    the recovery after an abnormal end are in :mod:`~spg.store.write_recovery`.
     """
 
     # --------------------------------------------------------------------------- operator

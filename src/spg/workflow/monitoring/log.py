@@ -6,6 +6,12 @@ frames, :class:`MonitoringRecorder` writes the pending rows to the record store 
 transaction, and it writes every permit change as soon as the loop has acted on it (the permit
 is dropped *before* its reason is written: a write waits on the disk).  On every way out of the
 loop the recorder flushes what is left, so no frame is lost.
+
+When the database cannot be written (disk full, I/O error) the first failed write stops the loop
+(a frame batch raises, the beam goes off); from then on the recorder keeps the permit changes and
+the end of the run in the store's local beam-off journal instead (:mod:`spg.store.journal`),
+which the next start writes into the records; :meth:`MonitoringRecorder.finish` then raises a
+:class:`~spg.store.StoreError` that says so.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ import numpy as np
 
 from spg.devices.protocols import Interlock, PermitChange
 from spg.devices.protocols import PermitState as DevicePermit
-from spg.store import FrameFigures, RecordStore
+from spg.store import FrameFigures, RecordStore, StoreError
 from spg.store.db import MonitoringEnd
 from spg.store.db import PermitState as StoredPermit
 from spg.workflow.monitoring.types import FAULTS_BY_CODE, MonitoringTrace
@@ -169,6 +175,17 @@ class MonitoringRecorder:
         self.monitoring_id: int | None = None
         self._flushed = 0
         self._finished = False
+        self._broken: StoreError | None = None
+        self._journal: str | None = None
+
+    def _journal_entry(self, entry: Mapping[str, Any]) -> None:
+        """Keep ``entry`` in the beam-off journal (the database failed before)."""
+        if self._records is None:
+            return
+        try:
+            self._journal = str(self._records.store.journal(dict(entry)))
+        except StoreError as exc:  # nothing left to write to: the relay is open regardless
+            self._journal = f"nowhere ({exc})"
 
     def start(
         self, targets: Sequence[str], tolerance_mm: float, settings: Mapping[str, Any]
@@ -193,8 +210,17 @@ class MonitoringRecorder:
         if self._records is None or self.monitoring_id is None:
             self._flushed = log.n
             return
+        if self._broken is not None:  # frames are not committed once the database failed
+            self._flushed = log.n
+            return
         if log.n > self._flushed:
-            self._records.store.record_frames(self.monitoring_id, log.figures(self._flushed, log.n))
+            try:
+                self._records.store.record_frames(
+                    self.monitoring_id, log.figures(self._flushed, log.n)
+                )
+            except StoreError as exc:
+                self._broken = exc
+                raise
             self._flushed = log.n
 
     def permit_changes(self, frame: int | None) -> tuple[PermitChange, ...]:
@@ -206,12 +232,27 @@ class MonitoringRecorder:
                 reason = change.reason
                 if change.state is DevicePermit.FAULT:
                     reason = f"fault: {reason}"
-                self._records.store.record_permit_change(
-                    state=stored_permit(change.state),
-                    reason=reason,
-                    monitoring_id=self.monitoring_id,
-                    frame=frame,
-                )
+                state = stored_permit(change.state)
+                if self._broken is None:
+                    try:
+                        self._records.store.record_permit_change(
+                            state=state,
+                            reason=reason,
+                            monitoring_id=self.monitoring_id,
+                            frame=frame,
+                        )
+                    except StoreError as exc:
+                        self._broken = exc
+                if self._broken is not None:
+                    self._journal_entry(
+                        {
+                            "kind": "permit",
+                            "state": state.value,
+                            "reason": reason,
+                            "monitoring_id": self.monitoring_id,
+                            "frame": frame,
+                        }
+                    )
                 self._changes_recorded += 1
         else:
             self._changes_recorded += len(new)
@@ -219,11 +260,14 @@ class MonitoringRecorder:
 
     def event(self, frame: int | None, kind: str, detail: Mapping[str, Any]) -> None:
         """Record an event of the run."""
-        if self._records is None or self.monitoring_id is None:
+        if self._records is None or self.monitoring_id is None or self._broken is not None:
             return
-        self._records.store.record_monitoring_event(
-            monitoring_id=self.monitoring_id, kind=kind, frame=frame, detail=dict(detail)
-        )
+        try:
+            self._records.store.record_monitoring_event(
+                monitoring_id=self.monitoring_id, kind=kind, frame=frame, detail=dict(detail)
+            )
+        except StoreError as exc:
+            self._broken = exc
 
     def finish(
         self,
@@ -232,14 +276,38 @@ class MonitoringRecorder:
         beam_off_frame: int | None,
         details: Mapping[str, Any],
     ) -> None:
-        """Record the summary (once)."""
+        """Record the summary (once).
+
+        Raises
+        ------
+        StoreError
+            The database failed during the run: what could not be written is in the journal.
+        """
         if self._records is None or self.monitoring_id is None or self._finished:
             return
-        self._records.store.finish_monitoring(
-            monitoring_id=self.monitoring_id,
-            end=end,
-            reason=reason,
-            beam_off_frame=beam_off_frame,
-            details=dict(details),
-        )
+        if self._broken is None:
+            try:
+                self._records.store.finish_monitoring(
+                    monitoring_id=self.monitoring_id,
+                    end=end,
+                    reason=reason,
+                    beam_off_frame=beam_off_frame,
+                    details=dict(details),
+                )
+            except StoreError as exc:
+                self._broken = exc
         self._finished = True
+        if self._broken is not None:
+            self._journal_entry(
+                {
+                    "kind": "finish",
+                    "monitoring_id": self.monitoring_id,
+                    "end": end.value,
+                    "reason": reason,
+                    "beam_off_frame": beam_off_frame,
+                }
+            )
+            raise StoreError(
+                f"{self._broken}; the beam is off, and its record is kept in the beam-off "
+                f"journal {self._journal}: the next start writes it into the records"
+            )

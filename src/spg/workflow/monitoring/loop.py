@@ -4,6 +4,7 @@ records.  :func:`spg.workflow.monitoring.run.run_monitoring` is the entry point 
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
 import time
@@ -15,6 +16,7 @@ import numpy as np
 from spg.devices.protocols import CameraRig, Interlock, PermitState
 from spg.errors import DeviceFault, InputError
 from spg.imaging.window_centring import CentringStatus, ray_status
+from spg.store import StoreError
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
 from spg.workflow.monitoring.setup import PreparedMonitoring
@@ -212,6 +214,14 @@ class MonitoringLoop:
             return f"the entry point moved {self._entry:.2f} mm (tolerance {self._tol:g} mm)"
         return self._detail
 
+    def _interlock_cause(self, state: PermitState) -> str:
+        """Why the interlock dropped the permit, in its own words (e.g. the heartbeat missed)."""
+        changes = self.interlock.changes
+        last = changes[-1] if changes else None
+        if last is None or last.state is PermitState.ON:
+            return f"the interlock dropped the permit (state {state.value})"
+        return f"the interlock dropped the permit: {last.reason}"
+
     # ------------------------------------------------------------------ permit actions
     def _drop(self, reason: str) -> str:
         """Drop the permit now; returns a note when the interlock reported a problem."""
@@ -275,7 +285,7 @@ class MonitoringLoop:
                     fault = self._arm(index)
                 elif state is not PermitState.ON:
                     fault = Fault.INTERLOCK
-                    self._detail = f"the interlock dropped the permit (state {state.value})"
+                    self._detail = self._interlock_cause(state)
             if fault is not None:
                 message = self._describe(fault)
                 note = self._drop(f"{fault.value}: {message}")  # beam off first …
@@ -387,7 +397,8 @@ class MonitoringLoop:
                 else f"monitoring aborted: {describe_exception(error)}"
             ) + "".join(problems)
             self.events.append(MonitoringEvent(self.log.n, Fault.EXCEPTION.value, self.reason))
-        self.rec.flush(self.log)
+        with contextlib.suppress(StoreError):  # the recorder journals from here; finish raises
+            self.rec.flush(self.log)
         self.rec.permit_changes(self.beam_off_frame)
         if self.end is not None:
             self.rec.finish(self.end, self.reason, self.beam_off_frame, self.details())
