@@ -6,7 +6,10 @@ importing the modules below is what makes the commands available.
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
+from types import FrameType
 
 # Command modules, imported for their registration side effect: add yours to this list.
 from spg.cli import (  # noqa: F401
@@ -40,6 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     int
         The process exit status.
     """
+    # SIGTERM (a service manager, ``kill``) ends SPG as Ctrl-C does, so every clean-up runs:
+    # devices released, the permit dropped, the records closed.  ``spg monitor`` turns both into
+    # the operator's stop for the length of its loop.
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
         app(args=argv, prog_name="spg")
     except SPGError as exc:
@@ -56,4 +64,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("spg: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     return 0
+
+
+def _terminate(_signum: int, _frame: FrameType | None) -> None:
+    raise KeyboardInterrupt

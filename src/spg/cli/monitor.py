@@ -5,8 +5,9 @@ refused by the session ("monitoring needs a positioning within tolerance …"). 
 FILE --yes`` it first re-determines the patient's position through positioning (§8.4.5: a
 patient still in place needs no move) and then monitors until the dose (``--beam-on`` seconds
 of beam, or ``--max-frames``), Ctrl-C (an operator stop: the permit is dropped and the run
-ends normally), or a movement or fault.  In the simulated room the patient breathes and, with
-``--sim-movement-after``, moves.
+ends normally; SIGTERM likewise), or a movement or fault.  The room and its chair and relay are
+locked for the run: a second session is refused, naming the holder.  In the simulated room the
+patient breathes and, with ``--sim-movement-after``, moves.
 
 Exit status: 0 dose complete or operator stop; 1 the beam was held (movement or fault), the
 identification was not confirmed or the patient is not aligned; 2 refused or bad input.
@@ -23,10 +24,11 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.cli._render import console, emit_json, err_console
+from spg.cli._session import recover, stage_session
 from spg.cli.app import app
-from spg.config import load_config
+from spg.config import RoomConfig, load_config
 from spg.errors import InputError
-from spg.formats.plan import read_plan
+from spg.formats.plan import Plan, read_plan
 from spg.report.plots import monitoring_plot
 from spg.store import RecordStore, default_database
 from spg.workflow.monitoring.run import MonitoringSettings
@@ -83,6 +85,56 @@ def _print(r: MonitorStageResult) -> None:
             f"{f['beam_off_frame']}, false holds {f['false_holds']}",
             soft_wrap=True,
         )
+
+
+def _monitor(
+    room_config: RoomConfig,
+    database: Path,
+    directory: Path,
+    seed: int,
+    json_output: bool,
+    stop: threading.Event,
+    patient: SimulatedPatient,
+    plan: Plan | None,
+    confirmed: bool,
+    entry: str | None,
+    settings: MonitoringSettings,
+) -> MonitorStageResult:
+    """Open the room (locked by the caller) and the records, recover, and run the stage."""
+    room = open_room(room_config, seed=seed)
+    try:
+        with (
+            RecordStore.open(database) as store,
+            Progress(
+                TextColumn("monitoring"),
+                BarColumn(),
+                TextColumn("{task.completed} frames"),
+                console=err_console,
+                transient=True,
+                disable=json_output,
+            ) as bar,
+        ):
+            task = bar.add_task("monitoring", total=None)
+            recover(store)
+            ctx = room.context(store, directory, operator="spg command line")
+            interlock = room.interlock()
+            try:
+                return run_monitor_stage(
+                    ctx,
+                    interlock,
+                    plan=plan,
+                    confirmed=confirmed,
+                    entry_id=entry,
+                    settings=settings,
+                    room=room,
+                    patient=patient,
+                    stop=stop.is_set,
+                    progress=lambda done: bar.update(task, completed=done),
+                )
+            finally:
+                interlock.close()
+    finally:
+        room.close()
 
 
 # MonitoringSettings fields set from this command's options, for errors that name the option.
@@ -174,44 +226,30 @@ def monitor_command(
     directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
     patient = SimulatedPatient(sway, movement_after, movement_mm, seed)
     stop = threading.Event()
-    # Ctrl-C is the operator's stop: the loop drops the permit and ends normally.
+    # Ctrl-C is the operator's stop: the loop drops the permit and ends normally.  SIGTERM (a
+    # service manager, `kill`) is handled the same way, so its clean-up and records run too.
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
-    room = open_room(room_config, seed=seed)
+    previous_term = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if main else None
     try:
-        with (
-            RecordStore.open(database) as store,
-            Progress(
-                TextColumn("monitoring"),
-                BarColumn(),
-                TextColumn("{task.completed} frames"),
-                console=err_console,
-                transient=True,
-                disable=json_output,
-            ) as bar,
-        ):
-            task = bar.add_task("monitoring", total=None)
-            ctx = room.context(store, directory, operator="spg command line")
-            interlock = room.interlock()
-            try:
-                result = run_monitor_stage(
-                    ctx,
-                    interlock,
-                    plan=patient_plan,
-                    confirmed=yes,
-                    entry_id=entry,
-                    settings=settings,
-                    room=room,
-                    patient=patient,
-                    stop=stop.is_set,
-                    progress=lambda done: bar.update(task, completed=done),
-                )
-            finally:
-                interlock.close()
+        with stage_session(room_config, database):
+            result = _monitor(
+                room_config,
+                database,
+                directory,
+                seed,
+                json_output,
+                stop,
+                patient,
+                patient_plan,
+                yes,
+                entry,
+                settings,
+            )
     finally:
-        room.close()
         if main:
             signal.signal(signal.SIGINT, previous)
+            signal.signal(signal.SIGTERM, previous_term)
     s = result.summary
     if plot is not None and s is not None:
         monitoring_plot(

@@ -21,6 +21,7 @@ from rich.progress import BarColumn, Progress, TaskID, TextColumn
 from rich.table import Table
 
 from spg.cli._render import console, emit_json, err_console
+from spg.cli._session import recover, stage_session
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
@@ -65,16 +66,18 @@ JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.
 def _stage_context(
     config: Path | None, db: Path | None, calibrations: Path | None, seed: int
 ) -> Iterator[WorkflowContext]:
-    """Open the configured room and the records, and continue the recorded session."""
+    """Lock the room, open it and the records, and continue the recorded session."""
     room_config = load_config(config)
     database = db if db is not None else default_database()
     directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
-    room = open_room(room_config, seed=seed)
-    try:
-        with RecordStore.open(database) as store:
-            yield room.context(store, directory, operator="spg command line")
-    finally:
-        room.close()
+    with stage_session(room_config, database):
+        room = open_room(room_config, seed=seed)
+        try:
+            with RecordStore.open(database) as store:
+                recover(store)
+                yield room.context(store, directory, operator="spg command line")
+        finally:
+            room.close()
 
 
 def _num(value: float | None, digits: int = 3) -> str:
