@@ -29,9 +29,10 @@ from spg.store.recordstore import (
     RecordStore,
     StoreError,
     default_database,
+    verify,
     verify_file,
 )
-from spg.store.verify import AuditReport, verify
+from spg.store.verify import AuditReport
 
 __all__ = [
     "DEFAULT_DATABASE",

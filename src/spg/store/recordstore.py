@@ -41,7 +41,14 @@ from spg.store.verify import AuditReport, Trust, verify_connection
 from spg.store.write_calibration import CalibrationWrites
 from spg.store.write_recovery import RecoveryWrites
 
-__all__ = ["DEFAULT_DATABASE", "RecordStore", "StoreError", "default_database", "verify_file"]
+__all__ = [
+    "DEFAULT_DATABASE",
+    "RecordStore",
+    "StoreError",
+    "default_database",
+    "verify",
+    "verify_file",
+]
 
 #: The records database used when none is named (in the current directory).
 DEFAULT_DATABASE = "spg-records.sqlite"
@@ -222,6 +229,16 @@ def default_database(environ: Mapping[str, str] | None = None) -> Path:
     """
     env = os.environ if environ is None else environ
     return Path(env.get("SPG_DB") or DEFAULT_DATABASE)
+
+
+def verify(store: RecordStore) -> AuditReport:
+    """Verify the records of ``store``: see :func:`spg.store.verify.verify_connection`.
+
+    Detects an entry modified, deleted, inserted, reordered, re-hashed or forged; a record row
+    modified, deleted or inserted; the newest entries removed with their rows, a wiped or
+    replaced file (through the anchor file); dropped triggers; a corrupt file.
+    """
+    return store.verify()
 
 
 def verify_file(

@@ -22,7 +22,7 @@ import hmac
 import itertools
 import json
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import sqlalchemy.exc
 from sqlalchemy import Connection, Text, func, select, type_coerce
@@ -31,10 +31,7 @@ from spg.store.anchor import Anchor
 from spg.store.audit import GENESIS, entry_hash, entry_mac, row_digest
 from spg.store.keys import key_id
 
-if TYPE_CHECKING:
-    from spg.store.recordstore import RecordStore
-
-__all__ = ["AuditReport", "Trust", "verify", "verify_connection"]
+__all__ = ["AuditReport", "Trust", "verify_connection"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -372,12 +369,3 @@ def verify_connection(connection: Connection, trust: Trust) -> AuditReport:
         what = exc.orig if isinstance(exc, sqlalchemy.exc.DBAPIError) else exc
         return AuditReport(False, 0, None, f"the database cannot be read: {what}")
 
-
-def verify(store: RecordStore) -> AuditReport:
-    """Verify the records of ``store``: see :func:`verify_connection`.
-
-    Detects an entry modified, deleted, inserted, reordered, re-hashed or forged; a record row
-    modified, deleted or inserted; the newest entries removed with their rows, a wiped or
-    replaced file (through the anchor file); dropped triggers; a corrupt file.
-    """
-    return store.verify()
