@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from spg.store import PositioningOutcome, RecordStore
+from spg.store import MonitoringEnd, PermitState, PositioningOutcome, RecordStore
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -63,6 +63,19 @@ def test_kill_during_monitoring_loses_no_committed_record(tmp_path):
         monitoring = [store.monitoring(i) for i in range(1, 3) if _exists(store, i)]
         assert len(monitoring) == 1 and monitoring[0].summary is None  # killed, not finished
         assert len(store.frames(monitoring[0].id)) >= frames_reported
+        assert store.permit_changes()[-1].state is PermitState.ON  # the record still says on
+        # The next start closes the run and records the permit off, at the last record's time.
+        recovery = store.recover()
+        assert recovery.monitoring_ids == (monitoring[0].id,)
+        assert "closed as ended abnormally" in recovery.notes[0]
+        closed = store.monitoring(monitoring[0].id)
+        assert closed.summary is not None
+        assert closed.summary.end is MonitoringEnd.ENDED_ABNORMALLY
+        assert closed.summary.frames >= frames_reported
+        last = store.permit_changes()[-1]
+        assert last.state is PermitState.OFF and "ended abnormally" in last.reason
+        assert store.verify().ok
+        assert store.recover().notes == ()  # nothing left to close
 
 
 def _exists(store: RecordStore, monitoring_id: int) -> bool:

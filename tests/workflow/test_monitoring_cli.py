@@ -110,3 +110,60 @@ def test_stage_refuses_a_positioning_that_did_not_align():
     with pytest.raises(StageRefused, match=r"run 4 ended max_iterations: tumour 0\.8 mm"):
         reference_from_positioning(failed)  # type: ignore[arg-type]
     assert room_frame_interval_s(object()) is None
+
+
+def test_sigterm_ends_monitoring_like_ctrl_c(room, capsys, monkeypatch):
+    """SIGTERM (a service manager, ``kill``) is the operator's stop: permit off, run closed."""
+    import signal
+    import threading
+
+    from spg.cli import monitor as monitor_cli
+
+    handlers: dict[int, object] = {}
+    real_signal = signal.signal
+
+    def spy(signum, handler):
+        handlers[signum] = handler
+        return real_signal(signum, handler)
+
+    monkeypatch.setattr(monitor_cli.signal, "signal", spy)
+    # A permit heartbeat with room for a busy test machine: the run must last until the signal.
+    patient = dict(room)
+    patient["config"] = room["dir"] / "room-slow-heartbeat.toml"
+    patient["config"].write_text(
+        room["config"].read_text()
+        + '\n[interlock]\nkind = "sim"\nheartbeat_timeout_ms = 3000\nwatchdog_ms = 3000\n',
+        encoding="utf-8",
+    )
+    assert _run(patient, "system-check")[0] == 0
+    capsys.readouterr()
+
+    def terminate():
+        handler = handlers.get(signal.SIGTERM)
+        assert callable(handler)
+        handler(signal.SIGTERM, None)  # as the kernel would deliver it
+
+    timer = threading.Timer(4.0, terminate)
+    timer.start()
+    try:
+        code, out, err = _run(
+            patient,
+            "monitor",
+            "--plan",
+            str(room["plan"]),
+            "--yes",
+            "--beam-on",
+            "60",
+            "--json",
+            capsys=capsys,
+        )
+    finally:
+        timer.cancel()
+    assert code == 0, err
+    m = json.loads(out)["monitoring"]
+    assert m["end"] == "operator_stop"
+    with RecordStore.open(room["db"], create=False) as store:
+        rec = store.monitoring(m["monitoring_id"])
+        assert rec.summary is not None and rec.summary.end.value == "operator_stop"
+        assert store.permit_changes(monitoring_id=rec.id)[-1].state.value == "off"
+        assert store.verify().ok

@@ -368,4 +368,3 @@ def verify_connection(connection: Connection, trust: Trust) -> AuditReport:
     except (sqlalchemy.exc.DBAPIError, ValueError, TypeError) as exc:
         what = exc.orig if isinstance(exc, sqlalchemy.exc.DBAPIError) else exc
         return AuditReport(False, 0, None, f"the database cannot be read: {what}")
-

@@ -1,0 +1,64 @@
+"""A full disk during monitoring: the beam goes off, the beam-off is journalled, and the next
+start writes it into the records (issue 13: honest records after any end)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from spg.devices.protocols import PermitState
+from spg.store import MonitoringEnd, RecordStore, StoreError
+from spg.store import PermitState as StoredPermit
+from spg.store.journal import read_journal
+from spg.workflow.monitoring.run import MonitoringRecords, MonitoringSettings
+from tests.workflow.test_monitoring import INTERVAL_S, SpyInterlock, _calibrations, run
+
+WRITES = ("record_frames", "record_permit_change", "record_monitoring_event", "finish_monitoring")
+
+
+def _fill_the_disk_after(store: RecordStore, batches: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every write fails once ``batches`` frame batches were committed."""
+    state = {"batches": 0, "full": False}
+    originals = {name: getattr(store, name) for name in WRITES}
+
+    def wrap(name: str) -> Any:
+        def write(*args: Any, **kwargs: Any) -> Any:
+            if name == "record_frames" and not state["full"]:
+                state["batches"] += 1
+                state["full"] = state["batches"] > batches
+            if state["full"]:
+                raise StoreError(f"{store.source}: cannot record {name}: database or disk is full")
+            return originals[name](*args, **kwargs)
+
+        return write
+
+    for name in WRITES:
+        monkeypatch.setattr(store, name, wrap(name))
+
+
+def test_a_full_disk_drops_the_beam_and_journals_its_record(tmp_path, monkeypatch):
+    path = tmp_path / "records.sqlite"
+    with RecordStore.open(path) as store:
+        records = MonitoringRecords(store, _calibrations(store))
+        _fill_the_disk_after(store, 1, monkeypatch)
+        interlock = SpyInterlock()
+        cfg = MonitoringSettings(max_frames=200, frame_interval_s=INTERVAL_S, batch_frames=10)
+        with pytest.raises(StoreError, match=r"beam-off journal .*records\.sqlite\.journal"):
+            run(settings=cfg, records=records, interlock=interlock)
+        assert interlock.state is not PermitState.ON  # the beam went off first
+    entries, _ = read_journal(path.with_name("records.sqlite.journal"))
+    kinds = [(e["kind"], e.get("state")) for e in entries]
+    assert ("permit", "off") in kinds and kinds[-1] == ("finish", None)
+    assert entries[-1]["end"] == "fault" and "disk is full" in entries[-1]["reason"]
+
+    with RecordStore.open(path) as again:  # the next start
+        recovery = again.recover()
+        assert recovery.journal_entries == len(entries)
+        mid = entries[-1]["monitoring_id"]
+        summary = again.monitoring(mid).summary
+        assert summary is not None and summary.end is MonitoringEnd.FAULT
+        assert "disk is full" in (summary.reason or "")
+        assert again.permit_changes()[-1].state is StoredPermit.OFF
+        assert len(again.frames(mid).frame) == 10  # the batch committed before the disk filled
+        assert again.verify().ok
