@@ -62,3 +62,46 @@ def test_a_full_disk_drops_the_beam_and_journals_its_record(tmp_path, monkeypatc
         assert again.permit_changes()[-1].state is StoredPermit.OFF
         assert len(again.frames(mid).frame) == 10  # the batch committed before the disk filled
         assert again.verify().ok
+
+
+def test_a_camera_read_that_hangs_is_a_recorded_fault_and_a_clean_end(tmp_path, monkeypatch):
+    """The issue's hang: the process used to stall silently for 30 s with nothing recorded."""
+    import threading
+
+    from spg.workflow.monitoring import run as run_module
+    from spg.workflow.monitoring.run import Fault
+    from tests.workflow import test_monitoring as helpers
+
+    made = helpers.rig
+
+    def hanging_rig(*args, **kwargs):
+        r, source = made(*args, **kwargs)
+        original = r.grab
+        count = {"n": 0}
+        never = threading.Event()
+
+        def grab():
+            count["n"] += 1
+            if count["n"] > 12:
+                never.wait()
+            return original()
+
+        r.grab = grab
+        return r, source
+
+    monkeypatch.setattr(helpers, "rig", hanging_rig)
+    real = run_module.run_monitoring
+    monkeypatch.setattr(
+        helpers, "run_monitoring", lambda *a, **k: real(*a, grab_deadline_s=0.3, **k)
+    )
+    with RecordStore.open(tmp_path / "records.sqlite") as store:
+        records = MonitoringRecords(store, _calibrations(store))
+        cfg = MonitoringSettings(max_frames=200, frame_interval_s=INTERVAL_S, batch_frames=5)
+        summary, interlock, _ = run(settings=cfg, records=records)
+        assert interlock.state is not PermitState.ON
+        assert summary.fault is Fault.FRAME_FAULT and summary.beam_off_frame == 12
+        assert "no frame within 300 ms: the camera read hangs" in summary.reason
+        stored = store.monitoring(summary.monitoring_id)
+        assert stored.summary is not None and stored.summary.end is MonitoringEnd.FAULT
+        assert "the camera read hangs" in (stored.summary.reason or "")
+        assert store.permit_changes(monitoring_id=stored.id)[-1].state is StoredPermit.OFF

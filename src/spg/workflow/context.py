@@ -24,6 +24,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from spg.config import RoomConfig
+from spg.devices.deadline import call_within
 from spg.devices.protocols import CameraRig, Chair, Frame, Interlock
 from spg.errors import DeviceFault, InputError, StageRefused
 from spg.geometry.camera import ProjectiveCamera
@@ -47,6 +48,9 @@ __all__ = [
     "settings_from_config",
     "station_file",
 ]
+
+#: A grab in a stage (calibration, checks, positioning) that takes longer is a fault, seconds.
+STAGE_GRAB_DEADLINE_S = 10.0
 
 
 class SceneKind(enum.Enum):
@@ -343,9 +347,11 @@ class WorkflowContext:
         Raises
         ------
         DeviceFault
-            A camera failed, or the rig delivered frames of unknown cameras.
+            A camera failed, did not deliver within :data:`STAGE_GRAB_DEADLINE_S` (a read that
+            hangs), or the rig delivered frames of unknown cameras.
         """
-        frames = {f.camera: f for f in self.rig.grab()}
+        grabbed = call_within("camera rig", STAGE_GRAB_DEADLINE_S, self.rig.grab)
+        frames = {f.camera: f for f in grabbed}
         missing = [n for n in self.camera_names if n not in frames]
         if missing:
             raise DeviceFault(f"the camera rig delivered no frame from {', '.join(missing)}")

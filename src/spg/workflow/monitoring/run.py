@@ -54,6 +54,7 @@ import gc
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from spg.devices.deadline import DEFAULT_GRAB_DEADLINE_S, DeadlineRig
 from spg.devices.protocols import CameraRig, Interlock, PermitState
 from spg.errors import InputError, StageRefused
 from spg.geometry.camera import ProjectiveCamera
@@ -101,6 +102,7 @@ def run_monitoring(
     records: MonitoringRecords | None = None,
     frame_clock: Callable[[], float] | None = None,
     progress: Callable[[int], None] | None = None,
+    grab_deadline_s: float = DEFAULT_GRAB_DEADLINE_S,
 ) -> MonitoringSummary:
     """Monitor the patient with the beam on until dose, stop or movement (§8.5).
 
@@ -138,6 +140,9 @@ def run_monitoring(
         The clock of the frames' time stamps, for ``max_frame_age_s``.
     progress : callable, optional
         Called with the number of frames done, between frames, after each recorded batch.
+    grab_deadline_s : float
+        A grab that takes longer is a frame fault ("the camera read hangs"): the beam is held,
+        the fault recorded and the run ends cleanly (:class:`~spg.devices.deadline.DeadlineRig`).
 
     Returns
     -------
@@ -167,8 +172,9 @@ def run_monitoring(
         )
     prepared = PreparedMonitoring(cameras, names, reference, thresholds, cfg)
     recorder = MonitoringRecorder(records, interlock)
+    timed = DeadlineRig(rig, grab_deadline_s)
     loop = MonitoringLoop(
-        rig, interlock, prepared, cfg, permit_reason, stop, truth, recorder, frame_clock, progress
+        timed, interlock, prepared, cfg, permit_reason, stop, truth, recorder, frame_clock, progress
     )
     recorder.start(prepared.monitored_ids, cfg.tolerance_mm, prepared.record_settings(cfg))
     error: BaseException | None = None
@@ -187,6 +193,7 @@ def run_monitoring(
         try:
             loop.shutdown(error)
         finally:
+            timed.stop()
             if collecting:
                 gc.enable()
     return loop.summary()
