@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import enum
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from spg import inputs
 from spg.errors import InputError
 from spg.room.chair import ChairAxes
 from spg.room.presets import LayoutName, layout
@@ -559,19 +559,12 @@ def load_config(path: Path | str | None = None) -> RoomConfig:
         return default_config()
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
+        text = inputs.read_text(path, max_bytes=inputs.MAX_CONFIG_BYTES)
+    except InputError as exc:
+        if exc.detail.startswith("not a UTF-8"):
+            raise
         raise InputError(
-            f"cannot read the room configuration: {exc.strerror}", source=str(path)
+            f"cannot read the room configuration: {exc.detail}", source=str(path)
         ) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(
-            f"not a UTF-8 text file (byte {exc.start}): cannot read the room configuration",
-            source=str(path),
-        ) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        line = getattr(exc, "lineno", None)
-        raise InputError(f"not valid TOML: {exc}", source=str(path), line=line) from None
+    data = inputs.parse_toml(text, str(path))
     return parse_config(data, source=str(path), base=path.resolve().parent)

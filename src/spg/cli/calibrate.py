@@ -23,7 +23,7 @@ from spg.errors import InputError
 from spg.formats.calibration import load_calibration, save_calibration
 from spg.formats.points import match_ids, read_points
 from spg.geometry.dlt import DistortionModel, DLTCalibration, calibrate_dlt
-from spg.geometry.pixel import PixelGeometry
+from spg.geometry.pixel import MAX_RASTER_SIDE, PixelGeometry
 
 
 def _pixel(
@@ -31,8 +31,11 @@ def _pixel(
 ) -> PixelGeometry:
     """The raster; without ``--image-size`` the image is 2·cx × 2·cy pixels (Eq. 2.52-2.53)."""
     if size is None:
-        if not all(math.isfinite(c) for c in origin):
-            raise InputError(f"must be finite, got {origin[0]} {origin[1]}", field="--pixel-origin")
+        if not all(math.isfinite(c) and abs(c) <= MAX_RASTER_SIDE for c in origin):
+            raise InputError(
+                f"must be finite and within ±{MAX_RASTER_SIDE} pixels, got {origin[0]} {origin[1]}",
+                field="--pixel-origin",
+            )
         width, height = round(2 * origin[0]), round(2 * origin[1])
         if width <= 0 or height <= 0:
             raise InputError(

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from spg import inputs
 from spg.errors import InputError
 from spg.geometry.bundle.model import EXTERIOR_NAMES, AdditionalParameters, interior_names
 from spg.geometry.bundle.problem import (
@@ -68,18 +69,10 @@ _TOP_KEYS = {"units", "cameras", "images", "points", "observations", "options"}
 
 
 def read_json(path: str | Path) -> Any:
-    """Load a JSON file; unreadable or malformed files raise :class:`InputError`."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=str(p)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg}", source=str(p), line=exc.lineno) from None
+    """Load a JSON file; unreadable, malformed or hostile files (the limits of :mod:`spg.inputs`)
+    raise :class:`InputError`.
+    """
+    return inputs.read_json(path)
 
 
 class _Reader:

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from spg import inputs
 from spg.errors import CalibrationRejected, InputError
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import B_NAMES, DistortionModel, DLTCalibration, DLTCamera
@@ -196,12 +197,44 @@ def save_calibration(path: str | Path, calibration: DLTCalibration | DLTCamera) 
 # reading
 
 
+#: Largest magnitude of any number in a calibration file: beyond it a value is nonsense and
+#: would overflow the adjustment (b12 = 1e300 in an ``--initial`` file).
+MAX_MAGNITUDE = 1e12
+
+
 def _number(value: Any, source: str, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise InputError(f"must be a number, got {value!r}", source=source, field=key)
     if not math.isfinite(value):
         raise InputError("must be finite", source=source, field=key)
+    if abs(value) > MAX_MAGNITUDE:
+        raise InputError(
+            f"{value:g} is out of range (|value| ≤ {MAX_MAGNITUDE:g})", source=source, field=key
+        )
     return float(value)
+
+
+def _statistics(data: Mapping[str, Any], source: str) -> None:
+    """The optional statistics must be what the writer wrote: finite numbers, counts ≥ 0."""
+    for key in ("iterations", "dof"):
+        value = data.get(key)
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or value < 0
+        ):
+            raise InputError(f"must be a whole number ≥ 0, got {value!r}", source=source, field=key)
+    if data.get("condition") is not None:
+        _number(data["condition"], source, "condition")
+    residuals = data.get("residuals")
+    if residuals is None:
+        return
+    if not isinstance(residuals, list):
+        raise InputError("must be a list", source=source, field="residuals")
+    for i, item in enumerate(residuals):
+        if not isinstance(item, Mapping):
+            raise InputError("must be an object", source=source, field=f"residuals[{i}]")
+        for axis in ("vx", "vy"):
+            if item.get(axis) is not None:
+                _number(item[axis], source, f"residuals[{i}].{axis}")
 
 
 def parse_calibration(data: Any, source: str = "<calibration>") -> CalibrationFile:
@@ -295,6 +328,7 @@ def parse_calibration(data: Any, source: str = "<calibration>") -> CalibrationFi
     dof = data.get("dof")
     if dof is not None and (isinstance(dof, bool) or not isinstance(dof, int)):
         raise InputError(f"must be an integer, got {dof!r}", source=source, field="dof")
+    _statistics(data, source)
 
     distortion = BrownDistortion(**coefficients) if coefficients else None
     try:
@@ -338,18 +372,8 @@ def read_calibration(path: str | Path) -> CalibrationFile:
         When the file is missing, unreadable, not JSON (with the line) or not a valid
         calibration (with the key).
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=str(p)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg}", source=str(p), line=exc.lineno) from None
-    return parse_calibration(data, str(p))
+    # Non-finite numbers are decoded, so that the parser refuses them naming the key.
+    return parse_calibration(inputs.read_json(path, finite=False), str(path))
 
 
 def load_calibration(path: str | Path) -> DLTCamera:

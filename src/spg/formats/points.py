@@ -15,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from spg import inputs
 from spg.errors import InputError
 from spg.geometry.validate import FloatArray
 
 __all__ = [
+    "MAX_POINTS",
     "PointTable",
     "data_lines",
     "format_points",
@@ -74,6 +76,11 @@ class PointTable:
         )
 
 
+#: Most points in one file.  A room has tens of targets; the limit bounds the work and the
+#: size of every report made from a file (200,000 points once took 515 s as a text report).
+MAX_POINTS = 10_000
+
+
 def data_lines(text: str) -> Iterator[tuple[int, list[str]]]:
     """Yield ``(line number, fields)`` of every non-empty line, ``#`` comments removed.
 
@@ -81,8 +88,9 @@ def data_lines(text: str) -> Iterator[tuple[int, list[str]]]:
     """
     for number, raw in enumerate(text.splitlines(), start=1):
         content = raw.split("#", 1)[0].strip()
-        if content:
-            yield number, [f for f in _SPLIT.split(content) if f]
+        fields = [f for f in _SPLIT.split(content) if f]
+        if fields:  # a line of separators only (",") is empty too
+            yield number, fields
 
 
 def parse_numbers(
@@ -118,14 +126,10 @@ def parse_numbers(
 
 
 def read_text(path: str | Path) -> str:
-    """The UTF-8 text of ``path``; a missing or unreadable file raises :class:`InputError`."""
-    p = Path(path)
-    try:
-        return p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=str(p)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
+    """The UTF-8 text of ``path``; a missing, unreadable, non-regular or too large file (the
+    limits of :mod:`spg.inputs`) raises :class:`InputError`.
+    """
+    return inputs.read_text(path)
 
 
 def parse_points(text: str, columns: int, source: str = "<text>") -> PointTable:
@@ -149,6 +153,12 @@ def parse_points(text: str, columns: int, source: str = "<text>") -> PointTable:
     lines: list[int] = []
     seen: dict[str, int] = {}
     for number, fields in data_lines(text):
+        if len(ids) >= MAX_POINTS:
+            raise InputError(
+                f"more than {MAX_POINTS:,} points: the limit of a point file",
+                source=source,
+                line=number,
+            )
         if len(fields) != columns + 1:
             raise InputError(
                 f"expected an id and {columns} numbers, found {len(fields)} field(s)",

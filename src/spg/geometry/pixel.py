@@ -19,7 +19,11 @@ import numpy as np
 from spg.errors import InputError
 from spg.geometry.validate import FloatArray, as_array
 
-__all__ = ["PixelGeometry"]
+__all__ = ["MAX_RASTER_SIDE", "PixelGeometry"]
+
+
+#: The largest raster side (and pixel origin) accepted, pixels: far above any camera.
+MAX_RASTER_SIDE = 100_000
 
 
 @dataclass(frozen=True)
@@ -49,12 +53,21 @@ class PixelGeometry:
             if not np.isfinite(value) or value <= 0:
                 raise InputError(f"must be a positive pixel size in mm, got {value}", field=name)
         for name in ("cx", "cy"):
-            if not np.isfinite(getattr(self, name)):
+            value = getattr(self, name)
+            if not np.isfinite(value):
                 raise InputError("must be finite", field=name)
+            if abs(value) > MAX_RASTER_SIDE:
+                raise InputError(
+                    f"must be within ±{MAX_RASTER_SIDE} pixels, got {value:g}", field=name
+                )
         for name in ("width", "height"):
             value = getattr(self, name)
             if int(value) != value or value <= 0:
                 raise InputError(f"must be a positive number of pixels, got {value}", field=name)
+            if value > MAX_RASTER_SIDE:
+                raise InputError(
+                    f"must be at most {MAX_RASTER_SIDE} pixels, got {value}", field=name
+                )
 
     @classmethod
     def centred(cls, sh: float, sv: float, width: int, height: int) -> PixelGeometry:

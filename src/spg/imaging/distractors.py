@@ -51,6 +51,10 @@ def _polygon(points: ArrayLike, name: str) -> FloatArray:
     return p
 
 
+#: Largest edge softness of a sun patch, pixels.
+MAX_SOFTNESS_PX = 100.0
+
+
 @dataclass(frozen=True)
 class DiffuseSurface:
     """A polygon ``(N, 2)`` of pixel vertices ``(column, row)`` at ``level`` grey levels."""
@@ -94,8 +98,13 @@ class SunPatch:
     def __post_init__(self) -> None:
         object.__setattr__(self, "polygon", _polygon(self.polygon, "polygon"))
         object.__setattr__(self, "level", _level(self.level, "level"))
-        if not math.isfinite(self.softness) or self.softness < 0:
-            raise InputError(f"must be ≥ 0 pixels, got {self.softness}", field="softness")
+        if not math.isfinite(self.softness) or not 0 <= self.softness <= MAX_SOFTNESS_PX:
+            # The edge blur's kernel spans a few times the softness: 1e9 once asked OpenCV
+            # for 8.6 GB.
+            raise InputError(
+                f"must be within 0..{MAX_SOFTNESS_PX:g} pixels, got {self.softness}",
+                field="softness",
+            )
 
 
 Distractor = DiffuseSurface | GlossyReflection | SunPatch

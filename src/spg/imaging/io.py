@@ -7,13 +7,15 @@ a bit depth other than 8, an empty image — raises :class:`~spg.errors.InputErr
 
 from __future__ import annotations
 
-import json
+import io
+import warnings
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 from PIL import Image, UnidentifiedImageError
 
+from spg import inputs
 from spg.errors import InputError, ShapeError
 from spg.imaging._checks import GreyImage, as_grey
 from spg.imaging.scene import Scene, parse_scene
@@ -43,11 +45,18 @@ def read_grey(path: str | Path) -> GreyImage:
     Raises
     ------
     InputError
-        Naming the file: missing, unreadable, not an image, not grey, not 8-bit, or empty.
+        Naming the file: missing, unreadable, not a regular file, not an image, not grey, not
+        8-bit, empty, or larger than :data:`spg.inputs.MAX_IMAGE_PIXELS` (checked in the header,
+        before decoding: a decompression bomb is refused unread).
     """
     source = str(path)
+    data = inputs.read_bytes(path, max_bytes=2 * inputs.MAX_IMAGE_PIXELS)
     try:
-        with Image.open(path) as img:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            img = Image.open(io.BytesIO(data))
+        with img:
+            inputs.check_image_size(img.width, img.height, source)
             img.load()
             mode = img.mode
             if mode in _OTHER_DEPTHS:
@@ -72,6 +81,10 @@ def read_grey(path: str | Path) -> GreyImage:
         raise InputError("permission denied", source=source) from None
     except UnidentifiedImageError:
         raise InputError("not an image file Pillow can read", source=source) from None
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
+        raise InputError(
+            f"claims more pixels than SPG reads (decompression bomb?): {exc}", source=source
+        ) from None
     except (OSError, ValueError, SyntaxError) as exc:  # truncated or corrupt data
         raise InputError(f"cannot decode the image: {exc}", source=source) from None
     if array.size == 0:
@@ -102,15 +115,4 @@ def _save(img: Image.Image, path: str | Path) -> None:
 
 def load_scene(path: str | Path) -> Scene:
     """Read and parse a scene file."""
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=source) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=source) from None
-    try:
-        obj = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg}", source=source, line=exc.lineno) from None
-    return parse_scene(obj, source)
+    return parse_scene(inputs.read_json(path), str(path))

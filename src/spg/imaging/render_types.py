@@ -38,6 +38,10 @@ class RenderQuality(enum.Enum):
     FAST = "fast"
 
 
+#: Largest lens blur σ a scene may ask for, pixels.
+MAX_PSF_SIGMA_PX = 20.0
+
+
 def _positive(value: float, name: str, *, zero: bool = False) -> float:
     ok = math.isfinite(value) and (value >= 0 if zero else value > 0)
     if not ok:
@@ -90,6 +94,13 @@ class Optics:
     def __post_init__(self) -> None:
         _positive(self.psf_sigma_px, "psf_sigma_px", zero=True)
         _positive(self.falloff_exponent, "falloff_exponent", zero=True)
+        # The blur kernel spans 8σ; beyond this a "target" is a smear and the work unbounded
+        # (σ = 1000 px once took 1.96 GB).
+        if self.psf_sigma_px > MAX_PSF_SIGMA_PX:
+            raise InputError(
+                f"must be at most {MAX_PSF_SIGMA_PX:g} pixels, got {self.psf_sigma_px:g}",
+                field="psf_sigma_px",
+            )
 
 
 @dataclass(frozen=True)

@@ -146,6 +146,10 @@ class ThresholdSuggestion:
     plateau: tuple[int, int]
 
 
+#: Largest share of an image's pixels a threshold may keep and still be searched for targets.
+MAX_TARGET_FRACTION = 0.25
+
+
 def target_count_curve(
     image: GreyImage,
     polarity: Polarity = Polarity.BRIGHT,
@@ -156,7 +160,10 @@ def target_count_curve(
     """Number of targets passing the size gate for every threshold ``t = 0 … 255``, ``(256,)``.
 
     A target here is an 8-connected component of the binary view whose extent (width, height)
-    lies within ``min_size`` … ``max_size`` pixels.
+    lies within ``min_size`` … ``max_size`` pixels.  A threshold that keeps more than
+    :data:`MAX_TARGET_FRACTION` of the pixels finds background, not targets: it counts 0 and is
+    not searched, which bounds the work on a pathological image (a one-pixel checkerboard of
+    2048² pixels once took 50 s).
     """
     # Imported here: search depends on this module for the LUT.
     from spg.imaging.search import SizeGate, search_components
@@ -164,7 +171,11 @@ def target_count_curve(
     grey = as_grey(image)
     gate = SizeGate.from_sizes(min_size, max_size)
     counts = np.zeros(256, dtype=np.int64)
-    present = np.flatnonzero(np.bincount(grey.ravel(), minlength=256))
+    histogram = np.bincount(grey.ravel(), minlength=256)
+    present = np.flatnonzero(histogram)
+    # Pixels in the binary view at each threshold (BRIGHT: value ≥ t; DARK: value ≤ t).
+    kept = np.cumsum(histogram[::-1])[::-1] if polarity is Polarity.BRIGHT else np.cumsum(histogram)
+    too_many = kept > MAX_TARGET_FRACTION * grey.size
     levels = range(256) if polarity is Polarity.BRIGHT else range(255, -1, -1)
     extreme = int(present[-1] if polarity is Polarity.BRIGHT else present[0])
     for t in levels:
@@ -172,6 +183,8 @@ def target_count_curve(
             polarity is Polarity.DARK and t < extreme
         ):
             break  # no pixel reaches t: zero targets from here on
+        if too_many[t]:
+            continue
         counts[t] = search_components(binary_view(grey, t, polarity), gate).boxes.shape[0]
     return counts
 
