@@ -7,6 +7,7 @@ fuzz -p no:cacheprovider`` (docs/RELIABILITY.md).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import struct
@@ -120,7 +121,7 @@ def test_an_image_claiming_too_many_pixels_is_refused_before_decoding(
 ) -> None:
     path = tmp_path / "bomb.png"
     path.write_bytes(_png_header(side, side))
-    with pytest.raises(InputError, match="pixels|decompression bomb"):
+    with pytest.raises(InputError, match=r"pixels|decompression bomb"):
         read_grey(path)
 
 
@@ -200,7 +201,7 @@ def test_render_work_is_bounded() -> None:
 
     with pytest.raises(InputError, match="psf_sigma_px: must be at most 20"):
         Optics(psf_sigma_px=1000.0)
-    with pytest.raises(InputError, match="softness: must be within 0..100"):
+    with pytest.raises(InputError, match=r"softness: must be within 0\.\.100"):
         SunPatch([[0, 0], [10, 0], [0, 10]], 200, 1e9)
 
 
@@ -233,10 +234,9 @@ JSONISH = st.recursive(
 
 
 def _only_input_errors(call) -> None:
-    try:
+    """The parser returns, or refuses with an SPG error: never another exception."""
+    with contextlib.suppress(SPGError):
         call()
-    except SPGError:
-        pass
 
 
 @FUZZ
