@@ -36,10 +36,10 @@ from typing import Any
 import numpy as np
 
 from spg.config import CameraConfig, CameraPreset, RoomConfig
-from spg.devices.cameras import GuardedRig
 from spg.devices.frame_guard import FrameGuard, GuardSettings
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import Frame
+from spg.devices.rig import GuardedRig
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.monitoring_intersection import MonitoringIntersector
 from spg.geometry.similarity import ScaleMode, similarity_closed_form

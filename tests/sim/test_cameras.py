@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from spg.devices.cameras import GuardedRig
 from spg.devices.frame_guard import FaultKind, FrameFaultError, GuardSettings
 from spg.devices.protocols import CameraRig
+from spg.devices.rig import GuardedRig
 from spg.errors import DeviceFault, InputError
 from spg.geometry.dlt import calibrate_dlt
 from spg.geometry.frames import RigidTransform

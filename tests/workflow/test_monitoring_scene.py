@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from spg.devices.cameras import GuardedRig
 from spg.devices.frame_guard import GuardSettings
 from spg.devices.protocols import Frame, PermitChange, PermitState
+from spg.devices.rig import GuardedRig
 from spg.errors import StageRefused
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
@@ -125,7 +125,7 @@ class Script:
 
 
 class SyntheticSource:
-    """A frame source rendering the scene (a :class:`~spg.devices.cameras.FrameSource`)."""
+    """A frame source rendering the scene (a :class:`~spg.devices.rig.FrameSource`)."""
 
     def __init__(
         self,

@@ -1,7 +1,7 @@
 """``spg devices check`` and the device simulators ``spg sim chair`` / ``spg sim interlock``.
 
 ``spg devices check [--config room.toml] [--json]`` exercises every configured device
-(:func:`spg.devices.check.check_devices`); exit status 0 when all pass, 1 otherwise.
+(:func:`spg.assembly.check.check_configured_devices`); exit status 0 when all pass, 1 otherwise.
 
 ``spg sim chair`` serves the simulated chair controller on a pseudo-terminal and prints the device
 path as its first line; ``spg sim interlock`` serves the simulated Modbus TCP relay module and
@@ -19,10 +19,10 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from spg.assembly.check import check_configured_devices
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
-from spg.devices.check import check_devices
 from spg.room.chair import ChairGeometry
 from spg.sim.chair import ChairModel
 from spg.sim.chair_pty import serve_chair
@@ -49,7 +49,7 @@ def devices_check(
 ) -> None:
     """Exercise each configured device: query the chair, cycle the permit, grab a frame."""
     _quiet_pymodbus()
-    report = check_devices(load_config(config))
+    report = check_configured_devices(load_config(config))
     if json_output:
         emit_json({"config": report.config, "passed": report.passed, "devices": report.devices})
     else:

@@ -22,6 +22,7 @@ from typing import Annotated, Any
 import typer
 from rich.progress import BarColumn, Progress, TextColumn
 
+from spg.assembly.rooms import open_room
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
@@ -31,7 +32,6 @@ from spg.report.plots import monitoring_plot
 from spg.store import RecordStore, default_database
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import MonitorStageResult, SimulatedPatient, run_monitor_stage
-from spg.workflow.rooms import open_room
 
 
 def _result_json(r: MonitorStageResult) -> dict[str, Any]:

@@ -20,6 +20,7 @@ import typer
 from rich.progress import BarColumn, Progress, TaskID, TextColumn
 from rich.table import Table
 
+from spg.assembly.rooms import open_room
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
@@ -31,7 +32,6 @@ from spg.workflow.calibration import CameraCalibration, calibrate_room
 from spg.workflow.context import WorkflowContext
 from spg.workflow.positioning import PositioningResult, identify_and_position
 from spg.workflow.references import ReferenceIdentification
-from spg.workflow.rooms import open_room
 from spg.workflow.system_check import SystemCheck, run_system_check
 
 ConfigOption = Annotated[

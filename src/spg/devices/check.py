@@ -4,22 +4,43 @@
 * interlock — raise the permit with a heartbeat, hold it for a few refresh periods, stop the
   heartbeat and check that the permit drops within the heartbeat timeout and the relay reads
   open (the permit relay closes briefly: run the check with the beam interlock chain open);
-* cameras — one synchronised grab from the rig :func:`spg.devices.cameras.open_rig` opens.
+* cameras — one synchronised grab from the configured rig.
+
+The devices are opened by the :class:`DeviceOpeners` the caller injects (the composition root,
+:mod:`spg.assembly.check`, gives the simulators or the real drivers the configuration names).
 """
 
 from __future__ import annotations
 
-import importlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from spg.config import RoomConfig
-from spg.devices.factory import open_chair, open_interlock
-from spg.devices.protocols import PermitState
+from spg.config import ChairConfig, InterlockConfig, RoomConfig
+from spg.devices.interlock import HeartbeatInterlock
+from spg.devices.protocols import CameraRig, Chair, PermitState
 from spg.errors import SPGError
 
-__all__ = ["DeviceCheck", "DevicesReport", "check_devices"]
+__all__ = ["DeviceCheck", "DeviceOpeners", "DevicesReport", "check_devices"]
+
+
+@dataclass(frozen=True)
+class DeviceOpeners:
+    """How the check opens the configured devices (each raises an ``SPGError`` when it cannot).
+
+    Attributes
+    ----------
+    chair : callable
+        ``chair(config.chair)`` → an open :class:`~spg.devices.protocols.Chair`.
+    interlock : callable
+        ``interlock(config.interlock)`` → a :class:`HeartbeatInterlock`, permit off.
+    rig : callable
+        ``rig(config)`` → an open :class:`~spg.devices.protocols.CameraRig`.
+    """
+
+    chair: Callable[[ChairConfig], Chair]
+    interlock: Callable[[InterlockConfig], HeartbeatInterlock]
+    rig: Callable[[RoomConfig], CameraRig]
 
 
 @dataclass(frozen=True)
@@ -56,7 +77,7 @@ class DevicesReport:
         return all(d.passed for d in self.devices)
 
 
-def _check_chair(config: RoomConfig) -> DeviceCheck:
+def _check_chair(config: RoomConfig, open_chair: Callable[[ChairConfig], Chair]) -> DeviceCheck:
     kind = config.chair.kind.value
     try:
         chair = open_chair(config.chair)
@@ -86,7 +107,9 @@ def _wait(predicate: Callable[[], bool], seconds: float) -> bool:
     return True
 
 
-def _check_interlock(config: RoomConfig) -> DeviceCheck:
+def _check_interlock(
+    config: RoomConfig, open_interlock: Callable[[InterlockConfig], HeartbeatInterlock]
+) -> DeviceCheck:
     kind = config.interlock.kind.value
     try:
         interlock = open_interlock(config.interlock)
@@ -127,15 +150,12 @@ def _check_interlock(config: RoomConfig) -> DeviceCheck:
         interlock.close()
 
 
-def _check_cameras(config: RoomConfig) -> list[DeviceCheck]:
+def _check_cameras(
+    config: RoomConfig, open_rig: Callable[[RoomConfig], CameraRig]
+) -> list[DeviceCheck]:
     def failed(detail: str) -> list[DeviceCheck]:
         return [DeviceCheck(c.name, c.kind.value, False, detail) for c in config.cameras]
 
-    try:
-        cameras = importlib.import_module("spg.devices.cameras")
-        open_rig = cameras.open_rig
-    except (ImportError, AttributeError) as exc:
-        return failed(f"spg.devices.cameras.open_rig is not available ({exc})")
     try:
         rig = open_rig(config)
     except SPGError as exc:
@@ -159,7 +179,18 @@ def _check_cameras(config: RoomConfig) -> list[DeviceCheck]:
     return checks
 
 
-def check_devices(config: RoomConfig) -> DevicesReport:
-    """Exercise the chair, the interlock and the cameras of ``config``; never raises."""
-    devices = [_check_chair(config), _check_interlock(config), *_check_cameras(config)]
+def check_devices(config: RoomConfig, openers: DeviceOpeners) -> DevicesReport:
+    """Exercise the chair, the interlock and the cameras of ``config``; never raises.
+
+    Parameters
+    ----------
+    config : RoomConfig
+    openers : DeviceOpeners
+        How each device is opened.
+    """
+    devices = [
+        _check_chair(config, openers.chair),
+        _check_interlock(config, openers.interlock),
+        *_check_cameras(config, openers.rig),
+    ]
     return DevicesReport(config=config.source, devices=tuple(devices))

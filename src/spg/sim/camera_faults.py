@@ -19,7 +19,7 @@ Faults (:class:`CameraFaultKind`), each for one camera from grab ``at_grab`` (0-
 ``STOP``
     The camera stops delivering: the read raises :class:`~spg.errors.DeviceFault`.
 
-Wrap any source (simulated, recorded, live) and put a :class:`~spg.devices.cameras.GuardedRig`
+Wrap any source (simulated, recorded, live) and put a :class:`~spg.devices.rig.GuardedRig`
 around the result; the guard must turn every one of these into a fault.
 """
 
@@ -30,8 +30,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from spg.devices.cameras import FrameSource
 from spg.devices.protocols import Frame
+from spg.devices.rig import FrameSource
 from spg.errors import DeviceFault, InputError
 
 __all__ = ["CameraFault", "CameraFaultKind", "FaultyCameras"]

@@ -1,7 +1,7 @@
 """Simulated cameras: the room of :mod:`spg.room.model` rendered by :mod:`spg.imaging.synth`.
 
-:class:`SimulatedCameras` is a frame source (:class:`~spg.devices.cameras.FrameSource`); wrapped in
-a :class:`~spg.devices.cameras.GuardedRig` (see :func:`simulated_rig`) it is a camera rig like any
+:class:`SimulatedCameras` is a frame source (:class:`~spg.devices.rig.FrameSource`); wrapped in
+a :class:`~spg.devices.rig.GuardedRig` (see :func:`simulated_rig`) it is a camera rig like any
 other.  Each grab renders, for every camera, the targets present (control frame, chair targets,
 the patient's reference targets) at the current pose:
 
@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from spg.devices.cameras import GuardedRig
 from spg.devices.frame_guard import GuardSettings
 from spg.devices.protocols import Frame
+from spg.devices.rig import GuardedRig
 from spg.errors import InputError
 from spg.geometry.camera import Camera
 from spg.geometry.frames import RigidTransform

@@ -31,9 +31,10 @@ from spg.config import (
     SimChairConfig,
     SimInterlockConfig,
 )
-from spg.devices.cameras import GuardedRig, room_for_config
+from spg.config.room_model import room_for_config
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import Chair
+from spg.devices.rig import GuardedRig
 from spg.devices.serial_chair import SerialChair
 from spg.errors import InputError
 from spg.formats.plan import Plan
@@ -153,7 +154,7 @@ class SimulatedRoom:
             self.chair = SimulatedChair(
                 self.chair_model, sleep=lambda s: time.sleep(s / time_scale), poll_s=0.5
             )
-        # The simulator of spg.devices.cameras.open_rig, on this room with its seated patient.
+        # The simulator of spg.assembly.rig.open_rig, on this room with its seated patient.
         self.rig: GuardedRig = simulated_rig(
             room,
             seed=self.seed,

@@ -108,7 +108,7 @@ def run_monitoring(
     ----------
     rig : CameraRig
         Grabs one frame per camera (rig order); faulty frames raise
-        :class:`~spg.errors.DeviceFault` (a :class:`~spg.devices.cameras.GuardedRig`).
+        :class:`~spg.errors.DeviceFault` (a :class:`~spg.devices.rig.GuardedRig`).
     interlock : Interlock
         The fail-safe permit; it must be off.  The loop heartbeats it after every fully healthy
         frame and requests the permit once, after the first.

@@ -1,5 +1,8 @@
 """Opening the configured treatment room for the workflow (``room.toml``, simulated by default).
 
+Part of the composition root: the only place that chooses between the simulated room and the
+real devices.
+
 :func:`open_room` gives the room the command-line stages run against: the
 :class:`~spg.sim.room.SimulatedRoom` when every device is simulated, else a
 :class:`ConfiguredRoom` on the real chair, cameras and permit relay.  Both make a
@@ -12,9 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
+from spg.assembly.devices import open_chair, open_interlock
+from spg.assembly.rig import open_rig
 from spg.config import RoomConfig
-from spg.devices.cameras import open_rig, room_for_config
-from spg.devices.factory import open_chair, open_interlock
+from spg.config.room_model import room_for_config
 from spg.devices.protocols import Interlock
 from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient

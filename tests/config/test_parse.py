@@ -26,7 +26,7 @@ from spg.errors import InputError
 from spg.room.chair import ChairAxes
 from spg.room.presets import LayoutName
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "CONFIG.md"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "CONFIG.md"
 
 FULL = """
 [room]

@@ -1,9 +1,11 @@
 """Open the chair and the beam permit that a :class:`~spg.config.RoomConfig` asks for.
 
+Part of the composition root (it picks the simulators or the real drivers).
+
 Simulated devices are the in-process simulators (no wire): :class:`SimulatedChair` on a
 :class:`ChairModel` and a :class:`HeartbeatInterlock` on a :class:`SimulatedRelay`.  Real devices
 are the serial chair, the Modbus TCP relay and the DCON serial relay.  The cameras are opened by
-:func:`spg.devices.cameras.open_rig`.
+:func:`spg.assembly.rig.open_rig`.
 """
 
 from __future__ import annotations
