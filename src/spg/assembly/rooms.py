@@ -32,6 +32,8 @@ from spg.workflow.context import (
     WorkflowSettings,
     settings_from_config,
 )
+from spg.workflow.monitoring.aids import MonitoringAids
+from spg.workflow.monitoring.stage import room_frame_interval_s
 
 __all__ = ["ConfiguredRoom", "OpenRoom", "open_room"]
 
@@ -48,6 +50,10 @@ class OpenRoom(Protocol):
         operator: str = "operator",
     ) -> WorkflowContext:
         """A workflow context on the room."""
+        ...
+
+    def monitoring_aids(self) -> MonitoringAids:
+        """What the room offers the monitoring stage beyond its devices."""
         ...
 
     def interlock(self) -> Interlock:
@@ -109,6 +115,10 @@ class ConfiguredRoom:
             setup=NoSetup(),
             operator=operator,
         )
+
+    def monitoring_aids(self) -> MonitoringAids:
+        """A real room offers monitoring only its frame interval (no truth, no patient motion)."""
+        return MonitoringAids(frame_interval_s=room_frame_interval_s(self))
 
     def interlock(self) -> Interlock:
         """The configured permit relay behind the heartbeat interlock."""

@@ -30,8 +30,9 @@ from spg.errors import InputError
 from spg.formats.plan import read_plan
 from spg.report.plots import monitoring_plot
 from spg.store import RecordStore, default_database
+from spg.workflow.monitoring.aids import SimulatedPatient
 from spg.workflow.monitoring.run import MonitoringSettings
-from spg.workflow.monitoring.stage import MonitorStageResult, SimulatedPatient, run_monitor_stage
+from spg.workflow.monitoring.stage import MonitorStageResult, run_monitor_stage
 
 
 def _result_json(r: MonitorStageResult) -> dict[str, Any]:
@@ -201,7 +202,7 @@ def monitor_command(
                     confirmed=yes,
                     entry_id=entry,
                     settings=settings,
-                    room=room,
+                    aids=room.monitoring_aids(),
                     patient=patient,
                     stop=stop.is_set,
                     progress=lambda done: bar.update(task, completed=done),

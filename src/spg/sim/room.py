@@ -18,7 +18,7 @@ from __future__ import annotations
 import enum
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -46,7 +46,9 @@ from spg.room.model import Room, SceneContents
 from spg.sim.cameras import SimulatedCameras, simulated_rig
 from spg.sim.chair import ChairModel, SimulatedChair
 from spg.sim.chair_pty import PtyChairServer
+from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.relay import RelayModule, SimulatedRelay
+from spg.sim.truth import SimulatorTruth
 from spg.store import RecordStore
 from spg.workflow.context import (
     CameraSlot,
@@ -56,8 +58,27 @@ from spg.workflow.context import (
     WorkflowSettings,
     settings_from_config,
 )
+from spg.workflow.monitoring.aids import MonitoringAids, SimulatedPatient
+from spg.workflow.monitoring.types import TruthSource
 
-__all__ = ["ChairLink", "SimulatedRoom"]
+__all__ = ["ChairLink", "SimulatedRoom", "patient_motion_model"]
+
+
+def patient_motion_model(patient: SimulatedPatient) -> PatientMotionModel:
+    """The motion model of the simulated patient: breathing sway, then a seeded sudden move."""
+    motion = PatientMotionModel.breathing(patient.sway_mm)
+    if patient.movement_after_s is None:
+        return motion
+    rng = np.random.default_rng([patient.seed, 13])
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    return motion.with_sudden(
+        SuddenMovement(
+            at_s=patient.movement_after_s,
+            translation_mm=patient.movement_mm * direction,
+            duration_s=0.3,
+        )
+    )
 
 
 class ChairLink(enum.Enum):
@@ -260,6 +281,37 @@ class SimulatedRoom:
             heartbeat_timeout_s=cfg.heartbeat_timeout_ms / 1000.0,
             clock=clock,
         )
+
+    # ------------------------------------------------------------------ monitoring aids
+    @property
+    def frame_interval_s(self) -> float:
+        """The simulated cameras' frame interval, s."""
+        return self.cameras.frame_interval_s
+
+    def monitoring_aids(self) -> MonitoringAids:
+        """The frame interval, the truth and the patient's motion, for the monitoring stage."""
+        return MonitoringAids(
+            frame_interval_s=self.frame_interval_s, truth=self, patient_motion=self
+        )
+
+    def monitoring_truth(self, reference_ids: Sequence[str], entry_id: str) -> TruthSource:
+        """The true displacements of these targets, the tumour and the entry point, per frame,
+        from where they truly are now (:class:`~spg.sim.truth.SimulatorTruth`).
+        """
+        head = self.room.head
+        points = np.vstack(
+            [head.reference.subset(reference_ids).points, head.tumour, head.entries[entry_id]]
+        )
+        return SimulatorTruth(self.cameras, points, self.true_beam_from_scan())
+
+    def target_diameters_mm(self, reference_ids: Sequence[str]) -> FloatArray:
+        """``(K,)`` diameters of the simulated head's reference targets, mm."""
+        diameters: FloatArray = self.room.head.reference.subset(reference_ids).diameters_mm
+        return diameters
+
+    def set_patient_motion(self, motion: SimulatedPatient | None) -> None:
+        """Make the simulated patient breathe and move as ``motion`` says (None: keep still)."""
+        self.cameras.set_motion(None if motion is None else patient_motion_model(motion))
 
     # ------------------------------------------------------------------ truth
     def true_beam_from_scan(self) -> RigidTransform:

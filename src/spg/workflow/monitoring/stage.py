@@ -7,7 +7,8 @@
   context's rig, session and records, with the positioning's cameras and thresholds.
 * :func:`run_monitor_stage` — what ``spg monitor`` does: optionally re-determine the patient's
   position first (§8.4.5, through positioning: a patient still in place needs no move), set the
-  simulated patient's breathing and movement when the room is simulated, then monitor.
+  patient's breathing and movement and take the truth when the room offers them
+  (:class:`~spg.workflow.monitoring.aids.MonitoringAids`), then monitor.
 
 Positioning does not carry over between commands (:func:`~spg.workflow.context.
 restore_session`): without a positioning in this process the session refuses monitoring, with
@@ -25,10 +26,8 @@ from spg.devices.protocols import Interlock
 from spg.errors import InputError, StageRefused
 from spg.formats.plan import Plan
 from spg.geometry.validate import FloatArray
-from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
-from spg.sim.room import SimulatedRoom
-from spg.sim.truth import SimulatorTruth
 from spg.workflow.context import WorkflowContext
+from spg.workflow.monitoring.aids import MonitoringAids, SimulatedPatient
 from spg.workflow.monitoring.run import (
     MonitoringRecords,
     MonitoringReference,
@@ -52,9 +51,14 @@ __all__ = [
 
 
 def room_frame_interval_s(room: object) -> float | None:
-    """The cameras' frame interval of an open room (the slowest camera), s; None if unknown."""
-    if isinstance(room, SimulatedRoom):
-        return room.cameras.frame_interval_s
+    """The cameras' frame interval of an open room (the slowest camera), s; None if unknown.
+
+    A room that knows its interval says so (``room.frame_interval_s``); otherwise it is taken
+    from its room model's frame rates (``room.room.frame_rates_hz()``).
+    """
+    interval = getattr(room, "frame_interval_s", None)
+    if isinstance(interval, int | float):
+        return float(interval)
     model = getattr(room, "room", None)
     rates = getattr(model, "frame_rates_hz", None)
     if callable(rates):
@@ -148,43 +152,6 @@ def monitor_positioned(
 
 
 @dataclass(frozen=True)
-class SimulatedPatient:
-    """How the simulated patient moves during monitoring (ignored in a real room).
-
-    Parameters
-    ----------
-    sway_mm : float
-        Amplitude of the breathing sway, mm.
-    movement_after_s : float, optional
-        A sudden movement this long after monitoring started, s.
-    movement_mm : float
-        Its size, mm (a translation along a seeded random direction).
-    seed : int
-    """
-
-    sway_mm: float = 0.2
-    movement_after_s: float | None = None
-    movement_mm: float = 3.0
-    seed: int = 0
-
-    def model(self) -> PatientMotionModel:
-        """The motion model."""
-        motion = PatientMotionModel.breathing(self.sway_mm)
-        if self.movement_after_s is None:
-            return motion
-        rng = np.random.default_rng([self.seed, 13])
-        direction = rng.normal(size=3)
-        direction /= np.linalg.norm(direction)
-        return motion.with_sudden(
-            SuddenMovement(
-                at_s=self.movement_after_s,
-                translation_mm=self.movement_mm * direction,
-                duration_s=0.3,
-            )
-        )
-
-
-@dataclass(frozen=True)
 class MonitorStageResult:
     """What ``spg monitor`` did.
 
@@ -211,7 +178,7 @@ def run_monitor_stage(
     confirmed: bool = False,
     entry_id: str | None = None,
     settings: MonitoringSettings | None = None,
-    room: object | None = None,
+    aids: MonitoringAids | None = None,
     patient: SimulatedPatient | None = None,
     stop: Callable[[], bool] | None = None,
     progress: Callable[[int], None] | None = None,
@@ -231,10 +198,11 @@ def run_monitor_stage(
     entry_id : str, optional
     settings : MonitoringSettings, optional
         Without a frame interval, the room's is used (late-frame check).
-    room : object, optional
-        The open room; a :class:`~spg.sim.room.SimulatedRoom` gets ``patient``'s
-        motion and supplies the truth.
+    aids : MonitoringAids, optional
+        What the open room offers (``room.monitoring_aids()``): its frame interval, and in a
+        simulated room the truth and the patient's motion driver, which gets ``patient``.
     patient : SimulatedPatient, optional
+        The motion given to the room's patient-motion driver (default: breathing only).
     stop, progress : callable, optional
         As for :func:`~spg.workflow.monitoring.run.run_monitoring`.
 
@@ -260,24 +228,18 @@ def run_monitor_stage(
     if positioned is None or not positioned.aligned:
         return MonitorStageResult(identification, positioned, None)
     cfg = settings if settings is not None else MonitoringSettings()
-    if cfg.frame_interval_s is None and room is not None:
-        cfg = replace(cfg, frame_interval_s=room_frame_interval_s(room))
+    if cfg.frame_interval_s is None and aids is not None:
+        cfg = replace(cfg, frame_interval_s=aids.frame_interval_s)
     truth: TruthSource | None = None
-    sim = room if isinstance(room, SimulatedRoom) else None
-    if sim is not None:
-        head = sim.room.head
-        ids = positioned.reference_ids
-        truth = SimulatorTruth(
-            sim.cameras,
-            np.vstack(
-                [head.reference.subset(ids).points, head.tumour, head.entries[positioned.entry_id]]
-            ),
-            sim.true_beam_from_scan(),
-        )
-        sim.cameras.set_motion((patient or SimulatedPatient()).model())
     diameters: FloatArray | float = 8.0
-    if sim is not None:
-        diameters = sim.room.head.reference.subset(positioned.reference_ids).diameters_mm
+    observer = aids.truth if aids is not None else None
+    if observer is not None:
+        truth = observer.monitoring_truth(positioned.reference_ids, positioned.entry_id)
+    driver = aids.patient_motion if aids is not None else None
+    if driver is not None:
+        driver.set_patient_motion(patient or SimulatedPatient())
+    if observer is not None:
+        diameters = observer.target_diameters_mm(positioned.reference_ids)
     try:
         summary = monitor_positioned(
             ctx,
@@ -290,6 +252,6 @@ def run_monitor_stage(
             diameters_mm=diameters,
         )
     finally:
-        if sim is not None:
-            sim.cameras.set_motion(None)
+        if driver is not None:
+            driver.set_patient_motion(None)
     return MonitorStageResult(identification, positioned, summary)
