@@ -51,43 +51,42 @@ class MonitoringLoop:
     ) -> None:
         self.rig = rig
         self.interlock = interlock
-        self.p = prepared
+        self.prepared = prepared
         self.settings = settings
         self.permit_reason = permit_reason
         self.stop = stop
         self.truth = truth
-        self.rec = recorder
+        self.recorder = recorder
         self.frame_clock = frame_clock
         self.progress = progress
         capacity = None if settings.max_frames is None else settings.max_frames + 2
         self.log = FrameLog(capacity)
         self.events: list[MonitoringEvent] = []
         # Frame-check state.
-        self._names = prepared.camera_names
-        self._C = len(self._names)
-        self._images: list[Any] = [None] * self._C
-        self._last_number: int | None = None
-        self._last_stamp: float | None = None
-        self._late_after = (
+        self._camera_names = prepared.camera_names
+        self._n_cameras = len(self._camera_names)
+        self._images: list[Any] = [None] * self._n_cameras
+        self._last_frame_number: int | None = None
+        self._last_timestamp_s: float | None = None
+        self._late_after_s = (
             None
             if settings.frame_interval_s is None
             else settings.late_factor * settings.frame_interval_s
         )
-        self._max_age = settings.max_frame_age_s
-        if self._max_age is not None and frame_clock is None:
+        self._max_age_s = settings.max_frame_age_s
+        if self._max_age_s is not None and frame_clock is None:
             raise InputError("max_frame_age_s needs a frame_clock", field="max_frame_age_s")
         # Per-frame results (floats; no allocation).
-        T = len(prepared.targets)
-        self._D = np.zeros((T, 3))
-        self._tol = float(settings.tolerance_mm)
-        self._tol2 = self._tol * self._tol
-        self._number = -1
-        self._stamp = 0.0
-        self._max = math.nan
-        self._tumour = math.nan
-        self._entry = math.nan
-        self._fail_target = -1
-        self._fail_ray = -1
+        self._displacements_mm = np.zeros((len(prepared.targets), 3))
+        self._tolerance_mm = float(settings.tolerance_mm)
+        self._tolerance_sq_mm2 = self._tolerance_mm * self._tolerance_mm
+        self._frame_number = -1
+        self._timestamp_s = 0.0
+        self._max_mm = math.nan
+        self._tumour_mm = math.nan
+        self._entry_mm = math.nan
+        self._failed_target = -1
+        self._failed_ray = -1
         self._detail = ""
         # Outcome.
         self.end: MonitoringEnd | None = None
@@ -95,121 +94,131 @@ class MonitoringLoop:
         self.fault: Fault | None = None
         self.beam_off_frame: int | None = None
         self.armed = False
-        self.beam_frames = 0
-        self.on_stamp = 0.0
+        self.beam_on_frames = 0
+        self.permit_on_s = 0.0
         self.frames = 0
         self.movement_frame: int | None = None
-        self.hold_truth: float | None = None
+        self.hold_true_mm: float | None = None
 
     # ------------------------------------------------------------------ the hot path
     def _process(self, frames: Sequence[Any]) -> Fault | None:
         """Decide one frame: None for fully healthy, else the fault (details in attributes)."""
-        C = self._C
-        if len(frames) != C:
-            self._detail = f"the rig delivered {len(frames)} frames for {C} cameras"
+        n_cameras = self._n_cameras
+        if len(frames) != n_cameras:
+            self._detail = f"the rig delivered {len(frames)} frames for {n_cameras} cameras"
             return Fault.FRAME_FAULT
         images = self._images
-        names = self._names
-        for c in range(C):
-            f = frames[c]
-            if f.camera != names[c]:
-                self._detail = f"frame {c} is from camera {f.camera!r}, {names[c]!r} expected"
+        names = self._camera_names
+        for c in range(n_cameras):
+            frame = frames[c]
+            if frame.camera != names[c]:
+                self._detail = f"frame {c} is from camera {frame.camera!r}, {names[c]!r} expected"
                 return Fault.FRAME_FAULT
-            images[c] = f.image
+            images[c] = frame.image
         first = frames[0]
         number = first.frame_number
         stamp = first.timestamp_s
-        self._number = number
-        self._stamp = stamp
-        last = self._last_number
+        self._frame_number = number
+        self._timestamp_s = stamp
+        last = self._last_frame_number
         if last is not None and number <= last:
             self._detail = f"frame {number} is not newer than frame {last}"
             return Fault.FRAME_FAULT
-        late = self._late_after
-        if late is not None and self._last_stamp is not None and stamp - self._last_stamp > late:
+        late_after_s = self._late_after_s
+        if (
+            late_after_s is not None
+            and self._last_timestamp_s is not None
+            and stamp - self._last_timestamp_s > late_after_s
+        ):
             self._detail = (
-                f"frame {number} came {1e3 * (stamp - self._last_stamp):.1f} ms after the "
-                f"previous one (limit {1e3 * late:.1f} ms)"
+                f"frame {number} came {1e3 * (stamp - self._last_timestamp_s):.1f} ms after the "
+                f"previous one (limit {1e3 * late_after_s:.1f} ms)"
             )
             return Fault.LATE_FRAME
-        max_age = self._max_age
-        if max_age is not None and self.frame_clock is not None:
+        max_age_s = self._max_age_s
+        if max_age_s is not None and self.frame_clock is not None:
             age = self.frame_clock() - stamp
             # Both bounds: a frame clock that stopped makes every frame younger than the last,
             # and "from the future" by more than the limit is as suspect as old.
-            if not -max_age <= age <= max_age:
+            if not -max_age_s <= age <= max_age_s:
                 self._detail = (
-                    f"frame {number} is {1e3 * age:.1f} ms old (limit {1e3 * max_age:.1f} ms)"
+                    f"frame {number} is {1e3 * age:.1f} ms old (limit {1e3 * max_age_s:.1f} ms)"
                     if age > 0.0
                     else f"frame {number} was captured {-1e3 * age:.1f} ms after the frame "
-                    f"clock's present (limit {1e3 * max_age:.1f} ms): the frame clock stopped "
+                    f"clock's present (limit {1e3 * max_age_s:.1f} ms): the frame clock stopped "
                     "or is not the clock of the capture times"
                 )
                 return Fault.LATE_FRAME
-        self._last_number = number
-        self._last_stamp = stamp
+        self._last_frame_number = number
+        self._last_timestamp_s = stamp
 
-        moments = self.p.centring.measure(images)
-        targets = self.p.targets
-        D = self._D
-        tol2 = self._tol2
-        biggest = 0.0
-        sx = sy = sz = 0.0
+        moments = self.prepared.centring.measure(images)
+        targets = self.prepared.targets
+        displacements = self._displacements_mm
+        tolerance_sq = self._tolerance_sq_mm2
+        largest_sq = 0.0
+        sum_dx = sum_dy = sum_dz = 0.0
         n_targets = len(targets)
-        for n in range(n_targets):
-            ray = targets.locate(n, moments)
+        for target in range(n_targets):
+            ray = targets.locate(target, moments)
             if ray >= 0:
-                self._fail_target = n
-                self._fail_ray = ray
-                self._max = math.sqrt(biggest) if n else math.nan
+                self._failed_target = target
+                self._failed_ray = ray
+                self._max_mm = math.sqrt(largest_sq) if target else math.nan
                 if ray_status(moments[ray]) is CentringStatus.ABSENT:
                     return Fault.TARGET_ABSENT
                 return Fault.TARGET_AT_EDGE
             dx = targets.dx
             dy = targets.dy
             dz = targets.dz
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 > biggest:
-                biggest = d2
-            if not d2 <= tol2:  # written so that a NaN is a movement, not within tolerance
-                self._fail_target = n
-                self._max = math.sqrt(biggest) if d2 <= biggest else math.sqrt(d2)
+            distance_sq = dx * dx + dy * dy + dz * dz
+            if distance_sq > largest_sq:
+                largest_sq = distance_sq
+            # Written so that a NaN is a movement, not within tolerance.
+            if not distance_sq <= tolerance_sq:
+                self._failed_target = target
+                self._max_mm = (
+                    math.sqrt(largest_sq) if distance_sq <= largest_sq else math.sqrt(distance_sq)
+                )
                 return Fault.TARGET_MOVED
-            D[n, 0] = dx
-            D[n, 1] = dy
-            D[n, 2] = dz
-            sx += dx
-            sy += dy
-            sz += dz
-        self._max = math.sqrt(biggest)
-        tumour, entry = self.p.transfer.update(D, sx / n_targets, sy / n_targets, sz / n_targets)
-        self._tumour = tumour
-        self._entry = entry
-        if not tumour <= self._tol:  # NaN is a movement (see the targets' test)
+            displacements[target, 0] = dx
+            displacements[target, 1] = dy
+            displacements[target, 2] = dz
+            sum_dx += dx
+            sum_dy += dy
+            sum_dz += dz
+        self._max_mm = math.sqrt(largest_sq)
+        tumour, entry = self.prepared.transfer.update(
+            displacements, sum_dx / n_targets, sum_dy / n_targets, sum_dz / n_targets
+        )
+        self._tumour_mm = tumour
+        self._entry_mm = entry
+        if not tumour <= self._tolerance_mm:  # NaN is a movement (see the targets' test)
             return Fault.TUMOUR_MOVED
-        if not entry <= self._tol:
+        if not entry <= self._tolerance_mm:
             return Fault.ENTRY_MOVED
         return None
 
     # ------------------------------------------------------------------ messages
     def _describe(self, fault: Fault) -> str:
         """The sentence for a fault found by :meth:`_process` (built off the timed path)."""
-        ids = self.p.monitored_ids
+        ids = self.prepared.monitored_ids
+        tolerance = self._tolerance_mm
         if fault in (Fault.TARGET_ABSENT, Fault.TARGET_AT_EDGE):
-            ray = self.p.centring.rays[self._fail_ray]
-            where = f"target {ids[self._fail_target]} in camera {self._names[ray.camera]}"
+            ray = self.prepared.centring.rays[self._failed_ray]
+            where = f"target {ids[self._failed_target]} in camera {self._camera_names[ray.camera]}"
             if fault is Fault.TARGET_ABSENT:
                 return f"{where}: no target in its window (moved beyond the tolerance, or no light)"
             return f"{where}: the target reaches its window's border (it is leaving the window)"
         if fault is Fault.TARGET_MOVED:
             return (
-                f"target {ids[self._fail_target]} moved {self._max:.2f} mm from its desired "
-                f"position (tolerance {self._tol:g} mm)"
+                f"target {ids[self._failed_target]} moved {self._max_mm:.2f} mm from its desired "
+                f"position (tolerance {tolerance:g} mm)"
             )
         if fault is Fault.TUMOUR_MOVED:
-            return f"the tumour point moved {self._tumour:.2f} mm (tolerance {self._tol:g} mm)"
+            return f"the tumour point moved {self._tumour_mm:.2f} mm (tolerance {tolerance:g} mm)"
         if fault is Fault.ENTRY_MOVED:
-            return f"the entry point moved {self._entry:.2f} mm (tolerance {self._tol:g} mm)"
+            return f"the entry point moved {self._entry_mm:.2f} mm (tolerance {tolerance:g} mm)"
         return self._detail
 
     # ------------------------------------------------------------------ permit actions
@@ -232,14 +241,14 @@ class MonitoringLoop:
             self._detail = f"the permit request left the interlock {self.interlock.state.value}"
             return Fault.INTERLOCK
         self.armed = True
-        self.on_stamp = self._stamp
-        self.rec.permit_changes(index)
+        self.permit_on_s = self._timestamp_s
+        self.recorder.permit_changes(index)
         self._event(index, "permit_on", f"beam permit on: {self.permit_reason}", {})
         return None
 
     def _event(self, index: int | None, kind: str, message: str, detail: dict[str, Any]) -> None:
         self.events.append(MonitoringEvent(index, kind, message))
-        self.rec.event(index, kind, {"message": message, **detail})
+        self.recorder.event(index, kind, {"message": message, **detail})
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> None:
@@ -284,13 +293,13 @@ class MonitoringLoop:
                 if fault.is_movement:
                     self._follow_truth(index)
                 return
-            self.beam_frames += 1
+            self.beam_on_frames += 1
             self._row(index, (t1 - t0) * 1e3, None)
             if self._dose_complete():
                 self._finish_normally(index, MonitoringEnd.DOSE_COMPLETE, "dose complete")
                 return
-            if self.rec.pending(log) >= batch:
-                self.rec.flush(log)
+            if self.recorder.pending(log) >= batch:
+                self.recorder.flush(log)
                 gc.collect(1)  # between frames, never inside one (see run_monitoring)
                 if self.progress is not None:
                     self.progress(log.n)
@@ -309,45 +318,49 @@ class MonitoringLoop:
                 values = np.asarray(self.truth(frames[0].frame_number), dtype=np.float64)
             except Exception:
                 return
-            if float(values[self.p.truth_rows].max()) > self._tol:
+            if float(values[self.prepared.truth_rows].max()) > self._tolerance_mm:
                 self.movement_frame = index + k
                 return
 
     def _dose_complete(self) -> bool:
-        s = self.settings
-        if s.max_frames is not None and self.beam_frames >= s.max_frames:
+        settings = self.settings
+        if settings.max_frames is not None and self.beam_on_frames >= settings.max_frames:
             return True
-        return s.beam_on_s is not None and self._stamp - self.on_stamp >= s.beam_on_s
+        return (
+            settings.beam_on_s is not None
+            and self._timestamp_s - self.permit_on_s >= settings.beam_on_s
+        )
 
     def _row(self, index: int, processing_ms: float, fault: Fault | None) -> None:
         """Log one processed frame (after the decision) and ask the truth about it."""
         log = self.log
-        r = log.reserve()
-        log.frame[r] = index
-        log.camera_frame[r] = self._number
-        log.timestamp_s[r] = self._stamp
-        log.processing_ms[r] = processing_ms
-        log.max_mm[r] = self._max
+        row = log.reserve()
+        log.frame[row] = index
+        log.camera_frame[row] = self._frame_number
+        log.timestamp_s[row] = self._timestamp_s
+        log.processing_ms[row] = processing_ms
+        log.max_mm[row] = self._max_mm
         ok = fault is None or fault in (Fault.TUMOUR_MOVED, Fault.ENTRY_MOVED, Fault.INTERLOCK)
-        log.tumour_mm[r] = self._tumour if ok else math.nan
-        log.entry_mm[r] = self._entry if ok else math.nan
-        log.permit_on[r] = fault is None and self.interlock.state is PermitState.ON
-        log.fault[r] = -1 if fault is None else fault.code
+        log.tumour_mm[row] = self._tumour_mm if ok else math.nan
+        log.entry_mm[row] = self._entry_mm if ok else math.nan
+        log.permit_on[row] = fault is None and self.interlock.state is PermitState.ON
+        log.fault[row] = -1 if fault is None else fault.code
         self.frames = log.n
-        self._max = self._tumour = self._entry = math.nan
+        self._max_mm = self._tumour_mm = self._entry_mm = math.nan
         if self.truth is not None:
-            values = np.asarray(self.truth(self._number), dtype=np.float64)
-            if values.shape != (self.p.n_points,):
+            values = np.asarray(self.truth(self._frame_number), dtype=np.float64)
+            n_points = self.prepared.n_points
+            if values.shape != (n_points,):
                 raise InputError(
-                    f"the truth source gave shape {values.shape}, ({self.p.n_points},) expected",
+                    f"the truth source gave shape {values.shape}, ({n_points},) expected",
                     field="truth",
                 )
-            true_mm = float(values[self.p.truth_rows].max())
-            log.truth_mm[r] = true_mm
-            if self.movement_frame is None and true_mm > self._tol:
+            true_mm = float(values[self.prepared.truth_rows].max())
+            log.truth_mm[row] = true_mm
+            if self.movement_frame is None and true_mm > self._tolerance_mm:
                 self.movement_frame = index
             if fault is not None:
-                self.hold_truth = true_mm
+                self.hold_true_mm = true_mm
 
     def _hold(self, index: int, fault: Fault, message: str, *, frame_row: bool) -> None:
         """The permit is off (or was never on); record why and end the run."""
@@ -357,14 +370,14 @@ class MonitoringLoop:
         self.beam_off_frame = index
         self.end = MonitoringEnd.MOVEMENT if fault.is_movement else MonitoringEnd.FAULT
         self.reason = message
-        self.rec.permit_changes(index)
+        self.recorder.permit_changes(index)
         self._event(index, fault.value, message, {"armed": self.armed})
 
     def _finish_normally(self, index: int, end: MonitoringEnd, reason: str) -> None:
         note = self._drop(reason)
         self.end = end
         self.reason = reason + note
-        self.rec.permit_changes(index)
+        self.recorder.permit_changes(index)
         self._event(index, end.value, self.reason, {})
 
     def shutdown(self, error: BaseException | None) -> None:
@@ -387,29 +400,29 @@ class MonitoringLoop:
                 else f"monitoring aborted: {describe_exception(error)}"
             ) + "".join(problems)
             self.events.append(MonitoringEvent(self.log.n, Fault.EXCEPTION.value, self.reason))
-        self.rec.flush(self.log)
-        self.rec.permit_changes(self.beam_off_frame)
+        self.recorder.flush(self.log)
+        self.recorder.permit_changes(self.beam_off_frame)
         if self.end is not None:
-            self.rec.finish(self.end, self.reason, self.beam_off_frame, self.details())
+            self.recorder.finish(self.end, self.reason, self.beam_off_frame, self.details())
 
     def details(self) -> dict[str, Any]:
         """The summary's figures for the record."""
         pmax = self.log.processing_percentiles()[2]
         return {
             "fault": None if self.fault is None else self.fault.value,
-            "beam_on_frames": self.beam_frames,
+            "beam_on_frames": self.beam_on_frames,
             "movement_frame": self.movement_frame,
             "false_holds": self.false_holds(),
             "processing_ms_max": pmax,
-            "monitored": list(self.p.monitored_ids),
+            "monitored": list(self.prepared.monitored_ids),
         }
 
     def false_holds(self) -> int:
         """Movement holds without a true movement (tolerance − noise allowance)."""
-        if self.fault is None or not self.fault.is_movement or self.hold_truth is None:
+        if self.fault is None or not self.fault.is_movement or self.hold_true_mm is None:
             return 0
-        limit = self._tol - self.settings.noise_allowance_mm
-        return int(self.hold_truth < limit)
+        limit = self._tolerance_mm - self.settings.noise_allowance_mm
+        return int(self.hold_true_mm < limit)
 
     def summary(self) -> MonitoringSummary:
         """The run's frozen result (after :meth:`shutdown`)."""
@@ -429,7 +442,7 @@ class MonitoringLoop:
             reason=self.reason,
             fault=self.fault,
             frames=n,
-            beam_on_frames=self.beam_frames,
+            beam_on_frames=self.beam_on_frames,
             processing_ms_p50=p50,
             processing_ms_p99=p99,
             processing_ms_max=pmax,
@@ -440,12 +453,12 @@ class MonitoringLoop:
             max_true_error_mm=(
                 float(np.abs(measured[both] - truth[both]).max()) if both.any() else None
             ),
-            monitored=self.p.monitored_ids,
-            excluded=self.p.excluded,
-            windows_px=self.p.windows_px(),
+            monitored=self.prepared.monitored_ids,
+            excluded=self.prepared.excluded,
+            windows_px=self.prepared.windows_px(),
             events=tuple(self.events),
-            permit_changes=self.rec.permit_changes(self.beam_off_frame),
-            monitoring_id=self.rec.monitoring_id,
+            permit_changes=self.recorder.permit_changes(self.beam_off_frame),
+            monitoring_id=self.recorder.monitoring_id,
             trace=log.trace(),
         )
 
