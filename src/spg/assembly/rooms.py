@@ -12,6 +12,9 @@ with :meth:`close`.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
@@ -23,7 +26,7 @@ from spg.devices.protocols import Interlock
 from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient
 from spg.sim.room import ChairLink, SimulatedRoom
-from spg.store import RecordStore
+from spg.store import RecordStore, default_database
 from spg.workflow.context import (
     CameraSlot,
     NoSetup,
@@ -35,7 +38,7 @@ from spg.workflow.context import (
 from spg.workflow.monitoring.aids import MonitoringAids
 from spg.workflow.monitoring.stage import room_frame_interval_s
 
-__all__ = ["ConfiguredRoom", "OpenRoom", "open_room"]
+__all__ = ["ConfiguredRoom", "OpenRoom", "OpenStage", "open_room", "open_stage"]
 
 
 class OpenRoom(Protocol):
@@ -151,3 +154,48 @@ def open_room(
     if config.simulated:
         return SimulatedRoom(config, seed=seed, link=link)
     return ConfiguredRoom(config)
+
+
+@dataclass(frozen=True)
+class OpenStage:
+    """An open room and the workflow context on it and the records (see :func:`open_stage`)."""
+
+    room: OpenRoom
+    context: WorkflowContext
+
+
+@contextmanager
+def open_stage(
+    config: RoomConfig,
+    *,
+    db: Path | None = None,
+    calibrations: Path | None = None,
+    seed: int = 0,
+    operator: str = "spg command line",
+) -> Iterator[OpenStage]:
+    """Open the configured room and the records, and continue the recorded session.
+
+    Parameters
+    ----------
+    config : RoomConfig
+    db : Path, optional
+        The records database (default: :func:`~spg.store.default_database`).
+    calibrations : Path, optional
+        The stations' parameter files (default: ``spg-calibrations/`` beside the database).
+    seed : int
+        Seed of the simulated room.
+    operator : str
+
+    Raises
+    ------
+    DeviceFault
+        A real device cannot be opened.
+    """
+    database = db if db is not None else default_database()
+    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
+    room = open_room(config, seed=seed)
+    try:
+        with RecordStore.open(database) as store:
+            yield OpenStage(room, room.context(store, directory, operator=operator))
+    finally:
+        room.close()

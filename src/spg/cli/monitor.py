@@ -17,38 +17,22 @@ from __future__ import annotations
 import signal
 import threading
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn
 
-from spg.assembly.rooms import open_room
+from spg.assembly.rooms import open_stage
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
 from spg.formats.plan import read_plan
 from spg.report.plots import monitoring_plot
-from spg.store import RecordStore, default_database
+from spg.workflow.documents import monitor_stage_json
 from spg.workflow.monitoring.aids import SimulatedPatient
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import MonitorStageResult, run_monitor_stage
-
-
-def _result_json(r: MonitorStageResult) -> dict[str, Any]:
-    p = r.positioning
-    return {
-        "identified": None if r.identification is None else list(r.identification.ids),
-        "positioning": None
-        if p is None
-        else {
-            "run_id": p.run_id,
-            "outcome": p.outcome.value,
-            "iterations": len(p.iterations),
-            "reason": p.reason,
-        },
-        "monitoring": None if r.summary is None else r.summary.figures(),
-    }
 
 
 def _print(r: MonitorStageResult) -> None:
@@ -171,17 +155,14 @@ def monitor_command(
             raise
         raise InputError(exc.detail, field=option) from None
     patient_plan = read_plan(plan) if plan is not None else None
-    database = db if db is not None else default_database()
-    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
     patient = SimulatedPatient(sway, movement_after, movement_mm, seed)
     stop = threading.Event()
     # Ctrl-C is the operator's stop: the loop drops the permit and ends normally.
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
-    room = open_room(room_config, seed=seed)
     try:
         with (
-            RecordStore.open(database) as store,
+            open_stage(room_config, db=db, calibrations=calibrations, seed=seed) as stage,
             Progress(
                 TextColumn("monitoring"),
                 BarColumn(),
@@ -192,17 +173,16 @@ def monitor_command(
             ) as bar,
         ):
             task = bar.add_task("monitoring", total=None)
-            ctx = room.context(store, directory, operator="spg command line")
-            interlock = room.interlock()
+            interlock = stage.room.interlock()
             try:
                 result = run_monitor_stage(
-                    ctx,
+                    stage.context,
                     interlock,
                     plan=patient_plan,
                     confirmed=yes,
                     entry_id=entry,
                     settings=settings,
-                    aids=room.monitoring_aids(),
+                    aids=stage.room.monitoring_aids(),
                     patient=patient,
                     stop=stop.is_set,
                     progress=lambda done: bar.update(task, completed=done),
@@ -210,7 +190,6 @@ def monitor_command(
             finally:
                 interlock.close()
     finally:
-        room.close()
         if main:
             signal.signal(signal.SIGINT, previous)
     s = result.summary
@@ -223,7 +202,7 @@ def monitor_command(
             movement_frame=s.movement_frame,
         )
     if json_output:
-        emit_json(_result_json(result))
+        emit_json(monitor_stage_json(result))
     else:
         _print(result)
     if s is None:
