@@ -7,6 +7,7 @@ import pytest
 
 from spg.errors import CalibrationRejected, InputError, StageRefused
 from spg.formats.calibration import read_calibration
+from spg.formats.stations import station_file
 from spg.workflow.calibration import (
     PredictionSource,
     calibrate_camera,
@@ -15,7 +16,7 @@ from spg.workflow.calibration import (
     check_calibrations,
     preview_calibration,
 )
-from spg.workflow.context import WorkflowSettings, station_file
+from spg.workflow.context import WorkflowSettings
 from spg.workflow.session import Stage
 from spg.workflow.system_check import run_system_check
 

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from spg.errors import InputError, StageRefused
-from spg.formats.calibration import save_calibration
+from spg.formats.stations import save_station_calibration
 from spg.geometry.dlt import DLTCalibration, calibrate_dlt
 from spg.identify.predicted import PredictedIdentification
 from spg.workflow.calibration_capture import (
@@ -46,7 +46,7 @@ from spg.workflow.calibration_capture import (
     preview_calibration,
 )
 from spg.workflow.calibration_check import CalibrationCheck, check_calibrations
-from spg.workflow.context import WorkflowContext, station_file
+from spg.workflow.context import WorkflowContext
 from spg.workflow.session import Stage
 
 __all__ = [
@@ -235,9 +235,7 @@ def calibrate_from_capture(
     )
     parameter_file: Path | None = None
     if accepted and result is not None:
-        ctx.calibration_dir.mkdir(parents=True, exist_ok=True)
-        parameter_file = station_file(ctx.calibration_dir, preview.station)
-        save_calibration(parameter_file, result)
+        parameter_file = save_station_calibration(ctx.calibration_dir, preview.station, result)
         ctx.session = ctx.session.calibrated(slot.name, calibration_id)
     return CameraCalibration(
         camera=slot.name,

@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from spg.errors import InputError
-from spg.formats.calibration import read_calibration
+from spg.formats.stations import read_station_calibration, station_file
 from spg.geometry.camera import Camera, ProjectiveCamera
 from spg.geometry.dlt import DLTCamera, calibrate_dlt
 from spg.geometry.validate import FloatArray
 from spg.identify.predicted import PredictedIdentification, Prediction, identify_by_prediction
 from spg.workflow._capture import Capture, capture, dominant_shift, predict_facing
-from spg.workflow.context import CameraSlot, SceneKind, WorkflowContext, station_file
+from spg.workflow.context import CameraSlot, SceneKind, WorkflowContext
 from spg.workflow.session import Stage
 
 __all__ = [
@@ -148,11 +148,11 @@ def preview_calibration(ctx: WorkflowContext, channel: int, station: int) -> Cal
     """
     ctx.session.require(Stage.CALIBRATION)
     slot = ctx.slot(channel=channel)
-    path = station_file(ctx.calibration_dir, station)
+    previous = read_station_calibration(ctx.calibration_dir, station)
     source_file: Path | None
-    if path.is_file():
-        initial = _as_dlt(read_calibration(path).camera, slot)
-        source, source_file = PredictionSource.PREVIOUS, path
+    if previous is not None:
+        initial = _as_dlt(previous.camera, slot)
+        source, source_file = PredictionSource.PREVIOUS, station_file(ctx.calibration_dir, station)
     else:
         if station not in ctx.nominal:
             known = ", ".join(str(s) for s in sorted(ctx.nominal))

@@ -45,7 +45,6 @@ __all__ = [
     "camera_from_record",
     "restore_session",
     "settings_from_config",
-    "station_file",
 ]
 
 
@@ -219,11 +218,6 @@ def settings_from_config(config: RoomConfig) -> WorkflowSettings:
         positioning_deg=t.positioning_deg,
         max_positioning_moves=t.max_positioning_moves,
     )
-
-
-def station_file(directory: Path, station: int) -> Path:
-    """The parameter file of ``station`` in the calibration directory (§8.1.5)."""
-    return Path(directory) / f"station-{station}.json"
 
 
 def camera_from_record(record: CalibrationRecord, pixel: PixelGeometry | None) -> DLTCamera:
