@@ -4,10 +4,18 @@ from __future__ import annotations
 
 import pytest
 
+from spg.config import RoomConfig
+from spg.config.room_model import room_for_config
 from spg.errors import DeviceFault, InputError, StageRefused
 from spg.room.chair import ChairAxes
 from spg.workflow.calibration import calibrate_camera
-from spg.workflow.context import WorkflowSettings, camera_from_record, restore_session
+from spg.workflow.context import (
+    CameraSlot,
+    WorkflowSettings,
+    camera_from_record,
+    configured_slots,
+    restore_session,
+)
 from spg.workflow.session import Stage
 from spg.workflow.system_check import run_system_check
 
@@ -116,3 +124,14 @@ def test_missing_camera_frame_is_a_device_fault(make_bench):
     bench.ctx.rig = OneCamera()
     with pytest.raises(DeviceFault, match="no frame from cam2, cam3"):
         bench.ctx.grab()
+
+
+def test_configured_slots_follow_the_configuration():
+    config = RoomConfig()
+    nominal = room_for_config(config).nominal_cameras()
+    slots = configured_slots(config, nominal)
+    assert slots == tuple(
+        CameraSlot(c.name, c.channel, c.station, nominal[c.name].pixel) for c in config.cameras
+    )
+    assert [s.name for s in slots] == ["cam1", "cam2", "cam3"]
+    assert [s.channel for s in slots] == [0, 1, 2]

@@ -28,11 +28,11 @@ from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient
 from spg.sim.room import ChairLink, SimulatedRoom
 from spg.store import RecordStore, default_database
 from spg.workflow.context import (
-    CameraSlot,
     NoSetup,
     Survey,
     WorkflowContext,
     WorkflowSettings,
+    configured_slots,
     settings_from_config,
 )
 from spg.workflow.monitoring.aids import MonitoringAids
@@ -96,11 +96,7 @@ class ConfiguredRoom:
     ) -> WorkflowContext:
         """A workflow context on the room's devices."""
         nominal = self.room.nominal_cameras()
-        slots = []
-        for c in self.config.cameras:
-            pixel = nominal[c.name].pixel
-            assert pixel is not None
-            slots.append(CameraSlot(c.name, c.channel, c.station, pixel))
+        slots = configured_slots(self.config, nominal)
         zero = RigidTransform("beam", "patient", beam_from_patient(ChairAxes(), ChairGeometry()))
         survey = Survey(
             control=self.room.control_frame.targets_beam(),

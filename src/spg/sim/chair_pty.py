@@ -9,13 +9,11 @@ faults on the :class:`~spg.sim.chair.ChairModel`.
 
 from __future__ import annotations
 
-import contextlib
 import enum
 import os
 import select
 import threading
 import time
-import tty
 from collections.abc import Callable
 
 from spg.devices.chair_protocol import (
@@ -28,8 +26,8 @@ from spg.devices.chair_protocol import (
     decode_host,
     encode,
 )
-from spg.errors import DeviceFault
 from spg.sim.chair import ChairModel
+from spg.sim.pty_server import PtyServer
 
 __all__ = ["LinkFault", "PtyChairServer", "serve_chair"]
 
@@ -43,7 +41,7 @@ class LinkFault(enum.Enum):
     HANG_UP_AFTER_ACK = "hang-up-after-ack"  #: close the line 50 ms after acknowledging a move
 
 
-class PtyChairServer:
+class PtyChairServer(PtyServer):
     """Serve a :class:`ChairModel` on a pseudo-terminal from a background thread.
 
     Parameters
@@ -60,61 +58,21 @@ class PtyChairServer:
     """
 
     def __init__(self, model: ChairModel, *, poll_s: float = 0.002) -> None:
+        super().__init__("the simulated chair", "sim-chair-pty")
         self.model = model
         self.link_fault = LinkFault.NONE
         self.received: list[bytes] = []  # every line received, for tests
         self._poll_s = poll_s
-        self._master = -1
-        self._slave = -1
-        self._path = ""
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self._hung_up = threading.Event()
         self._hang_up_at: float | None = None
-
-    @property
-    def path(self) -> str:
-        """Device path of the slave side (open it as a serial port)."""
-        if not self._path:
-            raise DeviceFault("the simulated chair is not started")
-        return self._path
 
     @property
     def hung_up(self) -> bool:
         """True once the server has closed the line (fault injection or :meth:`stop`)."""
         return self._hung_up.is_set()
 
-    def start(self) -> str:
-        """Open the pseudo-terminal, start serving and return the device path."""
-        if self._thread is not None:
-            raise DeviceFault("the simulated chair is already started")
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self._path = os.ttyname(self._slave)
-        self._thread = threading.Thread(target=self._serve, name="sim-chair-pty", daemon=True)
-        self._thread.start()
-        return self._path
-
-    def stop(self) -> None:
-        """Stop serving and close the pseudo-terminal."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        self._hang_up()
-
-    def __enter__(self) -> PtyChairServer:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    def _hang_up(self) -> None:
-        for fd in (self._master, self._slave):
-            if fd >= 0:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
-        self._master = self._slave = -1
+    def _close_line(self) -> None:
+        super()._close_line()
         self._hung_up.set()
 
     def _write(self, replies: list[ChairMessage]) -> None:
@@ -136,14 +94,14 @@ class PtyChairServer:
                         if self._answer(line + b"\n"):
                             self._hang_up_at = time.monotonic() + 0.05
                 if self._hang_up_at is not None and time.monotonic() >= self._hang_up_at:
-                    self._hang_up()
+                    self._close_line()
                     return
                 self._write(self.model.poll())
         except OSError:
             pass  # the line was closed under the server: serving ends, as on a real hang-up
         finally:
             if not self._hung_up.is_set():
-                self._hang_up()
+                self._close_line()
 
     def _answer(self, line: bytes) -> bool:
         """Answer one line; True when the line must now be hung up."""

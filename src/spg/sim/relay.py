@@ -22,7 +22,6 @@ import re
 import select
 import threading
 import time
-import tty
 from collections.abc import Callable
 
 from pymodbus.constants import ExcCodes
@@ -31,6 +30,7 @@ from pymodbus.simulator import SimData, SimDevice
 from pymodbus.simulator.simutils import DataType
 
 from spg.errors import DeviceFault, InputError
+from spg.sim.pty_server import PtyServer
 
 __all__ = [
     "DconRelaySimulator",
@@ -309,7 +309,7 @@ _RESET = re.compile(r"^~([0-9A-F]{2})1$")
 _WDOG = re.compile(r"^~([0-9A-F]{2})2$")
 
 
-class DconRelaySimulator:
+class DconRelaySimulator(PtyServer):
     """A DCON relay output module (ICP DAS I-7060 / Advantech ADAM-4060 style) on a pty.
 
     It implements the subset :class:`~spg.devices.serial_relay.DconRelay` uses; the host
@@ -335,50 +335,12 @@ class DconRelaySimulator:
         channel: int = 0,
         watchdog_enabled: bool = True,
     ) -> None:
+        super().__init__("the simulated DCON module", "sim-dcon-relay")
         self.module = module or RelayModule()
         self.address = address
         self.channel = channel
         self.watchdog_enabled = watchdog_enabled
         self.received: list[bytes] = []
-        self._master = -1
-        self._slave = -1
-        self._path = ""
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    @property
-    def path(self) -> str:
-        """Device path of the serial line."""
-        if not self._path:
-            raise DeviceFault("the simulated DCON module is not started")
-        return self._path
-
-    def start(self) -> str:
-        """Open the pseudo-terminal, start answering and return the device path."""
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self._path = os.ttyname(self._slave)
-        self._thread = threading.Thread(target=self._serve, name="sim-dcon-relay", daemon=True)
-        self._thread.start()
-        return self._path
-
-    def stop(self) -> None:
-        """Stop and hang up the line."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        for fd in (self._master, self._slave):
-            if fd >= 0:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
-        self._master = self._slave = -1
-
-    def __enter__(self) -> DconRelaySimulator:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     def _serve(self) -> None:
         buffer = b""

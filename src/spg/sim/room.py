@@ -56,6 +56,7 @@ from spg.workflow.context import (
     Survey,
     WorkflowContext,
     WorkflowSettings,
+    configured_slots,
     settings_from_config,
 )
 from spg.workflow.monitoring.aids import MonitoringAids, SimulatedPatient
@@ -215,13 +216,7 @@ class SimulatedRoom:
     # ------------------------------------------------------------------ the workflow's view
     def slots(self) -> tuple[CameraSlot, ...]:
         """The configured cameras with the simulated rasters."""
-        nominal = self.room.nominal_cameras()
-        out = []
-        for c in self.config.cameras:
-            pixel = nominal[c.name].pixel
-            assert pixel is not None
-            out.append(CameraSlot(c.name, c.channel, c.station, pixel))
-        return tuple(out)
+        return configured_slots(self.config, self.room.nominal_cameras())
 
     def survey(self) -> Survey:
         """Control targets on their mounts and chair targets at the configured zero (§8.3).

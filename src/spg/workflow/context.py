@@ -26,7 +26,7 @@ import numpy as np
 from spg.config import RoomConfig
 from spg.devices.protocols import CameraRig, Chair, Frame, Interlock
 from spg.errors import DeviceFault, InputError, StageRefused
-from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.camera import Camera, ProjectiveCamera
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import B_NAMES, DLTCamera
 from spg.geometry.pixel import PixelGeometry
@@ -43,6 +43,7 @@ __all__ = [
     "WorkflowContext",
     "WorkflowSettings",
     "camera_from_record",
+    "configured_slots",
     "restore_session",
     "settings_from_config",
 ]
@@ -95,6 +96,23 @@ class CameraSlot:
     channel: int
     station: int
     pixel: PixelGeometry
+
+
+def configured_slots(config: RoomConfig, nominal: Mapping[str, Camera]) -> tuple[CameraSlot, ...]:
+    """The configured cameras as slots, with the rasters of their design cameras.
+
+    Parameters
+    ----------
+    config : RoomConfig
+    nominal : mapping of str to Camera
+        Each configured camera's design camera, by name (``Room.nominal_cameras()``).
+    """
+    slots = []
+    for c in config.cameras:
+        pixel = nominal[c.name].pixel
+        assert pixel is not None
+        slots.append(CameraSlot(c.name, c.channel, c.station, pixel))
+    return tuple(slots)
 
 
 @dataclass(frozen=True)
