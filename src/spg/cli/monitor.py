@@ -4,8 +4,8 @@ Positioning does not carry over between commands, so ``spg monitor`` without ``-
 refused by the session ("monitoring needs a positioning within tolerance …").  With ``--plan
 FILE --yes`` it first re-determines the patient's position through positioning (§8.4.5: a
 patient still in place needs no move) and then monitors until the dose (``--beam-on`` seconds
-of beam, or ``--max-frames``), Ctrl-C (an operator stop: the permit is dropped and the run
-ends normally; SIGTERM likewise), or a movement or fault.  The room and its chair and relay are
+of beam, or ``--max-frames``), Ctrl-C or SIGTERM (an operator stop: the permit is dropped and
+the run ends normally), or a movement or fault.  The room and its real chair and relay are
 locked for the run: a second session is refused, naming the holder.  In the simulated room the
 patient breathes and, with ``--sim-movement-after``, moves.
 
@@ -18,38 +18,23 @@ from __future__ import annotations
 import signal
 import threading
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn
 
+from spg.assembly.rooms import open_stage
 from spg.cli._render import console, emit_json, err_console
-from spg.cli._session import recover, stage_session
+from spg.cli._stage import announce
 from spg.cli.app import app
-from spg.config import RoomConfig, load_config
+from spg.config import load_config
 from spg.errors import InputError
-from spg.formats.plan import Plan, read_plan
+from spg.formats.plan import read_plan
 from spg.report.plots import monitoring_plot
-from spg.store import RecordStore, default_database
+from spg.workflow.documents import monitor_stage_json
+from spg.workflow.monitoring.aids import SimulatedPatient
 from spg.workflow.monitoring.run import MonitoringSettings
-from spg.workflow.monitoring.stage import MonitorStageResult, SimulatedPatient, run_monitor_stage
-from spg.workflow.rooms import open_room
-
-
-def _result_json(r: MonitorStageResult) -> dict[str, Any]:
-    p = r.positioning
-    return {
-        "identified": None if r.identification is None else list(r.identification.ids),
-        "positioning": None
-        if p is None
-        else {
-            "run_id": p.run_id,
-            "outcome": p.outcome.value,
-            "iterations": len(p.iterations),
-            "reason": p.reason,
-        },
-        "monitoring": None if r.summary is None else r.summary.figures(),
-    }
+from spg.workflow.monitoring.stage import MonitorStageResult, run_monitor_stage
 
 
 def _print(r: MonitorStageResult) -> None:
@@ -85,56 +70,6 @@ def _print(r: MonitorStageResult) -> None:
             f"{f['beam_off_frame']}, false holds {f['false_holds']}",
             soft_wrap=True,
         )
-
-
-def _monitor(
-    room_config: RoomConfig,
-    database: Path,
-    directory: Path,
-    seed: int,
-    json_output: bool,
-    stop: threading.Event,
-    patient: SimulatedPatient,
-    plan: Plan | None,
-    confirmed: bool,
-    entry: str | None,
-    settings: MonitoringSettings,
-) -> MonitorStageResult:
-    """Open the room (locked by the caller) and the records, recover, and run the stage."""
-    room = open_room(room_config, seed=seed)
-    try:
-        with (
-            RecordStore.open(database) as store,
-            Progress(
-                TextColumn("monitoring"),
-                BarColumn(),
-                TextColumn("{task.completed} frames"),
-                console=err_console,
-                transient=True,
-                disable=json_output,
-            ) as bar,
-        ):
-            task = bar.add_task("monitoring", total=None)
-            recover(store)
-            ctx = room.context(store, directory, operator="spg command line")
-            interlock = room.interlock()
-            try:
-                return run_monitor_stage(
-                    ctx,
-                    interlock,
-                    plan=plan,
-                    confirmed=confirmed,
-                    entry_id=entry,
-                    settings=settings,
-                    room=room,
-                    patient=patient,
-                    stop=stop.is_set,
-                    progress=lambda done: bar.update(task, completed=done),
-                )
-            finally:
-                interlock.close()
-    finally:
-        room.close()
 
 
 # MonitoringSettings fields set from this command's options, for errors that name the option.
@@ -222,8 +157,6 @@ def monitor_command(
             raise
         raise InputError(exc.detail, field=option) from None
     patient_plan = read_plan(plan) if plan is not None else None
-    database = db if db is not None else default_database()
-    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
     patient = SimulatedPatient(sway, movement_after, movement_mm, seed)
     stop = threading.Event()
     # Ctrl-C is the operator's stop: the loop drops the permit and ends normally.  SIGTERM (a
@@ -232,20 +165,35 @@ def monitor_command(
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
     previous_term = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if main else None
     try:
-        with stage_session(room_config, database):
-            result = _monitor(
-                room_config,
-                database,
-                directory,
-                seed,
-                json_output,
-                stop,
-                patient,
-                patient_plan,
-                yes,
-                entry,
-                settings,
-            )
+        with (
+            open_stage(room_config, db=db, calibrations=calibrations, seed=seed) as stage,
+            Progress(
+                TextColumn("monitoring"),
+                BarColumn(),
+                TextColumn("{task.completed} frames"),
+                console=err_console,
+                transient=True,
+                disable=json_output,
+            ) as bar,
+        ):
+            task = bar.add_task("monitoring", total=None)
+            announce(stage.notes)
+            interlock = stage.room.interlock()
+            try:
+                result = run_monitor_stage(
+                    stage.context,
+                    interlock,
+                    plan=patient_plan,
+                    confirmed=yes,
+                    entry_id=entry,
+                    settings=settings,
+                    aids=stage.room.monitoring_aids(),
+                    patient=patient,
+                    stop=stop.is_set,
+                    progress=lambda done: bar.update(task, completed=done),
+                )
+            finally:
+                interlock.close()
     finally:
         if main:
             signal.signal(signal.SIGINT, previous)
@@ -260,7 +208,7 @@ def monitor_command(
             movement_frame=s.movement_frame,
         )
     if json_output:
-        emit_json(_result_json(result))
+        emit_json(monitor_stage_json(result))
     else:
         _print(result)
     if s is None:

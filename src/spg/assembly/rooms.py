@@ -1,5 +1,8 @@
 """Opening the configured treatment room for the workflow (``room.toml``, simulated by default).
 
+Part of the composition root: the only place that chooses between the simulated room and the
+real devices.
+
 :func:`open_room` gives the room the command-line stages run against: the
 :class:`~spg.sim.room.SimulatedRoom` when every device is simulated, else a
 :class:`ConfiguredRoom` on the real chair, cameras and permit relay.  Both make a
@@ -9,27 +12,34 @@ with :meth:`close`.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+from spg.assembly.devices import open_chair, open_interlock
+from spg.assembly.rig import open_rig
 from spg.config import RoomConfig
-from spg.devices.cameras import open_rig, room_for_config
-from spg.devices.factory import open_chair, open_interlock
+from spg.config.room_model import room_for_config
 from spg.devices.protocols import Interlock
 from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient
 from spg.sim.room import ChairLink, SimulatedRoom
-from spg.store import RecordStore
+from spg.store import RecordStore, default_database
 from spg.workflow.context import (
-    CameraSlot,
     NoSetup,
     Survey,
     WorkflowContext,
     WorkflowSettings,
+    configured_slots,
     settings_from_config,
 )
+from spg.workflow.locks import stage_locks, stale_note
+from spg.workflow.monitoring.aids import MonitoringAids
+from spg.workflow.monitoring.stage import room_frame_interval_s
 
-__all__ = ["ConfiguredRoom", "OpenRoom", "open_room"]
+__all__ = ["ConfiguredRoom", "OpenRoom", "OpenStage", "open_room", "open_stage"]
 
 
 class OpenRoom(Protocol):
@@ -44,6 +54,10 @@ class OpenRoom(Protocol):
         operator: str = "operator",
     ) -> WorkflowContext:
         """A workflow context on the room."""
+        ...
+
+    def monitoring_aids(self) -> MonitoringAids:
+        """What the room offers the monitoring stage beyond its devices."""
         ...
 
     def interlock(self) -> Interlock:
@@ -83,11 +97,7 @@ class ConfiguredRoom:
     ) -> WorkflowContext:
         """A workflow context on the room's devices."""
         nominal = self.room.nominal_cameras()
-        slots = []
-        for c in self.config.cameras:
-            pixel = nominal[c.name].pixel
-            assert pixel is not None
-            slots.append(CameraSlot(c.name, c.channel, c.station, pixel))
+        slots = configured_slots(self.config, nominal)
         zero = RigidTransform("beam", "patient", beam_from_patient(ChairAxes(), ChairGeometry()))
         survey = Survey(
             control=self.room.control_frame.targets_beam(),
@@ -105,6 +115,10 @@ class ConfiguredRoom:
             setup=NoSetup(),
             operator=operator,
         )
+
+    def monitoring_aids(self) -> MonitoringAids:
+        """A real room offers monitoring only its frame interval (no truth, no patient motion)."""
+        return MonitoringAids(frame_interval_s=room_frame_interval_s(self))
 
     def interlock(self) -> Interlock:
         """The configured permit relay behind the heartbeat interlock."""
@@ -137,3 +151,64 @@ def open_room(
     if config.simulated:
         return SimulatedRoom(config, seed=seed, link=link)
     return ConfiguredRoom(config)
+
+
+@dataclass(frozen=True)
+class OpenStage:
+    """An open room and the workflow context on it and the records (see :func:`open_stage`).
+
+    ``notes`` are for the operator: a stale lock of a dead session taken over, runs an abnormal
+    end had left open and are now closed, beam-off records brought in from the journal.
+    """
+
+    room: OpenRoom
+    context: WorkflowContext
+    notes: tuple[str, ...] = ()
+
+
+@contextmanager
+def open_stage(
+    config: RoomConfig,
+    *,
+    db: Path | None = None,
+    calibrations: Path | None = None,
+    seed: int = 0,
+    operator: str = "spg command line",
+) -> Iterator[OpenStage]:
+    """Lock the room, open it and the records, recover, and continue the recorded session.
+
+    Before any device is opened the room (its records database) and its real chair and relay
+    are locked for the length of the stage (:func:`~spg.workflow.locks.stage_locks`: a second
+    session is refused, naming the holder).  Then the records are opened and what an abnormal
+    end of an earlier session left open is closed (:meth:`~spg.store.RecordStore.recover`).
+
+    Parameters
+    ----------
+    config : RoomConfig
+    db : Path, optional
+        The records database (default: :func:`~spg.store.default_database`).
+    calibrations : Path, optional
+        The stations' parameter files (default: ``spg-calibrations/`` beside the database).
+    seed : int
+        Seed of the simulated room.
+    operator : str
+
+    Raises
+    ------
+    DeviceFault
+        A real device cannot be opened.
+    SessionBusy
+        Another live session holds the room, its chair or its relay.
+    """
+    database = db if db is not None else default_database()
+    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
+    with stage_locks(config, database) as locks:
+        notes = stale_note(locks)
+        room = open_room(config, seed=seed)
+        try:
+            with RecordStore.open(database) as store:
+                notes.extend(store.recover().notes)
+                context = room.context(store, directory, operator=operator)
+                yield OpenStage(room, context, tuple(notes))
+        finally:
+            room.close()
