@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from spg import inputs
-
 from spg.config.model import (
     CameraConfig,
     CameraKind,
