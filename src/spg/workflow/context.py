@@ -50,7 +50,9 @@ __all__ = [
 ]
 
 #: A grab in a stage (calibration, checks, positioning) that takes longer is a fault, seconds.
-STAGE_GRAB_DEADLINE_S = 10.0
+#: Generous: the beam is off in these stages, and a simulated room renders whole frames (which
+#: took over 10 s on a loaded 2-core machine); the point is that a hang ends, not how soon.
+STAGE_GRAB_DEADLINE_S = 60.0
 
 
 class SceneKind(enum.Enum):
