@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError, ShapeError
-from spg.geometry.camera import Camera, Exterior, Interior, ProjectiveCamera
+from spg.geometry.camera import Camera, Exterior, Interior, ProjectiveCamera, camera_centre
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.pixel import PixelGeometry
 from spg.geometry.rotation import matrix_from_angles
@@ -184,3 +184,19 @@ def test_bad_point_arrays_rejected() -> None:
         cam.undistort(np.zeros((4, 3)))
     with pytest.raises(ShapeError):
         Exterior.look_at([0.0, 0.0], [1.0, 1.0, 1.0])
+
+
+def test_camera_centre_is_the_perspective_centre() -> None:
+    for cam in (make_camera(), make_camera(BrownDistortion(k1=4e-4))):
+        np.testing.assert_allclose(camera_centre(cam.projection_matrix), cam.exterior.centre)
+
+
+def test_centre_is_invariant_to_the_scale_of_p() -> None:
+    P = make_camera().projection_matrix
+    np.testing.assert_allclose(camera_centre(-3.7 * P), camera_centre(P))
+
+
+def test_a_camera_at_infinity_is_rejected() -> None:
+    P = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+    with pytest.raises(DegenerateGeometry, match="singular"):
+        camera_centre(P)

@@ -1,4 +1,4 @@
-"""Two-view geometry: centres, fundamental matrices, epipolar distances, cheirality."""
+"""Two-view geometry: fundamental matrices, epipolar distances, cheirality."""
 
 from __future__ import annotations
 
@@ -8,21 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from spg.errors import DegenerateGeometry, ShapeError
-from spg.geometry.camera import Camera, Exterior, Interior
+from spg.geometry.camera import Camera, Exterior, Interior, camera_centre
 from spg.geometry.dlt import DLTCamera
-from spg.identify.epipolar import camera_centre, epipolar_distance, fundamental_matrix, in_front
+from spg.identify.epipolar import epipolar_distance, fundamental_matrix, in_front
 
 from .scenes import make_cameras
-
-
-def test_camera_centre_is_the_perspective_centre() -> None:
-    for cam in make_cameras():
-        np.testing.assert_allclose(camera_centre(cam.projection_matrix), cam.exterior.centre)
-
-
-def test_centre_is_invariant_to_the_scale_of_p() -> None:
-    P = make_cameras()[0].projection_matrix
-    np.testing.assert_allclose(camera_centre(-3.7 * P), camera_centre(P))
 
 
 @settings(max_examples=40, deadline=None)
@@ -71,12 +61,6 @@ def test_cameras_sharing_a_centre_have_no_epipolar_geometry() -> None:
     b = Camera(Interior(-25.0), other).projection_matrix
     with pytest.raises(DegenerateGeometry, match="perspective centre"):
         fundamental_matrix(a, b)
-
-
-def test_a_camera_at_infinity_is_rejected() -> None:
-    P = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
-    with pytest.raises(DegenerateGeometry, match="singular"):
-        camera_centre(P)
 
 
 def test_the_epipole_has_no_epipolar_line() -> None:

@@ -27,7 +27,14 @@ from spg.geometry.pixel import PixelGeometry
 from spg.geometry.rotation import angles_from_matrix, matrix_from_angles
 from spg.geometry.validate import FloatArray, as_array
 
-__all__ = ["Camera", "Exterior", "Interior", "ProjectiveCamera"]
+__all__ = [
+    "Camera",
+    "Exterior",
+    "Interior",
+    "ProjectiveCamera",
+    "camera_centre",
+    "finite_projection",
+]
 
 
 @runtime_checkable
@@ -219,3 +226,39 @@ class Camera:
             )
         P = P / P[2, 3]
         return np.concatenate([P[0], P[1], P[2, :3]])
+
+
+def finite_projection(P: ArrayLike, name: str = "P") -> FloatArray:
+    """``P`` as a (3, 4) float array, checked to be a finite camera (``P[:, :3]`` regular).
+
+    Raises
+    ------
+    DegenerateGeometry
+        When the left 3×3 block is singular (a camera at infinity).
+    """
+    M = as_array(P, (3, 4), name)
+    if np.linalg.matrix_rank(M[:, :3], tol=1e-12 * float(np.abs(M).max())) < 3:
+        raise DegenerateGeometry(f"{name}: the left 3×3 block is singular (not a finite camera)")
+    return M
+
+
+def camera_centre(P: ArrayLike) -> FloatArray:
+    """Perspective centre of a finite projective camera.
+
+    Parameters
+    ----------
+    P : (3, 4) array_like
+        Projection matrix on ideal image mm (object mm → homogeneous image mm).
+
+    Returns
+    -------
+    (3,) ndarray of float64
+        The centre ``C = −M⁻¹·p₄`` in object mm (the right null vector of ``P``).
+
+    Raises
+    ------
+    DegenerateGeometry
+        When ``M = P[:, :3]`` is singular (a camera at infinity).
+    """
+    M = finite_projection(P)
+    return np.asarray(-np.linalg.solve(M[:, :3], M[:, 3]), dtype=np.float64)

@@ -1,4 +1,4 @@
-"""Two-view geometry from projection matrices: centres, fundamental matrices, epipolar distances
+"""Two-view geometry from projection matrices: fundamental matrices, epipolar distances
 and the "in front of the camera" test (§4.3.2).
 
 Everything here works on *ideal* (distortion-corrected) image millimetres, the coordinates in which
@@ -22,43 +22,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry
+from spg.geometry.camera import camera_centre, finite_projection
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
-    "camera_centre",
     "epipolar_distance",
     "fundamental_matrix",
     "in_front",
 ]
-
-
-def _projection(P: ArrayLike, name: str = "P") -> FloatArray:
-    M = as_array(P, (3, 4), name)
-    if np.linalg.matrix_rank(M[:, :3], tol=1e-12 * float(np.abs(M).max())) < 3:
-        raise DegenerateGeometry(f"{name}: the left 3×3 block is singular (not a finite camera)")
-    return M
-
-
-def camera_centre(P: ArrayLike) -> FloatArray:
-    """Perspective centre of a finite projective camera.
-
-    Parameters
-    ----------
-    P : (3, 4) array_like
-        Projection matrix on ideal image mm (object mm → homogeneous image mm).
-
-    Returns
-    -------
-    (3,) ndarray of float64
-        The centre ``C = −M⁻¹·p₄`` in object mm (the right null vector of ``P``).
-
-    Raises
-    ------
-    DegenerateGeometry
-        When ``M = P[:, :3]`` is singular (a camera at infinity).
-    """
-    M = _projection(P)
-    return np.asarray(-np.linalg.solve(M[:, :3], M[:, 3]), dtype=np.float64)
 
 
 def fundamental_matrix(P_from: ArrayLike, P_to: ArrayLike) -> FloatArray:
@@ -81,8 +52,8 @@ def fundamental_matrix(P_from: ArrayLike, P_to: ArrayLike) -> FloatArray:
     DegenerateGeometry
         When the two perspective centres coincide (no baseline: no epipolar geometry).
     """
-    A = _projection(P_from, "P_from")
-    B = _projection(P_to, "P_to")
+    A = finite_projection(P_from, "P_from")
+    B = finite_projection(P_to, "P_to")
     C = np.append(camera_centre(A), 1.0)
     C_to = camera_centre(B)
     baseline = float(np.linalg.norm(C[:3] - C_to))
@@ -146,7 +117,7 @@ def in_front(P: ArrayLike, points: ArrayLike) -> np.ndarray:
     (N,) ndarray of bool
         ``sign(det M) · (P₃ · X̃) < 0``.
     """
-    M = _projection(P)
+    M = finite_projection(P)
     X = as_array(points, (None, 3), "points")
     w = X @ M[2, :3] + M[2, 3]
     return np.asarray(np.sign(np.linalg.det(M[:, :3])) * w < 0)

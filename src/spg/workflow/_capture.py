@@ -14,10 +14,9 @@ from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from spg.devices.protocols import Frame
-from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.camera import ProjectiveCamera, camera_centre
 from spg.geometry.pixel import PixelGeometry
 from spg.geometry.validate import FloatArray
-from spg.identify.epipolar import camera_centre
 from spg.identify.predicted import Prediction, predict_pixels
 from spg.imaging.detect import Detection, DetectOptions, detect
 from spg.imaging.search import SizeGate
