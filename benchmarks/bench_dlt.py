@@ -27,10 +27,11 @@ from scipy.optimize import least_squares
 
 from _timing import timeit
 from spg.formats.points import parse_points
-from spg.geometry._dlt_problem import DLTProblem
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
-from spg.geometry.dlt import DistortionModel, calibrate_dlt
+from spg.geometry.dlt import DistortionModel
+from spg.geometry.dlt_calibration import calibrate_dlt
+from spg.geometry.dlt_problem import DLTProblem
 from spg.geometry.lsq import gauss_newton
 
 TWELVE = ["1", "2", "3", "4", "11", "12", "13", "14", "31", "32", "33", "34"]

@@ -21,7 +21,8 @@ from spg.formats.calibration import (
 from spg.formats.points import parse_points
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
-from spg.geometry.dlt import DistortionModel, DLTCamera, calibrate_dlt
+from spg.geometry.dlt import DistortionModel, DLTCamera
+from spg.geometry.dlt_calibration import calibrate_dlt
 from spg.geometry.pixel import PixelGeometry
 
 FRAME = parse_points(files("spg.data").joinpath("control_frame_40.txt").read_text(), 3)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from spg.geometry.camera import Camera
-from spg.geometry.dlt import DistortionModel, calibrate_dlt
+from spg.geometry.dlt import DistortionModel
+from spg.geometry.dlt_calibration import calibrate_dlt
 from spg.imaging.detect import DetectOptions, detect
 from spg.imaging.distractors import random_distractors
 from spg.imaging.refine import RefineMethod

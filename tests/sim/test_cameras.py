@@ -7,7 +7,7 @@ from spg.devices.cameras import GuardedRig
 from spg.devices.frame_guard import FaultKind, FrameFaultError, GuardSettings
 from spg.devices.protocols import CameraRig
 from spg.errors import DeviceFault, InputError
-from spg.geometry.dlt import calibrate_dlt
+from spg.geometry.dlt_calibration import calibrate_dlt
 from spg.geometry.frames import RigidTransform
 from spg.identify.predicted import identify_by_prediction, predict_pixels
 from spg.imaging.detect import DetectOptions, detect

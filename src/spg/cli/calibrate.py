@@ -1,7 +1,8 @@
 """``spg calibrate``: DLT calibration of one camera from control points and their images (§8.1.5).
 
 Reads the control file (``id X Y Z``, mm) and the observation file (``id column row``, pixels),
-converts pixels to image mm (Eq. 2.52-2.53), calls :func:`spg.geometry.dlt.calibrate_dlt` and
+converts pixels to image mm (Eq. 2.52-2.53), calls
+:func:`spg.geometry.dlt_calibration.calibrate_dlt` and
 prints the result — one JSON object with ``--json``, otherwise a report like the thesis'
 Appendix B.  ``--out`` writes the calibration file only when the calibration is accepted.
 Exit status 0 when accepted, 1 when rejected (the result is still printed), 2 for bad input.
@@ -22,7 +23,8 @@ from spg.cli.app import app
 from spg.errors import InputError
 from spg.formats.calibration import load_calibration, save_calibration
 from spg.formats.points import match_ids, read_points
-from spg.geometry.dlt import DistortionModel, DLTCalibration, calibrate_dlt
+from spg.geometry.dlt import DistortionModel
+from spg.geometry.dlt_calibration import DLTCalibration, calibrate_dlt
 from spg.geometry.pixel import PixelGeometry
 
 

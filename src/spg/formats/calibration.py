@@ -36,7 +36,8 @@ import numpy as np
 
 from spg.errors import CalibrationRejected, InputError
 from spg.geometry.distortion import BrownDistortion
-from spg.geometry.dlt import B_NAMES, DistortionModel, DLTCalibration, DLTCamera
+from spg.geometry.dlt import B_NAMES, DistortionModel, DLTCamera
+from spg.geometry.dlt_calibration import DLTCalibration
 from spg.geometry.pixel import PixelGeometry
 
 __all__ = [

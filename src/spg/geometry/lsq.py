@@ -1,4 +1,4 @@
-"""Shared least squares (Eq. 2.24-2.28) and data snooping.
+"""Shared least squares (Eq. 2.24-2.28); data snooping is in :mod:`spg.geometry.snooping`.
 
 Every adjustment in SPG — DLT calibration, intersection, the similarity transform, the bundle —
 uses the observation-equation model of the thesis (Eq. 2.24, 2.28)::
@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -40,11 +39,12 @@ __all__ = [
     "DEFAULT_MAX_CONDITION",
     "LSQResult",
     "SingularNormals",
-    "Snooping",
-    "critical_value",
+    "cofactor_of",
+    "equilibrate",
     "gauss_newton",
     "linear_lsq",
-    "snoop",
+    "whiten",
+    "whitening",
 ]
 
 #: Largest condition number of the equilibrated normal matrix that is still solved.  Beyond
@@ -94,7 +94,8 @@ class LSQResult:
     condition : float
         Condition number of the equilibrated normal matrix (see the module notes).
     jacobian : (M, U) ndarray of float64
-        Design matrix ``A = ∂v/∂x`` at the solution (unweighted), for :func:`snoop`.
+        Design matrix ``A = ∂v/∂x`` at the solution (unweighted), for
+        :func:`~spg.geometry.snooping.snoop`.
     """
 
     x: FloatArray
@@ -111,37 +112,11 @@ class LSQResult:
     jacobian: FloatArray
 
 
-@dataclass(frozen=True)
-class Snooping:
-    """Data snooping of one adjustment (standardized residuals and redundancy numbers).
-
-    Attributes
-    ----------
-    w : (M,) ndarray of float64
-        Standardized residuals ``w_i = v_i / (σ·sqrt(q_vv,ii))``; 0 where the observation has no
-        redundancy (``r_i ≈ 0``), which no test can check.
-    redundancy : (M,) ndarray of float64
-        Redundancy numbers ``r_i = (Q_vv·P)_ii``, between 0 and 1, summing to ``f``.
-    critical : float
-        The critical value ``|w_i|`` is compared with (``inf`` when the test is impossible).
-    test : str
-        Which test was used, with its significance level and critical value.
-    suspects : list of int
-        Indices of the observations with ``|w_i| > critical``, largest ``|w_i|`` first.
-    """
-
-    w: FloatArray
-    redundancy: FloatArray
-    critical: float
-    test: str
-    suspects: list[int]
-
-
 # ---------------------------------------------------------------------------------------------
 # weights
 
 
-def _whitening(weights: ArrayLike | None, m: int) -> FloatArray | None:
+def whitening(weights: ArrayLike | None, m: int) -> FloatArray | None:
     """``W`` with ``WᵀW = P``: ``None`` for unit weights, ``(M,)`` for diagonal, ``(M, M)`` full."""
     if weights is None:
         return None
@@ -165,7 +140,7 @@ def _whitening(weights: ArrayLike | None, m: int) -> FloatArray | None:
     )
 
 
-def _apply(W: FloatArray | None, a: FloatArray) -> FloatArray:
+def whiten(W: FloatArray | None, a: FloatArray) -> FloatArray:
     """``W·a`` for a vector or matrix ``a`` (rows are observations)."""
     if W is None:
         return a
@@ -178,7 +153,7 @@ def _apply(W: FloatArray | None, a: FloatArray) -> FloatArray:
 # the normal equations
 
 
-def _equilibrate(A_w: FloatArray) -> tuple[FloatArray, FloatArray]:
+def equilibrate(A_w: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Return ``(Ns, d)``: the equilibrated normal matrix and the scale ``d = sqrt(diag N)``."""
     N = A_w.T @ A_w
     d = np.sqrt(N.diagonal())
@@ -194,7 +169,7 @@ def _equilibrate(A_w: FloatArray) -> tuple[FloatArray, FloatArray]:
     return N / (d[:, None] * d), d
 
 
-def _cofactor(Ns: FloatArray, d: FloatArray, max_condition: float) -> tuple[FloatArray, float]:
+def cofactor_of(Ns: FloatArray, d: FloatArray, max_condition: float) -> tuple[FloatArray, float]:
     """``(N⁻¹, condition)`` from the equilibrated ``Ns``; raises when (nearly) singular."""
     eigval, eigvec = np.linalg.eigh(Ns)
     lmin, lmax = float(eigval[0]), float(eigval[-1])
@@ -222,7 +197,7 @@ def _result(
 ) -> LSQResult:
     m, u = J.shape
     dof = m - u
-    b = _apply(W, r)
+    b = whiten(W, r)
     vtpv = float(b @ b)
     sigma0 = math.sqrt(vtpv / dof) if dof > 0 else math.nan
     covariance = sigma0**2 * Q
@@ -291,11 +266,11 @@ def linear_lsq(
     l_ = as_array(l, (m,), "l")
     if m < u:
         raise DegenerateGeometry(f"{m} observations cannot determine {u} unknowns")
-    W = _whitening(weights, m)
-    A_w = _apply(W, A_)
-    Ns, d = _equilibrate(A_w)
-    Q, condition = _cofactor(Ns, d, max_condition)
-    x = Q @ (A_w.T @ _apply(W, l_))  # Eq. 2.25-2.26
+    W = whitening(weights, m)
+    A_w = whiten(W, A_)
+    Ns, d = equilibrate(A_w)
+    Q, condition = cofactor_of(Ns, d, max_condition)
+    x = Q @ (A_w.T @ whiten(W, l_))  # Eq. 2.25-2.26
     r = A_ @ x - l_  # Eq. 2.28
     return _result(x, A_, r, W, Q, condition, 1, True)
 
@@ -367,8 +342,8 @@ def gauss_newton(
         raise DegenerateGeometry(f"{m} observations cannot determine {u} unknowns")
     if not np.all(np.isfinite(r)):
         raise ConvergenceError("the residuals are not finite at the provisional values")
-    W = _whitening(weights, m)
-    b = _apply(W, r)
+    W = whitening(weights, m)
+    b = whiten(W, r)
     cost = float(b @ b)
     lam = 0.0
     eye = np.eye(u)
@@ -383,8 +358,8 @@ def gauss_newton(
                 f"jacobian_fn must return shape ({m}, {u}), got {J.shape}", field="jacobian_fn"
             )
         iterations += 1
-        A_w = _apply(W, J)
-        Ns, d = _equilibrate(A_w)
+        A_w = whiten(W, J)
+        Ns, d = equilibrate(A_w)
         gs = (A_w.T @ b) / d
         limit = tolerance * (1.0 + math.sqrt(cost))
         try:
@@ -400,7 +375,7 @@ def gauss_newton(
             converged = True
             x_new = x + gn_step
             r_new = np.array(residual_fn(x_new), dtype=np.float64)
-            b_new = _apply(W, r_new)
+            b_new = whiten(W, r_new)
             cost_new = float(b_new @ b_new)
             if math.isfinite(cost_new) and cost_new <= cost:
                 x, r, b, cost = x_new, r_new, b_new, cost_new
@@ -409,7 +384,7 @@ def gauss_newton(
             step = gn_step if lam == 0.0 else np.linalg.solve(Ns + lam * eye, -gs) / d
             x_new = x + step
             r_new = np.array(residual_fn(x_new), dtype=np.float64)
-            b_new = _apply(W, r_new)
+            b_new = whiten(W, r_new)
             cost_new = float(b_new @ b_new)
             if math.isfinite(cost_new) and (cost_new < cost or not damping):
                 x, r, b, cost = x_new, r_new, b_new, cost_new
@@ -434,137 +409,6 @@ def gauss_newton(
     if not converged or Ns is None or d is None:
         # Statistics belong to the returned estimate: linearise once more there.
         J = np.asarray(jacobian_fn(x), dtype=np.float64)
-        Ns, d = _equilibrate(_apply(W, J))
-    Q, condition = _cofactor(Ns, d, max_condition)
+        Ns, d = equilibrate(whiten(W, J))
+    Q, condition = cofactor_of(Ns, d, max_condition)
     return _result(x, J, r, W, Q, condition, iterations, converged)
-
-
-# ---------------------------------------------------------------------------------------------
-# data snooping
-
-
-@lru_cache(maxsize=256)
-def critical_value(alpha: float, dof: int | None = None) -> float:
-    """Critical value of the standardized residual for a two-sided test at level ``alpha``.
-
-    Parameters
-    ----------
-    alpha : float
-        Significance level α0 of the test of *one* observation (two-sided).
-    dof : int, optional
-        ``None``: Baarda's w-test with an a-priori σ — the normal quantile ``z(1 − α0/2)``
-        (3.29 for α0 = 0.001).  An integer ``f``: Pope's τ-test with the a-posteriori σ̂0 —
-        ``τc = sqrt(f)·t / sqrt(f − 1 + t²)`` with ``t`` the ``1 − α0/2`` quantile of Student's
-        t with ``f − 1`` degrees of freedom (Pope, 1976).  ``inf`` for ``f < 2``, where τ cannot
-        exceed its bound ``sqrt(f)`` and no test is possible.
-
-    Returns
-    -------
-    float
-    """
-    if not 0.0 < alpha < 1.0:
-        raise InputError(f"must lie in (0, 1), got {alpha}", field="alpha")
-    from scipy import stats  # imported lazily: scipy.stats costs ~0.2 s at start-up
-
-    if dof is None:
-        return float(stats.norm.ppf(1.0 - alpha / 2.0))
-    if dof < 2:
-        return math.inf
-    t = float(stats.t.ppf(1.0 - alpha / 2.0, dof - 1))
-    return math.sqrt(dof) * t / math.sqrt(dof - 1 + t * t)
-
-
-def snoop(
-    jacobian: ArrayLike,
-    residuals: ArrayLike,
-    weights: ArrayLike | None,
-    sigma0: float,
-    *,
-    alpha: float = 0.001,
-    a_priori_sigma: float | None = None,
-    cofactor: ArrayLike | None = None,
-) -> Snooping:
-    """Data snooping: standardized residuals, redundancy numbers and the gross-error suspects.
-
-    ``Q_vv = P⁻¹ − A·N⁻¹·Aᵀ``, ``r_i = (Q_vv·P)_ii`` and ``w_i = v_i / (σ·sqrt(q_vv,ii))``.
-
-    Two tests, both two-sided at level ``alpha`` (α0) per observation:
-
-    * **Baarda's w-test** when ``a_priori_sigma`` is given: σ is the a-priori standard deviation
-      of unit weight and ``w_i ~ N(0, 1)`` without gross errors; critical value
-      ``z(1 − α0/2)`` = 3.29 for α0 = 0.001.
-    * **Pope's τ-test** otherwise: σ = σ̂0 (the a-posteriori value, Eq. 2.27); ``w_i`` then follows
-      Pope's τ distribution with ``f`` degrees of freedom and the critical value is
-      ``sqrt(f)·t / sqrt(f − 1 + t²)``, ``t`` the ``1 − α0/2`` quantile of Student's t with
-      ``f − 1`` degrees of freedom (see :func:`critical_value`).
-
-    Only the largest suspect should be judged a gross error: one blunder raises the ``w`` of its
-    neighbours too, so remove it and re-adjust before judging the next.
-
-    Parameters
-    ----------
-    jacobian : (M, U) array_like
-        Design matrix ``A`` at the solution (unweighted).
-    residuals : (M,) array_like
-        ``v`` in observation units.
-    weights : (M,) or (M, M) array_like or None
-        The adjustment's weight matrix ``P``.
-    sigma0 : float
-        The adjustment's σ̂0 (used by the τ-test).
-    alpha : float, optional
-        Significance level α0 per observation, default 0.001.
-    a_priori_sigma : float, optional
-        A-priori σ of unit weight; selects Baarda's w-test.
-    cofactor : (U, U) array_like, optional
-        ``N⁻¹`` when already known (e.g. :attr:`LSQResult.cofactor`); computed otherwise.
-
-    Returns
-    -------
-    Snooping
-    """
-    A = as_array(jacobian, (None, None), "jacobian")
-    m, u = A.shape
-    v = as_array(residuals, (m,), "residuals")
-    dof = m - u
-    W = _whitening(weights, m)
-    A_w = _apply(W, A)
-    if cofactor is None:
-        Ns, d = _equilibrate(A_w)
-        Q, _ = _cofactor(Ns, d, math.inf)
-    else:
-        Q = as_array(cofactor, (u, u), "cofactor")
-    if W is None or W.ndim == 1:
-        p = np.ones(m) if W is None else W * W
-        # q_vv,ii = 1/p_i − a_i·N⁻¹·a_iᵀ, without forming the M×M matrix.
-        q_vv = 1.0 / p - np.einsum("ij,jk,ik->i", A, Q, A)
-        redundancy = q_vv * p
-    else:
-        P = W.T @ W
-        Q_vv = np.linalg.inv(P) - A @ Q @ A.T
-        q_vv = np.diag(Q_vv).copy()
-        redundancy = np.einsum("ij,ji->i", Q_vv, P)
-    if a_priori_sigma is not None:
-        if not a_priori_sigma > 0 or not math.isfinite(a_priori_sigma):
-            raise InputError(f"must be positive, got {a_priori_sigma}", field="a_priori_sigma")
-        sigma = float(a_priori_sigma)
-        critical = critical_value(alpha, None)
-        test = (
-            f"Baarda w-test, a-priori sigma {sigma:.6g}, alpha0 {alpha:g} two-sided, "
-            f"critical |w| {critical:.3f}"
-        )
-    else:
-        sigma = float(sigma0)
-        critical = critical_value(alpha, dof)
-        test = (
-            f"Pope tau-test, a-posteriori sigma0 {sigma:.6g}, f {dof}, alpha0 {alpha:g} "
-            f"two-sided, critical |tau| {critical:.3f}"
-        )
-    testable = (redundancy > 1e-10) & (q_vv > 0)
-    w = np.zeros(m)
-    if sigma > 0 and math.isfinite(sigma):
-        w[testable] = v[testable] / (sigma * np.sqrt(q_vv[testable]))
-    order = np.argsort(-np.abs(w), kind="stable")
-    suspects = [int(i) for i in order if abs(w[i]) > critical]
-    w.setflags(write=False)
-    redundancy.setflags(write=False)
-    return Snooping(w=w, redundancy=redundancy, critical=critical, test=test, suspects=suspects)

@@ -46,12 +46,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError
-from spg.geometry.lsq import LSQResult, Snooping, gauss_newton, snoop
+from spg.geometry.lsq import LSQResult, gauss_newton
 from spg.geometry.rotation import (
     matrix_from_rodrigues,
     quaternion_from_matrix,
     rodrigues_from_matrix,
 )
+from spg.geometry.snooping import Snooping, snoop
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [

@@ -37,7 +37,8 @@ import numpy as np
 from spg.errors import InputError, StageRefused
 from spg.formats.calibration import read_calibration, save_calibration
 from spg.geometry.camera import Camera, ProjectiveCamera
-from spg.geometry.dlt import DLTCalibration, DLTCamera, calibrate_dlt
+from spg.geometry.dlt import DLTCamera
+from spg.geometry.dlt_calibration import DLTCalibration, calibrate_dlt
 from spg.geometry.validate import FloatArray
 from spg.identify.predicted import PredictedIdentification, Prediction, identify_by_prediction
 from spg.workflow._capture import Capture, capture, dominant_shift, predict_facing

@@ -115,7 +115,7 @@ def test_partitioned_statistics_equal_the_dense_solution():
     """Q from Eq. 2.37-2.41 equals the inverse of the full normal matrix (small problem)."""
     import spg.geometry.bundle.adjust as bundle_mod
     from spg.geometry.bundle.layout import Layout
-    from spg.geometry.lsq import snoop
+    from spg.geometry.snooping import snoop
 
     sigma = 0.002
     net = synthetic_network(np.random.default_rng(3), n_points=14, n_images=4, noise=sigma)

@@ -25,7 +25,7 @@ import numpy as np
 from spg.geometry.bundle.layout import Layout
 from spg.geometry.bundle.normals import NormalBlocks, ReducedSolution, dense_chunk, point_chunks
 from spg.geometry.bundle.problem import BundleOptions, SnoopingTest
-from spg.geometry.lsq import critical_value
+from spg.geometry.snooping import critical_value
 from spg.geometry.validate import FloatArray
 
 __all__ = ["Precision", "precision"]

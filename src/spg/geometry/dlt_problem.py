@@ -1,11 +1,12 @@
 """The DLT adjustment in Hartley-normalised coordinates: linear solution, residuals, analytic
 Jacobian and the rigorous transformation of the parameters back to object and image mm.
 
-Private to :mod:`spg.geometry.dlt`.  Object points are reduced to their centroid and scaled to an
-RMS distance of √3, image points to theirs and √2 (Hartley, 1997), so the normal equations are
-well conditioned whatever the units and the origin of the control; their condition number then
-measures the geometry alone.  In these coordinates ``b34 = 1`` is always possible (the centroid of
-points in front of a camera is not in its principal plane).
+The problem that :func:`spg.geometry.dlt_calibration.calibrate_dlt` adjusts.  Object points are
+reduced to their centroid and scaled to an RMS distance of √3, image points to theirs and √2
+(Hartley, 1997), so the normal equations are well conditioned whatever the units and the origin
+of the control; their condition number then measures the geometry alone.  In these coordinates
+``b34 = 1`` is always possible (the centroid of points in front of a camera is not in its
+principal plane).
 """
 
 from __future__ import annotations
@@ -16,25 +17,10 @@ import numpy as np
 
 from spg.errors import DegenerateGeometry
 from spg.geometry.distortion import BrownDistortion
+from spg.geometry.dlt import b_of, projection_from_b
 from spg.geometry.validate import FloatArray
 
-__all__ = ["DLTProblem", "b_of", "projection_from_b"]
-
-
-def projection_from_b(b: FloatArray) -> FloatArray:
-    """The ``(3, 4)`` matrix ``P`` of the 11 DLT parameters (``b34 = 1``)."""
-    return np.array(
-        [
-            [b[0], b[1], b[2], b[3]],
-            [b[4], b[5], b[6], b[7]],
-            [b[8], b[9], b[10], 1.0],
-        ]
-    )
-
-
-def b_of(P: FloatArray) -> FloatArray:
-    """The 11 parameters of a ``(3, 4)`` matrix already normalised to ``P34 = 1``."""
-    return np.concatenate([P[0], P[1], P[2, :3]])
+__all__ = ["DLTProblem"]
 
 
 # --- normalisation (Hartley): translate to the centroid, scale to unit RMS per coordinate ----
