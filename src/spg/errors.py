@@ -2,7 +2,9 @@
 
 Every error a user can provoke derives from :class:`SPGError`; the command line prints its message
 and exits non-zero without a traceback.  Estimation that can fail either returns a result whose
-``accepted``/``reason`` fields are honest or raises one of the specific subclasses below.
+``accepted``/``reason`` fields are honest or raises one of the specific subclasses below.  A gross
+error found by data snooping is not an exception: the result lists its suspects, and an estimate
+that cannot be accepted with them (a DLT calibration) says so in its ``reason``.
 """
 
 from __future__ import annotations
@@ -64,10 +66,6 @@ class ConvergenceError(SPGError):
 
 class CalibrationRejected(SPGError):
     """A camera calibration was computed but failed an acceptance rule."""
-
-
-class GrossErrorSuspected(SPGError):
-    """Data snooping found an observation that is very probably a blunder."""
 
 
 class DeviceFault(SPGError):

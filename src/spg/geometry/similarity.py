@@ -52,7 +52,7 @@ from spg.geometry.rotation import (
     quaternion_from_matrix,
     rodrigues_from_matrix,
 )
-from spg.geometry.snooping import Snooping, snoop
+from spg.geometry.snooping import Snooping, Suspect, snoop
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
@@ -60,7 +60,6 @@ __all__ = [
     "ScaleMode",
     "Similarity",
     "SimilarityFit",
-    "Suspect",
     "TransformedPoints",
     "fit_similarity",
     "similarity_closed_form",
@@ -204,28 +203,6 @@ class Similarity:
 
 
 @dataclass(frozen=True)
-class Suspect:
-    """A point whose coordinates fail the data-snooping test.
-
-    Attributes
-    ----------
-    index : int
-        Row of the point in the input.
-    id : str
-        The point's id (its row number as text when no ids were given).
-    w : float
-        The largest standardized residual of its three coordinates (signed).
-    axis : str
-        ``"X"``, ``"Y"`` or ``"Z"``: the coordinate of that residual.
-    """
-
-    index: int
-    id: str
-    w: float
-    axis: str
-
-
-@dataclass(frozen=True)
 class TransformedPoints:
     """Points carried through a fitted transform with propagated uncertainty.
 
@@ -346,7 +323,12 @@ class SimilarityFit:
         axis = np.argmax(w, axis=1)
         order = np.argsort(-w.max(axis=1), kind="stable")
         return tuple(
-            Suspect(int(i), self.ids[i], float(self.snooping.w[3 * i + axis[i]]), _AXES[axis[i]])
+            Suspect(
+                index=int(i),
+                id=self.ids[i],
+                w=float(self.snooping.w[3 * i + axis[i]]),
+                axis=_AXES[axis[i]],
+            )
             for i in order
         )
 
@@ -704,5 +686,5 @@ def _suspects(sn: Snooping, names: tuple[str, ...]) -> tuple[Suspect, ...]:
         if point in seen:
             continue
         seen.add(point)
-        out.append(Suspect(point, names[point], float(sn.w[k]), _AXES[axis]))
+        out.append(Suspect(index=point, id=names[point], w=float(sn.w[k]), axis=_AXES[axis]))
     return tuple(out)

@@ -43,8 +43,8 @@ from spg.geometry.bundle.result import (
     BundleResult,
     CameraEstimate,
     ImageEstimate,
+    ObservationSuspect,
     PointEstimates,
-    Suspect,
 )
 from spg.geometry.bundle.stats import Precision, precision
 from spg.geometry.camera import Exterior
@@ -400,7 +400,7 @@ def _result(
     residuals[inv] = lin.e_w / layout.sqrt_w
     standardized = np.full((n_obs, 2), np.nan)
     redundancy = np.full((n_obs, 2), np.nan)
-    suspects: list[Suspect] = []
+    suspects: list[ObservationSuspect] = []
     test, critical, prior_r = "not computed (covariance off)", math.inf, math.nan
     if prec is not None:
         standardized[inv] = prec.w
@@ -414,7 +414,7 @@ def _result(
                 break
             k, axis = divmod(int(f), 2)
             suspects.append(
-                Suspect(
+                ObservationSuspect(
                     image=problem.images[obs.image[k]].name,
                     point=problem.points.names[obs.point[k]],
                     coordinate="xy"[axis],

@@ -17,8 +17,8 @@ __all__ = [
     "BundleResult",
     "CameraEstimate",
     "ImageEstimate",
+    "ObservationSuspect",
     "PointEstimates",
-    "Suspect",
 ]
 
 
@@ -122,8 +122,12 @@ class PointEstimates:
 
 
 @dataclass(frozen=True)
-class Suspect:
-    """An image coordinate that data snooping flags as a possible gross error."""
+class ObservationSuspect:
+    """An image coordinate that data snooping flags as a possible gross error.
+
+    The bundle's observations are image coordinates of a point in one image, so a suspect names
+    both (unlike :class:`spg.geometry.snooping.Suspect`, a coordinate of one point).
+    """
 
     image: str
     point: str
@@ -165,7 +169,7 @@ class BundleResult:
     prior_redundancy : float
         Sum of the redundancy numbers of the pseudo-observations of weighted parameters (with
         ``redundancy.sum()`` it adds up to ``dof``).
-    suspects : tuple of Suspect
+    suspects : tuple of ObservationSuspect
         Coordinates with ``|w| > critical``, largest first.
     test : str
         The snooping test with its level and critical value.
@@ -190,7 +194,7 @@ class BundleResult:
     standardized: FloatArray
     redundancy: FloatArray
     prior_redundancy: float
-    suspects: tuple[Suspect, ...]
+    suspects: tuple[ObservationSuspect, ...]
     test: str
     critical: float
     condition: float
