@@ -42,6 +42,7 @@ import numpy as np
 
 from spg.errors import DegenerateGeometry, InputError
 from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.rotation import proper_rotation
 from spg.geometry.validate import FloatArray, as_array
 from spg.geometry.windows import RayWindow, observation_jacobian
 
@@ -154,11 +155,6 @@ class LinearisedIntersections:
         return -1
 
 
-def _det3(M: FloatArray) -> float:
-    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
-    return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
-
-
 class PointTransfer:
     """Displacement of fixed points (tumour, entry) from the targets' displacements (§8.5).
 
@@ -224,11 +220,7 @@ class PointTransfer:
         H = self._H
         np.matmul(displacement_mm.T, self._ref0, out=H)
         H += self._H0  # cross-covariance new⁰ᵀ·old⁰ (Umeyama 1991)
-        U, _, Vt = np.linalg.svd(H)
-        if _det3(U) * _det3(Vt) < 0.0:  # a proper rotation (det +1)
-            U[:, 2] *= -1.0
-        R = self._R
-        np.matmul(U, Vt, out=R)
+        R = self._R = proper_rotation(H)[0]  # the same Umeyama rotation as the similarity fit
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
         out = []
         for x, y, z in self._p0:  # d̄ + (R − I)·p⁰

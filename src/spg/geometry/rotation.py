@@ -24,10 +24,12 @@ from spg.geometry.validate import FloatArray, as_array
 __all__ = [
     "angles_from_matrix",
     "axis_angle_from_matrix",
+    "det3",
     "matrix_from_angles",
     "matrix_from_axis_angle",
     "matrix_from_quaternion",
     "matrix_from_rodrigues",
+    "proper_rotation",
     "quaternion_from_matrix",
     "rodrigues_from_matrix",
     "rot_x",
@@ -248,3 +250,33 @@ def axis_angle_from_matrix(R: FloatArray) -> FloatArray:
         return np.zeros(3)
     theta = 2.0 * np.arctan2(s, q[0])
     return theta * q[1:] / s
+
+
+def det3(M: FloatArray) -> float:
+    """Determinant of a 3×3 matrix, written out (~10× cheaper than ``np.linalg.det``)."""
+    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+    return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
+
+
+def proper_rotation(cross: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+    """The proper rotation closest to a 3×3 cross-covariance (Umeyama 1991, Kabsch).
+
+    Parameters
+    ----------
+    cross : (3, 3) ndarray
+        ``Σ new⁰·old⁰ᵀ`` of two point sets reduced to their centroids (any positive factor).
+
+    Returns
+    -------
+    R : (3, 3) ndarray
+        The rotation (det +1) that maximises ``tr(Rᵀ·cross)``: ``new⁰ ≈ s·R·old⁰``.
+    singular_values : (3,) ndarray
+        Of ``cross``, largest first (the scale is ``(D₁ + D₂ + sign·D₃) / Σ|old⁰|²``).
+    sign : float
+        −1.0 when the last singular direction was flipped to forbid a reflection, else +1.0.
+    """
+    U, D, Vt = np.linalg.svd(cross)
+    sign = 1.0 if det3(U) * det3(Vt) > 0 else -1.0
+    if sign < 0.0:
+        U[:, 2] *= -1.0
+    return U @ Vt, D, sign

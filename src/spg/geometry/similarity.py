@@ -48,7 +48,9 @@ from numpy.typing import ArrayLike
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError
 from spg.geometry.lsq import LSQResult, gauss_newton
 from spg.geometry.rotation import (
+    det3,
     matrix_from_rodrigues,
+    proper_rotation,
     quaternion_from_matrix,
     rodrigues_from_matrix,
 )
@@ -68,12 +70,6 @@ __all__ = [
 _AXES = ("X", "Y", "Z")
 _I3 = np.eye(3)
 _I3.setflags(write=False)
-
-
-def _det3(M: FloatArray) -> float:
-    """Determinant of a 3×3 matrix, written out (~10× cheaper than ``np.linalg.det``)."""
-    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
-    return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
 
 
 def _cross(u: FloatArray, v: FloatArray) -> FloatArray:
@@ -130,7 +126,7 @@ class Similarity:
         if not (math.isfinite(self.scale) and self.scale > 0):
             raise InputError(f"must be positive and finite, got {self.scale}", field="scale")
         R = as_array(self.rotation, (3, 3), "rotation").copy()
-        if float(np.abs(R @ R.T - _I3).max()) > 1e-9 or _det3(R) < 0:
+        if float(np.abs(R @ R.T - _I3).max()) > 1e-9 or det3(R) < 0:
             raise InputError("must be a proper rotation matrix", field="rotation")
         t = as_array(self.translation, (3,), "translation").copy()
         R.setflags(write=False)
@@ -389,16 +385,14 @@ def _umeyama(
     """Scale and proper rotation of ``new⁰ ≈ s·R·old⁰`` (reduced coordinates), Umeyama (1991)."""
     n = old0.shape[0]
     cross = new0.T @ old0 / n
-    U, D, Vt = np.linalg.svd(cross)
+    R, D, sign = proper_rotation(cross)
     var_old = float(np.einsum("ij,ij->", old0, old0)) / n
     # Collinear points leave the rotation about their line undetermined: two singular values
-    # vanish.  (Coplanar points are fine: the sign fix below picks the proper rotation.)
+    # vanish.  (Coplanar points are fine: the sign fix picks the proper rotation.)
     if var_old <= 0 or D[1] <= 1e-12 * max(D[0], 1e-300):
         raise DegenerateGeometry(
             "the points are collinear (or coincide): the rotation about their line is undetermined"
         )
-    sign = 1.0 if _det3(U) * _det3(Vt) > 0 else -1.0
-    R = (U * np.array([1.0, 1.0, sign])) @ Vt
     if fixed_scale is not None:
         return fixed_scale, R
     s = float(D[0] + D[1] + sign * D[2]) / var_old
