@@ -46,7 +46,8 @@ from spg.geometry.intersection import intersect
 from spg.geometry.lsq import gauss_newton
 from spg.geometry.monitoring_intersection import MonitoringIntersector
 from spg.geometry.rotation import matrix_from_axis_angle
-from spg.geometry.similarity import fit_similarity, similarity_closed_form
+from spg.geometry.similarity import similarity_closed_form
+from spg.geometry.similarity_fit import fit_similarity
 
 STATIONS = (
     ([0.0, 2121.0, 2121.0], (0.0, 0.0, -1.0)),

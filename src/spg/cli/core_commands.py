@@ -36,7 +36,8 @@ from spg.geometry.intersection import (
     intersect,
 )
 from spg.geometry.motion import PatientMotion
-from spg.geometry.similarity import ScaleMode, SimilarityFit, TransformedPoints, fit_similarity
+from spg.geometry.similarity import ScaleMode
+from spg.geometry.similarity_fit import SimilarityFit, TransformedPoints, fit_similarity
 
 _JSON_HELP = "Print one JSON object instead of a report."
 

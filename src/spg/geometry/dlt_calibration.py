@@ -157,7 +157,7 @@ def calibrate_dlt(
        otherwise or when that start fails to converge.  Equal weights (Fig. 9.3).  The
        adjustment runs in normalised coordinates; parameters and their covariance are
        transformed back rigorously.
-    3. Data snooping (:func:`spg.geometry.lsq.snoop`): Pope's τ-test with σ̂0, or Baarda's
+    3. Data snooping (:func:`spg.geometry.snooping.snoop`): Pope's τ-test with σ̂0, or Baarda's
        w-test when ``a_priori_sigma`` is given, at ``alpha`` per observation.  With
        ``remove_gross_errors`` the point of the worst suspect is removed and the camera
        re-adjusted until no suspect remains.

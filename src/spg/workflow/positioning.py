@@ -38,7 +38,7 @@ from spg.geometry.dlt import DLTCamera
 from spg.geometry.intersection import intersect
 from spg.geometry.motion import PatientMotion
 from spg.geometry.rotation import rot_z
-from spg.geometry.similarity import SimilarityFit, fit_similarity
+from spg.geometry.similarity_fit import SimilarityFit, fit_similarity
 from spg.geometry.validate import FloatArray
 from spg.identify.predicted import identify_by_prediction
 from spg.store import PlanItemKind, PlanPoint, PositioningOutcome

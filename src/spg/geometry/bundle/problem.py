@@ -49,7 +49,7 @@ __all__ = [
 
 
 class SnoopingTest(enum.Enum):
-    """Which σ standardizes the residuals in data snooping (see :func:`spg.geometry.lsq.snoop`)."""
+    """Which σ standardizes the residuals in data snooping (:func:`spg.geometry.snooping.snoop`)."""
 
     POPE_TAU = "tau"
     """The a-posteriori σ̂0 and Pope's τ distribution (default: robust to a wrong a-priori σ)."""

@@ -12,7 +12,7 @@ With ``Y_i = W_i·L_i⁻ᵀ`` and ``Z_i = Q_cc·Y_i`` (computed chunk by chunk) 
 an image coordinate is ``r = 1 − p·a·Q·aᵀ`` with ``a`` its design-matrix row, which only needs
 the blocks of its own image, camera and point.  Standardized residuals are
 ``w = v / (σ·sqrt(q_vv)) = √p·v / (σ·sqrt(r))`` with σ = σ̂0 (Pope's τ) or the a-priori σ0
-(Baarda's w), tested against :func:`spg.geometry.lsq.critical_value`.
+(Baarda's w), tested against :func:`spg.geometry.snooping.critical_value`.
 """
 
 from __future__ import annotations
