@@ -6,7 +6,8 @@ every video frame.  Measured in one run on the same synthetic problems:
 Intersection (3 DLT cameras at the NAC stations about 3 m away, 8 targets, 0.001 mm noise):
 
 * ``intersect`` — the batch form (all 8 targets at once, statuses, covariances);
-* ``MonitoringIntersector`` — 8 sequential per-target intersections, as the loop does them;
+  (the monitoring loop's per-target path, :class:`spg.geometry.monitoring.LinearisedIntersections`,
+  is measured inside the loop by ``bench_monitoring.py``);
 * the peer: ``scipy.optimize.least_squares`` (``lm``, analytic Jacobian) on the same image-space
   residuals from the same linear solution, 8 targets one after the other.
 
@@ -38,15 +39,14 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from _timing import timeit
-from spg.geometry import similarity as sim
+from spg.geometry import similarity_fit as sim
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.intersection import intersect
 from spg.geometry.lsq import gauss_newton
-from spg.geometry.monitoring_intersection import MonitoringIntersector
 from spg.geometry.rotation import matrix_from_axis_angle
-from spg.geometry.similarity import similarity_closed_form
+from spg.geometry.similarity import similarity_closed_form, umeyama
 from spg.geometry.similarity_fit import fit_similarity
 
 STATIONS = (
@@ -67,8 +67,6 @@ def intersection_cases(repeat: int, distortion: bool) -> tuple[dict[str, dict], 
     ]
     targets = rng.uniform(-150.0, 150.0, (8, 3))
     obs = np.stack([c.project(targets) for c in cams]) + rng.normal(0.0, 0.001, (3, 8, 2))
-    fast = MonitoringIntersector(cams)
-    out = np.empty(3)
     ideal = np.stack([c.undistort(obs[k]) for k, c in enumerate(cams)])  # (3, 8, 2)
     P = np.stack([c.projection_matrix for c in cams])
     batch = intersect(cams, obs)
@@ -97,15 +95,10 @@ def intersection_cases(repeat: int, distortion: bool) -> tuple[dict[str, dict], 
     def scipy_all() -> list[np.ndarray]:
         return [least_squares(f, x0[n], jac=j, method="lm").x for n, (f, j) in enumerate(problems)]
 
-    def monitor_all() -> None:
-        for n in range(8):
-            fast.intersect_into(obs[:, n], out)
-
     agree = float(np.max(np.abs(np.array(scipy_all()) - batch.points)))
     tag = "k1" if distortion else "ideal"
     return {
         f"intersect_batch_8x3_{tag}": timeit(lambda: intersect(cams, obs), repeat),
-        f"monitoring_8x3_{tag}": timeit(monitor_all, repeat),
         f"scipy_lm_8x3_{tag}": timeit(scipy_all, max(50, repeat // 10)),
     }, agree
 
@@ -116,7 +109,7 @@ def similarity_cases(repeat: int) -> tuple[dict[str, dict], float]:
     R = matrix_from_axis_angle(np.radians(130.0) * np.array([0.48, -0.6, 0.64]))
     new = np.array([-210.0, 35.0, 1700.0]) + 1.004 * old @ R.T + rng.normal(0.0, 0.3, old.shape)
     a0, b0 = old - old.mean(axis=0), new - new.mean(axis=0)
-    s0, R0 = sim._umeyama(a0, b0, None)
+    s0, R0 = umeyama(a0, b0, None)
     x0 = np.array([0.0, 0.0, 0.0, s0, 0.0, 0.0, 0.0])
 
     def residual(x: np.ndarray) -> np.ndarray:
@@ -165,9 +158,7 @@ def main() -> None:
 
     pairs = {
         "scipy_lm / intersect_batch (ideal)": ("scipy_lm_8x3_ideal", "intersect_batch_8x3_ideal"),
-        "scipy_lm / monitoring (ideal)": ("scipy_lm_8x3_ideal", "monitoring_8x3_ideal"),
         "scipy_lm / intersect_batch (k1)": ("scipy_lm_8x3_k1", "intersect_batch_8x3_k1"),
-        "scipy_lm / monitoring (k1)": ("scipy_lm_8x3_k1", "monitoring_8x3_k1"),
         "scipy_lm / fit_similarity (all stats)": ("scipy_lm_similarity_8", "fit_similarity_8"),
         "scipy_lm / lsq.gauss_newton (solve)": (
             "scipy_lm_similarity_8",

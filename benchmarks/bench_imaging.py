@@ -31,7 +31,7 @@ import numpy as np
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.pixel import PixelGeometry
-from spg.imaging.centroid import WindowPlan, centre_windows
+from spg.geometry.windows import RayWindow, WindowLayout
 from spg.imaging.detect import DetectOptions, detect
 from spg.imaging.distractors import random_distractors
 from spg.imaging.refine import RefineMethod, cramer_rao_bound
@@ -45,6 +45,7 @@ from spg.imaging.synth import (
     render,
     target_boxes,
 )
+from spg.imaging.window_centring import WindowCentring
 
 GATE = SizeGate(2, 2, 12, 12)
 THRESHOLD = 60
@@ -378,24 +379,39 @@ def bench_windows(repeat: int) -> None:
     print("\nWindowed centring (§8.5): 24 windows of 9 × 9 pixels on a 512 × 512 frame")
     rng = np.random.default_rng(24)
     cam = camera(512, 512, seed=24)
+    assert cam.pixel is not None
     discs = scatter(cam, 24, rng)
     r = render(cam, discs, RenderSettings(quality=RenderQuality.FAST, supersample=4), rng=rng)
     predicted = r.truth.ellipse_px + rng.normal(0, 0.5, (24, 2))
-    plan = WindowPlan(r.image.shape, predicted, 4)
+    predicted_mm = cam.pixel.to_image_mm(predicted)
+    rays = tuple(
+        RayWindow(
+            camera=0,
+            target=k,
+            predicted_px=predicted[k],
+            predicted_mm=predicted_mm[k],
+            target_half_px=np.array([2.0, 2.0]),
+            movement_px=np.array([1.0, 1.0]),
+            half_px=np.array([4, 4], dtype=np.int64),
+            usable=True,
+        )
+        for k in range(24)
+    )
+    layout = WindowLayout(
+        rays, ((512, 512),), ((cam.pixel.sh, cam.pixel.sv),), tuple(range(24)), ()
+    )
+    centring = WindowCentring(layout, [THRESHOLD])
     show_time(
-        "WindowPlan.centre (prepared windows)",
-        timed(lambda: plan.centre(r.image, THRESHOLD), repeat * 20),
+        "WindowCentring.measure (the monitoring loop's centring)",
+        timed(lambda: centring.measure([r.image]), repeat * 20),
         0.1,
     )
-    show_time(
-        "centre_windows (one call, plan built each time)",
-        timed(lambda: centre_windows(r.image, predicted, 4, THRESHOLD), repeat * 20),
-        0.1,
-    )
-    got = plan.centre(r.image, THRESHOLD)
+    m = np.array(centring.measure([r.image]))
+    sh, sv = cam.pixel.sh, cam.pixel.sv
+    found = predicted + np.column_stack([m[:, 1] / m[:, 0] / sh, -m[:, 2] / m[:, 0] / sv])
     print(
-        f"  all present: {got.all_present}; "
-        f"max |centre − truth| {np.abs(got.xy - r.truth.ellipse_px).max():.3f} px"
+        f"  all present: {bool(np.all(m[:, 0] > 0))}; "
+        f"max |centre − truth| {np.abs(found - r.truth.ellipse_px).max():.3f} px"
     )
 
 

@@ -11,10 +11,11 @@ relay and its keeper thread.
 
 Printed: the monitoring figures of the issue (frames, processing p50 / p99, movement frame,
 beam-off frame, false holds) and the spread of the processing time (quartiles, p99.9, max,
-frames over 1 ms), with the ratio against a straightforward implementation from the library's
-general routines measured on the same frames in the same run (``WindowPlan.centre`` per
-camera, ``MonitoringIntersector`` per target, ``similarity_closed_form``), and the frame guard's
-cost per grab (inside ``grab``, outside the processing time).
+frames over 1 ms), with the ratio against an independent numpy implementation of the same
+decisions measured on the same frames in the same run (per camera a vectorised centre of
+gravity of all windows, per target a linear SVD triangulation, a Kabsch fit for the tumour and
+entry points; see :func:`peer_times`), and the frame guard's cost per grab (inside ``grab``,
+outside the processing time).
 
     uv run --frozen python benchmarks/bench_monitoring.py [--frames 10000] [--camera mv|thesis]
         [--bank 120] [--seed 3] [--json]
@@ -41,9 +42,6 @@ from spg.devices.frame_guard import FrameGuard, GuardSettings
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import Frame
 from spg.geometry.dlt import DLTCamera
-from spg.geometry.monitoring_intersection import MonitoringIntersector
-from spg.geometry.similarity import ScaleMode, similarity_closed_form
-from spg.imaging.centroid import WindowPlan
 from spg.imaging.threshold import suggest_threshold
 from spg.sim.cameras import SimulatedCameras
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
@@ -173,8 +171,32 @@ def percentiles(ms: np.ndarray) -> dict[str, float]:
     }
 
 
+def _peer_windows(
+    shape: tuple[int, int], centres_px: np.ndarray, half_px: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Gather indices ``(K, h, w)``, window mask and pixel grids of K windows, numpy only."""
+    h, w = shape
+    hw, hh = int(half_px[:, 0].max()), int(half_px[:, 1].max())
+    dc, dr = np.arange(-hw, hw + 1), np.arange(-hh, hh + 1)
+    centre = np.rint(centres_px).astype(np.int64)
+    cols = np.clip(centre[:, 0:1] + dc, 0, w - 1)  # (K, w)
+    rows = np.clip(centre[:, 1:2] + dr, 0, h - 1)  # (K, h)
+    index = rows[:, :, None] * w + cols[:, None, :]
+    mask = (np.abs(dr)[None, :, None] <= half_px[:, None, None, 1]) & (
+        np.abs(dc)[None, None, :] <= half_px[:, None, None, 0]
+    )
+    return index, mask.astype(np.float64), cols.astype(np.float64), rows.astype(np.float64)
+
+
 def peer_times(bench: Bench, frames: int) -> np.ndarray:
-    """The same decisions from the library's general routines, ms per frame."""
+    """The same decisions written independently, as a numpy user would, ms per frame.
+
+    Per camera one fancy-indexed gather of all windows and the centre of gravity of
+    ``max(g − t, 0)`` (§4.3.1); per target, in order, the linear (DLT) triangulation of its
+    undistorted rays by an SVD of the ``(2n, 4)`` system (what ``cv2.triangulatePoints`` does,
+    for any number of cameras) and the tolerance check; then the rigid fit of the monitored
+    targets by Kabsch (``np.linalg.svd``) carrying the tumour and entry points.
+    """
     layout = prepare_monitoring(bench.cameras, bench.names, bench.reference, bench.thresholds)
     rays = layout.usable_rays()
     monitored = list(layout.monitored)
@@ -184,47 +206,52 @@ def peer_times(bench: Bench, frames: int) -> np.ndarray:
         assert cam.pixel is not None
         plans.append(
             (
-                [r.target for r in mine],
-                WindowPlan(
+                np.array([r.target for r in mine], dtype=np.int64),
+                _peer_windows(
                     (cam.pixel.height, cam.pixel.width),
                     np.array([r.predicted_px for r in mine]),
-                    np.array([r.half_px for r in mine]),
+                    np.array([r.half_px for r in mine], dtype=np.int64),
                 ),
             )
         )
-    intersector = MonitoringIntersector(bench.cameras)
+    P = np.stack([cam.projection_matrix for cam in bench.cameras])  # (C, 3, 4)
     ref = bench.reference.targets_beam_mm
+    ref_mon = ref[monitored]
+    ref0 = ref_mon - ref_mon.mean(axis=0)
     points = np.vstack([bench.reference.tumour_beam_mm, bench.reference.entry_beam_mm])
-    obs = np.full((len(bench.cameras), len(ref), 2), np.nan)
-    out = np.empty(3)
+    seen_by = [np.array([r.camera for r in rays if r.target == k]) for k in monitored]
+    ideal = np.full((len(bench.cameras), len(ref), 2), np.nan)
     times = []
     for i in range(frames):
         grab, _ = bench.bank[i % len(bench.bank)]
         t0 = time.perf_counter()
-        for c, (targets, plan) in enumerate(plans):
-            found = plan.centre(grab[c].image, bench.thresholds[c])
-            if not found.all_present:
+        for c, (targets, (index, mask, cols, rows)) in enumerate(plans):
+            g = grab[c].image.reshape(-1)[index].astype(np.float64)
+            wts = np.maximum(g - bench.thresholds[c], 0.0) * mask
+            s = wts.sum(axis=(1, 2))
+            if np.any(s == 0.0):
                 raise RuntimeError("peer: a target is absent")
-            pixel = bench.cameras[c].pixel
-            assert pixel is not None
-            obs[c, targets] = pixel.to_image_mm(found.xy)
+            xy = np.column_stack(
+                [(wts.sum(axis=1) * cols).sum(axis=1) / s, (wts.sum(axis=2) * rows).sum(axis=1) / s]
+            )
+            cam = bench.cameras[c]
+            assert cam.pixel is not None
+            ideal[c, targets] = cam.undistort(cam.pixel.to_image_mm(xy))
         current = np.empty((len(monitored), 3))
         for n, k in enumerate(monitored):
-            seen = [r.camera for r in rays if r.target == k]
-            sub = (
-                MonitoringIntersector([bench.cameras[c] for c in seen])
-                if len(seen) < 3
-                else intersector
-            )
-            sub.intersect_into(obs[seen, k], out)
-            current[n] = out
-            if np.linalg.norm(out - ref[k]) > 2.0:
+            seen = seen_by[n]
+            Pk = P[seen]  # (n, 3, 4)
+            x = ideal[seen, k]  # (n, 2)
+            A = (x[:, :, None] * Pk[:, 2:3, :] - Pk[:, :2, :]).reshape(-1, 4)
+            X = np.linalg.svd(A)[2][-1]
+            current[n] = X[:3] / X[3]
+            if np.linalg.norm(current[n] - ref[k]) > 2.0:
                 raise RuntimeError("peer: a target moved")
-        fit = similarity_closed_form(
-            ref[monitored], current, source="beam", target="beam", scale=ScaleMode.FIXED
-        )
-        moved = np.linalg.norm(fit.apply(points) - points, axis=1)
-        if np.any(moved > 2.0):
+        mean = current.mean(axis=0)
+        U, _, Vt = np.linalg.svd((current - mean).T @ ref0)
+        R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+        moved = mean + (points - ref_mon.mean(axis=0)) @ R.T - points
+        if np.any(np.linalg.norm(moved, axis=1) > 2.0):
             raise RuntimeError("peer: tumour or entry moved")
         times.append((time.perf_counter() - t0) * 1e3)
     return np.array(times)
@@ -354,7 +381,7 @@ def main() -> int:
         "targets_monitored": len(summary.monitored),
         "monitoring": summary.figures(),
         "processing_ms": ours,
-        "peer_general_routines_ms": peers,
+        "peer_numpy_ms": peers,
         "ratio_peer_over_loop_p50": peers["p50"] / ours["p50"],
         "ratio_peer_over_loop_p99": peers["p99"] / ours["p99"],
         "frame_guard_ms_per_grab": percentiles(guard),
@@ -386,7 +413,7 @@ def main() -> int:
         f"{ours['over_1ms']} of {ours['n']} frames over 1 ms"
     )
     print(
-        f"  general routines (peer): p50 {peers['p50']:.3f}, p99 {peers['p99']:.3f} ms — "
+        f"  independent numpy (peer): p50 {peers['p50']:.3f}, p99 {peers['p99']:.3f} ms — "
         f"{results['ratio_peer_over_loop_p50']:.1f}× the loop's p50"
     )
     g = results["frame_guard_ms_per_grab"]

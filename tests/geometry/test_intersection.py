@@ -19,7 +19,6 @@ from spg.geometry.intersection import (
     intersect_target,
 )
 from spg.geometry.lsq import gauss_newton
-from spg.geometry.monitoring_intersection import MonitoringIntersector
 
 SIGMA = 0.001  # image mm, about a tenth of a pixel (the thesis' σ̂0 is 0.0013-0.0039 mm)
 
@@ -67,22 +66,15 @@ def test_noise_free_exact_recovery(cams: list[Camera], targets: np.ndarray) -> N
     assert np.abs(result.residuals).max() < 1e-10
 
 
-def test_single_batch_and_monitoring_agree(cams: list[Camera], targets: np.ndarray) -> None:
+def test_single_and_batch_agree(cams: list[Camera], targets: np.ndarray) -> None:
+    """(The monitoring path's linearised step is held against the batch in test_monitoring.)"""
     obs = observe(cams, targets) + np.random.default_rng(1).normal(0.0, SIGMA, (3, 8, 2))
     batch = intersect(cams, obs)
-    fast = MonitoringIntersector(cams)
-    out = np.empty(3)
     for n in range(8):
         single = intersect_target(cams, obs[:, n])
         np.testing.assert_allclose(single.point, batch.points[n], atol=1e-9)
         np.testing.assert_allclose(single.covariance, batch.covariance[n], rtol=1e-9)
-        sigma0 = fast.intersect_into(obs[:, n], out)
-        np.testing.assert_allclose(out, batch.points[n], atol=1e-8)
-        assert sigma0 == pytest.approx(batch.sigma0[n], rel=1e-6)
-        point, s2 = fast.intersect(obs[:, n])
-        np.testing.assert_array_equal(point, out)
-        assert s2 == sigma0
-    assert fast.cameras == tuple(cams)
+        assert single.sigma0 == pytest.approx(batch.sigma0[n], rel=1e-9)
 
 
 def test_matches_the_shared_least_squares_driver(cams: list[Camera], targets: np.ndarray) -> None:

@@ -8,8 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spg.errors import DegenerateGeometry
+from spg.errors import DegenerateGeometry, InputError
 from spg.geometry.distortion import BrownDistortion
+from spg.geometry.dlt import DLTCamera
 from spg.geometry.intersection import intersect
 from spg.geometry.monitoring import LinearisedIntersections, PointTransfer
 from spg.geometry.similarity import ScaleMode, similarity_closed_form
@@ -62,6 +63,36 @@ def test_locate_stops_at_an_empty_or_edge_window():
     moments = moments_for(TARGETS)
     moments[rays[0]][3] = 5.0
     assert LINEAR.locate(2, moments) == rays[0]
+
+
+def test_mixed_camera_models_each_use_their_own_lens():
+    """A collinearity camera beside DLT cameras: each ray's derivative and prediction come from
+    its own camera, so one step still lands on the full intersection."""
+    collinearity = DISTORTED[0].decompose().camera
+    assert not isinstance(collinearity, DLTCamera)
+    mixed = [collinearity, DISTORTED[1], DISTORTED[2]]
+    layout = plan_windows(mixed, NAMES, TARGETS, np.full(8, 8.0), 2.0, target_names=IDS)
+    rays = layout.usable_rays()
+    linear = LinearisedIntersections(mixed, TARGETS, rays, layout.monitored)
+    moved = TARGETS + np.array([0.6, -0.4, 0.3])
+    obs = np.full((3, len(TARGETS), 2), np.nan)
+    moments = []
+    for ray in rays:
+        xy = mixed[ray.camera].project(moved[ray.target][None])[0]
+        obs[ray.camera, ray.target] = xy
+        r = xy - ray.predicted_mm
+        moments.append([1.0, float(r[0]), float(r[1]), 0.0])
+    full = intersect(mixed, obs).points
+    for n, k in enumerate(linear.targets):
+        assert linear.locate(n, moments) == -1
+        step = np.array([linear.dx, linear.dy, linear.dz])
+        assert np.linalg.norm(TARGETS[k] + step - full[k]) < 5e-4
+
+
+def test_a_target_needs_two_rays():
+    one = [r for r in RAYS if not (r.target == LINEAR.targets[0] and r.camera > 0)]
+    with pytest.raises(InputError, match="2 are needed"):
+        LinearisedIntersections(DISTORTED, TARGETS, one, LINEAR.targets)
 
 
 def test_parallel_rays_are_degenerate():

@@ -11,7 +11,7 @@ from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.pixel import PixelGeometry
 from spg.geometry.windows import WindowSettings, plan_windows
-from spg.imaging.centroid import centre_windows
+from spg.imaging.centroid import block_moments
 from spg.imaging.threshold import Polarity
 from spg.imaging.window_centring import CentringStatus, WindowCentring, ray_status
 from tests.workflow.test_monitoring_scene import IDS, NAMES, TARGETS, make_cameras
@@ -160,10 +160,10 @@ def test_moments_are_the_thesis_centre_of_gravity():
     images = scene_images((0.37, -0.61))
     moments = centring.measure(images)
     for ray, m in zip(centring.rays, moments, strict=True):
-        # The same window centred by the imaging library's §8.5 routine.
-        ref = centre_windows(
-            images[ray.camera], ray.predicted_px[None], ray.half_px[None], (60, 70, 80)[ray.camera]
-        )
+        # The same window centred by the imaging library's §4.3.1 block routine.
+        (cx, cy), (hw, hh) = np.rint(ray.predicted_px).astype(int), ray.half_px
+        box = [[cx - hw, cy - hh, 2 * hw + 1, 2 * hh + 1]]
+        ref = block_moments(images[ray.camera], box, (60, 70, 80)[ray.camera])
         sh, sv = layout.pixel_scales[ray.camera]
         dx = (ref.xy[0, 0] - ray.predicted_px[0]) * sh
         dy = (ray.predicted_px[1] - ref.xy[0, 1]) * sv

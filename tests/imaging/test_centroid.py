@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from spg.errors import InputError, ShapeError
-from spg.imaging.centroid import WindowPlan, block_moments, centre_windows
+from spg.imaging.centroid import block_moments
 from spg.imaging.threshold import Polarity
 
 
@@ -95,88 +95,3 @@ def test_block_arguments_are_checked() -> None:
     with pytest.raises(InputError, match="threshold"):
         block_moments(np.zeros((10, 10), np.uint8), [[0, 0, 3, 3]], 300)
     assert block_moments(np.zeros((4, 4), np.uint8), np.zeros((0, 4), int), 3).xy.shape == (0, 2)
-
-
-def _scene(rng: np.random.Generator, k: int = 24) -> tuple[np.ndarray, np.ndarray]:
-    image = rng.integers(0, 20, (256, 320)).astype(np.float64)
-    # Spread over a grid (cells of 40 px) so that no two spots share a window.
-    cells = rng.choice(48, size=k, replace=False)
-    centres = np.column_stack([20 + 40 * (cells % 8), 20 + 40 * (cells // 8)]).astype(float)
-    centres += rng.uniform(-8, 8, centres.shape)
-    for c in centres:
-        image = np.maximum(image, spot(image.shape, tuple(c), 220.0, 1.1))
-    return np.rint(image).astype(np.uint8), centres
-
-
-def test_windows_centre_like_the_block_routine() -> None:
-    rng = np.random.default_rng(11)
-    image, centres = _scene(rng)
-    predicted = centres + rng.normal(0, 0.8, centres.shape)
-    found = centre_windows(image, predicted, 4, 40)
-    assert found.all_present and not found.clipped.any()
-    px = np.rint(predicted).astype(int)
-    boxes = np.column_stack([px[:, 0] - 4, px[:, 1] - 4, np.full(24, 9), np.full(24, 9)])
-    np.testing.assert_allclose(found.xy, block_moments(image, boxes, 40).xy, atol=1e-12)
-    np.testing.assert_allclose(found.xy, centres, atol=0.06)
-
-
-def test_a_window_without_its_target_reports_absent() -> None:
-    image = np.zeros((50, 50), np.uint8)
-    image[10:13, 10:13] = 200
-    found = centre_windows(image, [[11.2, 11.0], [35.0, 35.0]], [3, 3], 100)
-    assert found.absent.tolist() == [False, True] and not found.all_present
-    assert found.sum[1] == 0 and np.all(np.isnan(found.xy[1]))
-    np.testing.assert_allclose(found.xy[0], [11.0, 11.0])
-
-
-def test_windows_may_reach_past_the_edge_but_not_start_outside() -> None:
-    image = np.zeros((20, 30), np.uint8)
-    image[0:2, 0:2] = 100
-    found = centre_windows(image, [[0.4, 0.2], [15, 10]], [[3, 2], [2, 2]], 50)
-    assert found.clipped.tolist() == [True, False]
-    np.testing.assert_allclose(found.xy[0], [0.5, 0.5])
-    with pytest.raises(InputError, match=r"centres\[1\].*outside"):
-        centre_windows(image, [[1, 1], [30.6, 5]], 2, 50)
-    with pytest.raises(InputError, match=r"centres\[0\]"):
-        centre_windows(image, [[-0.6, 5]], 2, 50)
-
-
-def test_window_arguments_are_checked() -> None:
-    image = np.zeros((20, 30), np.uint8)
-    with pytest.raises(InputError, match="half_sizes"):
-        centre_windows(image, [[5, 5]], -1, 50)
-    with pytest.raises(InputError, match="half_sizes"):
-        centre_windows(image, [[5, 5]], 1.5, 50)
-    with pytest.raises(ShapeError, match="half_sizes"):
-        centre_windows(image, [[5, 5], [6, 6]], [[1, 1], [1, 1], [1, 1]], 50)
-    with pytest.raises(ShapeError, match="centres"):
-        centre_windows(image, [5, 5], 2, 50)
-    with pytest.raises(ShapeError, match="non-finite"):
-        centre_windows(image, [[np.nan, 5]], 2, 50)
-    with pytest.raises(InputError, match="threshold"):
-        centre_windows(image, [[5, 5]], 2, -3)
-    plan = WindowPlan(image.shape, [[5, 5]], 2)
-    with pytest.raises(ShapeError, match="plan is for"):
-        plan.centre(np.zeros((21, 30), np.uint8), 10)
-    with pytest.raises(InputError, match="8-bit"):
-        plan.centre(np.zeros((20, 30), np.float32), 10)
-
-
-def test_a_plan_is_reused_across_frames_and_sizes_may_differ() -> None:
-    rng = np.random.default_rng(2)
-    plan = WindowPlan((256, 320), [[40, 50], [100, 120], [300, 200]], [[2, 4], [4, 2], [3, 3]])
-    assert len(plan) == 3
-    for _ in range(3):
-        image, _ = _scene(rng, 3)
-        a = plan.centre(image, 60)
-        b = centre_windows(image, plan.centres, plan.half_sizes, 60)
-        np.testing.assert_array_equal(a.absent, b.absent)
-        np.testing.assert_allclose(a.xy, b.xy, equal_nan=True)
-
-
-def test_dark_windows() -> None:
-    image = np.full((30, 30), 220, np.uint8)
-    image[14:17, 9:12] = 30
-    found = centre_windows(image, [[10, 15]], 3, 100, Polarity.DARK)
-    np.testing.assert_allclose(found.xy[0], [10.0, 15.0])
-    assert found.sum[0] == 9 * 70

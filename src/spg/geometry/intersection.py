@@ -12,12 +12,13 @@ intersected in two steps:
    σ̂0 is the image-coordinate precision that the calibration reports (Eq. 2.27) and the
    covariance of X, Y, Z is ``σ̂0²·N⁻¹``.
 
-Why not :func:`spg.geometry.lsq.gauss_newton`?  The monitoring loop intersects 8 targets from
-3 cameras on every video frame (§8.5) and must stay far below a millisecond.  The generic driver
-costs ~100 µs per target in Python overhead; the 3-unknown normal equations written out here are
-vectorised over all targets at once (:func:`intersect`), and written out in scalar arithmetic
-for one target at a time in :mod:`spg.geometry.monitoring_intersection`.  The mathematics is the
-same (Eq. 2.24-2.28, unit weights).
+Why not :func:`spg.geometry.lsq.gauss_newton`?  The generic driver costs ~100 µs per target in
+Python overhead; the 3-unknown normal equations written out here are vectorised over all targets
+at once (:func:`intersect`), which positioning, the calibration and system checks and the
+bundle's provisional points all use.  The mathematics is Eq. 2.24-2.28 with unit weights.  The
+monitoring loop (§8.5) does not call this module per frame: it takes the first Gauss-Newton step
+of the same least squares from each target's desired position, prepared once
+(:class:`spg.geometry.monitoring.LinearisedIntersections`).
 
 Frames: observations are *observed* image mm (pixel → image mm by Eq. 2.52-2.53 is the caller's
 job); points are in the object frame of the cameras' calibration (the beam frame in the clinic).
@@ -184,7 +185,7 @@ def _projection_matrices(cameras: Sequence[ProjectiveCamera]) -> FloatArray:
     stack = []
     for k, cam in enumerate(cameras):
         # Duck-typed rather than isinstance(ProjectiveCamera): a runtime Protocol check costs
-        # ~10 µs per camera, which the monitoring loop would pay on every frame.
+        # ~10 µs per camera, which every call of intersect would pay.
         P = getattr(cam, "projection_matrix", None)
         if P is None or not callable(getattr(cam, "undistort", None)):
             raise InputError(

@@ -176,7 +176,7 @@ def fit_similarity(scan_mm: ArrayLike, beam_mm: ArrayLike) -> SimilarityFit:
         raise InputError(f"{len(A)} scan points for {len(B)} beam points", field="beam_mm")
     if len(A) < 3:
         raise InputError(f"a similarity needs ≥ 3 points, got {len(A)}", field="scan_mm")
-    # The geometry layer's closed form (the monitoring loop's transform) is the estimate; this
+    # The geometry layer's closed form (similarity_closed_form) is the estimate; this
     # wrapper only adds the residuals the pattern search ranks namings by.
     fit = similarity_closed_form(A, B, source="scan", target="beam")
     residuals = B - fit.apply(A)

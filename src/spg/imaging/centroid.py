@@ -1,4 +1,4 @@
-"""Weighted centre of gravity on the grey image (§4.3.1) and windowed centring (§8.5).
+"""Weighted centre of gravity on the grey image (§4.3.1).
 
 Pixel convention: positions are ``(x, y) = (column, row)`` with the centre of the top-left pixel
 at ``(0, 0)`` (as in :mod:`spg.geometry.pixel`), so a pixel's own coordinates are its indices.
@@ -13,10 +13,10 @@ The rectangular block's corners outside the elliptical target get zero weight, e
 thesis says.  In monitoring (§8.5) a window whose weights sum to zero means the target is
 absent (it moved out of its window, or the lights went off): the beam must be held.
 
-Both routines work on all blocks at once: the K blocks are gathered into one ``(K, h, w)``
-array (padded to the largest block and masked), so there is no per-target Python work on the
-hot path.  :class:`WindowPlan` goes one step further for monitoring, where the same windows are
-centred frame after frame: it prepares the gather indices once.
+:func:`block_moments` works on all blocks at once: the K blocks are gathered into one
+``(K, h, w)`` array (padded to the largest block and masked), so there is no per-target Python
+work on the hot path.  The monitoring windows, centred frame after frame, are laid out once by
+:class:`spg.imaging.window_centring.WindowCentring`.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from spg.errors import InputError, ShapeError
 from spg.imaging._checks import GreyImage, as_grey, check_threshold
 from spg.imaging.threshold import Polarity, weight_lut
 
-__all__ = ["BlockMoments", "WindowCentres", "WindowPlan", "block_moments", "centre_windows"]
+__all__ = ["BlockMoments", "block_moments"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -207,166 +207,3 @@ def _one(
     total[i] = s
     area[i] = n
     peak[i] = int(vals.max() if polarity is Polarity.BRIGHT else vals.min())
-
-
-@dataclass(frozen=True)
-class WindowCentres:
-    """Centres found in K monitoring windows (§8.5).
-
-    Attributes
-    ----------
-    xy : (K, 2) float64
-        Weighted centre ``(column, row)``, pixels; NaN where the target is absent.
-    sum : (K,) float64
-        Σ w in each window (grey levels above the threshold).
-    absent : (K,) bool
-        True where the sum is zero: the target is not in its window.
-    clipped : (K,) bool
-        True where the window reaches past the image edge (only the inside part is used).
-    """
-
-    xy: FloatArray
-    sum: FloatArray
-    absent: NDArray[np.bool_]
-    clipped: NDArray[np.bool_]
-
-    @property
-    def all_present(self) -> bool:
-        """True when every window holds its target."""
-        return not bool(self.absent.any())
-
-
-class WindowPlan:
-    """K fixed centring windows on images of one shape, with the gather indices prepared.
-
-    Monitoring (§8.5) centres the same windows, around the expected image positions of the
-    reference targets, in frame after frame; building the plan once leaves only a gather, one
-    table look-up and three sums per frame.
-
-    Parameters
-    ----------
-    shape : (int, int)
-        Image shape ``(rows, columns)``.
-    centres : (K, 2) array_like
-        Expected positions ``(column, row)`` in pixels; each window is centred on the nearest
-        pixel.  Each must lie inside the image.
-    half_sizes : int, (2,) or (K, 2) array_like
-        Half window sizes ``(half_width, half_height)`` in whole pixels: the window spans
-        ``2·hw + 1`` columns and ``2·hh + 1`` rows (the thesis' 9 × 9 window is 4).
-
-    Raises
-    ------
-    InputError
-        When a centre lies outside the image or a half size is negative or not whole.
-    """
-
-    def __init__(self, shape: tuple[int, int], centres: ArrayLike, half_sizes: ArrayLike) -> None:
-        if len(shape) != 2 or min(shape) < 1:
-            raise ShapeError(f"shape must be (rows, columns) of a non-empty image, got {shape}")
-        h, w = int(shape[0]), int(shape[1])
-        c = np.asarray(centres, dtype=np.float64)
-        if c.ndim != 2 or c.shape[1] != 2:
-            raise ShapeError(f"centres must have shape (K, 2), got {c.shape}")
-        if not np.all(np.isfinite(c)):
-            raise ShapeError("centres contain non-finite values")
-        k = c.shape[0]
-        hs_raw = np.asarray(half_sizes)
-        if hs_raw.dtype.kind not in "iu":
-            whole = hs_raw.dtype.kind == "f" and bool(
-                np.all(np.isfinite(hs_raw)) and np.all(hs_raw == np.round(hs_raw))
-            )
-            if not whole:
-                raise InputError(f"must be whole pixels, got {half_sizes!r}", field="half_sizes")
-        hs = hs_raw.astype(np.int64)
-        if hs.ndim == 0 or hs.shape == (2,):
-            hs = np.broadcast_to(hs, (k, 2))
-        elif hs.shape != (k, 2):
-            raise ShapeError(f"half_sizes must be a scalar, (2,) or ({k}, 2), got {hs.shape}")
-        if np.any(hs < 0):
-            raise InputError("must be ≥ 0", field="half_sizes")
-        centre_px = np.rint(c).astype(np.int64)
-        outside = (
-            (centre_px[:, 0] < 0)
-            | (centre_px[:, 0] >= w)
-            | (centre_px[:, 1] < 0)
-            | (centre_px[:, 1] >= h)
-        )
-        if np.any(outside):
-            i = int(np.flatnonzero(outside)[0])
-            raise InputError(
-                f"window centre ({c[i, 0]:.2f}, {c[i, 1]:.2f}) lies outside the {w} × {h} image",
-                field=f"centres[{i}]",
-            )
-        wmax = 2 * int(hs[:, 0].max(initial=0)) + 1
-        hmax = 2 * int(hs[:, 1].max(initial=0)) + 1
-        dc = np.arange(wmax) - wmax // 2
-        dr = np.arange(hmax) - hmax // 2
-        cols = centre_px[:, 0:1] + dc  # (K, wmax)
-        rows = centre_px[:, 1:2] + dr  # (K, hmax)
-        ok_c = (np.abs(dc) <= hs[:, 0:1]) & (cols >= 0) & (cols < w)
-        ok_r = (np.abs(dr) <= hs[:, 1:2]) & (rows >= 0) & (rows < h)
-        in_window_c = np.abs(dc) <= hs[:, 0:1]
-        in_window_r = np.abs(dr) <= hs[:, 1:2]
-        self._clipped = ~(np.all(ok_c == in_window_c, axis=1) & np.all(ok_r == in_window_r, axis=1))
-        cols_c = np.clip(cols, 0, w - 1)
-        rows_c = np.clip(rows, 0, h - 1)
-        self._index = rows_c[:, :, None] * w + cols_c[:, None, :]  # (K, hmax, wmax)
-        mask = ok_r[:, :, None] & ok_c[:, None, :]
-        self._mask: NDArray[np.float64] | None = None if mask.all() else mask.astype(np.float64)
-        self._cols = cols.astype(np.float64)
-        self._rows = rows.astype(np.float64)
-        self.shape = (h, w)
-        self.centres = c.copy()
-        self.half_sizes = hs.copy()
-
-    def __len__(self) -> int:
-        return int(self._index.shape[0])
-
-    def centre(
-        self, image: GreyImage, threshold: int, polarity: Polarity = Polarity.BRIGHT
-    ) -> WindowCentres:
-        """Centre every window on ``image`` (§8.5); zero sum ⇒ absent.
-
-        Parameters
-        ----------
-        image : (H, W) uint8
-            A frame of the plan's shape.
-        threshold : int
-            t, 0-255.
-        polarity : Polarity
-        """
-        if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 2:
-            image = as_grey(image)
-        if image.shape != self.shape:
-            raise ShapeError(f"the plan is for {self.shape} images, got {image.shape}")
-        flat = image.reshape(-1)
-        wts = weight_lut(threshold, polarity)[flat[self._index]]  # (K, h, w)
-        if self._mask is not None:
-            wts *= self._mask
-        col_sums = wts.sum(axis=1)  # (K, w)
-        s = col_sums.sum(axis=1)
-        absent = s == 0
-        with np.errstate(invalid="ignore", divide="ignore"):
-            xy = np.column_stack(
-                [
-                    np.einsum("kj,kj->k", col_sums, self._cols) / s,
-                    np.einsum("ki,ki->k", wts.sum(axis=2), self._rows) / s,
-                ]
-            )
-        return WindowCentres(xy, s, absent, self._clipped.copy())
-
-
-def centre_windows(
-    image: GreyImage,
-    centres: ArrayLike,
-    half_sizes: ArrayLike,
-    threshold: int,
-    polarity: Polarity = Polarity.BRIGHT,
-) -> WindowCentres:
-    """Centre K windows around predicted positions in one call (§8.5).
-
-    See :class:`WindowPlan` for the parameters; build a plan instead when the same windows are
-    centred in many frames.
-    """
-    grey = as_grey(image)
-    return WindowPlan(grey.shape, centres, half_sizes).centre(grey, threshold, polarity)
