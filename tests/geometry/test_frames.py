@@ -11,7 +11,9 @@ coords = st.floats(-1000.0, 1000.0)
 
 
 def _transform(rv, t, target="beam", source="scan"):
-    return RigidTransform.from_rotation_vector(target, source, rv, t)
+    return RigidTransform.from_rotation_vector(
+        source=source, target=target, rotvec_deg=rv, translation=t
+    )
 
 
 @settings(max_examples=40, deadline=None)
@@ -39,7 +41,9 @@ def test_compose_checks_frames():
 def test_beam_angles_match_patient_motion_order():
     from spg.geometry.motion import PatientMotion
 
-    T = RigidTransform.from_beam_angles("beam", "beam", 20.0, -10.0, 5.0)
+    T = RigidTransform.from_beam_angles(
+        source="beam", target="beam", alpha_deg=20.0, beta_deg=-10.0, gamma_deg=5.0
+    )
     m = PatientMotion(np.zeros(3), np.radians(20.0), np.radians(-10.0), np.radians(5.0))
     np.testing.assert_allclose(T.rotation, m.rotation, atol=1e-12)
 
@@ -59,17 +63,17 @@ def test_vectors_rotate_without_translation():
 )
 def test_rejects_non_rigid(matrix, message):
     with pytest.raises(InputError, match=message):
-        RigidTransform("beam", "scan", matrix)
+        RigidTransform(source="scan", target="beam", matrix=matrix)
 
 
 def test_rejects_bad_shape_and_names():
     with pytest.raises(ShapeError):
-        RigidTransform("beam", "scan", np.eye(3))
+        RigidTransform(source="scan", target="beam", matrix=np.eye(3))
     with pytest.raises(InputError, match="frame name"):
-        RigidTransform("", "scan", np.eye(4))
+        RigidTransform(source="scan", target="", matrix=np.eye(4))
 
 
 def test_matrix_is_read_only():
-    T = RigidTransform.identity("beam", "beam")
+    T = RigidTransform.identity(source="beam", target="beam")
     with pytest.raises(ValueError):
         T.matrix[0, 3] = 1.0

@@ -47,7 +47,9 @@ def test_packaged_copy_matches_shared_data():
 
 def test_fit_through_common_points_recovers_the_mount():
     rng = np.random.default_rng(3)
-    tilt = RigidTransform.from_rotation_vector("beam", "beam", (0.3, 12.0, -0.2), (1.0, -2.0, 3.0))
+    tilt = RigidTransform.from_rotation_vector(
+        source="beam", target="beam", rotvec_deg=(0.3, 12.0, -0.2), translation=(1.0, -2.0, 3.0)
+    )
     frame = load_control_frame(
         beam_from_frame=tilt @ nominal_mount(load_control_frame().targets.points)
     )
@@ -89,7 +91,7 @@ def test_unknown_target_id_is_rejected(tmp_path):
 def test_placement_must_be_beam_from_frame():
     frame = load_control_frame()
     with pytest.raises(InputError, match="beam_from_frame"):
-        frame.placed(RigidTransform.identity("beam", "scan"))
+        frame.placed(RigidTransform.identity(source="scan", target="beam"))
 
 
 def test_negative_survey_noise_rejected():

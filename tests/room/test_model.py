@@ -112,12 +112,21 @@ def test_treatment_cameras_see_every_reference_target_and_the_chair():
 def test_scene_contents_and_moves():
     room = standard_room()
     assert set(room.scene(SceneContents.calibration()).targets.ids) == set(room.control_frame.ids)
-    support = RigidTransform.from_beam_angles("beam", "patient", 10.0, 0.0, 0.0, (5.0, 0.0, 0.0))
+    support = RigidTransform.from_beam_angles(
+        source="patient",
+        target="beam",
+        alpha_deg=10.0,
+        beta_deg=0.0,
+        gamma_deg=0.0,
+        translation=(5.0, 0.0, 0.0),
+    )
     moved = room.scene(SceneContents.treatment(), support)
     still = room.scene(SceneContents.treatment())
     d = moved.targets.subset(["C1"]).points - still.targets.subset(["C1"]).points
     assert np.linalg.norm(d) > 5.0
-    sway = RigidTransform.from_parts("beam", "beam", np.eye(3), (0.0, 1.0, 0.0))
+    sway = RigidTransform.from_parts(
+        source="beam", target="beam", rotation=np.eye(3), translation=(0.0, 1.0, 0.0)
+    )
     swayed = room.scene(SceneContents.treatment(), head_motion=sway)
     np.testing.assert_allclose(
         swayed.targets.subset(["R1"]).points - still.targets.subset(["R1"]).points, [[0, 1, 0]]
@@ -186,4 +195,4 @@ def test_room_rejects_clashing_ids_and_frames():
     with pytest.raises(InputError, match="twice"):
         type(room)(room.layout, room.control_frame, clash, room.head)
     with pytest.raises(InputError, match="patient_from_scan"):
-        room.with_seating(RigidTransform.identity("beam", "scan"))
+        room.with_seating(RigidTransform.identity(source="scan", target="beam"))

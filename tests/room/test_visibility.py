@@ -71,7 +71,9 @@ def test_exit_point_and_transform():
     np.testing.assert_allclose(e, [90.0, 0, 0])
     with pytest.raises(InputError, match="inside"):
         head.exit_point((500.0, 0.0, 0.0), (1.0, 0.0, 0.0))
-    T = RigidTransform.from_rotation_vector("beam", "scan", (0, 90, 0), (0, 0, 0))
+    T = RigidTransform.from_rotation_vector(
+        source="scan", target="beam", rotvec_deg=(0, 90, 0), translation=(0, 0, 0)
+    )
     moved = head.transformed(T)
     assert moved.frame == "beam"
     np.testing.assert_allclose(moved.centre, [0, 0, -10], atol=1e-12)

@@ -106,7 +106,7 @@ def test_honest_frames_never_trip_the_guard(room):
 
 
 def test_the_patient_and_the_chair_move_the_targets(room):
-    support = [RigidTransform.identity("beam", "patient")]
+    support = [RigidTransform.identity(source="patient", target="beam")]
     move = SuddenMovement(at_s=0.1, translation_mm=np.array([0.0, 5.0, 0.0]), duration_s=0.04)
     rig = simulated_rig(
         room,
@@ -131,7 +131,9 @@ def test_the_patient_and_the_chair_move_the_targets(room):
     dy = r_after["R1"][1] - r_before["R1"][1]
     assert -3.0 < dy < -2.0
     np.testing.assert_allclose(r_after["C5"], r_before["C5"], atol=1e-9)  # chair did not move
-    support[0] = RigidTransform.from_parts("beam", "patient", np.eye(3), (10.0, 0.0, 0.0))
+    support[0] = RigidTransform.from_parts(
+        source="patient", target="beam", rotation=np.eye(3), translation=(10.0, 0.0, 0.0)
+    )
     rig.grab()
     moved = source.last
     assert moved is not None
@@ -144,7 +146,9 @@ def test_pose_source_may_return_a_matrix(room):
     M[:3, 3] = (0.0, -3.0, 0.0)
     source = SimulatedCameras(room, patient_pose=lambda: M)
     assert source.support_pose().translation[1] == -3.0
-    bad = SimulatedCameras(room, patient_pose=lambda: RigidTransform.identity("beam", "scan"))
+    bad = SimulatedCameras(
+        room, patient_pose=lambda: RigidTransform.identity(source="scan", target="beam")
+    )
     with pytest.raises(InputError, match="beam_from_patient"):
         bad.read()
 

@@ -29,7 +29,7 @@ def monitor(model: CameraModel, seed: int, motion: PatientMotionModel, beam_on_s
     rig = simulated_rig(room, seed=seed)
     sim = rig.source
     cameras = [DLTCamera.from_camera(sim.true_cameras[n]) for n in sim.cameras]
-    pose = room.beam_from_scan(RigidTransform.identity("beam", "patient"))
+    pose = room.beam_from_scan(RigidTransform.identity(source="patient", target="beam"))
     head = room.head
     first = sim.read()  # the end of positioning: thresholds and visibility as positioning had them
     grab = sim.last

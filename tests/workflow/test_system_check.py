@@ -85,7 +85,9 @@ def test_chair_targets_not_found_fail_with_a_reason(make_bench):
     bench = make_bench()
     bench.calibrate()
     ctx = bench.ctx
-    shift = RigidTransform.from_parts("beam", "beam", np.eye(3), [200.0, 0.0, 0.0])
+    shift = RigidTransform.from_parts(
+        source="beam", target="beam", rotation=np.eye(3), translation=[200.0, 0.0, 0.0]
+    )
     ctx.survey = replace(ctx.survey, chair_zero=ctx.survey.chair_zero.transformed(shift))
     check = run_system_check(ctx)
     assert not check.passed and check.targets == ()

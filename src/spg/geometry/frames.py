@@ -1,6 +1,7 @@
 """Rigid transforms that carry their frames: ``beam_from_patient`` maps patient mm to beam mm.
 
-A :class:`RigidTransform` names its ``target`` and ``source`` frame and holds the 4×4 homogeneous
+A :class:`RigidTransform` names its ``source`` and ``target`` frame (in that order, as
+:class:`~spg.geometry.similarity.Similarity` does) and holds the 4×4 homogeneous
 matrix acting on column vectors.  Composition checks the frames, so a transform can never be
 applied in the wrong direction unnoticed::
 
@@ -33,8 +34,9 @@ class RigidTransform:
 
     Parameters
     ----------
-    target, source : str
-        Frame names; the transform is ``<target>_from_<source>``.
+    source, target : str
+        Frame names; the transform is ``<target>_from_<source>`` (pass them by keyword:
+        ``RigidTransform(source="patient", target="beam", matrix=M)``).
     matrix : (4, 4) array_like
         Homogeneous matrix ``[[R, t], [0, 1]]`` with ``R`` a rotation (orthonormal, det +1):
         ``p_target = R·p_source + t`` (mm).
@@ -45,12 +47,12 @@ class RigidTransform:
         When the matrix is not a proper rigid motion or a frame name is empty.
     """
 
-    target: str
     source: str
+    target: str
     matrix: FloatArray = field(repr=False)
 
     def __post_init__(self) -> None:
-        for name in ("target", "source"):
+        for name in ("source", "target"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 raise InputError("a frame name must be a non-empty string", field=name)
         M = as_array(self.matrix, (4, 4), f"{self.name} matrix").copy()
@@ -65,32 +67,32 @@ class RigidTransform:
     # ----------------------------------------------------------------- construction
     @classmethod
     def from_parts(
-        cls, target: str, source: str, rotation: ArrayLike, translation: ArrayLike
+        cls, source: str, target: str, rotation: ArrayLike, translation: ArrayLike
     ) -> RigidTransform:
         """Build from ``R`` (3, 3) and ``t`` (3,) mm with ``p_target = R·p_source + t``."""
         M = np.eye(4)
         M[:3, :3] = as_array(rotation, (3, 3), "rotation")
         M[:3, 3] = as_array(translation, (3,), "translation")
-        return cls(target, source, M)
+        return cls(source, target, M)
 
     @classmethod
-    def identity(cls, target: str, source: str) -> RigidTransform:
+    def identity(cls, source: str, target: str) -> RigidTransform:
         """The identity between two frames that coincide."""
-        return cls(target, source, np.eye(4))
+        return cls(source, target, np.eye(4))
 
     @classmethod
     def from_rotation_vector(
-        cls, target: str, source: str, rotvec_deg: ArrayLike, translation: ArrayLike
+        cls, source: str, target: str, rotvec_deg: ArrayLike, translation: ArrayLike
     ) -> RigidTransform:
         """Build from a rotation vector ``θ·axis`` in **degrees** and a translation in mm."""
         v = np.radians(as_array(rotvec_deg, (3,), "rotvec_deg"))
-        return cls.from_parts(target, source, matrix_from_axis_angle(v), translation)
+        return cls.from_parts(source, target, matrix_from_axis_angle(v), translation)
 
     @classmethod
     def from_beam_angles(
         cls,
-        target: str,
         source: str,
+        target: str,
         alpha_deg: float = 0.0,
         beta_deg: float = 0.0,
         gamma_deg: float = 0.0,
@@ -106,7 +108,7 @@ class RigidTransform:
             @ rot_x(np.radians(beta_deg))
             @ rot_y(np.radians(alpha_deg))
         )
-        return cls.from_parts(target, source, R, translation)
+        return cls.from_parts(source, target, R, translation)
 
     # ----------------------------------------------------------------- access
     @property
@@ -138,7 +140,12 @@ class RigidTransform:
     def inverse(self) -> RigidTransform:
         """``<source>_from_<target>``."""
         R = self.rotation
-        return RigidTransform.from_parts(self.source, self.target, R.T, -(R.T @ self.translation))
+        return RigidTransform.from_parts(
+            source=self.target,
+            target=self.source,
+            rotation=R.T,
+            translation=-(R.T @ self.translation),
+        )
 
     def __matmul__(self, other: RigidTransform) -> RigidTransform:
         """Compose ``a_from_b @ b_from_c → a_from_c``; mismatched frames raise."""
@@ -149,8 +156,10 @@ class RigidTransform:
                 f"cannot compose {self.name} with {other.name}: "
                 f"'{self.source}' is not '{other.target}'"
             )
-        return RigidTransform(self.target, other.source, self.matrix @ other.matrix)
+        return RigidTransform(
+            source=other.source, target=self.target, matrix=self.matrix @ other.matrix
+        )
 
-    def relabel(self, target: str, source: str) -> RigidTransform:
+    def relabel(self, source: str, target: str) -> RigidTransform:
         """The same matrix between other frame names (e.g. a pose read from a device)."""
-        return RigidTransform(target, source, self.matrix)
+        return RigidTransform(source, target, self.matrix)

@@ -113,7 +113,9 @@ def nominal_mount(points_frame: ArrayLike, yaw_deg: float = 0.0) -> RigidTransfo
     p = as_array(points_frame, (None, 3), "points_frame")
     centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
     R = rot_y(np.radians(yaw_deg))
-    return RigidTransform.from_parts("beam", "frame", R, -(R @ centre))
+    return RigidTransform.from_parts(
+        source="frame", target="beam", rotation=R, translation=-(R @ centre)
+    )
 
 
 def load_control_frame(
@@ -202,4 +204,6 @@ def fit_beam_from_frame(points_frame: ArrayLike, points_beam: ArrayLike) -> Rigi
     U, _, Vt = np.linalg.svd(b0.T @ f0)
     D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)) or 1.0)])
     R = U @ D @ Vt
-    return RigidTransform.from_parts("beam", "frame", R, bc - R @ fc)
+    return RigidTransform.from_parts(
+        source="frame", target="beam", rotation=R, translation=bc - R @ fc
+    )

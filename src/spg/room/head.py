@@ -84,10 +84,10 @@ _ENTRY_LAYOUT: tuple[tuple[str, float, float], ...] = (
 _R_PATIENT_FROM_SCAN = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 _HEAD_CENTRE_PATIENT = np.array([10.0, 30.0, -35.0])
 PATIENT_FROM_SCAN = RigidTransform.from_parts(
-    "patient",
-    "scan",
-    _R_PATIENT_FROM_SCAN,
-    _HEAD_CENTRE_PATIENT - _R_PATIENT_FROM_SCAN @ _HEAD_CENTRE,
+    source="scan",
+    target="patient",
+    rotation=_R_PATIENT_FROM_SCAN,
+    translation=_HEAD_CENTRE_PATIENT - _R_PATIENT_FROM_SCAN @ _HEAD_CENTRE,
 )
 
 

@@ -258,7 +258,7 @@ class Room:
         support = (
             beam_from_patient
             if beam_from_patient is not None
-            else RigidTransform.identity("beam", "patient")
+            else RigidTransform.identity(source="patient", target="beam")
         )
         sets: list[TargetSet] = []
         occluders: list[Ellipsoid] = []

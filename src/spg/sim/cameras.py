@@ -103,7 +103,9 @@ def _as_pose(value: object) -> RigidTransform:
         if (value.target, value.source) != ("beam", "patient"):
             raise InputError(f"the pose source must give beam_from_patient, not {value.name}")
         return value
-    return RigidTransform("beam", "patient", np.asarray(value, dtype=np.float64))
+    return RigidTransform(
+        source="patient", target="beam", matrix=np.asarray(value, dtype=np.float64)
+    )
 
 
 class SimulatedCameras:
@@ -232,13 +234,13 @@ class SimulatedCameras:
     def support_pose(self) -> RigidTransform:
         """The chair's pose now (from the pose source)."""
         if self._pose_source is None:
-            return RigidTransform.identity("beam", "patient")
+            return RigidTransform.identity(source="patient", target="beam")
         return _as_pose(self._pose_source())
 
     def head_motion(self, timestamp_s: float, beam_from_patient: RigidTransform) -> RigidTransform:
         """The patient's displacement at ``timestamp_s`` (identity without motion)."""
         if self._motion is None or self._motion_start_s is None:
-            return RigidTransform.identity("beam", "beam")
+            return RigidTransform.identity(source="beam", target="beam")
         head_centre = self.room.beam_from_scan(beam_from_patient).apply(
             self.room.head.shape.centre[None]
         )[0]

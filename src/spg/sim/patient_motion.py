@@ -176,4 +176,6 @@ class PatientMotionModel:
             pivot = np.zeros(3)
         R = matrix_from_axis_angle(np.radians(rotvec))
         # p' = R·(p − pivot) + pivot + translation
-        return RigidTransform.from_parts("beam", "beam", R, pivot - R @ pivot + translation)
+        return RigidTransform.from_parts(
+            source="beam", target="beam", rotation=R, translation=pivot - R @ pivot + translation
+        )

@@ -80,7 +80,10 @@ class _ScaledClock:
 def _random_seating(room: Room, rng: np.random.Generator) -> RigidTransform:
     """The patient seated a little differently from the standard seating (§8.4.1)."""
     offset = RigidTransform.from_rotation_vector(
-        "patient", "patient", rng.normal(0.0, 3.0, 3), rng.normal(0.0, 8.0, 3)
+        source="patient",
+        target="patient",
+        rotvec_deg=rng.normal(0.0, 3.0, 3),
+        translation=rng.normal(0.0, 8.0, 3),
     )
     return offset @ room.patient_from_scan
 
@@ -211,9 +214,9 @@ class SimulatedRoom:
         """
         axes = self.chair_model.zero
         zero = RigidTransform(
-            "beam",
-            "patient",
-            self.chair_model.deformation.perturbation(axes)
+            source="patient",
+            target="beam",
+            matrix=self.chair_model.deformation.perturbation(axes)
             @ beam_from_patient(axes, self.chair_geometry),
         )
         return Survey(
@@ -263,7 +266,9 @@ class SimulatedRoom:
     # ------------------------------------------------------------------ truth
     def true_beam_from_scan(self) -> RigidTransform:
         """Where the patient's head really is now (chair's true pose; no head motion)."""
-        support = RigidTransform("beam", "patient", self.chair_model.beam_from_patient)
+        support = RigidTransform(
+            source="patient", target="beam", matrix=self.chair_model.beam_from_patient
+        )
         return self.room.beam_from_scan(support)
 
     def true_alignment_error(self, entry_id: str) -> tuple[float, float]:

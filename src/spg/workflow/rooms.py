@@ -88,7 +88,9 @@ class ConfiguredRoom:
             pixel = nominal[c.name].pixel
             assert pixel is not None
             slots.append(CameraSlot(c.name, c.channel, c.station, pixel))
-        zero = RigidTransform("beam", "patient", beam_from_patient(ChairAxes(), ChairGeometry()))
+        zero = RigidTransform(
+            source="patient", target="beam", matrix=beam_from_patient(ChairAxes(), ChairGeometry())
+        )
         survey = Survey(
             control=self.room.control_frame.targets_beam(),
             chair_zero=self.room.chair_targets.transformed(zero),
