@@ -14,7 +14,6 @@ from spg.geometry.distortion import BrownDistortion
 from spg.geometry.intersection import (
     Intersections,
     TargetStatus,
-    check_against_control,
     intersect,
     intersect_target,
 )
@@ -280,19 +279,3 @@ def test_bad_observation_arrays(cams: list[Camera], bad: np.ndarray) -> None:
 def test_bad_a_priori_sigma(cams: list[Camera], targets: np.ndarray, sigma: float) -> None:
     with pytest.raises(InputError, match="a_priori_sigma"):
         intersect(cams, observe(cams, targets), a_priori_sigma=sigma)
-
-
-def test_control_check_is_surveyed_minus_computed() -> None:
-    computed = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
-    surveyed = np.array([[0.3, -0.4, 0.0], [1.0, 1.0, 2.0]])
-    check = check_against_control(computed, surveyed)
-    np.testing.assert_allclose(check.discrepancies, surveyed - computed)
-    np.testing.assert_allclose(check.vector, [0.5, 1.0])
-    np.testing.assert_allclose(check.rmse, np.sqrt([0.09 / 2, 0.16 / 2, 1.0 / 2]))
-    assert check.rmse_vector == pytest.approx(math.sqrt((0.25 + 1.0) / 2))
-    # Fig. 9.4: the vector RMSE is the root sum of squares of the axis RMSEs.
-    assert check.rmse_vector == pytest.approx(float(np.linalg.norm(check.rmse)))
-    with pytest.raises(InputError):
-        check_against_control(np.zeros((0, 3)), np.zeros((0, 3)))
-    with pytest.raises(ShapeError):
-        check_against_control(np.zeros((2, 3)), np.zeros((3, 3)))

@@ -29,12 +29,8 @@ from spg.formats.calibration import load_calibration
 from spg.formats.points import PointTable, match_ids, read_points
 from spg.geometry.alignment import Alignment, align
 from spg.geometry.camera import ProjectiveCamera
-from spg.geometry.intersection import (
-    ControlCheck,
-    Intersections,
-    check_against_control,
-    intersect,
-)
+from spg.geometry.control_check import ControlCheck, check_against_control
+from spg.geometry.intersection import Intersections, intersect
 from spg.geometry.motion import PatientMotion
 from spg.geometry.similarity import ScaleMode
 from spg.geometry.similarity_fit import SimilarityFit, TransformedPoints, fit_similarity

@@ -40,11 +40,9 @@ from spg.geometry.lsq import DEFAULT_MAX_CONDITION
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
-    "ControlCheck",
     "Intersections",
     "TargetIntersection",
     "TargetStatus",
-    "check_against_control",
     "intersect",
     "intersect_target",
 ]
@@ -509,50 +507,3 @@ def intersect_target(
             f"the rays do not fix the point: condition number {result.condition:.3g}"
         )
     raise DegenerateGeometry(f"the target was seen by {result.rays} camera(s); 2 are needed")
-
-
-@dataclass(frozen=True)
-class ControlCheck:
-    """Intersected points compared with their surveyed coordinates (§8.1.5, §8.3, Fig. 9.4).
-
-    Attributes
-    ----------
-    discrepancies : (N, 3) ndarray of float64
-        ``surveyed − computed`` (dX, dY, dZ), mm.
-    vector : (N,) ndarray of float64
-        Lengths of the discrepancy vectors, mm.
-    rmse : (3,) ndarray of float64
-        Root mean square of dX, dY, dZ, mm.
-    rmse_vector : float
-        Root mean square vector length ``sqrt(mean |d|²)``, mm (Fig. 9.4's last column).
-    """
-
-    discrepancies: FloatArray
-    vector: FloatArray
-    rmse: FloatArray
-    rmse_vector: float
-
-
-def check_against_control(computed: ArrayLike, surveyed: ArrayLike) -> ControlCheck:
-    """The calibration / system check: surveyed minus intersected coordinates (Fig. 9.4).
-
-    Parameters
-    ----------
-    computed : (N, 3) array_like
-        Intersected coordinates, mm (N ≥ 1).
-    surveyed : (N, 3) array_like
-        The same targets' surveyed coordinates, mm.
-
-    Returns
-    -------
-    ControlCheck
-    """
-    c = as_array(computed, (None, 3), "computed")
-    if c.shape[0] == 0:
-        raise InputError("no intersected target to compare with the control", field="computed")
-    d = as_array(surveyed, (c.shape[0], 3), "surveyed") - c
-    vector = np.sqrt(np.einsum("ij,ij->i", d, d))
-    rmse = np.sqrt(np.mean(d * d, axis=0))
-    for a in (d, vector, rmse):
-        a.setflags(write=False)
-    return ControlCheck(d, vector, rmse, float(np.sqrt(np.mean(vector * vector))))
