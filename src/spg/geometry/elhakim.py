@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spg.errors import ConvergenceError
+from spg.geometry.newton import invert_corrections
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
@@ -185,21 +185,18 @@ class ElHakimDistortion:
         if self.is_zero:
             return ideal.copy()
         a = self.as_array()
-        xy = ideal.copy()
-        for _ in range(max_iter):
-            f = xy + el_hakim_correction(xy, a) - ideal
+        eye = np.eye(2)
+
+        def residual_and_jacobian(xy: FloatArray) -> tuple[FloatArray, FloatArray]:
             _, d_xy = el_hakim_jacobians(xy, a)
-            J = d_xy + np.eye(2)
-            with np.errstate(all="ignore"):
-                try:
-                    step = np.linalg.solve(J, f[:, :, None])[:, :, 0]
-                except np.linalg.LinAlgError:  # the corrections fold the image over
-                    break
-            if not np.all(np.isfinite(step)):
-                break
-            xy = xy - step
-            if np.max(np.abs(step), initial=0.0) < tol:
-                return xy
-        raise ConvergenceError(
-            "El-Hakim corrections could not be inverted: the model is too strong for the image"
+            return xy + el_hakim_correction(xy, a) - ideal, d_xy + eye
+
+        return invert_corrections(
+            ideal.copy(),
+            residual_and_jacobian,
+            tol=tol,
+            max_iter=max_iter,
+            failure=(
+                "El-Hakim corrections could not be inverted: the model is too strong for the image"
+            ),
         )

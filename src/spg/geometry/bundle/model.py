@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spg.errors import ConvergenceError
 from spg.geometry.elhakim import EL_HAKIM_NAMES, el_hakim_correction, el_hakim_jacobians
+from spg.geometry.newton import invert_corrections
 from spg.geometry.validate import FloatArray
 
 __all__ = [
@@ -277,23 +277,19 @@ def observed_from_ideal(
     ConvergenceError
         When Newton's method does not converge (corrections too strong for the image).
     """
-    pp = interior[:, 1:3]
-    xy = ideal + pp
-    for _ in range(max_iter):
+
+    def residual_and_jacobian(xy: FloatArray) -> tuple[FloatArray, FloatArray]:
         corr = corrected(xy, interior)
-        f = corr.u - ideal
-        with np.errstate(all="ignore"):
-            try:
-                step = np.linalg.solve(corr.d_reduced, f[:, :, None])[:, :, 0]
-            except np.linalg.LinAlgError:  # the corrections fold the image over
-                break
-        if not np.all(np.isfinite(step)):
-            break
-        xy = xy - step
-        if np.max(np.abs(step), initial=0.0) < tol:
-            return xy
-    raise ConvergenceError(
-        "the image corrections could not be inverted: the model is too strong for the image"
+        return corr.u - ideal, corr.d_reduced
+
+    return invert_corrections(
+        ideal + interior[:, 1:3],
+        residual_and_jacobian,
+        tol=tol,
+        max_iter=max_iter,
+        failure=(
+            "the image corrections could not be inverted: the model is too strong for the image"
+        ),
     )
 
 
