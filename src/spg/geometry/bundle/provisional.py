@@ -1,7 +1,7 @@
 """Provisional values for a bundle adjustment: space resection and intersection, alternately.
 
-Images without an exterior orientation are resected (:func:`spg.geometry.resection.resect`) from
-the points of known position they see (≥ 4); points without coordinates are intersected
+Images without an exterior orientation are resected (:func:`spg.geometry.bundle.resection.resect`)
+from the points of known position they see (≥ 4); points without coordinates are intersected
 (:func:`spg.geometry.intersection.intersect`) from the oriented images that see them (≥ 2).  Each
 round can enable the other, so the two alternate until everything has a value or nothing more can
 be done, in which case what is missing is named.
@@ -20,9 +20,9 @@ import numpy as np
 from spg.errors import DegenerateGeometry
 from spg.geometry.bundle.model import corrected
 from spg.geometry.bundle.problem import BundleProblem
+from spg.geometry.bundle.resection import resect
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.intersection import TargetStatus, intersect
-from spg.geometry.resection import resect
 
 __all__ = ["provisional_values"]
 

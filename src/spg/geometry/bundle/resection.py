@@ -30,6 +30,7 @@ from spg.errors import DegenerateGeometry
 from spg.geometry.bundle.model import N_INTERIOR, linearise, rotations_and_axes
 from spg.geometry.camera import Exterior
 from spg.geometry.lsq import gauss_newton
+from spg.geometry.rotation import proper_rotation
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = ["grunert_p3p", "resect"]
@@ -120,10 +121,7 @@ def grunert_p3p(world: FloatArray, rays: FloatArray) -> list[tuple[FloatArray, F
 def _absolute_orientation(world: FloatArray, cam: FloatArray) -> tuple[FloatArray, FloatArray]:
     """``R, C`` with ``cam ≈ R·(world − C)`` (rows are points), by the SVD (Kabsch)."""
     wm, cm = world.mean(axis=0), cam.mean(axis=0)
-    H = (world - wm).T @ (cam - cm)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(Vt.T @ U.T))) or 1.0])
-    R = Vt.T @ D @ U.T
+    R = proper_rotation((cam - cm).T @ (world - wm))[0]  # the Umeyama rotation, cam⁰ ≈ R·world⁰
     C = wm - R.T @ cm
     return R, C
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from spg.errors import DegenerateGeometry
+from spg.geometry.bundle.resection import grunert_p3p, resect
 from spg.geometry.camera import Camera, Exterior, Interior
-from spg.geometry.resection import grunert_p3p, resect
 
 
 def _pose(rng):
