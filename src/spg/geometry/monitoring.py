@@ -220,7 +220,7 @@ class PointTransfer:
         H = self._H
         np.matmul(displacement_mm.T, self._ref0, out=H)
         H += self._H0  # cross-covariance new⁰ᵀ·old⁰ (Umeyama 1991)
-        R = self._R = proper_rotation(H)[0]  # the same Umeyama rotation as the similarity fit
+        R = proper_rotation(H, out=self._R)[0]  # the same Umeyama rotation as the similarity fit
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
         out = []
         for x, y, z in self._p0:  # d̄ + (R − I)·p⁰

@@ -258,13 +258,17 @@ def det3(M: FloatArray) -> float:
     return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
 
 
-def proper_rotation(cross: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+def proper_rotation(
+    cross: FloatArray, out: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray, float]:
     """The proper rotation closest to a 3×3 cross-covariance (Umeyama 1991, Kabsch).
 
     Parameters
     ----------
     cross : (3, 3) ndarray
         ``Σ new⁰·old⁰ᵀ`` of two point sets reduced to their centroids (any positive factor).
+    out : (3, 3) ndarray, optional
+        Where to write ``R`` (the monitoring loop's buffer: nothing allocated for it).
 
     Returns
     -------
@@ -279,4 +283,4 @@ def proper_rotation(cross: FloatArray) -> tuple[FloatArray, FloatArray, float]:
     sign = 1.0 if det3(U) * det3(Vt) > 0 else -1.0
     if sign < 0.0:
         U[:, 2] *= -1.0
-    return U @ Vt, D, sign
+    return np.matmul(U, Vt, out=out), D, sign
