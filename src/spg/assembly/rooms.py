@@ -1,5 +1,8 @@
 """Opening the configured treatment room for the workflow (``room.toml``, simulated by default).
 
+Part of the composition root: the only place that chooses between the simulated room and the
+real devices.
+
 :func:`open_room` gives the room the command-line stages run against: the
 :class:`~spg.sim.room.SimulatedRoom` when every device is simulated, else a
 :class:`ConfiguredRoom` on the real chair, cameras and permit relay.  Both make a
@@ -9,27 +12,33 @@ with :meth:`close`.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+from spg.assembly.devices import open_chair, open_interlock
+from spg.assembly.rig import open_rig
 from spg.config import RoomConfig
-from spg.devices.cameras import open_rig, room_for_config
-from spg.devices.factory import open_chair, open_interlock
+from spg.config.room_model import room_for_config
 from spg.devices.protocols import Interlock
 from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient
 from spg.sim.room import ChairLink, SimulatedRoom
-from spg.store import RecordStore
+from spg.store import RecordStore, default_database
 from spg.workflow.context import (
-    CameraSlot,
     NoSetup,
     Survey,
     WorkflowContext,
     WorkflowSettings,
+    configured_slots,
     settings_from_config,
 )
+from spg.workflow.monitoring.aids import MonitoringAids
+from spg.workflow.monitoring.stage import room_frame_interval_s
 
-__all__ = ["ConfiguredRoom", "OpenRoom", "open_room"]
+__all__ = ["ConfiguredRoom", "OpenRoom", "OpenStage", "open_room", "open_stage"]
 
 
 class OpenRoom(Protocol):
@@ -44,6 +53,10 @@ class OpenRoom(Protocol):
         operator: str = "operator",
     ) -> WorkflowContext:
         """A workflow context on the room."""
+        ...
+
+    def monitoring_aids(self) -> MonitoringAids:
+        """What the room offers the monitoring stage beyond its devices."""
         ...
 
     def interlock(self) -> Interlock:
@@ -83,11 +96,7 @@ class ConfiguredRoom:
     ) -> WorkflowContext:
         """A workflow context on the room's devices."""
         nominal = self.room.nominal_cameras()
-        slots = []
-        for c in self.config.cameras:
-            pixel = nominal[c.name].pixel
-            assert pixel is not None
-            slots.append(CameraSlot(c.name, c.channel, c.station, pixel))
+        slots = configured_slots(self.config, nominal)
         zero = RigidTransform(
             source="patient", target="beam", matrix=beam_from_patient(ChairAxes(), ChairGeometry())
         )
@@ -107,6 +116,10 @@ class ConfiguredRoom:
             setup=NoSetup(),
             operator=operator,
         )
+
+    def monitoring_aids(self) -> MonitoringAids:
+        """A real room offers monitoring only its frame interval (no truth, no patient motion)."""
+        return MonitoringAids(frame_interval_s=room_frame_interval_s(self))
 
     def interlock(self) -> Interlock:
         """The configured permit relay behind the heartbeat interlock."""
@@ -139,3 +152,48 @@ def open_room(
     if config.simulated:
         return SimulatedRoom(config, seed=seed, link=link)
     return ConfiguredRoom(config)
+
+
+@dataclass(frozen=True)
+class OpenStage:
+    """An open room and the workflow context on it and the records (see :func:`open_stage`)."""
+
+    room: OpenRoom
+    context: WorkflowContext
+
+
+@contextmanager
+def open_stage(
+    config: RoomConfig,
+    *,
+    db: Path | None = None,
+    calibrations: Path | None = None,
+    seed: int = 0,
+    operator: str = "spg command line",
+) -> Iterator[OpenStage]:
+    """Open the configured room and the records, and continue the recorded session.
+
+    Parameters
+    ----------
+    config : RoomConfig
+    db : Path, optional
+        The records database (default: :func:`~spg.store.default_database`).
+    calibrations : Path, optional
+        The stations' parameter files (default: ``spg-calibrations/`` beside the database).
+    seed : int
+        Seed of the simulated room.
+    operator : str
+
+    Raises
+    ------
+    DeviceFault
+        A real device cannot be opened.
+    """
+    database = db if db is not None else default_database()
+    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
+    room = open_room(config, seed=seed)
+    try:
+        with RecordStore.open(database) as store:
+            yield OpenStage(room, room.context(store, directory, operator=operator))
+    finally:
+        room.close()
