@@ -7,16 +7,16 @@ from spg.errors import DegenerateGeometry, InputError
 from spg.geometry.frames import RigidTransform
 from spg.room.control_frame import (
     fit_beam_from_frame,
-    load_control_frame,
     nominal_mount,
     survey_common_points,
+    thesis_control_frame,
 )
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "control_frame_40.txt"
 
 
 def test_packaged_frame_has_forty_targets_centred_on_the_isocentre():
-    frame = load_control_frame()
+    frame = thesis_control_frame()
     assert len(frame.ids) == 40
     beam = frame.targets_beam()
     assert beam.frame == "beam"
@@ -29,7 +29,7 @@ def test_packaged_frame_has_forty_targets_centred_on_the_isocentre():
 
 
 def test_normals_face_outwards():
-    beam = load_control_frame().targets_beam()
+    beam = thesis_control_frame().targets_beam()
     outward = np.einsum("ij,ij->i", beam.points, beam.normals)
     assert np.all(outward > 0)
 
@@ -40,7 +40,7 @@ def test_packaged_copy_matches_shared_data():
     from spg.formats.points import read_points
 
     table = read_points(SHARED, 3)
-    frame = load_control_frame()
+    frame = thesis_control_frame()
     assert table.ids == frame.ids
     np.testing.assert_array_equal(table.values, frame.targets.points)
 
@@ -48,8 +48,8 @@ def test_packaged_copy_matches_shared_data():
 def test_fit_through_common_points_recovers_the_mount():
     rng = np.random.default_rng(3)
     tilt = RigidTransform.from_rotation_vector("beam", "beam", (0.3, 12.0, -0.2), (1.0, -2.0, 3.0))
-    frame = load_control_frame(
-        beam_from_frame=tilt @ nominal_mount(load_control_frame().targets.points)
+    frame = thesis_control_frame(
+        beam_from_frame=tilt @ nominal_mount(thesis_control_frame().targets.points)
     )
     ids = ("1", "4", "12", "23", "35", "40")
     beam = survey_common_points(frame, ids, rng, sigma_mm=0.1)
@@ -61,8 +61,8 @@ def test_fit_through_common_points_recovers_the_mount():
 
 
 def test_fit_exact_without_noise():
-    frame = load_control_frame(
-        beam_from_frame=nominal_mount(load_control_frame().targets.points, 30)
+    frame = thesis_control_frame(
+        beam_from_frame=nominal_mount(thesis_control_frame().targets.points, 30)
     )
     ids = frame.ids[:5]
     fitted = fit_beam_from_frame(
@@ -79,19 +79,12 @@ def test_fit_rejects_too_few_or_collinear_points():
         fit_beam_from_frame(p[:2], p[:2])
 
 
-def test_unknown_target_id_is_rejected(tmp_path):
-    path = tmp_path / "frame.txt"
-    path.write_text("1 0 0 0\n2 1 0 0\n41 0 1 0\n")
-    with pytest.raises(InputError, match="no known face"):
-        load_control_frame(path)
-
-
 def test_placement_must_be_beam_from_frame():
-    frame = load_control_frame()
+    frame = thesis_control_frame()
     with pytest.raises(InputError, match="beam_from_frame"):
         frame.placed(RigidTransform.identity("beam", "scan"))
 
 
 def test_negative_survey_noise_rejected():
     with pytest.raises(InputError):
-        survey_common_points(load_control_frame(), ("1",), np.random.default_rng(0), -1.0)
+        survey_common_points(thesis_control_frame(), ("1",), np.random.default_rng(0), -1.0)

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from spg.errors import CalibrationRejected, InputError
+from spg.formats.text import read_json
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import B_NAMES, DistortionModel, DLTCalibration, DLTCamera
 from spg.geometry.pixel import PixelGeometry
@@ -338,18 +339,8 @@ def read_calibration(path: str | Path) -> CalibrationFile:
         When the file is missing, unreadable, not JSON (with the line) or not a valid
         calibration (with the key).
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=str(p)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg}", source=str(p), line=exc.lineno) from None
-    return parse_calibration(data, str(p))
+    data = read_json(path)
+    return parse_calibration(data, str(Path(path)))
 
 
 def load_calibration(path: str | Path) -> DLTCamera:

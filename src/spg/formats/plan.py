@@ -15,78 +15,24 @@ File format (plain text, ``#`` comments, whitespace- or comma-separated, mm in t
 non-collinear points, four or more give redundancy), ``tumour`` (exactly one), ``second-tumour``
 (at most one; needed for the collimator angle, §8.4.5) and ``entry`` (at least one).  Any other
 keyword, a duplicate id, a missing item or a bad number is an :class:`~spg.errors.InputError`
-naming the file and line.
+naming the file and line.  The :class:`~spg.room.plan.Plan` itself is domain data of
+:mod:`spg.room`; this module reads and writes it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from spg.errors import InputError
-from spg.formats.points import data_lines, parse_numbers, read_text
+from spg.formats.text import data_lines, new_id, parse_numbers, read_text
 from spg.geometry.validate import FloatArray
+from spg.room.plan import Plan
 
-__all__ = ["Plan", "format_plan", "parse_plan", "read_plan", "write_plan"]
+__all__ = ["format_plan", "parse_plan", "read_plan", "write_plan"]
 
 _KINDS = ("reference", "tumour", "second-tumour", "entry")
-
-
-@dataclass(frozen=True)
-class Plan:
-    """A validated patient plan (scan frame, mm).
-
-    Attributes
-    ----------
-    patient : str
-    reference_ids : tuple of str
-    references_scan : (N, 3) ndarray, mm
-    tumour_id : str
-    tumour_scan : (3,) ndarray, mm
-    second_tumour_id : str or None
-    second_tumour_scan : (3,) ndarray or None, mm
-    entries_scan : dict of str to (3,) ndarray, mm
-    source : str
-    """
-
-    patient: str
-    reference_ids: tuple[str, ...]
-    references_scan: FloatArray
-    tumour_id: str
-    tumour_scan: FloatArray
-    second_tumour_id: str | None
-    second_tumour_scan: FloatArray | None
-    entries_scan: dict[str, FloatArray]
-    source: str = "<plan>"
-
-    def __post_init__(self) -> None:
-        if len(self.reference_ids) < 3:
-            raise InputError(
-                f"a plan needs at least 3 reference targets, found {len(self.reference_ids)}",
-                source=self.source,
-            )
-        if not self.entries_scan:
-            raise InputError("a plan needs at least one entry point", source=self.source)
-        refs = np.asarray(self.references_scan, dtype=float)
-        centred = refs - refs.mean(axis=0)
-        if np.linalg.matrix_rank(centred, tol=1.0) < 2:
-            raise InputError(
-                "the reference targets are (nearly) collinear: they cannot define a transform",
-                source=self.source,
-            )
-
-    def entry(self, entry_id: str | None = None) -> tuple[str, FloatArray]:
-        """The entry point ``entry_id`` (default: the first in the file)."""
-        if entry_id is None:
-            entry_id = next(iter(self.entries_scan))
-        if entry_id not in self.entries_scan:
-            raise InputError(
-                f"no entry point {entry_id!r}; the plan has {', '.join(self.entries_scan)}",
-                source=self.source,
-            )
-        return entry_id, self.entries_scan[entry_id]
 
 
 def parse_plan(text: str, source: str = "<plan>") -> Plan:
@@ -119,14 +65,8 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
                 line=number,
             )
         point_id = fields[1]
-        if point_id in seen:
-            raise InputError(
-                f"duplicate id {point_id!r} (first on line {seen[point_id]})",
-                source=source,
-                line=number,
-            )
+        new_id(seen, point_id, source=source, line=number)
         values = parse_numbers(fields[2:], first_position=3, source=source, line=number)
-        seen[point_id] = number
         if keyword == "reference":
             refs.append((point_id, values))
         elif keyword == "tumour":

@@ -7,30 +7,26 @@ empty file — raises :class:`~spg.errors.InputError` naming the file and the 1-
 
 from __future__ import annotations
 
-import math
-import re
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from spg.errors import InputError
+from spg.formats.text import data_lines, new_id, parse_numbers, read_text
 from spg.geometry.validate import FloatArray
 
 __all__ = [
     "PointTable",
-    "data_lines",
     "format_points",
     "match_ids",
-    "parse_numbers",
     "parse_points",
+    "point_json",
     "read_points",
-    "read_text",
     "write_points",
 ]
-
-_SPLIT = re.compile(r"[,\s]+")
 
 
 @dataclass(frozen=True)
@@ -74,60 +70,6 @@ class PointTable:
         )
 
 
-def data_lines(text: str) -> Iterator[tuple[int, list[str]]]:
-    """Yield ``(line number, fields)`` of every non-empty line, ``#`` comments removed.
-
-    Fields are separated by whitespace and/or commas; line numbers are 1-based.
-    """
-    for number, raw in enumerate(text.splitlines(), start=1):
-        content = raw.split("#", 1)[0].strip()
-        if content:
-            yield number, [f for f in _SPLIT.split(content) if f]
-
-
-def parse_numbers(
-    fields: Sequence[str], *, first_position: int, source: str, line: int
-) -> list[float]:
-    """Convert ``fields`` to finite floats, or raise :class:`InputError` naming the field.
-
-    Parameters
-    ----------
-    fields : sequence of str
-        The numeric fields of one line.
-    first_position : int
-        1-based position of ``fields[0]`` on its line (for the message).
-    source : str
-        File name for the message.
-    line : int
-        1-based line number for the message.
-    """
-    values = []
-    for position, field in enumerate(fields, start=first_position):
-        try:
-            value = float(field)
-        except ValueError:
-            raise InputError(
-                f"field {position} ({field!r}) is not a number", source=source, line=line
-            ) from None
-        if not math.isfinite(value):
-            raise InputError(
-                f"field {position} ({field!r}) is not finite", source=source, line=line
-            )
-        values.append(value)
-    return values
-
-
-def read_text(path: str | Path) -> str:
-    """The UTF-8 text of ``path``; a missing or unreadable file raises :class:`InputError`."""
-    p = Path(path)
-    try:
-        return p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", source=str(p)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
-
-
 def parse_points(text: str, columns: int, source: str = "<text>") -> PointTable:
     """Parse point text with ``columns`` numeric columns after the id.
 
@@ -156,14 +98,8 @@ def parse_points(text: str, columns: int, source: str = "<text>") -> PointTable:
                 line=number,
             )
         point_id = fields[0]
-        if point_id in seen:
-            raise InputError(
-                f"duplicate id {point_id!r} (first on line {seen[point_id]})",
-                source=source,
-                line=number,
-            )
+        new_id(seen, point_id, source=source, line=number)
         values = parse_numbers(fields[1:], first_position=2, source=source, line=number)
-        seen[point_id] = number
         ids.append(point_id)
         rows.append(values)
         lines.append(number)
@@ -204,3 +140,25 @@ def format_points(points: Mapping[str, FloatArray] | PointTable, digits: int = 4
 def write_points(path: str | Path, points: Mapping[str, FloatArray] | PointTable) -> None:
     """Write points in the format :func:`read_points` reads."""
     Path(path).write_text(format_points(points), encoding="utf-8")
+
+
+def point_json(
+    xyz: FloatArray, std: FloatArray, number: Callable[[float], Any] = float
+) -> dict[str, Any]:
+    """A point and its standard deviations as the JSON keys ``X Y Z sX sY sZ`` (mm).
+
+    Parameters
+    ----------
+    xyz, std : (3,) array_like of float, mm
+        Coordinates and their standard deviations.
+    number : callable, optional
+        How each value is written (default :class:`float`; e.g. NaN → ``None``).
+    """
+    return {
+        "X": number(xyz[0]),
+        "Y": number(xyz[1]),
+        "Z": number(xyz[2]),
+        "sX": number(std[0]),
+        "sY": number(std[1]),
+        "sZ": number(std[2]),
+    }

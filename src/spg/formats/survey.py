@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from spg.errors import InputError
-from spg.formats.points import data_lines, parse_numbers, read_points, read_text
+from spg.formats.points import read_points
+from spg.formats.text import data_lines, parse_numbers, read_text
 from spg.geometry.survey import Station, SurveyResult, TheodoliteObservations, VerticalAngle
 
 __all__ = ["parse_observations", "read_observations", "read_stations", "survey_to_json"]

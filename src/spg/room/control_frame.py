@@ -15,13 +15,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from importlib import resources
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry, InputError
-from spg.formats.points import PointTable, parse_points, read_points
 from spg.geometry.frames import RigidTransform
 from spg.geometry.rotation import rot_y
 from spg.geometry.validate import FloatArray, as_array
@@ -30,10 +28,11 @@ from spg.room.elements import TargetSet
 __all__ = [
     "CONTROL_TARGET_DIAMETER_MM",
     "ControlFrame",
+    "control_frame_from_points",
     "fit_beam_from_frame",
-    "load_control_frame",
     "nominal_mount",
     "survey_common_points",
+    "thesis_control_frame",
 ]
 
 #: §6.3: "circular retroreflective targets of eight millimetre diameter".
@@ -116,18 +115,21 @@ def nominal_mount(points_frame: ArrayLike, yaw_deg: float = 0.0) -> RigidTransfo
     return RigidTransform.from_parts("beam", "frame", R, -(R @ centre))
 
 
-def load_control_frame(
-    path: str | Path | None = None,
+def control_frame_from_points(
+    ids: tuple[str, ...],
+    points_frame: ArrayLike,
     *,
     beam_from_frame: RigidTransform | None = None,
     diameter_mm: float = CONTROL_TARGET_DIAMETER_MM,
 ) -> ControlFrame:
-    """Read the control frame (package data by default) and place it.
+    """The control frame of targets ``ids`` at ``points_frame`` (local mm), placed.
 
     Parameters
     ----------
-    path : str or Path, optional
-        A point file ``id X Y Z`` (local mm); default the packaged 40-target frame.
+    ids : tuple of str
+        Target ids (1-40; the id gives the face and so the normal).
+    points_frame : (N, 3) array_like, mm
+        Local coordinates of the targets.
     beam_from_frame : RigidTransform, optional
         Placement; default :func:`nominal_mount`.
     diameter_mm : float
@@ -136,23 +138,39 @@ def load_control_frame(
     Raises
     ------
     InputError
-        For an unreadable file or a target id outside 1-40.
+        For a target id outside 1-40.
     """
-    table: PointTable
-    if path is None:
-        text = resources.files("spg.data").joinpath(_DATA_FILE).read_text(encoding="utf-8")
-        table = parse_points(text, 3, source=f"spg/data/{_DATA_FILE}")
-    else:
-        table = read_points(path, 3)
+    points = as_array(points_frame, (len(ids), 3), "points_frame")
     targets = TargetSet(
         frame="frame",
-        ids=table.ids,
-        points=table.values,
-        normals=_normals_for(table.ids),
-        diameters_mm=np.full(len(table.ids), float(diameter_mm)),
+        ids=ids,
+        points=points,
+        normals=_normals_for(ids),
+        diameters_mm=np.full(len(ids), float(diameter_mm)),
     )
-    mount = beam_from_frame if beam_from_frame is not None else nominal_mount(table.values)
+    mount = beam_from_frame if beam_from_frame is not None else nominal_mount(points)
     return ControlFrame(targets, mount)
+
+
+def thesis_control_frame(
+    *,
+    beam_from_frame: RigidTransform | None = None,
+    diameter_mm: float = CONTROL_TARGET_DIAMETER_MM,
+) -> ControlFrame:
+    """The packaged 40-target frame (package data ``control_frame_40.txt``), placed.
+
+    The packaged file is trusted data of the package (``id X Y Z`` lines under ``#`` comments),
+    so it is split here without the error reporting that
+    :func:`spg.formats.control_frame.read_control_frame` gives a user's frame file.
+    """
+    text = resources.files("spg.data").joinpath(_DATA_FILE).read_text(encoding="utf-8")
+    rows = [line.split() for line in text.splitlines() if line.strip() and line[0] != "#"]
+    return control_frame_from_points(
+        tuple(row[0] for row in rows),
+        np.array([row[1:] for row in rows], dtype=np.float64),
+        beam_from_frame=beam_from_frame,
+        diameter_mm=diameter_mm,
+    )
 
 
 def survey_common_points(

@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spg.errors import InputError
-from spg.formats.plan import Plan
 from spg.geometry.frames import RigidTransform
 from spg.geometry.validate import FloatArray, as_array
 from spg.room.elements import TargetSet
+from spg.room.plan import Plan
 from spg.room.visibility import Ellipsoid
 
 __all__ = [
@@ -215,7 +215,7 @@ def make_plan(
 
     Returns
     -------
-    spg.formats.plan.Plan
+    spg.room.plan.Plan
         Reference ids ``R…``, tumour ``T``, second tumour ``T2``, entries ``E…``.
     """
     if not np.isfinite(ct_noise_mm) or ct_noise_mm < 0:

@@ -26,7 +26,7 @@ from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.frames import RigidTransform
 from spg.geometry.rotation import matrix_from_axis_angle
-from spg.room.control_frame import ControlFrame, load_control_frame
+from spg.room.control_frame import ControlFrame, thesis_control_frame
 from spg.room.elements import (
     Distractor,
     DistractorKind,
@@ -320,7 +320,7 @@ def standard_room(
     """
     return Room(
         layout=room_layout if room_layout is not None else layout(layout_name),
-        control_frame=control_frame if control_frame is not None else load_control_frame(),
+        control_frame=control_frame if control_frame is not None else thesis_control_frame(),
         chair_targets=chair_targets(),
         head=head if head is not None else standard_head(),
     )

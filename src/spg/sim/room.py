@@ -36,12 +36,12 @@ from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import Chair
 from spg.devices.serial_chair import SerialChair
 from spg.errors import InputError
-from spg.formats.plan import Plan
 from spg.geometry.frames import RigidTransform
 from spg.geometry.validate import FloatArray
 from spg.room.chair import ChairGeometry, beam_from_patient
 from spg.room.head import make_plan
 from spg.room.model import Room, SceneContents
+from spg.room.plan import Plan
 from spg.sim.cameras import SimulatedCameras, simulated_rig
 from spg.sim.chair import ChairModel, SimulatedChair
 from spg.sim.chair_pty import PtyChairServer

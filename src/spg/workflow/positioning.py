@@ -32,7 +32,6 @@ import numpy as np
 
 from spg.devices.protocols import ChairMoveResult
 from spg.errors import InputError, SPGError, StageRefused
-from spg.formats.plan import Plan
 from spg.geometry.alignment import Alignment, align
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.intersection import intersect
@@ -41,6 +40,7 @@ from spg.geometry.rotation import rot_z
 from spg.geometry.similarity import SimilarityFit, fit_similarity
 from spg.geometry.validate import FloatArray
 from spg.identify.predicted import identify_by_prediction
+from spg.room.plan import Plan
 from spg.store import PlanItemKind, PlanPoint, PositioningOutcome
 from spg.workflow._capture import capture
 from spg.workflow._chair import move_chair

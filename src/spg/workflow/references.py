@@ -24,11 +24,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from spg.errors import InputError
-from spg.formats.plan import Plan
 from spg.geometry.intersection import intersect
 from spg.geometry.validate import FloatArray
 from spg.identify.matching import MatchSettings, match_targets
 from spg.identify.pattern import PatternMatch, name_by_pattern
+from spg.room.plan import Plan
 from spg.workflow._capture import Capture, capture
 from spg.workflow.context import SceneKind, WorkflowContext
 from spg.workflow.session import Stage

@@ -23,8 +23,8 @@ import numpy as np
 
 from spg.devices.protocols import Interlock
 from spg.errors import InputError, StageRefused
-from spg.formats.plan import Plan
 from spg.geometry.validate import FloatArray
+from spg.room.plan import Plan
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.room import SimulatedRoom
 from spg.sim.truth import SimulatorTruth
