@@ -13,7 +13,6 @@ Exit status 0 when the adjustment converged, 1 when it did not (the result is st
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated
 
@@ -22,11 +21,10 @@ import typer
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.formats.bundle import format_report, read_project, result_to_json
-from spg.formats.points import read_points
-from spg.formats.survey import read_observations, read_stations, survey_to_json
-from spg.geometry.bundle.adjust import adjust_bundle
-from spg.geometry.survey import VerticalAngle, adjust_survey
+from spg.geometry.survey import VerticalAngle
+from spg.report.bundle import format_report, result_to_json
+from spg.report.survey import survey_report, survey_to_json
+from spg.workflow.core_tasks import adjust_project, survey_files
 
 
 def _write(path: Path, text: str) -> None:
@@ -50,8 +48,7 @@ def bundle_command(
     ] = None,
 ) -> None:
     """Adjust a bundle of images with additional parameters (§2.2); exit 1 if not converged."""
-    problem, options = read_project(project)
-    result = adjust_bundle(problem, options)
+    result = adjust_project(project)
     text = format_report(result, f"BUNDLE ADJUSTMENT {project.name}")
     if report is not None:
         _write(report, text)
@@ -93,20 +90,10 @@ def survey_command(
     ] = None,
 ) -> None:
     """Coordinate targets from theodolite angles by fictitious images (§6.2)."""
-    if not 0.0 < max_off_axis < 90.0:
-        raise InputError(f"must lie in (0, 90) degrees, got {max_off_axis}", field="--max-off-axis")
-    st = read_stations(stations)
-    obs = read_observations(observations, vertical, {s.name for s in st})
-    known = None
-    if control is not None:
-        table = read_points(control, 3)
-        known = {n: table.values[k] for k, n in enumerate(table.ids)}
-    result = adjust_survey(st, obs, control=known, max_off_axis=math.radians(max_off_axis))
-    text = format_report(result.bundle, "THEODOLITE SURVEY (fictitious images, F = 206.265 mm)")
-    text += f"sigma0 = {result.sigma0_arcsec:.2f} seconds of arc\n"
-    if result.orientation_only:
-        pairs = ", ".join(f"{s}->{t}" for s, t in result.orientation_only)
-        text += f"used only to orient the circles: {pairs}\n"
+    result = survey_files(
+        stations, observations, vertical=vertical, control=control, max_off_axis_deg=max_off_axis
+    )
+    text = survey_report(result)
     if report is not None:
         _write(report, text)
     if json_output:

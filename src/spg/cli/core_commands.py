@@ -7,8 +7,9 @@
 * ``align`` — translations and rotations that put tumour and entry point on the beam line
   (Eq. 8.3-8.8) and the collimator angle (§8.4.5).
 
-Each command parses its files, calls one library function and prints one JSON object
-(``--json``) or a readable report in the style of the thesis' Appendix B.  Bad input raises
+Each command parses its arguments, calls one function of :mod:`spg.workflow.core_tasks` (or
+the geometry) and prints one JSON object of :mod:`spg.report.core` (``--json``) or a readable
+report in the style of the thesis' Appendix B.  Bad input raises
 :class:`~spg.errors.InputError`; :func:`spg.cli.main` turns it into one line and exit status 2.
 """
 
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -24,26 +25,12 @@ from rich.table import Table
 
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
-from spg.errors import InputError
-from spg.formats.calibration import load_calibration
-from spg.formats.points import PointTable, match_ids, read_points
 from spg.geometry.alignment import Alignment, align
-from spg.geometry.camera import ProjectiveCamera
-from spg.geometry.intersection import (
-    ControlCheck,
-    Intersections,
-    check_against_control,
-    intersect,
-)
-from spg.geometry.motion import PatientMotion
-from spg.geometry.similarity import ScaleMode, SimilarityFit, TransformedPoints, fit_similarity
+from spg.geometry.similarity import ScaleMode
+from spg.report.core import align_json, intersect_json, transform_json
+from spg.workflow.core_tasks import IntersectRun, TransformRun, intersect_files, transform_files
 
 _JSON_HELP = "Print one JSON object instead of a report."
-
-
-def _num(value: float) -> float | None:
-    """A JSON number, or null for NaN/inf."""
-    return float(value) if math.isfinite(value) else None
 
 
 def _fmt(value: float | None, digits: int = 4) -> str:
@@ -54,118 +41,8 @@ def _fmt(value: float | None, digits: int = 4) -> str:
 # intersect
 
 
-def _read_cameras(
-    calibrations: list[Path], observations: list[Path]
-) -> tuple[list[ProjectiveCamera], list[PointTable], tuple[str, ...], np.ndarray]:
-    """Cameras, observation tables, all target ids and the ``(C, N, 2)`` image-mm array."""
-    if len(observations) != len(calibrations):
-        raise InputError(
-            f"{len(calibrations)} --camera option(s) but {len(observations)} observation "
-            "file(s): give --camera CAL.json OBS for every camera",
-            field="--camera",
-        )
-    cameras: list[ProjectiveCamera] = []
-    tables: list[PointTable] = []
-    image_mm: list[np.ndarray] = []
-    for cal, obs in zip(calibrations, observations, strict=True):
-        camera = load_calibration(cal)
-        if camera.pixel is None:
-            raise InputError(
-                "the calibration has no pixel geometry, so pixel observations cannot be "
-                "converted to image mm",
-                source=str(cal),
-                field="pixel",
-            )
-        table = read_points(obs, 2)
-        cameras.append(camera)
-        tables.append(table)
-        image_mm.append(camera.pixel.to_image_mm(table.values))  # Eq. 2.52-2.53
-    ids = tuple(dict.fromkeys(i for t in tables for i in t.ids))
-    column = {i: k for k, i in enumerate(ids)}
-    obs_mm = np.full((len(cameras), len(ids), 2), np.nan)
-    for c, (table, xy) in enumerate(zip(tables, image_mm, strict=True)):
-        obs_mm[c, [column[i] for i in table.ids]] = xy
-    return cameras, tables, ids, obs_mm
-
-
-def _check(
-    control: Path, ids: tuple[str, ...], result: Intersections, tables: list[PointTable]
-) -> tuple[list[str], ControlCheck | None]:
-    """Compare the intersected targets with the surveyed control (surveyed − computed)."""
-    surveyed = read_points(control, 3)
-    known = set(surveyed.ids)
-    for table in tables:  # every observed target must be a control target (§9.1)
-        for point_id, line in zip(table.ids, table.lines, strict=True):
-            if point_id not in known:
-                raise InputError(
-                    f"id {point_id!r} has no partner in {surveyed.source}",
-                    source=table.source,
-                    line=line,
-                )
-    done = [k for k, ok in enumerate(result.intersected) if ok]
-    if not done:
-        return [], None
-    checked = [ids[k] for k in done]
-    return checked, check_against_control(result.points[done], surveyed.subset(checked).values)
-
-
-def intersect_json(
-    ids: tuple[str, ...],
-    result: Intersections,
-    checked: list[str] | None = None,
-    check: ControlCheck | None = None,
-) -> dict[str, Any]:
-    """The ``--json`` object of ``spg intersect`` (keys of issue 2)."""
-    points = []
-    for k, pid in enumerate(ids):
-        p, s = result.points[k], result.std[k]
-        points.append(
-            {
-                "id": pid,
-                "X": _num(p[0]),
-                "Y": _num(p[1]),
-                "Z": _num(p[2]),
-                "sX": _num(s[0]),
-                "sY": _num(s[1]),
-                "sZ": _num(s[2]),
-                "rays": int(result.rays[k]),
-                "sigma0": _num(result.sigma0[k]),
-            }
-        )
-    out: dict[str, Any] = {"points": points}
-    if checked is not None:
-        rows = []
-        if check is not None:
-            for pid, d, v in zip(checked, check.discrepancies, check.vector, strict=True):
-                rows.append(
-                    {
-                        "id": pid,
-                        "dX": float(d[0]),
-                        "dY": float(d[1]),
-                        "dZ": float(d[2]),
-                        "vector": float(v),
-                    }
-                )
-        out["check"] = rows
-        out["rmse"] = (
-            None
-            if check is None
-            else {
-                "dX": float(check.rmse[0]),
-                "dY": float(check.rmse[1]),
-                "dZ": float(check.rmse[2]),
-                "vector": check.rmse_vector,
-            }
-        )
-    return out
-
-
-def _intersect_report(
-    ids: tuple[str, ...],
-    result: Intersections,
-    checked: list[str] | None,
-    check: ControlCheck | None,
-) -> None:
+def _intersect_report(run: IntersectRun) -> None:
+    ids, result, checked, check = run.ids, run.result, run.checked, run.check
     table = Table(title="Intersected targets (mm)", title_justify="left")
     for name in ("id", "X", "Y", "Z", "sX", "sY", "sZ", "rays", "sigma0"):
         table.add_column(name, justify="right")
@@ -235,17 +112,12 @@ def intersect_command(
     json_output: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
 ) -> None:
     """Intersect targets seen by two or more calibrated cameras (§8.1.5, §8.3)."""
-    cameras, tables, ids, obs_mm = _read_cameras(camera, observations)
-    result = intersect(cameras, obs_mm)
-    checked: list[str] | None = None
-    control: ControlCheck | None = None
-    if check is not None:
-        checked, control = _check(check, ids, result, tables)
+    run = intersect_files(camera, observations, check)
     if json_output:
-        emit_json(intersect_json(ids, result, checked, control))
+        emit_json(intersect_json(run.ids, run.result, run.checked, run.check))
     else:
-        _intersect_report(ids, result, checked, control)
-    if not result.intersected.any():
+        _intersect_report(run)
+    if not run.result.intersected.any():
         # Like a rejected calibration: the report is printed, but nothing usable came out.
         err_console.print("spg: no target could be intersected (see the status of each target)")
         raise typer.Exit(1)
@@ -255,47 +127,8 @@ def intersect_command(
 # transform
 
 
-def transform_json(
-    fit: SimilarityFit, moved: TransformedPoints | None, moved_ids: tuple[str, ...]
-) -> dict[str, Any]:
-    """The ``--json`` object of ``spg transform`` (keys of issue 2)."""
-    transformed = []
-    if moved is not None:
-        for pid, p, s in zip(moved_ids, moved.points, moved.std, strict=True):
-            transformed.append(
-                {
-                    "id": pid,
-                    "X": float(p[0]),
-                    "Y": float(p[1]),
-                    "Z": float(p[2]),
-                    "sX": float(s[0]),
-                    "sY": float(s[1]),
-                    "sZ": float(s[2]),
-                }
-            )
-    return {
-        "scale": fit.scale,
-        "scale_std": fit.scale_std,
-        "rotation": fit.rotation.tolist(),
-        "rodrigues": [_num(v) for v in fit.rodrigues],
-        "rodrigues_std": [_num(v) for v in fit.rodrigues_std],
-        "translation": fit.translation.tolist(),
-        "sigma0": _num(fit.sigma0),
-        "dof": fit.dof,
-        "iterations": fit.iterations,
-        "residuals": [
-            {"id": pid, "vx": float(v[0]), "vy": float(v[1]), "vz": float(v[2])}
-            for pid, v in zip(fit.ids, fit.residuals, strict=True)
-        ],
-        "mean_discrepancy": fit.mean_discrepancy,
-        "suspects": [{"id": s.id, "w": s.w, "axis": s.axis} for s in fit.suspects],
-        "transformed": transformed,
-    }
-
-
-def _transform_report(
-    fit: SimilarityFit, moved: TransformedPoints | None, moved_ids: tuple[str, ...]
-) -> None:
+def _transform_report(run: TransformRun) -> None:
+    fit, moved, moved_ids = run.fit, run.moved, run.moved_ids
     mode = "free" if fit.scale_mode is ScaleMode.FREE else "held fixed"
     console.print(
         f"[bold]Three-dimensional similarity transformation[/bold] (Rodrigues parameters), "
@@ -381,52 +214,15 @@ def transform_command(
     json_output: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
 ) -> None:
     """Fit new = t + s·R·old to common points (Eq. 8.1-8.2) and transform further points."""
-    old_table, new_table = match_ids(read_points(old, 3), read_points(new, 3))
-    if sigma is not None and not (math.isfinite(sigma) and sigma > 0):
-        raise InputError(f"must be a positive number of mm, got {sigma}", field="--sigma")
-    fit = fit_similarity(
-        old_table.values,
-        new_table.values,
-        source=old.stem,
-        target=new.stem,
-        ids=new_table.ids,
-        scale=ScaleMode.FIXED if fixed_scale else ScaleMode.FREE,
-        a_priori_sigma=sigma,
-    )
-    moved: TransformedPoints | None = None
-    moved_ids: tuple[str, ...] = ()
-    if apply is not None:
-        extra = read_points(apply, 3)
-        moved, moved_ids = fit.apply_with_std(extra.values), extra.ids
+    run = transform_files(old, new, fixed_scale=fixed_scale, apply=apply, sigma=sigma)
     if json_output:
-        emit_json(transform_json(fit, moved, moved_ids))
+        emit_json(transform_json(run.fit, run.moved, run.moved_ids))
     else:
-        _transform_report(fit, moved, moved_ids)
+        _transform_report(run)
 
 
 # ---------------------------------------------------------------------------------------------
 # align
-
-
-def _motion_json(motion: PatientMotion) -> dict[str, Any]:
-    return {
-        "translation": motion.translation.tolist(),
-        "alpha_deg": math.degrees(motion.alpha),
-        "beta_deg": math.degrees(motion.beta),
-        "gamma_deg": math.degrees(motion.gamma),
-    }
-
-
-def align_json(result: Alignment) -> dict[str, Any]:
-    """The ``--json`` object of ``spg align`` (keys of issue 2)."""
-    return {
-        "translation": result.translation.tolist(),
-        "alpha_deg": result.alpha_deg,
-        "beta_deg": result.beta_deg,
-        "collimator_deg": result.collimator_deg,
-        "six_dof": _motion_json(result.six_dof),
-        "entry_after": result.entry_after.tolist(),
-    }
 
 
 def _align_report(result: Alignment) -> None:

@@ -1,4 +1,5 @@
-"""Files of the theodolite survey (§6.2): stations, observations and the result's JSON.
+"""Files of the theodolite survey (§6.2): stations and observations (the result's JSON is
+:mod:`spg.report.survey`).
 
 STATIONS — one station a line, ``name X Y Z`` (mm, the instrument centre in the laboratory
 frame, Y up), whitespace- or comma-separated, ``#`` starts a comment (the point-file format of
@@ -23,14 +24,13 @@ from __future__ import annotations
 import math
 from collections.abc import Collection
 from pathlib import Path
-from typing import Any
 
 from spg.errors import InputError
 from spg.formats.points import read_points
 from spg.formats.text import data_lines, parse_numbers, read_text
-from spg.geometry.survey import Station, SurveyResult, TheodoliteObservations, VerticalAngle
+from spg.geometry.survey import Station, TheodoliteObservations, VerticalAngle
 
-__all__ = ["parse_observations", "read_observations", "read_stations", "survey_to_json"]
+__all__ = ["parse_observations", "read_observations", "read_stations"]
 
 
 def read_stations(path: str | Path) -> list[Station]:
@@ -102,55 +102,3 @@ def read_observations(
 ) -> TheodoliteObservations:
     """Read an OBSERVATIONS file; see :func:`parse_observations`."""
     return parse_observations(read_text(path), str(path), vertical, stations)
-
-
-def survey_to_json(result: SurveyResult) -> dict[str, Any]:
-    """The ``spg survey --json`` object: targets (mm), station orientations (degrees), σ̂0."""
-    b = result.bundle
-    targets = {
-        n: {
-            "X": result.xyz[k, 0],
-            "Y": result.xyz[k, 1],
-            "Z": result.xyz[k, 2],
-            "sX": result.std[k, 0],
-            "sY": result.std[k, 1],
-            "sZ": result.std[k, 2],
-        }
-        for k, n in enumerate(result.targets)
-    }
-    stations = {}
-    for im in b.images:
-        e = im.exterior
-        stations[im.name] = {
-            "omega": math.degrees(e.omega),
-            "kappa": math.degrees(e.kappa),
-            "phi": math.degrees(e.phi),
-            "std": {a: math.degrees(im.std[a]) for a in ("omega", "kappa", "phi")},
-            "observations": im.observations,
-        }
-    obs = b.problem.observations
-    names = b.points.names
-    return {
-        "converged": b.converged,
-        "reason": b.reason,
-        "sigma0": b.sigma0,
-        "sigma0_arcsec": result.sigma0_arcsec,
-        "dof": b.dof,
-        "iterations": b.iterations,
-        "targets": targets,
-        "stations": stations,
-        "orientation_only": [list(p) for p in result.orientation_only],
-        "residuals": [
-            {
-                "station": b.problem.images[obs.image[k]].name,
-                "target": names[obs.point[k]],
-                "vx": b.residuals[k, 0],
-                "vy": b.residuals[k, 1],
-            }
-            for k in range(len(obs))
-        ],
-        "suspects": [
-            {"station": s.image, "target": s.point, "coordinate": s.coordinate, "w": s.w}
-            for s in b.suspects
-        ],
-    }
