@@ -24,6 +24,7 @@ from spg.store.convert import (
     names,
     nonnegative,
     optional_finite,
+    stored_permit,
     text,
     vector,
     whole,
@@ -75,7 +76,12 @@ def test_enums() -> None:
     assert enum_member(PermitState, "on", "p") is PermitState.ON
     assert enum_member(PermitState, PermitState.OFF, "p") is PermitState.OFF
     with pytest.raises(InputError, match="p: 'ON' is not one of 'on', 'off'"):
+        stored_permit("ON", "p")
+    with pytest.raises(InputError, match="p: 'ON' is not one of 'off', 'on', 'fault'"):
         enum_member(PermitState, "ON", "p")
+    # The record keeps what the interlock was given: a fault is no permit.
+    assert stored_permit(PermitState.FAULT, "p") is PermitState.OFF
+    assert stored_permit("on", "p") is PermitState.ON
 
 
 def test_arrays() -> None:

@@ -469,9 +469,9 @@ def test_a_failed_write_leaves_no_trace(store: RecordStore, db_path: Path) -> No
     before = store.verify()
     with pytest.raises(InputError, match="cannot record test: UNIQUE constraint failed"):
         with store._write("test") as session:
-            session.add(db.Station(name="3", created_at=T0))
+            session.add(db.StationRow(name="3", created_at=T0))
             session.flush()
-            session.add(db.Station(name="3", created_at=T0))
+            session.add(db.StationRow(name="3", created_at=T0))
             session.flush()
     assert count(db_path, "stations") == 0
     after = store.verify()

@@ -5,8 +5,9 @@ The workflow writes every result through :class:`RecordStore` (thesis ยง8.1.5, ย
 chain and the records it covers.  See ``docs/RECORDS.md``.
 """
 
+from spg.devices.protocols import PermitState
 from spg.store.audit import AuditReport, verify
-from spg.store.db import MonitoringEnd, PermitState, PlanItemKind, PositioningOutcome
+from spg.store.db import MonitoringEnd, PlanItemKind, PositioningOutcome
 from spg.store.records import (
     CalibrationCheckRecord,
     CalibrationRecord,

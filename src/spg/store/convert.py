@@ -18,6 +18,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike
 
+from spg.devices.protocols import PermitState
 from spg.errors import InputError, ShapeError
 
 __all__ = [
@@ -31,6 +32,7 @@ __all__ = [
     "nonnegative",
     "optional_finite",
     "optional_int",
+    "stored_permit",
     "text",
     "vector",
     "whole",
@@ -124,6 +126,20 @@ def enum_member(kind: type[E], value: Any, field: str) -> E:
     except ValueError as exc:
         allowed = ", ".join(repr(m.value) for m in kind)
         raise InputError(f"{value!r} is not one of {allowed}", field=field) from exc
+
+
+def stored_permit(value: Any, field: str) -> PermitState:
+    """The permit as the record keeps it: what the interlock was given, ON or OFF.
+
+    The domain's :class:`~spg.devices.protocols.PermitState` also has FAULT (no permit because
+    something failed); the record stores it as OFF, the fault itself being recorded beside it
+    (the frame's ``fault``, the change's ``reason``), so the stored column keeps its two values.
+    """
+    if isinstance(value, PermitState):
+        return PermitState.ON if value is PermitState.ON else PermitState.OFF
+    if value in ("on", "off"):
+        return PermitState(value)
+    raise InputError(f"{value!r} is not one of 'on', 'off'", field=field)
 
 
 def matrix(value: ArrayLike, columns: int, field: str, *, rows: int | None = None) -> np.ndarray:

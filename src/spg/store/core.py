@@ -236,7 +236,7 @@ class StoreCore:
     def _named(
         self,
         session: Session,
-        model: type[db.Station] | type[db.Camera],
+        model: type[db.StationRow] | type[db.CameraRow],
         name: str,
         now: dt.datetime,
         rows: list[RowRange],

@@ -32,13 +32,15 @@ from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.types import TypeDecorator
 
+from spg.devices.protocols import PermitState
+
 __all__ = [
     "RECORD_TABLES",
     "AuditEntry",
     "Base",
     "Calibration",
     "CalibrationCheck",
-    "Camera",
+    "CameraRow",
     "ChairExchange",
     "MonitoringEnd",
     "MonitoringEvent",
@@ -47,15 +49,15 @@ __all__ = [
     "MonitoringSummary",
     "OperatorAction",
     "PermitChange",
-    "PermitState",
-    "Plan",
     "PlanItem",
     "PlanItemKind",
+    "PlanRow",
     "PositioningIteration",
     "PositioningOutcome",
     "PositioningResult",
     "PositioningRun",
-    "Station",
+    "StationRow",
+    "StoredPermit",
     "SystemCheck",
     "UTCDateTime",
 ]
@@ -68,13 +70,6 @@ NAMING = {
     "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
     "pk": "pk_%(table_name)s",
 }
-
-
-class PermitState(enum.Enum):
-    """State of the beam permit relayed to the interlock (§8.4.5, §8.5); off is the default."""
-
-    ON = "on"
-    OFF = "off"
 
 
 class PlanItemKind(enum.Enum):
@@ -128,6 +123,31 @@ class UTCDateTime(TypeDecorator[dt.datetime]):
         return dt.datetime.fromisoformat(value)
 
 
+class StoredPermit(TypeDecorator[PermitState]):
+    """The domain's :class:`~spg.devices.protocols.PermitState` stored as ``on`` or ``off``.
+
+    The record keeps what the interlock was given; FAULT (no permit because something failed)
+    is refused here: the writers store it as OFF with the fault beside it
+    (:func:`spg.store.convert.stored_permit`), so the column keeps its two values of three
+    characters.
+    """
+
+    impl = String(3)
+    cache_ok = True
+
+    def process_bind_param(self, value: PermitState | None, dialect: Dialect) -> str | None:
+        """ON/OFF → ``"on"``/``"off"``; FAULT is not a stored state."""
+        if value is None:
+            return None
+        if value not in (PermitState.ON, PermitState.OFF):
+            raise ValueError(f"the record stores the permit on or off, not {value!r}")
+        return value.value
+
+    def process_result_value(self, value: str | None, dialect: Dialect) -> PermitState | None:
+        """``"on"``/``"off"`` → the domain's PermitState."""
+        return None if value is None else PermitState(value)
+
+
 def _enum(kind: type[enum.Enum], length: int) -> Enum:
     """Store an enum by its value, as plain text (no native type, no CHECK constraint)."""
     return Enum(
@@ -168,7 +188,7 @@ class AuditEntry(Base):
     hash: Mapped[str] = mapped_column(String(64), unique=True)
 
 
-class Station(Base):
+class StationRow(Base):
     """A camera station (mount) in the room, §8.1.2; created on first use."""
 
     __tablename__ = "stations"
@@ -178,7 +198,7 @@ class Station(Base):
     created_at: Mapped[dt.datetime]
 
 
-class Camera(Base):
+class CameraRow(Base):
     """A camera, by name; created on first use."""
 
     __tablename__ = "cameras"
@@ -250,7 +270,7 @@ class SystemCheck(Base):
     reason: Mapped[str | None] = mapped_column(Text)
 
 
-class Plan(Base):
+class PlanRow(Base):
     """A patient plan: scan coordinates of reference targets, tumour and entry points (§8.2.2)."""
 
     __tablename__ = "plans"
@@ -384,7 +404,9 @@ class MonitoringFrame(Base):
     max_displacement_mm: Mapped[float | None] = mapped_column(Float)
     tumour_displacement_mm: Mapped[float | None] = mapped_column(Float)
     entry_displacement_mm: Mapped[float | None] = mapped_column(Float)
-    permit: Mapped[PermitState] = mapped_column(_enum(PermitState, 3))
+    # The stored permit is what the interlock was given: on or off (a fault is off, with its
+    # code in ``fault``); see :func:`spg.store.convert.stored_permit`.
+    permit: Mapped[PermitState] = mapped_column(StoredPermit())
     fault: Mapped[str | None] = mapped_column(String(64))
 
 
@@ -428,7 +450,7 @@ class PermitChange(Base):
     created_at: Mapped[dt.datetime]
     monitoring_id: Mapped[int | None] = mapped_column(ForeignKey("monitoring_runs.id"))
     frame: Mapped[int | None]
-    state: Mapped[PermitState] = mapped_column(_enum(PermitState, 3))
+    state: Mapped[PermitState] = mapped_column(StoredPermit())
     reason: Mapped[str] = mapped_column(Text)
 
 

@@ -13,9 +13,9 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from spg.devices.protocols import PermitState
 from spg.errors import InputError
 from spg.store import db
-from spg.store.db import PermitState
 from spg.store.records import (
     CalibrationCheckRecord,
     CalibrationRecord,
@@ -73,8 +73,8 @@ def _targets(items: Sequence[Any], key: str) -> tuple[tuple[str, ...], np.ndarra
 
 
 def _calibration(session: Session, row: db.Calibration) -> CalibrationRecord:
-    camera = session.get_one(db.Camera, row.camera_id)
-    station = session.get_one(db.Station, row.station_id)
+    camera = session.get_one(db.CameraRow, row.camera_id)
+    station = session.get_one(db.StationRow, row.station_id)
     points = row.points
     image = np.array([[p["x_mm"], p["y_mm"]] for p in points], dtype=np.float64).reshape(-1, 2)
     residuals: np.ndarray | None = None
@@ -109,12 +109,12 @@ def calibration(session: Session, calibration_id: int) -> CalibrationRecord:
 def _calibration_query(station: str | None, camera: str | None, accepted_only: bool) -> Any:
     query = select(db.Calibration)
     if station is not None:
-        query = query.join(db.Station, db.Station.id == db.Calibration.station_id).where(
-            db.Station.name == station
+        query = query.join(db.StationRow, db.StationRow.id == db.Calibration.station_id).where(
+            db.StationRow.name == station
         )
     if camera is not None:
-        query = query.join(db.Camera, db.Camera.id == db.Calibration.camera_id).where(
-            db.Camera.name == camera
+        query = query.join(db.CameraRow, db.CameraRow.id == db.Calibration.camera_id).where(
+            db.CameraRow.name == camera
         )
     if accepted_only:
         query = query.where(db.Calibration.accepted.is_(True))
@@ -199,7 +199,7 @@ def latest_system_check(
 
 def plan(session: Session, plan_id: int) -> PlanRecord:
     """The plan with id ``plan_id`` and its points in file order."""
-    row = require(session, db.Plan, plan_id, "plan_id")
+    row = require(session, db.PlanRow, plan_id, "plan_id")
     items = session.scalars(
         select(db.PlanItem).where(db.PlanItem.plan_id == row.id).order_by(db.PlanItem.id)
     )

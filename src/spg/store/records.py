@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from spg.store.db import MonitoringEnd, PermitState, PlanItemKind, PositioningOutcome
+from spg.devices.protocols import PermitState
+from spg.store.db import MonitoringEnd, PlanItemKind, PositioningOutcome
 
 __all__ = [
     "CalibrationCheckRecord",

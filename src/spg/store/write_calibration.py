@@ -124,8 +124,8 @@ class CalibrationWrites(StoreCore):
             rows: list[RowRange] = []
             row = db.Calibration(
                 created_at=now,
-                camera_id=self._named(session, db.Camera, camera, now, rows),
-                station_id=self._named(session, db.Station, station, now, rows),
+                camera_id=self._named(session, db.CameraRow, camera, now, rows),
+                station_id=self._named(session, db.StationRow, station, now, rows),
                 channel=optional_int(channel, "channel", minimum=0),
                 threshold=optional_int(threshold, "threshold", minimum=0),
                 parameters=params,

@@ -11,6 +11,7 @@ import numpy as np
 from sqlalchemy import func, insert, select
 from sqlalchemy.orm import Session
 
+from spg.devices.protocols import PermitState
 from spg.errors import InputError
 from spg.store import db, queries
 from spg.store.convert import (
@@ -21,11 +22,12 @@ from spg.store.convert import (
     nonnegative,
     optional_finite,
     optional_int,
+    stored_permit,
     text,
     whole,
 )
 from spg.store.core import StoreCore
-from spg.store.db import MonitoringEnd, PermitState, PositioningOutcome
+from spg.store.db import MonitoringEnd, PositioningOutcome
 from spg.store.records import FrameFigures
 
 __all__ = ["MonitoringWrites"]
@@ -243,7 +245,7 @@ class MonitoringWrites(StoreCore):
         int
             The permit-change id.
         """
-        permit = enum_member(PermitState, state, "state")
+        permit = stored_permit(state, "state")
         why = text(reason, "reason")
         now = self._now(at)
         with self._write("permit change") as session:
@@ -283,7 +285,7 @@ def _frame_row(figures: FrameFigures, i: int) -> dict[str, Any]:
         "entry_displacement_mm": optional_finite(
             figures.entry_displacement_mm, f"{where}.entry_displacement_mm"
         ),
-        "permit": enum_member(PermitState, figures.permit, f"{where}.permit"),
+        "permit": stored_permit(figures.permit, f"{where}.permit"),
         "fault": None
         if figures.fault is None
         else text(figures.fault, f"{where}.fault", max_length=64),

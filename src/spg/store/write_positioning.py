@@ -69,7 +69,7 @@ class PositioningWrites(StoreCore):
         coords = [vector(p.scan_mm, 3, f"points[{i}].scan_mm") for i, p in enumerate(points)]
         now = self._now(at)
         with self._write("plan") as session:
-            plan = db.Plan(created_at=now, patient_id=patient, source=source)
+            plan = db.PlanRow(created_at=now, patient_id=patient, source=source)
             rows = [self._add(session, plan)]
             items = [
                 db.PlanItem(plan_id=plan.id, name=n, kind=k, x_mm=c[0], y_mm=c[1], z_mm=c[2])
@@ -112,7 +112,7 @@ class PositioningWrites(StoreCore):
         most = whole(max_iterations, "max_iterations", minimum=1)
         now = self._now(at)
         with self._write("positioning start") as session:
-            plan = queries.require(session, db.Plan, plan_id, "plan_id")
+            plan = queries.require(session, db.PlanRow, plan_id, "plan_id")
             check = queries.require(session, db.SystemCheck, system_check_id, "system_check_id")
             if not check.passed:
                 raise InputError(f"system check {check.id} did not pass", field="system_check_id")

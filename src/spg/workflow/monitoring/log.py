@@ -21,7 +21,6 @@ from spg.devices.protocols import Interlock, PermitChange
 from spg.devices.protocols import PermitState as DevicePermit
 from spg.store import FrameFigures, RecordStore
 from spg.store.db import MonitoringEnd
-from spg.store.db import PermitState as StoredPermit
 from spg.workflow.monitoring.types import FAULTS_BY_CODE, MonitoringTrace
 
 __all__ = ["FrameLog", "MonitoringRecorder", "MonitoringRecords"]
@@ -102,7 +101,7 @@ class FrameLog:
                     frame=int(self.frame[i]),
                     timestamp_s=float(self.timestamp_s[i]),
                     processing_ms=float(self.processing_ms[i]),
-                    permit=StoredPermit.ON if self.permit_on[i] else StoredPermit.OFF,
+                    permit=DevicePermit.ON if self.permit_on[i] else DevicePermit.OFF,
                     max_displacement_mm=_optional(self.max_mm[i]),
                     tumour_displacement_mm=_optional(self.tumour_mm[i]),
                     entry_displacement_mm=_optional(self.entry_mm[i]),
@@ -143,9 +142,9 @@ class MonitoringRecords:
     positioning_run_id: int | None = None
 
 
-def stored_permit(state: DevicePermit) -> StoredPermit:
+def stored_permit(state: DevicePermit) -> DevicePermit:
     """The record's permit state (FAULT is no permit: OFF)."""
-    return StoredPermit.ON if state is DevicePermit.ON else StoredPermit.OFF
+    return DevicePermit.ON if state is DevicePermit.ON else DevicePermit.OFF
 
 
 class MonitoringRecorder:
