@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session
 from spg.devices.protocols import PermitState
 from spg.errors import InputError
 from spg.store import db
+from spg.store.mapping import from_row
 from spg.store.records import (
     CalibrationCheckRecord,
     CalibrationRecord,
@@ -53,6 +54,7 @@ __all__ = [
 ]
 
 M = TypeVar("M", bound=db.Base)
+C = TypeVar("C", CalibrationCheckRecord, SystemCheckRecord)
 
 
 def require(session: Session, model: type[M], row_id: Any, field: str) -> M:
@@ -80,24 +82,14 @@ def _calibration(session: Session, row: db.Calibration) -> CalibrationRecord:
     residuals: np.ndarray | None = None
     if points and all(p["vx_mm"] is not None for p in points):
         residuals = np.array([[p["vx_mm"], p["vy_mm"]] for p in points], dtype=np.float64)
-    return CalibrationRecord(
-        id=row.id,
-        created_at=row.created_at,
+    return from_row(
+        CalibrationRecord,
+        row,
         camera=camera.name,
         station=station.name,
-        channel=row.channel,
-        threshold=row.threshold,
-        parameters=dict(row.parameters),
-        std_devs=dict(row.std_devs),
         point_ids=tuple(str(p["id"]) for p in points),
         image_mm=image,
         residuals_mm=residuals,
-        sigma0_mm=row.sigma0_mm,
-        dof=row.dof,
-        iterations=row.iterations,
-        accepted=row.accepted,
-        reason=row.reason,
-        details=dict(row.details),
     )
 
 
@@ -138,19 +130,13 @@ def calibrations(
     return tuple(_calibration(session, row) for row in session.scalars(query))
 
 
-def _calibration_check(row: db.CalibrationCheck) -> CalibrationCheckRecord:
+def _check(record: type[C], row: db.CalibrationCheck | db.SystemCheck) -> C:
     targets, values = _targets(row.discrepancies_mm, "d_mm")
-    return CalibrationCheckRecord(
-        id=row.id,
-        created_at=row.created_at,
-        calibration_ids=tuple(int(i) for i in row.calibration_ids),
-        targets=targets,
-        discrepancies_mm=values,
-        rmse_mm=row.rmse_mm,
-        max_mm=row.max_mm,
-        limit_mm=row.limit_mm,
-        passed=row.passed,
-    )
+    return from_row(record, row, targets=targets, discrepancies_mm=values)
+
+
+def _calibration_check(row: db.CalibrationCheck) -> CalibrationCheckRecord:
+    return _check(CalibrationCheckRecord, row)
 
 
 def calibration_check(session: Session, check_id: int) -> CalibrationCheckRecord:
@@ -166,18 +152,7 @@ def latest_calibration_check(session: Session) -> CalibrationCheckRecord | None:
 
 
 def _system_check(row: db.SystemCheck) -> SystemCheckRecord:
-    targets, values = _targets(row.discrepancies_mm, "d_mm")
-    return SystemCheckRecord(
-        id=row.id,
-        created_at=row.created_at,
-        calibration_ids=tuple(int(i) for i in row.calibration_ids),
-        targets=targets,
-        discrepancies_mm=values,
-        max_mm=row.max_mm,
-        limit_mm=row.limit_mm,
-        passed=row.passed,
-        reason=row.reason,
-    )
+    return _check(SystemCheckRecord, row)
 
 
 def system_check(session: Session, check_id: int) -> SystemCheckRecord:
@@ -204,30 +179,14 @@ def plan(session: Session, plan_id: int) -> PlanRecord:
         select(db.PlanItem).where(db.PlanItem.plan_id == row.id).order_by(db.PlanItem.id)
     )
     points = tuple(PlanPoint(i.name, i.kind, (i.x_mm, i.y_mm, i.z_mm)) for i in items)
-    return PlanRecord(row.id, row.created_at, row.patient_id, row.source, points)
+    return from_row(PlanRecord, row, points=points)
 
 
 def _iteration(row: db.PositioningIteration) -> PositioningIterationRecord:
     residuals = {
         str(r["id"]): np.asarray(r["v_mm"], dtype=np.float64) for r in row.reference_residuals_mm
     }
-    move = row.move_translation_mm
-    return PositioningIterationRecord(
-        id=row.id,
-        number=row.number,
-        created_at=row.created_at,
-        transform_sigma0_mm=row.transform_sigma0_mm,
-        scale=row.scale,
-        reference_residuals_mm=residuals,
-        tumour_beam_mm=np.asarray(row.tumour_beam_mm, dtype=np.float64),
-        entry_beam_mm=np.asarray(row.entry_beam_mm, dtype=np.float64),
-        tumour_error_mm=row.tumour_error_mm,
-        entry_axis_error_deg=row.entry_axis_error_deg,
-        within_tolerance=row.within_tolerance,
-        move_translation_mm=None if move is None else np.asarray(move, dtype=np.float64),
-        move_alpha_deg=row.move_alpha_deg,
-        move_beta_deg=row.move_beta_deg,
-    )
+    return from_row(PositioningIterationRecord, row, reference_residuals_mm=residuals)
 
 
 def positioning(session: Session, run_id: int) -> PositioningRecord:
@@ -241,28 +200,9 @@ def positioning(session: Session, run_id: int) -> PositioningRecord:
     done = session.scalars(
         select(db.PositioningResult).where(db.PositioningResult.run_id == run.id)
     ).first()
-    result = None
-    if done is not None:
-        result = PositioningResultRecord(
-            created_at=done.created_at,
-            outcome=done.outcome,
-            iterations=done.iterations,
-            tumour_error_mm=done.tumour_error_mm,
-            entry_axis_error_deg=done.entry_axis_error_deg,
-            collimator_deg=done.collimator_deg,
-            reason=done.reason,
-        )
-    return PositioningRecord(
-        id=run.id,
-        created_at=run.created_at,
-        plan_id=run.plan_id,
-        system_check_id=run.system_check_id,
-        entry_point=run.entry_point,
-        tolerance_mm=run.tolerance_mm,
-        tolerance_deg=run.tolerance_deg,
-        max_iterations=run.max_iterations,
-        iterations=tuple(_iteration(r) for r in rows),
-        result=result,
+    result = None if done is None else from_row(PositioningResultRecord, done)
+    return from_row(
+        PositioningRecord, run, iterations=tuple(_iteration(r) for r in rows), result=result
     )
 
 
@@ -273,26 +213,14 @@ def chair_exchanges(
     query = select(db.ChairExchange).order_by(db.ChairExchange.id)
     if positioning_run_id is not None:
         query = query.where(db.ChairExchange.positioning_run_id == positioning_run_id)
-    return tuple(
-        ChairExchangeRecord(
-            r.id,
-            r.positioning_run_id,
-            r.sequence,
-            r.sent_at,
-            r.sent,
-            r.received_at,
-            r.received,
-            r.status,
-        )
-        for r in session.scalars(query)
-    )
+    return tuple(from_row(ChairExchangeRecord, r) for r in session.scalars(query))
 
 
 def monitoring(session: Session, monitoring_id: int) -> MonitoringRecord:
     """The monitoring run ``monitoring_id`` with its events and, once finished, its summary."""
     run = require(session, db.MonitoringRun, monitoring_id, "monitoring_id")
     events = tuple(
-        MonitoringEventRecord(e.id, e.created_at, e.frame, e.kind, dict(e.detail))
+        from_row(MonitoringEventRecord, e)
         for e in session.scalars(
             select(db.MonitoringEvent)
             .where(db.MonitoringEvent.monitoring_id == run.id)
@@ -302,30 +230,8 @@ def monitoring(session: Session, monitoring_id: int) -> MonitoringRecord:
     done = session.scalars(
         select(db.MonitoringSummary).where(db.MonitoringSummary.monitoring_id == run.id)
     ).first()
-    summary = None
-    if done is not None:
-        summary = MonitoringSummaryRecord(
-            created_at=done.created_at,
-            end=done.end,
-            reason=done.reason,
-            frames=done.frames,
-            processing_ms_p50=done.processing_ms_p50,
-            processing_ms_p99=done.processing_ms_p99,
-            max_displacement_mm=done.max_displacement_mm,
-            beam_off_frame=done.beam_off_frame,
-            details=dict(done.details),
-        )
-    return MonitoringRecord(
-        id=run.id,
-        created_at=run.created_at,
-        positioning_run_id=run.positioning_run_id,
-        calibration_ids=tuple(int(i) for i in run.calibration_ids),
-        targets=tuple(str(t) for t in run.targets),
-        tolerance_mm=run.tolerance_mm,
-        settings=dict(run.settings),
-        events=events,
-        summary=summary,
-    )
+    summary = None if done is None else from_row(MonitoringSummaryRecord, done)
+    return from_row(MonitoringRecord, run, events=events, summary=summary)
 
 
 def frames(session: Session, monitoring_id: int) -> FrameTable:
@@ -368,16 +274,10 @@ def permit_changes(session: Session, monitoring_id: int | None) -> tuple[PermitC
     query = select(db.PermitChange).order_by(db.PermitChange.id)
     if monitoring_id is not None:
         query = query.where(db.PermitChange.monitoring_id == monitoring_id)
-    return tuple(
-        PermitChangeRecord(r.id, r.created_at, r.monitoring_id, r.frame, r.state, r.reason)
-        for r in session.scalars(query)
-    )
+    return tuple(from_row(PermitChangeRecord, r) for r in session.scalars(query))
 
 
 def operator_actions(session: Session) -> tuple[OperatorActionRecord, ...]:
     """Operator actions in recording order."""
     query = select(db.OperatorAction).order_by(db.OperatorAction.id)
-    return tuple(
-        OperatorActionRecord(r.id, r.created_at, r.operator, r.action, dict(r.detail))
-        for r in session.scalars(query)
-    )
+    return tuple(from_row(OperatorActionRecord, r) for r in session.scalars(query))
