@@ -13,11 +13,11 @@ import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Self
+from typing import Any, Self, TypeVar
 
 import sqlalchemy.exc
 from sqlalchemy import Connection, Engine, inspect, select
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import InstrumentedAttribute, Session, sessionmaker
 
 from spg.errors import InputError, SPGError
 from spg.store import db, queries
@@ -27,6 +27,8 @@ from spg.store.engine import READ_ONLY, database_url, make_engine
 from spg.store.migrate import current_revision, head_revision, known_revisions, upgrade
 
 __all__ = ["StoreCore", "StoreError"]
+
+Run = TypeVar("Run", db.MonitoringRun, db.PositioningRun)
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
@@ -227,6 +229,40 @@ class StoreCore:
         session.flush()
         ids = [int(getattr(row, "id")) for row in rows]  # noqa: B009  (every record table has one)
         return self._span(rows[0].__tablename__, ids)
+
+    def _unfinished(
+        self,
+        session: Session,
+        model: type[Run],
+        row_id: int,
+        field: str,
+        ended_by: InstrumentedAttribute[int],
+    ) -> Run:
+        """The run ``row_id`` of ``model``; InputError when a row refers to it by ``ended_by``
+        (the foreign key of its end: a summary, a result).
+        """
+        run = queries.require(session, model, row_id, field)
+        if session.scalar(select(ended_by).where(ended_by == run.id)) is not None:
+            what = model.__tablename__.removesuffix("s").replace("_", " ")
+            raise InputError(f"{what} {run.id} is already finished", field=field)
+        return run
+
+    def _insert(
+        self,
+        session: Session,
+        row: db.Base,
+        kind: str,
+        payload: Mapping[str, Any],
+        written: Sequence[RowRange] = (),
+    ) -> int:
+        """Add ``row`` and the audit entry ``kind`` naming it (after ``written``); its id.
+
+        The entry's payload is ``{"id": <the new id>, **payload}``.
+        """
+        rows = [*written, self._add(session, row)]
+        row_id = int(getattr(row, "id"))  # noqa: B009  (every record table has one)
+        self._audit(session, kind, {"id": row_id, **payload}, rows)
+        return row_id
 
     def _audit(
         self, session: Session, kind: str, payload: Mapping[str, Any], rows: Sequence[RowRange]

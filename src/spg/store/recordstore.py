@@ -80,11 +80,7 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
             row = db.OperatorAction(
                 created_at=now, operator=who, action=what, detail=json_object(detail, "detail")
             )
-            rows = [self._add(session, row)]
-            self._audit(
-                session, "operator_action", {"id": row.id, "operator": who, "action": what}, rows
-            )
-            return row.id
+            return self._insert(session, row, "operator_action", {"operator": who, "action": what})
 
     # ------------------------------------------------------------------------------------ reads
 

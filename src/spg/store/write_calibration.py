@@ -138,10 +138,8 @@ class CalibrationWrites(StoreCore):
                 reason=None if reason is None else text(reason, "reason"),
                 details=json_object(details, "details"),
             )
-            rows.append(self._add(session, row))
-            summary = {"id": row.id, "camera": camera, "station": station, "accepted": accepted}
-            self._audit(session, "calibration", summary | {"sigma0_mm": sigma0}, rows)
-            return row.id
+            summary = {"camera": camera, "station": station, "accepted": accepted}
+            return self._insert(session, row, "calibration", summary | {"sigma0_mm": sigma0}, rows)
 
     def record_calibration_check(
         self,
@@ -191,10 +189,7 @@ class CalibrationWrites(StoreCore):
                 limit_mm=limit,
                 passed=bool(passed),
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "calibration_ids": row.calibration_ids, "passed": row.passed}
-            self._audit(session, "calibration_check", payload | {"max_mm": largest}, rows)
-            return row.id
+            return self._insert(session, row, "calibration_check", _check_payload(row, largest))
 
     def record_system_check(
         self,
@@ -234,10 +229,12 @@ class CalibrationWrites(StoreCore):
                 passed=bool(passed),
                 reason=None if reason is None else text(reason, "reason"),
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "calibration_ids": row.calibration_ids, "passed": row.passed}
-            self._audit(session, "system_check", payload | {"max_mm": largest}, rows)
-            return row.id
+            return self._insert(session, row, "system_check", _check_payload(row, largest))
+
+
+def _check_payload(row: db.CalibrationCheck | db.SystemCheck, largest: float) -> dict[str, Any]:
+    """What the audit entry of a check says about it."""
+    return {"calibration_ids": row.calibration_ids, "passed": row.passed, "max_mm": largest}
 
 
 def _agree(passed: bool, largest: float, limit: float, failed_for: str | None = None) -> None:

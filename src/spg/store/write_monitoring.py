@@ -90,20 +90,16 @@ class MonitoringWrites(StoreCore):
                 tolerance_mm=tol,
                 settings=json_object(settings, "settings"),
             )
-            rows = [self._add(session, row)]
-            self._audit(
-                session, "monitoring.start", {"id": row.id, "positioning_run_id": run}, rows
-            )
-            return row.id
+            return self._insert(session, row, "monitoring.start", {"positioning_run_id": run})
 
     def _live_monitoring(self, session: Session, monitoring_id: int) -> db.MonitoringRun:
-        run = queries.require(session, db.MonitoringRun, monitoring_id, "monitoring_id")
-        ended = session.scalar(
-            select(db.MonitoringSummary.id).where(db.MonitoringSummary.monitoring_id == run.id)
+        return self._unfinished(
+            session,
+            db.MonitoringRun,
+            monitoring_id,
+            "monitoring_id",
+            db.MonitoringSummary.monitoring_id,
         )
-        if ended is not None:
-            raise InputError(f"monitoring run {run.id} is already finished", field="monitoring_id")
-        return run
 
     def record_frames(self, monitoring_id: int, frames: Sequence[FrameFigures]) -> range:
         """Record a batch of monitored frames in one transaction (25-120 frames/s, §8.5).
@@ -180,10 +176,8 @@ class MonitoringWrites(StoreCore):
                 kind=what,
                 detail=json_object(detail, "detail"),
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "monitoring_id": run.id, "kind": what, "frame": row.frame}
-            self._audit(session, "monitoring.event", payload, rows)
-            return row.id
+            payload = {"monitoring_id": run.id, "kind": what, "frame": row.frame}
+            return self._insert(session, row, "monitoring.event", payload)
 
     def finish_monitoring(
         self,
@@ -224,10 +218,8 @@ class MonitoringWrites(StoreCore):
                 beam_off_frame=optional_int(beam_off_frame, "beam_off_frame"),
                 details=json_object(details, "details"),
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "monitoring_id": run.id, "end": why, "frames": row.frames}
-            self._audit(session, "monitoring.finish", payload, rows)
-            return row.id
+            payload = {"monitoring_id": run.id, "end": why, "frames": row.frames}
+            return self._insert(session, row, "monitoring.finish", payload)
 
     def record_permit_change(
         self,
@@ -259,10 +251,8 @@ class MonitoringWrites(StoreCore):
                 state=permit,
                 reason=why,
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "state": permit, "reason": why, "monitoring_id": run}
-            self._audit(session, "permit_change", payload, rows)
-            return row.id
+            payload = {"state": permit, "reason": why, "monitoring_id": run}
+            return self._insert(session, row, "permit_change", payload)
 
 
 def _frame_row(figures: FrameFigures, i: int) -> dict[str, Any]:

@@ -134,10 +134,8 @@ class PositioningWrites(StoreCore):
                 tolerance_deg=tol_deg,
                 max_iterations=most,
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "plan_id": plan.id, "system_check_id": check.id}
-            self._audit(session, "positioning.start", payload, rows)
-            return row.id
+            payload = {"plan_id": plan.id, "system_check_id": check.id}
+            return self._insert(session, row, "positioning.start", payload)
 
     def record_iteration(
         self,
@@ -230,24 +228,13 @@ class PositioningWrites(StoreCore):
                 if move_beta_deg is None
                 else finite(move_beta_deg, "move_beta_deg"),
             )
-            rows = [self._add(session, row)]
-            payload = {
-                "id": row.id,
-                "run_id": run.id,
-                "number": n,
-                "tumour_error_mm": row.tumour_error_mm,
-            }
-            self._audit(session, "positioning.iteration", payload, rows)
-            return row.id
+            payload = {"run_id": run.id, "number": n, "tumour_error_mm": row.tumour_error_mm}
+            return self._insert(session, row, "positioning.iteration", payload)
 
     def _open_run(self, session: Session, run_id: int) -> db.PositioningRun:
-        run = queries.require(session, db.PositioningRun, run_id, "run_id")
-        finished = session.scalar(
-            select(db.PositioningResult.id).where(db.PositioningResult.run_id == run.id)
+        return self._unfinished(
+            session, db.PositioningRun, run_id, "run_id", db.PositioningResult.run_id
         )
-        if finished is not None:
-            raise InputError(f"positioning run {run.id} is already finished", field="run_id")
-        return run
 
     def finish_positioning(
         self,
@@ -294,10 +281,8 @@ class PositioningWrites(StoreCore):
                 collimator_deg=lam,
                 reason=None if reason is None else text(reason, "reason"),
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "run_id": run.id, "outcome": result, "collimator_deg": lam}
-            self._audit(session, "positioning.finish", payload, rows)
-            return row.id
+            payload = {"run_id": run.id, "outcome": result, "collimator_deg": lam}
+            return self._insert(session, row, "positioning.finish", payload)
 
     def record_chair_exchange(
         self,
@@ -349,8 +334,5 @@ class PositioningWrites(StoreCore):
                 received=reply,
                 status=state,
             )
-            rows = [self._add(session, row)]
-            self._audit(
-                session, "chair_exchange", {"id": row.id, "sequence": seq, "status": state}, rows
-            )
-            return row.id
+            payload = {"sequence": seq, "status": state}
+            return self._insert(session, row, "chair_exchange", payload)
