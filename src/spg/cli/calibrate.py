@@ -1,8 +1,9 @@
 """``spg calibrate``: DLT calibration of one camera from control points and their images (§8.1.5).
 
-Reads the control file (``id X Y Z``, mm) and the observation file (``id column row``, pixels),
-converts pixels to image mm (Eq. 2.52-2.53), calls :func:`spg.geometry.dlt.calibrate_dlt` and
-prints the result — one JSON object with ``--json``, otherwise a report like the thesis'
+Parses the options and calls :func:`spg.workflow.core_tasks.calibrate_files` (which reads the
+control file, ``id X Y Z`` mm, and the observation file, ``id column row`` pixels, converts pixels
+to image mm, Eq. 2.52-2.53, and calls :func:`spg.geometry.dlt.calibrate_dlt`), then prints the
+result — one JSON object with ``--json``, otherwise a report like the thesis'
 Appendix B.  ``--out`` writes the calibration file only when the calibration is accepted.
 Exit status 0 when accepted, 1 when rejected (the result is still printed), 2 for bad input.
 """
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -20,10 +21,10 @@ from rich.table import Table
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.formats.calibration import load_calibration, save_calibration
-from spg.formats.points import match_ids, read_points
-from spg.geometry.dlt import DistortionModel, DLTCalibration, calibrate_dlt
+from spg.geometry.dlt import DistortionModel, DLTCalibration
 from spg.geometry.pixel import PixelGeometry
+from spg.report.core import calibration_json
+from spg.workflow.core_tasks import calibrate_files
 
 
 def _pixel(
@@ -54,31 +55,6 @@ def _pixel(
             "cy": "--pixel-origin",
         }.get(exc.field or "", "--image-size")
         raise InputError(f"{exc.field} {exc.detail}", field=option) from None
-
-
-def calibration_json(cal: DLTCalibration, pixel: PixelGeometry, out: Path | None) -> dict[str, Any]:
-    """The ``--json`` object (keys of issue 2, plus ``condition``, ``distortion``, ``test``)."""
-    return {
-        "accepted": cal.accepted,
-        "reason": cal.reason,
-        "sigma0": cal.sigma0,
-        "dof": cal.dof,
-        "iterations": cal.iterations,
-        "parameters": cal.parameters,
-        "std": cal.std,
-        "residuals": [
-            {"id": i, "vx": float(v[0]), "vy": float(v[1])}
-            for i, v in zip(cal.ids, cal.residuals, strict=True)
-        ],
-        "suspects": [{"id": s.id, "w": s.w, "axis": s.axis} for s in cal.suspects],
-        "gross_errors": list(cal.gross_errors),
-        "removed": list(cal.removed),
-        "pixel": {"sh": pixel.sh, "sv": pixel.sv, "cx": pixel.cx, "cy": pixel.cy},
-        "condition": cal.condition,
-        "distortion": cal.distortion.value,
-        "test": cal.test,
-        "out": str(out) if out is not None and cal.accepted else None,
-    }
 
 
 def _fmt(value: float, digits: int = 6) -> str:
@@ -203,25 +179,21 @@ def calibrate_command(
 ) -> None:
     """Calibrate one camera by the DLT (Eq. 2.50-2.51); exit 1 when the result is rejected."""
     pixel = _pixel(pixel_scale, pixel_origin, image_size)
-    control_table, obs_table = match_ids(read_points(control, 3), read_points(observations, 2))
-    image_mm = pixel.to_image_mm(obs_table.values)
-    previous = load_calibration(initial) if initial is not None else None
-    cal = calibrate_dlt(
-        control_table.values,
-        image_mm,
-        obs_table.ids,
+    run = calibrate_files(
+        control,
+        observations,
+        pixel,
         distortion=distortion,
-        initial=previous,
-        pixel=pixel,
+        initial=initial,
         sigma0_limit=sigma0_limit,
         remove_gross_errors=remove_gross_errors,
+        out=out,
     )
-    if out is not None and cal.accepted:
-        save_calibration(out, cal)
+    cal = run.calibration
     if json_output:
         emit_json(calibration_json(cal, pixel, out))
     else:
-        _report(cal, pixel, dict(zip(obs_table.ids, image_mm, strict=True)))
+        _report(cal, pixel, run.image_mm)
         if out is not None:
             console.print(f"calibration written to {out}" if cal.accepted else f"{out} not written")
     if out is not None and not cal.accepted:

@@ -1,4 +1,8 @@
-"""``spg detect`` (find and centre targets on an image) and ``spg render`` (draw a scene)."""
+"""``spg detect`` (find and centre targets on an image) and ``spg render`` (draw a scene).
+
+Each parses its options, calls one function of :mod:`spg.workflow.image_tasks` and prints the
+JSON of :mod:`spg.report.imaging` (``--json``) or a short report.
+"""
 
 from __future__ import annotations
 
@@ -11,14 +15,11 @@ from rich.table import Table
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.formats.points import write_points
-from spg.imaging.detect import DetectOptions, detect
-from spg.imaging.io import load_scene, read_grey, write_grey, write_rgb
-from spg.imaging.overlay import draw_overlay
 from spg.imaging.refine import RefineMethod
-from spg.imaging.scene import render_scene
 from spg.imaging.search import SearchMethod, SizeGate
-from spg.imaging.threshold import Polarity, ThresholdMethod, binary_view
+from spg.imaging.threshold import Polarity, ThresholdMethod
+from spg.report.imaging import detection_json, render_json
+from spg.workflow.image_tasks import detect_file, render_file
 
 
 @app.command("detect")
@@ -68,33 +69,20 @@ def detect_command(
     except InputError as exc:
         option = "--min-size" if (exc.field or "").startswith("min") else "--max-size"
         raise InputError(f"{exc.field} {exc.detail}", field=option) from None
-    grey = read_grey(image)
-    result = detect(
-        grey,
-        DetectOptions(
-            threshold=threshold,
-            auto=auto_method,
-            polarity=polarity,
-            gate=gate,
-            method=method,
-            refine=refine,
-        ),
+    result = detect_file(
+        image,
+        overlay=overlay,
+        binary=binary,
+        threshold=threshold,
+        auto=auto_method,
+        polarity=polarity,
+        gate=gate,
+        method=method,
+        refine=refine,
     )
     targets = result.targets
-    if overlay is not None:
-        names = [str(i + 1) for i in range(len(targets))]
-        write_rgb(
-            overlay,
-            draw_overlay(
-                grey, targets.xy, names, boxes=result.rejected if len(result.rejected) else None
-            ),
-        )
-    if binary is not None:
-        write_grey(binary, binary_view(grey, result.threshold, polarity))
     if json_output:
-        out = result.as_dict()
-        out["file"] = str(image)
-        emit_json(out)
+        emit_json(detection_json(result, image))
         return
     console.print(
         f"{image}: {len(targets)} targets at threshold {result.threshold} "
@@ -130,37 +118,13 @@ def render_command(
     json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Render a scene of circular retro-reflective targets through its camera."""
-    parsed = load_scene(scene)
-    rendering = render_scene(parsed)
-    write_grey(out, rendering.image)
-    t = rendering.truth
-    visible = {i: t.ellipse_px[k] for k, i in enumerate(t.ids) if t.visible[k]}
-    if truth is not None:
-        try:
-            write_points(truth, visible)
-        except OSError as exc:
-            raise InputError(f"cannot write the file: {exc}", source=str(truth)) from None
+    run = render_file(scene, out, truth)
     if json_output:
-        emit_json(
-            {
-                "image": str(out),
-                "width": int(rendering.image.shape[1]),
-                "height": int(rendering.image.shape[0]),
-                "seed": parsed.seed,
-                "targets": [
-                    {
-                        "id": i,
-                        "x": float(t.ellipse_px[k, 0]),
-                        "y": float(t.ellipse_px[k, 1]),
-                        "projected_x": float(t.projected_px[k, 0]),
-                        "projected_y": float(t.projected_px[k, 1]),
-                        "visible": bool(t.visible[k]),
-                    }
-                    for k, i in enumerate(t.ids)
-                ],
-            }
-        )
+        emit_json(render_json(run.image, run.scene, run.rendering))
         return
+    rendering, parsed = run.rendering, run.scene
+    t = rendering.truth
+    visible = run.visible
     console.print(
         f"{out}: {rendering.image.shape[1]} × {rendering.image.shape[0]}, "
         f"{len(visible)} of {len(t.ids)} targets visible (seed {parsed.seed})",

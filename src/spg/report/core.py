@@ -1,4 +1,4 @@
-"""The JSON documents of ``spg intersect``, ``spg transform`` and ``spg align`` (keys of issue 2).
+"""The JSON documents of ``spg calibrate``, ``intersect``, ``transform`` and ``align`` (issue 2).
 
 Lengths in mm, angles in degrees; a figure that could not be computed is ``null``.
 """
@@ -6,15 +6,18 @@ Lengths in mm, angles in degrees; a figure that could not be computed is ``null`
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 from spg.formats.points import point_json
 from spg.geometry.alignment import Alignment
+from spg.geometry.dlt import DLTCalibration
 from spg.geometry.intersection import ControlCheck, Intersections
 from spg.geometry.motion import PatientMotion
+from spg.geometry.pixel import PixelGeometry
 from spg.geometry.similarity import SimilarityFit, TransformedPoints
 
-__all__ = ["align_json", "intersect_json", "json_number", "transform_json"]
+__all__ = ["align_json", "calibration_json", "intersect_json", "json_number", "transform_json"]
 
 
 def json_number(value: float) -> float | None:
@@ -130,4 +133,29 @@ def align_json(result: Alignment) -> dict[str, Any]:
         "collimator_deg": result.collimator_deg,
         "six_dof": _motion_json(result.six_dof),
         "entry_after": result.entry_after.tolist(),
+    }
+
+
+def calibration_json(cal: DLTCalibration, pixel: PixelGeometry, out: Path | None) -> dict[str, Any]:
+    """The ``--json`` object (keys of issue 2, plus ``condition``, ``distortion``, ``test``)."""
+    return {
+        "accepted": cal.accepted,
+        "reason": cal.reason,
+        "sigma0": cal.sigma0,
+        "dof": cal.dof,
+        "iterations": cal.iterations,
+        "parameters": cal.parameters,
+        "std": cal.std,
+        "residuals": [
+            {"id": i, "vx": float(v[0]), "vy": float(v[1])}
+            for i, v in zip(cal.ids, cal.residuals, strict=True)
+        ],
+        "suspects": [{"id": s.id, "w": s.w, "axis": s.axis} for s in cal.suspects],
+        "gross_errors": list(cal.gross_errors),
+        "removed": list(cal.removed),
+        "pixel": {"sh": pixel.sh, "sv": pixel.sv, "cx": pixel.cx, "cy": pixel.cy},
+        "condition": cal.condition,
+        "distortion": cal.distortion.value,
+        "test": cal.test,
+        "out": str(out) if out is not None and cal.accepted else None,
     }

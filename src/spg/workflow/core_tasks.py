@@ -17,31 +17,51 @@ import numpy as np
 
 from spg.errors import InputError
 from spg.formats.bundle import read_project
-from spg.formats.calibration import load_calibration
+from spg.formats.calibration import load_calibration, save_calibration
 from spg.formats.points import PointTable, match_ids, read_points
 from spg.formats.survey import read_observations, read_stations
 from spg.geometry.bundle.adjust import adjust_bundle
 from spg.geometry.bundle.result import BundleResult
 from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.dlt import DistortionModel, DLTCalibration, calibrate_dlt
 from spg.geometry.intersection import (
     ControlCheck,
     Intersections,
     check_against_control,
     intersect,
 )
+from spg.geometry.pixel import PixelGeometry
 from spg.geometry.similarity import ScaleMode, SimilarityFit, TransformedPoints, fit_similarity
 from spg.geometry.survey import SurveyResult, VerticalAngle, adjust_survey
 
 __all__ = [
+    "CalibrateRun",
     "IntersectRun",
     "TransformRun",
     "adjust_project",
+    "calibrate_files",
     "check_against_survey",
     "intersect_files",
     "read_cameras",
     "survey_files",
     "transform_files",
 ]
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrateRun:
+    """A camera calibrated from files (§8.1.5).
+
+    Attributes
+    ----------
+    calibration : DLTCalibration
+        Accepted or rejected, with its reason.
+    image_mm : dict of str to (2,) ndarray
+        The observed image coordinates per target, mm (Eq. 2.52-2.53).
+    """
+
+    calibration: DLTCalibration
+    image_mm: dict[str, np.ndarray]
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,6 +157,56 @@ def check_against_survey(
         return [], None
     checked = [ids[k] for k in done]
     return checked, check_against_control(result.points[done], surveyed.subset(checked).values)
+
+
+def calibrate_files(
+    control: Path,
+    observations: Path,
+    pixel: PixelGeometry,
+    *,
+    distortion: DistortionModel = DistortionModel.NONE,
+    initial: Path | None = None,
+    sigma0_limit: float = 0.010,
+    remove_gross_errors: bool = False,
+    out: Path | None = None,
+) -> CalibrateRun:
+    """Calibrate one camera by the DLT (Eq. 2.50-2.51) from a control and an observation file.
+
+    Parameters
+    ----------
+    control : Path
+        Control points, ``id X Y Z`` (mm).
+    observations : Path
+        Observed targets, ``id column row`` (pixels); every id must be a control point.
+    pixel : PixelGeometry
+        The raster that turns pixels into image mm (Eq. 2.52-2.53).
+    distortion : DistortionModel
+        Additional parameters to estimate (Eq. 2.45).
+    initial : Path, optional
+        A previous calibration file: provisional values (§8.1.5).
+    sigma0_limit : float
+        Largest acceptable σ̂0, mm.
+    remove_gross_errors : bool
+        Remove the worst suspect and re-adjust until none.
+    out : Path, optional
+        Where to write the calibration file — only when it is accepted.
+    """
+    control_table, obs_table = match_ids(read_points(control, 3), read_points(observations, 2))
+    image_mm = pixel.to_image_mm(obs_table.values)
+    previous = load_calibration(initial) if initial is not None else None
+    cal = calibrate_dlt(
+        control_table.values,
+        image_mm,
+        obs_table.ids,
+        distortion=distortion,
+        initial=previous,
+        pixel=pixel,
+        sigma0_limit=sigma0_limit,
+        remove_gross_errors=remove_gross_errors,
+    )
+    if out is not None and cal.accepted:
+        save_calibration(out, cal)
+    return CalibrateRun(cal, dict(zip(obs_table.ids, image_mm, strict=True)))
 
 
 def intersect_files(
