@@ -24,13 +24,11 @@ import hashlib
 import itertools
 import json
 from collections.abc import Iterable, Mapping
-from typing import TYPE_CHECKING, Any
+from contextlib import AbstractContextManager
+from typing import Any, Protocol
 
 from sqlalchemy import Connection, Table, Text, func, insert, select, type_coerce
 from sqlalchemy.orm import Session
-
-if TYPE_CHECKING:
-    from spg.store.recordstore import RecordStore
 
 __all__ = [
     "GENESIS",
@@ -312,7 +310,15 @@ def verify_connection(connection: Connection) -> AuditReport:
     return AuditReport(True, entries, None, None, head)
 
 
-def verify(store: RecordStore) -> AuditReport:
+class ReadableStore(Protocol):
+    """What :func:`verify` needs of a store (a :class:`~spg.store.recordstore.RecordStore`)."""
+
+    def read_connection(self) -> AbstractContextManager[Connection]:
+        """A read-only connection in one deferred transaction."""
+        ...
+
+
+def verify(store: ReadableStore) -> AuditReport:
     """Verify the audit log of ``store`` and the record rows its entries cover.
 
     Detects an entry that was modified, deleted, inserted or reordered, a record row that was
@@ -321,7 +327,7 @@ def verify(store: RecordStore) -> AuditReport:
 
     Parameters
     ----------
-    store : RecordStore
+    store : RecordStore (any object with ``read_connection``)
 
     Returns
     -------
