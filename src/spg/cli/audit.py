@@ -6,11 +6,9 @@ the database cannot be read (missing, not an SPG record store, another schema re
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated
-
 import typer
 
+from spg.cli._options import DbOption, JsonOption
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.store import default_database, verify_file
@@ -25,17 +23,8 @@ app.add_typer(audit_app, name="audit")
 
 @audit_app.command("verify")
 def verify_command(
-    db: Annotated[
-        Path | None,
-        typer.Option(
-            "--db",
-            help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-            dir_okay=False,
-        ),
-    ] = None,
-    json_output: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object instead of a report.")
-    ] = False,
+    db: DbOption = None,
+    json_output: JsonOption = False,
 ) -> None:
     """Verify every audit entry and the record rows it covers; exit 1 if anything was altered."""
     path = db if db is not None else default_database()

@@ -18,6 +18,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from spg.cli._options import JsonOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.errors import InputError
@@ -173,9 +174,7 @@ def calibrate_command(
             "--out", help="Write the calibration file (only if accepted).", dir_okay=False
         ),
     ] = None,
-    json_output: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object instead of a report.")
-    ] = False,
+    json_output: JsonOption = False,
 ) -> None:
     """Calibrate one camera by the DLT (Eq. 2.50-2.51); exit 1 when the result is rejected."""
     pixel = _pixel(pixel_scale, pixel_origin, image_size)

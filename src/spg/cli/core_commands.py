@@ -23,14 +23,13 @@ import numpy as np
 import typer
 from rich.table import Table
 
+from spg.cli._options import JsonOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.geometry.alignment import Alignment, align
 from spg.geometry.similarity import ScaleMode
 from spg.report.core import align_json, intersect_json, transform_json
 from spg.workflow.core_tasks import IntersectRun, TransformRun, intersect_files, transform_files
-
-_JSON_HELP = "Print one JSON object instead of a report."
 
 
 def _fmt(value: float | None, digits: int = 4) -> str:
@@ -109,7 +108,7 @@ def intersect_command(
             "--check", help="Surveyed control (id X Y Z, mm) to compare with.", dir_okay=False
         ),
     ] = None,
-    json_output: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+    json_output: JsonOption = False,
 ) -> None:
     """Intersect targets seen by two or more calibrated cameras (§8.1.5, §8.3)."""
     run = intersect_files(camera, observations, check)
@@ -211,7 +210,7 @@ def transform_command(
             "(needed to name two swapped targets, which inflate sigma0).",
         ),
     ] = None,
-    json_output: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+    json_output: JsonOption = False,
 ) -> None:
     """Fit new = t + s·R·old to common points (Eq. 8.1-8.2) and transform further points."""
     run = transform_files(old, new, fixed_scale=fixed_scale, apply=apply, sigma=sigma)
@@ -268,7 +267,7 @@ def align_command(
         tuple[float, float, float] | None,
         typer.Option("--second-tumour-point", help="X Y Z on the tumour axis (collimator)."),
     ] = None,
-    json_output: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+    json_output: JsonOption = False,
 ) -> None:
     """Translations and rotations that put tumour and entry point on the beam (Eq. 8.3-8.8)."""
     result = align(tumour, entry, second_tumour_point)

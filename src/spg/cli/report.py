@@ -10,10 +10,11 @@ database is only read.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, TypeVar
 
 import typer
 
+from spg.cli._options import DbOption
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.report import (
@@ -35,17 +36,21 @@ report_app = typer.Typer(
 )
 app.add_typer(report_app, name="report")
 
-DbOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--db",
-        help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-        dir_okay=False,
-    ),
-]
 OutOption = Annotated[
     Path | None, typer.Option("--out", help="Write the report to this file.", dir_okay=False)
 ]
+
+
+CheckIdArgument = Annotated[int | None, typer.Argument(help="Check id (default: the latest).")]
+
+R = TypeVar("R")
+
+
+def _chosen(record: R | None, what: str) -> R:
+    """The record asked for, or an InputError when the records hold none (no id given)."""
+    if record is None:
+        raise InputError(f"the records hold no {what}", field="check_id")
+    return record
 
 
 def _store(db: Path | None) -> RecordStore:
@@ -77,19 +82,16 @@ def calibration_command(
 
 @report_app.command("calibration-check")
 def calibration_check_command(
-    check_id: Annotated[int | None, typer.Argument(help="Check id (default: the latest).")] = None,
-    db: DbOption = None,
-    out: OutOption = None,
+    check_id: CheckIdArgument = None, db: DbOption = None, out: OutOption = None
 ) -> None:
     """The control targets re-intersected from every camera (§8.1.5, Fig. 9.4)."""
     with _store(db) as store:
-        record = (
+        record = _chosen(
             store.calibration_check(check_id)
             if check_id is not None
-            else store.latest_calibration_check()
+            else store.latest_calibration_check(),
+            "calibration check",
         )
-        if record is None:
-            raise InputError("the records hold no calibration check", field="check_id")
         cals = {i: store.calibration(i) for i in record.calibration_ids}
         text = calibration_check_report(record, cals)
     _emit(text, out)
@@ -97,17 +99,14 @@ def calibration_check_command(
 
 @report_app.command("system-check")
 def system_check_command(
-    check_id: Annotated[int | None, typer.Argument(help="Check id (default: the latest).")] = None,
-    db: DbOption = None,
-    out: OutOption = None,
+    check_id: CheckIdArgument = None, db: DbOption = None, out: OutOption = None
 ) -> None:
     """The chair targets at chair zero against their survey (§8.3)."""
     with _store(db) as store:
-        record = (
-            store.system_check(check_id) if check_id is not None else store.latest_system_check()
+        record = _chosen(
+            store.system_check(check_id) if check_id is not None else store.latest_system_check(),
+            "system check",
         )
-        if record is None:
-            raise InputError("the records hold no system check", field="check_id")
         text = system_check_report(record)
     _emit(text, out)
 
