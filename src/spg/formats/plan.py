@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from spg.errors import InputError
-from spg.formats.text import data_lines, new_id, parse_numbers, read_text
+from spg.formats.text import data_lines, expect_fields, new_id, parse_numbers, read_text
 from spg.geometry.validate import FloatArray
 from spg.room.plan import Plan
 
@@ -58,12 +58,7 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
                 source=source,
                 line=number,
             )
-        if len(fields) != 5:
-            raise InputError(
-                f"expected '{keyword} ID X Y Z', found {len(fields)} field(s)",
-                source=source,
-                line=number,
-            )
+        expect_fields(fields, 5, f"'{keyword} ID X Y Z'", source=source, line=number)
         point_id = fields[1]
         new_id(seen, point_id, source=source, line=number)
         values = parse_numbers(fields[2:], first_position=3, source=source, line=number)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from spg.errors import InputError
-from spg.formats.text import data_lines, new_id, parse_numbers, read_text
+from spg.formats.text import data_lines, expect_fields, new_id, parse_numbers, read_text
 from spg.geometry.validate import FloatArray
 
 __all__ = [
@@ -91,12 +91,9 @@ def parse_points(text: str, columns: int, source: str = "<text>") -> PointTable:
     lines: list[int] = []
     seen: dict[str, int] = {}
     for number, fields in data_lines(text):
-        if len(fields) != columns + 1:
-            raise InputError(
-                f"expected an id and {columns} numbers, found {len(fields)} field(s)",
-                source=source,
-                line=number,
-            )
+        expect_fields(
+            fields, columns + 1, f"an id and {columns} numbers", source=source, line=number
+        )
         point_id = fields[0]
         new_id(seen, point_id, source=source, line=number)
         values = parse_numbers(fields[1:], first_position=2, source=source, line=number)

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from spg.errors import InputError
 from spg.formats.points import read_points
-from spg.formats.text import data_lines, parse_numbers, read_text
+from spg.formats.text import data_lines, expect_fields, parse_numbers, read_text
 from spg.geometry.survey import Station, TheodoliteObservations, VerticalAngle
 
 __all__ = ["parse_observations", "read_observations", "read_stations"]
@@ -56,12 +56,7 @@ def parse_observations(
     vt: list[float] = []
     seen: dict[tuple[str, str], int] = {}
     for number, fields in data_lines(text):
-        if len(fields) != 4:
-            raise InputError(
-                f"expected station, target and two angles, found {len(fields)} field(s)",
-                source=source,
-                line=number,
-            )
+        expect_fields(fields, 4, "station, target and two angles", source=source, line=number)
         values = parse_numbers(fields[2:], first_position=3, source=source, line=number)
         key = (fields[0], fields[1])
         if key in seen:

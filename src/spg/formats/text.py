@@ -13,7 +13,7 @@ from typing import Any
 
 from spg.errors import InputError
 
-__all__ = ["data_lines", "new_id", "parse_numbers", "read_json", "read_text"]
+__all__ = ["data_lines", "expect_fields", "new_id", "parse_numbers", "read_json", "read_text"]
 
 _SPLIT = re.compile(r"[,\s]+")
 
@@ -70,6 +70,16 @@ def read_text(path: str | Path) -> str:
         raise InputError("no such file", source=str(p)) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read the file: {exc}", source=str(p)) from None
+
+
+def expect_fields(
+    fields: Sequence[str], count: int, expected: str, *, source: str, line: int
+) -> None:
+    """Raise :class:`InputError` ("expected …, found N field(s)") unless there are ``count``."""
+    if len(fields) != count:
+        raise InputError(
+            f"expected {expected}, found {len(fields)} field(s)", source=source, line=line
+        )
 
 
 def new_id(seen: dict[str, int], point_id: str, *, source: str, line: int) -> str:

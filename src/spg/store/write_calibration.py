@@ -173,17 +173,16 @@ class CalibrationWrites(StoreCore):
         int
             The check id.
         """
-        ids = names(targets, "targets")
-        d = matrix(discrepancies_mm, 3, "discrepancies_mm", rows=len(ids))
-        rmse, largest = nonnegative(rmse_mm, "rmse_mm"), nonnegative(max_mm, "max_mm")
-        limit = nonnegative(limit_mm, "limit_mm")
+        d, rmse, largest, limit = _check_values(
+            targets, discrepancies_mm, rmse_mm, max_mm, limit_mm, with_rmse=True
+        )
         _agree(bool(passed), largest, limit)
         now = self._now(at)
         with self._write("calibration check") as session:
             row = db.CalibrationCheck(
                 created_at=now,
                 calibration_ids=self._calibration_ids(session, calibration_ids),
-                discrepancies_mm=[{"id": t, "d_mm": d[i].tolist()} for i, t in enumerate(ids)],
+                discrepancies_mm=d,
                 rmse_mm=rmse,
                 max_mm=largest,
                 limit_mm=limit,
@@ -212,9 +211,9 @@ class CalibrationWrites(StoreCore):
         int
             The check id.
         """
-        ids = names(targets, "targets")
-        d = matrix(discrepancies_mm, 3, "discrepancies_mm", rows=len(ids))
-        largest, limit = nonnegative(max_mm, "max_mm"), nonnegative(limit_mm, "limit_mm")
+        d, _, largest, limit = _check_values(
+            targets, discrepancies_mm, None, max_mm, limit_mm, with_rmse=False
+        )
         # §8.3: a chair target that cannot be found fails the check whatever the discrepancies
         # of the others; such a failure must say why.
         _agree(bool(passed), largest, limit, failed_for=reason)
@@ -223,13 +222,32 @@ class CalibrationWrites(StoreCore):
             row = db.SystemCheck(
                 created_at=now,
                 calibration_ids=self._calibration_ids(session, calibration_ids),
-                discrepancies_mm=[{"id": t, "d_mm": d[i].tolist()} for i, t in enumerate(ids)],
+                discrepancies_mm=d,
                 max_mm=largest,
                 limit_mm=limit,
                 passed=bool(passed),
                 reason=None if reason is None else text(reason, "reason"),
             )
             return self._insert(session, row, "system_check", _check_payload(row, largest))
+
+
+def _check_values(
+    targets: Sequence[str],
+    discrepancies_mm: ArrayLike,
+    rmse_mm: Any,
+    max_mm: float,
+    limit_mm: float,
+    *,
+    with_rmse: bool,
+) -> tuple[list[dict[str, Any]], float, float, float]:
+    """The validated figures of a check: ``{"id", "d_mm"}`` per target, RMSE (NaN for a check
+    that has none), max and limit, in this order (the first bad one is reported).
+    """
+    ids = names(targets, "targets")
+    d = matrix(discrepancies_mm, 3, "discrepancies_mm", rows=len(ids))
+    rmse = nonnegative(rmse_mm, "rmse_mm") if with_rmse else float("nan")
+    largest, limit = nonnegative(max_mm, "max_mm"), nonnegative(limit_mm, "limit_mm")
+    return [{"id": t, "d_mm": d[i].tolist()} for i, t in enumerate(ids)], rmse, largest, limit
 
 
 def _check_payload(row: db.CalibrationCheck | db.SystemCheck, largest: float) -> dict[str, Any]:
