@@ -147,3 +147,13 @@ def test_point_table_is_frozen() -> None:
     table = PointTable(("1",), np.zeros((1, 3)), "x", (1,))
     with pytest.raises(AttributeError):
         table.source = "y"  # type: ignore[misc]
+
+
+def test_point_json_writes_the_six_keys_with_the_given_number_format() -> None:
+    from spg.formats.points import point_json
+
+    out = point_json(np.array([1.0, 2.0, 3.0]), np.array([0.1, np.nan, 0.3]))
+    assert list(out) == ["X", "Y", "Z", "sX", "sY", "sZ"]
+    assert out["X"] == 1.0 and type(out["X"]) is float and np.isnan(out["sY"])
+    nulls = point_json([1, 2, 3], [0.1, np.nan, 0.3], lambda v: None if np.isnan(v) else v)
+    assert nulls["sY"] is None and nulls["sZ"] == 0.3
