@@ -124,8 +124,8 @@ class CalibrationWrites(StoreCore):
             rows: list[RowRange] = []
             row = db.Calibration(
                 created_at=now,
-                camera_id=self._named(session, db.Camera, camera, now, rows),
-                station_id=self._named(session, db.Station, station, now, rows),
+                camera_id=self._named(session, db.CameraRow, camera, now, rows),
+                station_id=self._named(session, db.StationRow, station, now, rows),
                 channel=optional_int(channel, "channel", minimum=0),
                 threshold=optional_int(threshold, "threshold", minimum=0),
                 parameters=params,
@@ -138,10 +138,8 @@ class CalibrationWrites(StoreCore):
                 reason=None if reason is None else text(reason, "reason"),
                 details=json_object(details, "details"),
             )
-            rows.append(self._add(session, row))
-            summary = {"id": row.id, "camera": camera, "station": station, "accepted": accepted}
-            self._audit(session, "calibration", summary | {"sigma0_mm": sigma0}, rows)
-            return row.id
+            summary = {"camera": camera, "station": station, "accepted": accepted}
+            return self._insert(session, row, "calibration", summary | {"sigma0_mm": sigma0}, rows)
 
     def record_calibration_check(
         self,
@@ -175,26 +173,22 @@ class CalibrationWrites(StoreCore):
         int
             The check id.
         """
-        ids = names(targets, "targets")
-        d = matrix(discrepancies_mm, 3, "discrepancies_mm", rows=len(ids))
-        rmse, largest = nonnegative(rmse_mm, "rmse_mm"), nonnegative(max_mm, "max_mm")
-        limit = nonnegative(limit_mm, "limit_mm")
+        d, rmse, largest, limit = _check_values(
+            targets, discrepancies_mm, rmse_mm, max_mm, limit_mm, with_rmse=True
+        )
         _agree(bool(passed), largest, limit)
         now = self._now(at)
         with self._write("calibration check") as session:
             row = db.CalibrationCheck(
                 created_at=now,
                 calibration_ids=self._calibration_ids(session, calibration_ids),
-                discrepancies_mm=[{"id": t, "d_mm": d[i].tolist()} for i, t in enumerate(ids)],
+                discrepancies_mm=d,
                 rmse_mm=rmse,
                 max_mm=largest,
                 limit_mm=limit,
                 passed=bool(passed),
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "calibration_ids": row.calibration_ids, "passed": row.passed}
-            self._audit(session, "calibration_check", payload | {"max_mm": largest}, rows)
-            return row.id
+            return self._insert(session, row, "calibration_check", _check_payload(row, largest))
 
     def record_system_check(
         self,
@@ -217,9 +211,9 @@ class CalibrationWrites(StoreCore):
         int
             The check id.
         """
-        ids = names(targets, "targets")
-        d = matrix(discrepancies_mm, 3, "discrepancies_mm", rows=len(ids))
-        largest, limit = nonnegative(max_mm, "max_mm"), nonnegative(limit_mm, "limit_mm")
+        d, _, largest, limit = _check_values(
+            targets, discrepancies_mm, None, max_mm, limit_mm, with_rmse=False
+        )
         # §8.3: a chair target that cannot be found fails the check whatever the discrepancies
         # of the others; such a failure must say why.
         _agree(bool(passed), largest, limit, failed_for=reason)
@@ -228,16 +222,37 @@ class CalibrationWrites(StoreCore):
             row = db.SystemCheck(
                 created_at=now,
                 calibration_ids=self._calibration_ids(session, calibration_ids),
-                discrepancies_mm=[{"id": t, "d_mm": d[i].tolist()} for i, t in enumerate(ids)],
+                discrepancies_mm=d,
                 max_mm=largest,
                 limit_mm=limit,
                 passed=bool(passed),
                 reason=None if reason is None else text(reason, "reason"),
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "calibration_ids": row.calibration_ids, "passed": row.passed}
-            self._audit(session, "system_check", payload | {"max_mm": largest}, rows)
-            return row.id
+            return self._insert(session, row, "system_check", _check_payload(row, largest))
+
+
+def _check_values(
+    targets: Sequence[str],
+    discrepancies_mm: ArrayLike,
+    rmse_mm: Any,
+    max_mm: float,
+    limit_mm: float,
+    *,
+    with_rmse: bool,
+) -> tuple[list[dict[str, Any]], float, float, float]:
+    """The validated figures of a check: ``{"id", "d_mm"}`` per target, RMSE (NaN for a check
+    that has none), max and limit, in this order (the first bad one is reported).
+    """
+    ids = names(targets, "targets")
+    d = matrix(discrepancies_mm, 3, "discrepancies_mm", rows=len(ids))
+    rmse = nonnegative(rmse_mm, "rmse_mm") if with_rmse else float("nan")
+    largest, limit = nonnegative(max_mm, "max_mm"), nonnegative(limit_mm, "limit_mm")
+    return [{"id": t, "d_mm": d[i].tolist()} for i, t in enumerate(ids)], rmse, largest, limit
+
+
+def _check_payload(row: db.CalibrationCheck | db.SystemCheck, largest: float) -> dict[str, Any]:
+    """What the audit entry of a check says about it."""
+    return {"calibration_ids": row.calibration_ids, "passed": row.passed, "max_mm": largest}
 
 
 def _agree(passed: bool, largest: float, limit: float, failed_for: str | None = None) -> None:
