@@ -9,11 +9,11 @@ the chain still holds that entry.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
+from spg.cli._options import DbOption, JsonOption
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
@@ -37,14 +37,7 @@ def _parse_head(text: str) -> tuple[int, str]:
 
 @audit_app.command("verify")
 def verify_command(
-    db: Annotated[
-        Path | None,
-        typer.Option(
-            "--db",
-            help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-            dir_okay=False,
-        ),
-    ] = None,
+    db: DbOption = None,
     head: Annotated[
         str | None,
         typer.Option(
@@ -52,9 +45,7 @@ def verify_command(
             help="INDEX:HASH of the audit head printed on a report: must still be in the chain.",
         ),
     ] = None,
-    json_output: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object instead of a report.")
-    ] = False,
+    json_output: JsonOption = False,
 ) -> None:
     """Verify every audit entry and the record rows it covers; exit 1 if anything was altered."""
     path = db if db is not None else default_database()

@@ -34,10 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from spg import inputs
 from spg.errors import CalibrationRejected, InputError
+from spg.formats.text import read_json
 from spg.geometry.distortion import BrownDistortion
-from spg.geometry.dlt import B_NAMES, DistortionModel, DLTCalibration, DLTCamera
+from spg.geometry.dlt import B_NAMES, DistortionModel, DLTCamera
+from spg.geometry.dlt_calibration import DLTCalibration
 from spg.geometry.pixel import PixelGeometry
 
 __all__ = [
@@ -373,7 +374,7 @@ def read_calibration(path: str | Path) -> CalibrationFile:
         calibration (with the key).
     """
     # Non-finite numbers are decoded, so that the parser refuses them naming the key.
-    return parse_calibration(inputs.read_json(path, finite=False), str(path))
+    return parse_calibration(read_json(path, finite=False), str(Path(path)))
 
 
 def load_calibration(path: str | Path) -> DLTCamera:

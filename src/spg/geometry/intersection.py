@@ -12,12 +12,13 @@ intersected in two steps:
    σ̂0 is the image-coordinate precision that the calibration reports (Eq. 2.27) and the
    covariance of X, Y, Z is ``σ̂0²·N⁻¹``.
 
-Why not :func:`spg.geometry.lsq.gauss_newton`?  The monitoring loop intersects 8 targets from
-3 cameras on every video frame (§8.5) and must stay far below a millisecond.  The generic driver
-costs ~100 µs per target in Python overhead; the 3-unknown normal equations written out here are
-vectorised over all targets at once (:func:`intersect`), and written out in scalar arithmetic
-for one target at a time in :mod:`spg.geometry.monitoring_intersection`.  The mathematics is the
-same (Eq. 2.24-2.28, unit weights).
+Why not :func:`spg.geometry.lsq.gauss_newton`?  The generic driver costs ~100 µs per target in
+Python overhead; the 3-unknown normal equations written out here are vectorised over all targets
+at once (:func:`intersect`), which positioning, the calibration and system checks and the
+bundle's provisional points all use.  The mathematics is Eq. 2.24-2.28 with unit weights.  The
+monitoring loop (§8.5) does not call this module per frame: it takes the first Gauss-Newton step
+of the same least squares from each target's desired position, prepared once
+(:class:`spg.geometry.monitoring.LinearisedIntersections`).
 
 Frames: observations are *observed* image mm (pixel → image mm by Eq. 2.52-2.53 is the caller's
 job); points are in the object frame of the cameras' calibration (the beam frame in the clinic).
@@ -39,11 +40,9 @@ from spg.geometry.lsq import DEFAULT_MAX_CONDITION
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
-    "ControlCheck",
     "Intersections",
     "TargetIntersection",
     "TargetStatus",
-    "check_against_control",
     "intersect",
     "intersect_target",
 ]
@@ -184,7 +183,7 @@ def _projection_matrices(cameras: Sequence[ProjectiveCamera]) -> FloatArray:
     stack = []
     for k, cam in enumerate(cameras):
         # Duck-typed rather than isinstance(ProjectiveCamera): a runtime Protocol check costs
-        # ~10 µs per camera, which the monitoring loop would pay on every frame.
+        # ~10 µs per camera, which every call of intersect would pay.
         P = getattr(cam, "projection_matrix", None)
         if P is None or not callable(getattr(cam, "undistort", None)):
             raise InputError(
@@ -508,50 +507,3 @@ def intersect_target(
             f"the rays do not fix the point: condition number {result.condition:.3g}"
         )
     raise DegenerateGeometry(f"the target was seen by {result.rays} camera(s); 2 are needed")
-
-
-@dataclass(frozen=True)
-class ControlCheck:
-    """Intersected points compared with their surveyed coordinates (§8.1.5, §8.3, Fig. 9.4).
-
-    Attributes
-    ----------
-    discrepancies : (N, 3) ndarray of float64
-        ``surveyed − computed`` (dX, dY, dZ), mm.
-    vector : (N,) ndarray of float64
-        Lengths of the discrepancy vectors, mm.
-    rmse : (3,) ndarray of float64
-        Root mean square of dX, dY, dZ, mm.
-    rmse_vector : float
-        Root mean square vector length ``sqrt(mean |d|²)``, mm (Fig. 9.4's last column).
-    """
-
-    discrepancies: FloatArray
-    vector: FloatArray
-    rmse: FloatArray
-    rmse_vector: float
-
-
-def check_against_control(computed: ArrayLike, surveyed: ArrayLike) -> ControlCheck:
-    """The calibration / system check: surveyed minus intersected coordinates (Fig. 9.4).
-
-    Parameters
-    ----------
-    computed : (N, 3) array_like
-        Intersected coordinates, mm (N ≥ 1).
-    surveyed : (N, 3) array_like
-        The same targets' surveyed coordinates, mm.
-
-    Returns
-    -------
-    ControlCheck
-    """
-    c = as_array(computed, (None, 3), "computed")
-    if c.shape[0] == 0:
-        raise InputError("no intersected target to compare with the control", field="computed")
-    d = as_array(surveyed, (c.shape[0], 3), "surveyed") - c
-    vector = np.sqrt(np.einsum("ij,ij->i", d, d))
-    rmse = np.sqrt(np.mean(d * d, axis=0))
-    for a in (d, vector, rmse):
-        a.setflags(write=False)
-    return ControlCheck(d, vector, rmse, float(np.sqrt(np.mean(vector * vector))))

@@ -35,7 +35,7 @@ import numpy as np
 
 from spg.errors import InputError, StageRefused
 from spg.formats.stations import save_station_calibration
-from spg.geometry.dlt import DLTCalibration, calibrate_dlt
+from spg.geometry.dlt_calibration import DLTCalibration, calibrate_dlt
 from spg.identify.predicted import PredictedIdentification
 from spg.workflow.calibration_capture import (
     CalibrationCapture,
