@@ -139,8 +139,7 @@ def main() -> None:
     for k in range(args.runs):
         with tempfile.TemporaryDirectory() as tmp:
             results.append(one_run(Path(tmp), float(rng.uniform(0.0, 1.0))))
-        if not args.json:
-            print(f"\r{k + 1}/{args.runs} runs", end="", file=sys.stderr, flush=True)
+        print(f"run {k + 1}/{args.runs}: {json.dumps(results[-1])}", file=sys.stderr, flush=True)
     recover = np.array([r["recover_ms"] for r in results])
     peer = np.array([r["peer_ms"] for r in results])
     q1, med, q3 = np.percentile(recover, [25, 50, 75])
@@ -161,7 +160,6 @@ def main() -> None:
     if args.json:
         print(json.dumps(report, indent=2))
         return
-    print()
     print(f"kill -9 campaign: {report['runs']} runs (seed {args.seed})")
     for key in (
         "nothing_lost",
