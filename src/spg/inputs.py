@@ -109,7 +109,7 @@ def read_text(path: str | Path, *, max_bytes: int = MAX_TEXT_BYTES) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise InputError(
-            f"not a UTF-8 text file (byte {exc.start}): cannot read it", source=str(path)
+            f"not a UTF-8 text file (byte {exc.start}): cannot read the file", source=str(path)
         ) from None
 
 
