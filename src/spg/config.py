@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from spg.config_qa import QATolerances, parse_qa
 from spg.errors import InputError
 from spg.room.chair import ChairAxes
 from spg.room.presets import LayoutName, layout
@@ -218,6 +219,8 @@ class RoomConfig:
     stations : tuple of StationConfig
         Stations defined in the file, replacing or adding to the layout's.
     tolerances : Tolerances
+    qa : QATolerances
+        The QA programme's tolerances (``[qa]``, :mod:`spg.config_qa`).
     """
 
     source: str = "<default>"
@@ -228,6 +231,7 @@ class RoomConfig:
     cameras: tuple[CameraConfig, ...] = field(default_factory=_default_cameras)
     stations: tuple[StationConfig, ...] = ()
     tolerances: Tolerances = field(default_factory=Tolerances)
+    qa: QATolerances = field(default_factory=QATolerances)
 
     @property
     def simulated(self) -> bool:
@@ -326,6 +330,18 @@ class _Table:
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise self.error(name, "must be a list of strings")
         return list(value)
+
+    def numbers(self, name: str, default: tuple[float, ...], lo: float, hi: float) -> list[float]:
+        value = self._take(name, list(default))
+        if (
+            not isinstance(value, list)
+            or not value
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        ):
+            raise self.error(name, f"must be a non-empty list of numbers, got {value!r}")
+        if not all(math.isfinite(v) and lo <= v <= hi for v in value):
+            raise self.error(name, f"every value must be within {lo:g}..{hi:g}, got {value}")
+        return [float(v) for v in value]
 
     def done(self, context: str = "") -> None:
         """Raise on the first key nobody took."""
@@ -534,6 +550,7 @@ def parse_config(
             )
         seen_channels[camera.channel] = camera.name
     tolerances = _parse_tolerances(root.table("tolerances"))
+    qa = parse_qa(root.table("qa"))
     root.done()
     return RoomConfig(
         source=source,
@@ -544,6 +561,7 @@ def parse_config(
         cameras=cameras,
         stations=stations,
         tolerances=tolerances,
+        qa=qa,
     )
 
 

@@ -17,6 +17,10 @@ virtual (frame *k* at ``k / frame_rate``); with a clock each grab waits for the 
 consumer slower than the frame rate sees frame numbers skip — dropped frames, which the guard
 reports.
 
+A frame-path latency (:attr:`SimulatedCameras.latency_s`, a QA defect of docs/QA.md) renders
+the room as it was that long before the frame's time stamp: the chair's pose from the history of
+earlier grabs and the patient's motion at the earlier time.
+
 Speed: each camera's background (ambient light, distractors, vignetting and a few independent
 noise realisations) is prepared once (:class:`~spg.imaging.synth.FrameRenderer`); a frame then
 costs only the targets' neighbourhoods.  Consecutive frames never reuse a noise realisation, so an
@@ -25,6 +29,7 @@ honest simulated frame never looks frozen to the guard.  Everything is determini
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -197,6 +202,10 @@ class SimulatedCameras:
         self._renderers: dict[str, tuple[tuple[object, ...], list[FrameRenderer]]] = {}
         self._last_pick: dict[str, int] = {}
         self.last: SimulatedGrab | None = None
+        self.latency_s = 0.0
+        """Frame-path latency: each frame shows the room this long before its time stamp, s."""
+        self._pose_times: list[float] = []
+        self._poses: list[RigidTransform] = []
 
     # ------------------------------------------------------------------ control
     @property
@@ -220,6 +229,31 @@ class SimulatedCameras:
             self._motion_start_s = None
         else:
             self._motion_start_s = start_s if start_s is not None else self._next_time()[1]
+
+    def set_clock(
+        self, clock: Callable[[], float] | None, sleep: Callable[[float], None] | None = None
+    ) -> None:
+        """Trigger on ``clock`` from now on (``None``: virtual time); frame numbers continue.
+
+        The next frame is taken at once; reset the rig's guard afterwards (the time stamps jump).
+        """
+        next_index = self._index + 1
+        self._clock = clock
+        self._sleep = sleep if sleep is not None else time.sleep
+        self._start_s = clock() - next_index * self.frame_interval_s if clock is not None else 0.0
+        self._pose_times.clear()
+        self._poses.clear()
+
+    def _delayed_support(self, stamp: float, support: RigidTransform) -> RigidTransform:
+        """The chair's pose ``latency_s`` before ``stamp`` (from the grabs' history)."""
+        self._pose_times.append(stamp)
+        self._poses.append(support)
+        if len(self._poses) > 512:
+            del self._pose_times[:256], self._poses[:256]
+        if self.latency_s <= 0.0:
+            return support
+        k = bisect.bisect_right(self._pose_times, stamp - self.latency_s + 1e-9) - 1
+        return self._poses[max(k, 0)]
 
     def _next_time(self) -> tuple[int, float]:
         """Index and capture time of the next trigger (without waiting)."""
@@ -338,8 +372,8 @@ class SimulatedCameras:
             if wait > 0:
                 self._sleep(wait)
         self._index = index
-        support = self.support_pose()
-        motion = self.head_motion(stamp, support)
+        support = self._delayed_support(stamp, self.support_pose())
+        motion = self.head_motion(stamp - self.latency_s, support)
         scene = self.room.scene(self._contents, support, motion)
         frames = []
         truths: dict[str, RenderTruth] = {}

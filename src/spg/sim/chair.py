@@ -82,6 +82,26 @@ class _ActiveMove:
     duration_s: float
     dropped_roll_deg: float
     fail_at_s: float | None
+    overshoot: float = 0.0
+
+
+# An overshooting controller runs past the target by ``overshoot`` of the move and returns to it
+# in this fraction of the nominal move time (the QA defect of docs/QA.md).
+_SETTLE_FRACTION = 0.5
+
+
+def _progress(move: _ActiveMove, elapsed_s: float) -> float:
+    """Fraction of the way from start to target after ``elapsed_s`` (> 1 while overshooting)."""
+    if move.duration_s == 0:
+        return 1.0
+    if move.overshoot == 0.0:
+        return min(max(elapsed_s / move.duration_s, 0.0), 1.0)
+    nominal = move.duration_s / (1.0 + _SETTLE_FRACTION)
+    tau = max(elapsed_s / nominal, 0.0)
+    if tau <= 1.0:
+        return tau * (1.0 + move.overshoot)
+    back = min((tau - 1.0) / _SETTLE_FRACTION, 1.0)
+    return 1.0 + move.overshoot * (1.0 - back)
 
 
 def _interpolate(a: ChairAxes, b: ChairAxes, f: float) -> ChairAxes:
@@ -109,6 +129,9 @@ class ChairModel:
         Axis speeds; all axes move together and arrive together.
     clock : callable, optional
         Monotonic seconds; inject a fake clock in tests.
+    overshoot : float
+        A faulty controller: every move runs past its target by this fraction of the move and
+        comes back (0 for a healthy chair; the QA defect ``chair-overshoot``).
 
     Notes
     -----
@@ -126,8 +149,12 @@ class ChairModel:
         speed_mm_s: float = 20.0,
         speed_deg_s: float = 3.0,
         clock: Callable[[], float] = time.monotonic,
+        overshoot: float = 0.0,
     ) -> None:
         self.geometry = geometry or ChairGeometry()
+        if not 0.0 <= overshoot <= 1.0:
+            raise InputError(f"must be within [0, 1], got {overshoot}", field="overshoot")
+        self.overshoot = float(overshoot)
         if not (speed_mm_s > 0 and speed_deg_s > 0):
             raise InputError("chair speeds must be positive", field="speed")
         self._rng = rng if rng is not None else np.random.default_rng(0)
@@ -244,10 +271,14 @@ class ChairModel:
             float(np.max(np.abs(d[:3]))) / self._speed_mm_s,
             float(np.max(np.abs(d[3:]))) / self._speed_deg_s,
         )
+        if self.overshoot > 0.0:
+            duration *= 1.0 + _SETTLE_FRACTION
         fail_at = 0.5 * duration if self._fault is ChairFault.DRIVE else None
         self._fault = ChairFault.NONE
         now = self._clock()
-        self._move = _ActiveMove(seq, start, target, now, duration, dropped, fail_at)
+        self._move = _ActiveMove(
+            seq, start, target, now, duration, dropped, fail_at, self.overshoot
+        )
         self._last_seq = seq
         self._state = ChairState.MOVING
 
@@ -255,8 +286,8 @@ class ChairModel:
         move = self._move
         if move is None:
             return self._axes
-        f = 1.0 if move.duration_s == 0 else (self._clock() - move.t0) / move.duration_s
-        return quantise(_interpolate(move.start, move.target, min(max(f, 0.0), 1.0)), self.geometry)
+        f = _progress(move, self._clock() - move.t0)
+        return quantise(_interpolate(move.start, move.target, f), self.geometry)
 
     def _advance(self) -> None:
         """Finish (or fail) the running move when its time has come; replies go to the outbox."""

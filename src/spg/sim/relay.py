@@ -3,7 +3,9 @@
 * :class:`RelayModule` — the module's behaviour: a relay that opens by itself when it is not
   refreshed within the watchdog time, and stays open after such a trip until it is commanded
   open (which clears the trip) and then closed again.  Faults for tests: a relay stuck open or
-  closed (read-back mismatch).
+  closed (read-back mismatch); a slow contact that opens ``open_delay_s`` after the command
+  (the QA defect of docs/QA.md).  The module keeps the time of every opening of its contact
+  (:attr:`RelayModule.openings`, on its clock): the relay side's witness of a beam hold.
 * :class:`SimulatedRelay` — a :class:`~spg.devices.protocols.Relay` on a module in the same
   process (no I/O), for fast unit tests and the demo.
 * :class:`ModbusRelaySimulator` — the module as a real Modbus TCP server on 127.0.0.1
@@ -50,25 +52,47 @@ class RelayModule:
         The relay opens when it has not been closed or refreshed for this long.
     clock : callable, optional
         Monotonic seconds.
+    open_delay_s : float
+        How long the contact takes to open after an open command (0: at once).  A healthy
+        relay opens within milliseconds; a slow one (worn contact, wrong module) is a QA
+        defect.
     """
 
-    def __init__(self, watchdog_s: float = 0.1, *, clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        watchdog_s: float = 0.1,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        open_delay_s: float = 0.0,
+    ):
         if not 0.0 < watchdog_s <= 60.0:
             raise InputError(f"must be within (0, 60] s, got {watchdog_s}", field="watchdog_s")
+        if not 0.0 <= open_delay_s <= 10.0:
+            raise InputError(f"must be within [0, 10] s, got {open_delay_s}", field="open_delay_s")
         self.watchdog_s = float(watchdog_s)
+        self.open_delay_s = float(open_delay_s)
         self._clock = clock
         self._lock = threading.Lock()
         self._energised = False
         self._deadline = 0.0
+        self._open_at: float | None = None
         self._tripped = False
         self._stuck: bool | None = None
         self.trips = 0
+        self.openings: list[float] = []
+        """Times (module clock, s) at which the contact opened, oldest first."""
 
     def _update(self) -> None:
+        if self._energised and self._open_at is not None and self._clock() >= self._open_at:
+            self._energised = False
+            self.openings.append(self._open_at)
+            self._open_at = None
         if self._energised and self._clock() > self._deadline:
             self._energised = False
             self._tripped = True
             self.trips += 1
+            self.openings.append(self._deadline)
+            self._open_at = None
 
     def command(self, closed: bool) -> None:
         """Close (and re-arm) or open (and clear a trip) the relay."""
@@ -77,10 +101,18 @@ class RelayModule:
             if closed:
                 if not self._tripped:
                     self._energised = True
+                    self._open_at = None
                     self._deadline = self._clock() + self.watchdog_s
             else:
-                self._energised = False
                 self._tripped = False
+                if self._energised and self.open_delay_s > 0.0:
+                    if self._open_at is None:
+                        self._open_at = self._clock() + self.open_delay_s
+                        # A slow contact stays closed until then, whatever the watchdog says.
+                        self._deadline = max(self._deadline, self._open_at)
+                elif self._energised:
+                    self._energised = False
+                    self.openings.append(self._clock())
 
     def clear_trip(self) -> None:
         """Clear a watchdog trip without changing the (open) relay."""
@@ -100,6 +132,18 @@ class RelayModule:
         with self._lock:
             self._update()
             return self._energised if self._stuck is None else self._stuck
+
+    def opened_at(self) -> list[float]:
+        """Times (module clock, s) at which the contact opened, oldest first, up to now."""
+        with self._lock:
+            self._update()
+            return list(self.openings)
+
+    def contact(self) -> bool:
+        """The contact itself (True = closed), whatever a stuck read-back says."""
+        with self._lock:
+            self._update()
+            return self._energised
 
     @property
     def tripped(self) -> bool:

@@ -67,14 +67,42 @@ class ChairLink(enum.Enum):
 
 
 class _ScaledClock:
-    """Monotonic seconds running ``factor`` times faster than the wall clock (chair moves)."""
+    """Monotonic seconds running ``factor`` times faster than the wall clock (chair moves).
+
+    It can be held and stepped (the QA dynamic test takes each frame at a known instant of the
+    chair's trajectory) and released again; it never runs backwards.
+    """
 
     def __init__(self, factor: float) -> None:
         self.factor = float(factor)
         self._t0 = time.monotonic()
+        self._held: float | None = None
 
     def __call__(self) -> float:
+        if self._held is not None:
+            return self._held
         return (time.monotonic() - self._t0) * self.factor
+
+    def hold(self) -> float:
+        """Stop the clock where it is; returns its time, s."""
+        if self._held is None:
+            self._held = self()
+        return self._held
+
+    def step(self, dt_s: float) -> float:
+        """Advance the held clock by ``dt_s`` (>= 0) seconds; returns its time."""
+        if self._held is None:
+            raise InputError("the chair clock is not held", field="clock")
+        if not dt_s >= 0.0:
+            raise InputError(f"must be >= 0 s, got {dt_s}", field="dt_s")
+        self._held += float(dt_s)
+        return self._held
+
+    def release(self) -> None:
+        """Run again from the held time on."""
+        if self._held is not None:
+            self._t0 = time.monotonic() - self._held / self.factor
+            self._held = None
 
 
 def _random_seating(room: Room, rng: np.random.Generator) -> RigidTransform:
@@ -133,6 +161,8 @@ class SimulatedRoom:
         chair_cfg = config.chair
         self.chair_geometry = ChairGeometry(has_roll_axis=chair_cfg.roll_axis)
         self._clock = _ScaledClock(time_scale)
+        self.chair_clock = self._clock
+        """The chair controller's clock (hold, step, release: the QA dynamic test)."""
         self.chair_model = ChairModel(
             self.chair_geometry,
             rng=np.random.default_rng([chair_cfg.seed, self.seed]),
@@ -168,6 +198,10 @@ class SimulatedRoom:
         )
         assert config.interlock.kind is InterlockKind.SIM
         assert config.chair.kind is ChairKind.SIM
+        self.relay_open_delay_s = 0.0
+        """How long the simulated relay contact takes to open (a QA defect), s."""
+        self.relay_module: RelayModule | None = None
+        """The relay module behind the last permit opened by :meth:`interlock`."""
 
     # ------------------------------------------------------------------ RoomSetup
     @property
@@ -253,7 +287,10 @@ class SimulatedRoom:
     def interlock(self, clock: Callable[[], float] = time.monotonic) -> HeartbeatInterlock:
         """A fail-safe permit on a simulated relay module (``[interlock] kind = "sim"``)."""
         cfg = self.interlock_config
-        module = RelayModule(cfg.watchdog_ms / 1000.0, clock=clock)
+        module = RelayModule(
+            cfg.watchdog_ms / 1000.0, clock=clock, open_delay_s=self.relay_open_delay_s
+        )
+        self.relay_module = module
         return HeartbeatInterlock(
             SimulatedRelay(module),
             heartbeat_timeout_s=cfg.heartbeat_timeout_ms / 1000.0,

@@ -464,4 +464,8 @@ RECORD_TABLES: tuple[str, ...] = (
     "monitoring_summaries",
     "permit_changes",
     "operator_actions",
+    # The QA programme (spg.store.db_qa, migration 0004_qa).
+    "qa_runs",
+    "qa_results",
+    "qa_acknowledgements",
 )

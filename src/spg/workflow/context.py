@@ -279,6 +279,9 @@ class WorkflowContext:
         Who is at the console, for the operator-action records.
     session : Session, optional
         The session state; by default restored from the records (:func:`restore_session`).
+    qa_required : bool
+        Refuse the patient stages while a failed daily QA is unacknowledged (a configured room;
+        :mod:`spg.workflow.qa.gate`).
     """
 
     def __init__(
@@ -298,6 +301,7 @@ class WorkflowContext:
         clock: Callable[[], float] = time.monotonic,
         operator: str = "operator",
         session: Session | None = None,
+        qa_required: bool = False,
     ) -> None:
         names = [c.name for c in cameras]
         if len(set(names)) != len(names) or not names:
@@ -319,6 +323,7 @@ class WorkflowContext:
         self.clock = clock
         self.operator = operator
         self.session = session if session is not None else restore_session(store, self.cameras)
+        self.qa_required = bool(qa_required)
 
     # ------------------------------------------------------------------ cameras
     @property

@@ -45,6 +45,7 @@ from spg.store import PlanItemKind, PlanPoint, PositioningOutcome
 from spg.workflow._capture import capture
 from spg.workflow._chair import move_chair
 from spg.workflow.context import SceneKind, WorkflowContext
+from spg.workflow.qa.gate import require_daily_qa
 from spg.workflow.references import (
     OperatorNaming,
     ReferenceIdentification,
@@ -354,6 +355,7 @@ def position_patient(
         When the chair or a camera fails; the run is recorded as aborted first.
     """
     ctx.session.require(Stage.POSITIONING)
+    require_daily_qa(ctx, "positioning")
     if not identification.confirmed:
         raise StageRefused(
             "positioning needs the operator to confirm the identification of the reference targets"

@@ -38,6 +38,7 @@ from spg.workflow.monitoring.run import (
     monitor_session,
 )
 from spg.workflow.positioning import PositioningResult, identify_and_position
+from spg.workflow.qa.gate import require_daily_qa
 from spg.workflow.references import ReferenceIdentification
 from spg.workflow.session import Stage
 
@@ -117,6 +118,7 @@ def monitor_positioned(
     StageRefused
         The session refuses monitoring (e.g. no positioning within tolerance for this plan).
     """
+    require_daily_qa(ctx, "monitoring")
     reference = reference_from_positioning(positioned, diameters_mm=diameters_mm)
     names = ctx.camera_names
     missing = [n for n in names if n not in positioned.cameras or n not in positioned.thresholds]

@@ -1,0 +1,175 @@
+"""Locating the QA phantom from one grab, and tracking it frame by frame (shared by the tests).
+
+The phantom's reference targets are matched between the cameras (§4.3.2) and named by their
+pattern of distances in its plan, as automatic positioning names a patient's (§8.4.1); tracking
+names them again near their expected positions (§8.4.5).  The scan → beam transform is the
+rigid least-squares fit of Eq. 8.1-8.2 with the scale held at 1 (a phantom does not shrink).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from spg.devices.protocols import Frame
+from spg.errors import SPGError
+from spg.formats.plan import Plan
+from spg.geometry.dlt import DLTCamera
+from spg.geometry.intersection import intersect
+from spg.geometry.similarity import ScaleMode, SimilarityFit, fit_similarity
+from spg.geometry.validate import FloatArray
+from spg.identify.matching import MatchSettings, match_targets
+from spg.identify.pattern import name_by_pattern
+from spg.identify.predicted import identify_by_prediction
+from spg.workflow._capture import capture
+from spg.workflow.context import WorkflowContext
+
+__all__ = ["PhantomFix", "PhantomNotFound", "locate_phantom", "rotation_angle_deg", "track"]
+
+_MIN_TARGETS = 4
+
+
+class PhantomNotFound(SPGError):
+    """The phantom's targets could not be found or named in the images."""
+
+
+@dataclass(frozen=True)
+class PhantomFix:
+    """The phantom located in one grab.
+
+    Attributes
+    ----------
+    ids : tuple of str
+        Reference targets named and intersected.
+    points_beam_mm : (K, 3) ndarray
+        Their intersected positions, beam mm.
+    fit : SimilarityFit
+        ``beam_from_scan`` (scale 1).
+    thresholds : dict of str to int
+    timestamp_s : float
+        The grab's capture time.
+    seen : (C, K) ndarray of bool
+        Which camera saw which target.
+    """
+
+    ids: tuple[str, ...]
+    points_beam_mm: FloatArray
+    fit: SimilarityFit
+    thresholds: dict[str, int]
+    timestamp_s: float
+    seen: NDArray[np.bool_]
+
+    def target_beam_mm(self, plan: Plan) -> FloatArray:
+        """The plan's tumour (the phantom's hidden target) where this fix puts it, mm."""
+        return np.asarray(self.fit.apply(plan.tumour_scan[None])[0], dtype=np.float64)
+
+
+def rotation_angle_deg(R: FloatArray) -> float:
+    """The angle of a rotation matrix, degrees."""
+    cos = (float(np.trace(R)) - 1.0) / 2.0
+    return math.degrees(math.acos(min(1.0, max(-1.0, cos))))
+
+
+def _fit(plan: Plan, ids: tuple[str, ...], points: FloatArray) -> SimilarityFit:
+    index = {i: k for k, i in enumerate(plan.reference_ids)}
+    scan = plan.references_scan[[index[i] for i in ids]]
+    return fit_similarity(
+        scan, points, source="scan", target="beam", ids=ids, scale=ScaleMode.FIXED
+    )
+
+
+def locate_phantom(
+    ctx: WorkflowContext, plan: Plan, cameras: dict[str, DLTCamera] | None = None
+) -> PhantomFix:
+    """Grab, match, name by the plan's pattern, intersect and fit (see the module notes).
+
+    Raises
+    ------
+    PhantomNotFound
+        Fewer than four reference targets named in two cameras.
+    """
+    cameras = cameras if cameras is not None else ctx.calibrated_cameras()
+    frames = ctx.grab()
+    captures = {
+        n: capture(frames[n], ctx.slot(name=n).pixel, ctx.threshold(n), ctx.settings.target_size_px)
+        for n in cameras
+    }
+    cfg = ctx.settings
+    settings = MatchSettings(
+        epipolar_gate_mm=cfg.epipolar_gate_mm,
+        volume_centre_mm=(0.0, 0.0, 0.0),
+        volume_radius_mm=cfg.volume_radius_mm,
+    )
+    matched = match_targets(
+        list(cameras.values()), [captures[n].image_mm for n in cameras], settings
+    )
+    if not matched.points:
+        raise PhantomNotFound("no phantom target was matched between the cameras (§4.3.2)")
+    named = name_by_pattern(matched.xyz, plan.reference_ids, plan.references_scan)
+    if not named.ok:
+        raise PhantomNotFound(f"the phantom's targets could not be named: {named.reason}")
+    by_id = {target: matched.points[point] for point, target in named.pairs}
+    ids = tuple(i for i in plan.reference_ids if i in by_id)
+    obs = np.full((len(cameras), len(ids), 2), np.nan)
+    for c, name in enumerate(cameras):
+        for k, i in enumerate(ids):
+            d = by_id[i].detections[c]
+            if d is not None:
+                obs[c, k] = captures[name].image_mm[d]
+    return _finish(plan, cameras, ids, obs, captures_thresholds(captures), frames)
+
+
+def captures_thresholds(captures: dict) -> dict[str, int]:  # type: ignore[type-arg]
+    """The threshold each capture used."""
+    return {n: int(c.threshold) for n, c in captures.items()}
+
+
+def _finish(
+    plan: Plan,
+    cameras: dict[str, DLTCamera],
+    ids: tuple[str, ...],
+    obs: FloatArray,
+    thresholds: dict[str, int],
+    frames: dict[str, Frame],
+) -> PhantomFix:
+    result = intersect(list(cameras.values()), obs)
+    ok = result.intersected
+    named = tuple(i for i, good in zip(ids, ok, strict=True) if good)
+    if len(named) < _MIN_TARGETS:
+        raise PhantomNotFound(
+            f"only {len(named)} phantom targets were seen by two cameras; {_MIN_TARGETS} needed"
+        )
+    points = result.points[ok]
+    stamp = float(next(iter(frames.values())).timestamp_s)
+    seen = ~np.isnan(obs[..., 0])[:, ok]
+    return PhantomFix(named, points, _fit(plan, named, points), thresholds, stamp, seen)
+
+
+def track(
+    ctx: WorkflowContext,
+    plan: Plan,
+    cameras: dict[str, DLTCamera],
+    previous: PhantomFix,
+    gate_px: float | None = None,
+) -> PhantomFix:
+    """Grab and name the targets near where ``previous`` saw them (§8.4.5), then fit."""
+    frames = ctx.grab()
+    ids = previous.ids
+    obs = np.full((len(cameras), len(ids), 2), np.nan)
+    gate = ctx.settings.reference_gate_px if gate_px is None else gate_px
+    thresholds = {}
+    for c, (name, camera) in enumerate(cameras.items()):
+        slot = ctx.slot(name=name)
+        found = capture(
+            frames[name], slot.pixel, previous.thresholds[name], ctx.settings.target_size_px
+        )
+        thresholds[name] = int(found.threshold)
+        predicted = slot.pixel.to_pixel(camera.project(previous.points_beam_mm))
+        named = identify_by_prediction(found.pixel, predicted, ids, gate_px=gate)
+        column = {i: k for k, i in enumerate(ids)}
+        for a in named.assignments:
+            obs[c, column[a.target_id]] = found.image_mm[a.detection]
+    return _finish(plan, cameras, ids, obs, thresholds, frames)

@@ -1,0 +1,250 @@
+"""What a QA test may need of the room beyond the workflow context: the injected capabilities.
+
+The QA stages never import the simulator.  A room hands them a :class:`QAEnvironment` whose
+members are small protocols; the simulated room (:mod:`spg.sim.qa`) provides all of them, with
+the truth a real room hides, and a configured room provides only what it really has.  A test
+whose capability is missing raises :class:`QAUnavailable` naming it.
+
+Frames: every pose is ``beam_from_scan`` (mm); times are seconds on the clock the capability
+names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, TypeVar
+
+from spg.devices.protocols import Interlock
+from spg.errors import StageRefused
+from spg.formats.plan import Plan
+from spg.geometry.frames import RigidTransform
+from spg.geometry.validate import FloatArray
+from spg.room.chair import ChairGeometry
+
+__all__ = [
+    "ChairKinematics",
+    "FaultBench",
+    "HoldWitness",
+    "MotionDrive",
+    "PhantomTruth",
+    "QAEnvironment",
+    "QAUnavailable",
+    "SteppedClock",
+]
+
+
+class QAUnavailable(StageRefused):
+    """A QA test needs a capability this room does not offer."""
+
+
+class PhantomTruth(Protocol):
+    """The QA phantom in the chair and where it really is.
+
+    ``plan`` is the phantom's CT: its reference targets, its hidden target (the plan's tumour)
+    and entry points, in the scan frame, mm.
+    """
+
+    @property
+    def plan(self) -> Plan:
+        """The phantom's plan (CT coordinates, scan frame, mm)."""
+        ...
+
+    @property
+    def target_diameter_mm(self) -> float:
+        """Diameter of its reference targets, mm."""
+        ...
+
+    def seat(self) -> None:
+        """Put the phantom in the chair (the operator's job in a real room)."""
+        ...
+
+    def true_beam_from_scan(self) -> RigidTransform:
+        """Where the phantom really is now (``beam_from_scan``, mm)."""
+        ...
+
+
+class SteppedClock(Protocol):
+    """The clock of the chair's motion, held and stepped by the dynamic test.
+
+    While held, the chair moves only when the test steps the clock, so every frame is taken at
+    a known instant of the commanded trajectory; each step is one camera frame interval.
+    """
+
+    def hold(self) -> float:
+        """Stop the clock; returns its time, s."""
+        ...
+
+    def step(self, dt_s: float) -> float:
+        """Advance the held clock by ``dt_s``; returns its time, s."""
+        ...
+
+    def release(self) -> None:
+        """Let the clock run again."""
+        ...
+
+
+class MotionDrive(Protocol):
+    """Moves the phantom through the tolerance at a known speed, in real time (latency test)."""
+
+    clock: Callable[[], float]
+    """The clock of the cameras' time stamps and of :meth:`crossing_s`, s."""
+
+    def realtime(self, on: bool) -> None:
+        """Trigger the cameras on :attr:`clock` (True) or return to their own timing (False)."""
+        ...
+
+    def start(self, velocity_mm_s: FloatArray, at_s: float) -> None:
+        """Translate the phantom at ``velocity_mm_s`` (beam frame) from ``at_s`` on."""
+        ...
+
+    def stop(self) -> None:
+        """Stop the phantom's motion (it stays where it is put back: at rest)."""
+        ...
+
+    def crossing_s(self, points_scan_mm: FloatArray, tolerance_mm: float) -> float:
+        """The true time at which the first of the points moved ``tolerance_mm``, s."""
+        ...
+
+
+class HoldWitness(Protocol):
+    """The beam permit over the relay's real transport, and the relay's own record of openings."""
+
+    def open_interlock(self) -> Interlock:
+        """A fail-safe permit (off) on the relay module over its transport."""
+        ...
+
+    def openings(self) -> list[float]:
+        """Times at which the relay contact opened, on :attr:`MotionDrive.clock`, s."""
+        ...
+
+    def close(self) -> None:
+        """Stop the transport."""
+        ...
+
+
+class FaultBench(Protocol):
+    """The faults of the interlock check that need the devices' insides (annual test).
+
+    Camera faults (an exception, a hang, a frozen or stale frame) are injected by the QA code
+    itself, around the rig; the relay and the scene need the room.
+    """
+
+    def relay_reads(self, contact: bool | None) -> None:
+        """Make the relay read back ``contact`` whatever is commanded (``None``: healthy)."""
+        ...
+
+    def occlude(self, on: bool) -> None:
+        """Hide the phantom's targets from the cameras (an occlusion, the lights off)."""
+        ...
+
+    def relay_open(self) -> bool:
+        """Whether the relay contact is really open now (the relay's own state)."""
+        ...
+
+
+@dataclass(frozen=True)
+class ChairKinematics:
+    """What the dynamic test needs to know of the chair to predict its trajectory.
+
+    Parameters
+    ----------
+    geometry : ChairGeometry
+        Its kinematics (``spg.room.chair``).
+    speed_mm_s, speed_deg_s : float
+        Its axis speeds: every axis moves together and all arrive together.
+    """
+
+    geometry: ChairGeometry
+    speed_mm_s: float
+    speed_deg_s: float
+
+
+@dataclass(frozen=True)
+class QAEnvironment:
+    """The capabilities a room offers its QA tests (``None``: not available there).
+
+    Parameters
+    ----------
+    interlock : callable, optional
+        Opens the room's beam permit (off).
+    phantom : PhantomTruth, optional
+    chair_clock : SteppedClock, optional
+    motion : MotionDrive, optional
+    witness : callable, optional
+        Opens a :class:`HoldWitness` (the relay on its real transport).
+    faults : FaultBench, optional
+    chair : ChairKinematics, optional
+        The chair's kinematics and speeds (the known trajectory of the dynamic test).
+    frame_interval_s : float
+        The cameras' frame interval.
+    monitoring_tolerance_mm : float
+        The treatment tolerance the beam-hold latency test moves the phantom through (§8.5).
+    simulated : bool
+        The room is simulated (QA refusal of patient stages applies to configured rooms).
+    room_name : str
+    """
+
+    interlock: Callable[[], Interlock] | None = None
+    phantom: PhantomTruth | None = None
+    chair_clock: SteppedClock | None = None
+    motion: MotionDrive | None = None
+    witness: Callable[[], HoldWitness] | None = None
+    faults: FaultBench | None = None
+    chair: ChairKinematics | None = None
+    frame_interval_s: float = 0.04
+    monitoring_tolerance_mm: float = 2.0
+    simulated: bool = False
+    room_name: str = "room"
+
+    def phantom_for(self, test: str) -> PhantomTruth:
+        """The phantom, or :class:`QAUnavailable` naming the test."""
+        return _need(self.phantom, "phantom", test)
+
+    def interlock_for(self, test: str) -> Callable[[], Interlock]:
+        """The permit opener, or :class:`QAUnavailable`."""
+        return _need(self.interlock, "interlock", test)
+
+    def chair_clock_for(self, test: str) -> SteppedClock:
+        """The stepped chair clock, or :class:`QAUnavailable`."""
+        return _need(self.chair_clock, "chair_clock", test)
+
+    def motion_for(self, test: str) -> MotionDrive:
+        """The phantom's motion drive, or :class:`QAUnavailable`."""
+        return _need(self.motion, "motion", test)
+
+    def witness_for(self, test: str) -> Callable[[], HoldWitness]:
+        """The relay witness opener, or :class:`QAUnavailable`."""
+        return _need(self.witness, "witness", test)
+
+    def chair_for(self, test: str) -> ChairKinematics:
+        """The chair's kinematics, or :class:`QAUnavailable`."""
+        return _need(self.chair, "chair", test)
+
+    def faults_for(self, test: str) -> FaultBench:
+        """The fault bench, or :class:`QAUnavailable`."""
+        return _need(self.faults, "faults", test)
+
+
+_T = TypeVar("_T")
+
+
+def _need(value: _T | None, capability: str, test: str) -> _T:
+    if value is None:
+        raise QAUnavailable(
+            f"QA test {test} needs {_WHAT[capability]}, which this room does not offer "
+            "(in a configured room the physicist's phantom prompts are not built yet; "
+            "run it in the simulated room)"
+        )
+    return value
+
+
+_WHAT = {
+    "interlock": "the beam permit relay",
+    "phantom": "a QA phantom with known truth",
+    "chair_clock": "a chair whose motion can be clocked frame by frame",
+    "motion": "a phantom moved at a known speed with known truth",
+    "witness": "the relay's own record of its openings over its real transport",
+    "faults": "a fault-injection bench",
+    "chair": "the chair's kinematics and speeds",
+}
