@@ -31,6 +31,7 @@ from spg.report.plots import monitoring_plot
 from spg.store import RecordStore, default_database
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import MonitorStageResult, SimulatedPatient, run_monitor_stage
+from spg.workflow.qa_gate import qa_notice
 from spg.workflow.rooms import open_room
 
 
@@ -191,6 +192,9 @@ def monitor_command(
             ) as bar,
         ):
             task = bar.add_task("monitoring", total=None)
+            notice = qa_notice(store)
+            if notice is not None:
+                err_console.print(f"[yellow]warning:[/yellow] {notice}", soft_wrap=True)
             ctx = room.context(store, directory, operator="spg command line")
             interlock = room.interlock()
             try:

@@ -30,6 +30,7 @@ from spg.store import RecordStore, default_database
 from spg.workflow.calibration import CameraCalibration, calibrate_room
 from spg.workflow.context import WorkflowContext
 from spg.workflow.positioning import PositioningResult, identify_and_position
+from spg.workflow.qa_gate import qa_notice
 from spg.workflow.references import ReferenceIdentification
 from spg.workflow.rooms import open_room
 from spg.workflow.system_check import SystemCheck, run_system_check
@@ -72,6 +73,9 @@ def _stage_context(
     room = open_room(room_config, seed=seed)
     try:
         with RecordStore.open(database) as store:
+            notice = qa_notice(store)
+            if notice is not None:
+                err_console.print(f"[yellow]warning:[/yellow] {notice}", soft_wrap=True)
             yield room.context(store, directory, operator="spg command line")
     finally:
         room.close()

@@ -19,6 +19,7 @@ import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -37,9 +38,11 @@ from spg.room.elements import TargetSet
 from spg.room.model import SceneContents
 from spg.sim.patient_motion import PatientMotionModel
 from spg.sim.relay import ModbusRelaySimulator, RelayModule
-from spg.sim.room import SimulatedRoom
 from spg.workflow.context import SceneKind
 from spg.workflow.qa.environment import ChairKinematics, QAEnvironment
+
+if TYPE_CHECKING:
+    from spg.sim.room import SimulatedRoom
 
 __all__ = [
     "CAMERA_BUMP_DEG",

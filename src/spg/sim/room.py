@@ -18,7 +18,7 @@ from __future__ import annotations
 import enum
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -45,6 +45,7 @@ from spg.room.model import Room, SceneContents
 from spg.sim.cameras import SimulatedCameras, simulated_rig
 from spg.sim.chair import ChairModel, SimulatedChair
 from spg.sim.chair_pty import PtyChairServer
+from spg.sim.qa import apply_defects, parse_defects, qa_environment
 from spg.sim.relay import RelayModule, SimulatedRelay
 from spg.store import RecordStore
 from spg.workflow.context import (
@@ -55,6 +56,7 @@ from spg.workflow.context import (
     WorkflowSettings,
     settings_from_config,
 )
+from spg.workflow.qa.environment import QAEnvironment
 
 __all__ = ["ChairLink", "SimulatedRoom"]
 
@@ -296,6 +298,18 @@ class SimulatedRoom:
             heartbeat_timeout_s=cfg.heartbeat_timeout_ms / 1000.0,
             clock=clock,
         )
+
+    # ------------------------------------------------------------------ QA
+    def qa_environment(self, defects: Sequence[str] = ()) -> QAEnvironment:
+        """The QA capabilities of this room (docs/QA.md), with ``defects`` built in first.
+
+        Raises
+        ------
+        InputError
+            An unknown defect name.
+        """
+        apply_defects(self, parse_defects(defects))
+        return qa_environment(self)
 
     # ------------------------------------------------------------------ truth
     def true_beam_from_scan(self) -> RigidTransform:

@@ -281,7 +281,7 @@ class WorkflowContext:
         The session state; by default restored from the records (:func:`restore_session`).
     qa_required : bool
         Refuse the patient stages while a failed daily QA is unacknowledged (a configured room;
-        :mod:`spg.workflow.qa.gate`).
+        :mod:`spg.workflow.qa_gate`).
     """
 
     def __init__(

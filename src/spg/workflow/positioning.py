@@ -45,7 +45,7 @@ from spg.store import PlanItemKind, PlanPoint, PositioningOutcome
 from spg.workflow._capture import capture
 from spg.workflow._chair import move_chair
 from spg.workflow.context import SceneKind, WorkflowContext
-from spg.workflow.qa.gate import require_daily_qa
+from spg.workflow.qa_gate import require_daily_qa
 from spg.workflow.references import (
     OperatorNaming,
     ReferenceIdentification,

@@ -9,6 +9,7 @@ with :meth:`close`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
 
@@ -16,6 +17,7 @@ from spg.config import RoomConfig
 from spg.devices.cameras import open_rig, room_for_config
 from spg.devices.factory import open_chair, open_interlock
 from spg.devices.protocols import Interlock
+from spg.errors import InputError
 from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient
 from spg.sim.room import ChairLink, SimulatedRoom
@@ -28,6 +30,7 @@ from spg.workflow.context import (
     WorkflowSettings,
     settings_from_config,
 )
+from spg.workflow.qa.environment import QAEnvironment
 
 __all__ = ["ConfiguredRoom", "OpenRoom", "open_room"]
 
@@ -48,6 +51,10 @@ class OpenRoom(Protocol):
 
     def interlock(self) -> Interlock:
         """The beam permit (off)."""
+        ...
+
+    def qa_environment(self, defects: Sequence[str] = ()) -> QAEnvironment:
+        """What the room offers its QA tests (docs/QA.md); ``defects`` only when simulated."""
         ...
 
     def close(self) -> None:
@@ -110,6 +117,28 @@ class ConfiguredRoom:
     def interlock(self) -> Interlock:
         """The configured permit relay behind the heartbeat interlock."""
         return open_interlock(self.config.interlock)
+
+    def qa_environment(self, defects: Sequence[str] = ()) -> QAEnvironment:
+        """The permit relay only: the phantom prompts of a real room are not built yet.
+
+        Raises
+        ------
+        InputError
+            When defects are asked for (they exist only in the simulated room).
+        """
+        if defects:
+            raise InputError(
+                "--sim-defect needs the simulated room; this room.toml names real devices",
+                field="--sim-defect",
+            )
+        rates = [float(v) for v in self.room.frame_rates_hz().values()]
+        return QAEnvironment(
+            interlock=self.interlock,
+            frame_interval_s=1.0 / min(rates) if rates else 0.04,
+            monitoring_tolerance_mm=self.config.tolerances.monitoring_mm,
+            simulated=False,
+            room_name=self.config.name,
+        )
 
     def close(self) -> None:
         """Release the chair and the cameras."""

@@ -38,7 +38,7 @@ from spg.workflow.monitoring.run import (
     monitor_session,
 )
 from spg.workflow.positioning import PositioningResult, identify_and_position
-from spg.workflow.qa.gate import require_daily_qa
+from spg.workflow.qa_gate import require_daily_qa
 from spg.workflow.references import ReferenceIdentification
 from spg.workflow.session import Stage
 

@@ -103,7 +103,7 @@ def calibration_worst(qa: QAContext) -> QAResult:
         return QAResult.failed("calibration-worst", tol, "mm", check)
     _, worst, worst_id, n = check
     return QAResult.judge(
-        "calibration-worst", worst, tol, "mm", f"control target {worst_id} of {n}"
+        "calibration-worst", worst, tol, "mm", f"control target {worst_id} (the worst of {n})"
     )
 
 

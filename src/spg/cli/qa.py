@@ -1,0 +1,280 @@
+"""``spg qa``: the QA programme on the command line (docs/QA.md).
+
+``spg qa daily|monthly|annual [--test NAME …] [--json] [--sim-defect NAME …] [--report DIR]``
+runs the tests of a frequency in the configured room (simulated by default) and records the run;
+``spg qa list`` lists the tests; ``spg qa trend NAME --plot FILE`` plots a test over its runs;
+``spg qa acknowledge RUN --reason TEXT`` records a physicist's review of a failed run;
+``spg qa report RUN --out FILE`` writes a run's report (``.txt`` or ``.html``).
+
+Exit status: 0 every test passed; 1 a test failed; 2 bad input or a refusal.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from spg.cli._render import console, emit_json, err_console
+from spg.cli.app import app
+from spg.config import load_config
+from spg.errors import InputError
+from spg.report.qa import qa_html_report, qa_text_report, qa_trend_plot
+from spg.store import RecordStore, default_database
+from spg.workflow.qa.runner import TESTS, run_qa, test_named
+from spg.workflow.qa.types import Frequency, QARun, QATest
+from spg.workflow.qa_gate import qa_notice
+from spg.workflow.rooms import open_room
+
+qa_app = typer.Typer(
+    help="The QA programme: daily, monthly and annual tests, trends and reports (docs/QA.md).",
+    no_args_is_help=True,
+)
+app.add_typer(qa_app, name="qa")
+
+ConfigOption = Annotated[
+    Path | None,
+    typer.Option("--config", help="room.toml (default: the fully simulated room).", dir_okay=False),
+]
+DbOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--db", help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
+        dir_okay=False,
+    ),
+]  # fmt: skip
+CalibrationsOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--calibrations",
+        help="Directory of the stations' parameter files (default: spg-calibrations/ beside "
+        "the database).",
+        file_okay=False,
+    ),
+]
+SeedOption = Annotated[
+    int, typer.Option("--sim-seed", help="Seed of the simulated room (same in every command).")
+]
+TestOption = Annotated[
+    list[str] | None, typer.Option("--test", help="Run only this test (repeatable).")
+]
+DefectOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--sim-defect",
+        help="Build a defect into the simulated room (repeatable): camera-bump, "
+        "scaled-control-frame, slow-relay, chair-overshoot, frame-latency.",
+    ),
+]
+ReportOption = Annotated[
+    Path | None,
+    typer.Option("--report", help="Write qa-RUN.txt and qa-RUN.html into this directory.",
+                 file_okay=False),
+]  # fmt: skip
+OperatorOption = Annotated[str, typer.Option("--operator", help="Who runs the QA (recorded).")]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+
+
+def _database(db: Path | None) -> Path:
+    return db if db is not None else default_database()
+
+
+def _run(
+    frequency: Frequency,
+    config: Path | None,
+    db: Path | None,
+    calibrations: Path | None,
+    seed: int,
+    tests: list[str] | None,
+    defects: list[str] | None,
+    report: Path | None,
+    operator: str,
+    json_output: bool,
+) -> None:
+    room_config = load_config(config)
+    database = _database(db)
+    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
+    room = open_room(room_config, seed=seed)
+    try:
+        env = room.qa_environment(defects or [])
+        with RecordStore.open(database) as store:
+            notice = qa_notice(store)
+            if notice is not None and not json_output:
+                err_console.print(f"[yellow]warning:[/yellow] {notice}", soft_wrap=True)
+            ctx = room.context(store, directory, operator=operator)
+
+            def progress(test: QATest, result: object) -> None:
+                if not json_output:
+                    err_console.print(f"  {test.name} done", soft_wrap=True)
+
+            run = run_qa(
+                ctx, env, frequency, tests=tests or [], tolerances=room_config.qa,
+                progress=progress,
+            )  # fmt: skip
+            written = _write_report(store, run.run_id, report) if report is not None else []
+    finally:
+        room.close()
+    if json_output:
+        emit_json(run.to_json() | {"reports": [str(p) for p in written]})
+    else:
+        _print(run)
+        for path in written:
+            console.print(f"report: {path}")
+    raise typer.Exit(0 if run.passed else 1)
+
+
+def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path]:
+    directory.mkdir(parents=True, exist_ok=True)
+    record = store.qa_run(run_id)
+    acks = store.qa_acknowledgements(run_id)
+    text_path = directory / f"qa-{run_id}.txt"
+    text_path.write_text(qa_text_report(record, acks), encoding="utf-8")
+    html_path = directory / f"qa-{run_id}.html"
+    html_path.write_text(qa_html_report(record, acks), encoding="utf-8")
+    return [text_path, html_path]
+
+
+def _print(run: QARun) -> None:
+    table = Table(title=f"{run.frequency.value} QA, run {run.run_id} ({run.room})")
+    for column in ("test", "value", "tolerance", "unit", "result", "detail"):
+        table.add_column(column)
+    for r in run.results:
+        value = "-" if r.value is None else f"{r.value:.3f}"
+        verdict = "[green]pass[/green]" if r.passed else "[red]FAIL[/red]"
+        table.add_row(r.name, value, f"{r.tolerance:g}", r.unit, verdict, r.detail)
+    console.print(table)
+    if run.passed:
+        console.print(f"{run.frequency.value} QA [green]passed[/green].")
+    else:
+        console.print(
+            f"{run.frequency.value} QA [red]FAILED[/red]: {', '.join(run.failed)}. A physicist "
+            f"must review it: spg qa acknowledge {run.run_id} --reason …",
+            soft_wrap=True,
+        )
+
+
+def _command(frequency: Frequency) -> None:
+    def command(
+        config: ConfigOption = None,
+        db: DbOption = None,
+        calibrations: CalibrationsOption = None,
+        seed: SeedOption = 0,
+        test: TestOption = None,
+        sim_defect: DefectOption = None,
+        report: ReportOption = None,
+        operator: OperatorOption = "spg command line",
+        json_output: JsonOption = False,
+    ) -> None:
+        _run(frequency, config, db, calibrations, seed, test, sim_defect, report, operator,
+             json_output)  # fmt: skip
+
+    names = ", ".join(t.name for t in TESTS if t.frequency is frequency)
+    command.__doc__ = f"Run the {frequency.value} QA tests ({names}) and record the run."
+    qa_app.command(frequency.value)(command)
+
+
+for _frequency in Frequency:
+    _command(_frequency)
+
+
+@qa_app.command("list")
+def list_command(json_output: JsonOption = False) -> None:
+    """List the QA tests with their frequency and source."""
+    if json_output:
+        emit_json(
+            {
+                "tests": [
+                    {"name": t.name, "frequency": t.frequency.value, "summary": t.summary,
+                     "source": t.source}
+                    for t in TESTS
+                ]
+            }
+        )  # fmt: skip
+        return
+    table = Table(title="QA tests (docs/QA.md)")
+    for column in ("test", "frequency", "checks", "source"):
+        table.add_column(column)
+    for t in TESTS:
+        table.add_row(t.name, t.frequency.value, t.summary, t.source)
+    console.print(table)
+
+
+@qa_app.command("trend")
+def trend_command(
+    name: Annotated[str, typer.Argument(help="The test (spg qa list).")],
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Write the trend plot (PNG).", dir_okay=False)
+    ] = None,
+    db: DbOption = None,
+    json_output: JsonOption = False,
+) -> None:
+    """A test's values over its runs, against the tolerance band."""
+    test_named(name)
+    with RecordStore.open(_database(db), create=False) as store:
+        points = store.qa_trend(name)
+    if not points:
+        raise InputError(f"no stored result of QA test {name!r}", field="NAME")
+    written = qa_trend_plot(points, plot) if plot is not None else None
+    if json_output:
+        emit_json(
+            {
+                "name": name,
+                "plot": None if written is None else str(written),
+                "runs": [
+                    {"run_id": run_id, "at": at.isoformat(), "passed": r.passed,  # type: ignore[attr-defined]
+                     "value": r.value, "tolerance": r.tolerance, "unit": r.unit}
+                    for at, run_id, r in points
+                ],
+            }
+        )  # fmt: skip
+        return
+    table = Table(title=f"QA trend: {name}")
+    for column in ("run", "when", "value", "tolerance", "result"):
+        table.add_column(column)
+    for at, run_id, r in points:
+        value = "-" if r.value is None else f"{r.value:.3f}"
+        table.add_row(
+            str(run_id), f"{at:%Y-%m-%d %H:%M}", value, f"{r.tolerance:g} {r.unit}",  # type: ignore[str-format]
+            "pass" if r.passed else "FAIL",
+        )  # fmt: skip
+    console.print(table)
+    if written is not None:
+        console.print(f"plot: {written}")
+
+
+@qa_app.command("acknowledge")
+def acknowledge_command(
+    run: Annotated[int, typer.Argument(help="The failed QA run.")],
+    reason: Annotated[str, typer.Option("--reason", help="What was found and done (recorded).")],
+    physicist: Annotated[
+        str, typer.Option("--physicist", help="Who reviewed the run (recorded).")
+    ] = "physicist",
+    db: DbOption = None,
+) -> None:
+    """Record a physicist's review of a failed QA run: the stages stop warning about it."""
+    if not reason.strip():
+        raise InputError("an acknowledgement needs a reason", field="--reason")
+    with RecordStore.open(_database(db), create=False) as store:
+        ack = store.acknowledge_qa(run, physicist=physicist, reason=reason)
+    console.print(f"QA run {run} acknowledged by {physicist} (acknowledgement {ack}).")
+
+
+@qa_app.command("report")
+def report_command(
+    run: Annotated[int, typer.Argument(help="The QA run.")],
+    out: Annotated[Path, typer.Option("--out", help="A .txt or .html file.", dir_okay=False)],
+    db: DbOption = None,
+) -> None:
+    """Write a QA run's report as text or HTML."""
+    suffix = out.suffix.lower()
+    if suffix not in (".txt", ".html"):
+        raise InputError("give a .txt or .html file", source=str(out), field="--out")
+    with RecordStore.open(_database(db), create=False) as store:
+        record = store.qa_run(run)
+        acks = store.qa_acknowledgements(run)
+    body = qa_text_report(record, acks) if suffix == ".txt" else qa_html_report(record, acks)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(body, encoding="utf-8")
+    console.print(f"report: {out}")
