@@ -223,7 +223,7 @@ def trend_command(
                 "name": name,
                 "plot": None if written is None else str(written),
                 "runs": [
-                    {"run_id": run_id, "at": at.isoformat(), "passed": r.passed,  # type: ignore[attr-defined]
+                    {"run_id": run_id, "at": at.isoformat(), "passed": r.passed,
                      "value": r.value, "tolerance": r.tolerance, "unit": r.unit}
                     for at, run_id, r in points
                 ],
@@ -236,7 +236,7 @@ def trend_command(
     for at, run_id, r in points:
         value = "-" if r.value is None else f"{r.value:.3f}"
         table.add_row(
-            str(run_id), f"{at:%Y-%m-%d %H:%M}", value, f"{r.tolerance:g} {r.unit}",  # type: ignore[str-format]
+            str(run_id), f"{at:%Y-%m-%d %H:%M}", value, f"{r.tolerance:g} {r.unit}",
             "pass" if r.passed else "FAIL",
         )  # fmt: skip
     console.print(table)

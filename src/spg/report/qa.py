@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import base64
+import datetime as dt
 import html
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,7 +26,7 @@ from spg.store.write_qa import QAAcknowledgementRecord, QAResultRecord, QARunRec
 
 __all__ = ["qa_html_report", "qa_text_report", "qa_trend_plot"]
 
-TrendPoint = tuple[object, int, QAResultRecord]
+TrendPoint = tuple[dt.datetime, int, QAResultRecord]
 
 
 def _value(r: QAResultRecord) -> str:
@@ -136,7 +137,7 @@ def qa_trend_plot(points: Sequence[TrendPoint], path: str | Path) -> Path:
         raise InputError(f"points of several tests: {', '.join(sorted(names))}", field="points")
     name = names.pop()
     unit = points[-1][2].unit
-    times = [p[0] for p in points]
+    times = np.array([p[0] for p in points], dtype="datetime64[us]")
     values = np.array([np.nan if p[2].value is None else p[2].value for p in points])
     limits = np.array([p[2].tolerance for p in points])
     failed = np.array([not p[2].passed for p in points])
@@ -148,7 +149,7 @@ def qa_trend_plot(points: Sequence[TrendPoint], path: str | Path) -> Path:
     ax.plot(times, values, "o-", color="#1f4e9c", ms=4, lw=1.0, label=name)
     if failed.any():
         ax.plot(
-            np.array(times, dtype=object)[failed],
+            times[failed],
             values[failed],
             "x",
             color="#b00000",

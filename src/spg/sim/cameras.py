@@ -206,6 +206,7 @@ class SimulatedCameras:
         """Frame-path latency: each frame shows the room this long before its time stamp, s."""
         self._pose_times: list[float] = []
         self._poses: list[RigidTransform] = []
+        self._buffer_frames = 0
 
     # ------------------------------------------------------------------ control
     @property
@@ -231,12 +232,22 @@ class SimulatedCameras:
             self._motion_start_s = start_s if start_s is not None else self._next_time()[1]
 
     def set_clock(
-        self, clock: Callable[[], float] | None, sleep: Callable[[float], None] | None = None
+        self,
+        clock: Callable[[], float] | None,
+        sleep: Callable[[float], None] | None = None,
+        *,
+        buffer_frames: int = 0,
     ) -> None:
         """Trigger on ``clock`` from now on (``None``: virtual time); frame numbers continue.
 
         The next frame is taken at once; reset the rig's guard afterwards (the time stamps jump).
+        With ``buffer_frames`` the frame grabber queues that many frames for a late consumer, as a
+        grabber's ring buffer does: a late frame arrives late with its own time stamp instead of
+        being dropped, until the consumer falls more than the buffer behind.
         """
+        if buffer_frames < 0:
+            raise InputError(f"must be >= 0, got {buffer_frames}", field="buffer_frames")
+        self._buffer_frames = int(buffer_frames)
         next_index = self._index + 1
         self._clock = clock
         self._sleep = sleep if sleep is not None else time.sleep
@@ -260,7 +271,9 @@ class SimulatedCameras:
         index = self._index + 1
         if self._clock is not None:
             now = self._clock() - self._start_s
-            index = max(index, math.ceil(now / self.frame_interval_s - 1e-9))
+            due = math.ceil(now / self.frame_interval_s - 1e-9)
+            if due - index > self._buffer_frames:
+                index = max(index, due)
         return index, self._start_s + index * self.frame_interval_s
 
     def support_pose(self) -> RigidTransform:

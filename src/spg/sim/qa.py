@@ -64,7 +64,9 @@ CONTROL_FRAME_SCALE = 1.003
 #: The slow relay: its contact opens this long after the open command, s.
 SLOW_RELAY_S = 0.150
 #: The overshooting chair: every move runs past its target by this fraction of the move.
-CHAIR_OVERSHOOT = 0.15
+CHAIR_OVERSHOOT = 0.30
+#: Frames the simulated frame grabber queues for a late consumer in real-time mode.
+_GRABBER_BUFFER = 4
 #: The latency added in the frame path: frames show the room this long before their stamp, s.
 FRAME_LATENCY_S = 0.150
 
@@ -175,7 +177,9 @@ class _Motion:
         self._start = 0.0
 
     def realtime(self, on: bool) -> None:
-        self._sim.cameras.set_clock(self.clock if on else None)
+        # A frame grabber's ring buffer of a few frames: on a loaded host a late frame arrives
+        # late (and counts in the latency) instead of being dropped.
+        self._sim.cameras.set_clock(self.clock if on else None, buffer_frames=_GRABBER_BUFFER)
         self._sim.rig.guard.reset()
 
     def start(self, velocity_mm_s: FloatArray, at_s: float) -> None:

@@ -133,7 +133,7 @@ class ConfiguredRoom:
             )
         rates = [float(v) for v in self.room.frame_rates_hz().values()]
         return QAEnvironment(
-            interlock=self.interlock,
+            interlock=lambda: open_interlock(self.config.interlock),
             frame_interval_s=1.0 / min(rates) if rates else 0.04,
             monitoring_tolerance_mm=self.config.tolerances.monitoring_mm,
             simulated=False,

@@ -24,7 +24,7 @@ from spg.geometry.validate import FloatArray
 from spg.identify.matching import MatchSettings, match_targets
 from spg.identify.pattern import name_by_pattern
 from spg.identify.predicted import identify_by_prediction
-from spg.workflow._capture import capture
+from spg.workflow._capture import Capture, capture
 from spg.workflow.context import WorkflowContext
 
 __all__ = ["PhantomFix", "PhantomNotFound", "locate_phantom", "rotation_angle_deg", "track"]
@@ -122,7 +122,7 @@ def locate_phantom(
     return _finish(plan, cameras, ids, obs, captures_thresholds(captures), frames)
 
 
-def captures_thresholds(captures: dict) -> dict[str, int]:  # type: ignore[type-arg]
+def captures_thresholds(captures: dict[str, Capture]) -> dict[str, int]:
     """The threshold each capture used."""
     return {n: int(c.threshold) for n, c in captures.items()}
 

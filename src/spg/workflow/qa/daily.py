@@ -18,14 +18,13 @@ import time
 
 import numpy as np
 
-from spg.devices.protocols import Interlock
 from spg.errors import DeviceFault, SPGError
 from spg.geometry.intersection import intersect
 from spg.identify.predicted import identify_by_prediction
 from spg.workflow._capture import capture, predict_facing
 from spg.workflow.context import SceneKind
 from spg.workflow.qa._measure import PhantomFix, locate_phantom, rotation_angle_deg
-from spg.workflow.qa.environment import PhantomTruth
+from spg.workflow.qa.environment import CheckedInterlock, PhantomTruth
 from spg.workflow.qa.types import QAContext, QAResult
 
 __all__ = [
@@ -155,7 +154,7 @@ def static_rotation(qa: QAContext) -> QAResult:
     )
 
 
-def _confirm_open(interlock: Interlock, t0: float, limit_s: float) -> float | None:
+def _confirm_open(interlock: CheckedInterlock, t0: float, limit_s: float) -> float | None:
     """Seconds from ``t0`` until the relay reads back open, or None within ``limit_s``."""
     while True:
         try:

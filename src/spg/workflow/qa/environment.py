@@ -24,6 +24,7 @@ from spg.room.chair import ChairGeometry
 
 __all__ = [
     "ChairKinematics",
+    "CheckedInterlock",
     "FaultBench",
     "HoldWitness",
     "MotionDrive",
@@ -36,6 +37,14 @@ __all__ = [
 
 class QAUnavailable(StageRefused):
     """A QA test needs a capability this room does not offer."""
+
+
+class CheckedInterlock(Interlock, Protocol):
+    """A beam permit whose relay can be read back on demand (the daily interlock test)."""
+
+    def read_back(self) -> bool:
+        """The relay contact as read back now (True = closed)."""
+        ...
 
 
 class PhantomTruth(Protocol):
@@ -185,7 +194,7 @@ class QAEnvironment:
     room_name : str
     """
 
-    interlock: Callable[[], Interlock] | None = None
+    interlock: Callable[[], CheckedInterlock] | None = None
     phantom: PhantomTruth | None = None
     chair_clock: SteppedClock | None = None
     motion: MotionDrive | None = None
@@ -201,7 +210,7 @@ class QAEnvironment:
         """The phantom, or :class:`QAUnavailable` naming the test."""
         return _need(self.phantom, "phantom", test)
 
-    def interlock_for(self, test: str) -> Callable[[], Interlock]:
+    def interlock_for(self, test: str) -> Callable[[], CheckedInterlock]:
         """The permit opener, or :class:`QAUnavailable`."""
         return _need(self.interlock, "interlock", test)
 

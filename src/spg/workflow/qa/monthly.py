@@ -54,6 +54,8 @@ _PRE_ROLL_S = 0.4
 # A crossing whose monitoring ended on a dropped camera frame measured the host's load, not the
 # latency (the simulated cameras render on the same cores): it is repeated, at most this often.
 _ATTEMPTS = 3
+# A frame older than this when it reaches the loop is a fault (it would hide latency).
+_MAX_FRAME_AGE_S = 0.25
 _HOST_TOO_SLOW = "dropped frame"
 
 
@@ -217,6 +219,7 @@ def beam_hold_latency(qa: QAContext) -> QAResult:
     notes: list[str] = []
     run = 0
     retried = 0
+    phases = np.random.default_rng(14)
     for speed in qa.tolerances.latency_speeds_mm_s:
         for _ in range(qa.tolerances.latency_repeats):
             u = directions[run % len(directions)]
@@ -233,6 +236,7 @@ def beam_hold_latency(qa: QAContext) -> QAResult:
                         points_scan,
                         speed * u,
                         tolerance_mm,
+                        phases.uniform(),
                     )
                     if not note.startswith(_HOST_TOO_SLOW):
                         break
@@ -273,6 +277,7 @@ def _one_crossing(
     points_scan: FloatArray,
     velocity: FloatArray,
     tolerance_mm: float,
+    phase: float,
 ) -> tuple[float | None, str]:
     """One crossing: (latency s or None, a note on anything wrong)."""
     witness = open_witness()
@@ -282,7 +287,8 @@ def _one_crossing(
         interlock = witness.open_interlock()
         try:
             drive.realtime(True)
-            t_start = drive.clock() + _PRE_ROLL_S
+            # The crossing falls anywhere between two frame triggers, as a real one does.
+            t_start = drive.clock() + _PRE_ROLL_S + float(phase) * qa.env.frame_interval_s
             drive.start(velocity, t_start)
             dt = qa.env.frame_interval_s
             summary = run_monitoring(
@@ -295,6 +301,7 @@ def _one_crossing(
                 settings=MonitoringSettings(
                     tolerance_mm=tolerance_mm,
                     frame_interval_s=dt,
+                    max_frame_age_s=_MAX_FRAME_AGE_S,
                     max_frames=int((_PRE_ROLL_S + 4.0 * tolerance_mm / speed + 1.0) / dt),
                 ),
                 camera_names=list(cameras),
