@@ -23,7 +23,7 @@ from spg.config import load_config
 from spg.errors import InputError
 from spg.report.qa import qa_html_report, qa_text_report, qa_trend_plot
 from spg.store import RecordStore, default_database
-from spg.workflow.qa.runner import TESTS, run_qa, test_named
+from spg.workflow.qa.runner import TESTS, find_test, run_qa
 from spg.workflow.qa.types import Frequency, QARun, QATest
 from spg.workflow.qa_gate import qa_notice
 from spg.workflow.rooms import open_room
@@ -211,7 +211,7 @@ def trend_command(
     json_output: JsonOption = False,
 ) -> None:
     """A test's values over its runs, against the tolerance band."""
-    test_named(name)
+    find_test(name)
     with RecordStore.open(_database(db), create=False) as store:
         points = store.qa_trend(name)
     if not points:

@@ -137,7 +137,10 @@ def qa_trend_plot(points: Sequence[TrendPoint], path: str | Path) -> Path:
         raise InputError(f"points of several tests: {', '.join(sorted(names))}", field="points")
     name = names.pop()
     unit = points[-1][2].unit
-    times = np.array([p[0] for p in points], dtype="datetime64[us]")
+    # numpy's datetime64 has no time zone: the record times (aware, UTC) go in as naive UTC.
+    times = np.array(
+        [p[0].astimezone(dt.UTC).replace(tzinfo=None) for p in points], dtype="datetime64[us]"
+    )
     values = np.array([np.nan if p[2].value is None else p[2].value for p in points])
     limits = np.array([p[2].tolerance for p in points])
     failed = np.array([not p[2].passed for p in points])
@@ -158,6 +161,7 @@ def qa_trend_plot(points: Sequence[TrendPoint], path: str | Path) -> Path:
             label="failed",
         )
     ax.set_ylabel(f"{name} ({unit})")
+    ax.set_xlabel("run time (UTC)")
     ax.set_title(f"QA trend: {name} over {len(points)} run(s)")
     ax.legend(loc="best", fontsize=8)
     fig.autofmt_xdate()

@@ -242,5 +242,5 @@ class QAWrites(StoreCore):
                     run.id,
                     QAResultRecord(r.name, r.passed, r.value, r.tolerance, r.unit, r.detail),
                 )
-                for run, r in session.execute(query).tuples()
+                for run, r in session.execute(query).all()
             )

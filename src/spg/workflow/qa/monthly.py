@@ -56,6 +56,8 @@ _PRE_ROLL_S = 0.4
 _ATTEMPTS = 3
 # A frame older than this when it reaches the loop is a fault (it would hide latency).
 _MAX_FRAME_AGE_S = 0.25
+# How long the test waits for the relay to report its contact open after the loop ended, s.
+_OPEN_WAIT_S = 2.0
 _HOST_TOO_SLOW = "dropped frame"
 
 
@@ -312,7 +314,13 @@ def _one_crossing(
             drive.stop()
             drive.realtime(False)
             interlock.close()
-        openings = [t for t in witness.openings() if t >= t_start - _PRE_ROLL_S]
+        # A slow contact opens after the loop has returned: wait for the relay's own record.
+        deadline = time.monotonic() + _OPEN_WAIT_S
+        while True:
+            openings = [t for t in witness.openings() if t >= t_start - _PRE_ROLL_S]
+            if openings or time.monotonic() > deadline:
+                break
+            time.sleep(0.005)
     finally:
         witness.close()
     if summary.end.value != "movement":

@@ -17,7 +17,7 @@ from spg.workflow.qa import annual, daily, monthly
 from spg.workflow.qa.environment import QAEnvironment
 from spg.workflow.qa.types import Frequency, QAContext, QAResult, QARun, QATest
 
-__all__ = ["TESTS", "run_qa", "select_tests", "test_named"]
+__all__ = ["TESTS", "find_test", "run_qa", "select_tests"]
 
 _D, _M, _A = Frequency.DAILY, Frequency.MONTHLY, Frequency.ANNUAL
 
@@ -47,7 +47,7 @@ TESTS: tuple[QATest, ...] = (
 )  # fmt: skip
 
 
-def test_named(name: str) -> QATest:
+def find_test(name: str) -> QATest:
     """The test called ``name`` (:class:`InputError` listing the names otherwise)."""
     for test in TESTS:
         if test.name == name:
@@ -62,7 +62,7 @@ def select_tests(frequency: Frequency, names: Sequence[str] = ()) -> tuple[QATes
         return tuple(t for t in TESTS if t.frequency is frequency)
     chosen = []
     for n in names:
-        test = test_named(n)
+        test = find_test(n)
         if test.frequency is not frequency:
             raise InputError(
                 f"QA test {n!r} is a {test.frequency.value} test, not {frequency.value}",
