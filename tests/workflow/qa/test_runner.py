@@ -21,9 +21,9 @@ def test_every_frequency_has_its_tests_and_names_are_unique():
 
 
 def test_unknown_or_misfiled_tests_are_refused_by_name():
-    with pytest.raises(InputError, match="no QA test 'bogus'.*calibration-rmse"):
+    with pytest.raises(InputError, match=r"no QA test 'bogus'.*calibration-rmse"):
         find_test("bogus")
-    with pytest.raises(InputError, match="'end-to-end' is a annual test, not daily"):
+    with pytest.raises(InputError, match="'end-to-end' is one of the annual tests, not daily"):
         select_tests(Frequency.DAILY, ["end-to-end"])
 
 

@@ -65,7 +65,7 @@ def select_tests(frequency: Frequency, names: Sequence[str] = ()) -> tuple[QATes
         test = find_test(n)
         if test.frequency is not frequency:
             raise InputError(
-                f"QA test {n!r} is a {test.frequency.value} test, not {frequency.value}",
+                f"QA test {n!r} is one of the {test.frequency.value} tests, not {frequency.value}",
                 field="--test",
             )
         chosen.append(test)
