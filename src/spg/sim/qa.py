@@ -19,11 +19,16 @@ import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-from spg.config import SimChairConfig
+from spg.config import (
+    RoomConfig,
+    SimChairConfig,
+    SimInterlockConfig,
+)
+from spg.devices.cameras import GuardedRig
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.protocols import Interlock
@@ -33,16 +38,21 @@ from spg.geometry.camera import Camera, Exterior
 from spg.geometry.frames import RigidTransform
 from spg.geometry.rotation import matrix_from_axis_angle
 from spg.geometry.validate import FloatArray, as_array
+from spg.room.chair import ChairGeometry
 from spg.room.control_frame import ControlFrame
 from spg.room.elements import TargetSet
-from spg.room.model import SceneContents
+from spg.room.model import Room, SceneContents
+from spg.sim.cameras import SimulatedCameras
+from spg.sim.chair import ChairModel
 from spg.sim.patient_motion import PatientMotionModel
 from spg.sim.relay import ModbusRelaySimulator, RelayModule
 from spg.workflow.context import SceneKind
-from spg.workflow.qa.environment import ChairKinematics, QAEnvironment
-
-if TYPE_CHECKING:
-    from spg.sim.room import SimulatedRoom
+from spg.workflow.qa.environment import (
+    ChairKinematics,
+    CheckedInterlock,
+    QAEnvironment,
+    SteppedClock,
+)
 
 __all__ = [
     "CAMERA_BUMP_DEG",
@@ -50,6 +60,7 @@ __all__ = [
     "CONTROL_FRAME_SCALE",
     "FRAME_LATENCY_S",
     "SLOW_RELAY_S",
+    "QARoom",
     "SimDefect",
     "apply_defects",
     "parse_defects",
@@ -69,6 +80,44 @@ CHAIR_OVERSHOOT = 0.30
 _GRABBER_BUFFER = 4
 #: The latency added in the frame path: frames show the room this long before their stamp, s.
 FRAME_LATENCY_S = 0.150
+
+
+class QARoom(Protocol):
+    """What the QA capabilities use of :class:`spg.sim.room.SimulatedRoom` (which builds them:
+    this module does not import it).
+    """
+
+    config: RoomConfig
+    room: Room
+    plan: Plan
+    chair_model: ChairModel
+    chair_geometry: ChairGeometry
+    rig: GuardedRig
+    interlock_config: SimInterlockConfig
+    relay_open_delay_s: float
+    relay_module: RelayModule | None
+
+    @property
+    def cameras(self) -> SimulatedCameras:
+        """The camera simulator."""
+        ...
+
+    @property
+    def chair_clock(self) -> SteppedClock:
+        """The chair controller's clock."""
+        ...
+
+    def prepare(self, scene: SceneKind) -> None:
+        """Set the scene."""
+        ...
+
+    def interlock(self) -> CheckedInterlock:
+        """A permit on a simulated relay module."""
+        ...
+
+    def true_beam_from_scan(self) -> RigidTransform:
+        """The head's true pose."""
+        ...
 
 
 class SimDefect(enum.Enum):
@@ -112,7 +161,7 @@ def _scaled(frame: ControlFrame, factor: float) -> ControlFrame:
     return ControlFrame(targets, frame.beam_from_frame)
 
 
-def apply_defects(sim: SimulatedRoom, defects: Iterable[SimDefect]) -> None:
+def apply_defects(sim: QARoom, defects: Iterable[SimDefect]) -> None:
     """Build ``defects`` into the simulated room (after its calibration; see the module notes)."""
     cameras = sim.cameras
     for defect in defects:
@@ -135,7 +184,7 @@ def apply_defects(sim: SimulatedRoom, defects: Iterable[SimDefect]) -> None:
 class _Phantom:
     """The standard head as the QA phantom: its plan is its CT, the simulator knows its pose."""
 
-    def __init__(self, sim: SimulatedRoom) -> None:
+    def __init__(self, sim: QARoom) -> None:
         self._sim = sim
 
     @property
@@ -154,7 +203,7 @@ class _Phantom:
 
 
 class _ChairClock:
-    def __init__(self, sim: SimulatedRoom) -> None:
+    def __init__(self, sim: QARoom) -> None:
         self._clock = sim.chair_clock
 
     def hold(self) -> float:
@@ -170,7 +219,7 @@ class _ChairClock:
 class _Motion:
     """The phantom translated at a known speed on the cameras' real-time clock."""
 
-    def __init__(self, sim: SimulatedRoom) -> None:
+    def __init__(self, sim: QARoom) -> None:
         self._sim = sim
         self.clock: Callable[[], float] = time.monotonic
         self._model: PatientMotionModel | None = None
@@ -217,7 +266,7 @@ class _Motion:
 class _Witness:
     """The permit relay as a Modbus TCP server; its module records when its contact opened."""
 
-    def __init__(self, sim: SimulatedRoom) -> None:
+    def __init__(self, sim: QARoom) -> None:
         cfg = sim.interlock_config
         self._module = RelayModule(
             cfg.watchdog_ms / 1000.0, clock=time.monotonic, open_delay_s=sim.relay_open_delay_s
@@ -238,7 +287,7 @@ class _Witness:
 
 
 class _Faults:
-    def __init__(self, sim: SimulatedRoom) -> None:
+    def __init__(self, sim: QARoom) -> None:
         self._sim = sim
 
     def _module(self) -> RelayModule:
@@ -259,7 +308,7 @@ class _Faults:
         return not self._module().contact()  # the contact, not its (maybe stuck) read-back
 
 
-def qa_environment(sim: SimulatedRoom) -> QAEnvironment:
+def qa_environment(sim: QARoom) -> QAEnvironment:
     """Every QA capability of the simulated room."""
     chair = sim.config.chair
     assert isinstance(chair, SimChairConfig)
