@@ -51,14 +51,16 @@ _RECORD_FACTOR = 1.6
 _EXTRA_FRAMES = 3
 # The latency test: the phantom starts to move this long after monitoring began, s.
 _PRE_ROLL_S = 0.4
-# A crossing whose monitoring ended on a dropped camera frame measured the host's load, not the
-# latency (the simulated cameras render on the same cores): it is repeated, at most this often.
+# A crossing whose monitoring ended on a dropped or over-age camera frame, or a missed heartbeat,
+# before the phantom crossed measured the host's load, not the latency (the simulated cameras
+# render on the same cores): it is repeated, at most this often, and the repetition reported.
 _ATTEMPTS = 3
+_HOST_SIGNS = ("dropped", " ms old", "heartbeat missed")
 # A frame older than this when it reaches the loop is a fault (it would hide latency).
 _MAX_FRAME_AGE_S = 0.25
 # How long the test waits for the relay to report its contact open after the loop ended, s.
 _OPEN_WAIT_S = 2.0
-_HOST_TOO_SLOW = "dropped frame"
+_HOST_TOO_SLOW = "host too slow"
 
 
 def _interpolate(a: ChairAxes, b: ChairAxes, f: float) -> ChairAxes:
@@ -259,7 +261,7 @@ def beam_hold_latency(qa: QAContext) -> QAResult:
         f"worst {worst:.1f} ms (true crossing → relay contact open)"
     )
     if retried:
-        detail += f"; {retried} crossing(s) repeated: the host dropped a camera frame"
+        detail += f"; {retried} crossing(s) repeated: the host was too slow for the cameras"
     if notes:
         detail += "; " + "; ".join(notes)
     result = QAResult.judge(name, worst, tol, "ms", detail)
@@ -324,7 +326,7 @@ def _one_crossing(
     finally:
         witness.close()
     if summary.end.value != "movement":
-        if summary.reason and "dropped" in summary.reason:
+        if summary.reason and any(sign in summary.reason for sign in _HOST_SIGNS):
             return None, f"{_HOST_TOO_SLOW}: {summary.reason}"
         return None, f"monitoring ended {summary.end.value}: {summary.reason}"
     if not openings:
