@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,10 +40,20 @@ __all__ = [
 _CONFIRM_WAIT_S = 1.0
 
 
-def _control_check(qa: QAContext) -> tuple[float, float, str, int] | str:
-    """(RMSE, worst, worst id, targets) of the re-intersected control targets, or why not."""
+@dataclass(frozen=True)
+class _ControlCheck:
+    """The control targets re-intersected from fresh images (mm)."""
+
+    rmse_mm: float
+    worst_mm: float
+    worst_id: str
+    targets: int
+
+
+def _control_check(qa: QAContext) -> _ControlCheck | str:
+    """The re-intersected control targets against their survey, or why they could not be."""
     if "calibration" in qa.memo:
-        cached: tuple[float, float, str, int] | str = qa.memo["calibration"]
+        cached: _ControlCheck | str = qa.memo["calibration"]
         return cached
     ctx = qa.ctx
     try:
@@ -73,7 +84,7 @@ def _control_check(qa: QAContext) -> tuple[float, float, str, int] | str:
     d = np.linalg.norm(result.points[ok] - control.points[ok], axis=1)
     ids = [i for i, good in zip(control.ids, ok, strict=True) if good]
     worst = int(np.argmax(d))
-    out = (float(np.sqrt(np.mean(d**2))), float(d[worst]), ids[worst], len(ids))
+    out = _ControlCheck(float(np.sqrt(np.mean(d**2))), float(d[worst]), ids[worst], len(ids))
     qa.memo["calibration"] = out
     return out
 
@@ -84,13 +95,13 @@ def calibration_rmse(qa: QAContext) -> QAResult:
     check = _control_check(qa)
     if isinstance(check, str):
         return QAResult.failed("calibration-rmse", tol, "mm", check)
-    rmse, _, _, n = check
     return QAResult.judge(
         "calibration-rmse",
-        rmse,
+        check.rmse_mm,
         tol,
         "mm",
-        f"{n} control targets re-intersected from fresh images with the accepted calibrations",
+        f"{check.targets} control targets re-intersected from fresh images with the accepted "
+        "calibrations",
     )
 
 
@@ -100,10 +111,8 @@ def calibration_worst(qa: QAContext) -> QAResult:
     check = _control_check(qa)
     if isinstance(check, str):
         return QAResult.failed("calibration-worst", tol, "mm", check)
-    _, worst, worst_id, n = check
-    return QAResult.judge(
-        "calibration-worst", worst, tol, "mm", f"control target {worst_id} (the worst of {n})"
-    )
+    detail = f"control target {check.worst_id} (the worst of {check.targets})"
+    return QAResult.judge("calibration-worst", check.worst_mm, tol, "mm", detail)
 
 
 def _static_fix(qa: QAContext) -> tuple[PhantomFix, PhantomTruth] | str:
