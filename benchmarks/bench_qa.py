@@ -35,7 +35,7 @@ import numpy as np
 from pymodbus.client import ModbusTcpClient
 
 from spg.config import CameraPreset, RoomConfig, SimChairConfig, default_config
-from spg.config_qa import QATolerances
+from spg.config.qa import QATolerances
 from spg.sim.relay import ModbusRelaySimulator, RelayModule
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore

@@ -17,7 +17,9 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from spg.assembly.rooms import open_stage
 from spg.cli._render import console, emit_json, err_console
+from spg.cli._stage import warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
@@ -25,8 +27,6 @@ from spg.report.qa import qa_html_report, qa_text_report, qa_trend_plot
 from spg.store import RecordStore, default_database
 from spg.workflow.qa.runner import TESTS, find_test, run_qa
 from spg.workflow.qa.types import Frequency, QARun, QATest
-from spg.workflow.qa_gate import qa_notice
-from spg.workflow.rooms import open_room
 
 qa_app = typer.Typer(
     help="The QA programme: daily, monthly and annual tests, trends and reports (docs/QA.md).",
@@ -94,28 +94,23 @@ def _run(
     json_output: bool,
 ) -> None:
     room_config = load_config(config)
-    database = _database(db)
-    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
-    room = open_room(room_config, seed=seed)
-    try:
-        env = room.qa_environment(defects or [])
-        with RecordStore.open(database) as store:
-            notice = qa_notice(store)
-            if notice is not None and not json_output:
-                err_console.print(f"[yellow]warning:[/yellow] {notice}", soft_wrap=True)
-            ctx = room.context(store, directory, operator=operator)
+    with open_stage(
+        room_config, db=db, calibrations=calibrations, seed=seed, operator=operator
+    ) as stage:
+        env = stage.room.qa_environment(defects or [])
+        store = stage.context.store
+        if not json_output:
+            warn_failed_daily_qa(store)
 
-            def progress(test: QATest, result: object) -> None:
-                if not json_output:
-                    err_console.print(f"  {test.name} done", soft_wrap=True)
+        def progress(test: QATest, result: object) -> None:
+            if not json_output:
+                err_console.print(f"  {test.name} done", soft_wrap=True)
 
-            run = run_qa(
-                ctx, env, frequency, tests=tests or [], tolerances=room_config.qa,
-                progress=progress,
-            )  # fmt: skip
-            written = _write_report(store, run.run_id, report) if report is not None else []
-    finally:
-        room.close()
+        run = run_qa(
+            stage.context, env, frequency, tests=tests or [], tolerances=room_config.qa,
+            progress=progress,
+        )  # fmt: skip
+        written = _write_report(store, run.run_id, report) if report is not None else []
     if json_output:
         emit_json(run.to_json() | {"reports": [str(p) for p in written]})
     else:

@@ -28,10 +28,10 @@ from spg.config import (
     SimChairConfig,
     SimInterlockConfig,
 )
-from spg.devices.cameras import GuardedRig
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.protocols import Interlock
+from spg.devices.rig import GuardedRig
 from spg.errors import InputError
 from spg.formats.plan import Plan
 from spg.geometry.camera import Camera, Exterior

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from spg.config import RoomConfig, load_config
-from spg.config_qa import QATolerances
+from spg.config.qa import QATolerances
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.calibration import calibrate_room

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from spg.config_qa import QATolerances
+from spg.config.qa import QATolerances
 from spg.sim.qa import FRAME_LATENCY_S, SLOW_RELAY_S
 from spg.workflow.qa.types import Frequency, QAResult
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from spg.config_qa import QATolerances
+from spg.config.qa import QATolerances
 from spg.errors import InputError, SPGError
 from spg.workflow.context import WorkflowContext
 from spg.workflow.qa import annual, daily, monthly

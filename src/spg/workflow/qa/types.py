@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from spg.config_qa import QATolerances
+from spg.config.qa import QATolerances
 from spg.errors import InputError
 from spg.workflow.context import WorkflowContext
 from spg.workflow.qa.environment import QAEnvironment

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from spg.config import parse_config
-from spg.config_qa import QATolerances
+from spg.config.qa import QATolerances
 from spg.errors import InputError
 
 
