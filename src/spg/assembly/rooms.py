@@ -103,7 +103,9 @@ class ConfiguredRoom:
         """A workflow context on the room's devices."""
         nominal = self.room.nominal_cameras()
         slots = configured_slots(self.config, nominal)
-        zero = RigidTransform("beam", "patient", beam_from_patient(ChairAxes(), ChairGeometry()))
+        zero = RigidTransform(
+            source="patient", target="beam", matrix=beam_from_patient(ChairAxes(), ChairGeometry())
+        )
         survey = Survey(
             control=self.room.control_frame.targets_beam(),
             chair_zero=self.room.chair_targets.transformed(zero),

@@ -11,7 +11,8 @@ from pathlib import Path
 
 from spg.errors import InputError
 from spg.formats.calibration import CalibrationFile, read_calibration, save_calibration
-from spg.geometry.dlt import DLTCalibration, DLTCamera
+from spg.geometry.dlt import DLTCamera
+from spg.geometry.dlt_calibration import DLTCalibration
 
 __all__ = ["read_station_calibration", "save_station_calibration", "station_file"]
 

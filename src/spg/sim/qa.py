@@ -33,7 +33,6 @@ from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.protocols import Interlock
 from spg.devices.rig import GuardedRig
 from spg.errors import InputError
-from spg.formats.plan import Plan
 from spg.geometry.camera import Camera, Exterior
 from spg.geometry.frames import RigidTransform
 from spg.geometry.rotation import matrix_from_axis_angle
@@ -42,6 +41,7 @@ from spg.room.chair import ChairGeometry
 from spg.room.control_frame import ControlFrame
 from spg.room.elements import TargetSet
 from spg.room.model import Room, SceneContents
+from spg.room.plan import Plan
 from spg.sim.cameras import SimulatedCameras
 from spg.sim.chair import ChairModel
 from spg.sim.patient_motion import PatientMotionModel

@@ -16,14 +16,15 @@ from numpy.typing import NDArray
 
 from spg.devices.protocols import Frame
 from spg.errors import SPGError
-from spg.formats.plan import Plan
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.intersection import intersect
-from spg.geometry.similarity import ScaleMode, SimilarityFit, fit_similarity
+from spg.geometry.similarity import ScaleMode
+from spg.geometry.similarity_fit import SimilarityFit, fit_similarity
 from spg.geometry.validate import FloatArray
 from spg.identify.matching import MatchSettings, match_targets
 from spg.identify.pattern import name_by_pattern
 from spg.identify.predicted import identify_by_prediction
+from spg.room.plan import Plan
 from spg.workflow._capture import Capture, capture
 from spg.workflow.context import WorkflowContext
 

@@ -17,10 +17,10 @@ from typing import Protocol, TypeVar
 
 from spg.devices.protocols import Interlock
 from spg.errors import StageRefused
-from spg.formats.plan import Plan
 from spg.geometry.frames import RigidTransform
 from spg.geometry.validate import FloatArray
 from spg.room.chair import ChairGeometry
+from spg.room.plan import Plan
 
 __all__ = [
     "ChairKinematics",

@@ -31,7 +31,8 @@ import numpy as np
 
 from spg.devices.protocols import ChairMoveResult, ChairState
 from spg.errors import SPGError
-from spg.geometry.dlt import DLTCamera, calibrate_dlt
+from spg.geometry.dlt import DLTCamera
+from spg.geometry.dlt_calibration import calibrate_dlt
 from spg.geometry.motion import PatientMotion
 from spg.geometry.validate import FloatArray
 from spg.identify.predicted import identify_by_prediction
