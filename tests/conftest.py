@@ -1,8 +1,14 @@
-"""Shared helpers for the device and simulator tests."""
+"""Shared helpers for the tests, and the Hypothesis profile of the suite."""
 
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
+
+# Hypothesis' default 200 ms deadline per example measures the machine, not the code: on a shared
+# 2-core machine a correct property test failed on it.  Timing belongs in the benchmarks.
+settings.register_profile("spg", deadline=None)
+settings.load_profile("spg")
 
 
 class FakeClock:
