@@ -13,7 +13,9 @@ import typer
 from spg.assembly.rooms import open_stage
 from spg.cli._render import err_console
 from spg.config import load_config
+from spg.store import RecordStore
 from spg.workflow.context import WorkflowContext
+from spg.workflow.qa_gate import qa_notice
 
 __all__ = [
     "CalibrationsOption",
@@ -23,6 +25,7 @@ __all__ = [
     "SeedOption",
     "num",
     "stage_context",
+    "warn_failed_daily_qa",
 ]
 
 ConfigOption = Annotated[
@@ -59,6 +62,7 @@ def stage_context(
     """Open the configured room and the records, and continue the recorded session."""
     with open_stage(load_config(config), db=db, calibrations=calibrations, seed=seed) as stage:
         announce(stage.notes)
+        warn_failed_daily_qa(stage.context.store)
         yield stage.context
 
 
@@ -66,6 +70,13 @@ def announce(notes: Sequence[str]) -> None:
     """Tell the operator what the start of the stage found (one ``spg: note:`` line each)."""
     for note in notes:
         err_console.print(f"spg: note: {note}", soft_wrap=True)
+
+
+def warn_failed_daily_qa(store: RecordStore) -> None:
+    """Show an unacknowledged failed daily QA first, on standard error (docs/QA.md)."""
+    notice = qa_notice(store)
+    if notice is not None:
+        err_console.print(f"[yellow]warning:[/yellow] {notice}", soft_wrap=True)
 
 
 def num(value: float | None, digits: int = 3) -> str:

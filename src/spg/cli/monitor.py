@@ -25,7 +25,7 @@ from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.assembly.rooms import open_stage
 from spg.cli._render import console, emit_json, err_console
-from spg.cli._stage import announce
+from spg.cli._stage import announce, warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
@@ -178,6 +178,7 @@ def monitor_command(
         ):
             task = bar.add_task("monitoring", total=None)
             announce(stage.notes)
+            warn_failed_daily_qa(stage.context.store)
             interlock = stage.room.interlock()
             try:
                 result = run_monitor_stage(

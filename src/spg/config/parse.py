@@ -31,6 +31,7 @@ from spg.config.model import (
     default_cameras,
     default_config,
 )
+from spg.config.qa import parse_qa
 from spg.errors import InputError
 from spg.room.chair import ChairAxes
 from spg.room.presets import LayoutName, layout
@@ -118,6 +119,18 @@ class _Table:
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise self.error(name, "must be a list of strings")
         return list(value)
+
+    def numbers(self, name: str, default: tuple[float, ...], lo: float, hi: float) -> list[float]:
+        value = self._take(name, list(default))
+        if (
+            not isinstance(value, list)
+            or not value
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        ):
+            raise self.error(name, f"must be a non-empty list of numbers, got {value!r}")
+        if not all(math.isfinite(v) and lo <= v <= hi for v in value):
+            raise self.error(name, f"every value must be within {lo:g}..{hi:g}, got {value}")
+        return [float(v) for v in value]
 
     def done(self, context: str = "") -> None:
         """Raise on the first key nobody took."""
@@ -326,6 +339,7 @@ def parse_config(
             )
         seen_channels[camera.channel] = camera.name
     tolerances = _parse_tolerances(root.table("tolerances"))
+    qa = parse_qa(root.table("qa"))
     root.done()
     return RoomConfig(
         source=source,
@@ -336,6 +350,7 @@ def parse_config(
         cameras=cameras,
         stations=stations,
         tolerances=tolerances,
+        qa=qa,
     )
 
 

@@ -39,6 +39,7 @@ from spg.store.records import (
 )
 from spg.store.verify import AuditReport, Trust, verify_connection
 from spg.store.write_calibration import CalibrationWrites
+from spg.store.write_qa import QAWrites
 from spg.store.write_recovery import RecoveryWrites
 
 __all__ = [
@@ -54,7 +55,7 @@ __all__ = [
 DEFAULT_DATABASE = "spg-records.sqlite"
 
 
-class RecordStore(CalibrationWrites, RecoveryWrites):
+class RecordStore(CalibrationWrites, RecoveryWrites, QAWrites):
     """SPG's treatment records in one SQLite file, with a hash-chained audit log.
 
     Open it with :meth:`open`; use it as a context manager or call :meth:`close`.

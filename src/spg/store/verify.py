@@ -31,7 +31,11 @@ from spg.store.anchor import Anchor
 from spg.store.audit import GENESIS, entry_hash, entry_mac, row_digest
 from spg.store.keys import key_id
 
-__all__ = ["AuditReport", "Trust", "verify_connection"]
+__all__ = ["UNKEYED_REVISIONS", "AuditReport", "Trust", "verify_connection"]
+
+#: Schema revisions written before the audit entries were keyed: a chain migrated from one of
+#: them starts its keyed part at the entry that records the migration.
+UNKEYED_REVISIONS = frozenset({"0001", "0004_qa"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -305,7 +309,9 @@ def _authenticate(
         keyed_from is None
         and index > 1
         and not (
-            kind == "store.migrated" and isinstance(payload, dict) and payload.get("from") == "0001"
+            kind == "store.migrated"
+            and isinstance(payload, dict)
+            and payload.get("from") in UNKEYED_REVISIONS
         )
     ):
         return f"entry {index}: the keyed chain starts here, not at a migration (forged)"

@@ -6,7 +6,7 @@ this migration is the first one keyed, so a verifier knows where the keyed chain
 column is added with ``ALTER TABLE`` (not a batch copy), which keeps the append-only triggers.
 
 Revision ID: 0002_reliability
-Revises: 0001
+Revises: 0004_qa
 Create Date: 2026-12-17 04:45:00
 """
 
@@ -18,7 +18,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0002_reliability"
-down_revision: str | Sequence[str] | None = "0001"
+down_revision: str | Sequence[str] | None = "0004_qa"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
