@@ -19,7 +19,7 @@ from rich.table import Table
 
 from spg.assembly.rooms import open_stage
 from spg.cli._render import console, emit_json, err_console
-from spg.cli._stage import warn_failed_daily_qa
+from spg.cli._stage import announce, warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
@@ -99,6 +99,7 @@ def _run(
     ) as stage:
         env = stage.room.qa_environment(defects or [])
         store = stage.context.store
+        announce(stage.notes)  # on standard error: the JSON on standard output stays clean
         if not json_output:
             warn_failed_daily_qa(store)
 
