@@ -176,8 +176,10 @@ def test_no_migration_when_not_allowed(tmp_path: Path) -> None:
 
 
 def test_other_database_urls_are_refused() -> None:
-    with pytest.raises(InputError, match="needs SQLite"):
-        RecordStore.open("postgresql://localhost/spg")
+    with pytest.raises(InputError, match=r"needs SQLite .* or PostgreSQL .*'mysql' is not"):
+        RecordStore.open("mysql://localhost/spg")
+    with pytest.raises(InputError, match="must name the database"):
+        RecordStore.open("postgresql://localhost")
     with pytest.raises(InputError, match="not a database URL"):
         RecordStore.open("sql ite://x")
 

@@ -28,12 +28,20 @@ from spg.store import (
 from .conftest import PLAN_POINTS, T0, TickingClock, calibrate, record_treatment
 
 
-def count(path: Path, table: str) -> int:
-    raw = sqlite3.connect(path)
-    try:
-        return int(raw.execute(f"SELECT count(*) FROM {table}").fetchone()[0])
-    finally:
-        raw.close()
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store(request: pytest.FixtureRequest, db_path: Path) -> Iterator[RecordStore]:
+    """The record store of each test here, on SQLite and on PostgreSQL."""
+    if request.param == "postgresql":
+        target: str | Path = request.getfixturevalue("postgres_store_url")
+    else:
+        target = db_path
+    with RecordStore.open(target, clock=TickingClock()) as opened:
+        yield opened
+
+
+def count(store: RecordStore, table: str) -> int:
+    with store.read_connection() as connection:
+        return int(connection.exec_driver_sql(f"SELECT count(*) FROM {table}").scalar_one())
 
 
 # ------------------------------------------------------------------------------ round trips
@@ -111,8 +119,8 @@ def test_latest_calibration_is_the_newest_accepted_at_the_station(store: RecordS
     assert store.latest_calibration("8") is None
     assert [c.id for c in store.calibrations(station="3")] == [first, second, by_cam2]
     assert [c.id for c in store.calibrations(camera="cam1")] == [other_station]
-    assert count(store.engine.url.database, "stations") == 2
-    assert count(store.engine.url.database, "cameras") == 3
+    assert count(store, "stations") == 2
+    assert count(store, "cameras") == 3
 
 
 def test_checks_round_trip(store: RecordStore) -> None:
@@ -462,18 +470,19 @@ def test_permit_state_may_be_given_by_value(store: RecordStore) -> None:
     assert store.permit_changes()[0].state is PermitState.OFF and pid == 1
 
 
-def test_a_failed_write_leaves_no_trace(store: RecordStore, db_path: Path) -> None:
+def test_a_failed_write_leaves_no_trace(store: RecordStore) -> None:
     """A constraint violation after rows were flushed rolls the whole transaction back."""
     from spg.store import db
 
     before = store.verify()
-    with pytest.raises(InputError, match="cannot record test: UNIQUE constraint failed"):
+    with pytest.raises(InputError, match=r"cannot record test: .*(UNIQUE|unique) constraint"):
         with store._write("test") as session:
             session.add(db.Station(name="3", created_at=T0))
             session.flush()
             session.add(db.Station(name="3", created_at=T0))
             session.flush()
-    assert count(db_path, "stations") == 0
+    assert store.calibrations() == ()
+    assert count(store, "stations") == 0
     after = store.verify()
     assert after.ok and after.entries == before.entries and after.head_hash == before.head_hash
 
@@ -529,10 +538,15 @@ def test_a_reader_sees_a_snapshot_and_never_blocks_a_writer(db_path: Path) -> No
         assert len(reader.operator_actions()) == 2
 
 
-@pytest.fixture(scope="module")
-def shared(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[RecordStore, int]]:
-    path = tmp_path_factory.mktemp("shared") / "records.sqlite"
-    with RecordStore.open(path) as store:
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def shared(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[tuple[RecordStore, int]]:
+    if request.param == "postgresql":
+        target: str | Path = request.getfixturevalue("postgres").create_database(migrated=True)
+    else:
+        target = tmp_path_factory.mktemp("shared") / "records.sqlite"
+    with RecordStore.open(target) as store:
         yield store, calibrate(store, "cam0", "3", np.random.default_rng(5))
 
 

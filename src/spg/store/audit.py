@@ -26,7 +26,7 @@ import json
 from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
-from sqlalchemy import Connection, Table, Text, func, insert, select, type_coerce
+from sqlalchemy import Connection, Table, Text, cast, func, insert, select, type_coerce
 from sqlalchemy.orm import Session
 
 if TYPE_CHECKING:
@@ -264,12 +264,18 @@ def verify_connection(connection: Connection) -> AuditReport:
     from spg.store.db import AuditEntry
 
     table = AuditEntry.__table__
+    # The payload as stored text: PostgreSQL's driver would otherwise parse json itself.
+    payload_text = (
+        cast(table.c.payload, Text)
+        if connection.dialect.name == "postgresql"
+        else type_coerce(table.c.payload, Text)
+    )
     rows = connection.execute(
         select(
             table.c.index,
             table.c.timestamp,
             table.c.kind,
-            type_coerce(table.c.payload, Text),
+            payload_text,
             table.c.previous,
             table.c.hash,
         ).order_by(table.c.index)

@@ -23,12 +23,14 @@ from spg.errors import InputError, SPGError
 from spg.store import db, queries
 from spg.store.audit import RowRange, append_entry
 from spg.store.convert import aware, json_value
-from spg.store.engine import READ_ONLY, database_url, make_engine
+from spg.store.engine import READ_ONLY, database_url, describe, make_engine
 from spg.store.migrate import current_revision, head_revision, known_revisions, upgrade
 
 __all__ = ["StoreCore", "StoreError"]
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
+
+_KIND = {"sqlite": "SQLite", "postgresql": "PostgreSQL"}
 
 
 class StoreError(SPGError):
@@ -62,7 +64,7 @@ def _prepare(engine: Engine, source: str, migrate: bool, now: dt.datetime) -> No
         current = current_revision(connection) if "alembic_version" in tables else None
         if current is None and tables:
             raise InputError(
-                "is an SQLite database but not an SPG record store "
+                f"is an {_KIND[engine.dialect.name]} database but not an SPG record store "
                 f"(tables {', '.join(sorted(tables))}; no schema revision)",
                 source=source,
             )
@@ -113,9 +115,10 @@ class StoreCore:
         Parameters
         ----------
         target : str or path-like
-            A file path or an ``sqlite:///PATH`` URL.
+            A file path, an ``sqlite:///PATH`` URL or a ``postgresql://USER@HOST:PORT/DB`` URL
+            (the PostgreSQL database must exist; its tables are created on first use).
         create : bool
-            Create the file if it does not exist (else: InputError).
+            Create the SQLite file if it does not exist (else: InputError).
         migrate : bool
             Upgrade an older schema to this version's (else: InputError).
         clock : callable returning an aware datetime, optional
@@ -133,9 +136,14 @@ class StoreCore:
             the file is changed.
         """
         url = database_url(target)
-        source = url.database or str(target)
+        source = describe(url)
         database = url.database
-        if database and database != ":memory:" and not database.startswith("file:"):
+        if (
+            url.get_backend_name() == "sqlite"
+            and database
+            and database != ":memory:"
+            and not database.startswith("file:")
+        ):
             _check_file(Path(database), source, create)
         clock = clock or _utc_now
         engine = make_engine(url)

@@ -15,6 +15,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
+from spg.store.append_only import drop_support, refuse_changes
+
 revision: str = "0001"
 down_revision: str | Sequence[str] | None = None
 branch_labels: str | Sequence[str] | None = None
@@ -42,16 +44,6 @@ APPEND_ONLY = (
     "permit_changes",
     "operator_actions",
 )
-
-
-def _refuse_changes(table: str) -> None:
-    """Triggers that abort any UPDATE or DELETE of ``table``."""
-    for statement in ("UPDATE", "DELETE"):
-        op.execute(
-            f"CREATE TRIGGER {table}_no_{statement.lower()} BEFORE {statement} ON {table} "
-            f"BEGIN SELECT RAISE(ABORT, '{table} is append-only: "
-            f"SPG records are never changed or deleted'); END"
-        )
 
 
 def upgrade() -> None:
@@ -341,11 +333,11 @@ def upgrade() -> None:
         sa.PrimaryKeyConstraint("id", name=op.f("pk_permit_changes")),
     )
     for table in APPEND_ONLY:
-        _refuse_changes(table)
+        refuse_changes(table)
 
 
 def downgrade() -> None:
-    # Dropping a table drops its triggers.
+    # Dropping a table drops its triggers; the shared trigger function goes last.
     op.drop_table("permit_changes")
     op.drop_table("monitoring_summaries")
     with op.batch_alter_table("monitoring_frames", schema=None) as batch_op:
@@ -370,3 +362,4 @@ def downgrade() -> None:
     op.drop_table("cameras")
     op.drop_table("calibration_checks")
     op.drop_table("audit_entries")
+    drop_support()
