@@ -6,7 +6,6 @@ the database cannot be read (missing, not an SPG record store, another schema re
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -26,11 +25,11 @@ app.add_typer(audit_app, name="audit")
 @audit_app.command("verify")
 def verify_command(
     db: Annotated[
-        Path | None,
+        str | None,
         typer.Option(
             "--db",
-            help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-            dir_okay=False,
+            help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
+            "(default: $SPG_DB, else ./spg-records.sqlite).",
         ),
     ] = None,
     json_output: Annotated[

@@ -28,7 +28,7 @@ from spg.config import load_config
 from spg.errors import InputError
 from spg.formats.plan import read_plan
 from spg.report.plots import monitoring_plot
-from spg.store import RecordStore, default_database
+from spg.store import RecordStore, default_database, local_directory
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import MonitorStageResult, SimulatedPatient, run_monitor_stage
 from spg.workflow.rooms import open_room
@@ -128,11 +128,11 @@ def monitor_command(
         ),
     ] = None,
     db: Annotated[
-        Path | None,
+        str | None,
         typer.Option(
             "--db",
-            help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-            dir_okay=False,
+            help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
+            "(default: $SPG_DB, else ./spg-records.sqlite).",
         ),
     ] = None,
     calibrations: Annotated[
@@ -171,7 +171,9 @@ def monitor_command(
         raise InputError(exc.detail, field=option) from None
     patient_plan = read_plan(plan) if plan is not None else None
     database = db if db is not None else default_database()
-    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
+    directory = (
+        calibrations if calibrations is not None else local_directory(database, "spg-calibrations")
+    )
     patient = SimulatedPatient(sway, movement_after, movement_mm, seed)
     stop = threading.Event()
     # Ctrl-C is the operator's stop: the loop drops the permit and ends normally.

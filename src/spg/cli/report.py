@@ -36,11 +36,11 @@ report_app = typer.Typer(
 app.add_typer(report_app, name="report")
 
 DbOption = Annotated[
-    Path | None,
+    str | None,
     typer.Option(
         "--db",
-        help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-        dir_okay=False,
+        help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
+        "(default: $SPG_DB, else ./spg-records.sqlite).",
     ),
 ]
 OutOption = Annotated[
@@ -48,7 +48,7 @@ OutOption = Annotated[
 ]
 
 
-def _store(db: Path | None) -> RecordStore:
+def _store(db: str | None) -> RecordStore:
     return RecordStore.open(
         db if db is not None else default_database(), create=False, migrate=False
     )

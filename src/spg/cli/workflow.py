@@ -26,7 +26,7 @@ from spg.config import load_config
 from spg.errors import InputError
 from spg.formats.plan import read_plan
 from spg.sim.demo import DemoSettings, DemoStage, run_demo
-from spg.store import RecordStore, default_database
+from spg.store import RecordStore, default_database, local_directory
 from spg.workflow.calibration import CameraCalibration, calibrate_room
 from spg.workflow.context import WorkflowContext
 from spg.workflow.positioning import PositioningResult, identify_and_position
@@ -39,11 +39,11 @@ ConfigOption = Annotated[
     typer.Option("--config", help="room.toml (default: the fully simulated room).", dir_okay=False),
 ]
 DbOption = Annotated[
-    Path | None,
+    str | None,
     typer.Option(
         "--db",
-        help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-        dir_okay=False,
+        help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
+        "(default: $SPG_DB, else ./spg-records.sqlite).",
     ),
 ]
 CalibrationsOption = Annotated[
@@ -63,12 +63,14 @@ JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.
 
 @contextmanager
 def _stage_context(
-    config: Path | None, db: Path | None, calibrations: Path | None, seed: int
+    config: Path | None, db: str | None, calibrations: Path | None, seed: int
 ) -> Iterator[WorkflowContext]:
     """Open the configured room and the records, and continue the recorded session."""
     room_config = load_config(config)
     database = db if db is not None else default_database()
-    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
+    directory = (
+        calibrations if calibrations is not None else local_directory(database, "spg-calibrations")
+    )
     room = open_room(room_config, seed=seed)
     try:
         with RecordStore.open(database) as store:
@@ -427,6 +429,14 @@ def demo_command(
             dir_okay=False,
         ),
     ] = None,
+    db: Annotated[
+        str | None,
+        typer.Option(
+            "--db",
+            help="Records database instead of one in the --keep or a temporary directory: an "
+            "SQLite file or postgresql://USER@HOST:PORT/DB (kept).",
+        ),
+    ] = None,
     json_output: JsonOption = False,
 ) -> None:
     """Run the full simulated treatment: calibrate, check, position, monitor (chapter 8)."""
@@ -445,7 +455,7 @@ def demo_command(
                 tasks[stage] = bars.add_task(stage.value, total=total)
             bars.update(tasks[stage], completed=done, total=total)
 
-        result = run_demo(settings, keep=keep, progress=progress)
+        result = run_demo(settings, keep=keep, database=db, progress=progress)
     figures = result.figures()
     shortfalls = result.shortfalls()
     if json_output:

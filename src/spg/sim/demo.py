@@ -116,7 +116,7 @@ class DemoResult:
     """Everything the demo did, and its figures (:meth:`figures`)."""
 
     seed: int
-    database: Path | None
+    database: Path | str | None
     calibrations: tuple[CameraCalibration, ...]
     calibration_check: CalibrationCheck
     system_check: SystemCheck
@@ -237,6 +237,7 @@ def run_demo(
     settings: DemoSettings | None = None,
     *,
     keep: Path | None = None,
+    database: Path | str | None = None,
     progress: Progress | None = None,
 ) -> DemoResult:
     """Run the full simulated treatment.
@@ -249,6 +250,9 @@ def run_demo(
         files (``calibrations/``), the simulated patient's plan (``plan.txt``) and the
         thesis-style reports and plots (``reports/``); created if needed.  By default a
         temporary directory, removed at the end (and no reports are written).
+    database : Path or str, optional
+        The records database instead of ``spg-records.sqlite`` in that directory: a file, or a
+        ``postgresql://`` URL that several rooms (demo runs) write to at once.  Kept.
     progress : callable, optional
         ``progress(stage, done, total)`` after each step.
 
@@ -265,18 +269,18 @@ def run_demo(
         raise InputError(
             f"cannot create the directory: {exc.strerror}", source=str(directory), field="--keep"
         ) from None
-    database = directory / "spg-records.sqlite"
+    records = database if database is not None else directory / "spg-records.sqlite"
     sim = SimulatedRoom(cfg.config, seed=cfg.seed, link=cfg.link, ct_noise_mm=cfg.ct_noise_mm)
     try:
-        with RecordStore.open(database) as store:
-            result = _treat(cfg, sim, store, directory, report)
+        with RecordStore.open(records) as store:
+            result = _treat(cfg, sim, store, directory, report, records)
             if keep is not None:
                 write_reports(store, result, directory / "reports")
     finally:
         sim.close()
         if keep is None:
             shutil.rmtree(directory, ignore_errors=True)
-    return result if keep is not None else _without_database(result)
+    return result if keep is not None or database is not None else _without_database(result)
 
 
 def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> list[Path]:
@@ -329,7 +333,12 @@ def _without_database(result: DemoResult) -> DemoResult:
 
 
 def _treat(
-    cfg: DemoSettings, sim: SimulatedRoom, store: RecordStore, directory: Path, report: Progress
+    cfg: DemoSettings,
+    sim: SimulatedRoom,
+    store: RecordStore,
+    directory: Path,
+    report: Progress,
+    database: Path | str,
 ) -> DemoResult:
     ctx = sim.context(store, directory / "calibrations", operator="spg demo")
     write_plan(directory / "plan.txt", sim.plan)
@@ -364,7 +373,7 @@ def _treat(
         summary = _monitor(cfg, sim, ctx, positioned, report)
     return DemoResult(
         seed=cfg.seed,
-        database=directory / "spg-records.sqlite",
+        database=database,
         calibrations=tuple(calibrations),
         calibration_check=check,
         system_check=system,

@@ -30,6 +30,7 @@ from spg.store.recordstore import (
     RecordStore,
     StoreError,
     default_database,
+    local_directory,
     verify_file,
 )
 
@@ -59,6 +60,7 @@ __all__ = [
     "StoreError",
     "SystemCheckRecord",
     "default_database",
+    "local_directory",
     "verify",
     "verify_file",
 ]

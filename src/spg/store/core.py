@@ -30,7 +30,7 @@ __all__ = ["StoreCore", "StoreError"]
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
-_KIND = {"sqlite": "SQLite", "postgresql": "PostgreSQL"}
+_KIND = {"sqlite": "an SQLite", "postgresql": "a PostgreSQL"}
 
 
 class StoreError(SPGError):
@@ -64,7 +64,7 @@ def _prepare(engine: Engine, source: str, migrate: bool, now: dt.datetime) -> No
         current = current_revision(connection) if "alembic_version" in tables else None
         if current is None and tables:
             raise InputError(
-                f"is an {_KIND[engine.dialect.name]} database but not an SPG record store "
+                f"is {_KIND[engine.dialect.name]} database but not an SPG record store "
                 f"(tables {', '.join(sorted(tables))}; no schema revision)",
                 source=source,
             )

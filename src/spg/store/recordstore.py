@@ -23,6 +23,7 @@ from spg.store import db, queries
 from spg.store.audit import AuditReport, verify_connection
 from spg.store.convert import json_object, text
 from spg.store.core import StoreError
+from spg.store.engine import database_url, is_url
 from spg.store.records import (
     CalibrationCheckRecord,
     CalibrationRecord,
@@ -39,7 +40,14 @@ from spg.store.write_calibration import CalibrationWrites
 from spg.store.write_monitoring import MonitoringWrites
 from spg.store.write_positioning import PositioningWrites
 
-__all__ = ["DEFAULT_DATABASE", "RecordStore", "StoreError", "default_database", "verify_file"]
+__all__ = [
+    "DEFAULT_DATABASE",
+    "RecordStore",
+    "StoreError",
+    "default_database",
+    "local_directory",
+    "verify_file",
+]
 
 #: The records database used when none is named (in the current directory).
 DEFAULT_DATABASE = "spg-records.sqlite"
@@ -182,7 +190,7 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
             return verify_connection(connection)
 
 
-def default_database(environ: Mapping[str, str] | None = None) -> Path:
+def default_database(environ: Mapping[str, str] | None = None) -> Path | str:
     """The records database to use when none is named: ``$SPG_DB``, else ``spg-records.sqlite``.
 
     Parameters
@@ -192,11 +200,35 @@ def default_database(environ: Mapping[str, str] | None = None) -> Path:
 
     Returns
     -------
-    pathlib.Path
-        Relative paths are relative to the current directory.
+    pathlib.Path or str
+        A file path (relative paths are relative to the current directory), or a database URL
+        such as ``postgresql://spg@db-host:5432/records``, kept as text.
     """
     env = os.environ if environ is None else environ
-    return Path(env.get("SPG_DB") or DEFAULT_DATABASE)
+    named = env.get("SPG_DB") or DEFAULT_DATABASE
+    return named if is_url(named) else Path(named)
+
+
+def local_directory(database: str | os.PathLike[str], name: str) -> Path:
+    """Where files that go with ``database`` are kept: beside an SQLite file, else here.
+
+    Parameters
+    ----------
+    database : str or path-like
+        A records database as given to :meth:`RecordStore.open`.
+    name : str
+        The directory's name, e.g. ``spg-calibrations``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``<directory of the SQLite file>/name``; for a server database (PostgreSQL), whose
+        rooms each keep their own files, ``name`` in the current directory.
+    """
+    url = database_url(database)
+    if url.get_backend_name() == "sqlite" and url.database and url.database != ":memory:":
+        return Path(url.database).parent / name
+    return Path(name)
 
 
 def verify_file(target: str | os.PathLike[str]) -> AuditReport:
