@@ -6,6 +6,14 @@ chain and the records it covers.  See ``docs/RECORDS.md``.
 """
 
 from spg.store.audit import AuditReport, verify
+from spg.store.clinic import (
+    DeliveryRecord,
+    FractionRecord,
+    MonitoringListing,
+    PatientRecord,
+    PlanListing,
+    Provenance,
+)
 from spg.store.db import MonitoringEnd, PermitState, PlanItemKind, PositioningOutcome
 from spg.store.records import (
     CalibrationCheckRecord,
@@ -40,22 +48,28 @@ __all__ = [
     "CalibrationCheckRecord",
     "CalibrationRecord",
     "ChairExchangeRecord",
+    "DeliveryRecord",
+    "FractionRecord",
     "FrameFigures",
     "FrameTable",
     "MonitoringEnd",
     "MonitoringEventRecord",
+    "MonitoringListing",
     "MonitoringRecord",
     "MonitoringSummaryRecord",
     "OperatorActionRecord",
+    "PatientRecord",
     "PermitChangeRecord",
     "PermitState",
     "PlanItemKind",
+    "PlanListing",
     "PlanPoint",
     "PlanRecord",
     "PositioningIterationRecord",
     "PositioningOutcome",
     "PositioningRecord",
     "PositioningResultRecord",
+    "Provenance",
     "RecordStore",
     "StoreError",
     "SystemCheckRecord",

@@ -40,12 +40,16 @@ __all__ = [
     "CalibrationCheck",
     "Camera",
     "ChairExchange",
+    "FieldPositioning",
+    "Fraction",
     "MonitoringEnd",
     "MonitoringEvent",
     "MonitoringFrame",
     "MonitoringRun",
     "MonitoringSummary",
     "OperatorAction",
+    "Patient",
+    "PatientPlan",
     "PermitChange",
     "PermitState",
     "Plan",
@@ -57,6 +61,7 @@ __all__ = [
     "PositioningRun",
     "Station",
     "SystemCheck",
+    "TreatmentField",
     "UTCDateTime",
 ]
 
@@ -444,6 +449,77 @@ class OperatorAction(Base):
     detail: Mapped[dict[str, Any]]
 
 
+# ------------------------------------------------------------------------ the clinic (0006)
+# Patients -> plans -> fields -> fractions.  New tables only: a column added to an existing table
+# would change the stored rows' digests and break the audit of every older record.
+
+
+class Patient(Base):
+    """A patient, by the identifier the plan file gives (created with their first plan)."""
+
+    __tablename__ = "patients"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[dt.datetime]
+    identifier: Mapped[str] = mapped_column(String(128), unique=True)
+
+
+class PatientPlan(Base):
+    """Which patient a plan belongs to, and the fingerprint of its points.
+
+    ``fingerprint`` is the SHA-256 of the canonical JSON of the plan's points (name, kind,
+    scan mm) in file order: the same plan read again is recognised and not recorded twice.
+    """
+
+    __tablename__ = "patient_plans"
+    __table_args__ = (Index("ix_patient_plans_patient_fingerprint", "patient_id", "fingerprint"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[dt.datetime]
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id"))
+    plan_id: Mapped[int] = mapped_column(ForeignKey("plans.id"), unique=True)
+    fingerprint: Mapped[str] = mapped_column(String(64))
+
+
+class TreatmentField(Base):
+    """A field of a plan: one entry point, i.e. one beam direction (§8.2.2, §8.4.5)."""
+
+    __tablename__ = "fields"
+    __table_args__ = (UniqueConstraint("plan_id", "entry_point"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[dt.datetime]
+    plan_id: Mapped[int] = mapped_column(ForeignKey("plans.id"))
+    entry_point: Mapped[str] = mapped_column(String(64))
+
+
+class Fraction(Base):
+    """One treatment session of a plan in a room, numbered 1, 2, … per plan."""
+
+    __tablename__ = "fractions"
+    __table_args__ = (UniqueConstraint("plan_id", "number"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[dt.datetime]
+    plan_id: Mapped[int] = mapped_column(ForeignKey("plans.id"))
+    number: Mapped[int]
+    room: Mapped[str] = mapped_column(String(128))
+    operator: Mapped[str] = mapped_column(String(128))
+
+
+class FieldPositioning(Base):
+    """A positioning run of a field in a fraction (its monitoring follows from the run), by whom."""
+
+    __tablename__ = "field_positionings"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[dt.datetime]
+    fraction_id: Mapped[int] = mapped_column(ForeignKey("fractions.id"))
+    field_id: Mapped[int] = mapped_column(ForeignKey("fields.id"))
+    positioning_run_id: Mapped[int] = mapped_column(ForeignKey("positioning_runs.id"), unique=True)
+    operator: Mapped[str] = mapped_column(String(128))
+
+
 #: The record tables (everything but the audit log), in the order their rows may reference each
 #: other.  The audit verification walks these to find rows that no audit entry covers.
 RECORD_TABLES: tuple[str, ...] = (
@@ -464,4 +540,9 @@ RECORD_TABLES: tuple[str, ...] = (
     "monitoring_summaries",
     "permit_changes",
     "operator_actions",
+    "patients",
+    "patient_plans",
+    "fields",
+    "fractions",
+    "field_positionings",
 )

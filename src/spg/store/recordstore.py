@@ -19,8 +19,15 @@ from typing import Any
 
 from sqlalchemy import select
 
-from spg.store import db, queries
+from spg.store import clinic, db, queries
 from spg.store.audit import AuditReport, verify_connection
+from spg.store.clinic import (
+    FractionRecord,
+    MonitoringListing,
+    PatientRecord,
+    PlanListing,
+    Provenance,
+)
 from spg.store.convert import json_object, text
 from spg.store.core import StoreError
 from spg.store.engine import database_url, is_url
@@ -173,6 +180,38 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
         """Operator actions in order."""
         with self._read() as session:
             return queries.operator_actions(session)
+
+    # ----------------------------------------------------------------------- the clinic's reads
+
+    def patients(self) -> tuple[PatientRecord, ...]:
+        """Every patient with a recorded plan, by identifier."""
+        with self._read() as session:
+            return clinic.patients(session)
+
+    def plans(self, *, patient: str | None = None) -> tuple[PlanListing, ...]:
+        """Plans in recording order, optionally of one patient."""
+        with self._read() as session:
+            return clinic.plans(session, patient)
+
+    def fraction(self, fraction_id: int) -> FractionRecord:
+        """The fraction ``fraction_id`` with the fields positioned in it."""
+        with self._read() as session:
+            return clinic.fraction(session, fraction_id)
+
+    def fractions(self, *, patient: str | None = None) -> tuple[FractionRecord, ...]:
+        """Fractions (treatment sessions) in recording order, optionally of one patient."""
+        with self._read() as session:
+            return clinic.fractions(session, patient)
+
+    def monitoring_runs(self, *, patient: str | None = None) -> tuple[MonitoringListing, ...]:
+        """Monitoring runs in recording order, optionally of one patient."""
+        with self._read() as session:
+            return clinic.monitoring_listing(session, patient)
+
+    def provenance(self, positioning_run_id: int | None) -> Provenance:
+        """Patient, plan, field, fraction and operator of a positioning run."""
+        with self._read() as session:
+            return clinic.provenance(session, positioning_run_id)
 
     def audit_head(self) -> tuple[int, str] | None:
         """Index and hash of the newest audit entry (``None`` for an empty log)."""

@@ -11,6 +11,8 @@ from sqlalchemy.orm import Session
 
 from spg.errors import InputError
 from spg.store import db, queries
+from spg.store.audit import RowRange
+from spg.store.clinic import fingerprint
 from spg.store.convert import (
     aware,
     enum_member,
@@ -21,14 +23,14 @@ from spg.store.convert import (
     vector,
     whole,
 )
-from spg.store.core import StoreCore
 from spg.store.db import PlanItemKind, PositioningOutcome
 from spg.store.records import PlanPoint
+from spg.store.write_clinic import ClinicWrites
 
 __all__ = ["PositioningWrites"]
 
 
-class PositioningWrites(StoreCore):
+class PositioningWrites(ClinicWrites):
     """Record methods for plans, positioning runs and iterations, and chair exchanges (§8.4)."""
 
     def record_plan(
@@ -41,6 +43,10 @@ class PositioningWrites(StoreCore):
     ) -> int:
         """Record a patient plan: named points with their scan coordinates (§8.2.2).
 
+        The patient is recorded with their first plan, and each entry point becomes a field of
+        the plan.  The same plan again (same patient and points, same fingerprint, from
+        whichever file) is not recorded twice: its id is returned.
+
         Parameters
         ----------
         patient_id : str
@@ -52,7 +58,7 @@ class PositioningWrites(StoreCore):
         Returns
         -------
         int
-            The plan id.
+            The plan id (an existing one for a plan already recorded).
         """
         patient = text(patient_id, "patient_id", max_length=128)
         if isinstance(points, str | bytes) or len(points) == 0:
@@ -68,17 +74,54 @@ class PositioningWrites(StoreCore):
         ]
         coords = [vector(p.scan_mm, 3, f"points[{i}].scan_mm") for i, p in enumerate(points)]
         now = self._now(at)
+        key = fingerprint(
+            [(n, k.value, c) for n, k, c in zip(point_names, kinds, coords, strict=True)]
+        )
         with self._write("plan") as session:
+            rows: list[RowRange] = []
+            patient_row = session.scalars(
+                select(db.Patient).where(db.Patient.identifier == patient)
+            ).first()
+            if patient_row is None:
+                patient_row = db.Patient(created_at=now, identifier=patient)
+                rows.append(self._add(session, patient_row))
+            else:
+                known = session.scalar(
+                    select(db.PatientPlan.plan_id)
+                    .where(
+                        db.PatientPlan.patient_id == patient_row.id,
+                        db.PatientPlan.fingerprint == key,
+                    )
+                    .order_by(db.PatientPlan.id.desc())
+                    .limit(1)
+                )
+                if known is not None:
+                    return int(known)  # the same plan again: nothing new to record
             plan = db.Plan(created_at=now, patient_id=patient, source=source)
-            rows = [self._add(session, plan)]
+            rows.append(self._add(session, plan))
             items = [
                 db.PlanItem(plan_id=plan.id, name=n, kind=k, x_mm=c[0], y_mm=c[1], z_mm=c[2])
                 for n, k, c in zip(point_names, kinds, coords, strict=True)
             ]
             rows.append(self._add(session, *items))
-            self._audit(
-                session, "plan", {"id": plan.id, "patient_id": patient, "points": len(items)}, rows
+            link = db.PatientPlan(
+                created_at=now, patient_id=patient_row.id, plan_id=plan.id, fingerprint=key
             )
+            rows.append(self._add(session, link))
+            fields = [
+                db.TreatmentField(created_at=now, plan_id=plan.id, entry_point=n)
+                for n, k in zip(point_names, kinds, strict=True)
+                if k is PlanItemKind.ENTRY
+            ]
+            if fields:
+                rows.append(self._add(session, *fields))
+            payload = {
+                "id": plan.id,
+                "patient_id": patient,
+                "points": len(items),
+                "fields": [f.entry_point for f in fields],
+            }
+            self._audit(session, "plan", payload, rows)
             return plan.id
 
     def start_positioning(
@@ -90,14 +133,20 @@ class PositioningWrites(StoreCore):
         tolerance_mm: float,
         tolerance_deg: float,
         max_iterations: int,
+        fraction_id: int | None = None,
+        operator: str | None = None,
         at: dt.datetime | None = None,
     ) -> int:
         """Record the start of positioning for ``plan_id`` after a passed system check (§8.4).
 
+        With ``fraction_id`` (see :meth:`open_fraction`) the run is recorded as the positioning
+        of the field ``entry_point`` in that fraction, by ``operator`` (default: the fraction's).
+
         Raises
         ------
         InputError
-            Unknown plan or check, a check that did not pass, an entry point not in the plan.
+            Unknown plan or check, a check that did not pass, an entry point not in the plan, a
+            fraction of another plan.
 
         Returns
         -------
@@ -135,7 +184,14 @@ class PositioningWrites(StoreCore):
                 max_iterations=most,
             )
             rows = [self._add(session, row)]
-            payload = {"id": row.id, "plan_id": plan.id, "system_check_id": check.id}
+            payload: dict[str, object] = {
+                "id": row.id,
+                "plan_id": plan.id,
+                "system_check_id": check.id,
+            }
+            if fraction_id is not None:
+                rows.append(self._link_field(session, row, fraction_id, operator, now))
+                payload["fraction_id"] = fraction_id
             self._audit(session, "positioning.start", payload, rows)
             return row.id
 
