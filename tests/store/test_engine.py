@@ -194,7 +194,7 @@ WRITER = textwrap.dedent(
 )
 
 
-def test_four_rooms_writing_at_once_lose_nothing_and_keep_one_chain(postgres_store_url: str) -> None:
+def test_four_rooms_writing_at_once_lose_nothing(postgres_store_url: str) -> None:
     steps = 15
     rooms = [
         subprocess.Popen(
