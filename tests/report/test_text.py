@@ -45,7 +45,7 @@ def test_transformation_report_shows_each_determination(records):
     store = records.store
     run = store.positioning(records.positioning)
     text = transformation_report(run, store.plan(run.plan_id))
-    assert "patient patient-7" in text
+    assert "patient  : patient-7" in text and "fraction : not recorded" in text
     assert "Determination 1" in text and "Determination 2" in text
     assert "tumour from isocentre  : 12.000 mm (tolerance 0.5 mm)" in text
     assert "chair move tX, tY, tZ  : -12.00, +0.00, +0.00 mm" in text

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import datetime as dt
 import enum
 import json
 import math
@@ -18,7 +19,7 @@ err_console = Console(stderr=True, highlight=False)
 
 
 def to_jsonable(value: Any) -> Any:
-    """Convert numpy arrays, dataclasses, enums and paths into JSON-ready values.
+    """Convert numpy arrays, dataclasses, enums, paths and times into JSON-ready values.
 
     Non-finite floats become ``None`` (JSON has no NaN).
     """
@@ -36,6 +37,8 @@ def to_jsonable(value: Any) -> Any:
         return value.value
     if isinstance(value, Path):
         return str(value)
+    if isinstance(value, dt.datetime):
+        return value.isoformat()
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value

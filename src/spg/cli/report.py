@@ -2,7 +2,8 @@
 
 ``spg report calibration ID``, ``calibration-check [ID]``, ``system-check [ID]``,
 ``positioning ID`` (the scan → beam transformation), ``monitoring ID [--plot PNG]`` print plain
-text (or write it with ``--out``); ``spg report residuals --out PNG [ID …]`` plots the residual
+text (or write it with ``--out``); ``spg report session ID --out FILE.html`` writes the printable
+treatment report of one fraction; ``spg report residuals --out PNG [ID …]`` plots the residual
 vectors of calibrations (default: the latest accepted calibration of every camera).  The
 database is only read.
 """
@@ -19,6 +20,7 @@ from spg.errors import InputError
 from spg.report import (
     calibration_check_report,
     calibration_report,
+    fraction_report_html,
     monitoring_plot,
     monitoring_report,
     residual_plot,
@@ -121,7 +123,7 @@ def positioning_command(
     """The scan → beam transformation of every determination, the moves and λ (§8.4)."""
     with _store(db) as store:
         run = store.positioning(run_id)
-        text = transformation_report(run, store.plan(run.plan_id))
+        text = transformation_report(run, store.plan(run.plan_id), store.provenance(run.id))
     _emit(text, out)
 
 
@@ -138,7 +140,12 @@ def monitoring_command(
     with _store(db) as store:
         record = store.monitoring(monitoring_id)
         frames = store.frames(monitoring_id)
-        text = monitoring_report(record, frames, store.permit_changes(monitoring_id=monitoring_id))
+        text = monitoring_report(
+            record,
+            frames,
+            store.permit_changes(monitoring_id=monitoring_id),
+            store.provenance(record.positioning_run_id),
+        )
         if plot is not None:
             beam_off = None if record.summary is None else record.summary.beam_off_frame
             monitoring_plot(
@@ -151,6 +158,30 @@ def monitoring_command(
     _emit(text, out)
     if plot is not None:
         typer.echo(f"wrote {plot}")
+
+
+@report_app.command("session")
+def session_command(
+    session_id: Annotated[
+        int, typer.Argument(help="Session (fraction) id, as `spg records list sessions` shows.")
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", help="The HTML file to write (print it from a browser).")
+    ],
+    db: DbOption = None,
+) -> None:
+    """The printable treatment report of one fraction: positioning, corrections, monitoring
+    trace and events, operators and the audit status (HTML).
+    """
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise InputError(
+            "the treatment report is written as HTML: give a .html file", field="--out"
+        )
+    with _store(db) as store:
+        page = fraction_report_html(store, session_id)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(page, encoding="utf-8")
+    typer.echo(f"wrote {out}")
 
 
 @report_app.command("residuals")

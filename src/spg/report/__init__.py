@@ -1,5 +1,6 @@
 """Reports of the records: thesis-style text (calibration, checks, transformation, monitoring)
-and PNG plots (residual vectors per camera, the monitoring trace).
+and PNG plots (residual vectors per camera, the monitoring trace), and the printable HTML
+treatment report of one fraction.
 
 Every function takes the stored records (:mod:`spg.store.records`) or a monitoring trace and
 returns text or writes a file; none reads configuration or talks to a device.
@@ -13,10 +14,12 @@ from spg.report.calibration import (
 from spg.report.monitoring import monitoring_report
 from spg.report.plots import monitoring_plot, residual_plot
 from spg.report.transformation import transformation_report
+from spg.report.treatment import fraction_report_html
 
 __all__ = [
     "calibration_check_report",
     "calibration_report",
+    "fraction_report_html",
     "monitoring_plot",
     "monitoring_report",
     "residual_plot",

@@ -11,7 +11,9 @@ import datetime as dt
 import math
 from collections.abc import Sequence
 
-__all__ = ["Text", "number"]
+from spg.store.clinic import Provenance
+
+__all__ = ["Text", "number", "provenance_fields"]
 
 
 def number(value: float | None, digits: int = 3, *, signed: bool = False) -> str:
@@ -73,3 +75,24 @@ class Text:
 def when(value: dt.datetime) -> str:
     """A record's time as ``YYYY-MM-DD HH:MM:SS UTC``."""
     return value.astimezone(dt.UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
+def provenance_fields(where: Provenance | None) -> list[tuple[str, str]]:
+    """The header every treatment report starts with: patient, plan, field, fraction, operator.
+
+    A value the records do not hold (a record made before revision ``0006_clinic``, or outside a
+    fraction) reads ``not recorded``, never a guess.
+    """
+    missing = "not recorded"
+    if where is None:
+        where = Provenance(None, None, None, None, None, None, None)
+    fraction = missing
+    if where.fraction_id is not None:
+        fraction = f"{where.fraction_number} (session {where.fraction_id}, room {where.room})"
+    return [
+        ("patient", where.patient or missing),
+        ("plan", missing if where.plan_id is None else str(where.plan_id)),
+        ("field", where.field or missing),
+        ("fraction", fraction),
+        ("operator", where.operator or missing),
+    ]

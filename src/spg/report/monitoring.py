@@ -8,7 +8,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from spg.report._text import Text, number, when
+from spg.report._text import Text, number, provenance_fields, when
+from spg.store.clinic import Provenance
 from spg.store.records import FrameTable, MonitoringRecord, PermitChangeRecord
 
 __all__ = ["monitoring_report"]
@@ -23,6 +24,7 @@ def monitoring_report(
     record: MonitoringRecord,
     frames: FrameTable,
     permits: Sequence[PermitChangeRecord] = (),
+    where: Provenance | None = None,
 ) -> str:
     """The report of one stored monitoring run.
 
@@ -33,8 +35,13 @@ def monitoring_report(
         Its frames (``RecordStore.frames``).
     permits : sequence of PermitChangeRecord
         Its permit changes (``RecordStore.permit_changes(monitoring_id=…)``).
+    where : Provenance, optional
+        Patient, plan, field, fraction and operator
+        (``RecordStore.provenance(record.positioning_run_id)``).
     """
     t = Text(f"Monitoring run {record.id} (§8.5)")
+    t.fields(provenance_fields(where))
+    t.line()
     windows = record.settings.get("windows_px", {})
     t.fields(
         [

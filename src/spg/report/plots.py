@@ -181,6 +181,30 @@ def monitoring_plot(
     movement_frame: int | None = None,
     title: str | None = None,
 ) -> Path:
+    """The monitoring trace as a PNG (see :func:`monitoring_figure`), written to ``path``.
+
+    Returns
+    -------
+    Path
+    """
+    fig = monitoring_figure(
+        trace,
+        tolerance_mm,
+        beam_off_frame=beam_off_frame,
+        movement_frame=movement_frame,
+        title=title,
+    )
+    return _save(fig, path)
+
+
+def monitoring_figure(
+    trace: TraceLike,
+    tolerance_mm: float,
+    *,
+    beam_off_frame: int | None = None,
+    movement_frame: int | None = None,
+    title: str | None = None,
+) -> Figure:
     """The monitoring trace as a PNG: displacements against the tolerance, and the permit.
 
     Parameters
@@ -188,15 +212,14 @@ def monitoring_plot(
     trace : FrameTable or MonitoringTrace
         Per-frame figures (a ``MonitoringTrace`` also has ``true_displacement_mm``).
     tolerance_mm : float
-    path : str or Path
-        The ``.png`` file to write.
     beam_off_frame, movement_frame : int, optional
-        Marked with vertical lines.
+        Marked with vertical lines, labelled at different heights so neither hides the other.
     title : str, optional
 
     Returns
     -------
-    Path
+    matplotlib.figure.Figure
+        The tumour's line is drawn above the others (it is what the beam is aimed at).
     """
     frames = np.asarray(trace.frame)
     if frames.size == 0:
@@ -205,7 +228,9 @@ def monitoring_plot(
     t = stamps - stamps[0]
     fig = Figure(figsize=(9.0, 5.0), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3.0, 1.0))
-    top.plot(t, trace.tumour_displacement_mm, label="tumour", color="tab:blue", linewidth=1.0)
+    top.plot(
+        t, trace.tumour_displacement_mm, label="tumour", color="tab:blue", linewidth=1.2, zorder=4
+    )
     top.plot(t, trace.entry_displacement_mm, label="entry point", color="tab:green", linewidth=1.0)
     top.plot(t, trace.max_displacement_mm, label="largest target", color="tab:gray", linewidth=0.8)
     true = getattr(trace, "true_displacement_mm", None)
@@ -222,7 +247,7 @@ def monitoring_plot(
     top.set_ylim(bottom=0.0)
     top.grid(True, linewidth=0.3)
 
-    def mark(frame: int | None, label: str, style: str) -> None:
+    def mark(frame: int | None, label: str, style: str, height: float) -> None:
         if frame is None:
             return
         hit = np.flatnonzero(frames == frame)
@@ -236,11 +261,18 @@ def monitoring_plot(
                 linewidth=0.9,
             )
         top.annotate(
-            label, (t[hit[0]], tolerance_mm), xytext=(4, 6), textcoords="offset points", fontsize=8
+            label,
+            (t[hit[0]], height),
+            xytext=(4, 6),
+            textcoords="offset points",
+            fontsize=8,
+            bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.8, "lw": 0},
         )
 
-    mark(movement_frame, f"true movement (frame {movement_frame})", ":")
-    mark(beam_off_frame, f"beam off (frame {beam_off_frame})", "-")
+    # The two labels at different heights: the beam-off line often follows the movement by a
+    # frame or two, and one label would sit on the other.
+    mark(movement_frame, f"true movement (frame {movement_frame})", ":", 0.45 * tolerance_mm)
+    mark(beam_off_frame, f"beam off (frame {beam_off_frame})", "-", tolerance_mm)
     top.legend(loc="upper left", fontsize=8)
     on = np.asarray(trace.permit_on, dtype=float)
     bottom.step(t, on, where="post", color="tab:orange")
@@ -251,4 +283,4 @@ def monitoring_plot(
     bottom.set_xlabel("time since the first monitored frame (s)")
     bottom.grid(True, linewidth=0.3)
     fig.suptitle(title or f"Monitoring: {frames.size} frames", fontsize=11)
-    return _save(fig, path)
+    return fig

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from spg.report._text import Text, number, when
+from spg.report._text import Text, number, provenance_fields, when
+from spg.store.clinic import Provenance
 from spg.store.records import PlanRecord, PositioningIterationRecord, PositioningRecord
 
 __all__ = ["transformation_report"]
@@ -77,14 +78,18 @@ def _iteration(
     t.fields(fields)
 
 
-def transformation_report(run: PositioningRecord, plan: PlanRecord | None = None) -> str:
+def transformation_report(
+    run: PositioningRecord, plan: PlanRecord | None = None, where: Provenance | None = None
+) -> str:
     """The report of one stored positioning run (§8.4).
 
     Parameters
     ----------
     run : PositioningRecord
     plan : PlanRecord, optional
-        The plan, to name the patient and list the plan's points.
+        The plan, to list the plan's points.
+    where : Provenance, optional
+        Patient, plan, field, fraction and operator (``RecordStore.provenance(run.id)``).
 
     Returns
     -------
@@ -92,9 +97,12 @@ def transformation_report(run: PositioningRecord, plan: PlanRecord | None = None
         Plain text, one trailing newline.
     """
     t = Text(f"Positioning run {run.id}: scan → beam transformation (§8.4)")
+    if where is None and plan is not None:
+        where = Provenance(plan.patient_id, plan.id, run.entry_point, None, None, None, None)
+    t.fields(provenance_fields(where))
+    t.line()
     fields = [
         ("recorded", when(run.created_at)),
-        ("plan", str(run.plan_id) + ("" if plan is None else f" (patient {plan.patient_id})")),
         ("system check", str(run.system_check_id)),
         ("entry point", run.entry_point),
         ("tolerances", f"{run.tolerance_mm:g} mm, {run.tolerance_deg:g} deg"),

@@ -297,7 +297,9 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
         store.system_check(result.system_check.check_id)
     )
     run = store.positioning(result.positioning.run_id)
-    texts["positioning.txt"] = transformation_report(run, store.plan(run.plan_id))
+    texts["positioning.txt"] = transformation_report(
+        run, store.plan(run.plan_id), store.provenance(run.id)
+    )
     written = []
     for name, text in texts.items():
         path = directory / name
@@ -310,7 +312,12 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
         frames = store.frames(m.monitoring_id)
         path = directory / "monitoring.txt"
         path.write_text(
-            monitoring_report(record, frames, store.permit_changes(monitoring_id=record.id)),
+            monitoring_report(
+                record,
+                frames,
+                store.permit_changes(monitoring_id=record.id),
+                store.provenance(record.positioning_run_id),
+            ),
             encoding="utf-8",
         )
         written.append(path)

@@ -248,6 +248,7 @@ class SimulatedRoom:
             settings=settings,
             setup=self,
             operator=operator,
+            room=self.config.name,
         )
 
     def interlock(self, clock: Callable[[], float] = time.monotonic) -> HeartbeatInterlock:

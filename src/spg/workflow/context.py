@@ -276,7 +276,9 @@ class WorkflowContext:
     clock : callable, optional
         Monotonic seconds.
     operator : str
-        Who is at the console, for the operator-action records.
+        Who is at the console, for the operator-action records and the fractions.
+    room : str
+        The room's name (``room.toml`` ``name``): the fractions treated here carry it.
     session : Session, optional
         The session state; by default restored from the records (:func:`restore_session`).
     """
@@ -297,6 +299,7 @@ class WorkflowContext:
         thresholds: Mapping[str, int] | None = None,
         clock: Callable[[], float] = time.monotonic,
         operator: str = "operator",
+        room: str = "room",
         session: Session | None = None,
     ) -> None:
         names = [c.name for c in cameras]
@@ -318,6 +321,7 @@ class WorkflowContext:
         self.thresholds = dict(thresholds or {})
         self.clock = clock
         self.operator = operator
+        self.room = room
         self.session = session if session is not None else restore_session(store, self.cameras)
 
     # ------------------------------------------------------------------ cameras

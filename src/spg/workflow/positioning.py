@@ -367,6 +367,7 @@ def position_patient(
     assert check is not None and check.passed  # the session said so
     cfg = ctx.settings
     plan_id = record_plan(ctx, plan)
+    fraction_id = ctx.store.open_fraction(plan_id=plan_id, room=ctx.room, operator=ctx.operator)
     run_id = ctx.store.start_positioning(
         plan_id=plan_id,
         system_check_id=check.id,
@@ -374,6 +375,8 @@ def position_patient(
         tolerance_mm=cfg.positioning_mm,
         tolerance_deg=cfg.positioning_deg,
         max_iterations=cfg.max_positioning_moves + 1,
+        fraction_id=fraction_id,
+        operator=ctx.operator,
     )
     ctx.record_action(
         "positioning: identification confirmed",

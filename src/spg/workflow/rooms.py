@@ -104,6 +104,7 @@ class ConfiguredRoom:
             settings=settings if settings is not None else settings_from_config(self.config),
             setup=NoSetup(),
             operator=operator,
+            room=self.config.name,
         )
 
     def interlock(self) -> Interlock:
