@@ -56,6 +56,7 @@ class Treatment:
     positioning: int
     monitoring: int
     frames: range
+    fraction: int | None = None
 
 
 PLAN_POINTS = (
@@ -110,7 +111,10 @@ def calibrate(store: RecordStore, camera: str, station: str, rng: np.random.Gene
     )
 
 
-def record_treatment(store: RecordStore, seed: int = 0, n_frames: int = 120) -> Treatment:
+def record_treatment(
+    store: RecordStore, seed: int = 0, n_frames: int = 120, room: str | None = None
+) -> Treatment:
+    """Record one whole treatment; with ``room``, its positioning is a field of a fraction."""
     rng = np.random.default_rng(seed)
     cals = tuple(calibrate(store, f"cam{i}", str(i + 3), rng) for i in range(3))
     check = store.record_calibration_check(
@@ -131,6 +135,9 @@ def record_treatment(store: RecordStore, seed: int = 0, n_frames: int = 120) -> 
         passed=True,
     )
     plan = store.record_plan(patient_id="P-0001", points=PLAN_POINTS, source="plan.txt")
+    fraction = (
+        None if room is None else store.open_fraction(plan_id=plan, room=room, operator="ana")
+    )
     run = store.start_positioning(
         plan_id=plan,
         system_check_id=system,
@@ -138,6 +145,7 @@ def record_treatment(store: RecordStore, seed: int = 0, n_frames: int = 120) -> 
         tolerance_mm=0.5,
         tolerance_deg=0.5,
         max_iterations=5,
+        fraction_id=fraction,
     )
     store.record_iteration(
         run_id=run,
@@ -209,7 +217,9 @@ def record_treatment(store: RecordStore, seed: int = 0, n_frames: int = 120) -> 
         monitoring_id=monitoring, end=MonitoringEnd.MOVEMENT, beam_off_frame=n_frames - 1
     )
     store.record_operator_action(operator="op", action="end treatment", detail={"why": "moved"})
-    return Treatment(cals, check, system, plan, run, monitoring, range(first.start, second.stop))
+    return Treatment(
+        cals, check, system, plan, run, monitoring, range(first.start, second.stop), fraction
+    )
 
 
 def tamper(path: Path, *statements: str) -> None:

@@ -1,0 +1,135 @@
+"""``spg records list`` / ``spg records show`` and ``spg report session`` on recorded fractions."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from spg.cli import main
+from spg.store import RecordStore
+from tests.store.conftest import TickingClock, record_treatment
+
+
+@pytest.fixture(scope="module")
+def treated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("records") / "records.sqlite"
+    with RecordStore.open(path, clock=TickingClock()) as store:
+        record_treatment(store, n_frames=30, room="G1")
+    return path
+
+
+def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_list_json(treated: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    db = ["--db", str(treated), "--json"]
+    code, out, _ = run(capsys, "records", "list", "patients", *db)
+    assert code == 0
+    assert json.loads(out)["patients"][0]["plans"] == ["plan:1"]
+    _, out, _ = run(capsys, "records", "list", "plans", "--patient", "P-0001", *db)
+    (plan,) = json.loads(out)["plans"]
+    assert plan["fields"] == ["E"] and plan["sessions"] == 1
+    _, out, _ = run(capsys, "records", "list", "sessions", *db)
+    (session,) = json.loads(out)["sessions"]
+    assert (session["id"], session["fraction"], session["room"], session["operator"]) == (
+        "session:1",
+        1,
+        "G1",
+        "ana",
+    )
+    assert session["fields"] == [
+        {
+            "field": "E",
+            "positioning": "positioning:1",
+            "outcome": "aligned",
+            "operator": "ana",
+            "monitoring": ["monitoring:1"],
+        }
+    ]
+    _, out, _ = run(capsys, "records", "list", "monitoring", *db)
+    (monitoring,) = json.loads(out)["monitoring"]
+    assert (monitoring["patient"], monitoring["field"], monitoring["session"]) == (
+        "P-0001",
+        "E",
+        "session:1",
+    )
+    assert monitoring["end"] == "movement" and monitoring["frames"] == 30
+    _, out, _ = run(capsys, "records", "list", "sessions", "--patient", "P-9", *db)
+    assert json.loads(out) == {"sessions": []}
+
+
+def test_list_text_is_one_line_per_record(
+    treated: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = run(capsys, "records", "list", "sessions", "--db", str(treated))
+    assert code == 0
+    header, rule, row = out.splitlines()
+    assert header.split()[:3] == ["id", "created", "at"] and set(rule) <= {"-", " "}
+    assert "session:1" in row and "E: aligned by ana (positioning:1, monitoring:1)" in row
+
+
+def test_show_names_patient_plan_field_fraction_and_operator(
+    treated: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for record in ("positioning:1", "monitoring:1"):
+        code, out, _ = run(capsys, "records", "show", record, "--db", str(treated))
+        assert code == 0
+        assert "patient  : P-0001" in out and "plan     : 1" in out and "field    : E" in out
+        assert "fraction : 1 (session 1, room G1)" in out and "operator : ana" in out
+    _, out, _ = run(capsys, "records", "show", "session:1", "--db", str(treated), "--json")
+    assert json.loads(out)["fraction"] == 1
+    _, out, _ = run(capsys, "records", "show", "patient:P-0001", "--db", str(treated))
+    assert "plans: plan:1" in out and "session:1" in out
+    _, out, _ = run(capsys, "records", "show", "plan:1", "--db", str(treated), "--json")
+    assert json.loads(out)["patient"] == "P-0001"
+
+
+@pytest.mark.parametrize(
+    ("record", "message"),
+    [
+        ("plan", "expected KIND:ID"),
+        ("table:1", "expected KIND:ID"),
+        ("plan:x", "plan ids are whole numbers"),
+        ("plan:7", "no record 7 in plans"),
+        ("session:7", "no record 7 in fractions"),
+        ("patient:nobody", "no patient 'nobody'"),
+    ],
+)
+def test_show_refuses_a_bad_id_in_one_line(
+    treated: Path, capsys: pytest.CaptureFixture[str], record: str, message: str
+) -> None:
+    code, out, err = run(capsys, "records", "show", record, "--db", str(treated))
+    assert code == 2 and out == ""
+    assert err.startswith("spg: error: ") and message in err and len(err.splitlines()) == 1
+
+
+def test_session_report_html(
+    treated: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    page = tmp_path / "out" / "session-1.html"
+    code, out, _ = run(capsys, "report", "session", "1", "--db", str(treated), "--out", str(page))
+    assert code == 0 and out.strip() == f"wrote {page}"
+    html = page.read_text(encoding="utf-8")
+    for expected in (
+        "<dt>Patient</dt><dd>P-0001</dd>",
+        "<dt>Room</dt><dd>G1</dd>",
+        "<dt>Operator</dt><dd>ana</dd>",
+        "Field E — positioning run 1",
+        '<dd class="ok">aligned</dd>',
+        "-4.00, +3.00, -2.00",  # the correction sent to the chair
+        '<dd class="bad">movement</dd>',
+        "beam off at frame 29",
+        "data:image/png;base64,",
+        '<dd class="ok">intact</dd>',
+    ):
+        assert expected in html, expected
+    with RecordStore.open(treated, create=False, migrate=False) as store:
+        head = store.audit_head()
+    assert head is not None and head[1] in html
+    code, _, err = run(capsys, "report", "session", "1", "--db", str(treated), "--out", "x.pdf")
+    assert code == 2 and "give a .html file" in err
