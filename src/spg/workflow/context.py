@@ -26,7 +26,7 @@ import numpy as np
 from spg.config import RoomConfig
 from spg.devices.protocols import CameraRig, Chair, Frame, Interlock
 from spg.errors import DeviceFault, InputError, StageRefused
-from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.camera import Camera, ProjectiveCamera
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import B_NAMES, DLTCamera
 from spg.geometry.pixel import PixelGeometry
@@ -43,9 +43,9 @@ __all__ = [
     "WorkflowContext",
     "WorkflowSettings",
     "camera_from_record",
+    "configured_slots",
     "restore_session",
     "settings_from_config",
-    "station_file",
 ]
 
 
@@ -96,6 +96,23 @@ class CameraSlot:
     channel: int
     station: int
     pixel: PixelGeometry
+
+
+def configured_slots(config: RoomConfig, nominal: Mapping[str, Camera]) -> tuple[CameraSlot, ...]:
+    """The configured cameras as slots, with the rasters of their design cameras.
+
+    Parameters
+    ----------
+    config : RoomConfig
+    nominal : mapping of str to Camera
+        Each configured camera's design camera, by name (``Room.nominal_cameras()``).
+    """
+    slots = []
+    for c in config.cameras:
+        pixel = nominal[c.name].pixel
+        assert pixel is not None
+        slots.append(CameraSlot(c.name, c.channel, c.station, pixel))
+    return tuple(slots)
 
 
 @dataclass(frozen=True)
@@ -221,11 +238,6 @@ def settings_from_config(config: RoomConfig) -> WorkflowSettings:
     )
 
 
-def station_file(directory: Path, station: int) -> Path:
-    """The parameter file of ``station`` in the calibration directory (§8.1.5)."""
-    return Path(directory) / f"station-{station}.json"
-
-
 def camera_from_record(record: CalibrationRecord, pixel: PixelGeometry | None) -> DLTCamera:
     """The DLT camera of a stored calibration (parameters ``b11 … b33`` and ``k1 … p2``).
 
@@ -277,7 +289,7 @@ class WorkflowContext:
         Monotonic seconds.
     operator : str
         Who is at the console, for the operator-action records and the fractions.
-    room : str
+    room_name : str
         The room's name (``room.toml`` ``name``): the fractions treated here carry it.
     session : Session, optional
         The session state; by default restored from the records (:func:`restore_session`).
@@ -299,7 +311,7 @@ class WorkflowContext:
         thresholds: Mapping[str, int] | None = None,
         clock: Callable[[], float] = time.monotonic,
         operator: str = "operator",
-        room: str = "room",
+        room_name: str = "room",
         session: Session | None = None,
     ) -> None:
         names = [c.name for c in cameras]
@@ -321,7 +333,7 @@ class WorkflowContext:
         self.thresholds = dict(thresholds or {})
         self.clock = clock
         self.operator = operator
-        self.room = room
+        self.room_name = room_name
         self.session = session if session is not None else restore_session(store, self.cameras)
 
     # ------------------------------------------------------------------ cameras
