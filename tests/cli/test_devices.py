@@ -169,3 +169,31 @@ def test_sim_interlock_process() -> None:
     finally:
         process.terminate()
         process.communicate(timeout=10)
+
+
+def test_a_camera_config_error_is_blamed_on_that_camera_only(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """A glob of cam2 that matches nothing fails cam2; cam1 and cam3 were not tried."""
+    (tmp_path / "a.png").write_bytes(b"")
+    config = tmp_path / "room.toml"
+    config.write_text(
+        "".join(
+            f"""
+            [[cameras]]
+            name = "cam{i}"
+            station = {i}
+            channel = {i - 1}
+            kind = "files"
+            paths = ["{pattern}"]
+            """
+            for i, pattern in ((1, "a.png"), (2, "missing-*.png"), (3, "a.png"))
+        )
+    )
+    status, report = run_check(capsys, "--config", str(config))
+    devices = by_name(report)
+    assert status == 1
+    assert "no file matches" in devices["cam2"]["detail"]
+    for name in ("cam1", "cam3"):
+        assert not devices[name]["passed"]
+        assert devices[name]["detail"] == "not tried: the rig did not open (cam2)"

@@ -257,3 +257,57 @@ def test_records_are_passed_on_outside_the_relay_lock(clock: FakeClock) -> None:
     raise_permit(interlock)
     interlock.drop("done")
     assert locked and not any(locked)
+
+
+class _LateInterlock:
+    """A stand-in interlock whose permit drops ``drop_s`` after the last heartbeat once the
+    check has read the relay back (i.e. stopped the heartbeat)."""
+
+    heartbeat_timeout_s = 0.2
+    refresh_period_s = 0.05
+
+    def __init__(self, drop_s: float) -> None:
+        import time as _time
+
+        from spg.devices.protocols import PermitState as _State
+
+        self._time, self._state_on, self._off = _time, _State.ON, _State.OFF
+        self.drop_s, self.last, self.on, self.released = drop_s, 0.0, False, False
+        self.relay = type("R", (), {"description": "fake relay"})()
+
+    @property
+    def state(self):  # type: ignore[no-untyped-def]
+        if self.on and self.released and self._time.monotonic() - self.last >= self.drop_s:
+            self.on = False
+        return self._state_on if self.on else self._off
+
+    def heartbeat(self):  # type: ignore[no-untyped-def]
+        self.last = self._time.monotonic()
+        return self.state
+
+    def request_permit(self, _reason: str) -> None:
+        self.on = True
+
+    def read_back(self) -> bool:
+        on = self.state is self._state_on
+        self.released = True
+        return on
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize(("drop_s", "passed"), [(0.0, True), (0.6, False)])
+def test_devices_check_holds_the_drop_to_timeout_plus_keeper_period(
+    drop_s: float, passed: bool
+) -> None:
+    """A permit that drops later than timeout + keeper period is a failure, not a pass."""
+    from spg.config import default_config
+    from spg.devices.check import _check_interlock
+
+    fake = _LateInterlock(drop_s)
+    result = _check_interlock(default_config(), lambda _cfg: fake)  # type: ignore[arg-type,return-value]
+    assert result.passed is passed, result.detail
+    assert "limit 250.0 ms: timeout 200.0 ms + keeper period 50.0 ms" in result.detail
+    if not passed:
+        assert result.detail.endswith("too late")

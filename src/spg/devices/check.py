@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from spg.config import ChairConfig, InterlockConfig, RoomConfig
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import CameraRig, Chair, PermitState
-from spg.errors import SPGError
+from spg.errors import InputError, SPGError
 
 __all__ = ["DeviceCheck", "DeviceOpeners", "DevicesReport", "check_devices"]
 
@@ -136,11 +136,20 @@ def _check_interlock(
                 "interlock", kind, False, "permit still on after the heartbeat stopped"
             )
         dropped_after = time.monotonic() - last_beat
+        # The keeper looks at the heartbeat every refresh period: a stale heartbeat is seen at
+        # most one period after the timeout.  That sum is the promise the check holds it to.
+        limit = timeout + interlock.refresh_period_s
         if not _wait(lambda: not interlock.read_back(), 0.5):
             return DeviceCheck("interlock", kind, False, "relay still closed after the drop")
+        timing = (
+            f"dropped {dropped_after * 1000:.1f} ms after the last heartbeat (limit "
+            f"{limit * 1000:.1f} ms: timeout {timeout * 1000:.1f} ms + keeper period "
+            f"{interlock.refresh_period_s * 1000:.1f} ms)"
+        )
+        if dropped_after > limit:
+            return DeviceCheck("interlock", kind, False, f"permit {timing}: too late")
         detail = (
-            f"{interlock.relay.description}: permit held by the heartbeat, dropped "
-            f"{dropped_after * 1000:.0f} ms after the last one (limit {timeout * 1000:.0f} ms), "
+            f"{interlock.relay.description}: permit held by the heartbeat, {timing}, "
             "relay reads open"
         )
         return DeviceCheck("interlock", kind, True, detail)
@@ -158,6 +167,20 @@ def _check_cameras(
 
     try:
         rig = open_rig(config)
+    except InputError as exc:
+        # A configuration error of one camera (field "cam2.paths") is that camera's; the
+        # others were not tried, which is not the same as failing.
+        culprit = (exc.field or "").partition(".")[0]
+        if culprit in {c.name for c in config.cameras}:
+            return [
+                DeviceCheck(c.name, c.kind.value, False, str(exc))
+                if c.name == culprit
+                else DeviceCheck(
+                    c.name, c.kind.value, False, f"not tried: the rig did not open ({culprit})"
+                )
+                for c in config.cameras
+            ]
+        return failed(str(exc))
     except SPGError as exc:
         return failed(str(exc))
     try:

@@ -201,7 +201,9 @@ def position_patient(
     assert check is not None and check.passed  # the session said so
     cfg = ctx.settings
     plan_id = record_plan(ctx, plan)
-    fraction_id = ctx.store.open_fraction(plan_id=plan_id, room=ctx.room_name, operator=ctx.operator)
+    fraction_id = ctx.store.open_fraction(
+        plan_id=plan_id, room=ctx.room_name, operator=ctx.operator
+    )
     run_id = ctx.store.start_positioning(
         plan_id=plan_id,
         system_check_id=check.id,
