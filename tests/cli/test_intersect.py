@@ -81,9 +81,9 @@ def test_json_points_and_check(scene: dict, capsys: pytest.CaptureFixture[str]) 
         [data["rmse"][k] for k in ("dX", "dY", "dZ")], np.sqrt((d**2).mean(axis=0))
     )
     assert data["rmse"]["vector"] == pytest.approx(np.sqrt((d**2).sum(axis=1).mean()))
-    # surveyed − computed
+    # intersected − surveyed, as the workflow's checks and the records
     surveyed_x = scene["pts"][0, 0]  # written with 6 decimals
-    assert data["check"][0]["dX"] == pytest.approx(surveyed_x - data["points"][0]["X"], abs=1e-6)
+    assert data["check"][0]["dX"] == pytest.approx(data["points"][0]["X"] - surveyed_x, abs=1e-6)
 
 
 def test_one_ray_targets_are_reported_not_intersected(
@@ -109,7 +109,7 @@ def test_readable_report(scene: dict, capsys: pytest.CaptureFixture[str]) -> Non
     assert code == 0
     assert "Intersected targets" in out
     assert "one ray" in out
-    assert "RMSE" in out and "surveyed − computed" in out
+    assert "RMSE" in out and "intersected − surveyed" in out
 
 
 # --- bad input ----------------------------------------------------------------------------------

@@ -290,11 +290,12 @@ def test_bad_a_priori_sigma(cams: list[Camera], targets: np.ndarray, sigma: floa
         intersect(cams, observe(cams, targets), a_priori_sigma=sigma)
 
 
-def test_control_check_is_surveyed_minus_computed() -> None:
+def test_control_check_is_computed_minus_surveyed() -> None:
+    """One convention everywhere: intersected − surveyed (as the workflow records it)."""
     computed = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
     surveyed = np.array([[0.3, -0.4, 0.0], [1.0, 1.0, 2.0]])
     check = check_against_control(computed, surveyed)
-    np.testing.assert_allclose(check.discrepancies, surveyed - computed)
+    np.testing.assert_allclose(check.discrepancies, computed - surveyed)
     np.testing.assert_allclose(check.vector, [0.5, 1.0])
     np.testing.assert_allclose(check.rmse, np.sqrt([0.09 / 2, 0.16 / 2, 1.0 / 2]))
     assert check.rmse_vector == pytest.approx(math.sqrt((0.25 + 1.0) / 2))

@@ -586,3 +586,20 @@ def test_garbage_collector_state_is_restored(monkeypatch, enabled):
         gc.enable()
     assert summary.fault is Fault.EXCEPTION
     assert not any(seen)  # never collecting automatically inside the loop
+
+
+@pytest.mark.parametrize(
+    ("value", "tolerance", "text"),
+    [
+        (2.5, 2.0, "2.50"),
+        (2.004, 2.0, "2.004"),
+        (2.0004, 2.0, "2.0004"),
+        (2.0000001, 2.0, "2.000000+"),
+        (1.999, 2.0, "2.00"),  # within: plain two decimals
+        (0.5, 2.0, "0.50"),
+    ],
+)
+def test_a_hold_message_shows_the_excess(value: float, tolerance: float, text: str) -> None:
+    from spg.workflow.monitoring.loop import beyond
+
+    assert beyond(value, tolerance) == text

@@ -91,7 +91,7 @@ def _read_cameras(
 def _check(
     control: Path, ids: tuple[str, ...], result: Intersections, tables: list[PointTable]
 ) -> tuple[list[str], ControlCheck | None]:
-    """Compare the intersected targets with the surveyed control (surveyed − computed)."""
+    """Compare the intersected targets with the surveyed control (intersected − surveyed)."""
     surveyed = read_points(control, 3)
     known = set(surveyed.ids)
     for table in tables:  # every observed target must be a control target (§9.1)
@@ -198,7 +198,7 @@ def _intersect_report(
         console.print("check: no target was intersected")
         return
     table = Table(
-        title="Discrepancies, surveyed − computed (mm)", title_justify="left", show_footer=True
+        title="Discrepancies, intersected − surveyed (mm)", title_justify="left", show_footer=True
     )
     table.add_column("target", footer="RMSE", justify="right")
     for j, name in enumerate(("dX", "dY", "dZ")):

@@ -517,7 +517,8 @@ class ControlCheck:
     Attributes
     ----------
     discrepancies : (N, 3) ndarray of float64
-        ``surveyed − computed`` (dX, dY, dZ), mm.
+        ``computed − surveyed`` (dX, dY, dZ), mm: where the intersection put each target
+        relative to its survey, the one convention of every SPG check and record.
     vector : (N,) ndarray of float64
         Lengths of the discrepancy vectors, mm.
     rmse : (3,) ndarray of float64
@@ -533,7 +534,10 @@ class ControlCheck:
 
 
 def check_against_control(computed: ArrayLike, surveyed: ArrayLike) -> ControlCheck:
-    """The calibration / system check: surveyed minus intersected coordinates (Fig. 9.4).
+    """The calibration / system check: intersected minus surveyed coordinates (Fig. 9.4).
+
+    One sign convention everywhere in SPG (``spg intersect --check``, the workflow's calibration
+    and system checks, the records): discrepancy = intersected − surveyed.
 
     Parameters
     ----------
@@ -549,7 +553,7 @@ def check_against_control(computed: ArrayLike, surveyed: ArrayLike) -> ControlCh
     c = as_array(computed, (None, 3), "computed")
     if c.shape[0] == 0:
         raise InputError("no intersected target to compare with the control", field="computed")
-    d = as_array(surveyed, (c.shape[0], 3), "surveyed") - c
+    d = c - as_array(surveyed, (c.shape[0], 3), "surveyed")
     vector = np.sqrt(np.einsum("ij,ij->i", d, d))
     rmse = np.sqrt(np.mean(d * d, axis=0))
     for a in (d, vector, rmse):

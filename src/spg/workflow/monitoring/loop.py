@@ -26,7 +26,7 @@ from spg.workflow.monitoring.types import (
     TruthSource,
 )
 
-__all__ = ["MonitoringLoop", "describe_exception"]
+__all__ = ["MonitoringLoop", "beyond", "describe_exception"]
 
 
 class MonitoringLoop:
@@ -201,9 +201,17 @@ class MonitoringLoop:
 
     # ------------------------------------------------------------------ messages
     def _describe(self, fault: Fault) -> str:
-        """The sentence for a fault found by :meth:`_process` (built off the timed path)."""
+        """The sentence for a fault found by :meth:`_process` (built off the timed path).
+
+        Displacements are printed with enough decimals to show that they exceed the tolerance
+        (never "moved 2.00 mm (tolerance 2 mm)" for 2.001 mm).
+        """
         ids = self.prepared.monitored_ids
         tolerance = self._tolerance_mm
+
+        def mm(value: float) -> str:
+            return beyond(value, tolerance)
+
         if fault in (Fault.TARGET_ABSENT, Fault.TARGET_AT_EDGE):
             ray = self.prepared.centring.rays[self._failed_ray]
             where = f"target {ids[self._failed_target]} in camera {self._camera_names[ray.camera]}"
@@ -212,13 +220,13 @@ class MonitoringLoop:
             return f"{where}: the target reaches its window's border (it is leaving the window)"
         if fault is Fault.TARGET_MOVED:
             return (
-                f"target {ids[self._failed_target]} moved {self._max_mm:.2f} mm from its desired "
+                f"target {ids[self._failed_target]} moved {mm(self._max_mm)} mm from its desired "
                 f"position (tolerance {tolerance:g} mm)"
             )
         if fault is Fault.TUMOUR_MOVED:
-            return f"the tumour point moved {self._tumour_mm:.2f} mm (tolerance {tolerance:g} mm)"
+            return f"the tumour point moved {mm(self._tumour_mm)} mm (tolerance {tolerance:g} mm)"
         if fault is Fault.ENTRY_MOVED:
-            return f"the entry point moved {self._entry_mm:.2f} mm (tolerance {tolerance:g} mm)"
+            return f"the entry point moved {mm(self._entry_mm)} mm (tolerance {tolerance:g} mm)"
         return self._detail
 
     # ------------------------------------------------------------------ permit actions
@@ -467,3 +475,16 @@ def describe_exception(exc: BaseException) -> str:
     """``Type: message`` of an exception, for reasons and records."""
     text = str(exc)
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def beyond(value_mm: float, tolerance_mm: float) -> str:
+    """``value_mm`` with 2 decimals, or as many more (up to 6) as show it is past the tolerance.
+
+    >>> beyond(2.0004, 2.0), beyond(2.5, 2.0)
+    ('2.0004', '2.50')
+    """
+    for digits in range(2, 7):
+        text = f"{value_mm:.{digits}f}"
+        if not value_mm > tolerance_mm or float(text) > tolerance_mm:
+            return text
+    return f"{value_mm:.6f}+"  # past the tolerance by less than a nanometre
