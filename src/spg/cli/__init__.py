@@ -8,20 +8,17 @@ from __future__ import annotations
 
 import sys
 
-# Command modules, imported for their registration side effect: add yours to this list.
-from spg.cli import (  # noqa: F401
-    _render,
-    audit,
-    bundle,
-    calibrate,
-    core_commands,
-    devices,
-    imaging,
-    monitor,
-    records,
-    report,
-    workflow,
-)
+# Command modules, imported for their registration side effect: add yours to this list.  The
+# order is the order of ``spg --help``: the treatment's stages first (calibrate-room,
+# system-check, position, monitor, demo: spg.cli.workflow registers them in that order), then
+# the records, the devices, and the single photogrammetric tools.
+# isort: off
+from spg.cli import _render, workflow  # noqa: F401
+from spg.cli import records, report, audit  # noqa: F401
+from spg.cli import devices  # noqa: F401
+from spg.cli import calibrate, core_commands, imaging, bundle  # noqa: F401
+
+# isort: on
 from spg.cli.app import app
 from spg.errors import SPGError
 

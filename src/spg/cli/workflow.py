@@ -126,6 +126,7 @@ def system_check_command(
 # stages, so that ``spg --help`` lists the stages in the order of a treatment.
 # isort: off
 from spg.cli import position  # noqa: E402, F401
+from spg.cli import monitor  # noqa: E402, F401
 from spg.cli import demo  # noqa: E402, F401
 
 # isort: on
