@@ -477,9 +477,9 @@ def test_a_failed_write_leaves_no_trace(store: RecordStore) -> None:
     before = store.verify()
     with pytest.raises(InputError, match=r"cannot record test: .*(UNIQUE|unique) constraint"):
         with store._write("test") as session:
-            session.add(db.Station(name="3", created_at=T0))
+            session.add(db.StationRow(name="3", created_at=T0))
             session.flush()
-            session.add(db.Station(name="3", created_at=T0))
+            session.add(db.StationRow(name="3", created_at=T0))
             session.flush()
     assert store.calibrations() == ()
     assert count(store, "stations") == 0

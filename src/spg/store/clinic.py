@@ -129,8 +129,8 @@ class Provenance:
 
 def patients(session: Session) -> tuple[PatientRecord, ...]:
     """Every patient with a recorded plan (also plans older than the patients table), by name."""
-    plans: dict[str, list[db.Plan]] = {}
-    for row in session.scalars(select(db.Plan).order_by(db.Plan.id)):
+    plans: dict[str, list[db.PlanRow]] = {}
+    for row in session.scalars(select(db.PlanRow).order_by(db.PlanRow.id)):
         plans.setdefault(row.patient_id, []).append(row)
     return tuple(
         PatientRecord(name, rows[0].created_at, tuple(r.id for r in rows))
@@ -140,9 +140,9 @@ def patients(session: Session) -> tuple[PatientRecord, ...]:
 
 def plans(session: Session, patient: str | None) -> tuple[PlanListing, ...]:
     """Plans in recording order, optionally of one patient."""
-    query = select(db.Plan).order_by(db.Plan.id)
+    query = select(db.PlanRow).order_by(db.PlanRow.id)
     if patient is not None:
-        query = query.where(db.Plan.patient_id == patient)
+        query = query.where(db.PlanRow.patient_id == patient)
     out = []
     for row in session.scalars(query):
         fields = tuple(
@@ -196,7 +196,7 @@ def _deliveries(session: Session, fraction_id: int) -> tuple[DeliveryRecord, ...
 
 
 def _fraction(session: Session, row: db.Fraction) -> FractionRecord:
-    plan = session.get(db.Plan, row.plan_id)
+    plan = session.get(db.PlanRow, row.plan_id)
     assert plan is not None  # a foreign key
     return FractionRecord(
         id=row.id,
@@ -221,8 +221,8 @@ def fractions(session: Session, patient: str | None) -> tuple[FractionRecord, ..
     """Fractions in recording order, optionally of one patient."""
     query = select(db.Fraction).order_by(db.Fraction.id)
     if patient is not None:
-        query = query.join(db.Plan, db.Plan.id == db.Fraction.plan_id).where(
-            db.Plan.patient_id == patient
+        query = query.join(db.PlanRow, db.PlanRow.id == db.Fraction.plan_id).where(
+            db.PlanRow.patient_id == patient
         )
     return tuple(_fraction(session, row) for row in session.scalars(query))
 
@@ -234,7 +234,7 @@ def provenance(session: Session, positioning_run_id: int | None) -> Provenance:
     run = session.get(db.PositioningRun, positioning_run_id)
     if run is None:
         return Provenance(None, None, None, None, None, None, None)
-    plan = session.get(db.Plan, run.plan_id)
+    plan = session.get(db.PlanRow, run.plan_id)
     patient = None if plan is None else plan.patient_id
     found = session.execute(
         select(db.FieldPositioning, db.Fraction)

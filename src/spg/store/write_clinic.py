@@ -54,7 +54,7 @@ class ClinicWrites(StoreCore):
         who = text(operator, "operator", max_length=128)
         now = self._now(at)
         with self._write("fraction") as session:
-            plan = queries.require(session, db.Plan, plan_id, "plan_id")
+            plan = queries.require(session, db.PlanRow, plan_id, "plan_id")
             latest = session.scalars(
                 select(db.Fraction)
                 .where(db.Fraction.plan_id == plan.id)

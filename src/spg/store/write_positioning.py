@@ -97,7 +97,7 @@ class PositioningWrites(ClinicWrites):
                 )
                 if known is not None:
                     return int(known)  # the same plan again: nothing new to record
-            plan = db.Plan(created_at=now, patient_id=patient, source=source)
+            plan = db.PlanRow(created_at=now, patient_id=patient, source=source)
             rows.append(self._add(session, plan))
             items = [
                 db.PlanItem(plan_id=plan.id, name=n, kind=k, x_mm=c[0], y_mm=c[1], z_mm=c[2])
@@ -161,7 +161,7 @@ class PositioningWrites(ClinicWrites):
         most = whole(max_iterations, "max_iterations", minimum=1)
         now = self._now(at)
         with self._write("positioning start") as session:
-            plan = queries.require(session, db.Plan, plan_id, "plan_id")
+            plan = queries.require(session, db.PlanRow, plan_id, "plan_id")
             check = queries.require(session, db.SystemCheck, system_check_id, "system_check_id")
             if not check.passed:
                 raise InputError(f"system check {check.id} did not pass", field="system_check_id")
@@ -286,24 +286,13 @@ class PositioningWrites(ClinicWrites):
                 if move_beta_deg is None
                 else finite(move_beta_deg, "move_beta_deg"),
             )
-            rows = [self._add(session, row)]
-            payload = {
-                "id": row.id,
-                "run_id": run.id,
-                "number": n,
-                "tumour_error_mm": row.tumour_error_mm,
-            }
-            self._audit(session, "positioning.iteration", payload, rows)
-            return row.id
+            payload = {"run_id": run.id, "number": n, "tumour_error_mm": row.tumour_error_mm}
+            return self._insert(session, row, "positioning.iteration", payload)
 
     def _open_run(self, session: Session, run_id: int) -> db.PositioningRun:
-        run = queries.require(session, db.PositioningRun, run_id, "run_id")
-        finished = session.scalar(
-            select(db.PositioningResult.id).where(db.PositioningResult.run_id == run.id)
+        return self._unfinished(
+            session, db.PositioningRun, run_id, "run_id", db.PositioningResult.run_id
         )
-        if finished is not None:
-            raise InputError(f"positioning run {run.id} is already finished", field="run_id")
-        return run
 
     def finish_positioning(
         self,
@@ -350,10 +339,8 @@ class PositioningWrites(ClinicWrites):
                 collimator_deg=lam,
                 reason=None if reason is None else text(reason, "reason"),
             )
-            rows = [self._add(session, row)]
-            payload = {"id": row.id, "run_id": run.id, "outcome": result, "collimator_deg": lam}
-            self._audit(session, "positioning.finish", payload, rows)
-            return row.id
+            payload = {"run_id": run.id, "outcome": result, "collimator_deg": lam}
+            return self._insert(session, row, "positioning.finish", payload)
 
     def record_chair_exchange(
         self,
@@ -405,8 +392,5 @@ class PositioningWrites(ClinicWrites):
                 received=reply,
                 status=state,
             )
-            rows = [self._add(session, row)]
-            self._audit(
-                session, "chair_exchange", {"id": row.id, "sequence": seq, "status": state}, rows
-            )
-            return row.id
+            payload = {"sequence": seq, "status": state}
+            return self._insert(session, row, "chair_exchange", payload)

@@ -31,10 +31,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from spg.errors import InputError, SPGError, StageRefused
-from spg.formats.plan import Plan
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.motion import PatientMotion
 from spg.geometry.validate import FloatArray
+from spg.room.plan import Plan
 from spg.store import PlanItemKind, PlanPoint, PositioningOutcome
 from spg.workflow._chair import move_chair
 from spg.workflow.context import SceneKind, WorkflowContext

@@ -24,8 +24,8 @@ import numpy as np
 
 from spg.devices.protocols import Interlock
 from spg.errors import InputError, StageRefused
-from spg.formats.plan import Plan
 from spg.geometry.validate import FloatArray
+from spg.room.plan import Plan
 from spg.workflow.context import WorkflowContext
 from spg.workflow.monitoring.aids import MonitoringAids, SimulatedPatient
 from spg.workflow.monitoring.run import (
