@@ -75,6 +75,8 @@ def test_monitor_holds_the_beam_on_movement(room, capsys):
         "1.0",
         "--plot",
         str(png),
+        "--operator",
+        "Ana Ruiz",
         "--json",
         capsys=capsys,
     )
@@ -91,6 +93,10 @@ def test_monitor_holds_the_beam_on_movement(room, capsys):
         assert rec.summary is not None and rec.summary.beam_off_frame == m["beam_off_frame"]
         assert len(store.frames(m["monitoring_id"]).frame) == m["frames"]
         assert [p.state.value for p in store.permit_changes(monitoring_id=rec.id)] == ["on", "off"]
+        # The monitoring belongs to a field of today's fraction, by the operator named.
+        where = store.provenance(rec.positioning_run_id)
+        assert (where.field, where.fraction_number, where.room) == ("E1", 1, "test room")
+        assert where.operator == "Ana Ruiz"
 
 
 def test_stage_refuses_a_positioning_that_did_not_align():

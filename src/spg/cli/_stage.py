@@ -11,7 +11,8 @@ from typing import Annotated
 import typer
 
 from spg.assembly.rooms import open_stage
-from spg.config import load_config
+from spg.config import RoomConfig, load_config
+from spg.errors import InputError
 from spg.workflow.context import WorkflowContext
 
 __all__ = [
@@ -19,8 +20,10 @@ __all__ = [
     "ConfigOption",
     "DbOption",
     "JsonOption",
+    "OperatorOption",
     "SeedOption",
     "num",
+    "operator_name",
     "stage_context",
 ]
 
@@ -49,14 +52,66 @@ SeedOption = Annotated[
     int, typer.Option("--sim-seed", help="Seed of the simulated room (same in every command).")
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+OperatorOption = Annotated[
+    str | None,
+    typer.Option(
+        "--operator",
+        envvar="SPG_OPERATOR",
+        help="Who runs the stage, for every record it makes (default: $SPG_OPERATOR; required "
+        "in a room with real devices).",
+        show_envvar=False,
+    ),
+]
+
+#: The operator recorded when a simulated room runs without one.
+SIMULATED_OPERATOR = "simulation (no operator named)"
+
+
+def operator_name(config: RoomConfig, given: str | None) -> str:
+    """The operator's name for the records: ``--operator``/``$SPG_OPERATOR``.
+
+    A room with any real device refuses a stage without one; the fully simulated room records
+    :data:`SIMULATED_OPERATOR`.
+
+    Raises
+    ------
+    InputError
+        No name (in a configured room), or a blank or over-long one.
+    """
+    if given is None or not given.strip():
+        if given is not None:
+            raise InputError("the operator's name is blank", field="--operator")
+        if config.simulated:
+            return SIMULATED_OPERATOR
+        raise InputError(
+            f"{config.name!r} has real devices: name the operator with --operator NAME "
+            "(or SPG_OPERATOR), so that every record says who ran the stage",
+            field="--operator",
+        )
+    name = given.strip()
+    if len(name) > 128:
+        raise InputError("the operator's name is longer than 128 characters", field="--operator")
+    return name
 
 
 @contextmanager
 def stage_context(
-    config: Path | None, db: str | None, calibrations: Path | None, seed: int
+    config: Path | None,
+    db: str | None,
+    calibrations: Path | None,
+    seed: int,
+    operator: str | None = None,
 ) -> Iterator[WorkflowContext]:
-    """Open the configured room and the records, and continue the recorded session."""
-    with open_stage(load_config(config), db=db, calibrations=calibrations, seed=seed) as stage:
+    """Open the configured room and the records, and continue the recorded session.
+
+    ``operator`` (``--operator``/``$SPG_OPERATOR``) is refused when missing in a room with real
+    devices (:func:`operator_name`).
+    """
+    room_config = load_config(config)
+    who = operator_name(room_config, operator)
+    with open_stage(
+        room_config, db=db, calibrations=calibrations, seed=seed, operator=who
+    ) as stage:
         yield stage.context
 
 

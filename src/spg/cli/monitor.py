@@ -24,6 +24,7 @@ from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.assembly.rooms import open_stage
 from spg.cli._render import console, emit_json, err_console
+from spg.cli._stage import OperatorOption, operator_name
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
@@ -129,6 +130,7 @@ def monitor_command(
         ),
     ] = None,
     seed: Annotated[int, typer.Option("--sim-seed", help="Seed of the simulated room.")] = 0,
+    operator: OperatorOption = None,
     sway: Annotated[float, typer.Option("--sim-sway", help="Simulated breathing sway, mm.")] = 0.2,
     movement_after: Annotated[
         float | None,
@@ -162,7 +164,13 @@ def monitor_command(
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
     try:
         with (
-            open_stage(room_config, db=db, calibrations=calibrations, seed=seed) as stage,
+            open_stage(
+                room_config,
+                db=db,
+                calibrations=calibrations,
+                seed=seed,
+                operator=operator_name(room_config, operator),
+            ) as stage,
             Progress(
                 TextColumn("monitoring"),
                 BarColumn(),

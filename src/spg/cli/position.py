@@ -19,6 +19,7 @@ from spg.cli._stage import (
     ConfigOption,
     DbOption,
     JsonOption,
+    OperatorOption,
     SeedOption,
     num,
     stage_context,
@@ -86,12 +87,13 @@ def position_command(
     db: DbOption = None,
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
+    operator: OperatorOption = None,
     json_output: JsonOption = False,
 ) -> None:
     """Identify the reference targets and align the patient with the beam (§8.4)."""
     patient_plan = read_plan(plan)
     naming = _parse_names(name) if name else None
-    with stage_context(config, db, calibrations, seed) as ctx:
+    with stage_context(config, db, calibrations, seed, operator) as ctx:
         ident, result = identify_and_position(
             ctx, patient_plan, confirmed=yes, operator_ids=naming, entry_id=entry
         )

@@ -21,6 +21,7 @@ from spg.cli._stage import (
     ConfigOption,
     DbOption,
     JsonOption,
+    OperatorOption,
     SeedOption,
     num,
     stage_context,
@@ -38,6 +39,7 @@ def calibrate_room_command(
     db: DbOption = None,
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
+    operator: OperatorOption = None,
     threshold: Annotated[
         list[str] | None,
         typer.Option("--threshold", help="CAMERA=T: the operator's threshold for a camera."),
@@ -51,7 +53,7 @@ def calibrate_room_command(
         if not value.strip().isdigit():
             raise InputError(f"expected CAMERA=T, got {item!r}", field="--threshold")
         thresholds[name] = int(value)
-    with stage_context(config, db, calibrations, seed) as ctx:
+    with stage_context(config, db, calibrations, seed, operator) as ctx:
         result = calibrate_room(ctx, thresholds=thresholds)
     check = result.check
     if json_output:
@@ -96,10 +98,11 @@ def system_check_command(
     db: DbOption = None,
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
+    operator: OperatorOption = None,
     json_output: JsonOption = False,
 ) -> None:
     """Coordinate the chair targets at chair zero and compare with their survey (§8.3)."""
-    with stage_context(config, db, calibrations, seed) as ctx:
+    with stage_context(config, db, calibrations, seed, operator) as ctx:
         result = run_system_check(ctx)
     if json_output:
         emit_json(system_check_json(result))
