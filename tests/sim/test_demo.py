@@ -121,3 +121,19 @@ def test_spg_demo_json_over_the_chair_protocol(tmp_path, capsys):
     with RecordStore.open(keep / "spg-records.sqlite", create=False) as store:
         sent = [e.sent.split()[0] for e in store.chair_exchanges()]
     assert sent == ["$ZERO"] + ["$MOVE"] * moves
+
+
+def test_keep_refuses_a_directory_of_another_seed(tmp_path, capsys):
+    """Each seed is another simulated room: its files cannot continue another seed's run."""
+    from spg.sim.demo import SEED_FILE, claim_directory
+
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    claim_directory(kept, 5)
+    assert (kept / SEED_FILE).read_text(encoding="utf-8") == "5\n"
+    claim_directory(kept, 5)  # the same seed again continues
+    assert main(["demo", "--seed", "6", "--keep", str(kept)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"spg: error: {kept}: --keep: holds the demo run of seed 5")
+    assert "needs its own directory" in err and len(err.splitlines()) == 1
+    assert sorted(p.name for p in kept.iterdir()) == [SEED_FILE]  # nothing else written

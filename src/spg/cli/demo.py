@@ -17,7 +17,7 @@ from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import JsonOption, num
 from spg.cli.app import app
 from spg.config import load_config
-from spg.sim.demo import DemoSettings, DemoStage, run_demo
+from spg.sim.demo import DemoSettings, DemoStage, claim_directory, run_demo
 
 
 @app.command("demo")
@@ -51,6 +51,8 @@ def demo_command(
 ) -> None:
     """Run the full simulated treatment: calibrate, check, position, monitor (chapter 8)."""
     settings = DemoSettings(seed=seed, config=load_config(config))
+    if keep is not None and keep.is_dir():  # refused before the progress bars start
+        claim_directory(keep, seed)
     with Progress(
         TextColumn("{task.description:<30}"),
         BarColumn(),

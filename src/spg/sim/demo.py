@@ -60,7 +60,15 @@ from spg.workflow.positioning import PositioningResult, position_patient
 from spg.workflow.references import identify_references
 from spg.workflow.system_check import SystemCheck, run_system_check
 
-__all__ = ["DemoResult", "DemoSettings", "DemoStage", "run_demo", "write_reports"]
+__all__ = [
+    "SEED_FILE",
+    "DemoResult",
+    "DemoSettings",
+    "DemoStage",
+    "claim_directory",
+    "run_demo",
+    "write_reports",
+]
 
 
 class DemoStage(enum.Enum):
@@ -269,6 +277,8 @@ def run_demo(
         raise InputError(
             f"cannot create the directory: {exc.strerror}", source=str(directory), field="--keep"
         ) from None
+    if keep is not None:
+        claim_directory(directory, cfg.seed)
     records = database if database is not None else directory / "spg-records.sqlite"
     sim = SimulatedRoom(cfg.config, seed=cfg.seed, link=cfg.link, ct_noise_mm=cfg.ct_noise_mm)
     try:
@@ -281,6 +291,30 @@ def run_demo(
         if keep is None:
             shutil.rmtree(directory, ignore_errors=True)
     return result if keep is not None or database is not None else _without_database(result)
+
+
+#: The file that says which seed's simulated room a ``--keep`` directory holds.
+SEED_FILE = "demo-seed.txt"
+
+
+def claim_directory(directory: Path, seed: int) -> None:
+    """Refuse a ``--keep`` directory that holds another seed's run; else mark it as ``seed``'s.
+
+    Each seed is another simulated room (stations, cameras, patient): the parameter files and
+    records of one are not those of the other, and continuing from them cannot work.
+    """
+    marker = directory / SEED_FILE
+    if marker.exists():
+        text = marker.read_text(encoding="utf-8").strip()
+        if text != str(seed):
+            raise InputError(
+                f"holds the demo run of seed {text}; each seed is another simulated room, so a "
+                f"run of seed {seed} needs its own directory (or the same seed again)",
+                source=str(directory),
+                field="--keep",
+            )
+        return
+    marker.write_text(f"{seed}\n", encoding="utf-8")
 
 
 def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> list[Path]:
