@@ -228,3 +228,21 @@ def test_the_documented_example_is_valid(tmp_path: Path) -> None:
     assert blocks, "docs/CONFIG.md has no toml example"
     for block in blocks:
         parse_config(tomllib.loads(block), source="docs/CONFIG.md", base=tmp_path)
+
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def test_the_example_room_files_load() -> None:
+    """examples/room.toml is the simulated room; room-real.toml names real devices, all valid."""
+    from spg.config import default_config, load_config
+
+    simulated = load_config(EXAMPLES / "room.toml")
+    assert simulated.simulated
+    assert simulated.tolerances == default_config().tolerances
+    assert [c.name for c in simulated.cameras] == ["cam1", "cam2", "cam3"]
+    real = load_config(EXAMPLES / "room-real.toml")
+    assert not real.simulated
+    assert real.name == "Gantry 1"
+    assert [c.kind.value for c in real.cameras] == ["opencv", "opencv", "files"]
+    assert real.chair.kind.value == "serial" and real.interlock.kind.value == "modbus"
