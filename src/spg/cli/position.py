@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from spg.cli._progress import steps
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import (
     CalibrationsOption,
@@ -27,6 +28,7 @@ from spg.cli._stage import (
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.formats.plan import read_plan
+from spg.workflow.determination import PositioningIteration
 from spg.workflow.documents import position_json
 from spg.workflow.positioning import PositioningResult, identify_and_position
 from spg.workflow.references import ReferenceIdentification
@@ -93,9 +95,25 @@ def position_command(
     """Identify the reference targets and align the patient with the beam (§8.4)."""
     patient_plan = read_plan(plan)
     naming = _parse_names(name) if name else None
-    with stage_context(config, db, calibrations, seed, operator) as ctx:
+    with stage_context(config, db, calibrations, seed, operator) as ctx, steps("position") as step:
+        moves = ctx.settings.max_positioning_moves + 1
+
+        def determined(it: PositioningIteration) -> None:
+            state = "within tolerance" if it.within_tolerance else "moving the chair"
+            step(
+                f"determination {it.number}: tumour {it.tumour_error_mm:.2f} mm, {state}",
+                it.number,
+                moves,
+            )
+
+        step("naming the reference targets", 0, moves)
         ident, result = identify_and_position(
-            ctx, patient_plan, confirmed=yes, operator_ids=naming, entry_id=entry
+            ctx,
+            patient_plan,
+            confirmed=yes,
+            operator_ids=naming,
+            entry_id=entry,
+            progress=determined,
         )
     if json_output:
         emit_json(position_json(ident, result))

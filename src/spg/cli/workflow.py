@@ -15,6 +15,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from spg.cli._progress import steps
 from spg.cli._render import console, emit_json
 from spg.cli._stage import (
     CalibrationsOption,
@@ -53,8 +54,11 @@ def calibrate_room_command(
         if not value.strip().isdigit():
             raise InputError(f"expected CAMERA=T, got {item!r}", field="--threshold")
         thresholds[name] = int(value)
-    with stage_context(config, db, calibrations, seed, operator) as ctx:
-        result = calibrate_room(ctx, thresholds=thresholds)
+    with (
+        stage_context(config, db, calibrations, seed, operator) as ctx,
+        steps("calibrate-room") as step,
+    ):
+        result = calibrate_room(ctx, thresholds=thresholds, progress=step)
     check = result.check
     if json_output:
         emit_json(calibrate_room_json(result))
@@ -102,8 +106,13 @@ def system_check_command(
     json_output: JsonOption = False,
 ) -> None:
     """Coordinate the chair targets at chair zero and compare with their survey (§8.3)."""
-    with stage_context(config, db, calibrations, seed, operator) as ctx:
+    with (
+        stage_context(config, db, calibrations, seed, operator) as ctx,
+        steps("system-check") as step,
+    ):
+        step("moving the chair to zero, coordinating its targets", 0, 1)
         result = run_system_check(ctx)
+        step("system check " + ("passed" if result.passed else "FAILED"), 1, 1)
     if json_output:
         emit_json(system_check_json(result))
     else:

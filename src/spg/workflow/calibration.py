@@ -28,6 +28,7 @@ then makes the calibration check (:mod:`spg.workflow.calibration_check`); steps 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -315,6 +316,7 @@ def calibrate_room(
     stations: dict[str, int] | None = None,
     thresholds: dict[str, int] | None = None,
     review: Review | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> RoomCalibration:
     """Calibrate every camera at its station and check the calibrations (§8.1).
 
@@ -327,11 +329,15 @@ def calibrate_room(
         The operator's thresholds by camera name (see :func:`capture_control`).
     review : callable, optional
         The operator's review of each identification (default: confirm as proposed).
+    progress : callable, optional
+        ``progress(step, done, total)`` after each camera and after the check: a long step
+        (a few seconds a camera) shows that it moves.
 
     Returns
     -------
     RoomCalibration
     """
+    report = progress or (lambda _step, _done, _total: None)
     stations = dict(stations or {})
     thresholds = dict(thresholds or {})
     unknown = sorted((set(stations) | set(thresholds)) - set(ctx.camera_names))
@@ -340,16 +346,25 @@ def calibrate_room(
             f"no camera {', '.join(unknown)}; cameras: {', '.join(ctx.camera_names)}",
             field="camera",
         )
-    done = tuple(
-        calibrate_camera(
+    total = len(ctx.cameras) + 1
+    calibrated = []
+    for k, slot in enumerate(ctx.cameras, start=1):
+        report(f"calibrating {slot.name}", k - 1, total)
+        result = calibrate_camera(
             ctx,
             slot.channel,
             stations.get(slot.name, slot.station),
             threshold=thresholds.get(slot.name),
             review=review,
         )
-        for slot in ctx.cameras
-    )
+        calibrated.append(result)
+        verdict = "accepted" if result.accepted else "REJECTED"
+        report(f"{slot.name} {verdict}", k, total)
+    done = tuple(calibrated)
     if not all(c.accepted for c in done):
+        report("calibration check skipped (a camera was rejected)", total, total)
         return RoomCalibration(done, None)
-    return RoomCalibration(done, check_calibrations(ctx))
+    report("checking the calibrations", total - 1, total)
+    check = check_calibrations(ctx)
+    report("calibration check " + ("passed" if check.passed else "FAILED"), total, total)
+    return RoomCalibration(done, check)

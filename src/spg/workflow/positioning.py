@@ -326,6 +326,7 @@ def identify_and_position(
     confirmed: bool,
     operator_ids: OperatorNaming | None = None,
     entry_id: str | None = None,
+    progress: Callable[[PositioningIteration], None] | None = None,
 ) -> tuple[ReferenceIdentification, PositioningResult | None]:
     """Name the reference targets and, if the operator confirmed, position the patient.
 
@@ -339,4 +340,6 @@ def identify_and_position(
     identification = identify_references(ctx, plan, operator_ids=operator_ids)
     if not confirmed or not identification.ok:
         return identification, None
-    return identification, position_patient(ctx, plan, identification.confirm(), entry_id=entry_id)
+    return identification, position_patient(
+        ctx, plan, identification.confirm(), entry_id=entry_id, progress=progress
+    )
