@@ -11,6 +11,7 @@ from typing import Annotated
 import typer
 
 from spg.assembly.rooms import open_stage
+from spg.cli._operator import TerminalOperator
 from spg.config import RoomConfig, load_config
 from spg.errors import InputError
 from spg.workflow.context import WorkflowContext
@@ -22,6 +23,7 @@ __all__ = [
     "JsonOption",
     "OperatorOption",
     "SeedOption",
+    "YesOption",
     "num",
     "operator_name",
     "stage_context",
@@ -52,6 +54,14 @@ SeedOption = Annotated[
     int, typer.Option("--sim-seed", help="Seed of the simulated room (same in every command).")
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+YesOption = Annotated[
+    bool,
+    typer.Option(
+        "--yes",
+        help="Answer the stage's questions for the operator (mount/remove the control frame, "
+        "seat the patient, confirm): scripted use.",
+    ),
+]
 OperatorOption = Annotated[
     str | None,
     typer.Option(
@@ -101,17 +111,20 @@ def stage_context(
     calibrations: Path | None,
     seed: int,
     operator: str | None = None,
+    yes: bool = True,
 ) -> Iterator[WorkflowContext]:
     """Open the configured room and the records, and continue the recorded session.
 
     ``operator`` (``--operator``/``$SPG_OPERATOR``) is refused when missing in a room with real
-    devices (:func:`operator_name`).
+    devices (:func:`operator_name`); the stage asks the operator through the terminal
+    (:class:`~spg.cli._operator.TerminalOperator`; ``yes``: every question answered yes).
     """
     room_config = load_config(config)
     who = operator_name(room_config, operator)
     with open_stage(
         room_config, db=db, calibrations=calibrations, seed=seed, operator=who
     ) as stage:
+        stage.context.asks = TerminalOperator(yes=yes, simulated=room_config.simulated)
         yield stage.context
 
 

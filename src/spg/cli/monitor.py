@@ -23,6 +23,7 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.assembly.rooms import open_stage
+from spg.cli._operator import TerminalOperator
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import OperatorOption, operator_name
 from spg.cli.app import app
@@ -90,7 +91,12 @@ def monitor_command(
         ),
     ] = None,
     yes: Annotated[
-        bool, typer.Option("--yes", help="Confirm the identification of the reference targets.")
+        bool,
+        typer.Option(
+            "--yes",
+            help="Answer for the operator: seat the patient, confirm the identification and the "
+            "chair moves (scripted use).",
+        ),
     ] = False,
     entry: Annotated[
         str | None, typer.Option("--entry", help="Entry point (default: the plan's first).")
@@ -181,6 +187,7 @@ def monitor_command(
             ) as bar,
         ):
             task = bar.add_task("monitoring", total=None)
+            stage.context.asks = TerminalOperator(yes=yes, simulated=room_config.simulated)
             interlock = stage.room.interlock()
             try:
                 result = run_monitor_stage(

@@ -76,7 +76,11 @@ def position_command(
     ] = None,
     yes: Annotated[
         bool,
-        typer.Option("--yes", help="Confirm the identification of the reference targets."),
+        typer.Option(
+            "--yes",
+            help="Answer for the operator: seat the patient, confirm the identification and the "
+            "chair moves (scripted use).",
+        ),
     ] = False,
     name: Annotated[
         list[str] | None,
@@ -95,7 +99,10 @@ def position_command(
     """Identify the reference targets and align the patient with the beam (§8.4)."""
     patient_plan = read_plan(plan)
     naming = _parse_names(name) if name else None
-    with stage_context(config, db, calibrations, seed, operator) as ctx, steps("position") as step:
+    with (
+        stage_context(config, db, calibrations, seed, operator, yes) as ctx,
+        steps("position") as step,
+    ):
         moves = ctx.settings.max_positioning_moves + 1
 
         def determined(it: PositioningIteration) -> None:

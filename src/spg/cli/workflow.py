@@ -24,6 +24,7 @@ from spg.cli._stage import (
     JsonOption,
     OperatorOption,
     SeedOption,
+    YesOption,
     num,
     stage_context,
 )
@@ -41,6 +42,7 @@ def calibrate_room_command(
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
     operator: OperatorOption = None,
+    yes: YesOption = False,
     threshold: Annotated[
         list[str] | None,
         typer.Option("--threshold", help="CAMERA=T: the operator's threshold for a camera."),
@@ -55,7 +57,7 @@ def calibrate_room_command(
             raise InputError(f"expected CAMERA=T, got {item!r}", field="--threshold")
         thresholds[name] = int(value)
     with (
-        stage_context(config, db, calibrations, seed, operator) as ctx,
+        stage_context(config, db, calibrations, seed, operator, yes) as ctx,
         steps("calibrate-room") as step,
     ):
         result = calibrate_room(ctx, thresholds=thresholds, progress=step)
@@ -103,11 +105,12 @@ def system_check_command(
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
     operator: OperatorOption = None,
+    yes: YesOption = False,
     json_output: JsonOption = False,
 ) -> None:
     """Coordinate the chair targets at chair zero and compare with their survey (§8.3)."""
     with (
-        stage_context(config, db, calibrations, seed, operator) as ctx,
+        stage_context(config, db, calibrations, seed, operator, yes) as ctx,
         steps("system-check") as step,
     ):
         step("moving the chair to zero, coordinating its targets", 0, 1)

@@ -48,6 +48,7 @@ from spg.workflow.calibration_capture import (
 )
 from spg.workflow.calibration_check import CalibrationCheck, check_calibrations
 from spg.workflow.context import WorkflowContext
+from spg.workflow.operator import Ask
 from spg.workflow.session import Stage
 
 __all__ = [
@@ -346,6 +347,10 @@ def calibrate_room(
             f"no camera {', '.join(unknown)}; cameras: {', '.join(ctx.camera_names)}",
             field="camera",
         )
+    ctx.confirm(
+        Ask.MOUNT_CONTROL_FRAME,
+        f"calibrating {', '.join(ctx.camera_names)} on the control frame (§8.1)",
+    )
     total = len(ctx.cameras) + 1
     calibrated = []
     for k, slot in enumerate(ctx.cameras, start=1):
@@ -366,5 +371,7 @@ def calibrate_room(
         return RoomCalibration(done, None)
     report("checking the calibrations", total - 1, total)
     check = check_calibrations(ctx)
+    if check.passed:
+        ctx.confirm(Ask.REMOVE_CONTROL_FRAME, "the cameras are calibrated; the chair is next")
     report("calibration check " + ("passed" if check.passed else "FAILED"), total, total)
     return RoomCalibration(done, check)

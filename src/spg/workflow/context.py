@@ -32,6 +32,7 @@ from spg.geometry.dlt import B_NAMES, DLTCamera
 from spg.geometry.pixel import PixelGeometry
 from spg.room.elements import TargetSet
 from spg.store import CalibrationRecord, RecordStore
+from spg.workflow.operator import Ask, Operator, Unattended
 from spg.workflow.session import Session
 
 __all__ = [
@@ -293,6 +294,9 @@ class WorkflowContext:
         The room's name (``room.toml`` ``name``): the fractions treated here carry it.
     session : Session, optional
         The session state; by default restored from the records (:func:`restore_session`).
+    asks : Operator, optional
+        How the stages ask the operator (:mod:`spg.workflow.operator`); default: unattended,
+        every question answered yes.
     """
 
     def __init__(
@@ -313,6 +317,7 @@ class WorkflowContext:
         operator: str = "operator",
         room_name: str = "room",
         session: Session | None = None,
+        asks: Operator | None = None,
     ) -> None:
         names = [c.name for c in cameras]
         if len(set(names)) != len(names) or not names:
@@ -334,6 +339,7 @@ class WorkflowContext:
         self.clock = clock
         self.operator = operator
         self.room_name = room_name
+        self.asks: Operator = asks if asks is not None else Unattended()
         self.session = session if session is not None else restore_session(store, self.cameras)
 
     # ------------------------------------------------------------------ cameras
@@ -410,6 +416,27 @@ class WorkflowContext:
             if kept is not None:
                 return kept
         return self.thresholds.get(name)
+
+    # ------------------------------------------------------------------ the operator
+    def confirm(self, question: Ask, detail: str) -> None:
+        """Ask the operator ``question``; record a person's answer; a "no" stops the stage.
+
+        An :class:`~spg.workflow.operator.Unattended` run (``--yes``, the demo) answers yes
+        without a record of its own: nobody was asked.
+
+        Raises
+        ------
+        StageRefused
+            The operator declined.
+        """
+        answer = bool(self.asks.ask(question, detail))
+        if not isinstance(self.asks, Unattended):
+            self.record_action(
+                f"asked: {question.value}",
+                {"detail": detail, "answer": "yes" if answer else "no"},
+            )
+        if not answer:
+            raise StageRefused(f"the operator declined to {question.value}: {detail}")
 
     # ------------------------------------------------------------------ records
     def record_action(self, action: str, detail: Mapping[str, object] | None = None) -> int:

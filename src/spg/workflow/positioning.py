@@ -44,6 +44,7 @@ from spg.workflow.determination import (
     expected_after_move,
     reobserve,
 )
+from spg.workflow.operator import Ask
 from spg.workflow.references import (
     OperatorNaming,
     ReferenceIdentification,
@@ -124,6 +125,15 @@ class PositioningResult:
         """Their positions in the beam system at the end, mm (monitoring's expected positions)."""
         last = self.last
         return np.zeros((0, 3)) if last is None else last.references_beam_mm
+
+
+def _describe_motion(motion: PatientMotion) -> str:
+    """The chair move as the operator reads it: mm and degrees."""
+    t = np.asarray(motion.translation, dtype=np.float64)
+    return (
+        f"X {t[0]:+.2f}, Y {t[1]:+.2f}, Z {t[2]:+.2f} mm, "
+        f"α {math.degrees(motion.alpha):+.2f}°, β {math.degrees(motion.beta):+.2f}°"
+    )
 
 
 def _xyz(p: FloatArray) -> tuple[float, float, float]:
@@ -255,6 +265,11 @@ def position_patient(
                 break
             motion = it.alignment.motion
             _record_iteration(ctx, run_id, it, motion)
+            ctx.confirm(
+                Ask.CONFIRM_MOVE,
+                f"determination {number}: tumour {it.tumour_error_mm:.2f} mm from the isocentre; "
+                f"move by {_describe_motion(motion)}",
+            )
             move = move_chair(ctx, motion, run_id=run_id)  # §8.4.4
             iterations.append(replace(it, move=move))
             if progress is not None:
@@ -337,9 +352,18 @@ def identify_and_position(
     -------
     (ReferenceIdentification, PositioningResult or None)
     """
+    ctx.confirm(Ask.SEAT_PATIENT, f"patient {plan.patient}, plan {plan.source or '-'}")
     identification = identify_references(ctx, plan, operator_ids=operator_ids)
-    if not confirmed or not identification.ok:
+    if not identification.ok:
         return identification, None
+    if not confirmed:
+        try:
+            ctx.confirm(
+                Ask.CONFIRM_IDENTIFICATION,
+                f"reference targets {', '.join(identification.ids)}",
+            )
+        except StageRefused:
+            return identification, None  # shown, not confirmed: nothing is positioned
     return identification, position_patient(
         ctx, plan, identification.confirm(), entry_id=entry_id, progress=progress
     )
