@@ -28,8 +28,12 @@ seed = {i}
 def room(tmp_path_factory) -> dict[str, Path]:
     tmp = tmp_path_factory.mktemp("monitor-cli")
     config = tmp / "room.toml"
+    # A heartbeat allowance for a busy 2-core machine: with the default 100 ms, a loaded machine
+    # ends the run as an interlock fault (safely) before the movement this test is about.
     config.write_text(
-        '[room]\nname = "test room"\n' + "".join(CAMERA.format(i=i, c=i - 1) for i in (1, 2, 3)),
+        '[room]\nname = "test room"\n'
+        "[interlock]\nheartbeat_timeout_ms = 400\nwatchdog_ms = 1000\n"
+        + "".join(CAMERA.format(i=i, c=i - 1) for i in (1, 2, 3)),
         encoding="utf-8",
     )
     plan = tmp / "plan.txt"
