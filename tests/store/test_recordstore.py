@@ -130,6 +130,20 @@ def test_checks_round_trip(store: RecordStore) -> None:
     assert check.discrepancies_mm.shape == (3, 3) and check.passed
     latest = store.latest_calibration_check()
     assert latest is not None and latest.id == t.calibration_check
+    # Another room's later check (other calibrations) does not hide this room's own.
+    other = store.record_calibration_check(
+        calibration_ids=t.calibrations[:2],
+        targets=["C0"],
+        discrepancies_mm=[[0.0, 0.0, 0.1]],
+        rmse_mm=0.1,
+        max_mm=0.1,
+        limit_mm=0.5,
+        passed=True,
+    )
+    assert store.latest_calibration_check().id == other  # type: ignore[union-attr]
+    mine = store.latest_calibration_check(list(reversed(t.calibrations)))
+    assert mine is not None and mine.id == t.calibration_check
+    assert store.latest_calibration_check([t.calibrations[0]]) is None
     system = store.system_check(t.system_check)
     assert system.targets == ("S1", "S2", "S3", "S4", "S5", "S6")
     assert system.discrepancies_mm.shape == (6, 3)

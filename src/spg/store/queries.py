@@ -144,11 +144,16 @@ def calibration_check(session: Session, check_id: int) -> CalibrationCheckRecord
     return _calibration_check(require(session, db.CalibrationCheck, check_id, "check_id"))
 
 
-def latest_calibration_check(session: Session) -> CalibrationCheckRecord | None:
-    """The most recently recorded calibration check."""
-    query = select(db.CalibrationCheck).order_by(db.CalibrationCheck.id.desc()).limit(1)
-    row = session.scalars(query).first()
-    return None if row is None else _calibration_check(row)
+def latest_calibration_check(
+    session: Session, calibration_ids: Sequence[int] | None = None
+) -> CalibrationCheckRecord | None:
+    """The most recent calibration check (for exactly the set ``calibration_ids``, if given)."""
+    query = select(db.CalibrationCheck).order_by(db.CalibrationCheck.id.desc())
+    wanted = None if calibration_ids is None else sorted(int(i) for i in calibration_ids)
+    for row in session.scalars(query):
+        if wanted is None or sorted(int(i) for i in row.calibration_ids) == wanted:
+            return _calibration_check(row)
+    return None
 
 
 def _system_check(row: db.SystemCheck) -> SystemCheckRecord:

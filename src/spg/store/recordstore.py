@@ -123,10 +123,16 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
         with self._read() as session:
             return queries.calibration_check(session, check_id)
 
-    def latest_calibration_check(self) -> CalibrationCheckRecord | None:
-        """The last calibration check recorded."""
+    def latest_calibration_check(
+        self, calibration_ids: Sequence[int] | None = None
+    ) -> CalibrationCheckRecord | None:
+        """The last calibration check, or the last one for exactly the set ``calibration_ids``.
+
+        With the set, another room's later check in a shared database does not hide this
+        room's own.
+        """
         with self._read() as session:
-            return queries.latest_calibration_check(session)
+            return queries.latest_calibration_check(session, calibration_ids)
 
     def system_check(self, check_id: int) -> SystemCheckRecord:
         """The system check ``check_id``."""

@@ -457,8 +457,8 @@ def restore_session(store: RecordStore, cameras: Sequence[CameraSlot]) -> Sessio
 
     * the current calibration of a camera is its latest accepted calibration at its configured
       station;
-    * the calibration check counts if the latest one was made with exactly the current
-      calibrations and passed;
+    * the calibration check counts if the latest one made with exactly the current calibrations
+      passed (a check of another room sharing the database does not hide it);
     * the system check likewise; a failed latest system check for the current calibrations
       demands recalibration (§8.3);
     * positioning never carries over: the patient must be positioned in the same session that
@@ -481,7 +481,7 @@ def restore_session(store: RecordStore, cameras: Sequence[CameraSlot]) -> Sessio
     if session.missing_cameras():
         return session
     current = session.current
-    check = store.latest_calibration_check()
+    check = store.latest_calibration_check(sorted(current))
     if check is None or frozenset(check.calibration_ids) != current:
         return session
     session = session.calibration_checked(current, passed=check.passed)

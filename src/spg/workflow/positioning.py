@@ -44,7 +44,7 @@ from spg.workflow.determination import (
     expected_after_move,
     reobserve,
 )
-from spg.workflow.operator import Ask
+from spg.workflow.operator import Ask, Unattended
 from spg.workflow.references import (
     OperatorNaming,
     ReferenceIdentification,
@@ -346,7 +346,8 @@ def identify_and_position(
     """Name the reference targets and, if the operator confirmed, position the patient.
 
     The command line's form of §8.4.1-8.4.5: the naming is always returned so that it can be
-    shown; positioning runs only with ``confirmed`` and a naming that was found.
+    shown; positioning runs only with a naming that was found, confirmed by ``confirmed`` or, when
+    not, by the operator's answer (``ctx.asks``; an unattended run does not confirm for them).
 
     Returns
     -------
@@ -357,6 +358,8 @@ def identify_and_position(
     if not identification.ok:
         return identification, None
     if not confirmed:
+        if isinstance(ctx.asks, Unattended):
+            return identification, None  # nobody to ask: shown, not confirmed
         try:
             ctx.confirm(
                 Ask.CONFIRM_IDENTIFICATION,
