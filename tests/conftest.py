@@ -1,12 +1,19 @@
-"""Shared helpers: a fake clock for the device and simulator tests, a PostgreSQL server."""
+"""Shared helpers for the tests (a fake clock, a PostgreSQL server), and the Hypothesis profile
+of the suite."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 
 import pytest
+from hypothesis import settings
 
 from tests._postgres import PostgresServer, find_binaries, running_server
+
+# Hypothesis' default 200 ms deadline per example measures the machine, not the code: on a shared
+# 2-core machine a correct property test failed on it.  Timing belongs in the benchmarks.
+settings.register_profile("spg", deadline=None)
+settings.load_profile("spg")
 
 
 class FakeClock:

@@ -15,7 +15,7 @@ import sys
 # isort: off
 from spg.cli import _render, workflow  # noqa: F401
 from spg.cli import records, report, audit  # noqa: F401
-from spg.cli import devices  # noqa: F401
+from spg.cli import qa, devices  # noqa: F401
 from spg.cli import calibrate, core_commands, imaging, bundle  # noqa: F401
 
 # isort: on

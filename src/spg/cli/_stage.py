@@ -12,9 +12,12 @@ import typer
 
 from spg.assembly.rooms import open_stage
 from spg.cli._operator import TerminalOperator
+from spg.cli._render import err_console
 from spg.config import RoomConfig, load_config
 from spg.errors import InputError
+from spg.store import RecordStore
 from spg.workflow.context import WorkflowContext
+from spg.workflow.qa_gate import qa_notice
 
 __all__ = [
     "CalibrationsOption",
@@ -27,6 +30,7 @@ __all__ = [
     "num",
     "operator_name",
     "stage_context",
+    "warn_failed_daily_qa",
 ]
 
 ConfigOption = Annotated[
@@ -125,7 +129,15 @@ def stage_context(
         room_config, db=db, calibrations=calibrations, seed=seed, operator=who
     ) as stage:
         stage.context.asks = TerminalOperator(yes=yes, simulated=room_config.simulated)
+        warn_failed_daily_qa(stage.context.store)
         yield stage.context
+
+
+def warn_failed_daily_qa(store: RecordStore) -> None:
+    """Show an unacknowledged failed daily QA first, on standard error (docs/QA.md)."""
+    notice = qa_notice(store)
+    if notice is not None:
+        err_console.print(f"[yellow]warning:[/yellow] {notice}", soft_wrap=True)
 
 
 def num(value: float | None, digits: int = 3) -> str:

@@ -297,6 +297,9 @@ class WorkflowContext:
     asks : Operator, optional
         How the stages ask the operator (:mod:`spg.workflow.operator`); default: unattended,
         every question answered yes.
+    qa_required : bool
+        Refuse the patient stages while a failed daily QA is unacknowledged (a configured room;
+        :mod:`spg.workflow.qa_gate`).
     """
 
     def __init__(
@@ -318,6 +321,7 @@ class WorkflowContext:
         room_name: str = "room",
         session: Session | None = None,
         asks: Operator | None = None,
+        qa_required: bool = False,
     ) -> None:
         names = [c.name for c in cameras]
         if len(set(names)) != len(names) or not names:
@@ -341,6 +345,7 @@ class WorkflowContext:
         self.room_name = room_name
         self.asks: Operator = asks if asks is not None else Unattended()
         self.session = session if session is not None else restore_session(store, self.cameras)
+        self.qa_required = bool(qa_required)
 
     # ------------------------------------------------------------------ cameras
     @property

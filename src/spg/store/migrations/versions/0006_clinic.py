@@ -5,7 +5,7 @@ rows and break the audit of every older record).  Plans recorded before this rev
 patient link; they are still listed by their ``patient_id`` text.
 
 Revision ID: 0006_clinic
-Revises: 0001
+Revises: 0004_qa
 Create Date: 2026-12-17 05:20:00
 """
 
@@ -19,7 +19,7 @@ from alembic import op
 from spg.store.append_only import refuse_changes
 
 revision: str = "0006_clinic"
-down_revision: str | Sequence[str] | None = "0001"
+down_revision: str | Sequence[str] | None = "0004_qa"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
