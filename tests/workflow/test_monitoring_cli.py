@@ -28,8 +28,12 @@ seed = {i}
 def room(tmp_path_factory) -> dict[str, Path]:
     tmp = tmp_path_factory.mktemp("monitor-cli")
     config = tmp / "room.toml"
+    # A heartbeat allowance for a busy 2-core machine: with the default 100 ms, a loaded machine
+    # ends the run as an interlock fault (safely) before the movement this test is about.
     config.write_text(
-        '[room]\nname = "test room"\n' + "".join(CAMERA.format(i=i, c=i - 1) for i in (1, 2, 3)),
+        '[room]\nname = "test room"\n'
+        "[interlock]\nheartbeat_timeout_ms = 400\nwatchdog_ms = 1000\n"
+        + "".join(CAMERA.format(i=i, c=i - 1) for i in (1, 2, 3)),
         encoding="utf-8",
     )
     plan = tmp / "plan.txt"
@@ -75,6 +79,8 @@ def test_monitor_holds_the_beam_on_movement(room, capsys):
         "1.0",
         "--plot",
         str(png),
+        "--operator",
+        "Ana Ruiz",
         "--json",
         capsys=capsys,
     )
@@ -91,6 +97,10 @@ def test_monitor_holds_the_beam_on_movement(room, capsys):
         assert rec.summary is not None and rec.summary.beam_off_frame == m["beam_off_frame"]
         assert len(store.frames(m["monitoring_id"]).frame) == m["frames"]
         assert [p.state.value for p in store.permit_changes(monitoring_id=rec.id)] == ["on", "off"]
+        # The monitoring belongs to a field of today's fraction, by the operator named.
+        where = store.provenance(rec.positioning_run_id)
+        assert (where.field, where.fraction_number, where.room) == ("E1", 1, "test room")
+        assert where.operator == "Ana Ruiz"
 
 
 def test_stage_refuses_a_positioning_that_did_not_align():

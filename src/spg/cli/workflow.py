@@ -15,13 +15,16 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from spg.cli._progress import steps
 from spg.cli._render import console, emit_json
 from spg.cli._stage import (
     CalibrationsOption,
     ConfigOption,
     DbOption,
     JsonOption,
+    OperatorOption,
     SeedOption,
+    YesOption,
     num,
     stage_context,
 )
@@ -38,6 +41,8 @@ def calibrate_room_command(
     db: DbOption = None,
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
+    operator: OperatorOption = None,
+    yes: YesOption = False,
     threshold: Annotated[
         list[str] | None,
         typer.Option("--threshold", help="CAMERA=T: the operator's threshold for a camera."),
@@ -51,8 +56,11 @@ def calibrate_room_command(
         if not value.strip().isdigit():
             raise InputError(f"expected CAMERA=T, got {item!r}", field="--threshold")
         thresholds[name] = int(value)
-    with stage_context(config, db, calibrations, seed) as ctx:
-        result = calibrate_room(ctx, thresholds=thresholds)
+    with (
+        stage_context(config, db, calibrations, seed, operator, yes) as ctx,
+        steps("calibrate-room") as step,
+    ):
+        result = calibrate_room(ctx, thresholds=thresholds, progress=step)
     check = result.check
     if json_output:
         emit_json(calibrate_room_json(result))
@@ -96,11 +104,18 @@ def system_check_command(
     db: DbOption = None,
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
+    operator: OperatorOption = None,
+    yes: YesOption = False,
     json_output: JsonOption = False,
 ) -> None:
     """Coordinate the chair targets at chair zero and compare with their survey (§8.3)."""
-    with stage_context(config, db, calibrations, seed) as ctx:
+    with (
+        stage_context(config, db, calibrations, seed, operator, yes) as ctx,
+        steps("system-check") as step,
+    ):
+        step("moving the chair to zero, coordinating its targets", 0, 1)
         result = run_system_check(ctx)
+        step("system check " + ("passed" if result.passed else "FAILED"), 1, 1)
     if json_output:
         emit_json(system_check_json(result))
     else:
@@ -126,6 +141,7 @@ def system_check_command(
 # stages, so that ``spg --help`` lists the stages in the order of a treatment.
 # isort: off
 from spg.cli import position  # noqa: E402, F401
+from spg.cli import monitor  # noqa: E402, F401
 from spg.cli import demo  # noqa: E402, F401
 
 # isort: on

@@ -60,7 +60,15 @@ from spg.workflow.positioning import PositioningResult, position_patient
 from spg.workflow.references import identify_references
 from spg.workflow.system_check import SystemCheck, run_system_check
 
-__all__ = ["DemoResult", "DemoSettings", "DemoStage", "run_demo", "write_reports"]
+__all__ = [
+    "SEED_FILE",
+    "DemoResult",
+    "DemoSettings",
+    "DemoStage",
+    "claim_directory",
+    "run_demo",
+    "write_reports",
+]
 
 
 class DemoStage(enum.Enum):
@@ -116,7 +124,7 @@ class DemoResult:
     """Everything the demo did, and its figures (:meth:`figures`)."""
 
     seed: int
-    database: Path | None
+    database: Path | str | None
     calibrations: tuple[CameraCalibration, ...]
     calibration_check: CalibrationCheck
     system_check: SystemCheck
@@ -237,6 +245,7 @@ def run_demo(
     settings: DemoSettings | None = None,
     *,
     keep: Path | None = None,
+    database: Path | str | None = None,
     progress: Progress | None = None,
 ) -> DemoResult:
     """Run the full simulated treatment.
@@ -249,6 +258,9 @@ def run_demo(
         files (``calibrations/``), the simulated patient's plan (``plan.txt``) and the
         thesis-style reports and plots (``reports/``); created if needed.  By default a
         temporary directory, removed at the end (and no reports are written).
+    database : Path or str, optional
+        The records database instead of ``spg-records.sqlite`` in that directory: a file, or a
+        ``postgresql://`` URL that several rooms (demo runs) write to at once.  Kept.
     progress : callable, optional
         ``progress(stage, done, total)`` after each step.
 
@@ -265,18 +277,44 @@ def run_demo(
         raise InputError(
             f"cannot create the directory: {exc.strerror}", source=str(directory), field="--keep"
         ) from None
-    database = directory / "spg-records.sqlite"
+    if keep is not None:
+        claim_directory(directory, cfg.seed)
+    records = database if database is not None else directory / "spg-records.sqlite"
     sim = SimulatedRoom(cfg.config, seed=cfg.seed, link=cfg.link, ct_noise_mm=cfg.ct_noise_mm)
     try:
-        with RecordStore.open(database) as store:
-            result = _treat(cfg, sim, store, directory, report)
+        with RecordStore.open(records) as store:
+            result = _treat(cfg, sim, store, directory, report, records)
             if keep is not None:
                 write_reports(store, result, directory / "reports")
     finally:
         sim.close()
         if keep is None:
             shutil.rmtree(directory, ignore_errors=True)
-    return result if keep is not None else _without_database(result)
+    return result if keep is not None or database is not None else _without_database(result)
+
+
+#: The file that says which seed's simulated room a ``--keep`` directory holds.
+SEED_FILE = "demo-seed.txt"
+
+
+def claim_directory(directory: Path, seed: int) -> None:
+    """Refuse a ``--keep`` directory that holds another seed's run; else mark it as ``seed``'s.
+
+    Each seed is another simulated room (stations, cameras, patient): the parameter files and
+    records of one are not those of the other, and continuing from them cannot work.
+    """
+    marker = directory / SEED_FILE
+    if marker.exists():
+        text = marker.read_text(encoding="utf-8").strip()
+        if text != str(seed):
+            raise InputError(
+                f"holds the demo run of seed {text}; each seed is another simulated room, so a "
+                f"run of seed {seed} needs its own directory (or the same seed again)",
+                source=str(directory),
+                field="--keep",
+            )
+        return
+    marker.write_text(f"{seed}\n", encoding="utf-8")
 
 
 def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> list[Path]:
@@ -293,7 +331,9 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
         store.system_check(result.system_check.check_id)
     )
     run = store.positioning(result.positioning.run_id)
-    texts["positioning.txt"] = transformation_report(run, store.plan(run.plan_id))
+    texts["positioning.txt"] = transformation_report(
+        run, store.plan(run.plan_id), store.provenance(run.id)
+    )
     written = []
     for name, text in texts.items():
         path = directory / name
@@ -306,7 +346,12 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
         frames = store.frames(m.monitoring_id)
         path = directory / "monitoring.txt"
         path.write_text(
-            monitoring_report(record, frames, store.permit_changes(monitoring_id=record.id)),
+            monitoring_report(
+                record,
+                frames,
+                store.permit_changes(monitoring_id=record.id),
+                store.provenance(record.positioning_run_id),
+            ),
             encoding="utf-8",
         )
         written.append(path)
@@ -329,7 +374,12 @@ def _without_database(result: DemoResult) -> DemoResult:
 
 
 def _treat(
-    cfg: DemoSettings, sim: SimulatedRoom, store: RecordStore, directory: Path, report: Progress
+    cfg: DemoSettings,
+    sim: SimulatedRoom,
+    store: RecordStore,
+    directory: Path,
+    report: Progress,
+    database: Path | str,
 ) -> DemoResult:
     ctx = sim.context(store, directory / "calibrations", operator="spg demo")
     write_plan(directory / "plan.txt", sim.plan)
@@ -364,7 +414,7 @@ def _treat(
         summary = _monitor(cfg, sim, ctx, positioned, report)
     return DemoResult(
         seed=cfg.seed,
-        database=directory / "spg-records.sqlite",
+        database=database,
         calibrations=tuple(calibrations),
         calibration_check=check,
         system_check=system,

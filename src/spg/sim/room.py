@@ -304,6 +304,7 @@ class SimulatedRoom:
             settings=settings,
             setup=self,
             operator=operator,
+            room_name=self.config.name,
         )
 
     def interlock(self, clock: Callable[[], float] = time.monotonic) -> HeartbeatInterlock:

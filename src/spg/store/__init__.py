@@ -7,6 +7,14 @@ chain and the records it covers.  See ``docs/RECORDS.md``.
 
 from spg.devices.protocols import PermitState
 from spg.store.audit import AuditReport, verify
+from spg.store.clinic import (
+    DeliveryRecord,
+    FractionRecord,
+    MonitoringListing,
+    PatientRecord,
+    PlanListing,
+    Provenance,
+)
 from spg.store.db import MonitoringEnd, PlanItemKind, PositioningOutcome
 from spg.store.records import (
     CalibrationCheckRecord,
@@ -31,6 +39,7 @@ from spg.store.recordstore import (
     RecordStore,
     StoreError,
     default_database,
+    local_directory,
     verify_file,
 )
 
@@ -40,26 +49,33 @@ __all__ = [
     "CalibrationCheckRecord",
     "CalibrationRecord",
     "ChairExchangeRecord",
+    "DeliveryRecord",
+    "FractionRecord",
     "FrameFigures",
     "FrameTable",
     "MonitoringEnd",
     "MonitoringEventRecord",
+    "MonitoringListing",
     "MonitoringRecord",
     "MonitoringSummaryRecord",
     "OperatorActionRecord",
+    "PatientRecord",
     "PermitChangeRecord",
     "PermitState",
     "PlanItemKind",
+    "PlanListing",
     "PlanPoint",
     "PlanRecord",
     "PositioningIterationRecord",
     "PositioningOutcome",
     "PositioningRecord",
     "PositioningResultRecord",
+    "Provenance",
     "RecordStore",
     "StoreError",
     "SystemCheckRecord",
     "default_database",
+    "local_directory",
     "verify",
     "verify_file",
 ]

@@ -23,7 +23,7 @@ from spg.errors import InputError, SPGError
 from spg.store import db, queries
 from spg.store.audit import RowRange, append_entry
 from spg.store.convert import aware, json_value
-from spg.store.engine import READ_ONLY, database_url, make_engine
+from spg.store.engine import READ_ONLY, database_url, describe, make_engine
 from spg.store.migrate import current_revision, head_revision, known_revisions, upgrade
 
 __all__ = ["StoreCore", "StoreError"]
@@ -31,6 +31,8 @@ __all__ = ["StoreCore", "StoreError"]
 Run = TypeVar("Run", db.MonitoringRun, db.PositioningRun)
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
+
+_KIND = {"sqlite": "an SQLite", "postgresql": "a PostgreSQL"}
 
 
 class StoreError(SPGError):
@@ -64,7 +66,7 @@ def _prepare(engine: Engine, source: str, migrate: bool, now: dt.datetime) -> No
         current = current_revision(connection) if "alembic_version" in tables else None
         if current is None and tables:
             raise InputError(
-                "is an SQLite database but not an SPG record store "
+                f"is {_KIND[engine.dialect.name]} database but not an SPG record store "
                 f"(tables {', '.join(sorted(tables))}; no schema revision)",
                 source=source,
             )
@@ -115,9 +117,10 @@ class StoreCore:
         Parameters
         ----------
         target : str or path-like
-            A file path or an ``sqlite:///PATH`` URL.
+            A file path, an ``sqlite:///PATH`` URL or a ``postgresql://USER@HOST:PORT/DB`` URL
+            (the PostgreSQL database must exist; its tables are created on first use).
         create : bool
-            Create the file if it does not exist (else: InputError).
+            Create the SQLite file if it does not exist (else: InputError).
         migrate : bool
             Upgrade an older schema to this version's (else: InputError).
         clock : callable returning an aware datetime, optional
@@ -135,9 +138,14 @@ class StoreCore:
             the file is changed.
         """
         url = database_url(target)
-        source = url.database or str(target)
+        source = describe(url)
         database = url.database
-        if database and database != ":memory:" and not database.startswith("file:"):
+        if (
+            url.get_backend_name() == "sqlite"
+            and database
+            and database != ":memory:"
+            and not database.startswith("file:")
+        ):
             _check_file(Path(database), source, create)
         clock = clock or _utc_now
         engine = make_engine(url)

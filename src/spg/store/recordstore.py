@@ -19,10 +19,18 @@ from typing import Any
 
 from sqlalchemy import select
 
-from spg.store import db, queries
+from spg.store import clinic, db, queries
 from spg.store.audit import AuditReport, verify_connection
+from spg.store.clinic import (
+    FractionRecord,
+    MonitoringListing,
+    PatientRecord,
+    PlanListing,
+    Provenance,
+)
 from spg.store.convert import json_object, text
 from spg.store.core import StoreError
+from spg.store.engine import database_url, is_url
 from spg.store.records import (
     CalibrationCheckRecord,
     CalibrationRecord,
@@ -40,7 +48,14 @@ from spg.store.write_monitoring import MonitoringWrites
 from spg.store.write_positioning import PositioningWrites
 from spg.store.write_qa import QAWrites
 
-__all__ = ["DEFAULT_DATABASE", "RecordStore", "StoreError", "default_database", "verify_file"]
+__all__ = [
+    "DEFAULT_DATABASE",
+    "RecordStore",
+    "StoreError",
+    "default_database",
+    "local_directory",
+    "verify_file",
+]
 
 #: The records database used when none is named (in the current directory).
 DEFAULT_DATABASE = "spg-records.sqlite"
@@ -109,10 +124,16 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites, QAWrit
         with self._read() as session:
             return queries.calibration_check(session, check_id)
 
-    def latest_calibration_check(self) -> CalibrationCheckRecord | None:
-        """The last calibration check recorded."""
+    def latest_calibration_check(
+        self, calibration_ids: Sequence[int] | None = None
+    ) -> CalibrationCheckRecord | None:
+        """The last calibration check, or the last one for exactly the set ``calibration_ids``.
+
+        With the set, another room's later check in a shared database does not hide this
+        room's own.
+        """
         with self._read() as session:
-            return queries.latest_calibration_check(session)
+            return queries.latest_calibration_check(session, calibration_ids)
 
     def system_check(self, check_id: int) -> SystemCheckRecord:
         """The system check ``check_id``."""
@@ -163,6 +184,38 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites, QAWrit
         with self._read() as session:
             return queries.operator_actions(session)
 
+    # ----------------------------------------------------------------------- the clinic's reads
+
+    def patients(self) -> tuple[PatientRecord, ...]:
+        """Every patient with a recorded plan, by identifier."""
+        with self._read() as session:
+            return clinic.patients(session)
+
+    def plans(self, *, patient: str | None = None) -> tuple[PlanListing, ...]:
+        """Plans in recording order, optionally of one patient."""
+        with self._read() as session:
+            return clinic.plans(session, patient)
+
+    def fraction(self, fraction_id: int) -> FractionRecord:
+        """The fraction ``fraction_id`` with the fields positioned in it."""
+        with self._read() as session:
+            return clinic.fraction(session, fraction_id)
+
+    def fractions(self, *, patient: str | None = None) -> tuple[FractionRecord, ...]:
+        """Fractions (treatment sessions) in recording order, optionally of one patient."""
+        with self._read() as session:
+            return clinic.fractions(session, patient)
+
+    def monitoring_runs(self, *, patient: str | None = None) -> tuple[MonitoringListing, ...]:
+        """Monitoring runs in recording order, optionally of one patient."""
+        with self._read() as session:
+            return clinic.monitoring_listing(session, patient)
+
+    def provenance(self, positioning_run_id: int | None) -> Provenance:
+        """Patient, plan, field, fraction and operator of a positioning run."""
+        with self._read() as session:
+            return clinic.provenance(session, positioning_run_id)
+
     def audit_head(self) -> tuple[int, str] | None:
         """Index and hash of the newest audit entry (``None`` for an empty log)."""
         with self._read() as session:
@@ -179,7 +232,7 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites, QAWrit
             return verify_connection(connection)
 
 
-def default_database(environ: Mapping[str, str] | None = None) -> Path:
+def default_database(environ: Mapping[str, str] | None = None) -> Path | str:
     """The records database to use when none is named: ``$SPG_DB``, else ``spg-records.sqlite``.
 
     Parameters
@@ -189,11 +242,35 @@ def default_database(environ: Mapping[str, str] | None = None) -> Path:
 
     Returns
     -------
-    pathlib.Path
-        Relative paths are relative to the current directory.
+    pathlib.Path or str
+        A file path (relative paths are relative to the current directory), or a database URL
+        such as ``postgresql://spg@db-host:5432/records``, kept as text.
     """
     env = os.environ if environ is None else environ
-    return Path(env.get("SPG_DB") or DEFAULT_DATABASE)
+    named = env.get("SPG_DB") or DEFAULT_DATABASE
+    return named if is_url(named) else Path(named)
+
+
+def local_directory(database: str | os.PathLike[str], name: str) -> Path:
+    """Where files that go with ``database`` are kept: beside an SQLite file, else here.
+
+    Parameters
+    ----------
+    database : str or path-like
+        A records database as given to :meth:`RecordStore.open`.
+    name : str
+        The directory's name, e.g. ``spg-calibrations``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``<directory of the SQLite file>/name``; for a server database (PostgreSQL), whose
+        rooms each keep their own files, ``name`` in the current directory.
+    """
+    url = database_url(database)
+    if url.get_backend_name() == "sqlite" and url.database and url.database != ":memory:":
+        return Path(url.database).parent / name
+    return Path(name)
 
 
 def verify_file(target: str | os.PathLike[str]) -> AuditReport:
