@@ -40,6 +40,9 @@ __all__ = [
     "CalibrationCheck",
     "Camera",
     "ChairExchange",
+    "ConsoleSession",
+    "ConsoleSessionEnd",
+    "ConsoleUser",
     "MonitoringEnd",
     "MonitoringEvent",
     "MonitoringFrame",
@@ -444,6 +447,51 @@ class OperatorAction(Base):
     detail: Mapped[dict[str, Any]]
 
 
+class ConsoleUser(Base):
+    """A user of the operator console (``spg users add``; docs/CONSOLE.md).
+
+    Append-only like every record: a new row for the same ``name`` replaces the previous one
+    (a new password or role, or ``active`` False to disable the user).  ``password_hash`` is an
+    argon2 hash (:mod:`spg.console.users`), never the password.
+    """
+
+    __tablename__ = "console_users"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[dt.datetime]
+    name: Mapped[str] = mapped_column(String(64), index=True)
+    role: Mapped[str] = mapped_column(String(16))
+    password_hash: Mapped[str] = mapped_column(Text)
+    active: Mapped[bool]
+    created_by: Mapped[str] = mapped_column(String(128))
+
+
+class ConsoleSession(Base):
+    """A console login: the SHA-256 of its cookie token (never the token), its CSRF token and
+    its expiry.
+    """
+
+    __tablename__ = "console_sessions"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[dt.datetime]
+    user: Mapped[str] = mapped_column(String(64))
+    token_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    csrf_token: Mapped[str] = mapped_column(String(64))
+    expires_at: Mapped[dt.datetime]
+
+
+class ConsoleSessionEnd(Base):
+    """The end of a console login (logout, expiry seen, user disabled)."""
+
+    __tablename__ = "console_session_ends"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[dt.datetime]
+    session_id: Mapped[int] = mapped_column(ForeignKey("console_sessions.id"), unique=True)
+    reason: Mapped[str] = mapped_column(Text)
+
+
 #: The record tables (everything but the audit log), in the order their rows may reference each
 #: other.  The audit verification walks these to find rows that no audit entry covers.
 RECORD_TABLES: tuple[str, ...] = (
@@ -464,4 +512,7 @@ RECORD_TABLES: tuple[str, ...] = (
     "monitoring_summaries",
     "permit_changes",
     "operator_actions",
+    "console_users",
+    "console_sessions",
+    "console_session_ends",
 )

@@ -36,6 +36,7 @@ from spg.store.records import (
     SystemCheckRecord,
 )
 from spg.store.write_calibration import CalibrationWrites
+from spg.store.write_console import ConsoleWrites
 from spg.store.write_monitoring import MonitoringWrites
 from spg.store.write_positioning import PositioningWrites
 
@@ -45,7 +46,7 @@ __all__ = ["DEFAULT_DATABASE", "RecordStore", "StoreError", "default_database", 
 DEFAULT_DATABASE = "spg-records.sqlite"
 
 
-class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
+class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites, ConsoleWrites):
     """SPG's treatment records in one SQLite file, with a hash-chained audit log.
 
     Open it with :meth:`open`; use it as a context manager or call :meth:`close`.

@@ -20,9 +20,11 @@ from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
 from spg.workflow.monitoring.setup import PreparedMonitoring
 from spg.workflow.monitoring.types import (
     Fault,
+    FramePublication,
     MonitoringEvent,
     MonitoringSettings,
     MonitoringSummary,
+    Publisher,
     TruthSource,
 )
 
@@ -48,8 +50,10 @@ class MonitoringLoop:
         recorder: MonitoringRecorder,
         frame_clock: Callable[[], float] | None,
         progress: Callable[[int], None] | None,
+        publish: Publisher | None = None,
     ) -> None:
         self.rig = rig
+        self.publish = publish
         self.interlock = interlock
         self.p = prepared
         self.settings = settings
@@ -334,6 +338,22 @@ class MonitoringLoop:
         log.permit_on[r] = fault is None and self.interlock.state is PermitState.ON
         log.fault[r] = -1 if fault is None else fault.code
         self.frames = log.n
+        if self.publish is not None:  # after the decision and the permit action
+            self.publish(
+                FramePublication(
+                    index,
+                    self._number,
+                    self._stamp,
+                    processing_ms,
+                    self._max,
+                    float(log.tumour_mm[r]),
+                    float(log.entry_mm[r]),
+                    np.sqrt((self._D * self._D).sum(axis=1)),
+                    self.p.monitored_ids,
+                    bool(log.permit_on[r]),
+                    fault,
+                )
+            )
         self._max = self._tumour = self._entry = math.nan
         if self.truth is not None:
             values = np.asarray(self.truth(self._number), dtype=np.float64)

@@ -67,6 +67,7 @@ from spg.workflow.monitoring.types import (
     MonitoringReference,
     MonitoringSettings,
     MonitoringSummary,
+    Publisher,
     TruthSource,
 )
 from spg.workflow.session import Session, Stage
@@ -101,6 +102,7 @@ def run_monitoring(
     records: MonitoringRecords | None = None,
     frame_clock: Callable[[], float] | None = None,
     progress: Callable[[int], None] | None = None,
+    publish: Publisher | None = None,
 ) -> MonitoringSummary:
     """Monitor the patient with the beam on until dose, stop or movement (§8.5).
 
@@ -138,6 +140,10 @@ def run_monitoring(
         The clock of the frames' time stamps, for ``max_frame_age_s``.
     progress : callable, optional
         Called with the number of frames done, between frames, after each recorded batch.
+    publish : callable, optional
+        Called with a :class:`~spg.workflow.monitoring.types.FramePublication` after every
+        decided frame (after the permit action), from the loop's thread; it must not wait (the
+        console stores it in a latest-value slot).
 
     Returns
     -------
@@ -168,7 +174,17 @@ def run_monitoring(
     prepared = PreparedMonitoring(cameras, names, reference, thresholds, cfg)
     recorder = MonitoringRecorder(records, interlock)
     loop = MonitoringLoop(
-        rig, interlock, prepared, cfg, permit_reason, stop, truth, recorder, frame_clock, progress
+        rig,
+        interlock,
+        prepared,
+        cfg,
+        permit_reason,
+        stop,
+        truth,
+        recorder,
+        frame_clock,
+        progress,
+        publish,
     )
     recorder.start(prepared.monitored_ids, cfg.tolerance_mm, prepared.record_settings(cfg))
     error: BaseException | None = None

@@ -37,6 +37,7 @@ from spg.workflow.monitoring.run import (
     TruthSource,
     monitor_session,
 )
+from spg.workflow.monitoring.types import Publisher
 from spg.workflow.positioning import PositioningResult, identify_and_position
 from spg.workflow.references import ReferenceIdentification
 from spg.workflow.session import Stage
@@ -106,6 +107,7 @@ def monitor_positioned(
     truth: TruthSource | None = None,
     progress: Callable[[int], None] | None = None,
     diameters_mm: FloatArray | float = 8.0,
+    publish: Publisher | None = None,
 ) -> MonitoringSummary:
     """Monitor the patient ``positioned`` left aligned, on the context's devices and records.
 
@@ -143,6 +145,7 @@ def monitor_positioned(
         truth=truth,
         records=MonitoringRecords(ctx.store, positioned.calibration_ids, positioned.run_id),
         progress=progress,
+        publish=publish,
     )
     return summary
 

@@ -30,12 +30,14 @@ from spg.store.db import MonitoringEnd
 __all__ = [
     "DEFAULT_TOLERANCE_MM",
     "Fault",
+    "FramePublication",
     "MonitoringEnd",
     "MonitoringEvent",
     "MonitoringReference",
     "MonitoringSettings",
     "MonitoringSummary",
     "MonitoringTrace",
+    "Publisher",
     "TruthSource",
 ]
 
@@ -263,6 +265,53 @@ class MonitoringEvent:
     frame: int | None
     kind: str
     message: str
+
+
+@dataclass(frozen=True)
+class FramePublication:
+    """One decided frame as the loop publishes it to an observer (the operator console).
+
+    The loop builds it after the frame's decision and permit action, so an observer never
+    delays a beam-off; the observer must only store it (a latest-value slot), never wait.
+
+    Attributes
+    ----------
+    frame : int
+        Loop frame index.
+    camera_frame : int
+        The rig's frame number.
+    timestamp_s : float
+        Capture time (the rig's clock).
+    processing_ms : float
+        Frame arrival to decision.
+    max_mm, tumour_mm, entry_mm : float
+        Largest target displacement and the tumour and entry points' displacements, mm (NaN
+        where the frame ended before they were computed).
+    displacements_mm : (T,) ndarray
+        Each monitored target's displacement, mm, in the order of ``target_ids`` (NaN for the
+        targets after a failing one).
+    target_ids : tuple of str
+    permit_on : bool
+        The permit after the frame.
+    fault : Fault or None
+        What ended the frame, None when it was fully healthy.
+    """
+
+    frame: int
+    camera_frame: int
+    timestamp_s: float
+    processing_ms: float
+    max_mm: float
+    tumour_mm: float
+    entry_mm: float
+    displacements_mm: FloatArray
+    target_ids: tuple[str, ...]
+    permit_on: bool
+    fault: Fault | None
+
+
+#: What receives each :class:`FramePublication` (called from the loop's thread).
+Publisher = Callable[[FramePublication], None]
 
 
 @dataclass(frozen=True)
