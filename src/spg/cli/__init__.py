@@ -14,6 +14,7 @@ from spg.cli import (  # noqa: F401
     audit,
     bundle,
     calibrate,
+    console,
     core_commands,
     devices,
     imaging,

@@ -82,9 +82,7 @@ _HASHER = PasswordHasher()
 def hash_password(password: str) -> str:
     """The argon2id hash of ``password`` (InputError when shorter than 8 characters)."""
     if len(password) < MIN_PASSWORD:
-        raise InputError(
-            f"a password needs at least {MIN_PASSWORD} characters", field="password"
-        )
+        raise InputError(f"a password needs at least {MIN_PASSWORD} characters", field="password")
     return _HASHER.hash(password)
 
 
@@ -206,9 +204,7 @@ class UserDirectory:
         wait = self.throttle.wait_s(*keys)
         if wait > 0:
             self._audit_failure(name, client, "rate limited")
-            raise LoginRefused(
-                f"too many failed logins: try again in {wait:.0f} s", status=429
-            )
+            raise LoginRefused(f"too many failed logins: try again in {wait:.0f} s", status=429)
         user = self.store.console_user(name) if _NAME.match(name) else None
         ok = False
         if user is not None and user.active:
@@ -272,9 +268,7 @@ class UserDirectory:
     def logout(self, viewer: Viewer) -> None:
         """End the viewer's login (audited)."""
         self.store.end_console_login(viewer.login_id, "logout", at=self.clock())
-        self.store.record_operator_action(
-            operator=viewer.name, action="console: logout", detail={}
-        )
+        self.store.record_operator_action(operator=viewer.name, action="console: logout", detail={})
 
     def check_csrf(self, viewer: Viewer, sent: str | None) -> None:
         """Raise (403, audited) unless ``sent`` is the viewer's CSRF token."""

@@ -1,0 +1,243 @@
+"""Live camera views for the browser (§4.2.2-4.2.4): downscaled grey and binary images with
+their overlays, encoded on the console's own thread (docs/CONSOLE.md, "Live views").
+
+:class:`LatestSlot` is how everything reaches the browsers: a writer replaces the value (one
+assignment under a lock that nobody holds for longer than that), each WebSocket reads the newest
+value when it is ready for one, and whatever it missed is simply dropped.  No writer ever waits
+for a reader, so a stalled or closed browser delays nothing.
+
+:class:`LiveView` runs at ``rate_hz`` (10 Hz by default) while at least one browser watches:
+it grabs by itself when no stage owns the rig (otherwise it shows the frames the stage or the
+monitoring loop grabbed), and encodes each camera's image downscaled to ``width`` pixels as JPEG,
+with the binary view at the camera's threshold and the suggested (Otsu) threshold (§4.2.3).
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from spg.devices.frame_guard import FrameFaultError
+from spg.devices.protocols import Frame
+from spg.errors import DeviceFault
+from spg.imaging.detect import DetectOptions, SizeGate, detect
+
+__all__ = ["LatestSlot", "LiveView", "encode_camera"]
+
+
+class LatestSlot:
+    """A latest-value slot: ``put`` replaces, ``get`` returns ``(version, value)``."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._version = 0
+        self._value: Any = None
+
+    def put(self, value: Any) -> None:
+        """Replace the value (never waits for a reader)."""
+        with self._lock:
+            self._version += 1
+            self._value = value
+
+    def get(self) -> tuple[int, Any]:
+        """The version and the newest value (version 0: nothing yet)."""
+        with self._lock:
+            return self._version, self._value
+
+
+def _jpeg(image: np.ndarray, quality: int = 70) -> str:
+    ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:  # pragma: no cover - cv2 encodes every uint8 image
+        raise DeviceFault("the live view could not encode an image")
+    return base64.b64encode(data.tobytes()).decode("ascii")
+
+
+@dataclass(frozen=True)
+class CameraView:
+    """What the live view shows of one camera besides its image (pixel coordinates)."""
+
+    threshold: int | None
+    found: list[list[Any]]
+    expected: list[list[Any]]
+    windows: list[list[float]]
+
+
+def encode_camera(image: np.ndarray, width: int, threshold: int | None) -> dict[str, Any]:
+    """The downscaled grey and binary JPEGs of one image and its suggested threshold.
+
+    Parameters
+    ----------
+    image : (H, W) uint8
+    width : int
+        Width of the downscaled image, pixels.
+    threshold : int or None
+        The binary view's threshold; None uses the suggestion.
+
+    Returns
+    -------
+    dict
+        ``image`` and ``binary`` (base64 JPEG), ``scale`` (downscaled/full), ``suggested``
+        (Otsu's threshold, §4.2.3) and ``threshold`` (the one the binary view used).
+    """
+    grey = np.asarray(image, dtype=np.uint8)
+    h, w = grey.shape[:2]
+    scale = min(1.0, width / w)
+    small = cv2.resize(grey, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA)
+    suggested, _ = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    t = int(suggested) if threshold is None else int(threshold)
+    _, binary = cv2.threshold(small, t - 1, 255, cv2.THRESH_BINARY)
+    return {
+        "width": w,
+        "height": h,
+        "scale": scale,
+        "image": _jpeg(small),
+        "binary": _jpeg(binary, 50),
+        "suggested": int(suggested),
+        "threshold": t,
+    }
+
+
+def search_targets(
+    image: np.ndarray, threshold: int | None, size_px: tuple[int, int]
+) -> list[tuple[float, float]]:
+    """Target centres found in ``image`` at ``threshold`` (the stages' search, §4.3.1), pixels."""
+    lo, hi = size_px
+    found = detect(
+        np.asarray(image), DetectOptions(threshold=threshold, gate=SizeGate(lo, lo, hi, hi))
+    )
+    xy = np.asarray(found.targets.xy, dtype=np.float64).reshape(-1, 2)
+    return [(float(x), float(y)) for x, y in xy]
+
+
+class LiveView:
+    """The thread that makes the live-view messages (see the module notes); its :attr:`slot`
+    holds the newest message as JSON text.
+
+    Parameters
+    ----------
+    grab : callable
+        Grabs now if the rig is free (returns without grabbing otherwise); raises
+        :class:`~spg.errors.DeviceFault` for a faulty grab.
+    latest : callable
+        The latest grab as ``(frames, arrived_s)`` or None.
+    views : callable
+        Camera name → :class:`CameraView` (overlays and threshold) for the current stage.
+    watching : callable
+        Whether any browser is connected (the view does nothing otherwise).
+    searching : callable
+        Whether the live search may run (not while monitoring: the loop has the processor).
+    size_px : (int, int)
+        The search's size gate.
+    rate_hz, width : float, int
+    """
+
+    def __init__(
+        self,
+        *,
+        grab: Callable[[], None],
+        latest: Callable[[], tuple[tuple[Frame, ...], float] | None],
+        views: Callable[[str], CameraView],
+        watching: Callable[[], bool],
+        searching: Callable[[], bool],
+        size_px: tuple[int, int] = (2, 60),
+        rate_hz: float = 10.0,
+        width: int = 512,
+        search_period_s: float = 0.5,
+    ) -> None:
+        self.slot = LatestSlot()
+        self._grab = grab
+        self._latest = latest
+        self._views = views
+        self._watching = watching
+        self._searching = searching
+        self.size_px = size_px
+        self.period_s = 1.0 / rate_hz
+        self.width = width
+        self.search_period_s = search_period_s
+        self.faults: dict[str, str] = {}
+        self._fault_at = 0.0
+        self._found: dict[str, list[tuple[float, float]]] = {}
+        self._searched_at = 0.0
+        self._last: object = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="spg-live-view", daemon=True)
+
+    def start(self) -> None:
+        """Start the thread."""
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the thread."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        next_at = time.monotonic()
+        while not self._stop.is_set():
+            if self._watching():
+                try:
+                    self.tick()
+                except Exception as exc:  # the live view must never stop: show the problem
+                    self.faults = {"rig": f"live view: {type(exc).__name__}: {exc}"}
+            next_at = max(next_at + self.period_s, time.monotonic())
+            self._stop.wait(max(0.0, next_at - time.monotonic()))
+
+    def tick(self) -> None:
+        """Grab (if the rig is free), encode and publish one live-view message."""
+        try:
+            self._grab()
+        except FrameFaultError as exc:
+            self.faults = {f.camera: f.message for f in exc.faults}
+            self._fault_at = time.monotonic()
+        except DeviceFault as exc:
+            self.faults = {"rig": str(exc)}
+            self._fault_at = time.monotonic()
+        else:
+            if time.monotonic() - self._fault_at > 1.0:
+                self.faults = {}
+        latest = self._latest()
+        if latest is None:
+            if self.faults:
+                self.slot.put(json.dumps({"type": "live", "cameras": [], "faults": self.faults}))
+            return
+        frames, arrived = latest
+        if latest is self._last and not self.faults:
+            return
+        self._last = latest
+        search = self._searching() and time.monotonic() - self._searched_at > self.search_period_s
+        cameras = []
+        for f in frames:
+            view = self._views(f.camera)
+            encoded = encode_camera(f.image, self.width, view.threshold)
+            if search:
+                self._found[f.camera] = search_targets(f.image, view.threshold, self.size_px)
+            found = view.found or [[x, y, None, "found"] for x, y in self._found.get(f.camera, [])]
+            cameras.append(
+                {
+                    "name": f.camera,
+                    "frame": f.frame_number,
+                    **encoded,
+                    "found": found,
+                    "expected": view.expected,
+                    "windows": view.windows,
+                    "fault": self.faults.get(f.camera) or self.faults.get("rig"),
+                }
+            )
+        if search:
+            self._searched_at = time.monotonic()
+        message = {
+            "type": "live",
+            "captured_at_ms": arrived * 1e3,
+            "cameras": cameras,
+            "faults": self.faults,
+        }
+        self.slot.put(json.dumps(message))  # encoded once for every browser

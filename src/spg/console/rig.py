@@ -1,0 +1,127 @@
+"""The console's view of the camera rig: one owner at a time, every grab published, and the
+simulation panel's camera faults (docs/CONSOLE.md).
+
+:class:`ConsoleRig` is the rig the workflow context is handed in the console.  Each grab stores
+its frames and their wall-clock arrival in a latest-value slot (one reference assignment: the
+monitoring loop never waits for the live view); the live view encodes them on its own thread.
+``owner`` is the lock a stage or the monitoring run holds for its whole duration; the live view
+grabs by itself only when it can take the lock without waiting.
+
+In the simulated room the frames pass through a :class:`~spg.sim.camera_faults.FaultyCameras`
+before the room's own frame guard, so a frozen, missing or desynchronised camera injected from
+the simulation panel is caught exactly as a real one would be, and an occluder (a dark disc, a
+hand in front of a target) can be painted into one camera's image.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from spg.devices.cameras import GuardedRig
+from spg.devices.protocols import CameraRig, Frame
+from spg.errors import InputError
+from spg.sim.camera_faults import CameraFault, CameraFaultKind, FaultyCameras
+
+__all__ = ["ConsoleRig", "Grab", "Occluder"]
+
+
+@dataclass(frozen=True)
+class Grab:
+    """The latest grab: its frames (rig order) and the wall-clock time it arrived, s."""
+
+    frames: tuple[Frame, ...]
+    arrived_s: float
+
+
+@dataclass(frozen=True)
+class Occluder:
+    """A dark disc painted over one camera's image (the simulation panel's occlusion).
+
+    Attributes
+    ----------
+    camera : str
+    centre_px : (float, float)
+        Pixel ``(column, row)``.
+    radius_px : float
+    """
+
+    camera: str
+    centre_px: tuple[float, float]
+    radius_px: float
+
+
+class ConsoleRig:
+    """A :class:`~spg.devices.protocols.CameraRig` that publishes every grab.
+
+    Parameters
+    ----------
+    inner : CameraRig
+        The room's rig.  A :class:`~spg.devices.cameras.GuardedRig` of a simulator gets the
+        fault injector between its source and its guard when ``simulated`` is True.
+    simulated : bool
+    """
+
+    def __init__(self, inner: CameraRig, *, simulated: bool = False) -> None:
+        self.inner = inner
+        self.owner = threading.Lock()
+        self.latest: Grab | None = None
+        self.faulty: FaultyCameras | None = None
+        if simulated and isinstance(inner, GuardedRig):
+            self.faulty = FaultyCameras(inner.source)
+        self.occluders: tuple[Occluder, ...] = ()
+        self._reads = 0  # reads through the injector: its grab numbers
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        """Camera names in grab order."""
+        names = getattr(self.inner, "cameras", None)
+        if names is None:
+            raise InputError("the camera rig does not name its cameras", field="rig")
+        return tuple(names)
+
+    def grab(self) -> tuple[Frame, ...]:
+        """One checked frame per camera, published to :attr:`latest`."""
+        inner = self.inner
+        if self.faulty is not None and isinstance(inner, GuardedRig):
+            self._reads += 1
+            frames = inner.guard.validate(self.faulty.read())
+        else:
+            frames = tuple(inner.grab())
+        arrived = time.time()
+        if self.occluders:
+            frames = tuple(self._occlude(f) for f in frames)
+        self.latest = Grab(frames, arrived)
+        return frames
+
+    def _occlude(self, frame: Frame) -> Frame:
+        discs = [o for o in self.occluders if o.camera == frame.camera]
+        if not discs:
+            return frame
+        image = np.array(frame.image, copy=True)
+        for o in discs:
+            centre = (round(o.centre_px[0]), round(o.centre_px[1]))
+            cv2.circle(image, centre, round(o.radius_px), 0, thickness=-1)
+        return replace(frame, image=image)
+
+    def inject(self, kind: CameraFaultKind, camera: str, grabs: int) -> None:
+        """Make ``camera`` fail by ``kind`` for the next ``grabs`` grabs (simulated room only).
+
+        Raises
+        ------
+        InputError
+            In a real room, or for an unknown camera.
+        """
+        if self.faulty is None:
+            raise InputError("camera faults can be injected only in the simulated room")
+        if camera not in self.cameras:
+            raise InputError(f"no camera {camera!r}; cameras: {', '.join(self.cameras)}")
+        self.faulty.inject(CameraFault(kind, camera, at_grab=self._reads, grabs=grabs))
+
+    def close(self) -> None:
+        """Release the room's rig."""
+        self.inner.close()

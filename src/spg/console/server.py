@@ -1,0 +1,490 @@
+"""The console's composition: the room, the records, the users, the stages, monitoring and the
+live view, put together once per ``spg console`` (docs/CONSOLE.md).
+
+:class:`ConsoleServer` owns everything the HTTP routes (:mod:`spg.console.app`) act on.  Stage
+clicks run on the request's worker thread while holding the rig's owner lock, so a stage, the
+live view and a monitoring run never grab at the same time.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import secrets
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+
+from spg.config import RoomConfig
+from spg.console.live import CameraView, LiveView
+from spg.console.rig import ConsoleRig, Occluder
+from spg.console.service import ConsoleStages
+from spg.console.treatment import DisconnectPolicy, Treatment
+from spg.console.users import Permission, Role, UserDirectory, Viewer
+from spg.errors import InputError, StageRefused
+from spg.formats.plan import read_plan
+from spg.report.monitoring import monitoring_report
+from spg.report.plots import monitoring_plot
+from spg.report.transformation import transformation_report
+from spg.room.elements import DistractorKind
+from spg.sim.camera_faults import CameraFaultKind
+from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
+from spg.sim.room import SimulatedRoom
+from spg.store import RecordStore, db
+from spg.workflow.monitoring.run import MonitoringSettings
+from spg.workflow.monitoring.stage import room_frame_interval_s
+from spg.workflow.rooms import OpenRoom, open_room
+
+__all__ = ["ConsoleServer", "ConsoleSettings", "Refused"]
+
+
+class Refused(Exception):
+    """A request the console refuses (HTTP ``status``) with a message for the operator."""
+
+    def __init__(self, message: str, status: int = 403) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+@dataclass(frozen=True)
+class ConsoleSettings:
+    """How the console runs.
+
+    Parameters
+    ----------
+    database : Path
+        The records database.
+    calibration_dir : Path
+        The stations' parameter files.
+    plan_files : tuple of Path
+        Plans offered besides the simulated room's patient.
+    seed : int
+        Seed of the simulated room.
+    session_ttl_s : float
+        How long a login lasts.
+    on_disconnect : DisconnectPolicy
+        What losing every console connection while the beam is on does (default hold).
+    disconnect_grace_s : float
+        How long a reload may take before that happens, s.
+    beam_on_s : float
+        The dose: seconds of beam per monitoring run.
+    sway_mm : float
+        The simulated patient's breathing sway, mm.
+    live_rate_hz : float
+        Live-view rate.
+    """
+
+    database: Path
+    calibration_dir: Path
+    plan_files: tuple[Path, ...] = ()
+    seed: int = 0
+    session_ttl_s: float = 8 * 3600.0
+    on_disconnect: DisconnectPolicy = DisconnectPolicy.HOLD
+    disconnect_grace_s: float = 1.0
+    beam_on_s: float = 600.0
+    sway_mm: float = 0.2
+    live_rate_hz: float = 10.0
+
+
+class ConsoleServer:
+    """Everything behind the console's routes (see the module notes).
+
+    Parameters
+    ----------
+    config : RoomConfig
+    settings : ConsoleSettings
+    room : OpenRoom, optional
+        An open room (default: :func:`~spg.workflow.rooms.open_room` of ``config``).
+    clock : callable, optional
+        Wall-clock UTC time for logins (tests move it to expire one).
+    """
+
+    def __init__(
+        self,
+        config: RoomConfig,
+        settings: ConsoleSettings,
+        *,
+        room: OpenRoom | None = None,
+        clock: Callable[[], dt.datetime] | None = None,
+    ) -> None:
+        self.config = config
+        self.settings = settings
+        plans = {}
+        for path in settings.plan_files:
+            plan = read_plan(path)
+            plans[plan.patient] = plan
+        self.room = room if room is not None else open_room(config, seed=settings.seed)
+        self.sim = self.room if isinstance(self.room, SimulatedRoom) else None
+        if self.sim is not None:
+            plans.setdefault(self.sim.plan.patient, self.sim.plan)
+        try:
+            self.store = RecordStore.open(settings.database)
+        except BaseException:
+            self.room.close()
+            raise
+        self.ctx = self.room.context(self.store, settings.calibration_dir, operator="console")
+        self.rig = ConsoleRig(self.ctx.rig, simulated=self.sim is not None)
+        self.ctx.rig = self.rig
+        self.interlock = self.room.interlock()
+        self.stages = ConsoleStages(self.ctx, plans)
+        self.treatment = Treatment(
+            self.ctx,
+            self.interlock,
+            self.rig.owner,
+            self.store,
+            on_disconnect=settings.on_disconnect,
+            disconnect_grace_s=settings.disconnect_grace_s,
+            prepare=self._breathing if self.sim is not None else None,
+            arrival=lambda: 0.0 if self.rig.latest is None else self.rig.latest.arrived_s,
+        )
+        kwargs: dict[str, Any] = {} if clock is None else {"clock": clock}
+        self.users = UserDirectory(self.store, session_ttl_s=settings.session_ttl_s, **kwargs)
+        self.setup_token: str | None = None if self.users.has_users() else secrets.token_urlsafe(16)
+        self.thresholds: dict[str, int] = {}
+        self.live = LiveView(
+            grab=self._live_grab,
+            latest=self._latest,
+            views=self._camera_view,
+            watching=lambda: self.treatment.connections > 0,
+            searching=lambda: not self.treatment.running,
+            size_px=self.ctx.settings.target_size_px,
+            rate_hz=settings.live_rate_hz,
+        )
+        self.live.start()
+        self._closed = False
+
+    # ------------------------------------------------------------------ life
+    def close(self) -> None:
+        """Hold any beam, stop the threads, release the devices and the records."""
+        if self._closed:
+            return
+        self._closed = True
+        if self.treatment.running:
+            self.treatment.stop("spg console", "the console is shutting down")
+            self.treatment.join(5.0)
+        self.stages.chair.release()
+        self.live.close()
+        try:
+            self.interlock.close()
+        finally:
+            try:
+                self.room.close()
+            finally:
+                self.store.close()
+
+    # ------------------------------------------------------------------ authorisation
+    def require(self, viewer: Viewer, permission: Permission, what: str) -> None:
+        """Refuse (403, audited) unless ``viewer`` may ``what``."""
+        if not viewer.can(permission):
+            self.audit(
+                viewer, "console: request refused", {"what": what, "role": viewer.role.value}
+            )
+            raise Refused(
+                f"{what} needs the {permission.value} permission; {viewer.role.value}s lack it"
+            )
+
+    def audit(
+        self, viewer: Viewer | str, action: str, detail: dict[str, Any] | None = None
+    ) -> None:
+        """Record an action of ``viewer`` in the audited records."""
+        name = viewer if isinstance(viewer, str) else viewer.name
+        self.store.record_operator_action(operator=name, action=action, detail=detail or {})
+
+    def create_first_admin(self, token: str, name: str, password: str) -> None:
+        """Create the first admin with the one-time setup token printed at start."""
+        if self.setup_token is None or self.users.has_users():
+            raise Refused("the console already has users: log in", 409)
+        if not secrets.compare_digest(token, self.setup_token):
+            self.audit(name or "?", "console: failed setup", {"reason": "wrong setup token"})
+            raise Refused("wrong setup token", 403)
+        self.users.add_user(name, Role.ADMIN, password, by="setup token")
+        self.setup_token = None
+        self.audit(name, "console: first admin created", {})
+
+    # ------------------------------------------------------------------ stages
+    def run_stage(
+        self,
+        viewer: Viewer,
+        action: str,
+        step: Callable[[], Any],
+        detail: dict[str, Any] | None = None,
+    ) -> Any:
+        """Run one stage step as ``viewer`` with the rig owned; audit it with its outcome."""
+        self.require(viewer, Permission.OPERATE, action)
+        if self.treatment.running:
+            raise StageRefused("monitoring is running: press Stop first")
+        if not self.rig.owner.acquire(timeout=30.0):
+            raise StageRefused("the cameras are busy with another stage")
+        try:
+            self.ctx.operator = viewer.name
+            try:
+                result = step()
+            except StageRefused as exc:
+                self.audit(viewer, f"{action}: refused", {"reason": str(exc), **(detail or {})})
+                raise
+            self.audit(viewer, action, detail)
+            return result
+        finally:
+            self.rig.owner.release()
+
+    def start_monitoring(self, viewer: Viewer) -> None:
+        """Start monitoring after the positioning of this console."""
+        self.require(viewer, Permission.OPERATE, "monitoring")
+        positioned = self.stages.positioned
+        if positioned is not None and not positioned.aligned:
+            positioned = None
+        interval = room_frame_interval_s(self.room)
+        settings = MonitoringSettings(
+            tolerance_mm=self.config.tolerances.monitoring_mm,
+            beam_on_s=self.settings.beam_on_s,
+            frame_interval_s=interval,
+        )
+        self.ctx.operator = viewer.name
+        try:
+            self.treatment.start(positioned, settings, viewer.name)
+        except StageRefused as exc:
+            self.audit(viewer, "monitoring: refused", {"reason": str(exc)})
+            raise
+
+    # ------------------------------------------------------------------ live view
+    def _live_grab(self) -> None:
+        if self.treatment.running:
+            return
+        if self.rig.owner.acquire(blocking=False):
+            try:
+                self.rig.grab()
+            finally:
+                self.rig.owner.release()
+
+    def _latest(self) -> tuple[tuple[Any, ...], float] | None:
+        g = self.rig.latest
+        return None if g is None else (g.frames, g.arrived_s)
+
+    def _camera_view(self, camera: str) -> CameraView:
+        threshold = self.thresholds.get(camera, self.ctx.threshold(camera))
+        found: list[list[Any]] = []
+        expected: list[list[Any]] = []
+        windows: list[list[float]] = []
+        st = self.stages
+        if camera in st.captures:
+            ident = st.edited[camera]
+            names = ident.names()
+            px = st.captures[camera].capture.pixel
+            found = [
+                [
+                    float(x),
+                    float(y),
+                    names.get(k),
+                    "eliminated"
+                    if k in ident.eliminated
+                    else ("named" if k in names else "distractor"),
+                ]
+                for k, (x, y) in enumerate(px)
+            ]
+            pred = st.captures[camera].preview.prediction
+            expected = [
+                [float(x), float(y), i] for i, (x, y) in zip(pred.ids, pred.pixel, strict=True)
+            ]
+        positioned = st.positioned
+        if positioned is not None and positioned.aligned and camera in positioned.cameras:
+            c = list(positioned.cameras).index(camera)
+            half = 12.0
+            for i, (x, y) in zip(positioned.reference_ids, positioned.image_px[c], strict=True):
+                if np.isfinite(x):
+                    expected.append([float(x), float(y), i])
+                    if self.treatment.running:
+                        windows.append([float(x) - half, float(y) - half, 2 * half, 2 * half])
+        return CameraView(threshold, found, expected, windows)
+
+    def set_threshold(self, viewer: Viewer, camera: str, threshold: int | None) -> None:
+        """The operator's threshold of the live view's binary image (§4.2.3)."""
+        self.require(viewer, Permission.OPERATE, "threshold")
+        self.ctx.slot(name=camera)
+        if threshold is None:
+            self.thresholds.pop(camera, None)
+        elif not 1 <= threshold <= 255:
+            raise InputError(f"a threshold is 1-255, got {threshold}", field="threshold")
+        else:
+            self.thresholds[camera] = int(threshold)
+            self.ctx.thresholds[camera] = int(threshold)
+        self.audit(viewer, "live view: threshold set", {"camera": camera, "threshold": threshold})
+
+    # ------------------------------------------------------------------ simulation panel
+    def simulate(
+        self, viewer: Viewer, action: str, camera: str | None, amount: float | None
+    ) -> str:
+        """One action of the simulation panel (physicist, simulated room only)."""
+        self.require(viewer, Permission.SIMULATE, "the simulation panel")
+        sim = self.sim
+        if sim is None:
+            raise Refused("the simulation panel exists only in the simulated room", 409)
+        cams = self.ctx.camera_names
+        cam = camera or cams[0]
+        if cam not in cams:
+            raise InputError(f"no camera {cam!r}; cameras: {', '.join(cams)}", field="camera")
+        if action == "move_patient":
+            mm = 4.0 if amount is None else float(amount)
+            rng = np.random.default_rng([self.settings.seed, 29])
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            motion = PatientMotionModel.breathing(self.settings.sway_mm).with_sudden(
+                SuddenMovement(at_s=0.0, translation_mm=mm * direction, duration_s=0.2)
+            )
+            sim.cameras.set_motion(motion)
+            text = f"patient moved by {mm:g} mm"
+        elif action == "occlude":
+            positioned = self.stages.positioned
+            if positioned is None or cam not in positioned.cameras:
+                raise StageRefused("occlusion needs a positioned patient: position first")
+            c = list(positioned.cameras).index(cam)
+            px = positioned.image_px[c]
+            k = next((k for k in range(len(px)) if np.isfinite(px[k, 0])), None)
+            if k is None:
+                raise StageRefused(f"camera {cam} sees no reference target")
+            self.rig.occluders = (
+                *self.rig.occluders,
+                Occluder(cam, (float(px[k, 0]), float(px[k, 1])), 30.0),
+            )
+            text = f"target {positioned.reference_ids[k]} occluded in camera {cam}"
+        elif action == "reflection":
+            contents = sim.cameras.contents
+            kinds = set(contents.distractors) ^ {DistractorKind.GLOSSY_WOOD}
+            sim.cameras.set_contents(replace(contents, distractors=frozenset(kinds)))
+            text = "stray reflection " + ("on" if DistractorKind.GLOSSY_WOOD in kinds else "off")
+        elif action in ("freeze", "drop"):
+            grabs = 200 if amount is None else int(amount)
+            kind = CameraFaultKind.FREEZE if action == "freeze" else CameraFaultKind.MISSING
+            self.rig.inject(kind, cam, grabs)
+            text = f"camera {cam} {'frozen' if action == 'freeze' else 'dropped'} for {grabs} grabs"
+        elif action == "clear":
+            self.rig.occluders = ()
+            contents = sim.cameras.contents
+            sim.cameras.set_contents(replace(contents, distractors=frozenset()))
+            text = "occlusions and reflections cleared"
+        else:
+            raise InputError(
+                f"unknown simulation {action!r} "
+                "(move_patient, occlude, reflection, freeze, drop, clear)",
+                field="action",
+            )
+        self.audit(viewer, "simulation: " + action, {"camera": cam, "amount": amount, "what": text})
+        self.treatment.log(f"simulation ({viewer.name}): {text}")
+        return text
+
+    def _breathing(self, on: bool) -> None:
+        if self.sim is not None:
+            self.sim.cameras.set_motion(
+                PatientMotionModel.breathing(self.settings.sway_mm) if on else None
+            )
+
+    # ------------------------------------------------------------------ records
+    def records(self) -> dict[str, Any]:
+        """Patients, plans, positioning runs, monitoring runs and logins, newest first."""
+        out: dict[str, Any] = {}
+        with self.store.read_connection() as c:
+            out["plans"] = [
+                {
+                    "id": r.id,
+                    "patient": r.patient_id,
+                    "created_at": r.created_at.isoformat(),
+                    "source": r.source,
+                }
+                for r in c.execute(select(db.Plan).order_by(db.Plan.id.desc()).limit(100))
+            ]
+            out["positioning"] = [
+                {
+                    "id": r.id,
+                    "plan_id": r.plan_id,
+                    "entry": r.entry_point,
+                    "created_at": r.created_at.isoformat(),
+                }
+                for r in c.execute(
+                    select(db.PositioningRun).order_by(db.PositioningRun.id.desc()).limit(100)
+                )
+            ]
+            ends = {
+                r.monitoring_id: (r.end.value, r.reason)
+                for r in c.execute(
+                    select(
+                        db.MonitoringSummary.monitoring_id,
+                        db.MonitoringSummary.end,
+                        db.MonitoringSummary.reason,
+                    )
+                )
+            }
+            out["monitoring"] = [
+                {
+                    "id": r.id,
+                    "positioning_run_id": r.positioning_run_id,
+                    "created_at": r.created_at.isoformat(),
+                    "end": ends.get(r.id, (None, None))[0],
+                    "reason": ends.get(r.id, (None, None))[1],
+                }
+                for r in c.execute(
+                    select(db.MonitoringRun).order_by(db.MonitoringRun.id.desc()).limit(100)
+                )
+            ]
+            out["sessions"] = [
+                {
+                    "id": r.id,
+                    "user": r.user,
+                    "created_at": r.created_at.isoformat(),
+                    "expires_at": r.expires_at.isoformat(),
+                }
+                for r in c.execute(
+                    select(db.ConsoleSession).order_by(db.ConsoleSession.id.desc()).limit(50)
+                )
+            ]
+            out["actions"] = [
+                {
+                    "id": r.id,
+                    "operator": r.operator,
+                    "action": r.action,
+                    "created_at": r.created_at.isoformat(),
+                    "detail": r.detail,
+                }
+                for r in c.execute(
+                    select(db.OperatorAction).order_by(db.OperatorAction.id.desc()).limit(200)
+                )
+            ]
+        out["patients"] = sorted({p["patient"] for p in out["plans"]})
+        return out
+
+    def report(self, kind: str, record_id: int) -> str:
+        """The text report of a positioning or monitoring run (as ``spg report``)."""
+        if kind == "positioning":
+            run = self.store.positioning(record_id)
+            return transformation_report(run, self.store.plan(run.plan_id))
+        if kind == "monitoring":
+            record = self.store.monitoring(record_id)
+            frames = self.store.frames(record_id)
+            return monitoring_report(
+                record, frames, self.store.permit_changes(monitoring_id=record_id)
+            )
+        raise InputError(f"no report of kind {kind!r} (positioning, monitoring)", field="kind")
+
+    def monitoring_png(self, record_id: int, directory: Path) -> bytes:
+        """The monitoring trace plot (as ``spg report monitoring --plot``) as PNG bytes."""
+        record = self.store.monitoring(record_id)
+        frames = self.store.frames(record_id)
+        path = directory / f"monitoring-{record_id}.png"
+        monitoring_plot(frames, record.tolerance_mm, path)
+        return path.read_bytes()
+
+    # ------------------------------------------------------------------ status
+    def session_view(self) -> dict[str, Any]:
+        """Where the session stands (what the stages need next)."""
+        s = self.ctx.session
+        return {
+            "cameras": list(self.ctx.camera_names),
+            "calibrations": dict(s.calibrations),
+            "calibration_check": s.calibration_check is not None
+            and s.calibration_check == s.current,
+            "accepted": self.stages.accepted(),
+            "system_check": s.system_check is not None and s.system_check == s.current,
+            "positioned": s.positioned_plan is not None,
+            "simulated": self.sim is not None,
+        }
