@@ -6,8 +6,8 @@ calls the workflow) and returns JSON.  Refusals keep the workflow's own message:
 order answers 409 with the text the command line prints after ``spg: error:``.
 """
 
-from __future__ import annotations
-
+# No "from __future__ import annotations" here: FastAPI reads the routes' annotations at
+# definition time, and the dependencies (Seen, Acting) are local to create_app.
 import asyncio
 import contextlib
 import json
@@ -26,6 +26,7 @@ from pydantic import BaseModel, Field
 from spg.console.server import ConsoleServer, Refused
 from spg.console.users import LoginRefused, Permission, Role, Viewer
 from spg.errors import InputError, SPGError, StageRefused
+from spg.workflow.session import Stage
 
 __all__ = ["COOKIE", "create_app"]
 
@@ -156,6 +157,8 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
             v: Viewer | None = viewer(request)
         except LoginRefused:
             v = None
+        if server.setup_token is not None and server.users.has_users():
+            server.setup_token = None  # users were added meanwhile (spg users add)
         return {
             "setup_needed": server.setup_token is not None,
             "user": None
@@ -217,8 +220,10 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
     # ------------------------------------------------------------------ calibration
     st = server.stages
 
-    def stage(v: Viewer, action: str, step: Callable[[], Any], **detail: Any) -> Any:
-        return server.run_stage(v, action, step, detail)
+    def stage(
+        v: Viewer, action: str, step: Callable[[], Any], needs: Stage | None = None, **detail: Any
+    ) -> Any:
+        return server.run_stage(v, action, step, detail, needs=needs)
 
     @app.get("/api/calibration", summary="The captured identification and the DLT results")
     def calibration(v: Seen) -> dict[str, Any]:
@@ -274,7 +279,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
 
     @app.post("/api/system-check", summary="Chair targets at zero against their survey (§8.3)")
     def system_check(v: Acting) -> dict[str, Any] | None:
-        stage(v, "system check: run", st.system_check)
+        stage(v, "system check: run", st.system_check, Stage.SYSTEM_CHECK)
         return st.system_view()
 
     # ------------------------------------------------------------------ positioning
@@ -284,7 +289,13 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
 
     @app.post("/api/positioning/plan", summary="Choose the plan; propose the naming (§8.4.1)")
     def positioning_plan(body: PlanChoice, v: Acting) -> dict[str, Any]:
-        stage(v, "positioning: plan chosen", lambda: st.identify(body.plan), plan=body.plan)
+        stage(
+            v,
+            "positioning: plan chosen",
+            lambda: st.identify(body.plan),
+            Stage.POSITIONING,
+            plan=body.plan,
+        )
         return st.positioning_view()
 
     @app.post("/api/positioning/name", summary="Name a reference target by click (§8.4.1)")

@@ -37,6 +37,7 @@ from spg.store import RecordStore, db
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import room_frame_interval_s
 from spg.workflow.rooms import OpenRoom, open_room
+from spg.workflow.session import Stage
 
 __all__ = ["ConsoleServer", "ConsoleSettings", "Refused"]
 
@@ -211,11 +212,23 @@ class ConsoleServer:
         action: str,
         step: Callable[[], Any],
         detail: dict[str, Any] | None = None,
+        *,
+        needs: Stage | None = None,
     ) -> Any:
-        """Run one stage step as ``viewer`` with the rig owned; audit it with its outcome."""
+        """Run one stage step as ``viewer`` with the rig owned; audit it with its outcome.
+
+        ``needs`` is checked against the session first, so a stage out of order is refused at
+        once (with the workflow's message) rather than after waiting for the cameras.
+        """
         self.require(viewer, Permission.OPERATE, action)
         if self.treatment.running:
             raise StageRefused("monitoring is running: press Stop first")
+        if needs is not None:
+            try:
+                self.ctx.session.require(needs)
+            except StageRefused as exc:
+                self.audit(viewer, f"{action}: refused", {"reason": str(exc), **(detail or {})})
+                raise
         if not self.rig.owner.acquire(timeout=30.0):
             raise StageRefused("the cameras are busy with another stage")
         try:
@@ -331,7 +344,7 @@ class ConsoleServer:
             direction = rng.normal(size=3)
             direction /= np.linalg.norm(direction)
             motion = PatientMotionModel.breathing(self.settings.sway_mm).with_sudden(
-                SuddenMovement(at_s=0.0, translation_mm=mm * direction, duration_s=0.2)
+                SuddenMovement(at_s=0.0, translation_mm=mm * direction, duration_s=0.02)
             )
             sim.cameras.set_motion(motion)
             text = f"patient moved by {mm:g} mm"
