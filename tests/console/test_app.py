@@ -7,6 +7,7 @@ in file order.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -40,7 +41,8 @@ def pages(console: Console, browser: Any) -> Iterator[dict[str, Page]]:
         out[who] = page
     yield out
     for context in contexts:
-        context.close()
+        with contextlib.suppress(Exception):  # the last test closes every browser itself
+            context.close()
 
 
 def permit(page: Page) -> Any:
@@ -59,6 +61,7 @@ def position(page: Page, *, correct_one_name: bool = False) -> None:
     """Propose the naming (correcting one name by click), position, and confirm every chair move
     until the patient is aligned."""
     page.goto(page.url.split("#")[0] + "#positioning")
+    expect(page.locator("#plan option")).to_have_count(1)
     click(page, "Propose naming")
     expect(page.locator("#positioning-state")).to_contain_text("automatic naming")
     if correct_one_name:
@@ -189,12 +192,21 @@ def test_therapist_cannot_open_the_simulation_panel(
 def _client(console: Console, name: str, password: str = PASSWORD) -> tuple[httpx.Client, str]:
     client = httpx.Client(base_url=console.url, timeout=30.0)
     r = client.post("/api/login", json={"name": name, "password": password})
-    assert r.status_code == 200, r.text
+    if r.status_code != 200:
+        client.close()
+        pytest.fail(r.text)
     return client, r.json()["csrf"]
 
 
 def test_refusals_are_refused_and_audited(console: Console) -> None:
     therapist, csrf = _client(console, "terry")
+    try:
+        _refusals(console, therapist, csrf)
+    finally:
+        therapist.close()
+
+
+def _refusals(console: Console, therapist: httpx.Client, csrf: str) -> None:
     r = therapist.post(
         "/api/simulation", json={"action": "move_patient"}, headers={"X-CSRF-Token": csrf}
     )

@@ -586,3 +586,41 @@ def test_garbage_collector_state_is_restored(monkeypatch, enabled):
         gc.enable()
     assert summary.fault is Fault.EXCEPTION
     assert not any(seen)  # never collecting automatically inside the loop
+
+
+# ------------------------------------------------------------------------------ the publish hook
+
+
+def test_every_decided_frame_is_published_after_its_permit_action():
+    published = []
+
+    def publish(frame):
+        published.append((frame, il_state()))
+
+    il = SpyInterlock()
+
+    def il_state():
+        return il.state
+
+    summary, _, _ = run(shift(np.array([2.5, 0.0, 0.0]), start=10), interlock=il, publish=publish)
+    assert [f.frame for f, _ in published] == list(range(summary.frames))
+    healthy, hold = published[-2][0], published[-1]
+    assert healthy.permit_on and healthy.fault is None
+    assert healthy.target_ids == summary.monitored
+    assert healthy.displacements_mm.shape == (len(summary.monitored),)
+    assert np.all(healthy.displacements_mm < 0.3)
+    assert hold[0].fault is Fault.TARGET_MOVED and not hold[0].permit_on
+    assert hold[1] is not PermitState.ON  # the permit was already off when the hold was published
+    assert hold[0].max_mm > 2.0
+
+
+def test_a_failing_publisher_drops_the_permit():
+    il = SpyInterlock()
+
+    def publish(frame):
+        if frame.frame == 3:
+            raise RuntimeError("observer broke")
+
+    with pytest.raises(RuntimeError, match="observer broke"):
+        run(interlock=il, publish=publish)
+    assert il.state is not PermitState.ON

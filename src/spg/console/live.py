@@ -167,6 +167,7 @@ class LiveView:
         self._found: dict[str, list[tuple[float, float]]] = {}
         self._searched_at = 0.0
         self._last: object = None
+        self._next_grab = 0.0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="spg-live-view", daemon=True)
 
@@ -192,9 +193,17 @@ class LiveView:
             self._stop.wait(max(0.0, next_at - time.monotonic()))
 
     def tick(self) -> None:
-        """Grab (if the rig is free), encode and publish one live-view message."""
+        """Grab (if the rig is free), encode and publish one live-view message.
+
+        A scene that renders slowly (the control frame's many targets in the simulator) is
+        grabbed at most a third of the time, so the view never starves a stage of processor.
+        """
+        now = time.monotonic()
         try:
-            self._grab()
+            if now >= self._next_grab:
+                self._grab()
+                took = time.monotonic() - now
+                self._next_grab = now + 2.0 * took
         except FrameFaultError as exc:
             self.faults = {f.camera: f.message for f in exc.faults}
             self._fault_at = time.monotonic()

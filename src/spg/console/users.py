@@ -109,14 +109,20 @@ class Viewer:
 
 
 class LoginThrottle:
-    """At most ``attempts`` failed logins per key within ``window_s``; then refused until the
+    """At most ``attempts`` failed logins per user name (``client_attempts`` per client address:
+    a treatment room's workstation is shared) within ``window_s``; then refused until the
     oldest failure leaves the window.
     """
 
     def __init__(
-        self, attempts: int = 5, window_s: float = 60.0, clock: Callable[[], float] = time.monotonic
+        self,
+        attempts: int = 5,
+        window_s: float = 60.0,
+        clock: Callable[[], float] = time.monotonic,
+        client_attempts: int = 20,
     ) -> None:
         self.attempts = attempts
+        self.client_attempts = client_attempts
         self.window_s = window_s
         self.clock = clock
         self._failures: dict[str, deque[float]] = {}
@@ -134,8 +140,8 @@ class LoginThrottle:
         with self._lock:
             waits = [
                 self.window_s - (self.clock() - q[0])
-                for q in (self._recent(k) for k in keys)
-                if len(q) >= self.attempts
+                for k, q in ((k, self._recent(k)) for k in keys)
+                if len(q) >= (self.client_attempts if k.startswith("client:") else self.attempts)
             ]
         return max(waits, default=0.0)
 

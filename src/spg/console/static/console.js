@@ -6,7 +6,7 @@ const state = { user: null, csrf: null, simulated: false, live: null, ws: null, 
   calibration: null, positioning: null, selected: null, naming: null, trace: [], status: null,
   pending: false, positioningRunning: false };
 // Latencies measured here (ms, capture → shown), read by the benchmark.
-window.spgLatency = { live: [], permit: [] };
+window.spgLatency = { live: [], permit: [], status: [] };
 
 function esc(v) {
   return String(v ?? "").replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
@@ -180,6 +180,7 @@ function connect() {
 }
 
 function onStatus(s) {
+  if (s.frame && s.frame.captured_at_ms && s.running) window.spgLatency.status.push(Date.now() - s.frame.captured_at_ms);
   const el = $("permit");
   if (el.textContent !== s.permit) {
     el.textContent = s.permit; el.className = "permit " + s.permit;
