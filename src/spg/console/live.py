@@ -29,6 +29,7 @@ from spg.devices.frame_guard import FrameFaultError
 from spg.devices.protocols import Frame
 from spg.errors import DeviceFault
 from spg.imaging.detect import DetectOptions, SizeGate, detect
+from spg.imaging.threshold import ThresholdMethod
 
 __all__ = ["LatestSlot", "LiveView", "encode_camera"]
 
@@ -110,9 +111,10 @@ def search_targets(
 ) -> list[tuple[float, float]]:
     """Target centres found in ``image`` at ``threshold`` (the stages' search, §4.3.1), pixels."""
     lo, hi = size_px
-    found = detect(
-        np.asarray(image), DetectOptions(threshold=threshold, gate=SizeGate(lo, lo, hi, hi))
-    )
+    options = DetectOptions(
+        threshold=threshold, auto=ThresholdMethod.OTSU, gate=SizeGate(lo, lo, hi, hi)
+    )  # Otsu when no threshold is set, as the stages' capture does (the plateau takes seconds)
+    found = detect(np.asarray(image), options)
     xy = np.asarray(found.targets.xy, dtype=np.float64).reshape(-1, 2)
     return [(float(x), float(y)) for x, y in xy]
 
@@ -203,7 +205,7 @@ class LiveView:
             if now >= self._next_grab:
                 self._grab()
                 took = time.monotonic() - now
-                self._next_grab = now + 2.0 * took
+                self._next_grab = now + min(2.0 * took, 1.0)
         except FrameFaultError as exc:
             self.faults = {f.camera: f.message for f in exc.faults}
             self._fault_at = time.monotonic()
