@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from spg.devices.cameras import GuardedRig
+from spg.devices.rig import GuardedRig
 from spg.devices.protocols import CameraRig, Frame
 from spg.errors import InputError
 from spg.sim.camera_faults import CameraFault, CameraFaultKind, FaultyCameras

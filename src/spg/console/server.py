@@ -36,7 +36,7 @@ from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore, db
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import room_frame_interval_s
-from spg.workflow.rooms import OpenRoom, open_room
+from spg.assembly.rooms import OpenRoom, open_room
 from spg.workflow.session import Stage
 
 __all__ = ["ConsoleServer", "ConsoleSettings", "Refused"]
