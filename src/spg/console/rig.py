@@ -22,8 +22,8 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from spg.devices.rig import GuardedRig
 from spg.devices.protocols import CameraRig, Frame
+from spg.devices.rig import GuardedRig
 from spg.errors import InputError
 from spg.sim.camera_faults import CameraFault, CameraFaultKind, FaultyCameras
 

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import select
 
+from spg.assembly.rooms import OpenRoom, open_room
 from spg.config import RoomConfig
 from spg.console.live import CameraView, LiveView
 from spg.console.rig import ConsoleRig, Occluder
@@ -36,7 +37,6 @@ from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore, db
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import room_frame_interval_s
-from spg.assembly.rooms import OpenRoom, open_room
 from spg.workflow.session import Stage
 
 __all__ = ["ConsoleServer", "ConsoleSettings", "Refused"]
