@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import json
 import tempfile
+import threading
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
@@ -377,6 +378,37 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         return {"ok": report.ok, "entries": report.entries, "problem": report.reason}
 
     # ------------------------------------------------------------------ live data
+    cache: dict[str, Any] = {"key": None, "text": ""}
+    cache_lock = threading.Lock()
+
+    def status_text() -> str:
+        """The monitoring state as JSON, built once per change for every browser."""
+        tr = server.treatment
+        version, _ = tr.frames.get()
+        key = (
+            id(tr.frames),
+            version,
+            tr.permit(),
+            tr.running,
+            len(tr.events),
+            tr.events[-1].at_s if tr.events else 0.0,
+            tr.connections,
+            st.chair.pending is not None,
+            st.positioning_running(),
+        )
+        with cache_lock:
+            if cache["key"] != key:
+                cache["text"] = json.dumps(
+                    {
+                        "type": "status",
+                        **tr.view(),
+                        "chair_move_pending": key[7],
+                        "positioning_running": key[8],
+                    }
+                )
+                cache["key"] = key
+            return str(cache["text"])
+
     @app.websocket("/ws")
     async def live(websocket: WebSocket) -> None:
         origin = websocket.headers.get("origin")
@@ -408,14 +440,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                 if version != live_version and message is not None:
                     live_version = version
                     await websocket.send_text(message)
-                status = json.dumps(
-                    {
-                        "type": "status",
-                        **server.treatment.view(),
-                        "chair_move_pending": st.chair.pending is not None,
-                        "positioning_running": st.positioning_running(),
-                    }
-                )
+                status = status_text()
                 if status != last_status:
                     last_status = status
                     await websocket.send_text(status)
