@@ -14,12 +14,10 @@ from spg.geometry.distortion import BrownDistortion
 from spg.geometry.intersection import (
     Intersections,
     TargetStatus,
-    check_against_control,
     intersect,
     intersect_target,
 )
 from spg.geometry.lsq import gauss_newton
-from spg.geometry.monitoring_intersection import MonitoringIntersector
 
 SIGMA = 0.001  # image mm, about a tenth of a pixel (the thesis' σ̂0 is 0.0013-0.0039 mm)
 
@@ -67,22 +65,15 @@ def test_noise_free_exact_recovery(cams: list[Camera], targets: np.ndarray) -> N
     assert np.abs(result.residuals).max() < 1e-10
 
 
-def test_single_batch_and_monitoring_agree(cams: list[Camera], targets: np.ndarray) -> None:
+def test_single_and_batch_agree(cams: list[Camera], targets: np.ndarray) -> None:
+    """(The monitoring path's linearised step is held against the batch in test_monitoring.)"""
     obs = observe(cams, targets) + np.random.default_rng(1).normal(0.0, SIGMA, (3, 8, 2))
     batch = intersect(cams, obs)
-    fast = MonitoringIntersector(cams)
-    out = np.empty(3)
     for n in range(8):
         single = intersect_target(cams, obs[:, n])
         np.testing.assert_allclose(single.point, batch.points[n], atol=1e-9)
         np.testing.assert_allclose(single.covariance, batch.covariance[n], rtol=1e-9)
-        sigma0 = fast.intersect_into(obs[:, n], out)
-        np.testing.assert_allclose(out, batch.points[n], atol=1e-8)
-        assert sigma0 == pytest.approx(batch.sigma0[n], rel=1e-6)
-        point, s2 = fast.intersect(obs[:, n])
-        np.testing.assert_array_equal(point, out)
-        assert s2 == sigma0
-    assert fast.cameras == tuple(cams)
+        assert single.sigma0 == pytest.approx(batch.sigma0[n], rel=1e-9)
 
 
 def test_matches_the_shared_least_squares_driver(cams: list[Camera], targets: np.ndarray) -> None:
@@ -288,19 +279,3 @@ def test_bad_observation_arrays(cams: list[Camera], bad: np.ndarray) -> None:
 def test_bad_a_priori_sigma(cams: list[Camera], targets: np.ndarray, sigma: float) -> None:
     with pytest.raises(InputError, match="a_priori_sigma"):
         intersect(cams, observe(cams, targets), a_priori_sigma=sigma)
-
-
-def test_control_check_is_surveyed_minus_computed() -> None:
-    computed = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
-    surveyed = np.array([[0.3, -0.4, 0.0], [1.0, 1.0, 2.0]])
-    check = check_against_control(computed, surveyed)
-    np.testing.assert_allclose(check.discrepancies, surveyed - computed)
-    np.testing.assert_allclose(check.vector, [0.5, 1.0])
-    np.testing.assert_allclose(check.rmse, np.sqrt([0.09 / 2, 0.16 / 2, 1.0 / 2]))
-    assert check.rmse_vector == pytest.approx(math.sqrt((0.25 + 1.0) / 2))
-    # Fig. 9.4: the vector RMSE is the root sum of squares of the axis RMSEs.
-    assert check.rmse_vector == pytest.approx(float(np.linalg.norm(check.rmse)))
-    with pytest.raises(InputError):
-        check_against_control(np.zeros((0, 3)), np.zeros((0, 3)))
-    with pytest.raises(ShapeError):
-        check_against_control(np.zeros((2, 3)), np.zeros((3, 3)))

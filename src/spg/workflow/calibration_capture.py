@@ -20,7 +20,8 @@ import numpy as np
 from spg.errors import InputError
 from spg.formats.stations import read_station_calibration, station_file
 from spg.geometry.camera import Camera, ProjectiveCamera
-from spg.geometry.dlt import DLTCamera, calibrate_dlt
+from spg.geometry.dlt import DLTCamera
+from spg.geometry.dlt_calibration import calibrate_dlt
 from spg.geometry.validate import FloatArray
 from spg.identify.predicted import PredictedIdentification, Prediction, identify_by_prediction
 from spg.workflow._capture import Capture, capture, dominant_shift, predict_facing
