@@ -405,7 +405,7 @@ class ConsoleServer:
                     "created_at": r.created_at.isoformat(),
                     "source": r.source,
                 }
-                for r in c.execute(select(db.Plan).order_by(db.Plan.id.desc()).limit(100))
+                for r in c.execute(select(db.PlanRow).order_by(db.PlanRow.id.desc()).limit(100))
             ]
             out["positioning"] = [
                 {
