@@ -4,6 +4,10 @@ Every route is thin: it authenticates the viewer (cookie), checks the CSRF token
 state-changing request, calls one method of :class:`~spg.console.server.ConsoleServer` (which
 calls the workflow) and returns JSON.  Refusals keep the workflow's own message: a stage out of
 order answers 409 with the text the command line prints after ``spg: error:``.
+
+The routes by thesis section: the live view's threshold (§4.2.3); calibration — capture and
+identify, rename, eliminate, compute (§8.1.2-8.1.5); the system check (§8.3); positioning —
+the plan, naming by click, position, "Move chair" (§8.4.1-8.4.5); monitoring and "Stop" (§8.5).
 """
 
 # No "from __future__ import annotations" here: FastAPI reads the routes' annotations at
@@ -213,7 +217,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
     def session(v: Seen) -> dict[str, Any]:
         return server.session_view()
 
-    @app.post("/api/threshold", summary="The live view's threshold for a camera (§4.2.3)")
+    @app.post("/api/threshold", summary="The live view's threshold for a camera")
     def threshold(body: Threshold, v: Acting) -> dict[str, bool]:
         server.set_threshold(v, body.camera, body.threshold)
         return {"ok": True}
@@ -230,12 +234,12 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
     def calibration(v: Seen) -> dict[str, Any]:
         return st.calibration_view()
 
-    @app.post("/api/calibration/capture", summary="Calibrate: capture and identify (§8.1.2-8.1.4)")
+    @app.post("/api/calibration/capture", summary="Calibrate: capture and identify")
     def calibration_capture(v: Acting) -> dict[str, Any]:
         stage(v, "calibration: images captured", st.capture_calibration)
         return st.calibration_view()
 
-    @app.post("/api/calibration/rename", summary="Rename a detected control target (§8.1.4)")
+    @app.post("/api/calibration/rename", summary="Rename a detected control target")
     def calibration_rename(body: Detection, v: Acting) -> dict[str, Any]:
         if not body.target:
             raise InputError("give the target's name", field="target")
@@ -250,7 +254,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         )
         return st.calibration_view()
 
-    @app.post("/api/calibration/not-a-target", summary="Eliminate a non-target (§8.1.4)")
+    @app.post("/api/calibration/not-a-target", summary="Eliminate a non-target")
     def calibration_not_target(body: Detection, v: Acting) -> dict[str, Any]:
         stage(
             v,
@@ -262,7 +266,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         )
         return st.calibration_view()
 
-    @app.post("/api/calibration/compute", summary="The DLT of every camera and the check (§8.1.5)")
+    @app.post("/api/calibration/compute", summary="The DLT of every camera and the check")
     def calibration_compute(v: Acting) -> dict[str, Any]:
         stage(v, "calibration: computed", st.compute_calibration)
         return st.calibration_view()
@@ -278,7 +282,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
     def system_view(v: Seen) -> dict[str, Any] | None:
         return st.system_view()
 
-    @app.post("/api/system-check", summary="Chair targets at zero against their survey (§8.3)")
+    @app.post("/api/system-check", summary="Chair targets at zero against their survey")
     def system_check(v: Acting) -> dict[str, Any] | None:
         stage(v, "system check: run", st.system_check, Stage.SYSTEM_CHECK)
         return st.system_view()
@@ -288,7 +292,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
     def positioning(v: Seen) -> dict[str, Any]:
         return st.positioning_view()
 
-    @app.post("/api/positioning/plan", summary="Choose the plan; propose the naming (§8.4.1)")
+    @app.post("/api/positioning/plan", summary="Choose the plan; propose the naming")
     def positioning_plan(body: PlanChoice, v: Acting) -> dict[str, Any]:
         stage(
             v,
@@ -299,13 +303,13 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         )
         return st.positioning_view()
 
-    @app.post("/api/positioning/name", summary="Name a reference target by click (§8.4.1)")
+    @app.post("/api/positioning/name", summary="Name a reference target by click")
     def positioning_name(body: Detection, v: Acting) -> dict[str, Any]:
         edit = st.name_reference(body.camera, body.detection, body.target)
         server.audit(v, "positioning: identification changed", edit)
         return st.positioning_view()
 
-    @app.post("/api/positioning/start", summary="Position: confirm the naming and align (§8.4)")
+    @app.post("/api/positioning/start", summary="Position: confirm the naming and align")
     def positioning_start(body: PositionRequest, v: Acting) -> dict[str, Any]:
         server.require(v, Permission.OPERATE, "positioning")
         if server.treatment.running:
@@ -341,7 +345,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         server.start_monitoring(v)
         return server.treatment.view()
 
-    @app.post("/api/monitoring/stop", summary="Stop: hold the beam now (§8.5)")
+    @app.post("/api/monitoring/stop", summary="Stop: hold the beam now")
     def monitoring_stop(v: Acting) -> dict[str, Any]:
         server.require(v, Permission.OPERATE, "Stop")
         server.treatment.stop(v.name)
