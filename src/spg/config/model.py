@@ -11,6 +11,7 @@ import enum
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from spg.config.qa import QATolerances
 from spg.room.chair import ChairAxes
 from spg.room.presets import LayoutName
 
@@ -215,6 +216,8 @@ class RoomConfig:
     stations : tuple of StationConfig
         Stations defined in the file, replacing or adding to the layout's.
     tolerances : Tolerances
+    qa : QATolerances
+        The QA programme's tolerances (``[qa]``, :mod:`spg.config.qa`).
     """
 
     source: str = "<default>"
@@ -225,6 +228,7 @@ class RoomConfig:
     cameras: tuple[CameraConfig, ...] = field(default_factory=default_cameras)
     stations: tuple[StationConfig, ...] = ()
     tolerances: Tolerances = field(default_factory=Tolerances)
+    qa: QATolerances = field(default_factory=QATolerances)
 
     @property
     def simulated(self) -> bool:

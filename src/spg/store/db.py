@@ -534,6 +534,11 @@ RECORD_TABLES: tuple[str, ...] = (
     "monitoring_summaries",
     "permit_changes",
     "operator_actions",
+    # The QA programme (spg.store.db_qa, migration 0004_qa).
+    "qa_runs",
+    "qa_results",
+    "qa_acknowledgements",
+    # The operator console (spg.console, migration 0005_console).
     "console_users",
     "console_sessions",
     "console_session_ends",

@@ -44,6 +44,7 @@ from spg.workflow.determination import (
     expected_after_move,
     reobserve,
 )
+from spg.workflow.qa_gate import require_daily_qa
 from spg.workflow.references import (
     OperatorNaming,
     ReferenceIdentification,
@@ -188,6 +189,7 @@ def position_patient(
         When the chair or a camera fails; the run is recorded as aborted first.
     """
     ctx.session.require(Stage.POSITIONING)
+    require_daily_qa(ctx, "positioning")
     if not identification.confirmed:
         raise StageRefused(
             "positioning needs the operator to confirm the identification of the reference targets"

@@ -4,7 +4,7 @@ Append-only like every SPG table: a user's new password, role or deactivation is
 login's end is a row of its own.
 
 Revision ID: 0005_console
-Revises: 0001
+Revises: 0004_qa
 Create Date: 2026-12-17 05:00:00
 """
 
@@ -16,7 +16,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0005_console"
-down_revision: str | Sequence[str] | None = "0001"
+down_revision: str | Sequence[str] | None = "0004_qa"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
