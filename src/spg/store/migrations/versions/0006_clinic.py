@@ -19,7 +19,7 @@ from alembic import op
 from spg.store.append_only import refuse_changes
 
 revision: str = "0006_clinic"
-down_revision: str | Sequence[str] | None = "0004_qa"
+down_revision: str | Sequence[str] | None = "0005_console"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
