@@ -61,6 +61,7 @@ def verify_command(
                 "head_hash": report.head_hash,
                 "head_index": report.head_index,
                 "anchored_index": report.anchored_index,
+                "notes": list(report.notes),
                 "database": str(path),
             }
         )
@@ -70,6 +71,8 @@ def verify_command(
             f"anchored up to entry {report.anchored_index}",
             soft_wrap=True,
         )
+        for note in report.notes:
+            console.print(f"{path}: {note}", soft_wrap=True)
     else:
         where = "" if report.first_bad_index is None else f" at entry {report.first_bad_index}"
         console.print(f"{path}: audit log BROKEN{where}: {report.reason}", soft_wrap=True)

@@ -74,7 +74,7 @@ def _intersect_report(run: IntersectRun) -> None:
         console.print("check: no target was intersected")
         return
     table = Table(
-        title="Discrepancies, surveyed − computed (mm)", title_justify="left", show_footer=True
+        title="Discrepancies, intersected − surveyed (mm)", title_justify="left", show_footer=True
     )
     table.add_column("target", footer="RMSE", justify="right")
     for j, name in enumerate(("dX", "dY", "dZ")):

@@ -24,8 +24,9 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.assembly.rooms import open_stage
+from spg.cli._operator import TerminalOperator
 from spg.cli._render import console, emit_json, err_console
-from spg.cli._stage import announce, warn_failed_daily_qa
+from spg.cli._stage import OperatorOption, announce, operator_name, warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
@@ -91,7 +92,12 @@ def monitor_command(
         ),
     ] = None,
     yes: Annotated[
-        bool, typer.Option("--yes", help="Confirm the identification of the reference targets.")
+        bool,
+        typer.Option(
+            "--yes",
+            help="Answer for the operator: seat the patient, confirm the identification and the "
+            "chair moves (scripted use).",
+        ),
     ] = False,
     entry: Annotated[
         str | None, typer.Option("--entry", help="Entry point (default: the plan's first).")
@@ -115,11 +121,11 @@ def monitor_command(
         ),
     ] = None,
     db: Annotated[
-        Path | None,
+        str | None,
         typer.Option(
             "--db",
-            help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-            dir_okay=False,
+            help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
+            "(default: $SPG_DB, else ./spg-records.sqlite).",
         ),
     ] = None,
     calibrations: Annotated[
@@ -131,6 +137,7 @@ def monitor_command(
         ),
     ] = None,
     seed: Annotated[int, typer.Option("--sim-seed", help="Seed of the simulated room.")] = 0,
+    operator: OperatorOption = None,
     sway: Annotated[float, typer.Option("--sim-sway", help="Simulated breathing sway, mm.")] = 0.2,
     movement_after: Annotated[
         float | None,
@@ -166,7 +173,13 @@ def monitor_command(
     previous_term = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if main else None
     try:
         with (
-            open_stage(room_config, db=db, calibrations=calibrations, seed=seed) as stage,
+            open_stage(
+                room_config,
+                db=db,
+                calibrations=calibrations,
+                seed=seed,
+                operator=operator_name(room_config, operator),
+            ) as stage,
             Progress(
                 TextColumn("monitoring"),
                 BarColumn(),
@@ -178,6 +191,7 @@ def monitor_command(
         ):
             task = bar.add_task("monitoring", total=None)
             announce(stage.notes)
+            stage.context.asks = TerminalOperator(yes=yes, simulated=room_config.simulated)
             warn_failed_daily_qa(stage.context.store)
             interlock = stage.room.interlock()
             try:

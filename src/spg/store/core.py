@@ -24,8 +24,8 @@ from spg.store import db, queries
 from spg.store.anchor import anchor_path_for, append_anchor
 from spg.store.audit import RowRange, append_entry
 from spg.store.convert import aware, json_value
-from spg.store.engine import READ_ONLY, database_url, make_engine
-from spg.store.keys import create_private, key_id, key_path_for, load_key
+from spg.store.engine import READ_ONLY, database_url, describe, make_engine
+from spg.store.keys import create_private, key_id, key_path_for, load_key, local_base
 from spg.store.migrate import current_revision, head_revision, known_revisions, upgrade
 
 __all__ = ["StoreCore", "StoreError"]
@@ -33,6 +33,8 @@ __all__ = ["StoreCore", "StoreError"]
 Run = TypeVar("Run", db.MonitoringRun, db.PositioningRun)
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
+
+_KIND = {"sqlite": "an SQLite", "postgresql": "a PostgreSQL"}
 
 
 class StoreError(SPGError):
@@ -72,7 +74,14 @@ def _check_file(path: Path, source: str, create: bool) -> None:
 
 
 def _quick_check(engine: Engine, source: str) -> None:
-    """Refuse a structurally broken file (SQLite ``PRAGMA quick_check``) before anything acts."""
+    """Refuse a structurally broken file (SQLite ``PRAGMA quick_check``) before anything acts.
+
+    Only for SQLite: a PostgreSQL server checks its own pages (checksums) on every read and
+    offers no such check over a connection; a damaged page there fails the statement that
+    reads it, which the store reports as "cannot open records database".
+    """
+    if engine.dialect.name != "sqlite":
+        return
     with engine.connect() as connection:
         problems = [row[0] for row in connection.exec_driver_sql("PRAGMA quick_check(5)")]
     if problems != ["ok"]:
@@ -85,7 +94,16 @@ def _quick_check(engine: Engine, source: str) -> None:
 def _keyed(engine: Engine) -> bool:
     """Whether the database already holds entries authenticated by a records key."""
     with engine.connect() as connection:
-        columns = {row[1] for row in connection.exec_driver_sql("PRAGMA table_info(audit_entries)")}
+        if engine.dialect.name == "postgresql":
+            columns = set(
+                connection.exec_driver_sql(
+                    "SELECT column_name FROM information_schema.columns "
+                    "WHERE table_schema = current_schema() AND table_name = 'audit_entries'"
+                ).scalars()
+            )
+        else:
+            pragma = connection.exec_driver_sql("PRAGMA table_info(audit_entries)")
+            columns = {row[1] for row in pragma}
         if "mac" not in columns:
             return False
         found = connection.exec_driver_sql(
@@ -106,7 +124,7 @@ def _prepare(
         current = current_revision(connection) if "alembic_version" in tables else None
         if current is None and tables:
             raise InputError(
-                "is an SQLite database but not an SPG record store "
+                f"is {_KIND[engine.dialect.name]} database but not an SPG record store "
                 f"(tables {', '.join(sorted(tables))}; no schema revision)",
                 source=source,
             )
@@ -142,8 +160,10 @@ class StoreCore:
         key: bytes | None = None,
         key_path: Path | None = None,
         anchor_path: Path | None = None,
+        local: Path | None = None,
     ) -> None:
         self._engine = engine
+        self._local = local
         self._source = source
         self._clock = clock
         self._key = key
@@ -171,9 +191,10 @@ class StoreCore:
         Parameters
         ----------
         target : str or path-like
-            A file path or an ``sqlite:///PATH`` URL.
+            A file path, an ``sqlite:///PATH`` URL or a ``postgresql://USER@HOST:PORT/DB`` URL
+            (the PostgreSQL database must exist; its tables are created on first use).
         create : bool
-            Create the file if it does not exist (else: InputError).
+            Create the SQLite file if it does not exist (else: InputError).
         migrate : bool
             Upgrade an older schema to this version's (else: InputError).
         clock : callable returning an aware datetime, optional
@@ -197,20 +218,20 @@ class StoreCore:
             stage writes), a keyed store whose key is missing.  Nothing in the file is changed.
         """
         url = database_url(target)
-        source = url.database or str(target)
+        source = describe(url)
         database = url.database or ""
-        on_disk = database not in ("", ":memory:") and not database.startswith("file:")
-        if on_disk:
+        base = local_base(target)
+        if url.get_backend_name() == "sqlite" and base is not None:
             _check_file(Path(database), source, create)
-        elif key_path is None and database not in ("", ":memory:"):
+        elif base is None and key_path is None and database not in ("", ":memory:"):
             raise InputError("a database given by URI needs an explicit key_path", source=source)
         clock = clock or _utc_now
         keys = Path(key_path) if key_path is not None else None
-        if keys is None and on_disk:
-            keys = key_path_for(database)
+        if keys is None and base is not None:
+            keys = key_path_for(base)
         anchors = Path(anchor_path) if anchor_path is not None else None
-        if anchors is None and on_disk:
-            anchors = anchor_path_for(database)
+        if anchors is None and base is not None:
+            anchors = anchor_path_for(base)
         engine = make_engine(url)
         try:
             if migrate:
@@ -233,7 +254,7 @@ class StoreCore:
         except BaseException:
             engine.dispose()
             raise
-        return cls(engine, source, clock, key, keys, anchors)
+        return cls(engine, source, clock, key, keys, anchors, base)
 
     @staticmethod
     def _open_key(engine: Engine, path: Path | None, source: str, writing: bool) -> bytes | None:
@@ -256,6 +277,11 @@ class StoreCore:
     def key(self) -> bytes | None:
         """The records key (``None`` when a read-only opener found none)."""
         return self._key
+
+    @property
+    def local_base(self) -> Path | None:
+        """What the key, anchor and journal files are named after (see :func:`keys.local_base`)."""
+        return self._local
 
     @property
     def key_path(self) -> Path | None:

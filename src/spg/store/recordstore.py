@@ -21,10 +21,18 @@ from typing import Any
 import sqlalchemy.exc
 from sqlalchemy import select
 
-from spg.store import db, queries
+from spg.store import clinic, db, queries
 from spg.store.anchor import read_anchors
+from spg.store.clinic import (
+    FractionRecord,
+    MonitoringListing,
+    PatientRecord,
+    PlanListing,
+    Provenance,
+)
 from spg.store.convert import json_object, text
 from spg.store.core import StoreError
+from spg.store.engine import database_url, is_url
 from spg.store.records import (
     CalibrationCheckRecord,
     CalibrationRecord,
@@ -39,6 +47,7 @@ from spg.store.records import (
 )
 from spg.store.verify import AuditReport, Trust, verify_connection
 from spg.store.write_calibration import CalibrationWrites
+from spg.store.write_console import ConsoleWrites
 from spg.store.write_qa import QAWrites
 from spg.store.write_recovery import RecoveryWrites
 
@@ -47,6 +56,7 @@ __all__ = [
     "RecordStore",
     "StoreError",
     "default_database",
+    "local_directory",
     "verify",
     "verify_file",
 ]
@@ -55,7 +65,7 @@ __all__ = [
 DEFAULT_DATABASE = "spg-records.sqlite"
 
 
-class RecordStore(CalibrationWrites, RecoveryWrites, QAWrites):
+class RecordStore(CalibrationWrites, RecoveryWrites, QAWrites, ConsoleWrites):
     """SPG's treatment records in one SQLite file, with a hash-chained audit log.
 
     Open it with :meth:`open`; use it as a context manager or call :meth:`close`.
@@ -119,10 +129,16 @@ class RecordStore(CalibrationWrites, RecoveryWrites, QAWrites):
         with self._read() as session:
             return queries.calibration_check(session, check_id)
 
-    def latest_calibration_check(self) -> CalibrationCheckRecord | None:
-        """The last calibration check recorded."""
+    def latest_calibration_check(
+        self, calibration_ids: Sequence[int] | None = None
+    ) -> CalibrationCheckRecord | None:
+        """The last calibration check, or the last one for exactly the set ``calibration_ids``.
+
+        With the set, another room's later check in a shared database does not hide this
+        room's own.
+        """
         with self._read() as session:
-            return queries.latest_calibration_check(session)
+            return queries.latest_calibration_check(session, calibration_ids)
 
     def system_check(self, check_id: int) -> SystemCheckRecord:
         """The system check ``check_id``."""
@@ -173,6 +189,38 @@ class RecordStore(CalibrationWrites, RecoveryWrites, QAWrites):
         with self._read() as session:
             return queries.operator_actions(session)
 
+    # ----------------------------------------------------------------------- the clinic's reads
+
+    def patients(self) -> tuple[PatientRecord, ...]:
+        """Every patient with a recorded plan, by identifier."""
+        with self._read() as session:
+            return clinic.patients(session)
+
+    def plans(self, *, patient: str | None = None) -> tuple[PlanListing, ...]:
+        """Plans in recording order, optionally of one patient."""
+        with self._read() as session:
+            return clinic.plans(session, patient)
+
+    def fraction(self, fraction_id: int) -> FractionRecord:
+        """The fraction ``fraction_id`` with the fields positioned in it."""
+        with self._read() as session:
+            return clinic.fraction(session, fraction_id)
+
+    def fractions(self, *, patient: str | None = None) -> tuple[FractionRecord, ...]:
+        """Fractions (treatment sessions) in recording order, optionally of one patient."""
+        with self._read() as session:
+            return clinic.fractions(session, patient)
+
+    def monitoring_runs(self, *, patient: str | None = None) -> tuple[MonitoringListing, ...]:
+        """Monitoring runs in recording order, optionally of one patient."""
+        with self._read() as session:
+            return clinic.monitoring_listing(session, patient)
+
+    def provenance(self, positioning_run_id: int | None) -> Provenance:
+        """Patient, plan, field, fraction and operator of a positioning run."""
+        with self._read() as session:
+            return clinic.provenance(session, positioning_run_id)
+
     def audit_head(self) -> tuple[int, str] | None:
         """Index and hash of the newest audit entry (``None`` for an empty log)."""
         with self._read() as session:
@@ -211,7 +259,7 @@ class RecordStore(CalibrationWrites, RecoveryWrites, QAWrites):
             return AuditReport(False, 0, None, f"the database cannot be read: {why}")
 
 
-def default_database(environ: Mapping[str, str] | None = None) -> Path:
+def default_database(environ: Mapping[str, str] | None = None) -> Path | str:
     """The records database to use when none is named: ``$SPG_DB``, else ``spg-records.sqlite``.
 
     Parameters
@@ -221,11 +269,35 @@ def default_database(environ: Mapping[str, str] | None = None) -> Path:
 
     Returns
     -------
-    pathlib.Path
-        Relative paths are relative to the current directory.
+    pathlib.Path or str
+        A file path (relative paths are relative to the current directory), or a database URL
+        such as ``postgresql://spg@db-host:5432/records``, kept as text.
     """
     env = os.environ if environ is None else environ
-    return Path(env.get("SPG_DB") or DEFAULT_DATABASE)
+    named = env.get("SPG_DB") or DEFAULT_DATABASE
+    return named if is_url(named) else Path(named)
+
+
+def local_directory(database: str | os.PathLike[str], name: str) -> Path:
+    """Where files that go with ``database`` are kept: beside an SQLite file, else here.
+
+    Parameters
+    ----------
+    database : str or path-like
+        A records database as given to :meth:`RecordStore.open`.
+    name : str
+        The directory's name, e.g. ``spg-calibrations``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``<directory of the SQLite file>/name``; for a server database (PostgreSQL), whose
+        rooms each keep their own files, ``name`` in the current directory.
+    """
+    url = database_url(database)
+    if url.get_backend_name() == "sqlite" and url.database and url.database != ":memory:":
+        return Path(url.database).parent / name
+    return Path(name)
 
 
 def verify(store: RecordStore) -> AuditReport:

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import sqlalchemy.exc
-from sqlalchemy import Connection, Text, func, select, type_coerce
+from sqlalchemy import Connection, Text, cast, func, select, type_coerce
 
 from spg.store.anchor import Anchor
 from spg.store.audit import GENESIS, entry_hash, entry_mac, row_digest
@@ -35,7 +35,7 @@ __all__ = ["UNKEYED_REVISIONS", "AuditReport", "Trust", "verify_connection"]
 
 #: Schema revisions written before the audit entries were keyed: a chain migrated from one of
 #: them starts its keyed part at the entry that records the migration.
-UNKEYED_REVISIONS = frozenset({"0001", "0004_qa"})
+UNKEYED_REVISIONS = frozenset({"0001", "0004_qa", "0005_console", "0006_clinic"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +60,8 @@ class AuditReport:
         Index of the last entry read.
     anchored_index : int or None
         The newest index the anchor file vouches for.
+    notes : tuple of str
+        Checks not made on this database, each with the reason (PostgreSQL: no file check).
     """
 
     ok: bool
@@ -69,6 +71,7 @@ class AuditReport:
     head_hash: str | None = None
     head_index: int | None = None
     anchored_index: int | None = None
+    notes: tuple[str, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,30 +161,67 @@ def _uncovered(connection: Connection, covered: dict[str, list[tuple[int, int]]]
 
 
 def _structure(connection: Connection) -> str | None:
-    """SQLite's own integrity check of the file; what is wrong or ``None``."""
+    """SQLite's own integrity check of the file; what is wrong or ``None``.
+
+    PostgreSQL has no file-level check to run over a connection: its pages carry checksums
+    (when the cluster has them) that the server checks on every read, and a read that fails
+    is reported as "the database cannot be read".  The report says so (:func:`_skipped`).
+    """
+    if connection.dialect.name != "sqlite":
+        return None
     problems = [row[0] for row in connection.exec_driver_sql("PRAGMA integrity_check(5)")]
     if problems != ["ok"]:
         return "the database file is corrupt (SQLite integrity_check: " + "; ".join(problems) + ")"
     return None
 
 
-def _triggers(connection: Connection) -> str | None:
-    """Every append-only trigger present and aborting; what is wrong or ``None``."""
-    from spg.store.db import RECORD_TABLES
+#: What is not checked on a server database, stated in the report.
+POSTGRESQL_SKIPPED = (
+    "file structure not checked on PostgreSQL (no integrity_check; the server checks its "
+    "pages itself)"
+)
 
-    found = {
-        name: sql or ""
-        for name, sql in connection.exec_driver_sql(
+
+def _trigger_sources(connection: Connection) -> dict[str, str]:
+    """Name → definition of every trigger in the database (SQLite or PostgreSQL).
+
+    On PostgreSQL the definition is that of the trigger's function; a disabled trigger
+    (``ALTER TABLE … DISABLE TRIGGER``) is given as ``DISABLED``, so it fails as not aborting.
+    """
+    if connection.dialect.name == "postgresql":
+        rows = connection.exec_driver_sql(
+            "SELECT t.tgname, CASE WHEN t.tgenabled = 'D' THEN 'DISABLED' "
+            "ELSE pg_get_functiondef(t.tgfoid) END FROM pg_trigger t "
+            "JOIN pg_class c ON c.oid = t.tgrelid "
+            "WHERE NOT t.tgisinternal AND c.relnamespace = to_regnamespace(current_schema())"
+        )
+    else:
+        rows = connection.exec_driver_sql(
             "SELECT name, sql FROM sqlite_master WHERE type = 'trigger'"
         )
-    }
+    return {str(name): str(sql or "") for name, sql in rows}
+
+
+def _triggers(connection: Connection) -> str | None:
+    """Every append-only trigger present and aborting; what is wrong or ``None``.
+
+    The triggers are those :func:`spg.store.append_only.refuse_changes` creates: on SQLite
+    ``<table>_no_update`` and ``<table>_no_delete`` (``RAISE(ABORT``), on PostgreSQL
+    ``<table>_no_change`` and ``<table>_no_truncate`` (``RAISE EXCEPTION``).
+    """
+    from spg.store.db import RECORD_TABLES
+
+    postgresql = connection.dialect.name == "postgresql"
+    names = ("change", "truncate") if postgresql else ("update", "delete")
+    marker = "RAISEEXCEPTION" if postgresql else "RAISE(ABORT"
+    found = _trigger_sources(connection)
     for table in ("audit_entries", *RECORD_TABLES):
-        for statement in ("update", "delete"):
+        for statement in names:
             name = f"{table}_no_{statement}"
             sql = found.get(name)
             if sql is None:
                 return f"trigger {name} is missing: {table} can be changed (triggers dropped)"
-            if "RAISE(ABORT" not in sql.upper().replace(" ", ""):
+            if marker not in sql.upper().replace(" ", ""):
                 return f"trigger {name} no longer aborts {statement.upper()} on {table}"
     return None
 
@@ -229,12 +269,18 @@ def _chain(
     from spg.store.db import AuditEntry
 
     table = AuditEntry.__table__
+    # The payload as stored text: PostgreSQL's driver would otherwise parse json itself.
+    payload_text = (
+        cast(table.c.payload, Text)
+        if connection.dialect.name == "postgresql"
+        else type_coerce(table.c.payload, Text)
+    )
     rows = connection.execute(
         select(
             table.c.index,
             table.c.timestamp,
             table.c.kind,
-            type_coerce(table.c.payload, Text),
+            payload_text,
             table.c.previous,
             table.c.hash,
             table.c.mac,
@@ -370,7 +416,8 @@ def verify_connection(connection: Connection, trust: Trust) -> AuditReport:
         problem = _triggers(connection)
         if problem is not None:
             return AuditReport(False, entries, None, problem, head, entries, anchored)
-        return AuditReport(True, entries, None, None, head, entries, anchored)
+        notes = (POSTGRESQL_SKIPPED,) if connection.dialect.name == "postgresql" else ()
+        return AuditReport(True, entries, None, None, head, entries, anchored, notes)
     except (sqlalchemy.exc.DBAPIError, ValueError, TypeError) as exc:
         what = exc.orig if isinstance(exc, sqlalchemy.exc.DBAPIError) else exc
         return AuditReport(False, 0, None, f"the database cannot be read: {what}")

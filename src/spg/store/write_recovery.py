@@ -73,10 +73,10 @@ class RecoveryWrites(PositioningWrites, MonitoringWrites):
 
     @property
     def journal_path(self) -> Path | None:
-        """``<database>.journal`` (``None`` for an in-memory database)."""
-        if self.anchor_path is None:
+        """``<database>.journal`` (``None`` for an in-memory database; see ``local_base``)."""
+        if self.local_base is None:
             return None
-        return journal_path_for(self.source)
+        return journal_path_for(self.local_base)
 
     def journal(self, entry: Mapping[str, Any]) -> Path:
         """Keep ``entry`` (a permit change or the end of a run) in the local journal.

@@ -92,9 +92,17 @@ def _slug(text: str) -> str:
     return f"{readable}-{digest}"
 
 
-def room_lock_names(config: RoomConfig, database: Path) -> dict[str, str]:
-    """The locks a stage in ``config``'s room on ``database`` needs: file name → what it guards."""
-    resolved = str(Path(os.path.abspath(database)))
+def room_lock_names(config: RoomConfig, database: Path | str) -> dict[str, str]:
+    """The locks a stage in ``config``'s room on ``database`` needs: file name → what it guards.
+
+    An SQLite file is one room's session.  A server database (a URL) is shared by the clinic's
+    rooms, so there the session is the room: ``config.name`` on that database.
+    """
+    if isinstance(database, str) and "://" in database:
+        where = re.sub(r"//[^@/]*@", "//", database)  # no user or password in file notes
+        resolved = f"{config.name} on {where}"
+    else:
+        resolved = str(Path(os.path.abspath(database)))
     names = {f"room-{_slug(resolved)}.lock": f"the room of records {resolved}"}
     chair = config.chair
     if isinstance(chair, SerialChairConfig):
@@ -190,7 +198,7 @@ def _command_line() -> str:
 @contextmanager
 def stage_locks(
     config: RoomConfig,
-    database: Path,
+    database: Path | str,
     *,
     directory: Path | None = None,
     command: str | None = None,
@@ -201,8 +209,9 @@ def stage_locks(
     ----------
     config : RoomConfig
         The room (its real chair and relay get their own locks).
-    database : pathlib.Path
-        The records database (the room's session).
+    database : pathlib.Path or str
+        The records database: a file (the room's session) or a URL (see
+        :func:`room_lock_names`).
     directory : pathlib.Path, optional
         The lock directory (default :func:`lock_dir`).
     command : str, optional

@@ -22,13 +22,15 @@ from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
 from spg.workflow.monitoring.setup import PreparedMonitoring
 from spg.workflow.monitoring.types import (
     Fault,
+    FramePublication,
     MonitoringEvent,
     MonitoringSettings,
     MonitoringSummary,
+    Publisher,
     TruthSource,
 )
 
-__all__ = ["MonitoringLoop", "describe_exception"]
+__all__ = ["MonitoringLoop", "beyond", "describe_exception"]
 
 
 class MonitoringLoop:
@@ -50,8 +52,10 @@ class MonitoringLoop:
         recorder: MonitoringRecorder,
         frame_clock: Callable[[], float] | None,
         progress: Callable[[int], None] | None,
+        publish: Publisher | None = None,
     ) -> None:
         self.rig = rig
+        self.publish = publish
         self.interlock = interlock
         self.prepared = prepared
         self.settings = settings
@@ -203,9 +207,17 @@ class MonitoringLoop:
 
     # ------------------------------------------------------------------ messages
     def _describe(self, fault: Fault) -> str:
-        """The sentence for a fault found by :meth:`_process` (built off the timed path)."""
+        """The sentence for a fault found by :meth:`_process` (built off the timed path).
+
+        Displacements are printed with enough decimals to show that they exceed the tolerance
+        (never "moved 2.00 mm (tolerance 2 mm)" for 2.001 mm).
+        """
         ids = self.prepared.monitored_ids
         tolerance = self._tolerance_mm
+
+        def mm(value: float) -> str:
+            return beyond(value, tolerance)
+
         if fault in (Fault.TARGET_ABSENT, Fault.TARGET_AT_EDGE):
             ray = self.prepared.centring.rays[self._failed_ray]
             where = f"target {ids[self._failed_target]} in camera {self._camera_names[ray.camera]}"
@@ -214,13 +226,13 @@ class MonitoringLoop:
             return f"{where}: the target reaches its window's border (it is leaving the window)"
         if fault is Fault.TARGET_MOVED:
             return (
-                f"target {ids[self._failed_target]} moved {self._max_mm:.2f} mm from its desired "
+                f"target {ids[self._failed_target]} moved {mm(self._max_mm)} mm from its desired "
                 f"position (tolerance {tolerance:g} mm)"
             )
         if fault is Fault.TUMOUR_MOVED:
-            return f"the tumour point moved {self._tumour_mm:.2f} mm (tolerance {tolerance:g} mm)"
+            return f"the tumour point moved {mm(self._tumour_mm)} mm (tolerance {tolerance:g} mm)"
         if fault is Fault.ENTRY_MOVED:
-            return f"the entry point moved {self._entry_mm:.2f} mm (tolerance {tolerance:g} mm)"
+            return f"the entry point moved {mm(self._entry_mm)} mm (tolerance {tolerance:g} mm)"
         return self._detail
 
     def _interlock_cause(self, state: PermitState) -> str:
@@ -356,6 +368,23 @@ class MonitoringLoop:
         log.permit_on[row] = fault is None and self.interlock.state is PermitState.ON
         log.fault[row] = -1 if fault is None else fault.code
         self.frames = log.n
+        if self.publish is not None:  # after the decision and the permit action
+            d = self._displacements_mm
+            self.publish(
+                FramePublication(
+                    index,
+                    self._frame_number,
+                    self._timestamp_s,
+                    processing_ms,
+                    self._max_mm,
+                    float(log.tumour_mm[row]),
+                    float(log.entry_mm[row]),
+                    np.sqrt((d * d).sum(axis=1)),
+                    self.prepared.monitored_ids,
+                    bool(log.permit_on[row]),
+                    fault,
+                )
+            )
         self._max_mm = self._tumour_mm = self._entry_mm = math.nan
         if self.truth is not None:
             values = np.asarray(self.truth(self._frame_number), dtype=np.float64)
@@ -478,3 +507,16 @@ def describe_exception(exc: BaseException) -> str:
     """``Type: message`` of an exception, for reasons and records."""
     text = str(exc)
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def beyond(value_mm: float, tolerance_mm: float) -> str:
+    """``value_mm`` with 2 decimals, or as many more (up to 6) as show it is past the tolerance.
+
+    >>> beyond(2.0004, 2.0), beyond(2.5, 2.0)
+    ('2.0004', '2.50')
+    """
+    for digits in range(2, 7):
+        text = f"{value_mm:.{digits}f}"
+        if not value_mm > tolerance_mm or float(text) > tolerance_mm:
+            return text
+    return f"{value_mm:.6f}+"  # past the tolerance by less than a nanometre

@@ -68,6 +68,7 @@ from spg.workflow.monitoring.types import (
     MonitoringReference,
     MonitoringSettings,
     MonitoringSummary,
+    Publisher,
     TruthSource,
 )
 from spg.workflow.session import Session, Stage
@@ -102,6 +103,7 @@ def run_monitoring(
     records: MonitoringRecords | None = None,
     frame_clock: Callable[[], float] | None = None,
     progress: Callable[[int], None] | None = None,
+    publish: Publisher | None = None,
     grab_deadline_s: float = DEFAULT_GRAB_DEADLINE_S,
 ) -> MonitoringSummary:
     """Monitor the patient with the beam on until dose, stop or movement (§8.5).
@@ -140,6 +142,10 @@ def run_monitoring(
         The clock of the frames' time stamps, for ``max_frame_age_s``.
     progress : callable, optional
         Called with the number of frames done, between frames, after each recorded batch.
+    publish : callable, optional
+        Called with a :class:`~spg.workflow.monitoring.types.FramePublication` after every
+        decided frame (after the permit action), from the loop's thread; it must not wait (the
+        console stores it in a latest-value slot).
     grab_deadline_s : float
         A grab that takes longer is a frame fault ("the camera read hangs"): the beam is held,
         the fault recorded and the run ends cleanly (:class:`~spg.devices.deadline.DeadlineRig`).
@@ -174,7 +180,17 @@ def run_monitoring(
     recorder = MonitoringRecorder(records, interlock)
     timed = DeadlineRig(rig, grab_deadline_s)
     loop = MonitoringLoop(
-        timed, interlock, prepared, cfg, permit_reason, stop, truth, recorder, frame_clock, progress
+        timed,
+        interlock,
+        prepared,
+        cfg,
+        permit_reason,
+        stop,
+        truth,
+        recorder,
+        frame_clock,
+        progress,
+        publish,
     )
     recorder.start(prepared.monitored_ids, cfg.tolerance_mm, prepared.record_settings(cfg))
     error: BaseException | None = None

@@ -6,7 +6,7 @@ this migration is the first one keyed, so a verifier knows where the keyed chain
 column is added with ``ALTER TABLE`` (not a batch copy), which keeps the append-only triggers.
 
 Revision ID: 0002_reliability
-Revises: 0004_qa
+Revises: 0006_clinic
 Create Date: 2026-12-17 04:45:00
 """
 
@@ -18,7 +18,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0002_reliability"
-down_revision: str | Sequence[str] | None = "0004_qa"
+down_revision: str | Sequence[str] | None = "0006_clinic"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
@@ -28,5 +28,5 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    # SQLite drops a column in place since 3.35; the triggers stay.
+    # SQLite (since 3.35) and PostgreSQL drop a column in place; the triggers stay.
     op.drop_column("audit_entries", "mac")
