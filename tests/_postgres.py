@@ -69,7 +69,7 @@ class PostgresServer:
             Copy a record store already migrated to head (one ``store.migrated`` audit entry),
             which saves each test the migration; else the database is empty.  The copy's
             records key and anchor file are the template's, put where the store looks for them
-            (:func:`spg.store.keys.local_base`, in the current directory).
+            (:func:`spg.store.engine.local_base`, in the current directory).
         """
         import psycopg
 
@@ -95,7 +95,8 @@ class PostgresServer:
         url = self.url(name)
         if migrated:
             from spg.store.anchor import anchor_path_for
-            from spg.store.keys import key_path_for, local_base
+            from spg.store.engine import local_base
+            from spg.store.keys import key_path_for
 
             base = local_base(url)
             assert base is not None

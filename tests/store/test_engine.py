@@ -117,8 +117,9 @@ def test_the_same_records_give_the_same_chain_on_both_databases(
     postgres_url: str, tmp_path: Path
 ) -> None:
     heads = []
+    key = tmp_path / "records.key"  # one key: the entries carry its id and its MACs
     for target in (tmp_path / "records.sqlite", postgres_url):
-        with RecordStore.open(target, clock=TickingClock()) as store:
+        with RecordStore.open(target, clock=TickingClock(), key_path=key) as store:
             record_treatment(store, seed=3, n_frames=40)
             report = store.verify()
             assert report.ok, report.reason

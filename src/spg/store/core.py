@@ -24,8 +24,8 @@ from spg.store import db, queries
 from spg.store.anchor import anchor_path_for, append_anchor
 from spg.store.audit import RowRange, append_entry
 from spg.store.convert import aware, json_value
-from spg.store.engine import READ_ONLY, database_url, describe, make_engine
-from spg.store.keys import create_private, key_id, key_path_for, load_key, local_base
+from spg.store.engine import READ_ONLY, database_url, describe, local_base, make_engine
+from spg.store.keys import create_private, key_id, key_path_for, load_key
 from spg.store.migrate import current_revision, head_revision, known_revisions, upgrade
 
 __all__ = ["StoreCore", "StoreError"]
@@ -280,7 +280,7 @@ class StoreCore:
 
     @property
     def local_base(self) -> Path | None:
-        """What the key, anchor and journal files are named after (see :func:`keys.local_base`)."""
+        """The path the key, anchor and journal are named after (see ``engine.local_base``)."""
         return self._local
 
     @property

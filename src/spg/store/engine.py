@@ -20,6 +20,7 @@ writing), never blocking a writer.  Commits are durable (``synchronous_commit=on
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,7 @@ __all__ = [
     "database_url",
     "describe",
     "is_url",
+    "local_base",
     "make_engine",
 ]
 
@@ -173,3 +175,30 @@ def _postgresql_engine(url: URL) -> Engine:
             connection.exec_driver_sql(f"SELECT pg_advisory_xact_lock({WRITE_LOCK})")
 
     return engine
+
+
+def local_base(database: str | os.PathLike[str]) -> Path | None:
+    """The path the key, anchor and journal of ``database`` are named after (plus a suffix).
+
+    Parameters
+    ----------
+    database : str or path-like
+        A records database as given to :meth:`spg.store.RecordStore.open`.
+
+    Returns
+    -------
+    pathlib.Path or None
+        The SQLite file itself; for a server database (PostgreSQL) ``HOST_PORT_DATABASE`` in the
+        current directory (made absolute; each character other than letters, digits, ``.`` and
+        ``-`` written ``_``): a room keeps its own files, like :func:`spg.store.local_directory`.
+        ``None`` for an in-memory or ``file:`` URI SQLite database, which has no place of its own.
+    """
+    url = database_url(database)
+    name = url.database or ""
+    if url.get_backend_name() == "sqlite":
+        if name in ("", ":memory:") or name.startswith("file:"):
+            return None
+        return Path(name)
+    parts = (url.host or "localhost", str(url.port or 5432), name)
+    # Absolute: the store appends to its anchor later, whatever the current directory is then.
+    return Path.cwd() / re.sub(r"[^A-Za-z0-9.-]", "_", "_".join(parts))

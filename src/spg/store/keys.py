@@ -8,9 +8,10 @@ cannot produce an entry that verifies.
 The key file is ``$SPG_RECORDS_KEY`` when that is set, else ``<database>.key`` beside the database
 (``spg-records.sqlite.key``); for a server database (PostgreSQL, given by URL) the files that go
 with it are named after the server and the database in the current directory
-(:func:`local_base`: ``db-host_5432_records.key``), as :func:`spg.store.local_directory` places
-a server database's other files.  It is created on first use with mode ``0600`` and holds 64 hex
-digits.  A key file that others may read or write is refused: it would no longer prove anything.
+(:func:`spg.store.engine.local_base`: ``db-host_5432_records.key``), where
+:func:`spg.store.local_directory` puts a server database's other files.  It is created on
+first use with mode ``0600`` and holds 64 hex digits.  A key file that others may read or write
+is refused: it would no longer prove anything.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from __future__ import annotations
 import hashlib
 import hmac
 import os
-import re
 import secrets
 import stat
 from collections.abc import Mapping
@@ -32,7 +32,6 @@ __all__ = [
     "key_id",
     "key_path_for",
     "load_key",
-    "local_base",
     "mac",
 ]
 
@@ -40,35 +39,6 @@ __all__ = [
 KEY_ENV = "SPG_RECORDS_KEY"
 
 _KEY_BYTES = 32
-
-
-def local_base(database: str | os.PathLike[str]) -> Path | None:
-    """The path the key, anchor and journal of ``database`` are named after (plus a suffix).
-
-    Parameters
-    ----------
-    database : str or path-like
-        A records database as given to :meth:`spg.store.RecordStore.open`.
-
-    Returns
-    -------
-    pathlib.Path or None
-        The SQLite file itself; for a server database (PostgreSQL) ``HOST_PORT_DATABASE`` in the
-        current directory (made absolute; each character other than letters, digits, ``.`` and
-        ``-`` written ``_``): a room keeps its own files, like :func:`spg.store.local_directory`.
-        ``None`` for an in-memory or ``file:`` URI SQLite database, which has no place of its own.
-    """
-    from spg.store.engine import database_url
-
-    url = database_url(database)
-    name = url.database or ""
-    if url.get_backend_name() == "sqlite":
-        if name in ("", ":memory:") or name.startswith("file:"):
-            return None
-        return Path(name)
-    parts = (url.host or "localhost", str(url.port or 5432), name)
-    # Absolute: the store appends to its anchor later, whatever the current directory is then.
-    return Path.cwd() / re.sub(r"[^A-Za-z0-9.-]", "_", "_".join(parts))
 
 
 def key_path_for(
