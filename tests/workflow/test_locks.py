@@ -64,6 +64,19 @@ def test_the_real_chair_and_relay_are_locked_across_databases(locks: Path, tmp_p
             pass
 
 
+def test_rooms_sharing_a_server_database_each_hold_their_own_room(locks: Path) -> None:
+    url = "postgresql://spg:secret@db-host:5432/records"
+    room_a, room_b = replace(RoomConfig(), name="A"), replace(RoomConfig(), name="B")
+    (what,) = room_lock_names(room_a, url).values()
+    assert what == "the room of records A on postgresql://db-host:5432/records"  # no password
+    with stage_locks(room_a, url):
+        with stage_locks(room_b, url):  # another room on the same database
+            pass
+        with pytest.raises(SessionBusy, match="the room of records A on postgresql"):
+            with stage_locks(room_a, url):
+                pass
+
+
 def test_the_lock_of_a_killed_session_is_recognised_as_stale(locks: Path, tmp_path: Path) -> None:
     database = tmp_path / "spg-records.sqlite"
     script = textwrap.dedent(
