@@ -140,9 +140,11 @@ def test_sigterm_ends_monitoring_like_ctrl_c(room, capsys, monkeypatch):
     # A permit heartbeat with room for a busy test machine: the run must last until the signal.
     patient = dict(room)
     patient["config"] = room["dir"] / "room-slow-heartbeat.toml"
+    slow = "[interlock]\nheartbeat_timeout_ms = 3000\nwatchdog_ms = 3000\n"
+    base = room["config"].read_text()
+    assert "[interlock]\nheartbeat_timeout_ms = 400\nwatchdog_ms = 1000\n" in base
     patient["config"].write_text(
-        room["config"].read_text()
-        + '\n[interlock]\nkind = "sim"\nheartbeat_timeout_ms = 3000\nwatchdog_ms = 3000\n',
+        base.replace("[interlock]\nheartbeat_timeout_ms = 400\nwatchdog_ms = 1000\n", slow),
         encoding="utf-8",
     )
     assert _run(patient, "system-check")[0] == 0
