@@ -9,9 +9,9 @@ from spg.errors import DegenerateGeometry, InputError, ShapeError
 from spg.geometry.rotation import matrix_from_axis_angle
 from spg.identify.matching import MatchSettings, match_targets
 from spg.identify.pattern import (
+    NamingFit,
     PatternSettings,
     check_naming,
-    fit_similarity,
     name_by_pattern,
 )
 
@@ -192,13 +192,13 @@ def test_end_to_end_from_three_images() -> None:
         assert truth == {ids.index(name)}
 
 
-def test_fit_similarity_recovers_a_known_transform() -> None:
+def test_naming_fit_recovers_a_known_transform() -> None:
     rng = np.random.default_rng(1)
     scan = rng.uniform(-80, 80, size=(6, 3))
     R = _random_rotation(rng)
     t = np.array([10.0, -20.0, 300.0])
     beam = t + 0.98 * scan @ R.T
-    fit = fit_similarity(scan, beam)
+    fit = NamingFit.of(scan, beam)
     np.testing.assert_allclose(fit.rotation, R, atol=1e-12)
     np.testing.assert_allclose(fit.translation, t, atol=1e-9)
     assert fit.scale == pytest.approx(0.98)
@@ -208,32 +208,32 @@ def test_fit_similarity_recovers_a_known_transform() -> None:
     assert not fit.rotation.flags.writeable
 
 
-def test_fit_similarity_never_returns_a_reflection() -> None:
+def test_naming_fit_never_returns_a_reflection() -> None:
     rng = np.random.default_rng(2)
     scan = rng.uniform(-80, 80, size=(6, 3))
     mirrored = scan * np.array([-1.0, 1.0, 1.0])
-    fit = fit_similarity(scan, mirrored)
+    fit = NamingFit.of(scan, mirrored)
     assert np.linalg.det(fit.rotation) == pytest.approx(1.0)
     assert fit.max_residual_mm > 10
 
 
-def test_fit_similarity_rejects_degenerate_input() -> None:
+def test_naming_fit_rejects_degenerate_input() -> None:
     line = np.outer(np.arange(4.0), [1.0, 2.0, 3.0])
     with pytest.raises(DegenerateGeometry, match="collinear"):
-        fit_similarity(line, line)
+        NamingFit.of(line, line)
     with pytest.raises(InputError, match="≥ 3"):
-        fit_similarity(np.zeros((2, 3)), np.zeros((2, 3)))
+        NamingFit.of(np.zeros((2, 3)), np.zeros((2, 3)))
     with pytest.raises(InputError, match="beam points"):
-        fit_similarity(np.zeros((3, 3)), np.zeros((4, 3)))
+        NamingFit.of(np.zeros((3, 3)), np.zeros((4, 3)))
     with pytest.raises(ShapeError):
-        fit_similarity(np.zeros((3, 2)), np.zeros((3, 2)))
+        NamingFit.of(np.zeros((3, 2)), np.zeros((3, 2)))
 
 
 def test_sigma0_of_the_fit() -> None:
     rng = np.random.default_rng(3)
     scan = rng.uniform(-80, 80, size=(8, 3))
     beam = scan + rng.normal(scale=0.5, size=scan.shape)
-    fit = fit_similarity(scan, beam)
+    fit = NamingFit.of(scan, beam)
     assert 0.2 < fit.sigma0_mm < 1.0
 
 

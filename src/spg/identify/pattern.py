@@ -9,8 +9,8 @@ and the plan's reference targets is the one under which the two distance matrice
 
 Algorithm
 ---------
-1. **Interpretation tree.**  Each measured point is given a plan target or none, depth first.  A
-   pair of assignments ``p→a, q→b`` is compatible when
+1. **Interpretation tree** (:mod:`spg.identify.interpretation`).  Each measured point is given
+   a plan target or none, depth first.  A pair of assignments ``p→a, q→b`` is compatible when
    ``|d(p, q) − d(a, b)| ≤ distance_tolerance_mm + scale_tolerance · d(a, b)``; forward checking
    keeps, for every point still to decide, only the targets compatible with all assignments so far,
    and a branch is cut when it can no longer reach the largest number of matches found.  Some plan
@@ -38,15 +38,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry, InputError
-from spg.geometry.similarity import similarity_closed_form
+from spg.geometry.similarity import Similarity, similarity_closed_form
 from spg.geometry.validate import FloatArray, as_array
+from spg.identify.interpretation import InterpretationTree, Pairs, TreeTooLarge
 
 __all__ = [
+    "NamingFit",
     "PatternMatch",
     "PatternSettings",
-    "SimilarityFit",
     "check_naming",
-    "fit_similarity",
     "name_by_pattern",
 ]
 
@@ -106,25 +106,73 @@ class PatternSettings:
 
 
 @dataclass(frozen=True)
-class SimilarityFit:
-    """``beam_from_scan``: ``X_beam = t + s·R·X_scan`` (Eq. 8.1) fitted to matched targets.
+class NamingFit:
+    """The closed-form ``beam_from_scan`` of one naming and its targets' residuals (Eq. 8.1).
+
+    A thin view, not a second fit: the transform is
+    :func:`spg.geometry.similarity.similarity_closed_form` (one SVD, Umeyama 1991) and this type
+    only keeps the residuals the pattern search ranks namings by, in the naming's order.  The
+    full least-squares adjustment with standard deviations and data snooping is
+    :func:`spg.geometry.similarity_fit.fit_similarity`; positioning runs it on the names found
+    here.
 
     Attributes
     ----------
-    scale : float
-        ``s``.
-    rotation : (3, 3) ndarray
-        ``R`` (proper: det = +1).
-    translation : (3,) ndarray
-        ``t``, mm.
+    transform : Similarity
+        ``X_beam = t + s·R·X_scan``, frames ``scan`` → ``beam``.
     residuals_mm : (K, 3) ndarray
         ``X_beam − (t + s·R·X_scan)`` per matched target, mm.
     """
 
-    scale: float
-    rotation: FloatArray
-    translation: FloatArray
+    transform: Similarity
     residuals_mm: FloatArray
+
+    @classmethod
+    def of(cls, scan_mm: ArrayLike, beam_mm: ArrayLike) -> NamingFit:
+        """Fit ``beam ≈ t + s·R·scan`` in closed form (Eq. 8.1-8.2) and keep the residuals.
+
+        Parameters
+        ----------
+        scan_mm, beam_mm : (K, 3) array_like
+            Corresponding points, K ≥ 3, mm.
+
+        Returns
+        -------
+        NamingFit
+
+        Raises
+        ------
+        InputError
+            With fewer than three points or different lengths.
+        DegenerateGeometry
+            When the scan points are (nearly) collinear: the rotation about their line is
+            undetermined.
+        """
+        A = as_array(scan_mm, (None, 3), "scan_mm")
+        B = as_array(beam_mm, (None, 3), "beam_mm")
+        if len(A) != len(B):
+            raise InputError(f"{len(A)} scan points for {len(B)} beam points", field="beam_mm")
+        if len(A) < 3:
+            raise InputError(f"a similarity needs ≥ 3 points, got {len(A)}", field="scan_mm")
+        transform = similarity_closed_form(A, B, source="scan", target="beam")
+        residuals = B - transform.apply(A)
+        residuals.setflags(write=False)
+        return cls(transform, residuals)
+
+    @property
+    def scale(self) -> float:
+        """``s``."""
+        return self.transform.scale
+
+    @property
+    def rotation(self) -> FloatArray:
+        """``R`` (3, 3), proper: det = +1."""
+        return self.transform.rotation
+
+    @property
+    def translation(self) -> FloatArray:
+        """``t`` (3,), mm."""
+        return self.transform.translation
 
     @property
     def rms_mm(self) -> float:
@@ -144,44 +192,13 @@ class SimilarityFit:
 
     def apply(self, scan_mm: ArrayLike) -> FloatArray:
         """Transform ``(N, 3)`` scan coordinates to the beam system, mm."""
-        X = as_array(scan_mm, (None, 3), "scan_mm")
-        return self.translation + self.scale * X @ self.rotation.T
+        return self.transform.apply(as_array(scan_mm, (None, 3), "scan_mm"))
 
-
-def fit_similarity(scan_mm: ArrayLike, beam_mm: ArrayLike) -> SimilarityFit:
-    """Closed-form least-squares similarity ``beam ≈ t + s·R·scan`` (Eq. 8.1-8.2, Umeyama 1991).
-
-    Both sets are reduced to their centres of gravity (Eq. 8.2); ``R`` comes from the SVD of their
-    cross-covariance with the sign fix that forbids a reflection, ``s`` from the singular values.
-
-    Parameters
-    ----------
-    scan_mm, beam_mm : (K, 3) array_like
-        Corresponding points, K ≥ 3, mm.
-
-    Returns
-    -------
-    SimilarityFit
-
-    Raises
-    ------
-    InputError
-        With fewer than three points or different lengths.
-    DegenerateGeometry
-        When the scan points are (nearly) collinear: the rotation about their line is undetermined.
-    """
-    A = as_array(scan_mm, (None, 3), "scan_mm")
-    B = as_array(beam_mm, (None, 3), "beam_mm")
-    if len(A) != len(B):
-        raise InputError(f"{len(A)} scan points for {len(B)} beam points", field="beam_mm")
-    if len(A) < 3:
-        raise InputError(f"a similarity needs ≥ 3 points, got {len(A)}", field="scan_mm")
-    # The geometry layer's closed form (similarity_closed_form) is the estimate; this
-    # wrapper only adds the residuals the pattern search ranks namings by.
-    fit = similarity_closed_form(A, B, source="scan", target="beam")
-    residuals = B - fit.apply(A)
-    residuals.setflags(write=False)
-    return SimilarityFit(fit.scale, fit.rotation, fit.translation, residuals)
+    def reordered(self, order: Sequence[int]) -> NamingFit:
+        """The same transform with the residuals in ``order``."""
+        residuals = self.residuals_mm[list(order)]
+        residuals.setflags(write=False)
+        return NamingFit(self.transform, residuals)
 
 
 @dataclass(frozen=True)
@@ -200,7 +217,7 @@ class PatternMatch:
         Measured points without a name (spurious or not in the plan).
     missing_targets : tuple of str
         Plan targets without a point (hidden), in plan order.
-    fit : SimilarityFit or None
+    fit : NamingFit or None
         ``beam_from_scan`` of the best interpretation, with residuals in ``pairs`` order.
     distance_rms_mm : float
         RMS of ``d_beam − s·d_scan`` over the matched pairs of targets, mm (NaN if no fit).
@@ -215,7 +232,7 @@ class PatternMatch:
     pairs: tuple[tuple[int, str], ...]
     unmatched_points: tuple[int, ...]
     missing_targets: tuple[str, ...]
-    fit: SimilarityFit | None
+    fit: NamingFit | None
     distance_rms_mm: float
     alternative: tuple[tuple[int, str], ...] | None = None
     alternative_rms_mm: float = float("inf")
@@ -261,7 +278,7 @@ def _evaluate(
     plan: FloatArray,
     cfg: PatternSettings,
     names: Sequence[str] | None = None,
-) -> tuple[SimilarityFit | None, str]:
+) -> tuple[NamingFit | None, str]:
     """Fit an interpretation: the fit and ``""`` if acceptable, else the fit (or None) and why.
 
     ``names`` (the target of each pair) lets the reason name the worst-fitting target.
@@ -269,7 +286,7 @@ def _evaluate(
     rows = [p for p, _ in pairs]
     cols = [a for _, a in pairs]
     try:
-        fit = fit_similarity(plan[cols], points[rows])
+        fit = NamingFit.of(plan[cols], points[rows])
     except DegenerateGeometry as exc:
         return None, str(exc)
     problems = []
@@ -360,7 +377,7 @@ def _result(
     ids: tuple[str, ...],
     points: FloatArray,
     plan: FloatArray,
-    fit: SimilarityFit | None,
+    fit: NamingFit | None,
     reason: str,
     alternative: Sequence[tuple[int, int]] | None = None,
     alternative_rms: float = float("inf"),
@@ -368,9 +385,7 @@ def _result(
     order = sorted(range(len(pairs)), key=lambda n: pairs[n][0])
     pairs = [pairs[n] for n in order]
     if fit is not None:
-        residuals = fit.residuals_mm[order]
-        residuals.setflags(write=False)
-        fit = SimilarityFit(fit.scale, fit.rotation, fit.translation, residuals)
+        fit = fit.reordered(order)
     matched_points = {p for p, _ in pairs}
     matched_targets = {a for _, a in pairs}
     return PatternMatch(
@@ -388,67 +403,6 @@ def _result(
         ),
         alternative_rms_mm=alternative_rms,
     )
-
-
-@dataclass
-class _Search:
-    """Mutable state of one interpretation-tree search (private to :func:`name_by_pattern`)."""
-
-    compatible: np.ndarray  # (N, N, M, M) bool
-    points: FloatArray
-    plan: FloatArray
-    cfg: PatternSettings
-    nodes: int = 0
-    best_count: int = 0
-    ranked: list[tuple[float, tuple[tuple[int, int], ...], SimilarityFit]] | None = None
-
-    def run(self) -> None:
-        n, m = len(self.points), len(self.plan)
-        self.best_count = self.cfg.min_matches
-        self.ranked = []
-        self._visit(0, (), np.zeros(m, dtype=bool), np.ones((n, m), dtype=bool))
-
-    def _visit(
-        self,
-        p: int,
-        pairs: tuple[tuple[int, int], ...],
-        used: np.ndarray,
-        allowed: np.ndarray,
-    ) -> None:
-        self.nodes += 1
-        if self.nodes > self.cfg.max_nodes:
-            raise _TooLarge
-        n = len(self.points)
-        reachable = int(np.count_nonzero((allowed[p:] & ~used).any(axis=1))) if p < n else 0
-        if len(pairs) + reachable < self.best_count:
-            return
-        if p == n:
-            self._leaf(pairs)
-            return
-        options = np.flatnonzero(allowed[p] & ~used)
-        for a in options:
-            narrowed = allowed.copy()
-            narrowed[p + 1 :] &= self.compatible[p, p + 1 :, a, :]
-            used[a] = True
-            self._visit(p + 1, (*pairs, (p, int(a))), used, narrowed)
-            used[a] = False
-        self._visit(p + 1, pairs, used, allowed)
-
-    def _leaf(self, pairs: tuple[tuple[int, int], ...]) -> None:
-        assert self.ranked is not None
-        fit, reason = _evaluate(pairs, self.points, self.plan, self.cfg)
-        if reason or fit is None:
-            return
-        if len(pairs) > self.best_count:  # more matches beat any fit with fewer
-            self.ranked = []
-            self.best_count = len(pairs)
-        self.ranked.append((fit.rms_mm, pairs, fit))
-        self.ranked.sort(key=lambda r: r[0])
-        del self.ranked[2:]
-
-
-class _TooLarge(Exception):
-    """The interpretation tree outgrew ``max_nodes``."""
 
 
 def name_by_pattern(
@@ -485,40 +439,35 @@ def name_by_pattern(
     points = as_array(points_beam_mm, (None, 3), "points_beam_mm")
     ids, plan = _plan(plan_ids, plan_scan_mm)
     n, m = len(points), len(plan)
+
+    def unnamed(reason: str) -> PatternMatch:
+        return _result((), ids, points, plan, None, reason)
+
     if min(n, m) < cfg.min_matches:
-        return _result(
-            (),
-            ids,
-            points,
-            plan,
-            None,
+        return unnamed(
             f"{n} points and {m} plan targets: at least {cfg.min_matches} of each are needed",
         )
     Dm, Dp = _distances(points), _distances(plan)
     tol = cfg.distance_tolerance_mm + cfg.scale_tolerance * Dp  # (M, M)
     compatible = np.abs(Dm[:, :, None, None] - Dp[None, None, :, :]) <= tol[None, None, :, :]
     compatible &= ~np.eye(m, dtype=bool)[None, None, :, :]
-    search = _Search(compatible, points, plan, cfg)
+
+    def score(pairs: Pairs) -> tuple[float, NamingFit] | None:
+        fit, reason = _evaluate(pairs, points, plan, cfg)
+        return None if reason or fit is None else (fit.rms_mm, fit)
+
+    tree = InterpretationTree(
+        compatible, score, min_matches=cfg.min_matches, max_nodes=cfg.max_nodes
+    )
     try:
-        search.run()
-    except _TooLarge:
-        return _result(
-            (),
-            ids,
-            points,
-            plan,
-            None,
+        ranked = tree.run()
+    except TreeTooLarge:
+        return unnamed(
             f"the interpretation search exceeded {cfg.max_nodes} nodes: the pattern "
             "is too uniform for the tolerances",
         )
-    ranked = search.ranked or []
     if not ranked:
-        return _result(
-            (),
-            ids,
-            points,
-            plan,
-            None,
+        return unnamed(
             f"no assignment of {cfg.min_matches} or more points to plan targets fits "
             f"the plan's distances within {cfg.distance_tolerance_mm:g} mm and a "
             f"similarity within {cfg.max_residual_mm:g} mm",
