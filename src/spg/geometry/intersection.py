@@ -15,10 +15,11 @@ intersected in two steps:
 Why not :func:`spg.geometry.lsq.gauss_newton`?  The generic driver costs ~100 µs per target in
 Python overhead; the 3-unknown normal equations written out here are vectorised over all targets
 at once (:func:`intersect`), which positioning, the calibration and system checks and the
-bundle's provisional points all use.  The mathematics is Eq. 2.24-2.28 with unit weights.  The
-monitoring loop (§8.5) does not call this module per frame: it takes the first Gauss-Newton step
-of the same least squares from each target's desired position, prepared once
-(:class:`spg.geometry.monitoring.LinearisedIntersections`).
+bundle's provisional points all use.  The mathematics is Eq. 2.24-2.28 with unit weights; the
+linearised ray model and its normal equations are :mod:`spg.geometry.ray_normals`, which the
+monitoring loop (§8.5) shares: it does not call this module per frame but takes the first
+Gauss-Newton step of the same least squares from each target's desired position, with the step
+operator prepared once (:class:`spg.geometry.monitoring.LinearisedIntersections`).
 
 Frames: observations are *observed* image mm (pixel → image mm by Eq. 2.52-2.53 is the caller's
 job); points are in the object frame of the cameras' calibration (the beam frame in the clinic).
@@ -37,6 +38,13 @@ from numpy.typing import ArrayLike
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError, ShapeError
 from spg.geometry.camera import ProjectiveCamera
 from spg.geometry.lsq import DEFAULT_MAX_CONDITION
+from spg.geometry.ray_normals import (
+    condition_numbers,
+    image_residuals,
+    linear_solution,
+    linearise,
+    solve_normals,
+)
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
@@ -222,64 +230,7 @@ def _ideal(cameras: Sequence[ProjectiveCamera], obs: FloatArray, seen: np.ndarra
 
 
 # ---------------------------------------------------------------------------------------------
-# the vectorised normal equations (K targets at once; ``mask`` (C, K, 1) is 1 where seen)
-
-
-def _condition(N: FloatArray) -> FloatArray:
-    """Condition numbers of the equilibrated ``(K, 3, 3)`` normal matrices (inf if singular)."""
-    d = np.sqrt(np.maximum(np.einsum("kii->ki", N), 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        Ns = N / (d[:, :, None] * d[:, None, :])
-        Ns = np.where(np.isfinite(Ns), Ns, 0.0)
-        ev = np.linalg.eigvalsh(Ns)
-        cond = np.where(ev[:, 0] > 0, ev[:, -1] / ev[:, 0], np.inf)
-    return np.where(d.min(axis=1) > 0, cond, np.inf)
-
-
-def _solve3(N: FloatArray, rhs: FloatArray) -> FloatArray:
-    """Solve ``(K, 3, 3)·x = (K, 3)``; NaN rows where a system is singular."""
-    try:
-        x: FloatArray = np.linalg.solve(N, rhs[..., None])[..., 0].astype(np.float64, copy=False)
-        return x
-    except np.linalg.LinAlgError:
-        out = np.full(rhs.shape, np.nan)
-        for k in range(N.shape[0]):
-            try:
-                out[k] = np.linalg.solve(N[k], rhs[k])
-            except np.linalg.LinAlgError:
-                continue
-        return out
-
-
-def _linear(P: FloatArray, ideal: FloatArray, mask: FloatArray) -> FloatArray:
-    """Linear solution ``(K, 3)`` (step 1 of the module notes); NaN rows where singular."""
-    # Rows a = x·p3 − p1, y·p3 − p2 (object part) and right-hand side b = p14 − x·p34, …
-    a = ideal[..., None] * P[:, None, None, 2, :3] - P[:, None, :2, :3]  # (C, K, 2, 3)
-    b = P[:, None, :2, 3] - ideal * P[:, None, None, 2, 3]  # (C, K, 2)
-    # … each scaled to unit length so that every ray counts equally (0 for unseen rays).
-    scale = mask / np.sqrt(np.einsum("ckai,ckai->cka", a, a))
-    a = a * scale[..., None]
-    b = b * scale
-    return _solve3(np.einsum("ckai,ckaj->kij", a, a), np.einsum("ckai,cka->ki", a, b))
-
-
-def _residuals(P: FloatArray, X: FloatArray, ideal: FloatArray, mask: FloatArray) -> FloatArray:
-    """Residuals ``v = computed − observed`` ``(C, K, 2)`` at ``X`` (Eq. 2.28)."""
-    h = np.einsum("cij,kj->cki", P[:, :, :3], X) + P[:, None, :, 3]
-    return (h[..., :2] / h[..., 2:3] - ideal) * mask
-
-
-def _linearise(
-    P: FloatArray, X: FloatArray, ideal: FloatArray, mask: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Residuals ``v`` ``(C, K, 2)``, normals ``N`` ``(K, 3, 3)`` and ``Aᵀv`` ``(K, 3)`` at X."""
-    h = np.einsum("cij,kj->cki", P[:, :, :3], X) + P[:, None, :, 3]  # (C, K, 3)
-    w = h[..., 2:3]
-    uv = h[..., :2] / w
-    v = (uv - ideal) * mask  # Eq. 2.28: computed − observed
-    # ∂(p_a·X̃ / p3·X̃)/∂X = (p_a − u_a·p3) / (p3·X̃), a = 1, 2.
-    J = (P[:, None, :2, :3] - uv[..., None] * P[:, None, None, 2, :3]) * (mask / w)[..., None]
-    return v, np.einsum("ckai,ckaj->kij", J, J), np.einsum("ckai,cka->ki", J, v)
+# the iteration (the normal equations are :mod:`spg.geometry.ray_normals`)
 
 
 def _gauss_newton(
@@ -307,10 +258,10 @@ def _gauss_newton(
         if todo.size == 0:
             break
         if todo.size == K:
-            v, N, g = _linearise(P, X, ideal, mask)
+            v, N, g = linearise(P, X, ideal, mask)
         else:
-            v, N, g = _linearise(P, X[todo], ideal[:, todo], mask[:, todo])
-        delta = _solve3(N, g)  # Eq. 2.25: N·δ = Aᵀ·v, x ← x − δ
+            v, N, g = linearise(P, X[todo], ideal[:, todo], mask[:, todo])
+        delta = solve_normals(N, g)  # Eq. 2.25: N·δ = Aᵀ·v, x ← x − δ
         finite = np.isfinite(delta).all(axis=1) & np.isfinite(v).all(axis=(0, 2))
         N_last[todo] = N
         X[todo] -= delta
@@ -412,20 +363,20 @@ def intersect(
             ideal = ideal[:, idx]
         mask = sn[..., None].astype(np.float64)
         with np.errstate(divide="ignore", invalid="ignore"):
-            X = _linear(P, ideal, mask)
+            X = linear_solution(P, ideal, mask)
             X, its, alive, converged, N = _gauss_newton(
                 P, ideal, mask, X, max_iterations, tolerance
             )
         iterations[idx] = its
         live = np.flatnonzero(alive)
         if live.size:
-            cond = _condition(N[live])
+            cond = condition_numbers(N[live])
             condition[idx[live]] = cond
             good = cond <= max_condition
             sel = live[good]
             if sel.size:
                 k = idx[sel]
-                vs = _residuals(P, X[sel], ideal[:, sel], mask[:, sel])
+                vs = image_residuals(P, X[sel], ideal[:, sel], mask[:, sel])
                 cofactor[k] = np.linalg.inv(N[sel])  # Eq. 2.26
                 sigma0[k] = np.sqrt(np.einsum("cka,cka->k", vs, vs) / (2 * rays[k] - 3))
                 residuals[:, k] = np.where(sn[:, sel, None], vs, np.nan)

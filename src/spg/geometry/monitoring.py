@@ -10,9 +10,10 @@ residuals ``v = x(X) − x_observed`` by Gauss-Newton: from a starting point ``X
 the ``(2n, 3)`` derivative of the ``n`` cameras' observed image positions.  In monitoring the
 starting point is known in advance — the target's position at the end of positioning — and the
 target is within a few millimetres of it or the beam goes off.  So ``J`` and ``(JᵀJ)⁻¹Jᵀ`` are
-computed once per target, and each frame costs one ``3 × 2n`` product: the first Gauss-Newton
-step from the desired position, which *is* the displacement the thesis compares with the
-tolerance.
+computed once per target (:func:`spg.geometry.ray_normals.step_operator`, the normal equations
+that the batch intersection solves too), and each frame costs one ``3 × 2n`` product: the first
+Gauss-Newton step from the desired position, which *is* the displacement the thesis compares with
+the tolerance.
 
 How good is one step?  Its error is the projection's curvature over the step, relative size
 ``|δ|/distance``: for a 2 mm movement seen from 3 m about 2 mm · 2/3000 ≈ 1 µm, three orders
@@ -42,13 +43,15 @@ import numpy as np
 
 from spg.errors import DegenerateGeometry, InputError
 from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.ray_normals import step_operator
 from spg.geometry.rotation import proper_rotation
 from spg.geometry.validate import FloatArray, as_array
 from spg.geometry.windows import RayWindow, observation_jacobian
 
 __all__ = ["LinearisedIntersections", "PointTransfer"]
 
-# Largest accepted condition number of a target's normal matrix JᵀJ (two nearly parallel rays).
+# Largest accepted condition number of a target's equilibrated normal matrix JᵀJ
+# (:func:`spg.geometry.ray_normals.condition_numbers`; beyond it the rays are nearly parallel).
 _MAX_CONDITION = 1e8
 
 
@@ -88,15 +91,8 @@ class LinearisedIntersections:
             mine = [i for i, r in enumerate(rays) if r.target == k]
             if len(mine) < 2:
                 raise InputError(f"target {k} has {len(mine)} ray(s); 2 are needed", field="rays")
-            J = np.vstack([observation_jacobian(cameras[rays[i].camera], X[k])[1] for i in mine])
-            N = J.T @ J
-            ev = np.linalg.eigvalsh(N)
-            if not ev[0] > 0 or ev[-1] / ev[0] > _MAX_CONDITION:
-                raise DegenerateGeometry(
-                    f"the rays of target {k} do not fix its position (condition "
-                    f"{ev[-1] / max(ev[0], 1e-300):.3g})"
-                )
-            M = np.linalg.solve(N, J.T)  # (3, 2n): δ = M·(x_observed − x(X₀)), Eq. 2.25
+            J = np.stack([observation_jacobian(cameras[rays[i].camera], X[k])[1] for i in mine])
+            M = step_operator(J, _MAX_CONDITION, f"target {k}")  # (3, 2n): Eq. 2.25
             rows.append(
                 tuple(
                     (
