@@ -13,8 +13,14 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from spg.devices.protocols import PermitState
-from spg.store.mapping import from_row
-from spg.store.records import MonitoringRecord, PermitChangeRecord, PositioningIterationRecord
+from spg.store import db
+from spg.store.mapping import from_row, row_values, to_row
+from spg.store.records import (
+    MonitoringRecord,
+    OperatorActionRecord,
+    PermitChangeRecord,
+    PositioningIterationRecord,
+)
 
 AT = dt.datetime(2024, 5, 6, 7, 8, 9, tzinfo=dt.UTC)
 
@@ -101,3 +107,64 @@ def test_iteration_arrays_round_trip_from_json_lists(tumour: list[float], move) 
     if move is not None:
         assert out.move_translation_mm is not None
         assert out.move_translation_mm.tolist() == move
+
+
+def test_a_row_is_written_by_the_record_it_is_read_as() -> None:
+    values = row_values(
+        db.MonitoringRun,
+        MonitoringRecord,
+        created_at=AT,
+        positioning_run_id=None,
+        calibration_ids=(3, 4),
+        targets=("R1", "R2"),
+        tolerance_mm=2.0,
+        settings={"rate_hz": 100},
+    )
+    assert values["calibration_ids"] == [3, 4] and values["targets"] == ["R1", "R2"]
+    assert "id" not in values and "events" not in values  # the database's id; no column
+    row = to_row(
+        db.PermitChange,
+        PermitChangeRecord,
+        created_at=AT,
+        monitoring_id=7,
+        frame=12,
+        state=PermitState.OFF,
+        reason="stale frame",
+    )
+    back = from_row(PermitChangeRecord, SimpleNamespace(**{**vars(row), "id": 1}))
+    assert back == PermitChangeRecord(1, AT, 7, 12, PermitState.OFF, "stale frame")
+
+
+def test_iteration_arrays_are_stored_as_json_lists() -> None:
+    values = row_values(
+        db.PositioningIteration,
+        PositioningIterationRecord,
+        {"run_id": 1, "reference_residuals_mm": [{"id": "R1", "v_mm": [0.1, 0.0, 0.0]}]},
+        number=1,
+        created_at=AT,
+        transform_sigma0_mm=0.2,
+        scale=1.0,
+        tumour_beam_mm=np.array([1.0, 2.0, 3.0]),
+        entry_beam_mm=(4.0, 5.0, 6.0),
+        tumour_error_mm=0.1,
+        entry_axis_error_deg=0.2,
+        within_tolerance=True,
+        move_translation_mm=None,
+        move_alpha_deg=None,
+        move_beta_deg=None,
+    )
+    assert values["tumour_beam_mm"] == [1.0, 2.0, 3.0] and values["entry_beam_mm"] == [
+        4.0,
+        5.0,
+        6.0,
+    ]
+    assert values["move_translation_mm"] is None and values["run_id"] == 1
+
+
+def test_a_writer_that_disagrees_with_its_record_fails() -> None:
+    with pytest.raises(TypeError, match=r"stored fields not given \['reason'\]"):
+        row_values(db.PermitChange, PermitChangeRecord, created_at=AT, monitoring_id=None,
+                   frame=None, state=PermitState.ON)  # fmt: skip
+    with pytest.raises(TypeError, match=r"not stored fields \['colour'\]"):
+        row_values(db.OperatorAction, OperatorActionRecord, created_at=AT, operator="a",
+                   action="b", detail={}, colour="red")  # fmt: skip

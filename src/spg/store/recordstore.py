@@ -23,6 +23,7 @@ from spg.store import db, queries
 from spg.store.audit import AuditReport, verify_connection
 from spg.store.convert import json_object, text
 from spg.store.core import StoreError
+from spg.store.mapping import to_row
 from spg.store.records import (
     CalibrationCheckRecord,
     CalibrationRecord,
@@ -77,8 +78,13 @@ class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites):
         what = text(action, "action", max_length=128)
         now = self._now(at)
         with self._write("operator action") as session:
-            row = db.OperatorAction(
-                created_at=now, operator=who, action=what, detail=json_object(detail, "detail")
+            row = to_row(
+                db.OperatorAction,
+                OperatorActionRecord,
+                created_at=now,
+                operator=who,
+                action=what,
+                detail=json_object(detail, "detail"),
             )
             return self._insert(session, row, "operator_action", {"operator": who, "action": what})
 

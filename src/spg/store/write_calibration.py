@@ -22,6 +22,8 @@ from spg.store.convert import (
     whole,
 )
 from spg.store.core import StoreCore
+from spg.store.mapping import to_row
+from spg.store.records import CalibrationCheckRecord, CalibrationRecord, SystemCheckRecord
 
 __all__ = ["CalibrationWrites"]
 
@@ -122,15 +124,20 @@ class CalibrationWrites(StoreCore):
         now = self._now(at)
         with self._write("calibration") as session:
             rows: list[RowRange] = []
-            row = db.Calibration(
+            named = {
+                "camera_id": self._named(session, db.CameraRow, camera, now, rows),
+                "station_id": self._named(session, db.StationRow, station, now, rows),
+                "points": points,
+            }
+            row = to_row(
+                db.Calibration,
+                CalibrationRecord,
+                named,
                 created_at=now,
-                camera_id=self._named(session, db.CameraRow, camera, now, rows),
-                station_id=self._named(session, db.StationRow, station, now, rows),
                 channel=optional_int(channel, "channel", minimum=0),
                 threshold=optional_int(threshold, "threshold", minimum=0),
                 parameters=params,
                 std_devs=sigmas,
-                points=points,
                 sigma0_mm=sigma0,
                 dof=whole(dof, "dof", minimum=0),
                 iterations=whole(iterations, "iterations", minimum=0),
@@ -179,10 +186,12 @@ class CalibrationWrites(StoreCore):
         _agree(bool(passed), largest, limit)
         now = self._now(at)
         with self._write("calibration check") as session:
-            row = db.CalibrationCheck(
+            row = to_row(
+                db.CalibrationCheck,
+                CalibrationCheckRecord,
+                {"discrepancies_mm": d},
                 created_at=now,
                 calibration_ids=self._calibration_ids(session, calibration_ids),
-                discrepancies_mm=d,
                 rmse_mm=rmse,
                 max_mm=largest,
                 limit_mm=limit,
@@ -219,10 +228,12 @@ class CalibrationWrites(StoreCore):
         _agree(bool(passed), largest, limit, failed_for=reason)
         now = self._now(at)
         with self._write("system check") as session:
-            row = db.SystemCheck(
+            row = to_row(
+                db.SystemCheck,
+                SystemCheckRecord,
+                {"discrepancies_mm": d},
                 created_at=now,
                 calibration_ids=self._calibration_ids(session, calibration_ids),
-                discrepancies_mm=d,
                 max_mm=largest,
                 limit_mm=limit,
                 passed=bool(passed),

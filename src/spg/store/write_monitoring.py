@@ -28,7 +28,14 @@ from spg.store.convert import (
 )
 from spg.store.core import StoreCore
 from spg.store.db import MonitoringEnd, PositioningOutcome
-from spg.store.records import FrameFigures
+from spg.store.mapping import row_values, to_row
+from spg.store.records import (
+    FrameFigures,
+    MonitoringEventRecord,
+    MonitoringRecord,
+    MonitoringSummaryRecord,
+    PermitChangeRecord,
+)
 
 __all__ = ["MonitoringWrites"]
 
@@ -82,7 +89,9 @@ class MonitoringWrites(StoreCore):
                     raise InputError(
                         f"positioning run {run} did not end aligned", field="positioning_run_id"
                     )
-            row = db.MonitoringRun(
+            row = to_row(
+                db.MonitoringRun,
+                MonitoringRecord,
                 created_at=now,
                 positioning_run_id=run,
                 calibration_ids=self._calibration_ids(session, calibration_ids),
@@ -169,8 +178,10 @@ class MonitoringWrites(StoreCore):
         now = self._now(at)
         with self._write("monitoring event") as session:
             run = self._live_monitoring(session, monitoring_id)
-            row = db.MonitoringEvent(
-                monitoring_id=run.id,
+            row = to_row(
+                db.MonitoringEvent,
+                MonitoringEventRecord,
+                {"monitoring_id": run.id},
                 created_at=now,
                 frame=optional_int(frame, "frame"),
                 kind=what,
@@ -206,8 +217,10 @@ class MonitoringWrites(StoreCore):
             ).all()
             ms = np.array([r[0] for r in figures], dtype=np.float64)
             moved = [r[1] for r in figures if r[1] is not None]
-            row = db.MonitoringSummary(
-                monitoring_id=run.id,
+            row = to_row(
+                db.MonitoringSummary,
+                MonitoringSummaryRecord,
+                {"monitoring_id": run.id},
                 created_at=now,
                 end=why,
                 reason=None if reason is None else text(reason, "reason"),
@@ -244,7 +257,9 @@ class MonitoringWrites(StoreCore):
             run = None
             if monitoring_id is not None:
                 run = queries.require(session, db.MonitoringRun, monitoring_id, "monitoring_id").id
-            row = db.PermitChange(
+            row = to_row(
+                db.PermitChange,
+                PermitChangeRecord,
                 created_at=now,
                 monitoring_id=run,
                 frame=optional_int(frame, "frame"),
@@ -262,21 +277,23 @@ def _frame_row(figures: FrameFigures, i: int) -> dict[str, Any]:
             f"expected FrameFigures, got {type(figures).__name__}", field=f"frames[{i}]"
         )
     where = f"frames[{i}]"
-    return {
-        "frame": whole(figures.frame, f"{where}.frame", minimum=0),
-        "timestamp_s": finite(figures.timestamp_s, f"{where}.timestamp_s"),
-        "processing_ms": nonnegative(figures.processing_ms, f"{where}.processing_ms"),
-        "max_displacement_mm": optional_finite(
+    return row_values(
+        db.MonitoringFrame,
+        FrameFigures,
+        frame=whole(figures.frame, f"{where}.frame", minimum=0),
+        timestamp_s=finite(figures.timestamp_s, f"{where}.timestamp_s"),
+        processing_ms=nonnegative(figures.processing_ms, f"{where}.processing_ms"),
+        max_displacement_mm=optional_finite(
             figures.max_displacement_mm, f"{where}.max_displacement_mm"
         ),
-        "tumour_displacement_mm": optional_finite(
+        tumour_displacement_mm=optional_finite(
             figures.tumour_displacement_mm, f"{where}.tumour_displacement_mm"
         ),
-        "entry_displacement_mm": optional_finite(
+        entry_displacement_mm=optional_finite(
             figures.entry_displacement_mm, f"{where}.entry_displacement_mm"
         ),
-        "permit": stored_permit(figures.permit, f"{where}.permit"),
-        "fault": None
+        permit=stored_permit(figures.permit, f"{where}.permit"),
+        fault=None
         if figures.fault is None
         else text(figures.fault, f"{where}.fault", max_length=64),
-    }
+    )

@@ -23,7 +23,15 @@ from spg.store.convert import (
 )
 from spg.store.core import StoreCore
 from spg.store.db import PlanItemKind, PositioningOutcome
-from spg.store.records import PlanPoint
+from spg.store.mapping import to_row
+from spg.store.records import (
+    ChairExchangeRecord,
+    PlanPoint,
+    PlanRecord,
+    PositioningIterationRecord,
+    PositioningRecord,
+    PositioningResultRecord,
+)
 
 __all__ = ["PositioningWrites"]
 
@@ -69,7 +77,7 @@ class PositioningWrites(StoreCore):
         coords = [vector(p.scan_mm, 3, f"points[{i}].scan_mm") for i, p in enumerate(points)]
         now = self._now(at)
         with self._write("plan") as session:
-            plan = db.PlanRow(created_at=now, patient_id=patient, source=source)
+            plan = to_row(db.PlanRow, PlanRecord, created_at=now, patient_id=patient, source=source)
             rows = [self._add(session, plan)]
             items = [
                 db.PlanItem(plan_id=plan.id, name=n, kind=k, x_mm=c[0], y_mm=c[1], z_mm=c[2])
@@ -125,7 +133,9 @@ class PositioningWrites(StoreCore):
                 raise InputError(
                     f"plan {plan.id} has no entry point {entry!r}", field="entry_point"
                 )
-            row = db.PositioningRun(
+            row = to_row(
+                db.PositioningRun,
+                PositioningRecord,
                 created_at=now,
                 plan_id=plan.id,
                 system_check_id=check.id,
@@ -206,13 +216,14 @@ class PositioningWrites(StoreCore):
                 raise InputError(
                     f"run {run.id} expects iteration {(done or 0) + 1}, got {n}", field="number"
                 )
-            row = db.PositioningIteration(
-                run_id=run.id,
+            row = to_row(
+                db.PositioningIteration,
+                PositioningIterationRecord,
+                {"run_id": run.id, "reference_residuals_mm": residuals},
                 number=n,
                 created_at=now,
                 transform_sigma0_mm=nonnegative(transform_sigma0_mm, "transform_sigma0_mm"),
                 scale=finite(scale, "scale"),
-                reference_residuals_mm=residuals,
                 tumour_beam_mm=vector(tumour_beam_mm, 3, "tumour_beam_mm"),
                 entry_beam_mm=vector(entry_beam_mm, 3, "entry_beam_mm"),
                 tumour_error_mm=nonnegative(tumour_error_mm, "tumour_error_mm"),
@@ -271,8 +282,10 @@ class PositioningWrites(StoreCore):
                     f"run {run.id} cannot be aligned: its last iteration is not within tolerance",
                     field="outcome",
                 )
-            row = db.PositioningResult(
-                run_id=run.id,
+            row = to_row(
+                db.PositioningResult,
+                PositioningResultRecord,
+                {"run_id": run.id},
                 created_at=now,
                 outcome=result,
                 iterations=0 if last is None else last.number,
@@ -325,7 +338,9 @@ class PositioningWrites(StoreCore):
                 run = queries.require(
                     session, db.PositioningRun, positioning_run_id, "positioning_run_id"
                 ).id
-            row = db.ChairExchange(
+            row = to_row(
+                db.ChairExchange,
+                ChairExchangeRecord,
                 positioning_run_id=run,
                 sequence=seq,
                 sent_at=t_sent,
