@@ -39,6 +39,7 @@ __all__ = [
     "FrameMismatch",
     "ScaleMode",
     "Similarity",
+    "TransformView",
     "held_scale",
     "point_pairs",
     "similarity_closed_form",
@@ -156,6 +157,46 @@ class Similarity:
         M[:3, :3] = self.scale * self.rotation
         M[:3, 3] = self.translation
         return M
+
+
+class TransformView:
+    """What every fit result that carries a :class:`Similarity` offers of it.
+
+    A mixin of the frozen fit results (:class:`spg.geometry.similarity_fit.SimilarityFit`,
+    :class:`spg.identify.pattern.NamingFit`): the transform is their field ``transform``; these
+    are views on it, not copies.
+    """
+
+    transform: Similarity
+
+    @property
+    def scale(self) -> float:
+        """``s``."""
+        return self.transform.scale
+
+    @property
+    def rotation(self) -> FloatArray:
+        """``R`` (3, 3), proper: det = +1."""
+        return self.transform.rotation
+
+    @property
+    def translation(self) -> FloatArray:
+        """``t`` (3,), mm: ``new = t + s·R·old``."""
+        return self.transform.translation
+
+    @property
+    def source(self) -> str:
+        """The frame of the old coordinates."""
+        return self.transform.source
+
+    @property
+    def target(self) -> str:
+        """The frame of the new coordinates."""
+        return self.transform.target
+
+    def apply(self, points: ArrayLike) -> FloatArray:
+        """Transform ``(N, 3)`` points from the source into the target frame, mm."""
+        return self.transform.apply(points)
 
 
 # ---------------------------------------------------------------------------------------------

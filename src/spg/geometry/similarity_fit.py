@@ -43,6 +43,7 @@ from spg.geometry.rotation import (
 from spg.geometry.similarity import (
     ScaleMode,
     Similarity,
+    TransformView,
     held_scale,
     point_pairs,
     umeyama,
@@ -97,7 +98,7 @@ class TransformedPoints:
 
 
 @dataclass(frozen=True)
-class SimilarityFit:
+class SimilarityFit(TransformView):
     """A least-squares similarity transform and its statistics (Eq. 8.1-8.2, §8.4.2).
 
     Attributes
@@ -159,31 +160,6 @@ class SimilarityFit:
     _rotation0: FloatArray = field(repr=False)
 
     @property
-    def scale(self) -> float:
-        """``s``."""
-        return self.transform.scale
-
-    @property
-    def rotation(self) -> FloatArray:
-        """``R`` (3, 3)."""
-        return self.transform.rotation
-
-    @property
-    def translation(self) -> FloatArray:
-        """``t`` (3,), mm: ``new = t + s·R·old``."""
-        return self.transform.translation
-
-    @property
-    def source(self) -> str:
-        """The frame of the old coordinates."""
-        return self.transform.source
-
-    @property
-    def target(self) -> str:
-        """The frame of the new coordinates."""
-        return self.transform.target
-
-    @property
     def ranking(self) -> tuple[Suspect, ...]:
         """Every point by its largest ``|w|``, largest first, significant or not.
 
@@ -208,10 +184,6 @@ class SimilarityFit:
     def discrepancies(self) -> FloatArray:
         """``(N,)`` lengths of the discrepancy vectors ``|v_i|``, mm."""
         return np.sqrt(np.einsum("ij,ij->i", self.residuals, self.residuals))
-
-    def apply(self, points: ArrayLike) -> FloatArray:
-        """Transform ``(N, 3)`` points from the source into the target frame, mm."""
-        return self.transform.apply(points)
 
     def apply_with_std(self, points: ArrayLike) -> TransformedPoints:
         """Transform points (e.g. tumour and entry point) with propagated uncertainty.

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry, InputError
-from spg.geometry.similarity import Similarity, similarity_closed_form
+from spg.geometry.similarity import Similarity, TransformView, similarity_closed_form
 from spg.geometry.validate import FloatArray, as_array
 from spg.identify.interpretation import InterpretationTree, Pairs, TreeTooLarge
 
@@ -106,7 +106,7 @@ class PatternSettings:
 
 
 @dataclass(frozen=True)
-class NamingFit:
+class NamingFit(TransformView):
     """The closed-form ``beam_from_scan`` of one naming and its targets' residuals (Eq. 8.1).
 
     A thin view, not a second fit: the transform is
@@ -160,21 +160,6 @@ class NamingFit:
         return cls(transform, residuals)
 
     @property
-    def scale(self) -> float:
-        """``s``."""
-        return self.transform.scale
-
-    @property
-    def rotation(self) -> FloatArray:
-        """``R`` (3, 3), proper: det = +1."""
-        return self.transform.rotation
-
-    @property
-    def translation(self) -> FloatArray:
-        """``t`` (3,), mm."""
-        return self.transform.translation
-
-    @property
     def rms_mm(self) -> float:
         """RMS of the residual vector lengths, mm."""
         return float(np.sqrt(np.mean(np.sum(self.residuals_mm**2, axis=1))))
@@ -189,10 +174,6 @@ class NamingFit:
         """A-posteriori standard deviation of a coordinate, ``sqrt(vᵀv / (3K − 7))``, mm."""
         dof = 3 * len(self.residuals_mm) - 7
         return float(np.sqrt(np.sum(self.residuals_mm**2) / dof)) if dof > 0 else float("nan")
-
-    def apply(self, scan_mm: ArrayLike) -> FloatArray:
-        """Transform ``(N, 3)`` scan coordinates to the beam system, mm."""
-        return self.transform.apply(as_array(scan_mm, (None, 3), "scan_mm"))
 
     def reordered(self, order: Sequence[int]) -> NamingFit:
         """The same transform with the residuals in ``order``."""
