@@ -1,4 +1,9 @@
-"""Command-line options shared by several commands (one spelling, one help text)."""
+"""Command-line options shared by several commands (one spelling, one help text each).
+
+A command whose option says something different (``spg monitor``'s shorter ``--calibrations``
+help, ``spg devices check``'s ``--config`` that also names a directory's error itself) keeps its
+own declaration, so that every ``--help`` stays as it is.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,16 @@ from typing import Annotated
 
 import typer
 
-__all__ = ["DbOption", "JsonOption"]
+__all__ = [
+    "CalibrationsOption",
+    "ConfigOption",
+    "DbOption",
+    "JsonObjectOption",
+    "JsonOption",
+    "ReportJsonOption",
+    "ReportOption",
+    "SeedOption",
+]
 
 #: ``--db``: the records database.
 DbOption = Annotated[
@@ -19,7 +33,43 @@ DbOption = Annotated[
     ),
 ]
 
-#: ``--json``: one JSON object instead of the readable report.
+#: ``--json`` of the file commands (calibrate, intersect, …): instead of the readable report.
 JsonOption = Annotated[
     bool, typer.Option("--json", help="Print one JSON object instead of a report.")
+]
+
+#: ``--json`` of the stage and device commands.
+JsonObjectOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+
+#: ``--json`` of the commands that also write their text report (``--report``).
+ReportJsonOption = Annotated[
+    bool, typer.Option("--json", help="Print one JSON object instead of the report.")
+]
+
+#: ``--report``: the text report also written to a file.
+ReportOption = Annotated[
+    Path | None,
+    typer.Option("--report", help="Also write the text report to this file.", dir_okay=False),
+]
+
+#: ``--config``: the room configuration of the stage commands.
+ConfigOption = Annotated[
+    Path | None,
+    typer.Option("--config", help="room.toml (default: the fully simulated room).", dir_okay=False),
+]
+
+#: ``--calibrations``: where the stations' parameter files are.
+CalibrationsOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--calibrations",
+        help="Directory of the stations' parameter files (default: spg-calibrations/ beside "
+        "the database).",
+        file_okay=False,
+    ),
+]
+
+#: ``--sim-seed``: the simulated room's seed.
+SeedOption = Annotated[
+    int, typer.Option("--sim-seed", help="Seed of the simulated room (same in every command).")
 ]

@@ -1,4 +1,6 @@
-"""What the stage commands share: their options, opening the room and the records, figures."""
+"""What the stage commands share: opening the room and the records, and figures (their options
+are :mod:`spg.cli._options`).
+"""
 
 from __future__ import annotations
 
@@ -6,49 +8,12 @@ import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
-
-import typer
 
 from spg.assembly.rooms import open_stage
 from spg.config import load_config
 from spg.workflow.context import WorkflowContext
 
-__all__ = [
-    "CalibrationsOption",
-    "ConfigOption",
-    "DbOption",
-    "JsonOption",
-    "SeedOption",
-    "num",
-    "stage_context",
-]
-
-ConfigOption = Annotated[
-    Path | None,
-    typer.Option("--config", help="room.toml (default: the fully simulated room).", dir_okay=False),
-]
-DbOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--db",
-        help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-        dir_okay=False,
-    ),
-]
-CalibrationsOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--calibrations",
-        help="Directory of the stations' parameter files (default: spg-calibrations/ beside "
-        "the database).",
-        file_okay=False,
-    ),
-]
-SeedOption = Annotated[
-    int, typer.Option("--sim-seed", help="Seed of the simulated room (same in every command).")
-]
-JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+__all__ = ["num", "stage_context"]
 
 
 @contextmanager

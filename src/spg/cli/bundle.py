@@ -18,6 +18,7 @@ from typing import Annotated
 
 import typer
 
+from spg.cli._options import ReportJsonOption, ReportOption
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
@@ -25,14 +26,6 @@ from spg.geometry.survey import VerticalAngle
 from spg.report.bundle import format_report, result_to_json
 from spg.report.survey import survey_report, survey_to_json
 from spg.workflow.core_tasks import adjust_project, survey_files
-
-_JsonOption = Annotated[
-    bool, typer.Option("--json", help="Print one JSON object instead of the report.")
-]
-_ReportOption = Annotated[
-    Path | None,
-    typer.Option("--report", help="Also write the text report to this file.", dir_okay=False),
-]
 
 
 def _write(path: Path, text: str) -> None:
@@ -47,8 +40,8 @@ def bundle_command(
     project: Annotated[
         Path, typer.Argument(help="PROJECT.json: cameras, images, points, observations.")
     ],
-    json_output: _JsonOption = False,
-    report: _ReportOption = None,
+    json_output: ReportJsonOption = False,
+    report: ReportOption = None,
 ) -> None:
     """Adjust a bundle of images with additional parameters (§2.2); exit 1 if not converged."""
     result = adjust_project(project)
@@ -84,8 +77,8 @@ def survey_command(
             "(degrees) only orient the station.",
         ),
     ] = 30.0,
-    json_output: _JsonOption = False,
-    report: _ReportOption = None,
+    json_output: ReportJsonOption = False,
+    report: ReportOption = None,
 ) -> None:
     """Coordinate targets from theodolite angles by fictitious images (§6.2)."""
     result = survey_files(

@@ -13,8 +13,9 @@ import typer
 from rich.progress import BarColumn, Progress, TaskID, TextColumn
 from rich.table import Table
 
+from spg.cli._options import JsonObjectOption
 from spg.cli._render import console, emit_json, err_console
-from spg.cli._stage import JsonOption, num
+from spg.cli._stage import num
 from spg.cli.app import app
 from spg.config import load_config
 from spg.sim.demo import DemoSettings, DemoStage, run_demo
@@ -39,7 +40,7 @@ def demo_command(
             dir_okay=False,
         ),
     ] = None,
-    json_output: JsonOption = False,
+    json_output: JsonObjectOption = False,
 ) -> None:
     """Run the full simulated treatment: calibrate, check, position, monitor (chapter 8)."""
     settings = DemoSettings(seed=seed, config=load_config(config))

@@ -20,6 +20,7 @@ import typer
 from rich.table import Table
 
 from spg.assembly.check import check_configured_devices
+from spg.cli._options import JsonObjectOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
@@ -45,7 +46,7 @@ def devices_check(
         Path | None,
         typer.Option("--config", help="room.toml (default: the fully simulated room)."),
     ] = None,
-    json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_output: JsonObjectOption = False,
 ) -> None:
     """Exercise each configured device: query the chair, cycle the permit, grab a frame."""
     _quiet_pymodbus()

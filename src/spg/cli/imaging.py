@@ -12,6 +12,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from spg.cli._options import JsonObjectOption
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
@@ -56,7 +57,7 @@ def detect_command(
     binary: Annotated[
         Path | None, typer.Option("--binary", help="Write the thresholded (binary) view.")
     ] = None,
-    json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_output: JsonObjectOption = False,
 ) -> None:
     """Find and centre the targets on a grey image (thesis §4.2.3, §4.3.1).
 
@@ -115,7 +116,7 @@ def render_command(
         Path | None,
         typer.Option("--truth", help="Also write 'id column row' of each visible target."),
     ] = None,
-    json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_output: JsonObjectOption = False,
 ) -> None:
     """Render a scene of circular retro-reflective targets through its camera."""
     run = render_file(scene, out, truth)

@@ -23,6 +23,7 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.assembly.rooms import open_stage
+from spg.cli._options import ConfigOption, DbOption, JsonObjectOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
@@ -106,20 +107,8 @@ def monitor_command(
         Path | None,
         typer.Option("--plot", help="Write the monitoring trace as a PNG.", dir_okay=False),
     ] = None,
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            "--config", help="room.toml (default: the fully simulated room).", dir_okay=False
-        ),
-    ] = None,
-    db: Annotated[
-        Path | None,
-        typer.Option(
-            "--db",
-            help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-            dir_okay=False,
-        ),
-    ] = None,
+    config: ConfigOption = None,
+    db: DbOption = None,
     calibrations: Annotated[
         Path | None,
         typer.Option(
@@ -137,7 +126,7 @@ def monitor_command(
     movement_mm: Annotated[
         float, typer.Option("--sim-movement-mm", help="Size of the simulated movement, mm.")
     ] = 3.0,
-    json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    json_output: JsonObjectOption = False,
 ) -> None:
     """Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5)."""
     room_config = load_config(config)

@@ -13,16 +13,15 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from spg.cli._render import console, emit_json, err_console
-from spg.cli._stage import (
+from spg.cli._options import (
     CalibrationsOption,
     ConfigOption,
     DbOption,
-    JsonOption,
+    JsonObjectOption,
     SeedOption,
-    num,
-    stage_context,
 )
+from spg.cli._render import console, emit_json, err_console
+from spg.cli._stage import num, stage_context
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.formats.plan import read_plan
@@ -86,7 +85,7 @@ def position_command(
     db: DbOption = None,
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
-    json_output: JsonOption = False,
+    json_output: JsonObjectOption = False,
 ) -> None:
     """Identify the reference targets and align the patient with the beam (§8.4)."""
     patient_plan = read_plan(plan)

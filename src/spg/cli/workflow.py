@@ -15,16 +15,15 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from spg.cli._render import console, emit_json
-from spg.cli._stage import (
+from spg.cli._options import (
     CalibrationsOption,
     ConfigOption,
     DbOption,
-    JsonOption,
+    JsonObjectOption,
     SeedOption,
-    num,
-    stage_context,
 )
+from spg.cli._render import console, emit_json
+from spg.cli._stage import num, stage_context
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.workflow.calibration import calibrate_room
@@ -42,7 +41,7 @@ def calibrate_room_command(
         list[str] | None,
         typer.Option("--threshold", help="CAMERA=T: the operator's threshold for a camera."),
     ] = None,
-    json_output: JsonOption = False,
+    json_output: JsonObjectOption = False,
 ) -> None:
     """Calibrate every camera at its station (§8.1) and check the calibrations (§9.1)."""
     thresholds = {}
@@ -96,7 +95,7 @@ def system_check_command(
     db: DbOption = None,
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
-    json_output: JsonOption = False,
+    json_output: JsonObjectOption = False,
 ) -> None:
     """Coordinate the chair targets at chair zero and compare with their survey (§8.3)."""
     with stage_context(config, db, calibrations, seed) as ctx:

@@ -124,13 +124,14 @@ def calibration_report(record: CalibrationRecord) -> str:
     return t.render()
 
 
-def _discrepancy_rows(targets: tuple[str, ...], d: np.ndarray) -> list[list[str]]:
-    rows = []
-    for pid, v in zip(targets, d, strict=True):
-        rows.append(
-            [pid, *(number(c, 3, signed=True) for c in v), number(float(np.linalg.norm(v)), 3)]
-        )
-    return rows
+def _discrepancies(t: Text, title: str, record: CalibrationCheckRecord | SystemCheckRecord) -> None:
+    """The table of a check's discrepancies per target, under ``title``."""
+    rows = [
+        [pid, *(number(c, 3, signed=True) for c in v), number(float(np.linalg.norm(v)), 3)]
+        for pid, v in zip(record.targets, record.discrepancies_mm, strict=True)
+    ]
+    t.section(title)
+    t.table(["target", "dX", "dY", "dZ", "|d|"], rows)
 
 
 def calibration_check_report(
@@ -158,11 +159,7 @@ def calibration_check_report(
             ("result", "PASSED" if record.passed else "FAILED"),
         ]
     )
-    t.section("Discrepancies, intersected − surveyed (mm)")
-    t.table(
-        ["target", "dX", "dY", "dZ", "|d|"],
-        _discrepancy_rows(record.targets, record.discrepancies_mm),
-    )
+    _discrepancies(t, "Discrepancies, intersected − surveyed (mm)", record)
     t.line()
     t.fields(
         [
@@ -187,11 +184,7 @@ def system_check_report(record: SystemCheckRecord) -> str:
         fields.append(("reason", record.reason))
     t.fields(fields)
     if len(record.targets):
-        t.section("Discrepancies at chair zero, intersected − surveyed (mm)")
-        t.table(
-            ["target", "dX", "dY", "dZ", "|d|"],
-            _discrepancy_rows(record.targets, record.discrepancies_mm),
-        )
+        _discrepancies(t, "Discrepancies at chair zero, intersected − surveyed (mm)", record)
     t.line()
     t.fields(
         [("largest", f"{number(record.max_mm)} mm"), ("limit", f"{number(record.limit_mm)} mm")]
