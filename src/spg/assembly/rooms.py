@@ -12,7 +12,7 @@ with :meth:`close`.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +23,7 @@ from spg.assembly.rig import open_rig
 from spg.config import RoomConfig
 from spg.config.room_model import room_for_config
 from spg.devices.protocols import Interlock
+from spg.errors import InputError
 from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient
 from spg.sim.room import ChairLink, SimulatedRoom
@@ -37,6 +38,7 @@ from spg.workflow.context import (
 )
 from spg.workflow.monitoring.aids import MonitoringAids
 from spg.workflow.monitoring.stage import room_frame_interval_s
+from spg.workflow.qa.environment import QAEnvironment
 
 __all__ = ["ConfiguredRoom", "OpenRoom", "OpenStage", "open_room", "open_stage"]
 
@@ -61,6 +63,10 @@ class OpenRoom(Protocol):
 
     def interlock(self) -> Interlock:
         """The beam permit (off)."""
+        ...
+
+    def qa_environment(self, defects: Sequence[str] = ()) -> QAEnvironment:
+        """What the room offers its QA tests (docs/QA.md); ``defects`` only when simulated."""
         ...
 
     def close(self) -> None:
@@ -115,6 +121,7 @@ class ConfiguredRoom:
             settings=settings if settings is not None else settings_from_config(self.config),
             setup=NoSetup(),
             operator=operator,
+            qa_required=True,
         )
 
     def monitoring_aids(self) -> MonitoringAids:
@@ -124,6 +131,28 @@ class ConfiguredRoom:
     def interlock(self) -> Interlock:
         """The configured permit relay behind the heartbeat interlock."""
         return open_interlock(self.config.interlock)
+
+    def qa_environment(self, defects: Sequence[str] = ()) -> QAEnvironment:
+        """The permit relay only: the phantom prompts of a real room are not built yet.
+
+        Raises
+        ------
+        InputError
+            When defects are asked for (they exist only in the simulated room).
+        """
+        if defects:
+            raise InputError(
+                "--sim-defect needs the simulated room; this room.toml names real devices",
+                field="--sim-defect",
+            )
+        interval = room_frame_interval_s(self)
+        return QAEnvironment(
+            interlock=lambda: open_interlock(self.config.interlock),
+            frame_interval_s=interval if interval is not None else 0.04,
+            monitoring_tolerance_mm=self.config.tolerances.monitoring_mm,
+            simulated=False,
+            room_name=self.config.name,
+        )
 
     def close(self) -> None:
         """Release the chair and the cameras."""
