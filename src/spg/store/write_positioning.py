@@ -24,7 +24,15 @@ from spg.store.convert import (
     whole,
 )
 from spg.store.db import PlanItemKind, PositioningOutcome
-from spg.store.records import PlanPoint
+from spg.store.mapping import to_row
+from spg.store.records import (
+    ChairExchangeRecord,
+    PlanPoint,
+    PlanRecord,
+    PositioningIterationRecord,
+    PositioningRecord,
+    PositioningResultRecord,
+)
 from spg.store.write_clinic import ClinicWrites
 
 __all__ = ["PositioningWrites"]
@@ -97,7 +105,7 @@ class PositioningWrites(ClinicWrites):
                 )
                 if known is not None:
                     return int(known)  # the same plan again: nothing new to record
-            plan = db.PlanRow(created_at=now, patient_id=patient, source=source)
+            plan = to_row(db.PlanRow, PlanRecord, created_at=now, patient_id=patient, source=source)
             rows.append(self._add(session, plan))
             items = [
                 db.PlanItem(plan_id=plan.id, name=n, kind=k, x_mm=c[0], y_mm=c[1], z_mm=c[2])
@@ -174,7 +182,9 @@ class PositioningWrites(ClinicWrites):
                 raise InputError(
                     f"plan {plan.id} has no entry point {entry!r}", field="entry_point"
                 )
-            row = db.PositioningRun(
+            row = to_row(
+                db.PositioningRun,
+                PositioningRecord,
                 created_at=now,
                 plan_id=plan.id,
                 system_check_id=check.id,
@@ -264,13 +274,14 @@ class PositioningWrites(ClinicWrites):
                 raise InputError(
                     f"run {run.id} expects iteration {(done or 0) + 1}, got {n}", field="number"
                 )
-            row = db.PositioningIteration(
-                run_id=run.id,
+            row = to_row(
+                db.PositioningIteration,
+                PositioningIterationRecord,
+                {"run_id": run.id, "reference_residuals_mm": residuals},
                 number=n,
                 created_at=now,
                 transform_sigma0_mm=nonnegative(transform_sigma0_mm, "transform_sigma0_mm"),
                 scale=finite(scale, "scale"),
-                reference_residuals_mm=residuals,
                 tumour_beam_mm=vector(tumour_beam_mm, 3, "tumour_beam_mm"),
                 entry_beam_mm=vector(entry_beam_mm, 3, "entry_beam_mm"),
                 tumour_error_mm=nonnegative(tumour_error_mm, "tumour_error_mm"),
@@ -329,8 +340,10 @@ class PositioningWrites(ClinicWrites):
                     f"run {run.id} cannot be aligned: its last iteration is not within tolerance",
                     field="outcome",
                 )
-            row = db.PositioningResult(
-                run_id=run.id,
+            row = to_row(
+                db.PositioningResult,
+                PositioningResultRecord,
+                {"run_id": run.id},
                 created_at=now,
                 outcome=result,
                 iterations=0 if last is None else last.number,
@@ -383,7 +396,9 @@ class PositioningWrites(ClinicWrites):
                 run = queries.require(
                     session, db.PositioningRun, positioning_run_id, "positioning_run_id"
                 ).id
-            row = db.ChairExchange(
+            row = to_row(
+                db.ChairExchange,
+                ChairExchangeRecord,
                 positioning_run_id=run,
                 sequence=seq,
                 sent_at=t_sent,
