@@ -18,6 +18,7 @@ import typer
 from rich.table import Table
 
 from spg.assembly.rooms import open_stage
+from spg.cli._options import CalibrationsOption, ConfigOption, DbOption, SeedOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import warn_failed_daily_qa
 from spg.cli.app import app
@@ -34,30 +35,6 @@ qa_app = typer.Typer(
 )
 app.add_typer(qa_app, name="qa")
 
-ConfigOption = Annotated[
-    Path | None,
-    typer.Option("--config", help="room.toml (default: the fully simulated room).", dir_okay=False),
-]
-DbOption = Annotated[
-    str | None,
-    typer.Option(
-        "--db",
-        help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
-        "(default: $SPG_DB, else ./spg-records.sqlite).",
-    ),
-]
-CalibrationsOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--calibrations",
-        help="Directory of the stations' parameter files (default: spg-calibrations/ beside "
-        "the database).",
-        file_okay=False,
-    ),
-]
-SeedOption = Annotated[
-    int, typer.Option("--sim-seed", help="Seed of the simulated room (same in every command).")
-]
 TestOption = Annotated[
     list[str] | None, typer.Option("--test", help="Run only this test (repeatable).")
 ]
