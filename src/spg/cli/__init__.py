@@ -18,6 +18,7 @@ from spg.cli import (  # noqa: F401
     devices,
     imaging,
     monitor,
+    plan,
     report,
     workflow,
 )

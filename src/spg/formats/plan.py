@@ -10,17 +10,23 @@ File format (plain text, ``#`` comments, whitespace- or comma-separated, mm in t
     tumour     T     3.10   10.20 -20.00
     second-tumour T2 3.10   30.20 -20.00
     entry      E1   80.00   15.00 -10.00
+    dicom      plan-uid  1.2.826.0.1.3680043.8.498.1
 
 ``patient`` (once), ``reference`` (at least three; the similarity transform needs three
 non-collinear points, four or more give redundancy), ``tumour`` (exactly one), ``second-tumour``
 (at most one; needed for the collimator angle, §8.4.5) and ``entry`` (at least one).  Any other
 keyword, a duplicate id, a missing item or a bad number is an :class:`~spg.errors.InputError`
 naming the file and line.
+
+A plan imported from DICOM RT (``spg plan import``) keeps where it came from in ``dicom KEY
+VALUE`` lines (each key at most once): ``sop-class-uid``, ``plan-uid`` (the RT Plan's SOP Instance
+UID), ``frame-of-reference-uid``, ``structure-set-uid``, ``beam-number``, ``patient-position``.
+They travel into the records with the plan.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +35,18 @@ from spg.errors import InputError
 from spg.formats.points import data_lines, parse_numbers, read_text
 from spg.geometry.validate import FloatArray
 
-__all__ = ["Plan", "format_plan", "parse_plan", "read_plan", "write_plan"]
+__all__ = ["DICOM_KEYS", "Plan", "format_plan", "parse_plan", "read_plan", "write_plan"]
 
 _KINDS = ("reference", "tumour", "second-tumour", "entry")
+#: Keys of the ``dicom KEY VALUE`` provenance lines.
+DICOM_KEYS = (
+    "sop-class-uid",
+    "plan-uid",
+    "frame-of-reference-uid",
+    "structure-set-uid",
+    "beam-number",
+    "patient-position",
+)
 
 
 @dataclass(frozen=True)
@@ -49,6 +64,8 @@ class Plan:
     second_tumour_scan : (3,) ndarray or None, mm
     entries_scan : dict of str to (3,) ndarray, mm
     source : str
+    dicom : dict of str to str
+        DICOM provenance (keys of :data:`DICOM_KEYS`); empty for a hand-written plan.
     """
 
     patient: str
@@ -60,6 +77,7 @@ class Plan:
     second_tumour_scan: FloatArray | None
     entries_scan: dict[str, FloatArray]
     source: str = "<plan>"
+    dicom: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if len(self.reference_ids) < 3:
@@ -97,8 +115,20 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
     tumour: tuple[str, list[float]] | None = None
     second: tuple[str, list[float]] | None = None
     entries: dict[str, FloatArray] = {}
+    dicom: dict[str, str] = {}
     for number, fields in data_lines(text):
         keyword = fields[0].lower()
+        if keyword == "dicom":
+            if len(fields) != 3 or fields[1] not in DICOM_KEYS:
+                raise InputError(
+                    f"expected 'dicom KEY VALUE' with KEY one of {', '.join(DICOM_KEYS)}",
+                    source=source,
+                    line=number,
+                )
+            if fields[1] in dicom:
+                raise InputError(f"dicom {fields[1]} is given twice", source=source, line=number)
+            dicom[fields[1]] = fields[2]
+            continue
         if keyword == "patient":
             if len(fields) != 2:
                 raise InputError("expected 'patient ID'", source=source, line=number)
@@ -108,7 +138,7 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
             continue
         if keyword not in _KINDS:
             raise InputError(
-                f"unknown item {fields[0]!r} (expected patient, {', '.join(_KINDS)})",
+                f"unknown item {fields[0]!r} (expected patient, {', '.join(_KINDS)}, dicom)",
                 source=source,
                 line=number,
             )
@@ -153,6 +183,7 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
         second_tumour_scan=None if second is None else np.array(second[1]),
         entries_scan=entries,
         source=source,
+        dicom=dicom,
     )
 
 
@@ -176,6 +207,7 @@ def format_plan(plan: Plan) -> str:
     if plan.second_tumour_id is not None and plan.second_tumour_scan is not None:
         out.append(row("second-tumour", plan.second_tumour_id, plan.second_tumour_scan))
     out += [row("entry", i, p) for i, p in plan.entries_scan.items()]
+    out += [f"dicom {k} {v}\n" for k, v in plan.dicom.items()]
     return "".join(out)
 
 
