@@ -73,9 +73,7 @@ def test_json_and_written_plan(capsys, tmp_path, markers_ss):
 
 @needs_shared
 def test_report_without_json(capsys):
-    code, stdout, err = _run(
-        capsys, ["plan", "import", str(ION_PLAN), "--entry-distance", "120"]
-    )
+    code, stdout, err = _run(capsys, ["plan", "import", str(ION_PLAN), "--entry-distance", "120"])
     assert code == 0, err
     assert "RT Ion Plan Storage" in stdout and "PROTON" in stdout and "entry (0.0, -200.0" in stdout
 
@@ -109,7 +107,11 @@ def _bad_cases(tmp_path):
             "the plan is for patient 'id00001', the structure set for 'tPhantom30sep'",
         ),
         (
-            [str(PHOTON_PLAN), "--structures", str(edited(PHOTON_SS, tmp_path, "f.dcm", other_for))],
+            [
+                str(PHOTON_PLAN),
+                "--structures",
+                str(edited(PHOTON_SS, tmp_path, "f.dcm", other_for)),
+            ],
             "frame of reference 1.2.3.4",
         ),
         ([str(PHOTON_PLAN), "--structures", str(PHOTON_SS), "--beam", "7"], "no beam 7"),

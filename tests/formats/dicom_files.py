@@ -96,7 +96,7 @@ def sitting_ion_plan(tmp: Path, gantry: float = 90.0, support: float = 0.0) -> P
 
 
 def on_contour(point: np.ndarray, contours) -> float:  # type: ignore[no-untyped-def]
-    """Distance (mm) in x-y from ``point`` to the nearest edge of the contours on its nearest plane."""
+    """x-y distance (mm) from ``point`` to the nearest contour edge on the nearest plane."""
     plane = min((float(c[0, 2]) for c in contours), key=lambda z: abs(z - point[2]))
     best = np.inf
     for c in contours:

@@ -32,7 +32,9 @@ def test_pydicom_rtplan():
     assert plan.patient_id == "id00001"
     (beam,) = plan.beams
     assert beam.number == 1 and beam.radiation_type == "PHOTON"
-    np.testing.assert_allclose(beam.isocentre_mm, [235.711172833292, 244.135437110782, -724.97815409918])
+    np.testing.assert_allclose(
+        beam.isocentre_mm, [235.711172833292, 244.135437110782, -724.97815409918]
+    )
     assert beam.patient_position is PatientPosition.HFS
     np.testing.assert_allclose(beam.source_direction, [0, -1, 0], atol=1e-12)  # gantry 0: AP
 
@@ -126,7 +128,7 @@ def test_frames_of_reference_must_agree(tmp_path):
             roi.ReferencedFrameOfReferenceUID = "1.2.3.4"
 
     other = edited(PHOTON_SS, tmp_path, "other_for.dcm", edit)
-    with pytest.raises(InputError, match="frame of reference 1.2.3.4 is not the plan's"):
+    with pytest.raises(InputError, match=r"frame of reference 1\.2\.3\.4 is not the plan's"):
         import_plan(PHOTON_PLAN, other)
 
 
@@ -155,7 +157,7 @@ def test_beam_count_must_match_the_fraction_group(tmp_path):
 
 @needs_shared
 def test_no_markers_when_references_are_needed():
-    with pytest.raises(InputError, match="at least 3 reference targets .* has 0"):
+    with pytest.raises(InputError, match=r"at least 3 reference targets .* has 0"):
         import_plan(PHOTON_PLAN, PHOTON_SS, build_plan=True)
 
 

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from spg.geometry.dlt import B_NAMES
+from spg.geometry.iec61217 import table_top_correction
+from spg.geometry.motion import PatientMotion
 from spg.store import PlanItemKind, PlanPoint, PositioningOutcome, RecordStore
 from spg.workflow.monitoring.run import MonitoringRecords, MonitoringSettings, run_monitoring
 from tests.workflow.test_monitoring_scene import (
@@ -123,6 +125,14 @@ def records(tmp_path_factory) -> Records:
                 move_translation_mm=None if ok else [-err, 0.0, 0.0],
                 move_alpha_deg=None if ok else 1.5,
                 move_beta_deg=None if ok else -0.5,
+                move_iec61217=None
+                if ok
+                else {
+                    **table_top_correction(
+                        PatientMotion(np.array([-err, 0.0, 0.0]), np.radians(1.5), np.radians(-0.5))
+                    ).degrees(),
+                    "beam_line_gantry_deg": 90.0,
+                },
             )
         store.finish_positioning(
             run_id=run, outcome=PositioningOutcome.ALIGNED, collimator_deg=-1.7

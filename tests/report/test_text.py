@@ -49,6 +49,11 @@ def test_transformation_report_shows_each_determination(records):
     assert "Determination 1" in text and "Determination 2" in text
     assert "tumour from isocentre  : 12.000 mm (tolerance 0.5 mm)" in text
     assert "chair move tX, tY, tZ  : -12.00, +0.00, +0.00 mm" in text
+    # tX along the IEC longitudinal axis; α is the support rotation, β the roll
+    assert "IEC lat, lng, vrt      : +0.00, -12.00, +0.00 mm" in text
+    # β then α about fixed axes is not pitch-free in the IEC order: ψ = asin(sin β·sin α)
+    assert "IEC pitch, roll, rot   : -0.013, -0.500, +1.500 deg" in text
+    assert "(IEC 61217, beam line at gantry 90)" in text
     assert "mean discrepancy vector" in text
     assert "collimator angle lambda : -1.70 deg" in text
     assert "outcome" in text and "aligned" in text

@@ -166,7 +166,7 @@ def test_a_newer_schema_revision_is_refused_and_left_alone(db_path: Path) -> Non
 
 def test_no_migration_when_not_allowed(tmp_path: Path) -> None:
     path = tmp_path / "fresh.sqlite"
-    with pytest.raises(InputError, match="needs '0001'"):
+    with pytest.raises(InputError, match=f"needs '{head_revision()}'"):
         RecordStore.open(path, migrate=False)
     raw = sqlite3.connect(path)
     try:

@@ -10,6 +10,8 @@ import pytest
 
 from spg.cli import main
 from spg.formats.plan import write_plan
+from spg.geometry.iec61217 import table_top_correction
+from spg.geometry.motion import PatientMotion
 from spg.room.head import make_plan, standard_head
 
 ROOM_TOML = """
@@ -74,9 +76,25 @@ def test_stages_in_order_across_invocations(room, capsys):
     assert data["identification"]["mode"] == "automatic"
     its = data["positioning"]["iterations"]
     assert its[0]["move"] is not None and its[-1]["within_tolerance"]
+    assert set(its[0]["iec61217"]) == {
+        "lateral_mm",
+        "longitudinal_mm",
+        "vertical_mm",
+        "pitch_deg",
+        "roll_deg",
+        "rotation_deg",
+    }
+    move = its[0]["move"]
+    motion = PatientMotion(
+        np.array(move["translation_mm"]),
+        np.radians(move["alpha_deg"]),
+        np.radians(move["beta_deg"]),
+    )
+    assert its[0]["iec61217"] == pytest.approx(table_top_correction(motion).degrees())
 
     code, out, _ = _run(capsys, room, "position", "--plan", str(room["plan"]), "--yes")
     assert code == 0 and "aligned" in out and "Collimator angle" in out
+    assert "IEC 61217" in out
 
     assert main(["audit", "verify", "--db", str(room["db"])]) == 0
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from spg.errors import DeviceFault, InputError, StageRefused
+from spg.geometry.iec61217 import motion_from_table_top
 from spg.sim.chair import ChairFault
 from spg.store import PositioningOutcome
 from spg.workflow.context import WorkflowSettings
@@ -65,6 +66,13 @@ def test_automatic_identification_and_alignment(make_bench):
     move = stored.iterations[0]
     assert move.move_translation_mm is not None
     assert move.move_alpha_deg == pytest.approx(math.degrees(first.alignment.alpha))
+    # the same move in IEC 61217 table-top terms is on record and inverts to the motion
+    iec = move.move_iec61217
+    assert iec is not None and iec["beam_line_gantry_deg"] == 90.0
+    assert iec == pytest.approx({**first.iec61217.degrees(), "beam_line_gantry_deg": 90.0})
+    M = motion_from_table_top(first.iec61217)
+    np.testing.assert_allclose(M, first.alignment.motion.as_matrix(), atol=1e-9)
+    assert stored.iterations[-1].move_iec61217 is None
     exchanges = bench.store.chair_exchanges(positioning_run_id=result.run_id)
     assert len(exchanges) == len(result.iterations) - 1
     assert all(e.sent.startswith("$MOVE ") and e.received.startswith("$DONE ") for e in exchanges)

@@ -283,6 +283,7 @@ def _positioning_json(r: PositioningResult) -> dict[str, Any]:
                 "tumour_error_mm": it.tumour_error_mm,
                 "entry_axis_error_deg": it.entry_axis_error_deg,
                 "within_tolerance": it.within_tolerance,
+                "iec61217": it.iec61217.degrees(),
                 "move": None
                 if it.move is None
                 else {
@@ -377,11 +378,23 @@ def position_command(
 
 def _print_positioning(r: PositioningResult) -> None:
     table = Table(title=f"Positioning run {r.run_id} (§8.4), entry {r.entry_id}")
-    for column in ("it.", "σ̂0 mm", "tumour mm", "entry axis °", "move (tx ty tz mm, α β °)"):
+    for column in (
+        "it.",
+        "σ̂0 mm",
+        "tumour mm",
+        "entry axis °",
+        "move (tx ty tz mm, α β °)",
+        "IEC 61217 (lat lng vrt mm, pitch roll rot °)",
+    ):
         table.add_column(column, justify="right")
     for it in r.iterations:
-        move = "-"
+        move = iec = "-"
         if it.move is not None:
+            c = it.iec61217.degrees()
+            iec = (
+                f"{c['lateral_mm']:.2f} {c['longitudinal_mm']:.2f} {c['vertical_mm']:.2f}, "
+                f"{c['pitch_deg']:.2f} {c['roll_deg']:.2f} {c['rotation_deg']:.2f}"
+            )
             t = it.alignment.translation
             move = (
                 f"{t[0]:.2f} {t[1]:.2f} {t[2]:.2f}, {it.alignment.alpha_deg:.2f} "
@@ -393,6 +406,7 @@ def _print_positioning(r: PositioningResult) -> None:
             _num(it.tumour_error_mm),
             _num(it.entry_axis_error_deg),
             move,
+            iec,
         )
     console.print(table)
     if r.aligned:

@@ -475,8 +475,8 @@ def read_structure_set(path: str | Path) -> StructureSet:
         name = names.get(number, f"ROI {number}")
         if kind in POINT_TYPES:
             items = contours.get(number, [])
-            xyz = [_contour_points(r, c, w) for w, c in items]
-            if len(xyz) != 1 or xyz[0].shape[0] != 1:
+            found = [_contour_points(r, c, w) for w, c in items]
+            if len(found) != 1 or found[0].shape[0] != 1:
                 raise r.fail(
                     f"{kind} ROI {name!r} must hold exactly one point", "ROIContourSequence"
                 )
@@ -484,7 +484,7 @@ def read_structure_set(path: str | Path) -> StructureSet:
             if pid in seen:
                 raise r.fail(f"two point ROIs named {pid!r}", "StructureSetROISequence")
             seen.add(pid)
-            points.append(StructurePoint(pid, kind, xyz[0][0]))
+            points.append(StructurePoint(pid, kind, found[0][0]))
         elif kind == "EXTERNAL":
             if external_name is not None:
                 raise r.fail(

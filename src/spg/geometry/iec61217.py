@@ -57,6 +57,7 @@ from spg.geometry.rotation import rot_x, rot_y, rot_z
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
+    "BEAM_LINE_GANTRY_DEG",
     "PatientPosition",
     "TableTopCorrection",
     "fixed_from_beam",
@@ -81,6 +82,9 @@ class PatientPosition(enum.Enum):
 
 
 _HALF = math.pi / 2
+#: The gantry angle SPG's fixed horizontal beam line corresponds to, degrees (the default of
+#: every function here; 270 for the mirror-image room).
+BEAM_LINE_GANTRY_DEG = 90.0
 
 
 def fixed_from_gantry(gantry: float) -> FloatArray:

@@ -74,6 +74,25 @@ def _iteration(
                 f"{number(it.move_beta_deg, 3, signed=True)} deg",
             )
         )
+    if it.move_iec61217 is not None:
+        c = it.move_iec61217
+        fields.append(
+            (
+                "IEC lat, lng, vrt",
+                f"{number(c['lateral_mm'], 2, signed=True)}, "
+                f"{number(c['longitudinal_mm'], 2, signed=True)}, "
+                f"{number(c['vertical_mm'], 2, signed=True)} mm",
+            )
+        )
+        fields.append(
+            (
+                "IEC pitch, roll, rot",
+                f"{number(c['pitch_deg'], 3, signed=True)}, "
+                f"{number(c['roll_deg'], 3, signed=True)}, "
+                f"{number(c['rotation_deg'], 3, signed=True)} deg "
+                f"(IEC 61217, beam line at gantry {c['beam_line_gantry_deg']:g})",
+            )
+        )
     t.fields(fields)
 
 

@@ -49,6 +49,7 @@ __all__ = [
     "PermitChange",
     "PermitState",
     "Plan",
+    "PlanDicom",
     "PlanItem",
     "PlanItemKind",
     "PositioningIteration",
@@ -57,6 +58,7 @@ __all__ = [
     "PositioningRun",
     "Station",
     "SystemCheck",
+    "TableTopCorrection",
     "UTCDateTime",
 ]
 
@@ -321,6 +323,39 @@ class PositioningIteration(Base):
     move_beta_deg: Mapped[float | None] = mapped_column(Float)
 
 
+class TableTopCorrection(Base):
+    """A commanded chair move in IEC 61217 table-top terms (:mod:`spg.geometry.iec61217`).
+
+    Lateral, longitudinal and vertical along the table-top axes, mm; pitch, roll and the
+    support rotation (yaw), degrees, right-handed as IEC 61217 defines them; the fixed beam line's
+    gantry angle (90° or 270°) that relates SPG's beam frame to the IEC fixed system.
+    """
+
+    __tablename__ = "table_top_corrections"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    iteration_id: Mapped[int] = mapped_column(ForeignKey("positioning_iterations.id"), unique=True)
+    lateral_mm: Mapped[float] = mapped_column(Float)
+    longitudinal_mm: Mapped[float] = mapped_column(Float)
+    vertical_mm: Mapped[float] = mapped_column(Float)
+    pitch_deg: Mapped[float] = mapped_column(Float)
+    roll_deg: Mapped[float] = mapped_column(Float)
+    rotation_deg: Mapped[float] = mapped_column(Float)
+    beam_line_gantry_deg: Mapped[float] = mapped_column(Float)
+
+
+class PlanDicom(Base):
+    """Where an imported plan came from: its DICOM UIDs (``spg plan import``), one key a row."""
+
+    __tablename__ = "plan_dicom"
+    __table_args__ = (UniqueConstraint("plan_id", "key"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    plan_id: Mapped[int] = mapped_column(ForeignKey("plans.id"))
+    key: Mapped[str] = mapped_column(String(64))
+    value: Mapped[str] = mapped_column(Text)
+
+
 class PositioningResult(Base):
     """How a positioning run ended, with the collimator angle λ (§8.4.5)."""
 
@@ -464,4 +499,6 @@ RECORD_TABLES: tuple[str, ...] = (
     "monitoring_summaries",
     "permit_changes",
     "operator_actions",
+    "table_top_corrections",
+    "plan_dicom",
 )

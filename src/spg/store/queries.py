@@ -204,10 +204,29 @@ def plan(session: Session, plan_id: int) -> PlanRecord:
         select(db.PlanItem).where(db.PlanItem.plan_id == row.id).order_by(db.PlanItem.id)
     )
     points = tuple(PlanPoint(i.name, i.kind, (i.x_mm, i.y_mm, i.z_mm)) for i in items)
-    return PlanRecord(row.id, row.created_at, row.patient_id, row.source, points)
+    dicom = {
+        d.key: d.value
+        for d in session.scalars(
+            select(db.PlanDicom).where(db.PlanDicom.plan_id == row.id).order_by(db.PlanDicom.id)
+        )
+    }
+    return PlanRecord(row.id, row.created_at, row.patient_id, row.source, points, dicom)
 
 
-def _iteration(row: db.PositioningIteration) -> PositioningIterationRecord:
+_IEC_KEYS = (
+    "lateral_mm",
+    "longitudinal_mm",
+    "vertical_mm",
+    "pitch_deg",
+    "roll_deg",
+    "rotation_deg",
+    "beam_line_gantry_deg",
+)
+
+
+def _iteration(
+    row: db.PositioningIteration, iec: db.TableTopCorrection | None = None
+) -> PositioningIterationRecord:
     residuals = {
         str(r["id"]): np.asarray(r["v_mm"], dtype=np.float64) for r in row.reference_residuals_mm
     }
@@ -227,17 +246,28 @@ def _iteration(row: db.PositioningIteration) -> PositioningIterationRecord:
         move_translation_mm=None if move is None else np.asarray(move, dtype=np.float64),
         move_alpha_deg=row.move_alpha_deg,
         move_beta_deg=row.move_beta_deg,
+        move_iec61217=None if iec is None else {k: getattr(iec, k) for k in _IEC_KEYS},
     )
 
 
 def positioning(session: Session, run_id: int) -> PositioningRecord:
     """The positioning run ``run_id`` with its iterations in order and its result, if any."""
     run = require(session, db.PositioningRun, run_id, "run_id")
-    rows = session.scalars(
-        select(db.PositioningIteration)
-        .where(db.PositioningIteration.run_id == run.id)
-        .order_by(db.PositioningIteration.number)
+    rows = list(
+        session.scalars(
+            select(db.PositioningIteration)
+            .where(db.PositioningIteration.run_id == run.id)
+            .order_by(db.PositioningIteration.number)
+        )
     )
+    corrections = {
+        c.iteration_id: c
+        for c in session.scalars(
+            select(db.TableTopCorrection).where(
+                db.TableTopCorrection.iteration_id.in_([r.id for r in rows])
+            )
+        )
+    }
     done = session.scalars(
         select(db.PositioningResult).where(db.PositioningResult.run_id == run.id)
     ).first()
@@ -261,7 +291,7 @@ def positioning(session: Session, run_id: int) -> PositioningRecord:
         tolerance_mm=run.tolerance_mm,
         tolerance_deg=run.tolerance_deg,
         max_iterations=run.max_iterations,
-        iterations=tuple(_iteration(r) for r in rows),
+        iterations=tuple(_iteration(r, corrections.get(r.id)) for r in rows),
         result=result,
     )
 

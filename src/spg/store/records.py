@@ -170,6 +170,8 @@ class PlanRecord:
     patient_id: str
     source: str | None
     points: tuple[PlanPoint, ...]
+    #: DICOM provenance of an imported plan (UIDs, beam number); empty otherwise.
+    dicom: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def point(self, name: str) -> PlanPoint:
         """The point called ``name``; :class:`KeyError` if the plan has none."""
@@ -193,6 +195,9 @@ class PositioningIterationRecord:
         Translation commanded (Eq. 8.3-8.5), ``None`` if no move was commanded.
     move_alpha_deg, move_beta_deg : float or None
         Rotations commanded (Eq. 8.6-8.7), degrees.
+    move_iec61217 : mapping of str to float or None
+        The move in IEC 61217 table-top terms (lateral, longitudinal, vertical mm; pitch, roll,
+        rotation deg; the beam line's gantry angle), when recorded.
     """
 
     id: int
@@ -209,6 +214,7 @@ class PositioningIterationRecord:
     move_translation_mm: np.ndarray | None
     move_alpha_deg: float | None
     move_beta_deg: float | None
+    move_iec61217: Mapping[str, float] | None = None
 
 
 @dataclasses.dataclass(frozen=True)

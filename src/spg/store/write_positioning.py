@@ -37,6 +37,7 @@ class PositioningWrites(StoreCore):
         patient_id: str,
         points: Sequence[PlanPoint],
         source: str | None = None,
+        dicom: Mapping[str, str] | None = None,
         at: dt.datetime | None = None,
     ) -> int:
         """Record a patient plan: named points with their scan coordinates (§8.2.2).
@@ -48,6 +49,8 @@ class PositioningWrites(StoreCore):
             Distinct names; ``scan_mm`` finite, mm.
         source : str, optional
             The plan file it was read from.
+        dicom : mapping of str to str, optional
+            DICOM provenance of an imported plan (UIDs, beam number), kept in ``plan_dicom``.
 
         Returns
         -------
@@ -76,6 +79,16 @@ class PositioningWrites(StoreCore):
                 for n, k, c in zip(point_names, kinds, coords, strict=True)
             ]
             rows.append(self._add(session, *items))
+            provenance = [
+                db.PlanDicom(
+                    plan_id=plan.id,
+                    key=text(k, "dicom", max_length=64),
+                    value=text(v, f"dicom.{k}"),
+                )
+                for k, v in (dicom or {}).items()
+            ]
+            if provenance:
+                rows.append(self._add(session, *provenance))
             self._audit(
                 session, "plan", {"id": plan.id, "patient_id": patient, "points": len(items)}, rows
             )
@@ -155,6 +168,7 @@ class PositioningWrites(StoreCore):
         move_translation_mm: ArrayLike | None = None,
         move_alpha_deg: float | None = None,
         move_beta_deg: float | None = None,
+        move_iec61217: Mapping[str, float] | None = None,
         at: dt.datetime | None = None,
     ) -> int:
         """Record one positioning iteration and the move commanded, if any (§8.4.2-8.4.5).
@@ -177,6 +191,10 @@ class PositioningWrites(StoreCore):
         move_translation_mm : (3,) array_like, optional
             Translation sent to the chair (Eq. 8.3-8.5), mm; with ``move_alpha_deg`` and
             ``move_beta_deg`` (Eq. 8.6-8.7), all three or none.
+        move_iec61217 : mapping, optional
+            The same move in IEC 61217 table-top terms (``lateral_mm``, ``longitudinal_mm``,
+            ``vertical_mm``, ``pitch_deg``, ``roll_deg``, ``rotation_deg``,
+            ``beam_line_gantry_deg``); only with a move.
 
         Returns
         -------
@@ -197,6 +215,22 @@ class PositioningWrites(StoreCore):
         ]
         if any(given) and not all(given):
             raise InputError("give the translation and both rotations, or none", field="move")
+        iec: dict[str, float] | None = None
+        if move_iec61217 is not None:
+            if not all(given):
+                raise InputError("IEC 61217 terms need the move they describe", field="move")
+            keys = (
+                "lateral_mm",
+                "longitudinal_mm",
+                "vertical_mm",
+                "pitch_deg",
+                "roll_deg",
+                "rotation_deg",
+                "beam_line_gantry_deg",
+            )
+            if set(move_iec61217) != set(keys):
+                raise InputError(f"expected the keys {', '.join(keys)}", field="move_iec61217")
+            iec = {k: finite(move_iec61217[k], f"move_iec61217.{k}") for k in keys}
         now = self._now(at)
         with self._write("positioning iteration") as session:
             run = self._open_run(session, run_id)
@@ -231,6 +265,8 @@ class PositioningWrites(StoreCore):
                 else finite(move_beta_deg, "move_beta_deg"),
             )
             rows = [self._add(session, row)]
+            if iec is not None:
+                rows.append(self._add(session, db.TableTopCorrection(iteration_id=row.id, **iec)))
             payload = {
                 "id": row.id,
                 "run_id": run.id,

@@ -35,6 +35,11 @@ from spg.errors import InputError, SPGError, StageRefused
 from spg.formats.plan import Plan
 from spg.geometry.alignment import Alignment, align
 from spg.geometry.dlt import DLTCamera
+from spg.geometry.iec61217 import (
+    BEAM_LINE_GANTRY_DEG,
+    TableTopCorrection,
+    table_top_correction,
+)
 from spg.geometry.intersection import intersect
 from spg.geometry.motion import PatientMotion
 from spg.geometry.rotation import rot_z
@@ -107,6 +112,13 @@ class PositioningIteration:
     within_tolerance: bool
     alignment: Alignment
     move: ChairMoveResult | None = None
+
+    @property
+    def iec61217(self) -> TableTopCorrection:
+        """:attr:`alignment` as an IEC 61217 table-top correction: lateral, longitudinal,
+        vertical, pitch, roll, rotation (:mod:`spg.geometry.iec61217`, beam line at gantry 90°).
+        """
+        return table_top_correction(self.alignment.motion)
 
 
 @dataclass(frozen=True)
@@ -193,7 +205,9 @@ def record_plan(ctx: WorkflowContext, plan: Plan) -> int:
             )
         )
     points += [PlanPoint(i, PlanItemKind.ENTRY, _xyz(p)) for i, p in plan.entries_scan.items()]
-    return ctx.store.record_plan(patient_id=plan.patient, points=points, source=plan.source)
+    return ctx.store.record_plan(
+        patient_id=plan.patient, points=points, source=plan.source, dicom=plan.dicom or None
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -475,6 +489,12 @@ def _record_iteration(
         move_translation_mm=None if motion is None else motion.translation,
         move_alpha_deg=None if motion is None else math.degrees(motion.alpha),
         move_beta_deg=None if motion is None else math.degrees(motion.beta),
+        move_iec61217=None
+        if motion is None
+        else {
+            **table_top_correction(motion).degrees(),
+            "beam_line_gantry_deg": BEAM_LINE_GANTRY_DEG,
+        },
     )
 
 
