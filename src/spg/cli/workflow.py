@@ -31,6 +31,7 @@ from spg.workflow.calibration import CameraCalibration, calibrate_room
 from spg.workflow.context import WorkflowContext
 from spg.workflow.positioning import PositioningResult, identify_and_position
 from spg.workflow.references import ReferenceIdentification
+from spg.workflow.registration_export import export_registration, require_dicom_frame
 from spg.workflow.rooms import open_room
 from spg.workflow.system_check import SystemCheck, run_system_check
 
@@ -343,22 +344,41 @@ def position_command(
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
     json_output: JsonOption = False,
+    registration: Annotated[
+        Path | None,
+        typer.Option(
+            "--registration",
+            help="Write the aligned result as a DICOM Spatial Registration (plan imported from "
+            "DICOM).",
+            dir_okay=False,
+        ),
+    ] = None,
 ) -> None:
     """Identify the reference targets and align the patient with the beam (§8.4)."""
     patient_plan = read_plan(plan)
+    if registration is not None:
+        require_dicom_frame(patient_plan)  # fail before anything moves
     naming = _parse_names(name) if name else None
     with _stage_context(config, db, calibrations, seed) as ctx:
         ident, result = identify_and_position(
             ctx, patient_plan, confirmed=yes, operator_ids=naming, entry_id=entry
         )
+    registration_uid = None
+    if registration is not None and result is not None and result.aligned:
+        registration_uid = export_registration(result, registration)
     if json_output:
-        emit_json(
-            {
-                "confirmed": result is not None,
-                "identification": _identification_json(ident),
-                "positioning": None if result is None else _positioning_json(result),
-            }
-        )
+        out: dict[str, Any] = {
+            "confirmed": result is not None,
+            "identification": _identification_json(ident),
+            "positioning": None if result is None else _positioning_json(result),
+        }
+        if registration is not None:
+            out["registration"] = (
+                None
+                if registration_uid is None
+                else {"file": str(registration), "sop_instance_uid": registration_uid}
+            )
+        emit_json(out)
     else:
         _print_identification(ident)
         if result is None and ident.ok:
@@ -368,6 +388,11 @@ def position_command(
             )
         if result is not None:
             _print_positioning(result)
+        if registration_uid is not None:
+            console.print(
+                f"DICOM Spatial Registration written to {registration} ({registration_uid})",
+                soft_wrap=True,
+            )
     if result is None:
         if not json_output:
             why = ident.reason if not ident.ok else "the identification is not confirmed"

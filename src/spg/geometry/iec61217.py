@@ -67,6 +67,7 @@ __all__ = [
     "motion_from_table_top",
     "source_direction_patient",
     "table_top_correction",
+    "table_top_from_matrix",
     "table_top_from_patient",
 ]
 
@@ -231,14 +232,28 @@ def table_top_correction(motion: PatientMotion, gantry: float = _HALF) -> TableT
         ``R_f = F·R·Fᵀ = Rz(θs)·Rx(ψt)·Ry(φt)`` and ``T = Rz(θs)ᵀ·R_f·F·t`` with
         ``F = fixed_from_beam(gantry)``.
     """
+    return table_top_from_matrix(motion.as_matrix(), gantry)
+
+
+def table_top_from_matrix(motion_beam: FloatArray, gantry: float = _HALF) -> TableTopCorrection:
+    """An IEC table-top correction from any rigid motion ``p' = R·p + d`` of the beam frame.
+
+    Parameters
+    ----------
+    motion_beam : (4, 4) array_like
+        Homogeneous motion acting on column vectors (e.g. several chair moves composed).
+    gantry : float
+        The fixed beam line's gantry angle (π/2 or 3π/2).
+    """
+    M = as_array(motion_beam, (4, 4), "motion_beam")
     F = fixed_from_beam(gantry)
-    R = F @ motion.rotation @ F.T
+    R = F @ M[:3, :3] @ F.T
     # R = Rz(θ)·Rx(ψ)·Ry(φ): row 2 is (−cosψ·sinφ, sinψ, cosψ·cosφ), column 1 is
     # (−sinθ·cosψ, cosθ·cosψ, sinψ).
     pitch = math.asin(float(np.clip(R[2, 1], -1.0, 1.0)))
     roll = math.atan2(-R[2, 0], R[2, 2])
     rotation = math.atan2(-R[0, 1], R[1, 1])
-    T = rot_z(rotation).T @ R @ (F @ motion.translation)
+    T = rot_z(rotation).T @ (F @ M[:3, 3])
     return TableTopCorrection(
         lateral_mm=float(T[0]),
         longitudinal_mm=float(T[1]),
