@@ -62,9 +62,7 @@ def test_a_hand_written_plan_has_no_frame_of_reference(make_bench):
         require_dicom_frame(bench.sim.plan)
 
 
-def test_cli_refuses_a_registration_for_a_hand_written_plan_before_anything_moves(
-    tmp_path, capsys
-):
+def test_cli_refuses_a_registration_for_a_hand_written_plan_before_anything_moves(tmp_path, capsys):
     from spg.cli import main
     from spg.formats.plan import write_plan
     from spg.room.head import make_plan, standard_head

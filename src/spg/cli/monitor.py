@@ -25,12 +25,14 @@ from rich.progress import BarColumn, Progress, TextColumn
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.config import load_config
+from spg.devices.igtl import DEFAULT_PORT, IGTLServer, MonitoringStream
 from spg.errors import InputError
 from spg.formats.plan import read_plan
 from spg.report.plots import monitoring_plot
 from spg.store import RecordStore, default_database
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import MonitorStageResult, SimulatedPatient, run_monitor_stage
+from spg.workflow.positioning import PositioningResult
 from spg.workflow.rooms import open_room
 
 
@@ -153,6 +155,14 @@ def monitor_command(
         float, typer.Option("--sim-movement-mm", help="Size of the simulated movement, mm.")
     ] = 3.0,
     json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    igtl: Annotated[
+        bool,
+        typer.Option("--igtl", help=f"Serve OpenIGTLink while monitoring (port {DEFAULT_PORT})."),
+    ] = False,
+    igtl_port: Annotated[
+        int | None,
+        typer.Option("--igtl-port", help="Serve OpenIGTLink on this port (implies --igtl)."),
+    ] = None,
 ) -> None:
     """Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5)."""
     room_config = load_config(config)
@@ -177,6 +187,26 @@ def monitor_command(
     # Ctrl-C is the operator's stop: the loop drops the permit and ends normally.
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
+    server = None
+    if igtl or igtl_port is not None:
+        port = DEFAULT_PORT if igtl_port is None else igtl_port
+        if not 0 < port < 65536:
+            raise InputError(f"{port} is not a TCP port", field="--igtl-port")
+        server = IGTLServer(port)
+    streams: list[MonitoringStream] = []
+
+    def publisher_for(positioned: PositioningResult) -> MonitoringStream | None:
+        last = positioned.last
+        if server is None or last is None:
+            return None
+        stream = MonitoringStream(
+            server,
+            beam_from_scan=last.transform.transform.as_matrix(),
+            tumour_scan_mm=positioned.plan.tumour_scan,
+        )
+        streams.append(stream)
+        return stream
+
     room = open_room(room_config, seed=seed)
     try:
         with (
@@ -205,10 +235,15 @@ def monitor_command(
                     patient=patient,
                     stop=stop.is_set,
                     progress=lambda done: bar.update(task, completed=done),
+                    publisher_for=publisher_for if server is not None else None,
                 )
             finally:
                 interlock.close()
     finally:
+        for stream in streams:
+            stream.close()
+        if server is not None:
+            server.close()
         room.close()
         if main:
             signal.signal(signal.SIGINT, previous)
@@ -222,7 +257,10 @@ def monitor_command(
             movement_frame=s.movement_frame,
         )
     if json_output:
-        emit_json(_result_json(result))
+        out = _result_json(result)
+        if server is not None:
+            out["igtl"] = {"port": server.port, "sent": server.sent, "dropped": server.dropped}
+        emit_json(out)
     else:
         _print(result)
     if s is None:

@@ -17,6 +17,7 @@ from spg.errors import DeviceFault, InputError
 from spg.imaging.window_centring import CentringStatus, ray_status
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
+from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.setup import PreparedMonitoring
 from spg.workflow.monitoring.types import (
     Fault,
@@ -48,6 +49,7 @@ class MonitoringLoop:
         recorder: MonitoringRecorder,
         frame_clock: Callable[[], float] | None,
         progress: Callable[[int], None] | None,
+        publisher: FramePublisher | None = None,
     ) -> None:
         self.rig = rig
         self.interlock = interlock
@@ -59,6 +61,7 @@ class MonitoringLoop:
         self.rec = recorder
         self.frame_clock = frame_clock
         self.progress = progress
+        self.publisher = publisher
         capacity = None if settings.max_frames is None else settings.max_frames + 2
         self.log = FrameLog(capacity)
         self.events: list[MonitoringEvent] = []
@@ -279,12 +282,14 @@ class MonitoringLoop:
             if fault is not None:
                 message = self._describe(fault)
                 note = self._drop(f"{fault.value}: {message}")  # beam off first …
+                self._publish(None, permit_on=False)
                 self._row(index, (t1 - t0) * 1e3, fault)
                 self._hold(index, fault, message + note, frame_row=True)  # … then the records
                 if fault.is_movement:
                     self._follow_truth(index)
                 return
             self.beam_frames += 1
+            self._publish(self._D, permit_on=True)
             self._row(index, (t1 - t0) * 1e3, None)
             if self._dose_complete():
                 self._finish_normally(index, MonitoringEnd.DOSE_COMPLETE, "dose complete")
@@ -295,6 +300,16 @@ class MonitoringLoop:
                 if self.progress is not None:
                     self.progress(log.n)
             index += 1
+
+    def _publish(self, displacements: Any, *, permit_on: bool) -> None:
+        """Hand the frame to the live stream, if any: a copy and a queue append, never a wait."""
+        publisher = self.publisher
+        if publisher is None:
+            return
+        try:
+            publisher.publish(self._stamp, displacements, permit_on)
+        except Exception:  # a broken stream costs its own messages, never the loop or the permit
+            self.publisher = None
 
     def _follow_truth(self, index: int) -> None:
         """After a movement hold that came before the truth crossed the tolerance, keep asking
@@ -369,6 +384,7 @@ class MonitoringLoop:
 
     def shutdown(self, error: BaseException | None) -> None:
         """Every way out: permit off first, then every record written."""
+        self._publish(None, permit_on=False)
         problems = []
         if self.interlock.state is PermitState.ON:
             why = (

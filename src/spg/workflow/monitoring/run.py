@@ -54,12 +54,15 @@ import gc
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
+
 from spg.devices.protocols import CameraRig, Interlock, PermitState
 from spg.errors import InputError, StageRefused
 from spg.geometry.camera import ProjectiveCamera
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import MonitoringRecorder, MonitoringRecords
 from spg.workflow.monitoring.loop import MonitoringLoop
+from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.setup import PreparedMonitoring, prepare_monitoring
 from spg.workflow.monitoring.types import (
     Fault,
@@ -101,6 +104,7 @@ def run_monitoring(
     records: MonitoringRecords | None = None,
     frame_clock: Callable[[], float] | None = None,
     progress: Callable[[int], None] | None = None,
+    publisher: FramePublisher | None = None,
 ) -> MonitoringSummary:
     """Monitor the patient with the beam on until dose, stop or movement (§8.5).
 
@@ -138,6 +142,9 @@ def run_monitoring(
         The clock of the frames' time stamps, for ``max_frame_age_s``.
     progress : callable, optional
         Called with the number of frames done, between frames, after each recorded batch.
+    publisher : FramePublisher, optional
+        A live stream (OpenIGTLink, :mod:`spg.workflow.monitoring.publish`), handed each frame's
+        displacements and the permit state; it never blocks the loop.
 
     Returns
     -------
@@ -168,8 +175,22 @@ def run_monitoring(
     prepared = PreparedMonitoring(cameras, names, reference, thresholds, cfg)
     recorder = MonitoringRecorder(records, interlock)
     loop = MonitoringLoop(
-        rig, interlock, prepared, cfg, permit_reason, stop, truth, recorder, frame_clock, progress
+        rig,
+        interlock,
+        prepared,
+        cfg,
+        permit_reason,
+        stop,
+        truth,
+        recorder,
+        frame_clock,
+        progress,
+        publisher,
     )
+    if publisher is not None:
+        rows = {t: k for k, t in enumerate(reference.target_ids)}
+        expected = np.asarray(reference.targets_beam_mm)[[rows[t] for t in prepared.monitored_ids]]
+        publisher.start(prepared.monitored_ids, expected)
     recorder.start(prepared.monitored_ids, cfg.tolerance_mm, prepared.record_settings(cfg))
     error: BaseException | None = None
     # A collection pause of Python's garbage collector costs up to milliseconds; with automatic

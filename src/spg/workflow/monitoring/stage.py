@@ -29,6 +29,7 @@ from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.room import SimulatedRoom
 from spg.sim.truth import SimulatorTruth
 from spg.workflow.context import WorkflowContext
+from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.run import (
     MonitoringRecords,
     MonitoringReference,
@@ -106,6 +107,7 @@ def monitor_positioned(
     truth: TruthSource | None = None,
     progress: Callable[[int], None] | None = None,
     diameters_mm: FloatArray | float = 8.0,
+    publisher: FramePublisher | None = None,
 ) -> MonitoringSummary:
     """Monitor the patient ``positioned`` left aligned, on the context's devices and records.
 
@@ -143,6 +145,7 @@ def monitor_positioned(
         truth=truth,
         records=MonitoringRecords(ctx.store, positioned.calibration_ids, positioned.run_id),
         progress=progress,
+        publisher=publisher,
     )
     return summary
 
@@ -215,6 +218,7 @@ def run_monitor_stage(
     patient: SimulatedPatient | None = None,
     stop: Callable[[], bool] | None = None,
     progress: Callable[[int], None] | None = None,
+    publisher_for: Callable[[PositioningResult], FramePublisher | None] | None = None,
 ) -> MonitorStageResult:
     """``spg monitor``: (re-)position with ``plan`` if given, then monitor (§8.4.5, §8.5).
 
@@ -237,6 +241,8 @@ def run_monitor_stage(
     patient : SimulatedPatient, optional
     stop, progress : callable, optional
         As for :func:`~spg.workflow.monitoring.run.run_monitoring`.
+    publisher_for : callable, optional
+        Makes the live stream for the aligned positioning (e.g. OpenIGTLink with its pose).
 
     Raises
     ------
@@ -288,6 +294,7 @@ def run_monitor_stage(
             truth=truth,
             progress=progress,
             diameters_mm=diameters,
+            publisher=None if publisher_for is None else publisher_for(positioned),
         )
     finally:
         if sim is not None:
