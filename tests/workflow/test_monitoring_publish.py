@@ -1,4 +1,4 @@
-"""The monitoring loop feeds a live stream: every frame, the permit state, and never its own harm."""
+"""The monitoring loop feeds a live stream: every frame, the permit, and never harms itself."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ class Broken(Recorder):
 
 def test_every_healthy_frame_then_off_at_the_movement():
     rec = Recorder()
-    summary, il, _ = run(shift(np.array([0.0, 0.0, 4.0]), start=12), publisher=rec)
+    summary, _, _ = run(shift(np.array([0.0, 0.0, 4.0]), start=12), publisher=rec)
     assert summary.fault is Fault.TARGET_MOVED
     assert rec.started is not None and len(rec.started[0]) >= 3
     on = [f for f in rec.frames if f[2]]
@@ -44,7 +44,7 @@ def test_every_healthy_frame_then_off_at_the_movement():
 
 def test_a_broken_stream_changes_nothing_for_the_loop():
     healthy, _, _ = run(still)
-    broken, il, _ = run(still, publisher=Broken())
+    broken, _, _ = run(still, publisher=Broken())
     assert broken.end is healthy.end and broken.beam_on_frames == healthy.beam_on_frames
     assert broken.fault is None
 
