@@ -16,7 +16,8 @@ the producer wait.  A client that cannot take a message within ``send_timeout_s`
 
 :class:`MonitoringStream` is what the §8.5 monitoring loop is given: :meth:`~MonitoringStream.
 publish` copies one frame's target displacements (a few dozen floats) and returns; the server
-thread turns them into messages — ``PatientToBeam`` (the patient's rigid pose, PLUS-style
+thread turns the newest of them, at most ``max_rate_hz`` times a second, into messages —
+``PatientToBeam`` (the patient's rigid pose, PLUS-style
 ``<From>To<To>`` names), ``<target>ToBeam`` per monitored target and ``TumourToBeam``, and a
 STRING ``PermitState`` (``ON`` / ``OFF``).
 """
@@ -259,6 +260,10 @@ class MonitoringStream:
         it ``PatientToBeam`` is the motion alone.
     tumour_scan_mm : (3,) array_like, optional
         The tumour in scan mm, for ``TumourToBeam`` (needs ``beam_from_scan``).
+    max_rate_hz : float
+        At most this many frames a second are encoded (3D Slicer redraws at 20-60 Hz); the newest
+        frame wins and the others are counted in :attr:`coalesced`.  Encoding is Python work
+        that holds the interpreter lock, so a lower rate leaves more of it to the loop.
     """
 
     def __init__(
@@ -267,8 +272,14 @@ class MonitoringStream:
         *,
         beam_from_scan: FloatArray | None = None,
         tumour_scan_mm: FloatArray | None = None,
+        max_rate_hz: float = 30.0,
     ) -> None:
+        if not max_rate_hz > 0:
+            raise InputError("must be positive", field="max_rate_hz")
         self.server = server
+        self._period = 1.0 / max_rate_hz
+        self.coalesced = 0
+        self._permit_sent: bool | None = None
         self._pose = None if beam_from_scan is None else as_array(beam_from_scan, (4, 4), "pose")
         self._tumour = None if tumour_scan_mm is None else as_array(tumour_scan_mm, (3,), "tumour")
         self._ids: tuple[str, ...] = ()
@@ -303,6 +314,7 @@ class MonitoringStream:
         self._wake.set()
 
     def _messages(self, stamp: float, d: FloatArray | None, permit_on: bool) -> list[bytes]:
+        self._permit_sent = permit_on
         out = [encode_string("PermitState", "ON" if permit_on else "OFF", stamp)]
         if d is None or not self._ids or not np.all(np.isfinite(d)):
             return out
@@ -324,18 +336,31 @@ class MonitoringStream:
         return out
 
     def _encode(self) -> None:
+        frames = self._frames
         while not self._stop.is_set():
-            self._wake.wait(0.02)
+            self._wake.wait(self._period)
             self._wake.clear()
-            while self._frames:
+            batch = []
+            while frames:
                 try:
-                    stamp, d, permit_on = self._frames.popleft()
+                    batch.append(frames.popleft())
                 except IndexError:
                     break
-                try:
-                    self.server.offer_many(self._messages(stamp, d, permit_on))
-                except Exception:  # a bad frame must not stop the stream
-                    self.dropped_frames += 1
+            if not batch:
+                continue
+            self.coalesced += len(batch) - 1
+            out: list[bytes] = []
+            try:
+                for stamp, _, permit_on in batch[:-1]:  # never lose a change of the permit
+                    if permit_on is not self._permit_sent:
+                        self._permit_sent = permit_on
+                        text = "ON" if permit_on else "OFF"
+                        out.append(encode_string("PermitState", text, stamp))
+                out += self._messages(*batch[-1])
+                self.server.offer_many(out)
+            except Exception:  # a bad frame must not stop the stream
+                self.dropped_frames += 1
+            time.sleep(self._period)
 
     def close(self) -> None:
         """Send what is queued, then stop the encoder thread (the server stays open)."""
