@@ -68,3 +68,14 @@ def test_unknown_entry_and_missing_file(tmp_path):
         plan.entry("E9")
     with pytest.raises(InputError, match="no such file"):
         read_plan(tmp_path / "absent.txt")
+
+
+def test_dicom_provenance_lines_round_trip_and_errors():
+    text = GOOD + "dicom plan-uid 1.2.3\ndicom beam-number 2\n"
+    plan = parse_plan(text, "p.txt")
+    assert plan.dicom == {"plan-uid": "1.2.3", "beam-number": "2"}
+    assert parse_plan(format_plan(plan)).dicom == plan.dicom
+    with pytest.raises(InputError, match=r"line 11: expected 'dicom KEY VALUE'"):
+        parse_plan(GOOD + "dicom colour red\n", "p.txt")
+    with pytest.raises(InputError, match="line 12: dicom plan-uid is given twice"):
+        parse_plan(GOOD + "dicom plan-uid 1\ndicom plan-uid 2\n", "p.txt")
