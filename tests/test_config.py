@@ -228,3 +228,19 @@ def test_the_documented_example_is_valid(tmp_path: Path) -> None:
     assert blocks, "docs/CONFIG.md has no toml example"
     for block in blocks:
         parse_config(tomllib.loads(block), source="docs/CONFIG.md", base=tmp_path)
+
+
+def test_igtl_table_turns_the_stream_on(tmp_path: Path) -> None:
+    """REQ-CONFIG-VALIDATE: [igtl] is optional; absent means off."""
+    assert load_config(None).igtl is None
+    path = tmp_path / "room.toml"
+    path.write_text("[igtl]\nport = 18945\n")
+    config = load_config(path)
+    assert config.igtl is not None and config.igtl.port == 18945
+    assert config.igtl.host == "127.0.0.1"
+    path.write_text("[igtl]\nport = 0\n")
+    with pytest.raises(InputError, match=r"igtl\.port"):
+        load_config(path)
+    path.write_text("[igtl]\ncolour = 1\n")
+    with pytest.raises(InputError, match="colour"):
+        load_config(path)

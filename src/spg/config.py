@@ -24,6 +24,7 @@ __all__ = [
     "CameraKind",
     "CameraPreset",
     "ChairKind",
+    "IGTLConfig",
     "InterlockKind",
     "ModbusInterlockConfig",
     "RoomConfig",
@@ -191,6 +192,17 @@ class Tolerances:
     max_positioning_moves: int = 5  # §8.4.5: iterations before positioning gives up
 
 
+@dataclass(frozen=True)
+class IGTLConfig:
+    """OpenIGTLink while monitoring (``[igtl]``; off when the table is absent, docs/INTEROP.md).
+
+    ``port`` (default 18944) and ``host``, the interface to listen on (default the loopback).
+    """
+
+    port: int = 18944
+    host: str = "127.0.0.1"
+
+
 ChairConfig = SimChairConfig | SerialChairConfig
 InterlockConfig = SimInterlockConfig | ModbusInterlockConfig | SerialInterlockConfig
 
@@ -218,6 +230,8 @@ class RoomConfig:
     stations : tuple of StationConfig
         Stations defined in the file, replacing or adding to the layout's.
     tolerances : Tolerances
+    igtl : IGTLConfig or None
+        OpenIGTLink while monitoring; None (no ``[igtl]`` table) is off.
     """
 
     source: str = "<default>"
@@ -228,6 +242,7 @@ class RoomConfig:
     cameras: tuple[CameraConfig, ...] = field(default_factory=_default_cameras)
     stations: tuple[StationConfig, ...] = ()
     tolerances: Tolerances = field(default_factory=Tolerances)
+    igtl: IGTLConfig | None = None
 
     @property
     def simulated(self) -> bool:
@@ -534,6 +549,13 @@ def parse_config(
             )
         seen_channels[camera.channel] = camera.name
     tolerances = _parse_tolerances(root.table("tolerances"))
+    igtl = None
+    if root.has("igtl"):
+        t = root.table("igtl")
+        igtl = IGTLConfig(
+            port=t.integer("port", 18944, 1, 65535), host=t.string("host", "127.0.0.1")
+        )
+        t.done("[igtl]")
     root.done()
     return RoomConfig(
         source=source,
@@ -544,6 +566,7 @@ def parse_config(
         cameras=cameras,
         stations=stations,
         tolerances=tolerances,
+        igtl=igtl,
     )
 
 

@@ -4,9 +4,13 @@
 from __future__ import annotations
 
 import json
+import socket
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
+import pyigtl
 import pytest
 
 from spg.cli import main
@@ -39,6 +43,19 @@ def room(tmp_path_factory) -> dict[str, Path]:
     return paths
 
 
+def _igtl_messages(data: bytes) -> list[tuple[str, str, bytes]]:
+    """(type, device, body) of each OpenIGTLink message in a byte stream, checked with pyigtl's
+    header parser."""
+    out = []
+    while len(data) >= 58:
+        header = pyigtl.MessageBase.parse_header(data[:58])
+        size = header["body_size"]
+        out.append((header["message_type"], header["device_name"], data[58 : 58 + size]))
+        data = data[58 + size :]
+    assert data == b""
+    return out
+
+
 def _run(room, *args: str, capsys=None) -> tuple[int, str, str]:
     code = main([*args, "--config", str(room["config"]), "--db", str(room["db"])])
     if capsys is None:
@@ -63,6 +80,26 @@ def test_monitor_is_refused_until_positioned(room, capsys):
 
 def test_monitor_holds_the_beam_on_movement(room, capsys):
     png = room["dir"] / "trace.png"
+    with socket.socket() as s:  # a free port for the OpenIGTLink stream
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    received: list[bytes] = []
+
+    def listen() -> None:  # as 3D Slicer would: connect once the server listens, read it all
+        for _ in range(6000):
+            try:
+                conn = socket.create_connection(("127.0.0.1", port), timeout=0.1)
+            except OSError:
+                time.sleep(0.01)
+                continue
+            with conn:
+                conn.settimeout(30)
+                while chunk := conn.recv(65536):
+                    received.append(chunk)
+            return
+
+    reader = threading.Thread(target=listen, daemon=True)
+    reader.start()
     code, out, err = _run(
         room,
         "monitor",
@@ -76,14 +113,23 @@ def test_monitor_holds_the_beam_on_movement(room, capsys):
         "--plot",
         str(png),
         "--json",
+        "--igtl-port",
+        str(port),
         capsys=capsys,
     )
+    reader.join(timeout=30)
+    messages = _igtl_messages(b"".join(received))
+    permits = [body[4:].decode() for kind, name, body in messages if name == "PermitState"]
+    poses = [body for kind, name, body in messages if name == "PatientToBeam"]
+    assert permits and permits[-1] == "OFF"  # the hold reached 3D Slicer
+    assert "ON" in permits and poses and all(len(p) == 48 for p in poses)
     assert code == 1, err
     assert "spg: beam held: " in err
     data = json.loads(out)
     assert data["positioning"]["outcome"] == "aligned"
     m = data["monitoring"]
-    assert m["end"] == "movement" and m["false_holds"] == 0
+    assert data["igtl"]["port"] == port and data["igtl"]["sent"] > 0
+    assert m["end"] == "movement" and m["false_holds"] == 0, m
     assert m["beam_off_frame"] - m["movement_frame"] <= 1
     assert png.stat().st_size > 1000
     with RecordStore.open(room["db"], create=False) as store:

@@ -188,11 +188,16 @@ def monitor_command(
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
     server = None
-    if igtl or igtl_port is not None:
-        port = DEFAULT_PORT if igtl_port is None else igtl_port
+    configured = room_config.igtl
+    if igtl or igtl_port is not None or configured is not None:
+        port = (
+            igtl_port
+            if igtl_port is not None
+            else (configured.port if configured is not None else DEFAULT_PORT)
+        )
         if not 0 < port < 65536:
             raise InputError(f"{port} is not a TCP port", field="--igtl-port")
-        server = IGTLServer(port)
+        server = IGTLServer(port, configured.host if configured is not None else "127.0.0.1")
     streams: list[MonitoringStream] = []
 
     def publisher_for(positioned: PositioningResult) -> MonitoringStream | None:

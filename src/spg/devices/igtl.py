@@ -230,8 +230,12 @@ class IGTLServer:
             except OSError:
                 self._forget(conn)
 
-    def close(self) -> None:
-        """Stop the server thread and close every connection."""
+    def close(self, flush_s: float = 0.5) -> None:
+        """Send what is queued (at most ``flush_s``), stop the thread, close the connections."""
+        deadline = time.monotonic() + flush_s
+        while self._queue and self.clients and time.monotonic() < deadline:
+            self._wake.set()
+            time.sleep(0.005)
         self._stop.set()
         self._wake.set()
         self._thread.join(timeout=2.0)
