@@ -143,6 +143,11 @@ class IGTLServer:
         self._thread.start()
 
     @property
+    def queue_size(self) -> int:
+        """The most messages kept waiting."""
+        return int(self._queue.maxlen or 0)
+
+    @property
     def clients(self) -> int:
         """Clients connected now."""
         with self._lock:
