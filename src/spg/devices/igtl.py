@@ -294,7 +294,7 @@ class MonitoringStream:
         self._ids: tuple[str, ...] = ()
         self._expected = np.zeros((0, 3))
         self._frames: collections.deque[tuple[float, FloatArray | None, bool]] = collections.deque(
-            maxlen=server._queue.maxlen
+            maxlen=server.queue_size
         )
         self._wake = threading.Event()
         self._stop = threading.Event()
