@@ -10,7 +10,6 @@ File format (plain text, ``#`` comments, whitespace- or comma-separated, mm in t
     tumour     T     3.10   10.20 -20.00
     second-tumour T2 3.10   30.20 -20.00
     entry      E1   80.00   15.00 -10.00
-    dicom      plan-uid  1.2.826.0.1.3680043.8.498.1
 
 ``patient`` (once), ``reference`` (at least three; the similarity transform needs three
 non-collinear points, four or more give redundancy), ``tumour`` (exactly one), ``second-tumour``
@@ -21,21 +20,22 @@ naming the file and line.
 A plan imported from DICOM RT (``spg plan import``) keeps where it came from in ``dicom KEY
 VALUE`` lines (each key at most once): ``sop-class-uid``, ``plan-uid`` (the RT Plan's SOP Instance
 UID), ``frame-of-reference-uid``, ``structure-set-uid``, ``beam-number``, ``patient-position``.
-They travel into the records with the plan.
+They travel into the records with the plan.  The :class:`~spg.room.plan.Plan` itself is domain
+data of :mod:`spg.room`; this module reads and writes it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from spg.errors import InputError
-from spg.formats.points import data_lines, parse_numbers, read_text
+from spg.formats.text import data_lines, expect_fields, new_id, parse_numbers, read_text
 from spg.geometry.validate import FloatArray
+from spg.room.plan import Plan
 
-__all__ = ["DICOM_KEYS", "Plan", "format_plan", "parse_plan", "read_plan", "write_plan"]
+__all__ = ["DICOM_KEYS", "format_plan", "parse_plan", "read_plan", "write_plan"]
 
 _KINDS = ("reference", "tumour", "second-tumour", "entry")
 #: Keys of the ``dicom KEY VALUE`` provenance lines.
@@ -47,64 +47,6 @@ DICOM_KEYS = (
     "beam-number",
     "patient-position",
 )
-
-
-@dataclass(frozen=True)
-class Plan:
-    """A validated patient plan (scan frame, mm).
-
-    Attributes
-    ----------
-    patient : str
-    reference_ids : tuple of str
-    references_scan : (N, 3) ndarray, mm
-    tumour_id : str
-    tumour_scan : (3,) ndarray, mm
-    second_tumour_id : str or None
-    second_tumour_scan : (3,) ndarray or None, mm
-    entries_scan : dict of str to (3,) ndarray, mm
-    source : str
-    dicom : dict of str to str
-        DICOM provenance (keys of :data:`DICOM_KEYS`); empty for a hand-written plan.
-    """
-
-    patient: str
-    reference_ids: tuple[str, ...]
-    references_scan: FloatArray
-    tumour_id: str
-    tumour_scan: FloatArray
-    second_tumour_id: str | None
-    second_tumour_scan: FloatArray | None
-    entries_scan: dict[str, FloatArray]
-    source: str = "<plan>"
-    dicom: dict[str, str] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if len(self.reference_ids) < 3:
-            raise InputError(
-                f"a plan needs at least 3 reference targets, found {len(self.reference_ids)}",
-                source=self.source,
-            )
-        if not self.entries_scan:
-            raise InputError("a plan needs at least one entry point", source=self.source)
-        refs = np.asarray(self.references_scan, dtype=float)
-        centred = refs - refs.mean(axis=0)
-        if np.linalg.matrix_rank(centred, tol=1.0) < 2:
-            raise InputError(
-                "the reference targets are (nearly) collinear: they cannot define a transform",
-                source=self.source,
-            )
-
-    def entry(self, entry_id: str | None = None) -> tuple[str, FloatArray]:
-        """The entry point ``entry_id`` (default: the first in the file)."""
-        if entry_id is None:
-            entry_id = next(iter(self.entries_scan))
-        if entry_id not in self.entries_scan:
-            raise InputError(
-                f"no entry point {entry_id!r}; the plan has {', '.join(self.entries_scan)}",
-                source=self.source,
-            )
-        return entry_id, self.entries_scan[entry_id]
 
 
 def parse_plan(text: str, source: str = "<plan>") -> Plan:
@@ -142,21 +84,10 @@ def parse_plan(text: str, source: str = "<plan>") -> Plan:
                 source=source,
                 line=number,
             )
-        if len(fields) != 5:
-            raise InputError(
-                f"expected '{keyword} ID X Y Z', found {len(fields)} field(s)",
-                source=source,
-                line=number,
-            )
+        expect_fields(fields, 5, f"'{keyword} ID X Y Z'", source=source, line=number)
         point_id = fields[1]
-        if point_id in seen:
-            raise InputError(
-                f"duplicate id {point_id!r} (first on line {seen[point_id]})",
-                source=source,
-                line=number,
-            )
+        new_id(seen, point_id, source=source, line=number)
         values = parse_numbers(fields[2:], first_position=3, source=source, line=number)
-        seen[point_id] = number
         if keyword == "reference":
             refs.append((point_id, values))
         elif keyword == "tumour":
