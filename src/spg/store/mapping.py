@@ -73,10 +73,24 @@ def from_row(record: type[R], row: Any, **given: Any) -> R:
     row : ORM row
         The stored row; each field not in ``given`` is read from its column of the same name.
     **given
-        Fields that have no column of their name (already converted).
+        Fields that have no column of their name (already converted).  A field with a default
+        that is neither given nor a column of the row keeps its default (a record field that a
+        later revision added in a table of its own).
     """
     values = dict(given)
+    defaults = _defaulted(record)
     for name, convert in _fields(record):
         if name not in values:
+            if name in defaults and not hasattr(row, name):
+                continue
             values[name] = convert(getattr(row, name))
     return record(**values)
+
+
+def _defaulted(record: type) -> frozenset[str]:
+    """The fields of ``record`` that have a default value."""
+    return frozenset(
+        f.name
+        for f in dataclasses.fields(record)
+        if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+    )
