@@ -19,6 +19,7 @@ from spg.cli import (  # noqa: F401
     imaging,
     monitor,
     plan,
+    qa,
     report,
     workflow,
 )

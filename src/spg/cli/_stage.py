@@ -11,8 +11,11 @@ from typing import Annotated
 import typer
 
 from spg.assembly.rooms import open_stage
+from spg.cli._render import err_console
 from spg.config import load_config
+from spg.store import RecordStore
 from spg.workflow.context import WorkflowContext
+from spg.workflow.qa_gate import qa_notice
 
 __all__ = [
     "CalibrationsOption",
@@ -22,6 +25,7 @@ __all__ = [
     "SeedOption",
     "num",
     "stage_context",
+    "warn_failed_daily_qa",
 ]
 
 ConfigOption = Annotated[
@@ -57,7 +61,15 @@ def stage_context(
 ) -> Iterator[WorkflowContext]:
     """Open the configured room and the records, and continue the recorded session."""
     with open_stage(load_config(config), db=db, calibrations=calibrations, seed=seed) as stage:
+        warn_failed_daily_qa(stage.context.store)
         yield stage.context
+
+
+def warn_failed_daily_qa(store: RecordStore) -> None:
+    """Show an unacknowledged failed daily QA first, on standard error (docs/QA.md)."""
+    notice = qa_notice(store)
+    if notice is not None:
+        err_console.print(f"[yellow]warning:[/yellow] {notice}", soft_wrap=True)
 
 
 def num(value: float | None, digits: int = 3) -> str:

@@ -24,6 +24,7 @@ from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.assembly.rooms import open_stage
 from spg.cli._render import console, emit_json, err_console
+from spg.cli._stage import warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
 from spg.devices.igtl import DEFAULT_PORT, IGTLServer, MonitoringStream
@@ -208,6 +209,7 @@ def monitor_command(
             ) as bar,
         ):
             task = bar.add_task("monitoring", total=None)
+            warn_failed_daily_qa(stage.context.store)
             interlock = stage.room.interlock()
             try:
                 result = run_monitor_stage(

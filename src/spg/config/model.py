@@ -11,6 +11,7 @@ import enum
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from spg.config.qa import QATolerances
 from spg.room.chair import ChairAxes
 from spg.room.presets import LayoutName
 
@@ -229,6 +230,8 @@ class RoomConfig:
     tolerances : Tolerances
     igtl : IGTLConfig or None
         OpenIGTLink while monitoring; None (no ``[igtl]`` table) is off.
+    qa : QATolerances
+        The QA programme's tolerances (``[qa]``, :mod:`spg.config.qa`).
     """
 
     source: str = "<default>"
@@ -240,6 +243,7 @@ class RoomConfig:
     stations: tuple[StationConfig, ...] = ()
     tolerances: Tolerances = field(default_factory=Tolerances)
     igtl: IGTLConfig | None = None
+    qa: QATolerances = field(default_factory=QATolerances)
 
     @property
     def simulated(self) -> bool:

@@ -32,6 +32,7 @@ from spg.config.model import (
     default_cameras,
     default_config,
 )
+from spg.config.qa import parse_qa
 from spg.errors import InputError
 from spg.room.chair import ChairAxes
 from spg.room.presets import LayoutName, layout
@@ -119,6 +120,18 @@ class _Table:
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise self.error(name, "must be a list of strings")
         return list(value)
+
+    def numbers(self, name: str, default: tuple[float, ...], lo: float, hi: float) -> list[float]:
+        value = self._take(name, list(default))
+        if (
+            not isinstance(value, list)
+            or not value
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        ):
+            raise self.error(name, f"must be a non-empty list of numbers, got {value!r}")
+        if not all(math.isfinite(v) and lo <= v <= hi for v in value):
+            raise self.error(name, f"every value must be within {lo:g}..{hi:g}, got {value}")
+        return [float(v) for v in value]
 
     def done(self, context: str = "") -> None:
         """Raise on the first key nobody took."""
@@ -334,6 +347,7 @@ def parse_config(
             port=t.integer("port", 18944, 1, 65535), host=t.string("host", "127.0.0.1")
         )
         t.done("[igtl]")
+    qa = parse_qa(root.table("qa"))
     root.done()
     return RoomConfig(
         source=source,
@@ -345,6 +359,7 @@ def parse_config(
         stations=stations,
         tolerances=tolerances,
         igtl=igtl,
+        qa=qa,
     )
 
 

@@ -523,4 +523,8 @@ RECORD_TABLES: tuple[str, ...] = (
     "operator_actions",
     "table_top_corrections",
     "plan_dicom",
+    # The QA programme (spg.store.db_qa, migration 0004_qa).
+    "qa_runs",
+    "qa_results",
+    "qa_acknowledgements",
 )
