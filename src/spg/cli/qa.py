@@ -39,12 +39,13 @@ ConfigOption = Annotated[
     typer.Option("--config", help="room.toml (default: the fully simulated room).", dir_okay=False),
 ]
 DbOption = Annotated[
-    Path | None,
+    str | None,
     typer.Option(
-        "--db", help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-        dir_okay=False,
+        "--db",
+        help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
+        "(default: $SPG_DB, else ./spg-records.sqlite).",
     ),
-]  # fmt: skip
+]
 CalibrationsOption = Annotated[
     Path | None,
     typer.Option(
@@ -77,14 +78,14 @@ OperatorOption = Annotated[str, typer.Option("--operator", help="Who runs the QA
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
 
 
-def _database(db: Path | None) -> Path:
+def _database(db: str | None) -> Path | str:
     return db if db is not None else default_database()
 
 
 def _run(
     frequency: Frequency,
     config: Path | None,
-    db: Path | None,
+    db: str | None,
     calibrations: Path | None,
     seed: int,
     tests: list[str] | None,

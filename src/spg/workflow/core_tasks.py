@@ -139,7 +139,7 @@ def read_cameras(
 def check_against_survey(
     control: Path, ids: tuple[str, ...], result: Intersections, tables: list[PointTable]
 ) -> tuple[list[str], ControlCheck | None]:
-    """Compare the intersected targets with the surveyed control (surveyed − computed)."""
+    """Compare the intersected targets with the surveyed control (intersected − surveyed)."""
     surveyed = read_points(control, 3)
     known = set(surveyed.ids)
     for table in tables:  # every observed target must be a control target (§9.1)

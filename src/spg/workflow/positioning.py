@@ -45,6 +45,7 @@ from spg.workflow.determination import (
     expected_after_move,
     reobserve,
 )
+from spg.workflow.operator import Ask, Unattended
 from spg.workflow.qa_gate import require_daily_qa
 from spg.workflow.references import (
     OperatorNaming,
@@ -128,6 +129,15 @@ class PositioningResult:
         return np.zeros((0, 3)) if last is None else last.references_beam_mm
 
 
+def _describe_motion(motion: PatientMotion) -> str:
+    """The chair move as the operator reads it: mm and degrees."""
+    t = np.asarray(motion.translation, dtype=np.float64)
+    return (
+        f"X {t[0]:+.2f}, Y {t[1]:+.2f}, Z {t[2]:+.2f} mm, "
+        f"α {math.degrees(motion.alpha):+.2f}°, β {math.degrees(motion.beta):+.2f}°"
+    )
+
+
 def _xyz(p: FloatArray) -> tuple[float, float, float]:
     return (float(p[0]), float(p[1]), float(p[2]))
 
@@ -206,6 +216,9 @@ def position_patient(
     assert check is not None and check.passed  # the session said so
     cfg = ctx.settings
     plan_id = record_plan(ctx, plan)
+    fraction_id = ctx.store.open_fraction(
+        plan_id=plan_id, room=ctx.room_name, operator=ctx.operator
+    )
     run_id = ctx.store.start_positioning(
         plan_id=plan_id,
         system_check_id=check.id,
@@ -213,6 +226,8 @@ def position_patient(
         tolerance_mm=cfg.positioning_mm,
         tolerance_deg=cfg.positioning_deg,
         max_iterations=cfg.max_positioning_moves + 1,
+        fraction_id=fraction_id,
+        operator=ctx.operator,
     )
     ctx.record_action(
         "positioning: identification confirmed",
@@ -255,6 +270,11 @@ def position_patient(
                 break
             motion = it.alignment.motion
             _record_iteration(ctx, run_id, it, motion)
+            ctx.confirm(
+                Ask.CONFIRM_MOVE,
+                f"determination {number}: tumour {it.tumour_error_mm:.2f} mm from the isocentre; "
+                f"move by {_describe_motion(motion)}",
+            )
             move = move_chair(ctx, motion, run_id=run_id)  # §8.4.4
             iterations.append(replace(it, move=move))
             if progress is not None:
@@ -332,17 +352,32 @@ def identify_and_position(
     confirmed: bool,
     operator_ids: OperatorNaming | None = None,
     entry_id: str | None = None,
+    progress: Callable[[PositioningIteration], None] | None = None,
 ) -> tuple[ReferenceIdentification, PositioningResult | None]:
     """Name the reference targets and, if the operator confirmed, position the patient.
 
     The command line's form of §8.4.1-8.4.5: the naming is always returned so that it can be
-    shown; positioning runs only with ``confirmed`` and a naming that was found.
+    shown; positioning runs only with a naming that was found, confirmed by ``confirmed`` or, when
+    not, by the operator's answer (``ctx.asks``; an unattended run does not confirm for them).
 
     Returns
     -------
     (ReferenceIdentification, PositioningResult or None)
     """
+    ctx.confirm(Ask.SEAT_PATIENT, f"patient {plan.patient}, plan {plan.source or '-'}")
     identification = identify_references(ctx, plan, operator_ids=operator_ids)
-    if not confirmed or not identification.ok:
+    if not identification.ok:
         return identification, None
-    return identification, position_patient(ctx, plan, identification.confirm(), entry_id=entry_id)
+    if not confirmed:
+        if isinstance(ctx.asks, Unattended):
+            return identification, None  # nobody to ask: shown, not confirmed
+        try:
+            ctx.confirm(
+                Ask.CONFIRM_IDENTIFICATION,
+                f"reference targets {', '.join(identification.ids)}",
+            )
+        except StageRefused:
+            return identification, None  # shown, not confirmed: nothing is positioned
+    return identification, position_patient(
+        ctx, plan, identification.confirm(), entry_id=entry_id, progress=progress
+    )

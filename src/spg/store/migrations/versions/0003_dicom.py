@@ -4,7 +4,7 @@ Two new append-only tables (issue 12); existing tables are unchanged, so the aud
 rows written before this revision still verify.
 
 Revision ID: 0003_dicom
-Revises: 0004_qa (after the QA tables on main; the ids are names, not an order)
+Revises: 0006_clinic (after the QA and clinic tables on main; the ids are names, not an order)
 Create Date: 2026-12-17 05:00:00
 """
 
@@ -16,7 +16,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0003_dicom"
-down_revision: str | Sequence[str] | None = "0004_qa"
+down_revision: str | Sequence[str] | None = "0006_clinic"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
