@@ -18,8 +18,9 @@ DICOM = {"plan-uid": "1.2.826.0.1.3680043.8.498.5", "beam-number": "1"}
 def test_plan_dicom_is_kept_and_audited(store: RecordStore) -> None:
     plan = store.record_plan(patient_id="P", points=POINTS, source="plan.txt", dicom=DICOM)
     assert dict(store.plan(plan).dicom) == DICOM
-    other = store.record_plan(patient_id="P", points=POINTS)
-    assert dict(store.plan(other).dicom) == {}
+    hand_written = [*POINTS[:2], PlanPoint("E2", PlanItemKind.ENTRY, (5.0, 2.0, 90.0))]
+    other = store.record_plan(patient_id="P", points=hand_written)
+    assert other != plan and dict(store.plan(other).dicom) == {}
     assert store.verify().ok
 
 

@@ -15,6 +15,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
+from spg.store.append_only import refuse_changes
+
 revision: str = "0003_dicom"
 down_revision: str | Sequence[str] | None = "0006_clinic"
 branch_labels: str | Sequence[str] | None = None
@@ -56,12 +58,7 @@ def upgrade() -> None:
         sa.UniqueConstraint("plan_id", "key", name=op.f("uq_plan_dicom_plan_id_key")),
     )
     for table in APPEND_ONLY:
-        for statement in ("UPDATE", "DELETE"):
-            op.execute(
-                f"CREATE TRIGGER {table}_no_{statement.lower()} BEFORE {statement} ON {table} "
-                f"BEGIN SELECT RAISE(ABORT, '{table} is append-only: "
-                f"SPG records are never changed or deleted'); END"
-            )
+        refuse_changes(table)
 
 
 def downgrade() -> None:
