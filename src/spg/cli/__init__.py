@@ -10,10 +10,10 @@ import sys
 
 # Command modules, imported for their registration side effect: add yours to this list.  The
 # order is the order of ``spg --help``: the treatment's stages first (calibrate-room,
-# system-check, position, monitor, demo: spg.cli.workflow registers them in that order), then
-# the records, the devices, and the single photogrammetric tools.
+# system-check, position, monitor, demo: spg.cli.workflow registers them in that order), the
+# console, then the records, the devices, and the single photogrammetric tools.
 # isort: off
-from spg.cli import _render, workflow  # noqa: F401
+from spg.cli import _render, workflow, console  # noqa: F401
 from spg.cli import records, report, audit  # noqa: F401
 from spg.cli import qa, devices  # noqa: F401
 from spg.cli import calibrate, core_commands, imaging, bundle  # noqa: F401

@@ -44,6 +44,7 @@ from spg.store.records import (
     SystemCheckRecord,
 )
 from spg.store.write_calibration import CalibrationWrites
+from spg.store.write_console import ConsoleWrites
 from spg.store.write_monitoring import MonitoringWrites
 from spg.store.write_positioning import PositioningWrites
 from spg.store.write_qa import QAWrites
@@ -61,7 +62,7 @@ __all__ = [
 DEFAULT_DATABASE = "spg-records.sqlite"
 
 
-class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites, QAWrites):
+class RecordStore(CalibrationWrites, PositioningWrites, MonitoringWrites, QAWrites, ConsoleWrites):
     """SPG's treatment records in one SQLite file, with a hash-chained audit log.
 
     Open it with :meth:`open`; use it as a context manager or call :meth:`close`.

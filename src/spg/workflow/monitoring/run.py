@@ -70,6 +70,7 @@ from spg.workflow.monitoring.types import (
     MonitoringReference,
     MonitoringSettings,
     MonitoringSummary,
+    Publisher,
     TruthSource,
 )
 from spg.workflow.session import Session, Stage
@@ -105,6 +106,7 @@ def run_monitoring(
     frame_clock: Callable[[], float] | None = None,
     progress: Callable[[int], None] | None = None,
     publisher: FramePublisher | None = None,
+    publish: Publisher | None = None,
 ) -> MonitoringSummary:
     """Monitor the patient with the beam on until dose, stop or movement (§8.5).
 
@@ -145,6 +147,10 @@ def run_monitoring(
     publisher : FramePublisher, optional
         A live stream (OpenIGTLink, :mod:`spg.workflow.monitoring.publish`), handed each frame's
         displacements and the permit state; it never blocks the loop.
+    publish : callable, optional
+        Called with a :class:`~spg.workflow.monitoring.types.FramePublication` after every
+        decided frame (after the permit action), from the loop's thread; it must not wait (the
+        console stores it in a latest-value slot).
 
     Returns
     -------
@@ -186,6 +192,7 @@ def run_monitoring(
         frame_clock,
         progress,
         publisher,
+        publish,
     )
     if publisher is not None:
         rows = {t: k for k, t in enumerate(reference.target_ids)}

@@ -37,6 +37,7 @@ from spg.workflow.monitoring.run import (
     TruthSource,
     monitor_session,
 )
+from spg.workflow.monitoring.types import Publisher
 from spg.workflow.positioning import PositioningResult, identify_and_position
 from spg.workflow.qa_gate import require_daily_qa
 from spg.workflow.references import ReferenceIdentification
@@ -113,6 +114,7 @@ def monitor_positioned(
     progress: Callable[[int], None] | None = None,
     diameters_mm: FloatArray | float = 8.0,
     publisher: FramePublisher | None = None,
+    publish: Publisher | None = None,
 ) -> MonitoringSummary:
     """Monitor the patient ``positioned`` left aligned, on the context's devices and records.
 
@@ -152,6 +154,7 @@ def monitor_positioned(
         records=MonitoringRecords(ctx.store, positioned.calibration_ids, positioned.run_id),
         progress=progress,
         publisher=publisher,
+        publish=publish,
     )
     return summary
 
