@@ -17,6 +17,7 @@ from spg.cli import _render, workflow, console  # noqa: F401
 from spg.cli import records, report, audit  # noqa: F401
 from spg.cli import qa, devices  # noqa: F401
 from spg.cli import calibrate, core_commands, imaging, bundle  # noqa: F401
+from spg.cli import plan  # noqa: F401
 
 # isort: on
 from spg.cli.app import app

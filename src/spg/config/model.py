@@ -21,6 +21,7 @@ __all__ = [
     "CameraPreset",
     "ChairConfig",
     "ChairKind",
+    "IGTLConfig",
     "InterlockConfig",
     "InterlockKind",
     "ModbusInterlockConfig",
@@ -188,6 +189,17 @@ class Tolerances:
     max_positioning_moves: int = 5  # §8.4.5: iterations before positioning gives up
 
 
+@dataclass(frozen=True)
+class IGTLConfig:
+    """OpenIGTLink while monitoring (``[igtl]``; off when the table is absent, docs/INTEROP.md).
+
+    ``port`` (default 18944) and ``host``, the interface to listen on (default the loopback).
+    """
+
+    port: int = 18944
+    host: str = "127.0.0.1"
+
+
 ChairConfig = SimChairConfig | SerialChairConfig
 InterlockConfig = SimInterlockConfig | ModbusInterlockConfig | SerialInterlockConfig
 
@@ -216,6 +228,8 @@ class RoomConfig:
     stations : tuple of StationConfig
         Stations defined in the file, replacing or adding to the layout's.
     tolerances : Tolerances
+    igtl : IGTLConfig or None
+        OpenIGTLink while monitoring; None (no ``[igtl]`` table) is off.
     qa : QATolerances
         The QA programme's tolerances (``[qa]``, :mod:`spg.config.qa`).
     """
@@ -228,6 +242,7 @@ class RoomConfig:
     cameras: tuple[CameraConfig, ...] = field(default_factory=default_cameras)
     stations: tuple[StationConfig, ...] = ()
     tolerances: Tolerances = field(default_factory=Tolerances)
+    igtl: IGTLConfig | None = None
     qa: QATolerances = field(default_factory=QATolerances)
 
     @property

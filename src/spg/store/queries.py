@@ -184,30 +184,67 @@ def plan(session: Session, plan_id: int) -> PlanRecord:
         select(db.PlanItem).where(db.PlanItem.plan_id == row.id).order_by(db.PlanItem.id)
     )
     points = tuple(PlanPoint(i.name, i.kind, (i.x_mm, i.y_mm, i.z_mm)) for i in items)
-    return from_row(PlanRecord, row, points=points)
+    dicom = {
+        d.key: d.value
+        for d in session.scalars(
+            select(db.PlanDicom).where(db.PlanDicom.plan_id == row.id).order_by(db.PlanDicom.id)
+        )
+    }
+    return from_row(PlanRecord, row, points=points, dicom=dicom)
 
 
-def _iteration(row: db.PositioningIteration) -> PositioningIterationRecord:
+_IEC_KEYS = (
+    "lateral_mm",
+    "longitudinal_mm",
+    "vertical_mm",
+    "pitch_deg",
+    "roll_deg",
+    "rotation_deg",
+    "beam_line_gantry_deg",
+)
+
+
+def _iteration(
+    row: db.PositioningIteration, iec: db.TableTopCorrection | None = None
+) -> PositioningIterationRecord:
     residuals = {
         str(r["id"]): np.asarray(r["v_mm"], dtype=np.float64) for r in row.reference_residuals_mm
     }
-    return from_row(PositioningIterationRecord, row, reference_residuals_mm=residuals)
+    return from_row(
+        PositioningIterationRecord,
+        row,
+        reference_residuals_mm=residuals,
+        move_iec61217=None if iec is None else {k: getattr(iec, k) for k in _IEC_KEYS},
+    )
 
 
 def positioning(session: Session, run_id: int) -> PositioningRecord:
     """The positioning run ``run_id`` with its iterations in order and its result, if any."""
     run = require(session, db.PositioningRun, run_id, "run_id")
-    rows = session.scalars(
-        select(db.PositioningIteration)
-        .where(db.PositioningIteration.run_id == run.id)
-        .order_by(db.PositioningIteration.number)
+    rows = list(
+        session.scalars(
+            select(db.PositioningIteration)
+            .where(db.PositioningIteration.run_id == run.id)
+            .order_by(db.PositioningIteration.number)
+        )
     )
+    corrections = {
+        c.iteration_id: c
+        for c in session.scalars(
+            select(db.TableTopCorrection).where(
+                db.TableTopCorrection.iteration_id.in_([r.id for r in rows])
+            )
+        )
+    }
     done = session.scalars(
         select(db.PositioningResult).where(db.PositioningResult.run_id == run.id)
     ).first()
     result = None if done is None else from_row(PositioningResultRecord, done)
     return from_row(
-        PositioningRecord, run, iterations=tuple(_iteration(r) for r in rows), result=result
+        PositioningRecord,
+        run,
+        iterations=tuple(_iteration(r, corrections.get(r.id)) for r in rows),
+        result=result,
     )
 
 

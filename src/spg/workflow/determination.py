@@ -18,6 +18,7 @@ from spg.devices.protocols import ChairMoveResult
 from spg.errors import SPGError
 from spg.geometry.alignment import Alignment, align
 from spg.geometry.dlt import DLTCamera
+from spg.geometry.iec61217 import TableTopCorrection, table_top_correction
 from spg.geometry.intersection import intersect
 from spg.geometry.motion import PatientMotion
 from spg.geometry.rotation import rot_z
@@ -85,6 +86,13 @@ class PositioningIteration:
     within_tolerance: bool
     alignment: Alignment
     move: ChairMoveResult | None = None
+
+    @property
+    def iec61217(self) -> TableTopCorrection:
+        """:attr:`alignment` as an IEC 61217 table-top correction: lateral, longitudinal,
+        vertical, pitch, roll, rotation (:mod:`spg.geometry.iec61217`, beam line at gantry 90°).
+        """
+        return table_top_correction(self.alignment.motion)
 
 
 class DeterminationFailed(SPGError):

@@ -102,6 +102,7 @@ def positioning_json(r: PositioningResult) -> dict[str, Any]:
                 "tumour_error_mm": it.tumour_error_mm,
                 "entry_axis_error_deg": it.entry_axis_error_deg,
                 "within_tolerance": it.within_tolerance,
+                "iec61217": it.iec61217.degrees(),
                 "move": None
                 if it.move is None
                 else {

@@ -32,6 +32,7 @@ import numpy as np
 
 from spg.errors import InputError, SPGError, StageRefused
 from spg.geometry.dlt import DLTCamera
+from spg.geometry.iec61217 import BEAM_LINE_GANTRY_DEG, table_top_correction
 from spg.geometry.motion import PatientMotion
 from spg.geometry.validate import FloatArray
 from spg.room.plan import Plan
@@ -155,7 +156,9 @@ def record_plan(ctx: WorkflowContext, plan: Plan) -> int:
             )
         )
     points += [PlanPoint(i, PlanItemKind.ENTRY, _xyz(p)) for i, p in plan.entries_scan.items()]
-    return ctx.store.record_plan(patient_id=plan.patient, points=points, source=plan.source)
+    return ctx.store.record_plan(
+        patient_id=plan.patient, points=points, source=plan.source, dicom=plan.dicom or None
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -333,6 +336,12 @@ def _record_iteration(
         move_translation_mm=None if motion is None else motion.translation,
         move_alpha_deg=None if motion is None else math.degrees(motion.alpha),
         move_beta_deg=None if motion is None else math.degrees(motion.beta),
+        move_iec61217=None
+        if motion is None
+        else {
+            **table_top_correction(motion).degrees(),
+            "beam_line_gantry_deg": BEAM_LINE_GANTRY_DEG,
+        },
     )
 
 

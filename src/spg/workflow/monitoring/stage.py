@@ -28,6 +28,7 @@ from spg.geometry.validate import FloatArray
 from spg.room.plan import Plan
 from spg.workflow.context import WorkflowContext
 from spg.workflow.monitoring.aids import MonitoringAids, SimulatedPatient
+from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.run import (
     MonitoringRecords,
     MonitoringReference,
@@ -112,6 +113,7 @@ def monitor_positioned(
     truth: TruthSource | None = None,
     progress: Callable[[int], None] | None = None,
     diameters_mm: FloatArray | float = 8.0,
+    publisher: FramePublisher | None = None,
     publish: Publisher | None = None,
 ) -> MonitoringSummary:
     """Monitor the patient ``positioned`` left aligned, on the context's devices and records.
@@ -151,6 +153,7 @@ def monitor_positioned(
         truth=truth,
         records=MonitoringRecords(ctx.store, positioned.calibration_ids, positioned.run_id),
         progress=progress,
+        publisher=publisher,
         publish=publish,
     )
     return summary
@@ -187,6 +190,7 @@ def run_monitor_stage(
     patient: SimulatedPatient | None = None,
     stop: Callable[[], bool] | None = None,
     progress: Callable[[int], None] | None = None,
+    publisher_for: Callable[[PositioningResult], FramePublisher | None] | None = None,
 ) -> MonitorStageResult:
     """``spg monitor``: (re-)position with ``plan`` if given, then monitor (§8.4.5, §8.5).
 
@@ -210,6 +214,8 @@ def run_monitor_stage(
         The motion given to the room's patient-motion driver (default: breathing only).
     stop, progress : callable, optional
         As for :func:`~spg.workflow.monitoring.run.run_monitoring`.
+    publisher_for : callable, optional
+        Makes the live stream for the aligned positioning (e.g. OpenIGTLink with its pose).
 
     Raises
     ------
@@ -255,6 +261,7 @@ def run_monitor_stage(
             truth=truth,
             progress=progress,
             diameters_mm=diameters,
+            publisher=None if publisher_for is None else publisher_for(positioned),
         )
     finally:
         if driver is not None:
