@@ -1,26 +1,14 @@
 """The ``spg`` command line.
 
 Each command group lives in its own module and registers itself on :data:`spg.cli.app.app`;
-importing the modules below is what makes the commands available.
+:data:`spg.cli.app.COMMANDS` names each command's module, which is imported only when that command
+runs, so that ``spg --help`` and every command start without the libraries of the others.
 """
 
 from __future__ import annotations
 
 import sys
 
-# Command modules, imported for their registration side effect: add yours to this list.
-from spg.cli import (  # noqa: F401
-    _render,
-    audit,
-    bundle,
-    calibrate,
-    core_commands,
-    devices,
-    imaging,
-    monitor,
-    report,
-    workflow,
-)
 from spg.cli.app import app
 from spg.errors import SPGError
 

@@ -1,17 +1,143 @@
-"""The Typer application that every ``spg`` command module registers on.
+"""The Typer application that every ``spg`` command module registers on, and the registry that
+loads a command module only when its command runs.
 
 Command modules stay thin: they parse arguments, call one library or workflow function and render
-the result (a readable report, or one JSON object with ``--json``).
+the result (a readable report, or one JSON object with ``--json``). They import what their command
+needs (NumPy, OpenCV, SQLAlchemy, matplotlib …) at module level; :data:`COMMANDS` names the module
+of each command with its one-line help, so ``spg --help`` lists every command without importing
+any of them, and ``spg CMD`` imports only ``CMD``'s module. A new command is registered on
+:data:`app` in its module *and* listed in :data:`COMMANDS` (``tests/cli/test_app.py`` checks that
+the two agree).
 """
 
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
 import typer
+import typer.main
+from typer.core import TyperGroup
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "bundle": (
+        "spg.cli.bundle",
+        "Adjust a bundle of images with additional parameters (§2.2); exit 1 if not converged.",
+    ),
+    "survey": (
+        "spg.cli.bundle",
+        "Coordinate targets from theodolite angles by fictitious images (§6.2).",
+    ),
+    "calibrate": (
+        "spg.cli.calibrate",
+        "Calibrate one camera by the DLT (Eq. 2.50-2.51); exit 1 when the result is rejected.",
+    ),
+    "intersect": (
+        "spg.cli.core_commands",
+        "Intersect targets seen by two or more calibrated cameras (§8.1.5, §8.3).",
+    ),
+    "transform": (
+        "spg.cli.core_commands",
+        "Fit new = t + s·R·old to common points (Eq. 8.1-8.2) and transform further points.",
+    ),
+    "align": (
+        "spg.cli.core_commands",
+        "Translations and rotations that put tumour and entry point on the beam (Eq. 8.3-8.8).",
+    ),
+    "detect": (
+        "spg.cli.imaging",
+        "Find and centre the targets on a grey image (thesis §4.2.3, §4.3.1).",
+    ),
+    "render": (
+        "spg.cli.imaging",
+        "Render a scene of circular retro-reflective targets through its camera.",
+    ),
+    "monitor": (
+        "spg.cli.monitor",
+        "Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5).",
+    ),
+    "calibrate-room": (
+        "spg.cli.workflow",
+        "Calibrate every camera at its station (§8.1) and check the calibrations (§9.1).",
+    ),
+    "system-check": (
+        "spg.cli.workflow",
+        "Coordinate the chair targets at chair zero and compare with their survey (§8.3).",
+    ),
+    "position": (
+        "spg.cli.position",
+        "Identify the reference targets and align the patient with the beam (§8.4).",
+    ),
+    "demo": (
+        "spg.cli.demo",
+        "Run the full simulated treatment: calibrate, check, position, monitor (chapter 8).",
+    ),
+    "audit": (
+        "spg.cli.audit",
+        "The append-only, hash-chained audit log of the records database.",
+    ),
+    "devices": ("spg.cli.devices", "The treatment room's devices."),
+    "sim": ("spg.cli.devices", "Device simulators, each run as its own process."),
+    "report": (
+        "spg.cli.report",
+        "Thesis-style reports and plots of the recorded calibrations, checks, positioning and "
+        "monitoring.",
+    ),
+}
+"""Command name -> (module that registers it on :data:`app`, its one-line help)."""
+
+
+class LazyCommandGroup(TyperGroup):
+    """The root ``spg`` group: commands are listed from :data:`COMMANDS` and imported on use."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._listing = False
+
+    def list_commands(self, ctx: Any) -> list[str]:
+        """Every registered name, in :data:`COMMANDS` order, then any registered elsewhere."""
+        return list(COMMANDS) + [name for name in self.commands if name not in COMMANDS]
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        """The command ``cmd_name``: a help-only stand-in while listing, else the real one."""
+        if cmd_name in self.commands:
+            return self.commands[cmd_name]
+        entry = COMMANDS.get(cmd_name)
+        if entry is None:
+            return None
+        if self._listing:
+            return typer.core.TyperCommand(cmd_name, help=entry[1], short_help=entry[1])
+        return self._load(cmd_name, entry[0])
+
+    def _load(self, cmd_name: str, module: str) -> Any:
+        importlib.import_module(module)
+        built = typer.main.get_command(app)
+        if not isinstance(built, TyperGroup) or cmd_name not in built.commands:
+            msg = f"{module} does not register the command {cmd_name!r} that spg.cli.app names"
+            raise RuntimeError(msg)
+        command = built.commands[cmd_name]
+        self.commands[cmd_name] = command
+        return command
+
+    def format_help(self, ctx: Any, formatter: Any) -> None:
+        """The root help, listing commands from the registry without importing them."""
+        self._listing = True
+        try:
+            super().format_help(ctx, formatter)
+        finally:
+            self._listing = False
+
 
 app = typer.Typer(
     name="spg",
     help="SPG: stereo-photogrammetric patient positioning and monitoring.",
+    cls=LazyCommandGroup,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
 )
+
+
+@app.callback()
+def _root() -> None:
+    """SPG: stereo-photogrammetric patient positioning and monitoring."""

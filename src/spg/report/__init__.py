@@ -5,14 +5,20 @@ Every function takes the stored records (:mod:`spg.store.records`) or a monitori
 returns text or writes a file; none reads configuration or talks to a device.
 """
 
-from spg.report.calibration import (
-    calibration_check_report,
-    calibration_report,
-    system_check_report,
-)
-from spg.report.monitoring import monitoring_report
-from spg.report.plots import monitoring_plot, residual_plot
-from spg.report.transformation import transformation_report
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from spg.report.calibration import (
+        calibration_check_report,
+        calibration_report,
+        system_check_report,
+    )
+    from spg.report.monitoring import monitoring_report
+    from spg.report.plots import monitoring_plot, residual_plot
+    from spg.report.transformation import transformation_report
 
 __all__ = [
     "calibration_check_report",
@@ -23,3 +29,29 @@ __all__ = [
     "system_check_report",
     "transformation_report",
 ]
+
+# Imported on first use (PEP 562), so that importing one submodule does not load the
+# others' libraries (matplotlib, the record store): see docs/BENCHMARKS.md, "Start-up".
+_LAZY: dict[str, str] = {
+    "calibration_check_report": "spg.report.calibration",
+    "calibration_report": "spg.report.calibration",
+    "system_check_report": "spg.report.calibration",
+    "monitoring_report": "spg.report.monitoring",
+    "monitoring_plot": "spg.report.plots",
+    "residual_plot": "spg.report.plots",
+    "transformation_report": "spg.report.transformation",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        msg = f"module {__name__!r} has no attribute {name!r}"
+        raise AttributeError(msg)
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -5,34 +5,40 @@ The workflow writes every result through :class:`RecordStore` (thesis ยง8.1.5, ย
 chain and the records it covers.  See ``docs/RECORDS.md``.
 """
 
-from spg.devices.protocols import PermitState
-from spg.store.audit import AuditReport, verify
-from spg.store.db import MonitoringEnd, PlanItemKind, PositioningOutcome
-from spg.store.records import (
-    CalibrationCheckRecord,
-    CalibrationRecord,
-    ChairExchangeRecord,
-    FrameFigures,
-    FrameTable,
-    MonitoringEventRecord,
-    MonitoringRecord,
-    MonitoringSummaryRecord,
-    OperatorActionRecord,
-    PermitChangeRecord,
-    PlanPoint,
-    PlanRecord,
-    PositioningIterationRecord,
-    PositioningRecord,
-    PositioningResultRecord,
-    SystemCheckRecord,
-)
-from spg.store.recordstore import (
-    DEFAULT_DATABASE,
-    RecordStore,
-    StoreError,
-    default_database,
-    verify_file,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from spg.devices.protocols import PermitState
+    from spg.store.audit import AuditReport, verify
+    from spg.store.db import MonitoringEnd, PlanItemKind, PositioningOutcome
+    from spg.store.records import (
+        CalibrationCheckRecord,
+        CalibrationRecord,
+        ChairExchangeRecord,
+        FrameFigures,
+        FrameTable,
+        MonitoringEventRecord,
+        MonitoringRecord,
+        MonitoringSummaryRecord,
+        OperatorActionRecord,
+        PermitChangeRecord,
+        PlanPoint,
+        PlanRecord,
+        PositioningIterationRecord,
+        PositioningRecord,
+        PositioningResultRecord,
+        SystemCheckRecord,
+    )
+    from spg.store.recordstore import (
+        DEFAULT_DATABASE,
+        RecordStore,
+        StoreError,
+        default_database,
+        verify_file,
+    )
 
 __all__ = [
     "DEFAULT_DATABASE",
@@ -63,3 +69,49 @@ __all__ = [
     "verify",
     "verify_file",
 ]
+
+# Imported on first use (PEP 562), so that importing one submodule does not load the
+# others' libraries (SQLAlchemy, Alembic): see docs/BENCHMARKS.md, "Start-up".
+_LAZY: dict[str, str] = {
+    "PermitState": "spg.devices.protocols",
+    "AuditReport": "spg.store.audit",
+    "verify": "spg.store.audit",
+    "MonitoringEnd": "spg.store.db",
+    "PlanItemKind": "spg.store.db",
+    "PositioningOutcome": "spg.store.db",
+    "CalibrationCheckRecord": "spg.store.records",
+    "CalibrationRecord": "spg.store.records",
+    "ChairExchangeRecord": "spg.store.records",
+    "FrameFigures": "spg.store.records",
+    "FrameTable": "spg.store.records",
+    "MonitoringEventRecord": "spg.store.records",
+    "MonitoringRecord": "spg.store.records",
+    "MonitoringSummaryRecord": "spg.store.records",
+    "OperatorActionRecord": "spg.store.records",
+    "PermitChangeRecord": "spg.store.records",
+    "PlanPoint": "spg.store.records",
+    "PlanRecord": "spg.store.records",
+    "PositioningIterationRecord": "spg.store.records",
+    "PositioningRecord": "spg.store.records",
+    "PositioningResultRecord": "spg.store.records",
+    "SystemCheckRecord": "spg.store.records",
+    "DEFAULT_DATABASE": "spg.store.recordstore",
+    "RecordStore": "spg.store.recordstore",
+    "StoreError": "spg.store.recordstore",
+    "default_database": "spg.store.recordstore",
+    "verify_file": "spg.store.recordstore",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        msg = f"module {__name__!r} has no attribute {name!r}"
+        raise AttributeError(msg)
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -1,0 +1,77 @@
+"""The command registry: ``spg --help`` and ``import spg.cli`` load no command's libraries."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import subprocess
+import sys
+
+import pytest
+import typer.main
+from typer.testing import CliRunner
+
+from spg.cli import app
+from spg.cli.app import COMMANDS
+
+HEAVY = ("matplotlib", "sqlalchemy", "alembic", "cv2", "pydicom", "fastapi", "scipy", "PIL")
+
+
+def _loaded_after(code: str) -> list[str]:
+    """The heavy libraries in ``sys.modules`` of a fresh interpreter after running ``code``."""
+    probe = f"{code}\nimport json, sys\nprint(json.dumps(sorted(sys.modules)))"
+    out = subprocess.run(
+        [sys.executable, "-c", probe], check=True, capture_output=True, text=True
+    ).stdout
+    modules = set(json.loads(out.strip().splitlines()[-1]))
+    return [name for name in HEAVY if name in modules]
+
+
+def test_import_spg_cli_loads_no_heavy_library() -> None:
+    assert _loaded_after("import spg.cli") == []
+
+
+def test_root_help_lists_every_command_without_importing_them() -> None:
+    code = (
+        "import contextlib, io\n"
+        "from spg.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+        "    main(['--help'])\n"
+        "assert 'system-check' in out.getvalue(), out.getvalue()\n"
+    )
+    assert _loaded_after(code) == []
+
+
+def test_a_geometry_command_loads_neither_plots_nor_the_store() -> None:
+    loaded = _loaded_after("import spg.cli.core_commands, spg.cli.calibrate, spg.cli.bundle")
+    assert not {"matplotlib", "sqlalchemy", "alembic", "cv2"} & set(loaded)
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_registry_names_the_module_and_help_of_each_command(name: str) -> None:
+    module, help_line = COMMANDS[name]
+    importlib.import_module(module)
+    built = typer.main.get_command(app)
+    assert isinstance(built, typer.core.TyperGroup)
+    command = built.commands[name]
+    assert (command.help or "").strip().splitlines()[0] == help_line
+
+
+def test_every_registered_command_is_in_the_registry() -> None:
+    for module, _ in COMMANDS.values():
+        importlib.import_module(module)
+    built = typer.main.get_command(app)
+    assert isinstance(built, typer.core.TyperGroup)
+    assert set(built.commands) == set(COMMANDS)
+
+
+def test_a_command_runs_through_the_lazy_group() -> None:
+    result = CliRunner().invoke(app, ["align", "--help"])
+    assert result.exit_code == 0, result.output
+    assert "tumour" in result.output
+
+
+def test_an_unknown_command_is_a_usage_error() -> None:
+    result = CliRunner().invoke(app, ["no-such-command"])
+    assert result.exit_code == 2
+    assert "no-such-command" in result.output
