@@ -400,16 +400,24 @@ def search_contours(binary: NDArray[np.generic], gate: SizeGate | None = None) -
     b = _as_binary(binary)
     contours, _ = cv2.findContours(b, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     k = len(contours)
-    boxes = np.empty((k, 4), dtype=np.int64)
-    first = np.empty(k, dtype=np.int64)
+    if k == 0:
+        empty = np.zeros((0, 4), dtype=np.int64)
+        return Extents(empty, empty, SearchMethod.CONTOURS)
     w = b.shape[1]
-    for i, c in enumerate(contours):
-        pts = c.reshape(-1, 2)
-        x0, y0, bw, bh = cv2.boundingRect(c)
-        boxes[i] = (x0, y0, bw, bh)
-        # The component's first pixel in scan order: its top row's leftmost pixel, which lies on
-        # the outer border (an end point of the compressed top run).
-        first[i] = y0 * w + int(pts[pts[:, 1] == y0, 0].min())
+    # Every border's points in one array, each border a segment of it: the bounding boxes and
+    # first pixels are segment reductions, with no Python work per target.
+    lengths = np.fromiter(map(len, contours), dtype=np.int64, count=k)
+    starts = np.concatenate(([0], np.cumsum(lengths[:-1])))
+    pts = np.concatenate(contours).reshape(-1, 2).astype(np.int64)
+    xs, ys = pts[:, 0], pts[:, 1]
+    left = np.minimum.reduceat(xs, starts)
+    top = np.minimum.reduceat(ys, starts)
+    right = np.maximum.reduceat(xs, starts)
+    bottom = np.maximum.reduceat(ys, starts)
+    boxes = np.column_stack([left, top, right - left + 1, bottom - top + 1])
+    # The component's first pixel in scan order: its top row's leftmost pixel, which lies on the
+    # outer border (an end point of the compressed top run), so the smallest raster index there.
+    first = np.minimum.reduceat(ys * w + xs, starts)
     scan = np.argsort(first, kind="stable")
     boxes = boxes[scan]
     # Pixel counts are not at hand: every box of 3 × 3 or more may hold another component.
