@@ -108,6 +108,16 @@ def test_report_on_stdout_and_library_agreement(capsys, tmp_path):
     assert f"{res.sigma0:.6g}" in out.out
 
 
+def test_blas_threads_option_is_read():
+    from spg.formats.bundle import parse_project
+
+    d = _project()
+    d["options"]["blas_threads"] = 2
+    assert parse_project(d)[1].blas_threads == 2
+    d["options"]["blas_threads"] = None
+    assert parse_project(d)[1].blas_threads is None
+
+
 def test_unknown_points_and_orientations_are_found(capsys, tmp_path):
     d, net = _project(seed=2, noise=0.0, n_control=6)
     for n in ("P8", "P9"):
@@ -179,6 +189,7 @@ def test_datum_defect_is_one_line_naming_it(capsys, tmp_path):
         (lambda d: d["options"].update(max_iterations=0), "options.max_iterations"),
         (lambda d: d["options"].update(snooping="x"), "options.snooping"),
         (lambda d: d["options"].update(threshold=-1), "options.threshold"),
+        (lambda d: d["options"].update(blas_threads=0), "options.blas_threads"),
         (lambda d: d.pop("observations"), "observations: required"),
     ],
 )

@@ -58,6 +58,7 @@ _OPTION_KEYS = {
     "snooping",
     "covariance",
     "max_condition",
+    "blas_threads",
 }
 _TOP_KEYS = {"units", "cameras", "images", "points", "observations", "options"}
 
@@ -318,6 +319,8 @@ def _options(r: _Reader, raw: Any) -> BundleOptions:
         if not isinstance(d["covariance"], bool):
             raise r.fail("options.covariance", "must be true or false")
         kw["covariance"] = d["covariance"]
+    if "blas_threads" in d:
+        kw["blas_threads"] = d["blas_threads"]  # validated by BundleOptions
     try:
         return BundleOptions(**kw)
     except InputError as exc:

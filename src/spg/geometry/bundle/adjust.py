@@ -9,9 +9,13 @@ does not lower ``vᵀPv``.  Provisional values that are missing are computed fir
 
 Minimising ``vᵀPv`` with ``P = σ0²/σ²`` per image coordinate and per weighted parameter, the
 iteration stops when an undamped step lowers the cost by less than ``threshold`` of it, or the
-residuals have reached the precision at which they can be computed.  Singular normal equations —
-a datum defect, a point on one ray, an unknown nothing observes — are reported as
-:class:`~spg.errors.DegenerateGeometry` naming what is missing (:mod:`spg.geometry.bundle.datum`).
+residuals have reached the precision at which they can be computed.  Singular normal equations at
+the provisional values — a datum defect, a point on one ray, an unknown nothing observes — are
+reported as :class:`~spg.errors.DegenerateGeometry` naming what is missing
+(:mod:`spg.geometry.bundle.datum`).  A point block that is only ill-conditioned there (two or more
+nearly parallel rays), or that becomes singular after a step, is damped instead
+(Levenberg-Marquardt, ``λ·diag(N)``), never refused.  The BLAS is pinned to
+``BundleOptions.blas_threads`` threads for the adjustment (threadpoolctl).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from spg.errors import DegenerateGeometry
 from spg.geometry.bundle.datum import describe_singular_points, describe_singular_system
@@ -156,12 +161,18 @@ def _blocks(layout: Layout, state: State, lin: _Linear) -> NormalBlocks:
 
 def _check_datum(
     layout: Layout, state: State, blocks: NormalBlocks, options: BundleOptions
-) -> ReducedSolution:
-    """The undamped solution; DegenerateGeometry with a diagnosis if the normals are singular."""
+) -> ReducedSolution | None:
+    """The undamped solution; DegenerateGeometry with a diagnosis if the normals are singular.
+
+    ``None`` when only point blocks of two or more rays are singular: those are damped.
+    """
     try:
         sol = solve_reduced(blocks, 0.0)
     except SingularBlock as exc:
         if exc.kind == "point":
+            rays = np.diff(layout.ptr)[exc.which]
+            if np.all(rays >= 2):
+                return None
             raise DegenerateGeometry(describe_singular_points(layout, exc.which)) from None
         raise DegenerateGeometry(
             describe_singular_system(layout, state, _reduced_matrix(blocks), options.max_condition)
@@ -227,6 +238,13 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions | None = None) 
         Inconsistent input.
     """
     options = options or BundleOptions()
+    if options.blas_threads is None:
+        return _adjust(problem, options)
+    with threadpool_limits(limits=options.blas_threads, user_api="blas"):
+        return _adjust(problem, options)
+
+
+def _adjust(problem: BundleProblem, options: BundleOptions) -> BundleResult:
     problem = provisional_values(problem)
     layout = Layout(problem, options)
     state = layout.initial_state()
@@ -244,6 +262,8 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions | None = None) 
     reason = f"stopped after max_iterations = {options.max_iterations} solutions"
     blocks = _blocks(layout, state, lin)
     first: ReducedSolution | None = _check_datum(layout, state, blocks, options)
+    if first is None:  # ill-conditioned point blocks at the start: begin damped
+        lam = 1e-4
     while iterations < options.max_iterations:
         if cost <= floor:
             converged, reason = True, "the residuals vanish (to working precision)"
@@ -251,11 +271,16 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions | None = None) 
         try:
             sol = first if first is not None else solve_reduced(blocks, lam)
             first = None
-        except SingularBlock:
-            if lam == 0.0:
+        except SingularBlock as exc:
+            # A step made a block singular (the datum was checked at the provisional values):
+            # damp it, as Levenberg-Marquardt does, rather than refuse.
+            if exc.kind != "point" and lam == 0.0:
                 _check_datum(layout, state, blocks, options)
             lam = max(1e-4, lam * 10.0)
             iterations += 1
+            if lam > 1e12:
+                reason = "no damping makes the normal equations regular"
+                break
             continue
         iterations += 1
         trial = layout.apply(state, sol.dc, sol.dp)
@@ -263,11 +288,13 @@ def adjust_bundle(problem: BundleProblem, options: BundleOptions | None = None) 
         cost_trial = _cost(layout, trial, e_trial)
         if math.isfinite(cost_trial) and cost_trial < cost:
             decrease = (cost - cost_trial) / cost
-            undamped = lam == 0.0
+            undamped, lam_used = lam == 0.0, lam
             state, cost = trial, cost_trial
             history.append(cost)
             lam = lam / 10.0 if lam > 1e-7 else 0.0
-            if undamped and decrease <= options.threshold:
+            # Converged on an undamped step, or a lightly damped one (a point block that stays
+            # singular keeps λ from reaching zero).
+            if (undamped or lam_used <= 1e-4) and decrease <= options.threshold:
                 converged, reason = True, f"relative decrease of vTPv {decrease:.2g} <= threshold"
                 break
             e_w, lin = _residuals(layout, state, jacobian=True)
@@ -318,9 +345,14 @@ def _result(
     if options.covariance:
         try:
             sol = solve_reduced(blocks, 0.0)
-        except SingularBlock:
+        except SingularBlock as exc:
             _check_datum(layout, state, blocks, options)
-            raise
+            # Only ill-conditioned point blocks: the estimates exist, their precision does not.
+            raise DegenerateGeometry(
+                describe_singular_points(layout, exc.which)
+                + "; their precision cannot be computed (adjust with covariance off for the "
+                "estimates alone)"
+            ) from None
         if sol.factor is None:
             Q_cc, condition = np.zeros((0, 0)), 1.0
         else:

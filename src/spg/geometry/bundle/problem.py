@@ -336,6 +336,11 @@ class BundleOptions:
     max_condition : float
         Largest accepted condition number of the equilibrated reduced normal matrix; beyond it
         the datum or the geometry is reported as defective.
+    blas_threads : int or None
+        Threads the BLAS may use during the adjustment (pinned with threadpoolctl, restored
+        afterwards); 1 by default, which is fastest for the many small products of the
+        partitioned normals and keeps the time steady on a shared machine.  ``None`` leaves the
+        BLAS as it is.
     """
 
     max_iterations: int = 50
@@ -345,6 +350,7 @@ class BundleOptions:
     snooping: SnoopingTest = SnoopingTest.POPE_TAU
     covariance: bool = True
     max_condition: float = 1e12
+    blas_threads: int | None = 1
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
@@ -359,6 +365,15 @@ class BundleOptions:
             raise InputError(f"must lie in (0, 1), got {self.alpha}", field="alpha")
         if not self.max_condition > 1:
             raise InputError(f"must exceed 1, got {self.max_condition}", field="max_condition")
+        if self.blas_threads is not None and not (
+            isinstance(self.blas_threads, int)
+            and not isinstance(self.blas_threads, bool)
+            and self.blas_threads >= 1
+        ):
+            raise InputError(
+                f"must be a positive integer or null, got {self.blas_threads!r}",
+                field="blas_threads",
+            )
 
 
 @dataclass(frozen=True)
