@@ -111,7 +111,7 @@ def test_report_on_stdout_and_library_agreement(capsys, tmp_path):
 def test_blas_threads_option_is_read():
     from spg.formats.bundle import parse_project
 
-    d = _project()
+    d = _project()[0]
     d["options"]["blas_threads"] = 2
     assert parse_project(d)[1].blas_threads == 2
     d["options"]["blas_threads"] = None
