@@ -39,7 +39,10 @@ TARGETS = {512: 16, 1024: 100, 2048: 400, 4096: 1600}
 
 def _scene(size: int) -> tuple[np.ndarray, np.ndarray, SizeGate]:
     rng = np.random.default_rng(size)
-    scale = size / 512
+    # Pixels shrink with the size up to 2048² (targets 4 × larger in pixels, as on a modern
+    # sensor behind the same lens); beyond it the chip grows, so 4096² has 2048²'s targets and
+    # density over four times the area.
+    scale = min(size / 512, 4.0)
     pixel = PixelGeometry.centred(0.0117 / scale, 0.0078 / scale, size, size)
     cam = Camera(Interior(-13.0), Exterior.look_at([0, 0, 3000], [0, 0, 0]), pixel)
     discs = scatter(cam, TARGETS[size], rng)
