@@ -78,6 +78,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "devices": ("spg.cli.devices", "The treatment room's devices."),
     "sim": ("spg.cli.devices", "Device simulators, each run as its own process."),
+    "qa": (
+        "spg.cli.qa",
+        "The QA programme: daily, monthly and annual tests, trends and reports (docs/QA.md).",
+    ),
     "report": (
         "spg.cli.report",
         "Thesis-style reports and plots of the recorded calibrations, checks, positioning and "

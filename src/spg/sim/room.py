@@ -47,6 +47,7 @@ from spg.sim.cameras import SimulatedCameras, simulated_rig
 from spg.sim.chair import ChairModel, SimulatedChair
 from spg.sim.chair_pty import PtyChairServer
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
+from spg.sim.qa import apply_defects, parse_defects, qa_environment
 from spg.sim.relay import RelayModule, SimulatedRelay
 from spg.sim.truth import SimulatorTruth
 from spg.store import RecordStore
@@ -61,6 +62,7 @@ from spg.workflow.context import (
 )
 from spg.workflow.monitoring.aids import MonitoringAids, SimulatedPatient
 from spg.workflow.monitoring.types import TruthSource
+from spg.workflow.qa.environment import QAEnvironment
 
 __all__ = ["ChairLink", "SimulatedRoom", "patient_motion_model"]
 
@@ -90,14 +92,42 @@ class ChairLink(enum.Enum):
 
 
 class _ScaledClock:
-    """Monotonic seconds running ``factor`` times faster than the wall clock (chair moves)."""
+    """Monotonic seconds running ``factor`` times faster than the wall clock (chair moves).
+
+    It can be held and stepped (the QA dynamic test takes each frame at a known instant of the
+    chair's trajectory) and released again; it never runs backwards.
+    """
 
     def __init__(self, factor: float) -> None:
         self.factor = float(factor)
         self._t0 = time.monotonic()
+        self._held: float | None = None
 
     def __call__(self) -> float:
+        if self._held is not None:
+            return self._held
         return (time.monotonic() - self._t0) * self.factor
+
+    def hold(self) -> float:
+        """Stop the clock where it is; returns its time, s."""
+        if self._held is None:
+            self._held = self()
+        return self._held
+
+    def step(self, dt_s: float) -> float:
+        """Advance the held clock by ``dt_s`` (>= 0) seconds; returns its time."""
+        if self._held is None:
+            raise InputError("the chair clock is not held", field="clock")
+        if not dt_s >= 0.0:
+            raise InputError(f"must be >= 0 s, got {dt_s}", field="dt_s")
+        self._held += float(dt_s)
+        return self._held
+
+    def release(self) -> None:
+        """Run again from the held time on."""
+        if self._held is not None:
+            self._t0 = time.monotonic() - self._held / self.factor
+            self._held = None
 
 
 def _random_seating(room: Room, rng: np.random.Generator) -> RigidTransform:
@@ -159,6 +189,8 @@ class SimulatedRoom:
         chair_cfg = config.chair
         self.chair_geometry = ChairGeometry(has_roll_axis=chair_cfg.roll_axis)
         self._clock = _ScaledClock(time_scale)
+        self.chair_clock = self._clock
+        """The chair controller's clock (hold, step, release: the QA dynamic test)."""
         self.chair_model = ChairModel(
             self.chair_geometry,
             rng=np.random.default_rng([chair_cfg.seed, self.seed]),
@@ -194,6 +226,10 @@ class SimulatedRoom:
         )
         assert config.interlock.kind is InterlockKind.SIM
         assert config.chair.kind is ChairKind.SIM
+        self.relay_open_delay_s = 0.0
+        """How long the simulated relay contact takes to open (a QA defect), s."""
+        self.relay_module: RelayModule | None = None
+        """The relay module behind the last permit opened by :meth:`interlock`."""
 
     # ------------------------------------------------------------------ RoomSetup
     @property
@@ -273,7 +309,10 @@ class SimulatedRoom:
     def interlock(self, clock: Callable[[], float] = time.monotonic) -> HeartbeatInterlock:
         """A fail-safe permit on a simulated relay module (``[interlock] kind = "sim"``)."""
         cfg = self.interlock_config
-        module = RelayModule(cfg.watchdog_ms / 1000.0, clock=clock)
+        module = RelayModule(
+            cfg.watchdog_ms / 1000.0, clock=clock, open_delay_s=self.relay_open_delay_s
+        )
+        self.relay_module = module
         return HeartbeatInterlock(
             SimulatedRelay(module),
             heartbeat_timeout_s=cfg.heartbeat_timeout_ms / 1000.0,
@@ -310,6 +349,18 @@ class SimulatedRoom:
     def set_patient_motion(self, motion: SimulatedPatient | None) -> None:
         """Make the simulated patient breathe and move as ``motion`` says (None: keep still)."""
         self.cameras.set_motion(None if motion is None else patient_motion_model(motion))
+
+    # ------------------------------------------------------------------ QA
+    def qa_environment(self, defects: Sequence[str] = ()) -> QAEnvironment:
+        """The QA capabilities of this room (docs/QA.md), with ``defects`` built in first.
+
+        Raises
+        ------
+        InputError
+            An unknown defect name.
+        """
+        apply_defects(self, parse_defects(defects))
+        return qa_environment(self)
 
     # ------------------------------------------------------------------ truth
     def true_beam_from_scan(self) -> RigidTransform:
