@@ -42,9 +42,9 @@ def test_root_help_lists_every_command_without_importing_them() -> None:
     assert _loaded_after(code) == []
 
 
-def test_a_geometry_command_loads_neither_plots_nor_the_store() -> None:
-    loaded = _loaded_after("import spg.cli.core_commands, spg.cli.calibrate, spg.cli.bundle")
-    assert not {"matplotlib", "sqlalchemy", "alembic", "cv2"} & set(loaded)
+def test_the_geometry_commands_load_no_heavy_library() -> None:
+    # SciPy (the bundle's LAPACK calls) too loads only when a bundle is adjusted.
+    assert _loaded_after("import spg.cli.core_commands, spg.cli.calibrate, spg.cli.bundle") == []
 
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))

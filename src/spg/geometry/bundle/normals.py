@@ -29,8 +29,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import lapack
-from scipy.linalg.blas import dsyrk
 
 from spg.geometry.validate import FloatArray
 
@@ -139,6 +137,8 @@ class SPDFactor:
 
     def solve(self, rhs: FloatArray) -> FloatArray:
         """``S⁻¹·rhs``."""
+        from scipy.linalg import lapack  # SciPy only when a bundle is adjusted
+
         x, _ = lapack.dpotrs(self.R, rhs / self.d, lower=0)
         return np.asarray(x / self.d, dtype=np.float64)
 
@@ -149,6 +149,8 @@ class SPDFactor:
         ``lauum`` inside ``potri`` stalls for up to 0.2 s on a busy machine even for a 36×36
         matrix, the solves do not.
         """
+        from scipy.linalg import lapack  # SciPy only when a bundle is adjusted
+
         Qs, _ = lapack.dpotrs(self.R, np.eye(self.R.shape[0]), lower=0)
         Qs = 0.5 * (Qs + Qs.T)
         return np.asarray(Qs / np.outer(self.d, self.d), dtype=np.float64)
@@ -160,6 +162,8 @@ def factor_spd(S: FloatArray) -> SPDFactor:
     if not np.all(d > 0) or not np.all(np.isfinite(d)):
         raise SingularBlock("camera", np.flatnonzero(~(d > 0)))
     Ss = S / np.outer(d, d)
+    from scipy.linalg import lapack  # SciPy only when a bundle is adjusted
+
     R, info = lapack.dpotrf(Ss, lower=0, clean=1)
     if info != 0:
         raise SingularBlock("camera", np.zeros(0, dtype=np.int64))
@@ -255,6 +259,8 @@ def solve_reduced(blocks: NormalBlocks, lam: float) -> ReducedSolution:
     if lam > 0.0:
         S[np.diag_indices(C)] *= 1.0 + lam
     rhs = blocks.bc.copy()
+    from scipy.linalg.blas import dsyrk  # SciPy only when a bundle is adjusted
+
     upper = np.zeros((C, C), order="F")
     for lo, hi in point_chunks(V.shape[0], C):
         a, b = blocks.ptr[lo], blocks.ptr[hi]
