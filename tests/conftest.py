@@ -1,9 +1,14 @@
-"""Shared helpers for the tests, and the Hypothesis profile of the suite."""
+"""Shared helpers for the tests (a fake clock, a PostgreSQL server), and the Hypothesis profile
+of the suite."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import pytest
 from hypothesis import settings
+
+from tests._postgres import PostgresServer, find_binaries, running_server
 
 # Hypothesis' default 200 ms deadline per example measures the machine, not the code: on a shared
 # 2-core machine a correct property test failed on it.  Timing belongs in the benchmarks.
@@ -27,3 +32,24 @@ class FakeClock:
 @pytest.fixture
 def clock() -> FakeClock:
     return FakeClock()
+
+
+@pytest.fixture(scope="session")
+def postgres() -> Iterator[PostgresServer]:
+    """A PostgreSQL server of this test session (skipped only where no server binaries exist)."""
+    if find_binaries() is None:
+        pytest.skip("no PostgreSQL server binaries (initdb, pg_ctl) on this machine")
+    with running_server() as server:
+        yield server
+
+
+@pytest.fixture
+def postgres_url(postgres: PostgresServer) -> str:
+    """The URL of an empty database of its own on the session's PostgreSQL server."""
+    return postgres.create_database()
+
+
+@pytest.fixture
+def postgres_store_url(postgres: PostgresServer) -> str:
+    """The URL of a database of its own holding a record store freshly migrated to head."""
+    return postgres.create_database(migrated=True)

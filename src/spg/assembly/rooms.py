@@ -27,7 +27,7 @@ from spg.errors import InputError
 from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient
 from spg.sim.room import ChairLink, SimulatedRoom
-from spg.store import RecordStore, default_database
+from spg.store import RecordStore, default_database, local_directory
 from spg.workflow.context import (
     NoSetup,
     Survey,
@@ -121,6 +121,7 @@ class ConfiguredRoom:
             settings=settings if settings is not None else settings_from_config(self.config),
             setup=NoSetup(),
             operator=operator,
+            room_name=self.config.name,
             qa_required=True,
         )
 
@@ -195,7 +196,7 @@ class OpenStage:
 def open_stage(
     config: RoomConfig,
     *,
-    db: Path | None = None,
+    db: str | Path | None = None,
     calibrations: Path | None = None,
     seed: int = 0,
     operator: str = "spg command line",
@@ -205,10 +206,12 @@ def open_stage(
     Parameters
     ----------
     config : RoomConfig
-    db : Path, optional
-        The records database (default: :func:`~spg.store.default_database`).
+    db : Path or str, optional
+        The records database, a file or a ``postgresql://`` URL (default:
+        :func:`~spg.store.default_database`).
     calibrations : Path, optional
-        The stations' parameter files (default: ``spg-calibrations/`` beside the database).
+        The stations' parameter files (default: ``spg-calibrations/`` beside an SQLite file,
+        in the current directory for a server database).
     seed : int
         Seed of the simulated room.
     operator : str
@@ -219,7 +222,9 @@ def open_stage(
         A real device cannot be opened.
     """
     database = db if db is not None else default_database()
-    directory = calibrations if calibrations is not None else database.parent / "spg-calibrations"
+    directory = (
+        calibrations if calibrations is not None else local_directory(database, "spg-calibrations")
+    )
     room = open_room(config, seed=seed)
     try:
         with RecordStore.open(database) as store:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -11,11 +10,11 @@ __all__ = ["DbOption", "JsonOption"]
 
 #: ``--db``: the records database.
 DbOption = Annotated[
-    Path | None,
+    str | None,
     typer.Option(
         "--db",
-        help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-        dir_okay=False,
+        help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
+        "(default: $SPG_DB, else ./spg-records.sqlite).",
     ),
 ]
 

@@ -11,8 +11,10 @@ from typing import Annotated
 import typer
 
 from spg.assembly.rooms import open_stage
+from spg.cli._operator import TerminalOperator
 from spg.cli._render import err_console
-from spg.config import load_config
+from spg.config import RoomConfig, load_config
+from spg.errors import InputError
 from spg.store import RecordStore
 from spg.workflow.context import WorkflowContext
 from spg.workflow.qa_gate import qa_notice
@@ -22,8 +24,11 @@ __all__ = [
     "ConfigOption",
     "DbOption",
     "JsonOption",
+    "OperatorOption",
     "SeedOption",
+    "YesOption",
     "num",
+    "operator_name",
     "stage_context",
     "warn_failed_daily_qa",
 ]
@@ -33,11 +38,11 @@ ConfigOption = Annotated[
     typer.Option("--config", help="room.toml (default: the fully simulated room).", dir_okay=False),
 ]
 DbOption = Annotated[
-    Path | None,
+    str | None,
     typer.Option(
         "--db",
-        help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-        dir_okay=False,
+        help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
+        "(default: $SPG_DB, else ./spg-records.sqlite).",
     ),
 ]
 CalibrationsOption = Annotated[
@@ -53,14 +58,77 @@ SeedOption = Annotated[
     int, typer.Option("--sim-seed", help="Seed of the simulated room (same in every command).")
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+YesOption = Annotated[
+    bool,
+    typer.Option(
+        "--yes",
+        help="Answer the stage's questions for the operator (mount/remove the control frame, "
+        "seat the patient, confirm): scripted use.",
+    ),
+]
+OperatorOption = Annotated[
+    str | None,
+    typer.Option(
+        "--operator",
+        envvar="SPG_OPERATOR",
+        help="Who runs the stage, for every record it makes (default: $SPG_OPERATOR; required "
+        "in a room with real devices).",
+        show_envvar=False,
+    ),
+]
+
+#: The operator recorded when a simulated room runs without one.
+SIMULATED_OPERATOR = "simulation (no operator named)"
+
+
+def operator_name(config: RoomConfig, given: str | None) -> str:
+    """The operator's name for the records: ``--operator``/``$SPG_OPERATOR``.
+
+    A room with any real device refuses a stage without one; the fully simulated room records
+    :data:`SIMULATED_OPERATOR`.
+
+    Raises
+    ------
+    InputError
+        No name (in a configured room), or a blank or over-long one.
+    """
+    if given is None or not given.strip():
+        if given is not None:
+            raise InputError("the operator's name is blank", field="--operator")
+        if config.simulated:
+            return SIMULATED_OPERATOR
+        raise InputError(
+            f"{config.name!r} has real devices: name the operator with --operator NAME "
+            "(or SPG_OPERATOR), so that every record says who ran the stage",
+            field="--operator",
+        )
+    name = given.strip()
+    if len(name) > 128:
+        raise InputError("the operator's name is longer than 128 characters", field="--operator")
+    return name
 
 
 @contextmanager
 def stage_context(
-    config: Path | None, db: Path | None, calibrations: Path | None, seed: int
+    config: Path | None,
+    db: str | None,
+    calibrations: Path | None,
+    seed: int,
+    operator: str | None = None,
+    yes: bool = True,
 ) -> Iterator[WorkflowContext]:
-    """Open the configured room and the records, and continue the recorded session."""
-    with open_stage(load_config(config), db=db, calibrations=calibrations, seed=seed) as stage:
+    """Open the configured room and the records, and continue the recorded session.
+
+    ``operator`` (``--operator``/``$SPG_OPERATOR``) is refused when missing in a room with real
+    devices (:func:`operator_name`); the stage asks the operator through the terminal
+    (:class:`~spg.cli._operator.TerminalOperator`; ``yes``: every question answered yes).
+    """
+    room_config = load_config(config)
+    who = operator_name(room_config, operator)
+    with open_stage(
+        room_config, db=db, calibrations=calibrations, seed=seed, operator=who
+    ) as stage:
+        stage.context.asks = TerminalOperator(yes=yes, simulated=room_config.simulated)
         warn_failed_daily_qa(stage.context.store)
         yield stage.context
 

@@ -13,21 +13,82 @@ the two agree).
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from importlib.metadata import PackageNotFoundError, version
+from typing import Annotated, Any, get_args
 
 import typer
 import typer.main
-from typer.core import TyperGroup
+from typer import _click
+from typer.core import TyperGroup, TyperOption
+
+__all__ = ["COMMANDS", "LazyCommandGroup", "app", "spg_version"]
+
+
+def spg_version() -> str:
+    """The installed version of SPG (distribution ``spg-positioning``)."""
+    try:
+        return version("spg-positioning")
+    except PackageNotFoundError:  # pragma: no cover - running from an uninstalled tree
+        return "unknown"
+
+
+# Typer's help shows every option's type, flags included ("--yes <bool>", as if it took a
+# value) and a pair as "<float,float>..." (as if commas separated repeated values).  Show no
+# type for a flag and one placeholder per value of a tuple: "--pixel-scale <float> <float>".
+_typer_display = TyperOption.display_type_rich
+
+
+def _display_type(self: TyperOption, ctx: _click.Context) -> str | None:
+    if self.metavar is None and self.is_flag:
+        return None
+    descriptor = self.type_descriptor
+    if self.metavar is None and descriptor.is_tuple:
+        return " ".join(f"<{self._bare_type(a)}>" for a in get_args(descriptor.annotation))
+    return _typer_display(self, ctx)
+
+
+TyperOption.display_type_rich = _display_type  # type: ignore[method-assign]
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "bundle": (
-        "spg.cli.bundle",
-        "Adjust a bundle of images with additional parameters (§2.2); exit 1 if not converged.",
+    "calibrate-room": (
+        "spg.cli.workflow",
+        "Calibrate every camera at its station (§8.1) and check the calibrations (§9.1).",
     ),
-    "survey": (
-        "spg.cli.bundle",
-        "Coordinate targets from theodolite angles by fictitious images (§6.2).",
+    "system-check": (
+        "spg.cli.workflow",
+        "Coordinate the chair targets at chair zero and compare with their survey (§8.3).",
     ),
+    "position": (
+        "spg.cli.position",
+        "Identify the reference targets and align the patient with the beam (§8.4).",
+    ),
+    "monitor": (
+        "spg.cli.monitor",
+        "Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5).",
+    ),
+    "demo": (
+        "spg.cli.demo",
+        "Run the full simulated treatment: calibrate, check, position, monitor (chapter 8).",
+    ),
+    "records": (
+        "spg.cli.records",
+        "List and show the recorded patients, plans, sessions (fractions) and monitoring.",
+    ),
+    "report": (
+        "spg.cli.report",
+        "Thesis-style reports and plots of the recorded calibrations, checks, positioning and "
+        "monitoring.",
+    ),
+    "audit": (
+        "spg.cli.audit",
+        "The append-only, hash-chained audit log of the records database.",
+    ),
+    "qa": (
+        "spg.cli.qa",
+        "The QA programme: daily, monthly and annual tests, trends and reports (docs/QA.md).",
+    ),
+    "devices": ("spg.cli.devices", "The treatment room's devices."),
+    "sim": ("spg.cli.devices", "Device simulators, each run as its own process."),
     "calibrate": (
         "spg.cli.calibrate",
         "Calibrate one camera by the DLT (Eq. 2.50-2.51); exit 1 when the result is rejected.",
@@ -52,40 +113,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "spg.cli.imaging",
         "Render a scene of circular retro-reflective targets through its camera.",
     ),
-    "monitor": (
-        "spg.cli.monitor",
-        "Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5).",
+    "bundle": (
+        "spg.cli.bundle",
+        "Adjust a bundle of images with additional parameters (§2.2); exit 1 if not converged.",
     ),
-    "calibrate-room": (
-        "spg.cli.workflow",
-        "Calibrate every camera at its station (§8.1) and check the calibrations (§9.1).",
-    ),
-    "system-check": (
-        "spg.cli.workflow",
-        "Coordinate the chair targets at chair zero and compare with their survey (§8.3).",
-    ),
-    "position": (
-        "spg.cli.position",
-        "Identify the reference targets and align the patient with the beam (§8.4).",
-    ),
-    "demo": (
-        "spg.cli.demo",
-        "Run the full simulated treatment: calibrate, check, position, monitor (chapter 8).",
-    ),
-    "audit": (
-        "spg.cli.audit",
-        "The append-only, hash-chained audit log of the records database.",
-    ),
-    "devices": ("spg.cli.devices", "The treatment room's devices."),
-    "sim": ("spg.cli.devices", "Device simulators, each run as its own process."),
-    "qa": (
-        "spg.cli.qa",
-        "The QA programme: daily, monthly and annual tests, trends and reports (docs/QA.md).",
-    ),
-    "report": (
-        "spg.cli.report",
-        "Thesis-style reports and plots of the recorded calibrations, checks, positioning and "
-        "monitoring.",
+    "survey": (
+        "spg.cli.bundle",
+        "Coordinate targets from theodolite angles by fictitious images (§6.2).",
     ),
 }
 """Command name -> (module that registers it on :data:`app`, its one-line help)."""
@@ -142,6 +176,22 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"spg {spg_version()}")
+        raise typer.Exit(0)
+
+
 @app.callback()
-def _root() -> None:
+def _main(
+    _version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            help="Print the version of SPG and exit.",
+            callback=_print_version,
+            is_eager=True,
+        ),
+    ] = False,
+) -> None:
     """SPG: stereo-photogrammetric patient positioning and monitoring."""

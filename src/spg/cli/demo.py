@@ -17,7 +17,7 @@ from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import JsonOption, num
 from spg.cli.app import app
 from spg.config import load_config
-from spg.sim.demo import DemoSettings, DemoStage, run_demo
+from spg.sim.demo import DemoSettings, DemoStage, claim_directory, run_demo
 
 
 @app.command("demo")
@@ -39,10 +39,20 @@ def demo_command(
             dir_okay=False,
         ),
     ] = None,
+    db: Annotated[
+        str | None,
+        typer.Option(
+            "--db",
+            help="Records database instead of one in the --keep or a temporary directory: an "
+            "SQLite file or postgresql://USER@HOST:PORT/DB (kept).",
+        ),
+    ] = None,
     json_output: JsonOption = False,
 ) -> None:
     """Run the full simulated treatment: calibrate, check, position, monitor (chapter 8)."""
     settings = DemoSettings(seed=seed, config=load_config(config))
+    if keep is not None and keep.is_dir():  # refused before the progress bars start
+        claim_directory(keep, seed)
     with Progress(
         TextColumn("{task.description:<30}"),
         BarColumn(),
@@ -57,7 +67,7 @@ def demo_command(
                 tasks[stage] = bars.add_task(stage.value, total=total)
             bars.update(tasks[stage], completed=done, total=total)
 
-        result = run_demo(settings, keep=keep, progress=progress)
+        result = run_demo(settings, keep=keep, database=db, progress=progress)
     figures = result.figures()
     shortfalls = result.shortfalls()
     if json_output:

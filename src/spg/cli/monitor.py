@@ -23,8 +23,9 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.assembly.rooms import open_stage
+from spg.cli._operator import TerminalOperator
 from spg.cli._render import console, emit_json, err_console
-from spg.cli._stage import warn_failed_daily_qa
+from spg.cli._stage import OperatorOption, operator_name, warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
@@ -90,7 +91,12 @@ def monitor_command(
         ),
     ] = None,
     yes: Annotated[
-        bool, typer.Option("--yes", help="Confirm the identification of the reference targets.")
+        bool,
+        typer.Option(
+            "--yes",
+            help="Answer for the operator: seat the patient, confirm the identification and the "
+            "chair moves (scripted use).",
+        ),
     ] = False,
     entry: Annotated[
         str | None, typer.Option("--entry", help="Entry point (default: the plan's first).")
@@ -114,11 +120,11 @@ def monitor_command(
         ),
     ] = None,
     db: Annotated[
-        Path | None,
+        str | None,
         typer.Option(
             "--db",
-            help="Records database (default: $SPG_DB, else ./spg-records.sqlite).",
-            dir_okay=False,
+            help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
+            "(default: $SPG_DB, else ./spg-records.sqlite).",
         ),
     ] = None,
     calibrations: Annotated[
@@ -130,6 +136,7 @@ def monitor_command(
         ),
     ] = None,
     seed: Annotated[int, typer.Option("--sim-seed", help="Seed of the simulated room.")] = 0,
+    operator: OperatorOption = None,
     sway: Annotated[float, typer.Option("--sim-sway", help="Simulated breathing sway, mm.")] = 0.2,
     movement_after: Annotated[
         float | None,
@@ -163,7 +170,13 @@ def monitor_command(
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
     try:
         with (
-            open_stage(room_config, db=db, calibrations=calibrations, seed=seed) as stage,
+            open_stage(
+                room_config,
+                db=db,
+                calibrations=calibrations,
+                seed=seed,
+                operator=operator_name(room_config, operator),
+            ) as stage,
             Progress(
                 TextColumn("monitoring"),
                 BarColumn(),
@@ -174,6 +187,7 @@ def monitor_command(
             ) as bar,
         ):
             task = bar.add_task("monitoring", total=None)
+            stage.context.asks = TerminalOperator(yes=yes, simulated=room_config.simulated)
             warn_failed_daily_qa(stage.context.store)
             interlock = stage.room.interlock()
             try:

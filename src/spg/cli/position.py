@@ -13,12 +13,14 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from spg.cli._progress import steps
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import (
     CalibrationsOption,
     ConfigOption,
     DbOption,
     JsonOption,
+    OperatorOption,
     SeedOption,
     num,
     stage_context,
@@ -26,6 +28,7 @@ from spg.cli._stage import (
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.formats.plan import read_plan
+from spg.workflow.determination import PositioningIteration
 from spg.workflow.documents import position_json
 from spg.workflow.positioning import PositioningResult, identify_and_position
 from spg.workflow.references import ReferenceIdentification
@@ -73,7 +76,11 @@ def position_command(
     ] = None,
     yes: Annotated[
         bool,
-        typer.Option("--yes", help="Confirm the identification of the reference targets."),
+        typer.Option(
+            "--yes",
+            help="Answer for the operator: seat the patient, confirm the identification and the "
+            "chair moves (scripted use).",
+        ),
     ] = False,
     name: Annotated[
         list[str] | None,
@@ -86,14 +93,34 @@ def position_command(
     db: DbOption = None,
     calibrations: CalibrationsOption = None,
     seed: SeedOption = 0,
+    operator: OperatorOption = None,
     json_output: JsonOption = False,
 ) -> None:
     """Identify the reference targets and align the patient with the beam (§8.4)."""
     patient_plan = read_plan(plan)
     naming = _parse_names(name) if name else None
-    with stage_context(config, db, calibrations, seed) as ctx:
+    with (
+        stage_context(config, db, calibrations, seed, operator, yes) as ctx,
+        steps("position") as step,
+    ):
+        moves = ctx.settings.max_positioning_moves + 1
+
+        def determined(it: PositioningIteration) -> None:
+            state = "within tolerance" if it.within_tolerance else "moving the chair"
+            step(
+                f"determination {it.number}: tumour {it.tumour_error_mm:.2f} mm, {state}",
+                it.number,
+                moves,
+            )
+
+        step("naming the reference targets", 0, moves)
         ident, result = identify_and_position(
-            ctx, patient_plan, confirmed=yes, operator_ids=naming, entry_id=entry
+            ctx,
+            patient_plan,
+            confirmed=yes,
+            operator_ids=naming,
+            entry_id=entry,
+            progress=determined,
         )
     if json_output:
         emit_json(position_json(ident, result))

@@ -1,5 +1,6 @@
 """Reports of the records: thesis-style text (calibration, checks, transformation, monitoring)
-and PNG plots (residual vectors per camera, the monitoring trace).
+and PNG plots (residual vectors per camera, the monitoring trace), and the printable HTML
+treatment report of one fraction.
 
 Every function takes the stored records (:mod:`spg.store.records`) or a monitoring trace and
 returns text or writes a file; none reads configuration or talks to a device.
@@ -19,10 +20,12 @@ if TYPE_CHECKING:
     from spg.report.monitoring import monitoring_report
     from spg.report.plots import monitoring_plot, residual_plot
     from spg.report.transformation import transformation_report
+    from spg.report.treatment import fraction_report_html
 
 __all__ = [
     "calibration_check_report",
     "calibration_report",
+    "fraction_report_html",
     "monitoring_plot",
     "monitoring_report",
     "residual_plot",
@@ -31,7 +34,7 @@ __all__ = [
 ]
 
 # Imported on first use (PEP 562), so that importing one submodule does not load the
-# others' libraries (matplotlib, the record store): see docs/BENCHMARKS.md, "Start-up".
+# others' libraries (matplotlib, Jinja, the record store): see docs/BENCHMARKS.md, "Start-up".
 _LAZY: dict[str, str] = {
     "calibration_check_report": "spg.report.calibration",
     "calibration_report": "spg.report.calibration",
@@ -40,6 +43,7 @@ _LAZY: dict[str, str] = {
     "monitoring_plot": "spg.report.plots",
     "residual_plot": "spg.report.plots",
     "transformation_report": "spg.report.transformation",
+    "fraction_report_html": "spg.report.treatment",
 }
 
 

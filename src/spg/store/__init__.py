@@ -13,6 +13,14 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from spg.devices.protocols import PermitState
     from spg.store.audit import AuditReport, verify
+    from spg.store.clinic import (
+        DeliveryRecord,
+        FractionRecord,
+        MonitoringListing,
+        PatientRecord,
+        PlanListing,
+        Provenance,
+    )
     from spg.store.db import MonitoringEnd, PlanItemKind, PositioningOutcome
     from spg.store.records import (
         CalibrationCheckRecord,
@@ -37,6 +45,7 @@ if TYPE_CHECKING:
         RecordStore,
         StoreError,
         default_database,
+        local_directory,
         verify_file,
     )
 
@@ -46,26 +55,33 @@ __all__ = [
     "CalibrationCheckRecord",
     "CalibrationRecord",
     "ChairExchangeRecord",
+    "DeliveryRecord",
+    "FractionRecord",
     "FrameFigures",
     "FrameTable",
     "MonitoringEnd",
     "MonitoringEventRecord",
+    "MonitoringListing",
     "MonitoringRecord",
     "MonitoringSummaryRecord",
     "OperatorActionRecord",
+    "PatientRecord",
     "PermitChangeRecord",
     "PermitState",
     "PlanItemKind",
+    "PlanListing",
     "PlanPoint",
     "PlanRecord",
     "PositioningIterationRecord",
     "PositioningOutcome",
     "PositioningRecord",
     "PositioningResultRecord",
+    "Provenance",
     "RecordStore",
     "StoreError",
     "SystemCheckRecord",
     "default_database",
+    "local_directory",
     "verify",
     "verify_file",
 ]
@@ -76,6 +92,12 @@ _LAZY: dict[str, str] = {
     "PermitState": "spg.devices.protocols",
     "AuditReport": "spg.store.audit",
     "verify": "spg.store.audit",
+    "DeliveryRecord": "spg.store.clinic",
+    "FractionRecord": "spg.store.clinic",
+    "MonitoringListing": "spg.store.clinic",
+    "PatientRecord": "spg.store.clinic",
+    "PlanListing": "spg.store.clinic",
+    "Provenance": "spg.store.clinic",
     "MonitoringEnd": "spg.store.db",
     "PlanItemKind": "spg.store.db",
     "PositioningOutcome": "spg.store.db",
@@ -99,6 +121,7 @@ _LAZY: dict[str, str] = {
     "RecordStore": "spg.store.recordstore",
     "StoreError": "spg.store.recordstore",
     "default_database": "spg.store.recordstore",
+    "local_directory": "spg.store.recordstore",
     "verify_file": "spg.store.recordstore",
 }
 

@@ -32,6 +32,7 @@ from spg.geometry.dlt import B_NAMES, DLTCamera
 from spg.geometry.pixel import PixelGeometry
 from spg.room.elements import TargetSet
 from spg.store import CalibrationRecord, RecordStore
+from spg.workflow.operator import Ask, Operator, Unattended
 from spg.workflow.session import Session
 
 __all__ = [
@@ -288,9 +289,14 @@ class WorkflowContext:
     clock : callable, optional
         Monotonic seconds.
     operator : str
-        Who is at the console, for the operator-action records.
+        Who is at the console, for the operator-action records and the fractions.
+    room_name : str
+        The room's name (``room.toml`` ``name``): the fractions treated here carry it.
     session : Session, optional
         The session state; by default restored from the records (:func:`restore_session`).
+    asks : Operator, optional
+        How the stages ask the operator (:mod:`spg.workflow.operator`); default: unattended,
+        every question answered yes.
     qa_required : bool
         Refuse the patient stages while a failed daily QA is unacknowledged (a configured room;
         :mod:`spg.workflow.qa_gate`).
@@ -312,7 +318,9 @@ class WorkflowContext:
         thresholds: Mapping[str, int] | None = None,
         clock: Callable[[], float] = time.monotonic,
         operator: str = "operator",
+        room_name: str = "room",
         session: Session | None = None,
+        asks: Operator | None = None,
         qa_required: bool = False,
     ) -> None:
         names = [c.name for c in cameras]
@@ -334,6 +342,8 @@ class WorkflowContext:
         self.thresholds = dict(thresholds or {})
         self.clock = clock
         self.operator = operator
+        self.room_name = room_name
+        self.asks: Operator = asks if asks is not None else Unattended()
         self.session = session if session is not None else restore_session(store, self.cameras)
         self.qa_required = bool(qa_required)
 
@@ -412,6 +422,27 @@ class WorkflowContext:
                 return kept
         return self.thresholds.get(name)
 
+    # ------------------------------------------------------------------ the operator
+    def confirm(self, question: Ask, detail: str) -> None:
+        """Ask the operator ``question``; record a person's answer; a "no" stops the stage.
+
+        An :class:`~spg.workflow.operator.Unattended` run (``--yes``, the demo) answers yes
+        without a record of its own: nobody was asked.
+
+        Raises
+        ------
+        StageRefused
+            The operator declined.
+        """
+        answer = bool(self.asks.ask(question, detail))
+        if not isinstance(self.asks, Unattended):
+            self.record_action(
+                f"asked: {question.value}",
+                {"detail": detail, "answer": "yes" if answer else "no"},
+            )
+        if not answer:
+            raise StageRefused(f"the operator declined to {question.value}: {detail}")
+
     # ------------------------------------------------------------------ records
     def record_action(self, action: str, detail: Mapping[str, object] | None = None) -> int:
         """Record an operator action (a confirmation, an edit, a refusal)."""
@@ -431,8 +462,8 @@ def restore_session(store: RecordStore, cameras: Sequence[CameraSlot]) -> Sessio
 
     * the current calibration of a camera is its latest accepted calibration at its configured
       station;
-    * the calibration check counts if the latest one was made with exactly the current
-      calibrations and passed;
+    * the calibration check counts if the latest one made with exactly the current calibrations
+      passed (a check of another room sharing the database does not hide it);
     * the system check likewise; a failed latest system check for the current calibrations
       demands recalibration (§8.3);
     * positioning never carries over: the patient must be positioned in the same session that
@@ -455,7 +486,7 @@ def restore_session(store: RecordStore, cameras: Sequence[CameraSlot]) -> Sessio
     if session.missing_cameras():
         return session
     current = session.current
-    check = store.latest_calibration_check()
+    check = store.latest_calibration_check(sorted(current))
     if check is None or frozenset(check.calibration_ids) != current:
         return session
     session = session.calibration_checked(current, passed=check.passed)

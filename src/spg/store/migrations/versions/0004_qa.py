@@ -14,22 +14,14 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
+from spg.store.append_only import refuse_changes
+
 revision: str = "0004_qa"
 down_revision: str | Sequence[str] | None = "0001"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
 TABLES = ("qa_runs", "qa_results", "qa_acknowledgements")
-
-
-def _refuse_changes(table: str) -> None:
-    """Triggers that abort any UPDATE or DELETE of ``table``."""
-    for statement in ("UPDATE", "DELETE"):
-        op.execute(
-            f"CREATE TRIGGER {table}_no_{statement.lower()} BEFORE {statement} ON {table} "
-            f"BEGIN SELECT RAISE(ABORT, '{table} is append-only: "
-            f"SPG records are never changed or deleted'); END"
-        )
 
 
 def upgrade() -> None:
@@ -73,7 +65,7 @@ def upgrade() -> None:
         sa.PrimaryKeyConstraint("id", name=op.f("pk_qa_acknowledgements")),
     )
     for table in TABLES:
-        _refuse_changes(table)
+        refuse_changes(table)
 
 
 def downgrade() -> None:
