@@ -70,6 +70,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "spg.cli.demo",
         "Run the full simulated treatment: calibrate, check, position, monitor (chapter 8).",
     ),
+    "console": ("spg.cli.console", "Serve the operator console in a browser (docs/CONSOLE.md)."),
+    "users": ("spg.cli.console", "Console users (therapist, physicist, admin)."),
     "records": (
         "spg.cli.records",
         "List and show the recorded patients, plans, sessions (fractions) and monitoring.",

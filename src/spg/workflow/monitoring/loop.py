@@ -20,9 +20,11 @@ from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
 from spg.workflow.monitoring.setup import PreparedMonitoring
 from spg.workflow.monitoring.types import (
     Fault,
+    FramePublication,
     MonitoringEvent,
     MonitoringSettings,
     MonitoringSummary,
+    Publisher,
     TruthSource,
 )
 
@@ -48,8 +50,10 @@ class MonitoringLoop:
         recorder: MonitoringRecorder,
         frame_clock: Callable[[], float] | None,
         progress: Callable[[int], None] | None,
+        publish: Publisher | None = None,
     ) -> None:
         self.rig = rig
+        self.publish = publish
         self.interlock = interlock
         self.prepared = prepared
         self.settings = settings
@@ -354,6 +358,23 @@ class MonitoringLoop:
         log.permit_on[row] = fault is None and self.interlock.state is PermitState.ON
         log.fault[row] = -1 if fault is None else fault.code
         self.frames = log.n
+        if self.publish is not None:  # after the decision and the permit action
+            d = self._displacements_mm
+            self.publish(
+                FramePublication(
+                    index,
+                    self._frame_number,
+                    self._timestamp_s,
+                    processing_ms,
+                    self._max_mm,
+                    float(log.tumour_mm[row]),
+                    float(log.entry_mm[row]),
+                    np.sqrt((d * d).sum(axis=1)),
+                    self.prepared.monitored_ids,
+                    bool(log.permit_on[row]),
+                    fault,
+                )
+            )
         self._max_mm = self._tumour_mm = self._entry_mm = math.nan
         if self.truth is not None:
             values = np.asarray(self.truth(self._frame_number), dtype=np.float64)
