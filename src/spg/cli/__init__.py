@@ -1,25 +1,14 @@
 """The ``spg`` command line.
 
 Each command group lives in its own module and registers itself on :data:`spg.cli.app.app`;
-importing the modules below is what makes the commands available.
+:data:`spg.cli.app.COMMANDS` names each command's module, which is imported only when that command
+runs, so that ``spg --help`` and every command start without the libraries of the others.
 """
 
 from __future__ import annotations
 
 import sys
 
-# Command modules, imported for their registration side effect: add yours to this list.  The
-# order is the order of ``spg --help``: the treatment's stages first (calibrate-room,
-# system-check, position, monitor, demo: spg.cli.workflow registers them in that order), the
-# console, then the records, the devices, and the single photogrammetric tools.
-# isort: off
-from spg.cli import _render, workflow, console  # noqa: F401
-from spg.cli import records, report, audit  # noqa: F401
-from spg.cli import qa, devices  # noqa: F401
-from spg.cli import calibrate, core_commands, imaging, bundle  # noqa: F401
-from spg.cli import plan  # noqa: F401
-
-# isort: on
 from spg.cli.app import app
 from spg.errors import SPGError
 
