@@ -85,12 +85,12 @@ def test_sqlite_reports_no_skipped_check(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
-def test_a_chain_migrated_from_the_clinic_revision_is_keyed_from_the_migration(
+def test_a_chain_migrated_from_the_previous_head_is_keyed_from_the_migration(
     backend: str, tmp_path: Path, request: pytest.FixtureRequest
 ) -> None:
-    """A database written before 0002_reliability (its parent is 0006_clinic) gains keyed
+    """A database written before 0002_reliability (its parent is 0003_dicom) gains keyed
     entries from the migration on, and the unkeyed entries before it still verify."""
-    assert {"0005_console", "0006_clinic"} <= UNKEYED_REVISIONS
+    assert {"0005_console", "0006_clinic", "0003_dicom"} <= UNKEYED_REVISIONS
     target: str | Path = (
         tmp_path / "records.sqlite"
         if backend == "sqlite"
@@ -100,7 +100,7 @@ def test_a_chain_migrated_from_the_clinic_revision_is_keyed_from_the_migration(
         record_treatment(store, n_frames=5)
         entries = store.verify().entries
         with store.engine.begin() as connection:
-            command.downgrade(alembic_config(connection), "0006_clinic")
+            command.downgrade(alembic_config(connection), "0003_dicom")
     with RecordStore.open(target, clock=TickingClock()) as store:  # migrates to head again
         report = store.verify()
         assert report.ok, report.reason

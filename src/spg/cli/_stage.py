@@ -6,12 +6,18 @@ import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
-
-import typer
 
 from spg.assembly.rooms import open_stage
 from spg.cli._operator import TerminalOperator
+from spg.cli._options import (
+    CalibrationsOption,
+    ConfigOption,
+    DbOption,
+    OperatorOption,
+    SeedOption,
+    YesOption,
+)
+from spg.cli._options import JsonObjectOption as JsonOption
 from spg.cli._render import err_console
 from spg.config import RoomConfig, load_config
 from spg.errors import InputError
@@ -31,50 +37,6 @@ __all__ = [
     "operator_name",
     "stage_context",
     "warn_failed_daily_qa",
-]
-
-ConfigOption = Annotated[
-    Path | None,
-    typer.Option("--config", help="room.toml (default: the fully simulated room).", dir_okay=False),
-]
-DbOption = Annotated[
-    str | None,
-    typer.Option(
-        "--db",
-        help="Records database: an SQLite file or postgresql://USER@HOST:PORT/DB "
-        "(default: $SPG_DB, else ./spg-records.sqlite).",
-    ),
-]
-CalibrationsOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--calibrations",
-        help="Directory of the stations' parameter files (default: spg-calibrations/ beside "
-        "the database).",
-        file_okay=False,
-    ),
-]
-SeedOption = Annotated[
-    int, typer.Option("--sim-seed", help="Seed of the simulated room (same in every command).")
-]
-JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
-YesOption = Annotated[
-    bool,
-    typer.Option(
-        "--yes",
-        help="Answer the stage's questions for the operator (mount/remove the control frame, "
-        "seat the patient, confirm): scripted use.",
-    ),
-]
-OperatorOption = Annotated[
-    str | None,
-    typer.Option(
-        "--operator",
-        envvar="SPG_OPERATOR",
-        help="Who runs the stage, for every record it makes (default: $SPG_OPERATOR; required "
-        "in a room with real devices).",
-        show_envvar=False,
-    ),
 ]
 
 #: The operator recorded when a simulated room runs without one.

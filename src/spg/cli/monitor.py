@@ -29,6 +29,7 @@ from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import OperatorOption, announce, operator_name, warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
+from spg.devices.igtl import DEFAULT_PORT, IGTLServer, MonitoringStream
 from spg.errors import InputError
 from spg.formats.plan import read_plan
 from spg.report.plots import monitoring_plot
@@ -36,6 +37,7 @@ from spg.workflow.documents import monitor_stage_json
 from spg.workflow.monitoring.aids import SimulatedPatient
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import MonitorStageResult, run_monitor_stage
+from spg.workflow.positioning import PositioningResult
 
 
 def _print(r: MonitorStageResult) -> None:
@@ -147,6 +149,14 @@ def monitor_command(
         float, typer.Option("--sim-movement-mm", help="Size of the simulated movement, mm.")
     ] = 3.0,
     json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    igtl: Annotated[
+        bool,
+        typer.Option("--igtl", help=f"Serve OpenIGTLink while monitoring (port {DEFAULT_PORT})."),
+    ] = False,
+    igtl_port: Annotated[
+        int | None,
+        typer.Option("--igtl-port", help="Serve OpenIGTLink on this port (implies --igtl)."),
+    ] = None,
 ) -> None:
     """Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5)."""
     room_config = load_config(config)
@@ -165,12 +175,37 @@ def monitor_command(
         raise InputError(exc.detail, field=option) from None
     patient_plan = read_plan(plan) if plan is not None else None
     patient = SimulatedPatient(sway, movement_after, movement_mm, seed)
+    server = None
+    configured = room_config.igtl
+    if igtl or igtl_port is not None or configured is not None:
+        port = (
+            igtl_port
+            if igtl_port is not None
+            else (configured.port if configured is not None else DEFAULT_PORT)
+        )
+        if not 0 < port < 65536:
+            raise InputError(f"{port} is not a TCP port", field="--igtl-port")
+        server = IGTLServer(port, configured.host if configured is not None else "127.0.0.1")
     stop = threading.Event()
     # Ctrl-C is the operator's stop: the loop drops the permit and ends normally.  SIGTERM (a
     # service manager, `kill`) is handled the same way, so its clean-up and records run too.
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
     previous_term = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if main else None
+    streams: list[MonitoringStream] = []
+
+    def publisher_for(positioned: PositioningResult) -> MonitoringStream | None:
+        last = positioned.last
+        if server is None or last is None:
+            return None
+        stream = MonitoringStream(
+            server,
+            beam_from_scan=last.transform.transform.as_matrix(),
+            tumour_scan_mm=positioned.plan.tumour_scan,
+        )
+        streams.append(stream)
+        return stream
+
     try:
         with (
             open_stage(
@@ -206,10 +241,15 @@ def monitor_command(
                     patient=patient,
                     stop=stop.is_set,
                     progress=lambda done: bar.update(task, completed=done),
+                    publisher_for=publisher_for if server is not None else None,
                 )
             finally:
                 interlock.close()
     finally:
+        for stream in streams:
+            stream.close()
+        if server is not None:
+            server.close()
         if main:
             signal.signal(signal.SIGINT, previous)
             signal.signal(signal.SIGTERM, previous_term)
@@ -223,7 +263,10 @@ def monitor_command(
             movement_frame=s.movement_frame,
         )
     if json_output:
-        emit_json(monitor_stage_json(result))
+        out = monitor_stage_json(result)
+        if server is not None:
+            out["igtl"] = {"port": server.port, "sent": server.sent, "dropped": server.dropped}
+        emit_json(out)
     else:
         _print(result)
     if s is None:

@@ -32,6 +32,7 @@ from spg.workflow.determination import PositioningIteration
 from spg.workflow.documents import position_json
 from spg.workflow.positioning import PositioningResult, identify_and_position
 from spg.workflow.references import ReferenceIdentification
+from spg.workflow.registration_export import export_registration, require_dicom_frame
 
 
 def _parse_names(items: list[str]) -> dict[str, dict[int, str]]:
@@ -95,9 +96,20 @@ def position_command(
     seed: SeedOption = 0,
     operator: OperatorOption = None,
     json_output: JsonOption = False,
+    registration: Annotated[
+        Path | None,
+        typer.Option(
+            "--registration",
+            help="Write the aligned result as a DICOM Spatial Registration (plan imported from "
+            "DICOM).",
+            dir_okay=False,
+        ),
+    ] = None,
 ) -> None:
     """Identify the reference targets and align the patient with the beam (§8.4)."""
     patient_plan = read_plan(plan)
+    if registration is not None:
+        require_dicom_frame(patient_plan)  # fail before anything moves
     naming = _parse_names(name) if name else None
     with (
         stage_context(config, db, calibrations, seed, operator, yes) as ctx,
@@ -122,8 +134,18 @@ def position_command(
             entry_id=entry,
             progress=determined,
         )
+    registration_uid = None
+    if registration is not None and result is not None and result.aligned:
+        registration_uid = export_registration(result, registration)
     if json_output:
-        emit_json(position_json(ident, result))
+        out = position_json(ident, result)
+        if registration is not None:
+            out["registration"] = (
+                None
+                if registration_uid is None
+                else {"file": str(registration), "sop_instance_uid": registration_uid}
+            )
+        emit_json(out)
     else:
         _print_identification(ident)
         if result is None and ident.ok:
@@ -133,6 +155,11 @@ def position_command(
             )
         if result is not None:
             _print_positioning(result)
+        if registration_uid is not None:
+            console.print(
+                f"DICOM Spatial Registration written to {registration} ({registration_uid})",
+                soft_wrap=True,
+            )
     if result is None:
         if not json_output:
             why = ident.reason if not ident.ok else "the identification is not confirmed"
@@ -143,11 +170,23 @@ def position_command(
 
 def _print_positioning(r: PositioningResult) -> None:
     table = Table(title=f"Positioning run {r.run_id} (§8.4), entry {r.entry_id}")
-    for column in ("it.", "σ̂0 mm", "tumour mm", "entry axis °", "move (tx ty tz mm, α β °)"):
+    for column in (
+        "it.",
+        "σ̂0 mm",
+        "tumour mm",
+        "entry axis °",
+        "move (tx ty tz mm, α β °)",
+        "IEC 61217 (lat lng vrt mm, pitch roll rot °)",
+    ):
         table.add_column(column, justify="right")
     for it in r.iterations:
-        move = "-"
+        move = iec = "-"
         if it.move is not None:
+            c = it.iec61217.degrees()
+            iec = (
+                f"{c['lateral_mm']:.2f} {c['longitudinal_mm']:.2f} {c['vertical_mm']:.2f}, "
+                f"{c['pitch_deg']:.2f} {c['roll_deg']:.2f} {c['rotation_deg']:.2f}"
+            )
             t = it.alignment.translation
             move = (
                 f"{t[0]:.2f} {t[1]:.2f} {t[2]:.2f}, {it.alignment.alpha_deg:.2f} "
@@ -159,6 +198,7 @@ def _print_positioning(r: PositioningResult) -> None:
             num(it.tumour_error_mm),
             num(it.entry_axis_error_deg),
             move,
+            iec,
         )
     console.print(table)
     if r.aligned:

@@ -18,6 +18,7 @@ from spg.config.model import (
     CameraPreset,
     ChairConfig,
     ChairKind,
+    IGTLConfig,
     InterlockConfig,
     InterlockKind,
     ModbusInterlockConfig,
@@ -339,6 +340,13 @@ def parse_config(
             )
         seen_channels[camera.channel] = camera.name
     tolerances = _parse_tolerances(root.table("tolerances"))
+    igtl = None
+    if root.has("igtl"):
+        t = root.table("igtl")
+        igtl = IGTLConfig(
+            port=t.integer("port", 18944, 1, 65535), host=t.string("host", "127.0.0.1")
+        )
+        t.done("[igtl]")
     qa = parse_qa(root.table("qa"))
     root.done()
     return RoomConfig(
@@ -350,6 +358,7 @@ def parse_config(
         cameras=cameras,
         stations=stations,
         tolerances=tolerances,
+        igtl=igtl,
         qa=qa,
     )
 

@@ -7,7 +7,7 @@ read and written by :mod:`spg.formats.plan`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +32,9 @@ class Plan:
     second_tumour_scan : (3,) ndarray or None, mm
     entries_scan : dict of str to (3,) ndarray, mm
     source : str
+    dicom : dict of str to str
+        DICOM provenance of a plan imported from DICOM RT (UIDs, beam number; the keys of
+        :data:`spg.formats.plan.DICOM_KEYS`); empty for a hand-written plan.
     """
 
     patient: str
@@ -43,6 +46,7 @@ class Plan:
     second_tumour_scan: FloatArray | None
     entries_scan: dict[str, FloatArray]
     source: str = "<plan>"
+    dicom: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if len(self.reference_ids) < 3:

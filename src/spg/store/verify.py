@@ -35,7 +35,7 @@ __all__ = ["UNKEYED_REVISIONS", "AuditReport", "Trust", "verify_connection"]
 
 #: Schema revisions written before the audit entries were keyed: a chain migrated from one of
 #: them starts its keyed part at the entry that records the migration.
-UNKEYED_REVISIONS = frozenset({"0001", "0004_qa", "0005_console", "0006_clinic"})
+UNKEYED_REVISIONS = frozenset({"0001", "0004_qa", "0005_console", "0006_clinic", "0003_dicom"})
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,7 +24,15 @@ from spg.store.convert import (
     whole,
 )
 from spg.store.db import PlanItemKind, PositioningOutcome
-from spg.store.records import PlanPoint
+from spg.store.mapping import to_row
+from spg.store.records import (
+    ChairExchangeRecord,
+    PlanPoint,
+    PlanRecord,
+    PositioningIterationRecord,
+    PositioningRecord,
+    PositioningResultRecord,
+)
 from spg.store.write_clinic import ClinicWrites
 
 __all__ = ["PositioningWrites"]
@@ -39,6 +47,7 @@ class PositioningWrites(ClinicWrites):
         patient_id: str,
         points: Sequence[PlanPoint],
         source: str | None = None,
+        dicom: Mapping[str, str] | None = None,
         at: dt.datetime | None = None,
     ) -> int:
         """Record a patient plan: named points with their scan coordinates (§8.2.2).
@@ -54,6 +63,8 @@ class PositioningWrites(ClinicWrites):
             Distinct names; ``scan_mm`` finite, mm.
         source : str, optional
             The plan file it was read from.
+        dicom : mapping of str to str, optional
+            DICOM provenance of an imported plan (UIDs, beam number), kept in ``plan_dicom``.
 
         Returns
         -------
@@ -97,13 +108,23 @@ class PositioningWrites(ClinicWrites):
                 )
                 if known is not None:
                     return int(known)  # the same plan again: nothing new to record
-            plan = db.PlanRow(created_at=now, patient_id=patient, source=source)
+            plan = to_row(db.PlanRow, PlanRecord, created_at=now, patient_id=patient, source=source)
             rows.append(self._add(session, plan))
             items = [
                 db.PlanItem(plan_id=plan.id, name=n, kind=k, x_mm=c[0], y_mm=c[1], z_mm=c[2])
                 for n, k, c in zip(point_names, kinds, coords, strict=True)
             ]
             rows.append(self._add(session, *items))
+            provenance = [
+                db.PlanDicom(
+                    plan_id=plan.id,
+                    key=text(k, "dicom", max_length=64),
+                    value=text(v, f"dicom.{k}"),
+                )
+                for k, v in (dicom or {}).items()
+            ]
+            if provenance:
+                rows.append(self._add(session, *provenance))
             link = db.PatientPlan(
                 created_at=now, patient_id=patient_row.id, plan_id=plan.id, fingerprint=key
             )
@@ -174,7 +195,9 @@ class PositioningWrites(ClinicWrites):
                 raise InputError(
                     f"plan {plan.id} has no entry point {entry!r}", field="entry_point"
                 )
-            row = db.PositioningRun(
+            row = to_row(
+                db.PositioningRun,
+                PositioningRecord,
                 created_at=now,
                 plan_id=plan.id,
                 system_check_id=check.id,
@@ -211,6 +234,7 @@ class PositioningWrites(ClinicWrites):
         move_translation_mm: ArrayLike | None = None,
         move_alpha_deg: float | None = None,
         move_beta_deg: float | None = None,
+        move_iec61217: Mapping[str, float] | None = None,
         at: dt.datetime | None = None,
     ) -> int:
         """Record one positioning iteration and the move commanded, if any (§8.4.2-8.4.5).
@@ -233,6 +257,10 @@ class PositioningWrites(ClinicWrites):
         move_translation_mm : (3,) array_like, optional
             Translation sent to the chair (Eq. 8.3-8.5), mm; with ``move_alpha_deg`` and
             ``move_beta_deg`` (Eq. 8.6-8.7), all three or none.
+        move_iec61217 : mapping, optional
+            The same move in IEC 61217 table-top terms (``lateral_mm``, ``longitudinal_mm``,
+            ``vertical_mm``, ``pitch_deg``, ``roll_deg``, ``rotation_deg``,
+            ``beam_line_gantry_deg``); only with a move.
 
         Returns
         -------
@@ -253,6 +281,22 @@ class PositioningWrites(ClinicWrites):
         ]
         if any(given) and not all(given):
             raise InputError("give the translation and both rotations, or none", field="move")
+        iec: dict[str, float] | None = None
+        if move_iec61217 is not None:
+            if not all(given):
+                raise InputError("IEC 61217 terms need the move they describe", field="move")
+            keys = (
+                "lateral_mm",
+                "longitudinal_mm",
+                "vertical_mm",
+                "pitch_deg",
+                "roll_deg",
+                "rotation_deg",
+                "beam_line_gantry_deg",
+            )
+            if set(move_iec61217) != set(keys):
+                raise InputError(f"expected the keys {', '.join(keys)}", field="move_iec61217")
+            iec = {k: finite(move_iec61217[k], f"move_iec61217.{k}") for k in keys}
         now = self._now(at)
         with self._write("positioning iteration") as session:
             run = self._open_run(session, run_id)
@@ -264,13 +308,14 @@ class PositioningWrites(ClinicWrites):
                 raise InputError(
                     f"run {run.id} expects iteration {(done or 0) + 1}, got {n}", field="number"
                 )
-            row = db.PositioningIteration(
-                run_id=run.id,
+            row = to_row(
+                db.PositioningIteration,
+                PositioningIterationRecord,
+                {"run_id": run.id, "reference_residuals_mm": residuals},
                 number=n,
                 created_at=now,
                 transform_sigma0_mm=nonnegative(transform_sigma0_mm, "transform_sigma0_mm"),
                 scale=finite(scale, "scale"),
-                reference_residuals_mm=residuals,
                 tumour_beam_mm=vector(tumour_beam_mm, 3, "tumour_beam_mm"),
                 entry_beam_mm=vector(entry_beam_mm, 3, "entry_beam_mm"),
                 tumour_error_mm=nonnegative(tumour_error_mm, "tumour_error_mm"),
@@ -286,8 +331,17 @@ class PositioningWrites(ClinicWrites):
                 if move_beta_deg is None
                 else finite(move_beta_deg, "move_beta_deg"),
             )
-            payload = {"run_id": run.id, "number": n, "tumour_error_mm": row.tumour_error_mm}
-            return self._insert(session, row, "positioning.iteration", payload)
+            rows = [self._add(session, row)]
+            if iec is not None:
+                rows.append(self._add(session, db.TableTopCorrection(iteration_id=row.id, **iec)))
+            payload = {
+                "id": row.id,
+                "run_id": run.id,
+                "number": n,
+                "tumour_error_mm": row.tumour_error_mm,
+            }
+            self._audit(session, "positioning.iteration", payload, rows)
+            return row.id
 
     def _open_run(self, session: Session, run_id: int) -> db.PositioningRun:
         return self._unfinished(
@@ -329,8 +383,10 @@ class PositioningWrites(ClinicWrites):
                     f"run {run.id} cannot be aligned: its last iteration is not within tolerance",
                     field="outcome",
                 )
-            row = db.PositioningResult(
-                run_id=run.id,
+            row = to_row(
+                db.PositioningResult,
+                PositioningResultRecord,
+                {"run_id": run.id},
                 created_at=now,
                 outcome=result,
                 iterations=0 if last is None else last.number,
@@ -383,7 +439,9 @@ class PositioningWrites(ClinicWrites):
                 run = queries.require(
                     session, db.PositioningRun, positioning_run_id, "positioning_run_id"
                 ).id
-            row = db.ChairExchange(
+            row = to_row(
+                db.ChairExchange,
+                ChairExchangeRecord,
                 positioning_run_id=run,
                 sequence=seq,
                 sent_at=t_sent,

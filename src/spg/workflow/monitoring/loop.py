@@ -19,6 +19,7 @@ from spg.imaging.window_centring import CentringStatus, ray_status
 from spg.store import StoreError
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
+from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.setup import PreparedMonitoring
 from spg.workflow.monitoring.types import (
     Fault,
@@ -52,6 +53,7 @@ class MonitoringLoop:
         recorder: MonitoringRecorder,
         frame_clock: Callable[[], float] | None,
         progress: Callable[[int], None] | None,
+        publisher: FramePublisher | None = None,
         publish: Publisher | None = None,
     ) -> None:
         self.rig = rig
@@ -65,6 +67,7 @@ class MonitoringLoop:
         self.recorder = recorder
         self.frame_clock = frame_clock
         self.progress = progress
+        self.publisher = publisher
         capacity = None if settings.max_frames is None else settings.max_frames + 2
         self.log = FrameLog(capacity)
         self.events: list[MonitoringEvent] = []
@@ -310,12 +313,14 @@ class MonitoringLoop:
             if fault is not None:
                 message = self._describe(fault)
                 note = self._drop(f"{fault.value}: {message}")  # beam off first …
+                self._publish(None, permit_on=False)
                 self._row(index, (t1 - t0) * 1e3, fault)
                 self._hold(index, fault, message + note, frame_row=True)  # … then the records
                 if fault.is_movement:
                     self._follow_truth(index)
                 return
             self.beam_on_frames += 1
+            self._publish(self._displacements_mm, permit_on=True)
             self._row(index, (t1 - t0) * 1e3, None)
             if self._dose_complete():
                 self._finish_normally(index, MonitoringEnd.DOSE_COMPLETE, "dose complete")
@@ -326,6 +331,16 @@ class MonitoringLoop:
                 if self.progress is not None:
                     self.progress(log.n)
             index += 1
+
+    def _publish(self, displacements: Any, *, permit_on: bool) -> None:
+        """Hand the frame to the live stream, if any: a copy and a queue append, never a wait."""
+        publisher = self.publisher
+        if publisher is None:
+            return
+        try:
+            publisher.publish(self._timestamp_s, displacements, permit_on)
+        except Exception:  # a broken stream costs its own messages, never the loop or the permit
+            self.publisher = None
 
     def _follow_truth(self, index: int) -> None:
         """After a movement hold that came before the truth crossed the tolerance, keep asking
@@ -421,6 +436,7 @@ class MonitoringLoop:
 
     def shutdown(self, error: BaseException | None) -> None:
         """Every way out: permit off first, then every record written."""
+        self._publish(None, permit_on=False)
         problems = []
         if self.interlock.state is PermitState.ON:
             why = (

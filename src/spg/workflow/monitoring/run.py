@@ -54,6 +54,8 @@ import gc
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
+
 from spg.devices.deadline import DEFAULT_GRAB_DEADLINE_S, DeadlineRig
 from spg.devices.protocols import CameraRig, Interlock, PermitState
 from spg.errors import InputError, StageRefused
@@ -61,6 +63,7 @@ from spg.geometry.camera import ProjectiveCamera
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import MonitoringRecorder, MonitoringRecords
 from spg.workflow.monitoring.loop import MonitoringLoop
+from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.setup import PreparedMonitoring, prepare_monitoring
 from spg.workflow.monitoring.types import (
     Fault,
@@ -103,6 +106,7 @@ def run_monitoring(
     records: MonitoringRecords | None = None,
     frame_clock: Callable[[], float] | None = None,
     progress: Callable[[int], None] | None = None,
+    publisher: FramePublisher | None = None,
     publish: Publisher | None = None,
     grab_deadline_s: float = DEFAULT_GRAB_DEADLINE_S,
 ) -> MonitoringSummary:
@@ -142,6 +146,9 @@ def run_monitoring(
         The clock of the frames' time stamps, for ``max_frame_age_s``.
     progress : callable, optional
         Called with the number of frames done, between frames, after each recorded batch.
+    publisher : FramePublisher, optional
+        A live stream (OpenIGTLink, :mod:`spg.workflow.monitoring.publish`), handed each frame's
+        displacements and the permit state; it never blocks the loop.
     publish : callable, optional
         Called with a :class:`~spg.workflow.monitoring.types.FramePublication` after every
         decided frame (after the permit action), from the loop's thread; it must not wait (the
@@ -190,8 +197,13 @@ def run_monitoring(
         recorder,
         frame_clock,
         progress,
+        publisher,
         publish,
     )
+    if publisher is not None:
+        rows = {t: k for k, t in enumerate(reference.target_ids)}
+        expected = np.asarray(reference.targets_beam_mm)[[rows[t] for t in prepared.monitored_ids]]
+        publisher.start(prepared.monitored_ids, expected)
     recorder.start(prepared.monitored_ids, cfg.tolerance_mm, prepared.record_settings(cfg))
     error: BaseException | None = None
     # A collection pause of Python's garbage collector costs up to milliseconds; with automatic
