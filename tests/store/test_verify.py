@@ -17,7 +17,7 @@ from spg.store import RecordStore
 from spg.store.db import AuditEntry
 from spg.store.engine import local_base
 from spg.store.migrate import alembic_config
-from spg.store.verify import POSTGRESQL_SKIPPED, UNKEYED_REVISIONS
+from spg.store.verification import POSTGRESQL_SKIPPED, UNKEYED_REVISIONS
 
 from .conftest import TickingClock, record_treatment
 from .test_engine import raw

@@ -48,7 +48,7 @@ if TYPE_CHECKING:
         verify,
         verify_file,
     )
-    from spg.store.verify import AuditReport
+    from spg.store.verification import AuditReport
 
 __all__ = [
     "DEFAULT_DATABASE",
@@ -91,7 +91,7 @@ __all__ = [
 # others' libraries (SQLAlchemy, Alembic): see docs/BENCHMARKS.md, "Start-up".
 _LAZY: dict[str, str] = {
     "PermitState": "spg.devices.protocols",
-    "AuditReport": "spg.store.verify",
+    "AuditReport": "spg.store.verification",
     "DeliveryRecord": "spg.store.clinic",
     "FractionRecord": "spg.store.clinic",
     "MonitoringListing": "spg.store.clinic",

@@ -14,7 +14,7 @@ An entry that records rows names them in its payload: ``"records": [{"table", "f
 no entry covers (inserted behind its back).  Every write of the store appends its entry in the
 same transaction as its rows.  Removing the newest entries *together with* their rows is found
 through the anchor file (:mod:`spg.store.anchor`), which holds the head outside the database.
-Verification lives in :mod:`spg.store.verify`.
+Verification lives in :mod:`spg.store.verification`.
 """
 
 from __future__ import annotations

@@ -46,7 +46,7 @@ from spg.store.records import (
     PositioningRecord,
     SystemCheckRecord,
 )
-from spg.store.verify import AuditReport, Trust, verify_connection
+from spg.store.verification import AuditReport, Trust, verify_connection
 from spg.store.write_calibration import CalibrationWrites
 from spg.store.write_console import ConsoleWrites
 from spg.store.write_qa import QAWrites
@@ -255,7 +255,7 @@ class RecordStore(CalibrationWrites, RecoveryWrites, QAWrites, ConsoleWrites):
         return Trust(self.key, key_source, anchors, anchor_source, problem)
 
     def verify(self) -> AuditReport:
-        """Verify the records (see :func:`spg.store.verify.verify_connection`)."""
+        """Verify the records (see :func:`spg.store.verification.verify_connection`)."""
         trust = self.trust()
         try:
             with self.read_connection() as connection:
@@ -307,7 +307,7 @@ def local_directory(database: str | os.PathLike[str], name: str) -> Path:
 
 
 def verify(store: RecordStore) -> AuditReport:
-    """Verify the records of ``store``: see :func:`spg.store.verify.verify_connection`.
+    """Verify the records of ``store``: see :func:`spg.store.verification.verify_connection`.
 
     Detects an entry modified, deleted, inserted, reordered, re-hashed or forged; a record row
     modified, deleted or inserted; the newest entries removed with their rows, a wiped or
