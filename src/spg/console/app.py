@@ -450,7 +450,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                     await websocket.send_text(status)
                 await asyncio.sleep(0.01)
         except (WebSocketDisconnect, RuntimeError):
-            pass
+            pass  # the browser went away; ``finally`` applies the disconnect policy
         finally:
             reader.cancel()
             server.treatment.disconnected()

@@ -226,7 +226,7 @@ class IGTLServer:
                     self._forget(conn)
                     continue
             except (BlockingIOError, InterruptedError):
-                pass
+                pass  # nothing waiting to be read: the client is still connected
             except OSError:
                 self._forget(conn)
                 continue
