@@ -24,13 +24,16 @@ __all__ = [
     "IGTLConfig",
     "InterlockConfig",
     "InterlockKind",
+    "LensConfig",
     "ModbusInterlockConfig",
     "RoomConfig",
+    "SensorConfig",
     "SerialChairConfig",
     "SerialInterlockConfig",
     "SimChairConfig",
     "SimInterlockConfig",
     "StationConfig",
+    "SurveyConfig",
     "Tolerances",
     "default_cameras",
     "default_config",
@@ -160,11 +163,68 @@ class StationConfig:
 
 
 @dataclass(frozen=True)
+class SensorConfig:
+    """A real camera's sensor (``[cameras.sensor]``): its raster (Eq. 2.52-2.53).
+
+    Attributes
+    ----------
+    pixel_mm : (float, float)
+        Horizontal and vertical pixel size ``(sh, sv)``, mm.
+    resolution_px : (int, int)
+        Image size ``(columns, rows)``, pixels.
+    principal_point_px : (float, float)
+        Pixel ``(column, row)`` of the image-coordinate origin (the principal point).
+    """
+
+    pixel_mm: tuple[float, float]
+    resolution_px: tuple[int, int]
+    principal_point_px: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class LensConfig:
+    """A camera's lens (``[[cameras]] lens``): a calibration or a bundle result, as SPG writes.
+
+    The first calibration at the camera's station predicts the control targets from it (§8.1.2).
+
+    Attributes
+    ----------
+    path : Path
+        A calibration file (``spg calibrate --save``, a station's parameter file) or a bundle
+        result (``spg bundle --json``), resolved against the configuration's folder.
+    camera : str or None
+        The camera of a bundle result that is this lens (``lens_camera``); None: the result's
+        only camera, or the one named like this camera.
+    """
+
+    path: Path
+    camera: str | None = None
+
+
+@dataclass(frozen=True)
+class SurveyConfig:
+    """The room's survey (``[survey]``): surveyed target files, beam frame, mm (§6.2, §8.3).
+
+    Attributes
+    ----------
+    control : Path or None
+        The control frame's targets on their mounts: ``id X Y Z [sX sY sZ]`` or the
+        ``spg survey --json`` result.
+    chair : Path or None
+        The chair (backrest) targets with the chair at its zero position, same formats.
+    """
+
+    control: Path | None = None
+    chair: Path | None = None
+
+
+@dataclass(frozen=True)
 class CameraConfig:
     """One camera (``[[cameras]]``).
 
     ``paths`` (files: file names or glob patterns, resolved against the config file's folder),
-    ``index`` or ``url`` (opencv) and ``model``/``seed`` (sim) apply to one kind each.
+    ``index`` or ``url`` (opencv) and ``model``/``seed`` (sim) apply to one kind each;
+    ``sensor`` and ``lens`` to the real kinds (a simulated camera's body is its ``model``).
     """
 
     name: str
@@ -176,6 +236,8 @@ class CameraConfig:
     paths: tuple[Path, ...] = ()
     index: int | None = None
     url: str | None = None
+    sensor: SensorConfig | None = None
+    lens: LensConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -232,6 +294,8 @@ class RoomConfig:
         OpenIGTLink while monitoring; None (no ``[igtl]`` table) is off.
     qa : QATolerances
         The QA programme's tolerances (``[qa]``, :mod:`spg.config.qa`).
+    survey : SurveyConfig
+        The surveyed control-frame and chair-target files (``[survey]``).
     """
 
     source: str = "<default>"
@@ -244,6 +308,17 @@ class RoomConfig:
     tolerances: Tolerances = field(default_factory=Tolerances)
     igtl: IGTLConfig | None = None
     qa: QATolerances = field(default_factory=QATolerances)
+    survey: SurveyConfig = field(default_factory=SurveyConfig)
+
+    @property
+    def simulated_scene(self) -> bool:
+        """True when every camera is simulated: the cameras see the simulated room.
+
+        The chair and the relay may then still be real (or simulators on their real
+        transports, ``spg sim chair`` / ``spg sim interlock``): the simulated scene follows the
+        chair's reported position.
+        """
+        return all(c.kind is CameraKind.SIM for c in self.cameras)
 
     @property
     def simulated(self) -> bool:

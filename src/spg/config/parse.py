@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import enum
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -21,13 +22,16 @@ from spg.config.model import (
     IGTLConfig,
     InterlockConfig,
     InterlockKind,
+    LensConfig,
     ModbusInterlockConfig,
     RoomConfig,
+    SensorConfig,
     SerialChairConfig,
     SerialInterlockConfig,
     SimChairConfig,
     SimInterlockConfig,
     StationConfig,
+    SurveyConfig,
     Tolerances,
     default_cameras,
     default_config,
@@ -133,6 +137,34 @@ class _Table:
             raise self.error(name, f"every value must be within {lo:g}..{hi:g}, got {value}")
         return [float(v) for v in value]
 
+    def pair(self, name: str, lo: float, hi: float, *, integer: bool = False) -> tuple[Any, Any]:
+        """A required pair ``[a, b]`` of numbers (integers with ``integer``) within lo..hi."""
+        if not self.has(name):
+            raise self.error(name, "is required")
+        value = self._take(name, None)
+        kind = int if integer else int | float
+        if (
+            not isinstance(value, list)
+            or len(value) != 2
+            or not all(isinstance(v, kind) and not isinstance(v, bool) for v in value)
+        ):
+            what = "integers" if integer else "numbers"
+            raise self.error(name, f"must be a list of two {what}, got {value!r}")
+        if not all(math.isfinite(v) and lo <= v <= hi for v in value):
+            raise self.error(name, f"both values must be within {lo:g}..{hi:g}, got {value}")
+        return (value[0], value[1]) if integer else (float(value[0]), float(value[1]))
+
+    def file(self, name: str, base: Path) -> Path:
+        """A readable regular file named by ``name`` (relative to ``base``)."""
+        text = self.string(name)
+        path = Path(text).expanduser()
+        path = path if path.is_absolute() else base / path
+        try:
+            inputs.read_bytes(path, max_bytes=inputs.MAX_TEXT_BYTES)
+        except InputError as exc:
+            raise self.error(name, f"{path}: {exc.detail}") from None
+        return path
+
     def done(self, context: str = "") -> None:
         """Raise on the first key nobody took."""
         for name in self._data:
@@ -218,6 +250,36 @@ def _parse_station(t: _Table) -> StationConfig:
     return station
 
 
+def _parse_sensor(t: _Table) -> SensorConfig:
+    width, height = t.pair("resolution_px", 1, 65536, integer=True)
+    sensor = SensorConfig(
+        pixel_mm=t.pair("pixel_mm", 1e-5, 1.0),
+        resolution_px=(width, height),
+        principal_point_px=t.pair("principal_point_px", -65536.0, 65536.0),
+    )
+    t.done("a camera's sensor")
+    return sensor
+
+
+def _parse_lens(t: _Table, base: Path) -> LensConfig | None:
+    if not t.has("lens"):
+        if t.has("lens_camera"):
+            raise t.error("lens_camera", "needs lens (the bundle result it names a camera of)")
+        return None
+    path = t.file("lens", base)
+    camera = t.string("lens_camera") if t.has("lens_camera") else None
+    return LensConfig(path, camera)
+
+
+def _parse_survey(t: _Table, base: Path) -> SurveyConfig:
+    survey = SurveyConfig(
+        control=t.file("control", base) if t.has("control") else None,
+        chair=t.file("chair", base) if t.has("chair") else None,
+    )
+    t.done("[survey]")
+    return survey
+
+
 def _parse_camera(t: _Table, base: Path) -> CameraConfig:
     name = t.string("name")
     station = t.integer("station", 0, 1, 99)
@@ -255,6 +317,9 @@ def _parse_camera(t: _Table, base: Path) -> CameraConfig:
             index=t.integer("index", 0, 0, 255) if has_index else None,
             url=t.string("url") if has_url else None,
         )
+    if kind is not CameraKind.SIM:
+        sensor = _parse_sensor(t.table("sensor")) if t.has("sensor") else None
+        camera = replace(camera, sensor=sensor, lens=_parse_lens(t, base))
     t.done(f'a camera of kind = "{kind.value}"')
     return camera
 
@@ -348,6 +413,7 @@ def parse_config(
         )
         t.done("[igtl]")
     qa = parse_qa(root.table("qa"))
+    survey = _parse_survey(root.table("survey"), base) if root.has("survey") else SurveyConfig()
     root.done()
     return RoomConfig(
         source=source,
@@ -360,6 +426,7 @@ def parse_config(
         tolerances=tolerances,
         igtl=igtl,
         qa=qa,
+        survey=survey,
     )
 
 

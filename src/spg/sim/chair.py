@@ -322,6 +322,52 @@ class ChairModel:
         M[:3, 3] = dt
         return M
 
+    # -- power cycles ----------------------------------------------------------------------------
+
+    def resting(self) -> tuple[ChairAxes, FloatArray]:
+        """Where the idle chair rests: its axes and the last move's repeatability error (4×4).
+
+        With :meth:`rest_at`, this carries the chair over a power cycle (the simulated room's
+        state between commands, docs/WORKFLOW.md).
+
+        Raises
+        ------
+        InputError
+            While a move runs.
+        """
+        with self._lock:
+            self._advance()
+            if self._move is not None:
+                raise InputError("the chair is moving", field="chair")
+            return self._axes, self._repeat.copy()
+
+    def rest_at(self, axes: ChairAxes, repeat: FloatArray | None = None) -> None:
+        """Put the idle chair at ``axes`` (within its limits), with that repeatability error.
+
+        Raises
+        ------
+        InputError
+            Axes outside the limits, a bad 4×4 matrix, or a move running.
+        """
+        axes = quantise(axes, self.geometry)
+        problems = check_limits(axes, self.geometry)
+        if problems:
+            raise InputError("; ".join(problems), field="axes")
+        matrix = np.eye(4) if repeat is None else as_array(repeat, (4, 4), "repeat").copy()
+        rotation = matrix[:3, :3]
+        if not (
+            np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-9)
+            and np.allclose(matrix[3], [0, 0, 0, 1])
+            and np.all(np.abs(matrix[:3, 3]) < 1.0)
+        ):
+            raise InputError("not a small rigid repeatability error", field="repeat")
+        with self._lock:
+            self._advance()
+            if self._move is not None:
+                raise InputError("the chair is moving", field="chair")
+            self._axes = axes
+            self._repeat = matrix
+
     # -- truth ---------------------------------------------------------------------------------
 
     @property

@@ -8,6 +8,11 @@ a patient seated at a seeded random pose with the plan a CT scan of them would g
 :class:`~spg.workflow.context.RoomSetup` of its context: a stage's ``prepare`` puts the control
 frame on its mounts, removes it, or seats the patient.
 
+The chair and the relay may also be real devices, or the simulators on their real transports
+(``spg sim chair``, ``spg sim interlock``): the composition root then opens them and hands them
+in (``chair=``, ``interlock=``), and the rendered scene follows the position that chair reports
+at each grab.  The cameras are always simulated here: they see the simulated room.
+
 It also knows the truth that a real room hides: :meth:`SimulatedRoom.true_alignment_error` is how
 far the patient's tumour really is from the isocentre and the entry direction from the beam
 axis, which is what the demo's figures report.
@@ -21,12 +26,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
 from spg.config import (
-    ChairKind,
-    InterlockKind,
     RoomConfig,
     SimChairConfig,
     SimInterlockConfig,
@@ -37,9 +41,10 @@ from spg.devices.protocols import Chair
 from spg.devices.rig import GuardedRig
 from spg.devices.serial_chair import SerialChair
 from spg.errors import InputError
+from spg.formats.sim_state import SimRoomState
 from spg.geometry.frames import RigidTransform
 from spg.geometry.validate import FloatArray
-from spg.room.chair import ChairGeometry, beam_from_patient
+from spg.room.chair import ChairAxes, ChairGeometry, beam_from_patient
 from spg.room.head import make_plan
 from spg.room.model import Room, SceneContents
 from spg.room.plan import Plan
@@ -160,6 +165,13 @@ class SimulatedRoom:
         Error of the CT scan's reference-target coordinates, per coordinate (1 σ), mm.
     seat_patient : bool
         Seat the patient at a random pose (default) or exactly as the standard seating.
+    chair : Chair, optional
+        The opened chair of a ``[chair]`` that is not ``kind = "sim"`` (a real controller or
+        ``spg sim chair``); its reported axes place the rendered patient and chair.
+    interlock : callable, optional
+        Opens the permit of an ``[interlock]`` that is not ``kind = "sim"``.
+    survey : Survey, optional
+        The configured ``[survey]`` (default: the simulated room's own).
     """
 
     def __init__(
@@ -171,13 +183,27 @@ class SimulatedRoom:
         time_scale: float = 50.0,
         ct_noise_mm: float = 0.2,
         seat_patient: bool = True,
+        chair: Chair | None = None,
+        interlock: Callable[[], HeartbeatInterlock] | None = None,
+        survey: Survey | None = None,
     ) -> None:
-        if not config.simulated:
+        if not config.simulated_scene:
             raise InputError(
-                "the room configuration names real devices; SimulatedRoom needs a simulated room",
+                "the room configuration names real cameras; SimulatedRoom needs simulated ones",
                 source=config.source,
             )
-        assert isinstance(config.chair, SimChairConfig)
+        if isinstance(config.chair, SimChairConfig) == (chair is not None):
+            raise InputError(
+                "a simulated [chair] is built here; any other chair must be opened and given",
+                source=config.source,
+                field="chair",
+            )
+        if isinstance(config.interlock, SimInterlockConfig) == (interlock is not None):
+            raise InputError(
+                "a simulated [interlock] is built here; any other permit must be given",
+                source=config.source,
+                field="interlock",
+            )
         self.config = config
         self.seed = int(seed)
         room = room_for_config(config)
@@ -186,37 +212,46 @@ class SimulatedRoom:
             room = room.with_seating(_random_seating(room, rng))
         self.room = room
         self.plan: Plan = make_plan(room.head, rng, ct_noise_mm=ct_noise_mm)
-        chair_cfg = config.chair
-        self.chair_geometry = ChairGeometry(has_roll_axis=chair_cfg.roll_axis)
+        self._survey = survey
+        self._open_interlock = interlock
         self._clock = _ScaledClock(time_scale)
         self.chair_clock = self._clock
         """The chair controller's clock (hold, step, release: the QA dynamic test)."""
-        self.chair_model = ChairModel(
-            self.chair_geometry,
-            rng=np.random.default_rng([chair_cfg.seed, self.seed]),
-            load_kg=chair_cfg.load_kg,
-            zero=chair_cfg.zero,
-            speed_mm_s=chair_cfg.speed_mm_s,
-            speed_deg_s=chair_cfg.speed_deg_s,
-            clock=self._clock,
-        )
         self.link = link
         self._server: PtyChairServer | None = None
+        self._model: ChairModel | None = None
         self.chair: Chair
-        if link is ChairLink.PTY:
-            self._server = PtyChairServer(self.chair_model)
-            path = self._server.start()
-            self.chair = SerialChair.open(path, move_timeout_s=60.0)
+        if chair is not None:
+            # A chair of its own (real, or `spg sim chair`): the scene follows what it reports.
+            self.chair_geometry = ChairGeometry()
+            self.chair = chair
         else:
-            self.chair = SimulatedChair(
-                self.chair_model, sleep=lambda s: time.sleep(s / time_scale), poll_s=0.5
+            chair_cfg = config.chair
+            assert isinstance(chair_cfg, SimChairConfig)
+            self.chair_geometry = ChairGeometry(has_roll_axis=chair_cfg.roll_axis)
+            self._model = ChairModel(
+                self.chair_geometry,
+                rng=np.random.default_rng([chair_cfg.seed, self.seed]),
+                load_kg=chair_cfg.load_kg,
+                zero=chair_cfg.zero,
+                speed_mm_s=chair_cfg.speed_mm_s,
+                speed_deg_s=chair_cfg.speed_deg_s,
+                clock=self._clock,
             )
+            if link is ChairLink.PTY:
+                self._server = PtyChairServer(self._model)
+                path = self._server.start()
+                self.chair = SerialChair.open(path, move_timeout_s=60.0)
+            else:
+                self.chair = SimulatedChair(
+                    self._model, sleep=lambda s: time.sleep(s / time_scale), poll_s=0.5
+                )
         # The simulator of spg.assembly.rig.open_rig, on this room with its seated patient.
         self.rig: GuardedRig = simulated_rig(
             room,
             seed=self.seed,
             camera_seeds={c.name: c.seed for c in config.cameras},
-            patient_pose=lambda: self.chair_model.beam_from_patient,
+            patient_pose=self.support_pose,
             contents=SceneContents.calibration(),
         )
         self.interlock_config = (
@@ -224,12 +259,63 @@ class SimulatedRoom:
             if isinstance(config.interlock, SimInterlockConfig)
             else SimInterlockConfig()
         )
-        assert config.interlock.kind is InterlockKind.SIM
-        assert config.chair.kind is ChairKind.SIM
         self.relay_open_delay_s = 0.0
         """How long the simulated relay contact takes to open (a QA defect), s."""
         self.relay_module: RelayModule | None = None
         """The relay module behind the last permit opened by :meth:`interlock`."""
+
+    # ------------------------------------------------------------------ the chair
+    @property
+    def chair_model(self) -> ChairModel:
+        """The in-process chair controller (``[chair] kind = "sim"``).
+
+        Raises
+        ------
+        InputError
+            When the chair is a controller of its own (real or ``spg sim chair``).
+        """
+        if self._model is None:
+            raise InputError(
+                'the chair is a controller of its own (not kind = "sim"): the simulated '
+                "room cannot reach inside it",
+                source=self.config.source,
+                field="chair",
+            )
+        return self._model
+
+    def support_pose(self) -> FloatArray:
+        """The patient support's pose now, 4×4 ``beam_from_patient`` (mm).
+
+        The in-process chair's true pose (load deformation included); a chair of its own is
+        asked where it is (its reported axes, at each grab).
+        """
+        if self._model is not None:
+            return self._model.beam_from_patient
+        return beam_from_patient(self.chair.position(), self.chair_geometry)
+
+    def state(self, audit_seq: int | None) -> SimRoomState | None:
+        """Where the in-process chair rests now (None for a chair of its own: it keeps its own).
+
+        Raises
+        ------
+        InputError
+            While the chair moves.
+        """
+        if self._model is None:
+            return None
+        axes, repeat = self._model.resting()
+        return SimRoomState(self.seed, self.config.name, audit_seq, axes, repeat)
+
+    def restore(self, state: SimRoomState) -> bool:
+        """Put the chair (and so the seated patient) back where ``state`` left it.
+
+        Returns False, changing nothing, for another seed's or room's state or a chair of its
+        own.
+        """
+        if self._model is None or state.seed != self.seed or state.room != self.config.name:
+            return False
+        self._model.rest_at(state.chair_axes, state.repeat)
+        return True
 
     # ------------------------------------------------------------------ RoomSetup
     @property
@@ -265,17 +351,24 @@ class SimulatedRoom:
         includes the chair's deformation there; what the system check then tests is that the
         chair returns to that zero and that the cameras have not moved.
         """
-        axes = self.chair_model.zero
-        zero = RigidTransform(
-            source="patient",
-            target="beam",
-            matrix=self.chair_model.deformation.perturbation(axes)
-            @ beam_from_patient(axes, self.chair_geometry),
-        )
-        return Survey(
-            control=self.room.control_frame.targets_beam(),
-            chair_zero=self.room.chair_targets.transformed(zero),
-        )
+        if self._model is None:
+            # A chair of its own: its zero is its axes' origin, rendered at the reported pose.
+            matrix = beam_from_patient(ChairAxes(), self.chair_geometry)
+        else:
+            axes = self._model.zero
+            matrix = self._model.deformation.perturbation(axes) @ beam_from_patient(
+                axes, self.chair_geometry
+            )
+        zero = RigidTransform(source="patient", target="beam", matrix=matrix)
+        control = self.room.control_frame.targets_beam()
+        chair_zero = self.room.chair_targets.transformed(zero)
+        given = self._survey
+        if given is not None:  # the configured [survey] files replace the simulator's own
+            if self.config.survey.control is not None:
+                control = given.control
+            if self.config.survey.chair is not None:
+                chair_zero = given.chair_zero
+        return Survey(control=control, chair_zero=chair_zero)
 
     def nominal_cameras(self) -> dict[int, object]:
         """Each configured station's design camera, by station number."""
@@ -308,7 +401,11 @@ class SimulatedRoom:
         )
 
     def interlock(self, clock: Callable[[], float] = time.monotonic) -> HeartbeatInterlock:
-        """A fail-safe permit on a simulated relay module (``[interlock] kind = "sim"``)."""
+        """A fail-safe permit on a simulated relay module (``[interlock] kind = "sim"``), or
+        the configured permit of its own.
+        """
+        if self._open_interlock is not None:
+            return self._open_interlock()
         cfg = self.interlock_config
         module = RelayModule(
             cfg.watchdog_ms / 1000.0, clock=clock, open_delay_s=self.relay_open_delay_s
@@ -360,15 +457,20 @@ class SimulatedRoom:
         InputError
             An unknown defect name.
         """
-        apply_defects(self, parse_defects(defects))
-        return qa_environment(self)
+        if self._model is None or self._open_interlock is not None:
+            raise InputError(
+                "the QA programme with simulated cameras and a real (or separately simulated) "
+                "chair or relay is not built yet: run it in the fully simulated room",
+                source=self.config.source,
+            )
+        room = cast(Any, self)  # QARoom's chair_model is this room's property
+        apply_defects(room, parse_defects(defects))
+        return qa_environment(room)
 
     # ------------------------------------------------------------------ truth
     def true_beam_from_scan(self) -> RigidTransform:
         """Where the patient's head really is now (chair's true pose; no head motion)."""
-        support = RigidTransform(
-            source="patient", target="beam", matrix=self.chair_model.beam_from_patient
-        )
+        support = RigidTransform(source="patient", target="beam", matrix=self.support_pose())
         return self.room.beam_from_scan(support)
 
     def true_alignment_error(self, entry_id: str) -> tuple[float, float]:

@@ -122,25 +122,49 @@ def configured_slots(config: RoomConfig, nominal: Mapping[str, Camera]) -> tuple
     return tuple(slots)
 
 
-@dataclass(frozen=True)
 class Survey:
     """The surveyed coordinates the stages compare with, beam frame, mm.
 
     Parameters
     ----------
-    control : TargetSet
+    control : TargetSet or None
         Control-frame targets on their mounts (§6.2, §8.1.5).
-    chair_zero : TargetSet
+    chair_zero : TargetSet or None
         Chair (backrest) targets with the chair at its zero position (§8.3).
+    missing : mapping of str to str, optional
+        Why ``control`` or ``chair_zero`` is absent (the ``room.toml`` key to configure): a
+        stage that needs it is refused with that reason.
     """
 
-    control: TargetSet
-    chair_zero: TargetSet
-
-    def __post_init__(self) -> None:
-        for name in ("control", "chair_zero"):
-            if getattr(self, name).frame != "beam":
+    def __init__(
+        self,
+        control: TargetSet | None,
+        chair_zero: TargetSet | None,
+        *,
+        missing: Mapping[str, str] | None = None,
+    ) -> None:
+        for name, targets in (("control", control), ("chair_zero", chair_zero)):
+            if targets is not None and targets.frame != "beam":
                 raise InputError("surveyed targets must be in the beam frame", field=name)
+        self._control = control
+        self._chair_zero = chair_zero
+        self._missing = dict(missing or {})
+
+    def _need(self, name: str, targets: TargetSet | None) -> TargetSet:
+        if targets is None:
+            why = self._missing.get(name, f"the room has no survey of {name}")
+            raise StageRefused(why)
+        return targets
+
+    @property
+    def control(self) -> TargetSet:
+        """The control targets; refused (:class:`StageRefused`) when not surveyed."""
+        return self._need("control", self._control)
+
+    @property
+    def chair_zero(self) -> TargetSet:
+        """The chair targets at zero; refused (:class:`StageRefused`) when not surveyed."""
+        return self._need("chair_zero", self._chair_zero)
 
 
 @dataclass(frozen=True)
