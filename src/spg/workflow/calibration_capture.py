@@ -158,8 +158,9 @@ def preview_calibration(ctx: WorkflowContext, channel: int, station: int) -> Cal
         if station not in ctx.nominal:
             known = ", ".join(str(s) for s in sorted(ctx.nominal))
             raise InputError(
-                f"station {station} has no parameter file and no nominal geometry "
-                f"(stations: {known})",
+                f"station {station} has no parameter file in {ctx.calibration_dir} and no lens "
+                f"to predict from: give camera {slot.name} a lens in room.toml (cameras[].lens) "
+                f"(stations with one: {known or 'none'})",
                 field="station",
             )
         initial = _as_dlt(ctx.nominal[station], slot)
