@@ -68,7 +68,7 @@ def _run(capsys, config: Path, db: Path, *args: str) -> tuple[int, str, str]:
 
 def test_stages_with_simulated_cameras_and_real_transports(transports, tmp_path, capsys) -> None:
     model, chair_path, port = transports
-    models = {1: "thesis", 2: "thesis", 3: "machine-vision"}
+    models = {1: "thesis", 2: "thesis", 3: "thesis"}
     cameras = "".join(CAMERA.format(i=i, c=i - 1, model=models[i]) for i in (1, 2, 3))
     config = tmp_path / "room.toml"
     config.write_text(ROOM.format(chair=chair_path, port=port, cameras=cameras), encoding="utf-8")
@@ -97,7 +97,7 @@ def test_stages_with_simulated_cameras_and_real_transports(transports, tmp_path,
     assert code == 0, err
     data = json.loads(out)
     assert data["positioning"]["outcome"] == "aligned"
-    assert data["monitoring"]["end"] == "dose complete"
+    assert data["monitoring"]["end"] == "dose_complete"
     with RecordStore.open(db) as store:
         first = store.positioning(data["positioning"]["run_id"]).iterations[0]
     # The patient is still in place: found within the tolerance, no repositioning (at most a

@@ -83,3 +83,24 @@ def test_bad_file_contents_name_the_key_and_the_file(real, tmp_path: Path) -> No
     pixels = {"cam1": sensor_pixel(one, cameras[0])}
     with pytest.raises(InputError, match=r"cameras\[0\]\.lens: .*name one with lens_camera"):
         lens_cameras(one, room, pixels)
+
+
+def test_a_simulated_room_takes_the_configured_survey(tmp_path: Path) -> None:
+    """[survey] replaces the simulated room's own survey, part by part."""
+    from spg.assembly.rooms import open_room
+    from spg.sim.room import SimulatedRoom
+
+    path = tmp_path / "room.toml"
+    chair = EXAMPLES / "room-real" / "chair-zero.txt"
+    path.write_text(f'[survey]\nchair = "{chair}"\n', encoding="utf-8")
+    config = load_config(path)
+    room = open_room(config)
+    try:
+        assert isinstance(room, SimulatedRoom)
+        survey = room.survey()
+        surveyed = configured_survey(config, room.room).chair_zero
+        np.testing.assert_array_equal(survey.chair_zero.points, surveyed.points)
+        own = room.room.control_frame.targets_beam()
+        np.testing.assert_array_equal(survey.control.points, own.points)  # not configured
+    finally:
+        room.close()

@@ -13,6 +13,7 @@ from spg.formats.plan import write_plan
 from spg.geometry.iec61217 import table_top_correction
 from spg.geometry.motion import PatientMotion
 from spg.room.head import make_plan, standard_head
+from spg.store import RecordStore
 
 ROOM_TOML = """
 [room]
@@ -95,6 +96,19 @@ def test_stages_in_order_across_invocations(room, capsys):
     code, out, _ = _run(capsys, room, "position", "--plan", str(room["plan"]), "--yes")
     assert code == 0 and "aligned" in out and "Collimator angle" in out
     assert "IEC 61217" in out
+
+    # The simulated patient stays in place between commands (spg-sim-room.json beside the
+    # records): monitoring's re-determination finds them aligned, with no new 69 mm move.
+    code, out, err = _run(
+        capsys, room, "monitor", "--plan", str(room["plan"]), "--yes", "--json", "--max-frames", "2"
+    )
+    assert "resumes where the last command left it" in err
+    run = json.loads(out)["positioning"]
+    assert run["outcome"] == "aligned", err
+    with RecordStore.open(room["db"]) as store:
+        first = store.positioning(run["run_id"]).iterations[0]
+    assert np.linalg.norm(first.tumour_beam_mm) < 0.5
+    assert first.move_translation_mm is None or np.linalg.norm(first.move_translation_mm) < 0.5
 
     assert main(["audit", "verify", "--db", str(room["db"])]) == 0
 

@@ -6,5 +6,6 @@ between the simulators and the real drivers and hands the workflow what it needs
 * :mod:`spg.assembly.rig` — :func:`~spg.assembly.rig.open_rig`, the cameras behind the guard;
 * :mod:`spg.assembly.devices` — the chair and the beam permit;
 * :mod:`spg.assembly.rooms` — :func:`~spg.assembly.rooms.open_room`, the room the stages run on;
+* :mod:`spg.assembly.room_files` — the survey, sensors and lenses ``room.toml`` names;
 * :mod:`spg.assembly.check` — ``spg devices check`` on the configured devices.
 """

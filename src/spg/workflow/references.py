@@ -231,6 +231,19 @@ def identify_references(
     else:
         mode = IdentificationMode.AUTOMATIC
         ids, detections, pattern, reason = _automatic_naming(ctx, plan, captures)
+        kept = {n: ctx.threshold(n) for n in cameras}
+        if reason and any(t is not None for t in kept.values()):
+            # The thresholds the calibrations kept were chosen on the control frame; a head
+            # turned away from a camera (a patient already aligned, §8.4.5) can show its
+            # targets dimmer than that.  Search again with each image's own threshold.
+            retry = {
+                n: capture(frames[n], ctx.slot(name=n).pixel, None, ctx.settings.target_size_px)
+                for n in cameras
+            }
+            second = _automatic_naming(ctx, plan, retry)
+            if not second[3]:
+                captures = retry
+                ids, detections, pattern, reason = second
     obs = np.full((len(cameras), len(ids), 2), np.nan)
     for c, name in enumerate(cameras):
         for k, d in enumerate(detections[name]):
