@@ -16,7 +16,7 @@ from spg.workflow.calibration import (
     check_calibrations,
     preview_calibration,
 )
-from spg.workflow.context import WorkflowSettings
+from spg.workflow.context import Survey, WorkflowSettings
 from spg.workflow.session import Stage
 from spg.workflow.system_check import run_system_check
 
@@ -171,9 +171,7 @@ def test_check_needs_common_targets(make_bench):
     bench = make_bench()
     bench.calibrate()
     ctx = bench.ctx
-    from dataclasses import replace
-
-    far = replace(ctx.survey, control=ctx.survey.control.subset(ctx.survey.control.ids[:3]))
+    far = Survey(ctx.survey.control.subset(ctx.survey.control.ids[:3]), ctx.survey.chair_zero)
     ctx.survey = far
     with pytest.raises(CalibrationRejected, match="at least 6 control targets"):
         check_calibrations(ctx)

@@ -11,6 +11,7 @@ from spg.errors import StageRefused
 from spg.geometry.camera import Exterior
 from spg.geometry.frames import RigidTransform
 from spg.room.chair import ChairAxes
+from spg.workflow.context import Survey
 from spg.workflow.references import identify_references
 from spg.workflow.session import Stage
 from spg.workflow.system_check import run_system_check
@@ -88,7 +89,7 @@ def test_chair_targets_not_found_fail_with_a_reason(make_bench):
     shift = RigidTransform.from_parts(
         source="beam", target="beam", rotation=np.eye(3), translation=[200.0, 0.0, 0.0]
     )
-    ctx.survey = replace(ctx.survey, chair_zero=ctx.survey.chair_zero.transformed(shift))
+    ctx.survey = Survey(ctx.survey.control, ctx.survey.chair_zero.transformed(shift))
     check = run_system_check(ctx)
     assert not check.passed and check.targets == ()
     assert "only 0 of 6 chair targets were found" in check.reason
