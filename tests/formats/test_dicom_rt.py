@@ -198,11 +198,27 @@ def test_chair_with_a_lying_position_is_refused(tmp_path):
 @needs_shared
 def test_unsupported_patient_position(tmp_path):
     def edit(ds):
-        ds.PatientSetupSequence[0].PatientPosition = "HFDL"
+        ds.PatientSetupSequence[0].PatientPosition = "LFP"  # left first: a veterinary position
 
-    bad = edited(ION_PLAN, tmp_path, "hfdl.dcm", edit)
-    with pytest.raises(InputError, match="patient position 'HFDL' is not supported"):
+    bad = edited(ION_PLAN, tmp_path, "lfp.dcm", edit)
+    with pytest.raises(InputError, match="patient position 'LFP' is not supported"):
         read_rt_plan(bad)
+
+
+@needs_shared
+@pytest.mark.parametrize(("position", "source"), [("HFDR", [1, 0, 0]), ("FFDL", [-1, 0, 0])])
+def test_decubitus_positions_are_read(tmp_path, position, source):
+    def edit(ds):
+        ds.PatientSetupSequence[0].PatientPosition = position
+        for beam in ds.IonBeamSequence:
+            cp = beam.IonControlPointSequence[0]
+            cp.GantryAngle = 0.0
+            cp.PatientSupportAngle = 0.0
+
+    beam = read_rt_plan(edited(ION_PLAN, tmp_path, f"{position}.dcm", edit)).beams[0]
+    assert beam.patient_position is PatientPosition(position)
+    # gantry 0 (source above): lying on the right side the patient's left (+x) faces it
+    np.testing.assert_allclose(beam.source_direction, source, atol=1e-9)
 
 
 @needs_shared

@@ -75,6 +75,14 @@ def test_hfs_is_a_minus_90_degree_turn_about_x_as_in_slicerrt():
         (PatientPosition.FFS, 90, [-1, 0, 0]),  # feet first: left and right swap
         (PatientPosition.FFP, 90, [1, 0, 0]),
         (PatientPosition.SITTING, 90, [0, -1, 0]),  # the seated patient faces the source
+        # decubitus: lying on the right side the source above is at the patient's left
+        (PatientPosition.HFDR, 0, [1, 0, 0]),
+        (PatientPosition.HFDL, 0, [-1, 0, 0]),
+        (PatientPosition.HFDR, 90, [0, 1, 0]),  # gantry 90 (+Xf): the patient's back
+        (PatientPosition.HFDL, 90, [0, -1, 0]),  # lying on the left side, facing +Xf
+        (PatientPosition.FFDR, 0, [1, 0, 0]),
+        (PatientPosition.FFDL, 0, [-1, 0, 0]),
+        (PatientPosition.FFDR, 90, [0, -1, 0]),  # feet first on the right side: facing +Xf
     ],
 )
 def test_source_directions(position, gantry, expected):

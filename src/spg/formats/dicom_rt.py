@@ -278,7 +278,7 @@ def _patient_positions(r: _Reader, ds: Any) -> dict[int, PatientPosition]:
             if position not in (None, "SITTING"):
                 raise r.fail(
                     f"patient support type CHAIR with patient position {position}: a seated "
-                    "patient has no HFS/HFP/FFS/FFP position",
+                    "patient has no lying (HFS, HFP, FFS, FFP or decubitus) position",
                     where,
                 )
             out[number] = PatientPosition.SITTING
@@ -289,8 +289,8 @@ def _patient_positions(r: _Reader, ds: Any) -> dict[int, PatientPosition]:
             out[number] = PatientPosition(position)
         except ValueError:
             raise r.fail(
-                f"patient position {position!r} is not supported (SPG handles HFS, HFP, FFS, FFP "
-                "and SITTING on a CHAIR)",
+                f"patient position {position!r} is not supported (SPG handles HFS, HFP, FFS, FFP, "
+                "HFDR, HFDL, FFDR, FFDL and SITTING on a CHAIR)",
                 where,
             ) from None
     return out

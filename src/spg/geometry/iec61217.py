@@ -14,7 +14,8 @@ table-top translations aside); every angle is right-handed about the positive en
   (lateral Tx, longitudinal Ty, vertical Tz), pitch ψt about Xt, roll φt about Yt (the
   eccentric rotation is not used by SPG and taken as 0);
 * ``p`` patient (DICOM LPS: +x left, +y posterior, +z superior): ``table_top_from_patient``
-  depends on the patient position (HFS, HFP, FFS, FFP; SITTING for a chair, see below).
+  depends on the patient position (HFS, HFP, FFS, FFP, the decubitus HFDR, HFDL, FFDR, FFDL;
+  SITTING for a chair, see below).
 
 SPG's beam frame (origin isocentre, +Y up, +Z towards the beam delivery system, +X
 right-handed) is the IEC beam limiting device system of a gantry at 90° with the collimator at
@@ -79,6 +80,10 @@ class PatientPosition(enum.Enum):
     HFP = "HFP"
     FFS = "FFS"
     FFP = "FFP"
+    HFDR = "HFDR"
+    HFDL = "HFDL"
+    FFDR = "FFDR"
+    FFDL = "FFDL"
     SITTING = "SITTING"
 
 
@@ -131,6 +136,12 @@ _TABLE_TOP_FROM_PATIENT = {
     PatientPosition.HFP: ((-1, 0, 0), (0, 0, 1), (0, 1, 0)),
     PatientPosition.FFS: ((-1, 0, 0), (0, 0, -1), (0, -1, 0)),
     PatientPosition.FFP: ((1, 0, 0), (0, 0, 1), (0, -1, 0)),
+    # decubitus: lying on the right (R) or left (L) side, so the patient's left points up (R) or
+    # down (L); posterior = superior × left completes the right-handed LPS triad
+    PatientPosition.HFDR: ((0, 0, 1), (1, 0, 0), (0, 1, 0)),
+    PatientPosition.HFDL: ((0, 0, -1), (-1, 0, 0), (0, 1, 0)),
+    PatientPosition.FFDR: ((0, 0, 1), (-1, 0, 0), (0, -1, 0)),
+    PatientPosition.FFDL: ((0, 0, -1), (1, 0, 0), (0, -1, 0)),
 }
 
 
