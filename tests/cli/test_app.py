@@ -14,7 +14,49 @@ from typer.testing import CliRunner
 from spg.cli import app
 from spg.cli.app import COMMANDS
 
-HEAVY = ("matplotlib", "sqlalchemy", "alembic", "cv2", "pydicom", "fastapi", "scipy", "PIL")
+HEAVY = (
+    "matplotlib",
+    "sqlalchemy",
+    "alembic",
+    "cv2",
+    "pydicom",
+    "fastapi",
+    "uvicorn",
+    "scipy",
+    "PIL",
+)
+
+# ``spg CMD --help`` and ``spg CMD SUB --help`` for every command and subcommand, in one fresh
+# interpreter: heavy libraries never unload, so none in ``sys.modules`` after all of them means
+# none loaded by any, and the first command that loads one is named with it.  A help that fails
+# fails the probe.
+_HELP_PROBE = """
+import contextlib, io, json, sys
+import typer.main
+from spg.cli import app, main
+heavy = {heavy!r}
+group = typer.main.get_command(app)
+found, codes = {{}}, {{}}
+for name in {names!r}:
+    argvs = [[name, "--help"]]
+    command = group.get_command(None, name)
+    argvs += [[name, sub, "--help"] for sub in getattr(command, "commands", {{}})]
+    for argv in argvs:
+        with contextlib.redirect_stdout(io.StringIO()):
+            codes[" ".join(argv)] = main(argv)
+        new = [h for h in heavy if h in sys.modules and h not in found]
+        found.update(dict.fromkeys(new, " ".join(argv)))
+print(json.dumps({{"loaded": found, "codes": codes}}))
+"""
+
+
+def _help_probe(names: list[str]) -> dict[str, dict[str, object]]:
+    probe = _HELP_PROBE.format(heavy=HEAVY, names=names)
+    out = subprocess.run(
+        [sys.executable, "-c", probe], check=True, capture_output=True, text=True
+    ).stdout
+    result: dict[str, dict[str, object]] = json.loads(out.strip().splitlines()[-1])
+    return result
 
 
 def _loaded_after(code: str) -> list[str]:
@@ -45,6 +87,36 @@ def test_root_help_lists_every_command_without_importing_them() -> None:
 def test_the_geometry_commands_load_no_heavy_library() -> None:
     # SciPy (the bundle's LAPACK calls) too loads only when a bundle is adjusted.
     assert _loaded_after("import spg.cli.core_commands, spg.cli.calibrate, spg.cli.bundle") == []
+
+
+def test_every_commands_help_loads_no_heavy_library() -> None:
+    # As a user's shell starts them: the command's module and its subcommands' help load
+    # neither the records (SQLAlchemy, Alembic), the plots (matplotlib, Pillow), the images
+    # (OpenCV, SciPy), DICOM nor the web console (FastAPI, uvicorn).
+    result = _help_probe(list(COMMANDS))
+    assert result["loaded"] == {}
+    codes = result["codes"]
+    assert set(codes) >= {f"{name} --help" for name in COMMANDS}
+    assert codes["report monitoring --help"] == 0  # subcommands are probed too
+    assert all(code == 0 for code in codes.values()), codes
+
+
+def test_the_help_probe_names_the_command_that_loads_a_library() -> None:
+    # The probe is not vacuous: a command whose help read the records would be named.
+    probe = _HELP_PROBE.format(heavy=HEAVY, names=["audit"]).replace(
+        "        codes[", "        import spg.store.db\n        codes[", 1
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe], check=True, capture_output=True, text=True
+    ).stdout
+    assert json.loads(out.strip().splitlines()[-1])["loaded"]["sqlalchemy"] == "audit --help"
+
+
+def test_qa_commands_are_one_per_frequency() -> None:
+    from spg.cli.qa import FREQUENCIES
+    from spg.workflow.qa.types import Frequency
+
+    assert FREQUENCIES == tuple(f.value for f in Frequency)
 
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))

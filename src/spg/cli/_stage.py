@@ -6,8 +6,8 @@ import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from spg.assembly.rooms import open_stage
 from spg.cli._operator import TerminalOperator
 from spg.cli._options import (
     CalibrationsOption,
@@ -21,9 +21,10 @@ from spg.cli._options import JsonObjectOption as JsonOption
 from spg.cli._render import err_console
 from spg.config import RoomConfig, load_config
 from spg.errors import InputError
-from spg.store import RecordStore
-from spg.workflow.context import WorkflowContext
-from spg.workflow.qa_gate import qa_notice
+
+if TYPE_CHECKING:  # the room and the records load SQLAlchemy, OpenCV …: only when a stage runs
+    from spg.store import RecordStore
+    from spg.workflow.context import WorkflowContext
 
 __all__ = [
     "CalibrationsOption",
@@ -85,6 +86,8 @@ def stage_context(
     devices (:func:`operator_name`); the stage asks the operator through the terminal
     (:class:`~spg.cli._operator.TerminalOperator`; ``yes``: every question answered yes).
     """
+    from spg.assembly.rooms import open_stage
+
     room_config = load_config(config)
     who = operator_name(room_config, operator)
     with open_stage(
@@ -104,6 +107,8 @@ def announce(notes: Sequence[str]) -> None:
 
 def warn_failed_daily_qa(store: RecordStore) -> None:
     """Show an unacknowledged failed daily QA first, on standard error (docs/QA.md)."""
+    from spg.workflow.qa_gate import qa_notice
+
     notice = qa_notice(store)
     if notice is not None:
         err_console.print(f"[yellow]warning:[/yellow] {notice}", soft_wrap=True)

@@ -2,12 +2,18 @@
 loads a command module only when its command runs.
 
 Command modules stay thin: they parse arguments, call one library or workflow function and render
-the result (a readable report, or one JSON object with ``--json``). They import what their command
-needs (NumPy, OpenCV, SQLAlchemy, matplotlib …) at module level; :data:`COMMANDS` names the module
-of each command with its one-line help, so ``spg --help`` lists every command without importing
-any of them, and ``spg CMD`` imports only ``CMD``'s module. A new command is registered on
-:data:`app` in its module *and* listed in :data:`COMMANDS` (``tests/cli/test_app.py`` checks that
-the two agree).
+the result (a readable report, or one JSON object with ``--json``). :data:`COMMANDS` names the
+module of each command with its one-line help, so ``spg --help`` lists every command without
+importing any of them, and ``spg CMD`` imports only ``CMD``'s module. A command module imports
+only light modules at module level (typer, rich, NumPy, :mod:`spg.config`, :mod:`spg.errors`,
+option types); the heavy libraries its work needs (SQLAlchemy and Alembic through the records,
+OpenCV and SciPy through the images and the room, matplotlib and Pillow for a plot, pydicom,
+FastAPI and uvicorn) are imported inside the command function that uses them, and only on the
+path that needs them (matplotlib only when a plot is asked for). Type names for signatures come
+from ``TYPE_CHECKING`` imports. So ``spg CMD --help`` starts as fast as ``spg --help``;
+``tests/cli/test_app.py`` fails when the help of any command or subcommand loads one of them.
+A new command is registered on :data:`app` in its module *and* listed in :data:`COMMANDS`
+(``tests/cli/test_app.py`` checks that the two agree).
 """
 
 from __future__ import annotations

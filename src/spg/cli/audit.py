@@ -17,7 +17,6 @@ from spg.cli._options import DbOption, JsonOption
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.store import default_database, verify_file
 
 audit_app = typer.Typer(
     name="audit",
@@ -48,6 +47,8 @@ def verify_command(
     json_output: JsonOption = False,
 ) -> None:
     """Verify every audit entry and the record rows it covers; exit 1 if anything was altered."""
+    from spg.store import default_database, verify_file  # SQLAlchemy: only when it runs
+
     path = db if db is not None else default_database()
     expected = _parse_head(head) if head is not None else None
     report = verify_file(path, expect_head=expected)

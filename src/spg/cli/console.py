@@ -20,7 +20,6 @@ from spg.cli._render import console, err_console
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
-from spg.store import RecordStore, default_database, local_directory
 
 users_app = typer.Typer(help="Console users (therapist, physicist, admin).", no_args_is_help=True)
 app.add_typer(users_app, name="users")
@@ -109,6 +108,7 @@ def console_command(
     from spg.console.app import create_app
     from spg.console.server import ConsoleServer, ConsoleSettings
     from spg.console.treatment import DisconnectPolicy
+    from spg.store import default_database, local_directory
 
     tls = check_bind(host, tls_cert, tls_key)
     if not 1 <= port <= 65535:
@@ -166,6 +166,7 @@ def users_add_command(
 ) -> None:
     """Create a console user (or give an existing one a new role and password)."""
     from spg.console.users import Role, UserDirectory
+    from spg.store import RecordStore, default_database
 
     parsed = Role.parse(role)
     if password_stdin:

@@ -7,7 +7,7 @@ are printed).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.progress import BarColumn, Progress, TaskID, TextColumn
@@ -17,7 +17,9 @@ from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import JsonOption, num
 from spg.cli.app import app
 from spg.config import load_config
-from spg.sim.demo import DemoSettings, DemoStage, claim_directory, run_demo
+
+if TYPE_CHECKING:  # the simulated treatment loads SQLAlchemy, OpenCV, matplotlib …
+    from spg.sim.demo import DemoStage
 
 
 @app.command("demo")
@@ -50,6 +52,8 @@ def demo_command(
     json_output: JsonOption = False,
 ) -> None:
     """Run the full simulated treatment: calibrate, check, position, monitor (chapter 8)."""
+    from spg.sim.demo import DemoSettings, claim_directory, run_demo
+
     settings = DemoSettings(seed=seed, config=load_config(config))
     if keep is not None and keep.is_dir():  # refused before the progress bars start
         claim_directory(keep, seed)

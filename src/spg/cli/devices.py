@@ -19,7 +19,6 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from spg.assembly.check import check_configured_devices
 from spg.cli._options import JsonObjectOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
@@ -49,6 +48,8 @@ def devices_check(
     json_output: JsonObjectOption = False,
 ) -> None:
     """Exercise each configured device: query the chair, cycle the permit, grab a frame."""
+    from spg.assembly.check import check_configured_devices  # the room's drivers, OpenCV …
+
     _quiet_pymodbus()
     report = check_configured_devices(load_config(config))
     if json_output:

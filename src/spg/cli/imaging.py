@@ -16,11 +16,7 @@ from spg.cli._options import JsonObjectOption
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.imaging.refine import RefineMethod
-from spg.imaging.search import SearchMethod, SizeGate
-from spg.imaging.threshold import Polarity, ThresholdMethod
-from spg.report.imaging import detection_json, render_json
-from spg.workflow.image_tasks import detect_file, render_file
+from spg.imaging.methods import Polarity, RefineMethod, SearchMethod, ThresholdMethod
 
 
 @app.command("detect")
@@ -63,6 +59,10 @@ def detect_command(
 
     Positions are (x, y) = (column, row) in pixels, the centre of the top-left pixel at (0, 0).
     """
+    from spg.imaging.search import SizeGate  # OpenCV, SciPy: only when an image is read
+    from spg.report.imaging import detection_json
+    from spg.workflow.image_tasks import detect_file
+
     if threshold is not None and auto_threshold:
         raise InputError("give --threshold or --auto-threshold, not both", field="threshold")
     try:
@@ -119,6 +119,9 @@ def render_command(
     json_output: JsonObjectOption = False,
 ) -> None:
     """Render a scene of circular retro-reflective targets through its camera."""
+    from spg.report.imaging import render_json
+    from spg.workflow.image_tasks import render_file
+
     run = render_file(scene, out, truth)
     if json_output:
         emit_json(render_json(run.image, run.scene, run.rendering))

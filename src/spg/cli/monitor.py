@@ -18,12 +18,11 @@ from __future__ import annotations
 import signal
 import threading
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn
 
-from spg.assembly.rooms import open_stage
 from spg.cli._operator import TerminalOperator
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import OperatorOption, announce, operator_name, warn_failed_daily_qa
@@ -32,12 +31,10 @@ from spg.config import load_config
 from spg.devices.igtl import DEFAULT_PORT, IGTLServer, MonitoringStream
 from spg.errors import InputError
 from spg.formats.plan import read_plan
-from spg.report.plots import monitoring_plot
-from spg.workflow.documents import monitor_stage_json
-from spg.workflow.monitoring.aids import SimulatedPatient
-from spg.workflow.monitoring.run import MonitoringSettings
-from spg.workflow.monitoring.stage import MonitorStageResult, run_monitor_stage
-from spg.workflow.positioning import PositioningResult
+
+if TYPE_CHECKING:  # the room and the workflow load SQLAlchemy, OpenCV …: only when it runs
+    from spg.workflow.monitoring.stage import MonitorStageResult
+    from spg.workflow.positioning import PositioningResult
 
 
 def _print(r: MonitorStageResult) -> None:
@@ -159,6 +156,12 @@ def monitor_command(
     ] = None,
 ) -> None:
     """Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5)."""
+    from spg.assembly.rooms import open_stage
+    from spg.workflow.documents import monitor_stage_json
+    from spg.workflow.monitoring.aids import SimulatedPatient
+    from spg.workflow.monitoring.run import MonitoringSettings
+    from spg.workflow.monitoring.stage import run_monitor_stage
+
     room_config = load_config(config)
     try:
         settings = MonitoringSettings(
@@ -255,6 +258,8 @@ def monitor_command(
             signal.signal(signal.SIGTERM, previous_term)
     s = result.summary
     if plot is not None and s is not None:
+        from spg.report.plots import monitoring_plot  # matplotlib: only for a plot
+
         monitoring_plot(
             s.trace,
             settings.tolerance_mm,

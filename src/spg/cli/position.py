@@ -8,7 +8,7 @@ identification not confirmed, 2 refused or bad input.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.table import Table
@@ -28,11 +28,11 @@ from spg.cli._stage import (
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.formats.plan import read_plan
-from spg.workflow.determination import PositioningIteration
-from spg.workflow.documents import position_json
-from spg.workflow.positioning import PositioningResult, identify_and_position
-from spg.workflow.references import ReferenceIdentification
-from spg.workflow.registration_export import export_registration, require_dicom_frame
+
+if TYPE_CHECKING:  # the workflow loads SQLAlchemy, OpenCV, SciPy: only when the stage runs
+    from spg.workflow.determination import PositioningIteration
+    from spg.workflow.positioning import PositioningResult
+    from spg.workflow.references import ReferenceIdentification
 
 
 def _parse_names(items: list[str]) -> dict[str, dict[int, str]]:
@@ -107,6 +107,10 @@ def position_command(
     ] = None,
 ) -> None:
     """Identify the reference targets and align the patient with the beam (§8.4)."""
+    from spg.workflow.documents import position_json
+    from spg.workflow.positioning import identify_and_position
+    from spg.workflow.registration_export import export_registration, require_dicom_frame
+
     patient_plan = read_plan(plan)
     if registration is not None:
         require_dicom_frame(patient_plan)  # fail before anything moves

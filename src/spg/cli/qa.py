@@ -12,22 +12,25 @@ Exit status: 0 every test passed; 1 a test failed; 2 bad input or a refusal.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.table import Table
 
-from spg.assembly.rooms import open_stage
 from spg.cli._options import CalibrationsOption, ConfigOption, DbOption, SeedOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import announce, warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
-from spg.report.qa import qa_html_report, qa_text_report, qa_trend_plot
-from spg.store import RecordStore, default_database
-from spg.workflow.qa.runner import TESTS, find_test, run_qa
-from spg.workflow.qa.types import Frequency, QARun, QATest
+
+# The room, the records and the tests load SQLAlchemy, OpenCV, matplotlib …: inside the commands.
+if TYPE_CHECKING:
+    from spg.store import RecordStore
+    from spg.workflow.qa.types import Frequency, QARun, QATest
+
+#: The values of :class:`spg.workflow.qa.types.Frequency`, one command each (a test checks).
+FREQUENCIES = ("daily", "monthly", "annual")
 
 qa_app = typer.Typer(
     help="The QA programme: daily, monthly and annual tests, trends and reports (docs/QA.md).",
@@ -56,6 +59,8 @@ JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.
 
 
 def _database(db: str | None) -> Path | str:
+    from spg.store import default_database
+
     return db if db is not None else default_database()
 
 
@@ -71,6 +76,9 @@ def _run(
     operator: str,
     json_output: bool,
 ) -> None:
+    from spg.assembly.rooms import open_stage
+    from spg.workflow.qa.runner import run_qa
+
     room_config = load_config(config)
     with open_stage(
         room_config, db=db, calibrations=calibrations, seed=seed, operator=operator
@@ -100,6 +108,8 @@ def _run(
 
 
 def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path]:
+    from spg.report.qa import qa_html_report, qa_text_report
+
     directory.mkdir(parents=True, exist_ok=True)
     record = store.qa_run(run_id)
     acks = store.qa_acknowledgements(run_id)
@@ -129,7 +139,7 @@ def _print(run: QARun) -> None:
         )
 
 
-def _command(frequency: Frequency) -> None:
+def _command(frequency: str) -> None:
     def command(
         config: ConfigOption = None,
         db: DbOption = None,
@@ -141,21 +151,24 @@ def _command(frequency: Frequency) -> None:
         operator: OperatorOption = "spg command line",
         json_output: JsonOption = False,
     ) -> None:
-        _run(frequency, config, db, calibrations, seed, test, sim_defect, report, operator,
-             json_output)  # fmt: skip
+        from spg.workflow.qa.types import Frequency
 
-    names = ", ".join(t.name for t in TESTS if t.frequency is frequency)
-    command.__doc__ = f"Run the {frequency.value} QA tests ({names}) and record the run."
-    qa_app.command(frequency.value)(command)
+        _run(Frequency(frequency), config, db, calibrations, seed, test, sim_defect, report,
+             operator, json_output)  # fmt: skip
+
+    command.__doc__ = f"Run the {frequency} QA tests (spg qa list names them) and record the run."
+    qa_app.command(frequency)(command)
 
 
-for _frequency in Frequency:
+for _frequency in FREQUENCIES:
     _command(_frequency)
 
 
 @qa_app.command("list")
 def list_command(json_output: JsonOption = False) -> None:
     """List the QA tests with their frequency and source."""
+    from spg.workflow.qa.runner import TESTS
+
     if json_output:
         emit_json(
             {
@@ -185,12 +198,19 @@ def trend_command(
     json_output: JsonOption = False,
 ) -> None:
     """A test's values over its runs, against the tolerance band."""
+    from spg.store import RecordStore
+    from spg.workflow.qa.runner import find_test
+
     find_test(name)
     with RecordStore.open(_database(db), create=False) as store:
         points = store.qa_trend(name)
     if not points:
         raise InputError(f"no stored result of QA test {name!r}", field="NAME")
-    written = qa_trend_plot(points, plot) if plot is not None else None
+    written = None
+    if plot is not None:
+        from spg.report.qa import qa_trend_plot  # matplotlib: only for a plot
+
+        written = qa_trend_plot(points, plot)
     if json_output:
         emit_json(
             {
@@ -228,6 +248,8 @@ def acknowledge_command(
     db: DbOption = None,
 ) -> None:
     """Record a physicist's review of a failed QA run: the stages stop warning about it."""
+    from spg.store import RecordStore
+
     if not reason.strip():
         raise InputError("an acknowledgement needs a reason", field="--reason")
     with RecordStore.open(_database(db), create=False) as store:
@@ -242,6 +264,9 @@ def report_command(
     db: DbOption = None,
 ) -> None:
     """Write a QA run's report as text or HTML."""
+    from spg.report.qa import qa_html_report, qa_text_report
+    from spg.store import RecordStore
+
     suffix = out.suffix.lower()
     if suffix not in (".txt", ".html"):
         raise InputError("give a .txt or .html file", source=str(out), field="--out")

@@ -9,15 +9,16 @@ and their monitoring runs.  ``spg records show KIND:N`` prints one record: ``pla
 from __future__ import annotations
 
 import enum
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from spg.cli._render import emit_json, to_jsonable
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.report import monitoring_report, transformation_report
-from spg.store import RecordStore, default_database
+
+if TYPE_CHECKING:  # the records load SQLAlchemy: only when a command reads them
+    from spg.store import RecordStore
 
 records_app = typer.Typer(
     name="records",
@@ -48,6 +49,8 @@ JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.
 
 
 def _store(db: str | None) -> RecordStore:
+    from spg.store import RecordStore, default_database
+
     return RecordStore.open(
         db if db is not None else default_database(), create=False, migrate=False
     )
@@ -236,6 +239,8 @@ def show_command(
 
 def _report(store: RecordStore, record_id: str) -> str | None:
     """The thesis-style report of a positioning or monitoring record, headed by its provenance."""
+    from spg.report import monitoring_report, transformation_report
+
     kind, rest = _parse_id(record_id)
     if kind == "positioning":
         run = store.positioning(int(rest))

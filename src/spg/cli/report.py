@@ -13,24 +13,17 @@ database is only read.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import typer
 
 from spg.cli._options import DbOption
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.report import (
-    calibration_check_report,
-    calibration_report,
-    fraction_report_html,
-    monitoring_plot,
-    monitoring_report,
-    residual_plot,
-    system_check_report,
-    transformation_report,
-)
-from spg.store import CalibrationRecord, RecordStore, default_database
+
+# The records (SQLAlchemy) and the plots (matplotlib) load inside the command that needs them.
+if TYPE_CHECKING:
+    from spg.store import CalibrationRecord, RecordStore
 
 report_app = typer.Typer(
     name="report",
@@ -58,6 +51,8 @@ def _chosen(record: R | None, what: str) -> R:
 
 
 def _store(db: str | None) -> RecordStore:
+    from spg.store import RecordStore, default_database
+
     return RecordStore.open(
         db if db is not None else default_database(), create=False, migrate=False
     )
@@ -92,6 +87,8 @@ def calibration_command(
     out: OutOption = None,
 ) -> None:
     """One DLT calibration: parameters, orientation, residuals, σ̂0 (§8.1.5, Appendix B)."""
+    from spg.report import calibration_report
+
     with _store(db) as store:
         text = _with_head(store, calibration_report(store.calibration(calibration_id)))
     _emit(text, out)
@@ -102,6 +99,8 @@ def calibration_check_command(
     check_id: CheckIdArgument = None, db: DbOption = None, out: OutOption = None
 ) -> None:
     """The control targets re-intersected from every camera (§8.1.5, Fig. 9.4)."""
+    from spg.report import calibration_check_report
+
     with _store(db) as store:
         record = _chosen(
             store.calibration_check(check_id)
@@ -119,6 +118,8 @@ def system_check_command(
     check_id: CheckIdArgument = None, db: DbOption = None, out: OutOption = None
 ) -> None:
     """The chair targets at chair zero against their survey (§8.3)."""
+    from spg.report import system_check_report
+
     with _store(db) as store:
         record = _chosen(
             store.system_check(check_id) if check_id is not None else store.latest_system_check(),
@@ -135,6 +136,8 @@ def positioning_command(
     out: OutOption = None,
 ) -> None:
     """The scan → beam transformation of every determination, the moves and λ (§8.4)."""
+    from spg.report import transformation_report
+
     with _store(db) as store:
         run = store.positioning(run_id)
         text = _with_head(
@@ -153,6 +156,8 @@ def monitoring_command(
     out: OutOption = None,
 ) -> None:
     """A monitoring run: end, processing times, events, permit changes (§8.5)."""
+    from spg.report import monitoring_report
+
     with _store(db) as store:
         record = store.monitoring(monitoring_id)
         frames = store.frames(monitoring_id)
@@ -166,6 +171,8 @@ def monitoring_command(
             ),
         )
         if plot is not None:
+            from spg.report import monitoring_plot  # matplotlib: only for a plot
+
             beam_off = None if record.summary is None else record.summary.beam_off_frame
             monitoring_plot(
                 frames,
@@ -192,6 +199,8 @@ def session_command(
     """The printable treatment report of one fraction: positioning, corrections, monitoring
     trace and events, operators and the audit status (HTML).
     """
+    from spg.report import fraction_report_html
+
     if out.suffix.lower() not in (".html", ".htm"):
         raise InputError(
             "the treatment report is written as HTML: give a .html file", field="--out"
@@ -213,6 +222,8 @@ def residuals_command(
     db: DbOption = None,
 ) -> None:
     """Residual vectors of calibrations, one panel per camera (as Fig. 9.4, 9.7)."""
+    from spg.report import residual_plot
+
     with _store(db) as store:
         if calibration_ids:
             cals = [store.calibration(i) for i in calibration_ids]

@@ -30,9 +30,6 @@ from spg.cli._stage import (
 )
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.workflow.calibration import calibrate_room
-from spg.workflow.documents import calibrate_room_json, system_check_json
-from spg.workflow.system_check import run_system_check
 
 
 @app.command("calibrate-room")
@@ -50,6 +47,9 @@ def calibrate_room_command(
     json_output: JsonOption = False,
 ) -> None:
     """Calibrate every camera at its station (§8.1) and check the calibrations (§9.1)."""
+    from spg.workflow.calibration import calibrate_room
+    from spg.workflow.documents import calibrate_room_json
+
     thresholds = {}
     for item in threshold or []:
         name, _, value = item.partition("=")
@@ -109,6 +109,9 @@ def system_check_command(
     json_output: JsonOption = False,
 ) -> None:
     """Coordinate the chair targets at chair zero and compare with their survey (§8.3)."""
+    from spg.workflow.documents import system_check_json
+    from spg.workflow.system_check import run_system_check
+
     with (
         stage_context(config, db, calibrations, seed, operator, yes) as ctx,
         steps("system-check") as step,

@@ -21,7 +21,6 @@ the measured scatter).
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass
 
@@ -31,19 +30,13 @@ from scipy.special import ndtr
 
 from spg.errors import InputError, ShapeError
 from spg.imaging._checks import GreyImage, as_grey
+from spg.imaging.methods import RefineMethod
 from spg.imaging.threshold import Polarity
 
 __all__ = ["GaussianFit", "NoiseModel", "RefineMethod", "cramer_rao_bound", "refine_gaussian"]
 
 FloatArray = NDArray[np.float64]
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
-
-
-class RefineMethod(enum.Enum):
-    """Which centre a detection reports."""
-
-    NONE = "none"
-    GAUSSIAN = "gaussian"
 
 
 @dataclass(frozen=True)

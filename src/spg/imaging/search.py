@@ -36,7 +36,6 @@ Where they agree, and where they cannot
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
 import cv2
@@ -45,6 +44,7 @@ from numpy.typing import NDArray
 
 from spg.errors import InputError, ShapeError
 from spg.imaging._pairs import pairs_by_column
+from spg.imaging.methods import SearchMethod
 
 __all__ = [
     "EdgeTrace",
@@ -59,14 +59,6 @@ __all__ = [
 ]
 
 BoxArray = NDArray[np.int64]
-
-
-class SearchMethod(enum.Enum):
-    """Which search routine finds the targets' extents."""
-
-    CHAINCODE = "chaincode"
-    COMPONENTS = "components"
-    CONTOURS = "contours"
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,6 @@ which is what the operator looks for).
 
 from __future__ import annotations
 
-import enum
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -28,6 +27,7 @@ from numpy.typing import NDArray
 
 from spg.errors import InputError
 from spg.imaging._checks import GreyImage, as_grey, check_level, check_threshold
+from spg.imaging.methods import Polarity, ThresholdMethod
 
 __all__ = [
     "Polarity",
@@ -41,20 +41,6 @@ __all__ = [
     "threshold_lut",
     "weight_lut",
 ]
-
-
-class Polarity(enum.Enum):
-    """Whether targets are brighter (retro-reflective) or darker than their surround."""
-
-    BRIGHT = "bright"
-    DARK = "dark"
-
-
-class ThresholdMethod(enum.Enum):
-    """How :func:`suggest_threshold` picks t."""
-
-    OTSU = "otsu"
-    PLATEAU = "plateau"
 
 
 _LEVELS = np.arange(256, dtype=np.int64)
