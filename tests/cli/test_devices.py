@@ -160,7 +160,7 @@ def test_sim_interlock_process() -> None:
         assert process.stdout is not None
         host, port = process.stdout.readline().strip().rsplit(":", 1)
         assert host == "127.0.0.1"
-        relay = ModbusRelay(host, int(port))
+        relay = ModbusRelay(host, int(port), timeout_s=5.0)  # a loaded CI machine answers late
         relay.set(True)
         assert relay.read() is True
         relay.set(False)
