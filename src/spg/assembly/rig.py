@@ -23,7 +23,7 @@ from spg.room.model import SceneContents
 from spg.sim.cameras import SimulatedCameras
 from spg.sim.patient_motion import PatientMotionModel
 
-__all__ = ["open_rig"]
+__all__ = ["open_rig", "open_rig_and_simulator"]
 
 _VIDEO_SUFFIXES = frozenset({".avi", ".mp4", ".mkv", ".mov", ".m4v", ".mpg", ".mpeg", ".webm"})
 
@@ -51,6 +51,29 @@ def open_rig(
     motion: PatientMotionModel | None = None,
     seed: int = 0,
 ) -> GuardedRig:
+    """Open the rig (see :func:`open_rig_and_simulator`, which also returns the simulator)."""
+    rig, _ = open_rig_and_simulator(
+        config,
+        patient_pose=patient_pose,
+        clock=clock,
+        guard=guard,
+        contents=contents,
+        motion=motion,
+        seed=seed,
+    )
+    return rig
+
+
+def open_rig_and_simulator(
+    config: RoomConfig,
+    *,
+    patient_pose: Callable[[], Any] | None = None,
+    clock: Callable[[], float] | None = None,
+    guard: GuardSettings | None = None,
+    contents: SceneContents | None = None,
+    motion: PatientMotionModel | None = None,
+    seed: int = 0,
+) -> tuple[GuardedRig, SimulatedCameras | None]:
     """Open the camera rig a room configuration describes, behind the frame guard.
 
     ``kind = "sim"`` cameras render the room (:class:`~spg.sim.cameras.SimulatedCameras`,
@@ -76,6 +99,12 @@ def open_rig(
     seed : int
         Base seed of the simulator.
 
+    Returns
+    -------
+    GuardedRig
+    SimulatedCameras or None
+        The simulator of the ``kind = "sim"`` cameras (to set its scene), if any.
+
     Raises
     ------
     InputError
@@ -84,6 +113,7 @@ def open_rig(
         When a camera cannot be opened.
     """
     room = room_for_config(config)
+    simulator: SimulatedCameras | None = None
     kinds = {c.kind for c in config.cameras}
     sources: list[FrameSource] = []
     sim = [c for c in config.cameras if c.kind is CameraKind.SIM]
@@ -144,4 +174,4 @@ def open_rig(
             guard = GuardSettings(sync_tolerance_s=0.02)
         else:
             guard = GuardSettings()
-    return GuardedRig(source, guard, clock)
+    return GuardedRig(source, guard, clock), simulator

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Protocol
 
 from spg.assembly.devices import open_chair, open_interlock
-from spg.assembly.rig import open_rig
+from spg.assembly.rig import open_rig_and_simulator
 from spg.assembly.room_files import configured_survey, lens_cameras, sensor_pixel
 from spg.config import CameraKind, RoomConfig, SimChairConfig, SimInterlockConfig
 from spg.config.room_model import room_for_config
@@ -115,7 +115,7 @@ class ConfiguredRoom:
             has_roll_axis=isinstance(config.chair, SimChairConfig) and config.chair.roll_axis
         )
         try:
-            self.rig = open_rig(
+            self.rig, self._simulator = open_rig_and_simulator(
                 config,
                 patient_pose=lambda: beam_from_patient(self.chair.position(), geometry),
                 contents=SceneContents.calibration(),
@@ -160,8 +160,7 @@ class ConfiguredRoom:
             key).
         """
         slots, predictions = self._slots()
-        source = self.rig.source
-        sims = [s for s in getattr(source, "sources", [source]) if isinstance(s, SimulatedCameras)]
+        simulator = self._simulator
         return WorkflowContext(
             cameras=slots,
             rig=self.rig,
@@ -171,7 +170,7 @@ class ConfiguredRoom:
             nominal=predictions,  # type: ignore[arg-type]
             calibration_dir=calibration_dir,
             settings=settings if settings is not None else settings_from_config(self.config),
-            setup=_SimulatedCamerasSetup(sims[0]) if sims else NoSetup(),
+            setup=NoSetup() if simulator is None else _SimulatedCamerasSetup(simulator),
             operator=operator,
             room_name=self.config.name,
             qa_required=True,
