@@ -21,6 +21,8 @@ import typer.main
 from typer import _click
 from typer.core import TyperGroup, TyperOption
 
+from spg.errors import InputError
+
 __all__ = ["COMMANDS", "LazyCommandGroup", "app", "spg_version"]
 
 
@@ -162,6 +164,19 @@ class LazyCommandGroup(TyperGroup):
         command = built.commands[cmd_name]
         self.commands[cmd_name] = command
         return command
+
+    def invoke(self, ctx: Any) -> Any:
+        """Run the command; an option given too few numbers says so (``_options``)."""
+        args = [*ctx._protected_args, *ctx.args]
+        try:
+            return super().invoke(ctx)
+        except _click.exceptions.UsageError as error:
+            from spg.cli._options import number_count_error
+
+            message = number_count_error(self, ctx, args, error)
+            if message is None:
+                raise
+            raise InputError(message) from None
 
     def format_help(self, ctx: Any, formatter: Any) -> None:
         """The root help, listing commands from the registry without importing them."""
