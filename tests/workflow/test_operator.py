@@ -27,7 +27,11 @@ class Recording:
 
 def test_unattended_answers_yes() -> None:
     assert all(Unattended().ask(q, "x") for q in Ask)
-    assert {q for q in Ask if q.is_confirmation} == {Ask.CONFIRM_IDENTIFICATION, Ask.CONFIRM_MOVE}
+    assert {q for q in Ask if q.is_confirmation} == {
+        Ask.CONFIRM_IDENTIFICATION,
+        Ask.CONFIRM_MOVE,
+        Ask.CONFIRM_QA_TRAJECTORY,
+    }
 
 
 def test_the_stages_ask_in_the_order_of_the_procedure(make_bench):

@@ -135,7 +135,7 @@ class ConfiguredRoom:
         return open_interlock(self.config.interlock)
 
     def qa_environment(self, defects: Sequence[str] = ()) -> QAEnvironment:
-        """The permit relay only: the phantom prompts of a real room are not built yet.
+        """The relay, the placed phantom and the real-time chair (:mod:`spg.assembly.qa`).
 
         Raises
         ------
@@ -147,14 +147,9 @@ class ConfiguredRoom:
                 "--sim-defect needs the simulated room; this room.toml names real devices",
                 field="--sim-defect",
             )
-        interval = room_frame_interval_s(self)
-        return QAEnvironment(
-            interlock=lambda: open_interlock(self.config.interlock),
-            frame_interval_s=interval if interval is not None else 0.04,
-            monitoring_tolerance_mm=self.config.tolerances.monitoring_mm,
-            simulated=False,
-            room_name=self.config.name,
-        )
+        from spg.assembly.qa import configured_qa_environment
+
+        return configured_qa_environment(self.config, room_frame_interval_s(self))
 
     def close(self) -> None:
         """Release the chair and the cameras."""

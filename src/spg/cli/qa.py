@@ -18,7 +18,8 @@ import typer
 from rich.table import Table
 
 from spg.assembly.rooms import open_stage
-from spg.cli._options import CalibrationsOption, ConfigOption, DbOption, SeedOption
+from spg.cli._operator import TerminalOperator
+from spg.cli._options import CalibrationsOption, ConfigOption, DbOption, SeedOption, YesOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import announce, warn_failed_daily_qa
 from spg.cli.app import app
@@ -70,12 +71,17 @@ def _run(
     report: Path | None,
     operator: str,
     json_output: bool,
+    yes: bool = False,
 ) -> None:
     room_config = load_config(config)
     with open_stage(
         room_config, db=db, calibrations=calibrations, seed=seed, operator=operator
     ) as stage:
         env = stage.room.qa_environment(defects or [])
+        if not room_config.simulated:
+            # The physicist places the phantom, mounts the control frame and confirms the
+            # chair's trajectory; in the simulated room the simulator does it.
+            stage.context.asks = TerminalOperator(yes=yes, simulated=False)
         store = stage.context.store
         announce(stage.notes)  # on standard error: the JSON on standard output stays clean
         if not json_output:
@@ -116,7 +122,9 @@ def _print(run: QARun) -> None:
         table.add_column(column)
     for r in run.results:
         value = "-" if r.value is None else f"{r.value:.3f}"
-        verdict = "[green]pass[/green]" if r.passed else "[red]FAIL[/red]"
+        verdict = {"passed": "[green]pass[/green]", "not run": "[yellow]NOT RUN[/yellow]"}.get(
+            r.status, "[red]FAIL[/red]"
+        )
         table.add_row(r.name, value, f"{r.tolerance:g}", r.unit, verdict, r.detail)
     console.print(table)
     if run.passed:
@@ -140,9 +148,10 @@ def _command(frequency: Frequency) -> None:
         report: ReportOption = None,
         operator: OperatorOption = "spg command line",
         json_output: JsonOption = False,
+        yes: YesOption = False,
     ) -> None:
         _run(frequency, config, db, calibrations, seed, test, sim_defect, report, operator,
-             json_output)  # fmt: skip
+             json_output, yes)  # fmt: skip
 
     names = ", ".join(t.name for t in TESTS if t.frequency is frequency)
     command.__doc__ = f"Run the {frequency.value} QA tests ({names}) and record the run."

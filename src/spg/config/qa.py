@@ -43,6 +43,14 @@ class QATolerances:
         Crossings per speed.
     dynamic_move_mm : float
         Length of the dynamic test's translations (its rotations are a tenth of it, degrees).
+    phantom_plan : str or None
+        A configured room's QA phantom: its CT as a plan file (relative to room.toml), the hidden
+        target as the plan's tumour.  Without it the phantom tests cannot run there.
+    phantom_target_diameter_mm : float
+        Diameter of the phantom's reference targets.
+    chair_speed_mm_s, chair_speed_deg_s : float or None
+        A real chair's axis speeds, for the dynamic test's known trajectory (the simulated
+        chair's are its ``[chair]`` speeds).
     """
 
     calibration_rmse_mm: float = 0.5
@@ -57,12 +65,20 @@ class QATolerances:
     latency_speeds_mm_s: tuple[float, ...] = (10.0, 25.0)
     latency_repeats: int = 2
     dynamic_move_mm: float = 10.0
+    phantom_plan: str | None = None
+    phantom_target_diameter_mm: float = 10.0
+    chair_speed_mm_s: float | None = None
+    chair_speed_deg_s: float | None = None
 
 
 class _Table(Protocol):
     """What :func:`parse_qa` needs of the configuration's table reader."""
 
     def number(self, name: str, default: float, lo: float, hi: float) -> float: ...
+
+    def has(self, name: str) -> bool: ...
+
+    def string(self, name: str, default: str | None = None) -> str: ...
 
     def integer(self, name: str, default: int, lo: int, hi: int) -> int: ...
 
@@ -91,6 +107,16 @@ def parse_qa(t: _Table) -> QATolerances:
         ),
         latency_repeats=t.integer("latency_repeats", d.latency_repeats, 1, 100),
         dynamic_move_mm=t.number("dynamic_move_mm", d.dynamic_move_mm, 1.0, 200.0),
+        phantom_plan=t.string("phantom_plan") if t.has("phantom_plan") else None,
+        phantom_target_diameter_mm=t.number(
+            "phantom_target_diameter_mm", d.phantom_target_diameter_mm, 0.5, 100.0
+        ),
+        chair_speed_mm_s=(
+            t.number("chair_speed_mm_s", 1.0, 0.1, 500.0) if t.has("chair_speed_mm_s") else None
+        ),
+        chair_speed_deg_s=(
+            t.number("chair_speed_deg_s", 1.0, 0.01, 90.0) if t.has("chair_speed_deg_s") else None
+        ),
     )
     t.done("qa")
     return qa

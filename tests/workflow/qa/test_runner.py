@@ -35,9 +35,11 @@ def test_a_result_passes_only_within_its_tolerance():
     with pytest.raises(InputError, match="within its tolerance"):
         QAResult("x", True, 0.6, 0.5, "mm", "")
     assert QAResult.failed("x", 0.5, "mm", "why").to_json() == {
-        "name": "x", "passed": False, "value": None, "tolerance": 0.5, "unit": "mm",
-        "detail": "why",
+        "name": "x", "passed": False, "status": "failed", "value": None, "tolerance": 0.5,
+        "unit": "mm", "detail": "why",
     }  # fmt: skip
+    not_run = QAResult.not_run("x", "the operator declined to place the QA phantom")
+    assert not not_run.passed and not_run.status == "not run" and not_run.value is None
 
 
 def test_a_run_is_recorded_with_its_results_and_audited(qa_bench):

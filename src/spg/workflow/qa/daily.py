@@ -24,8 +24,9 @@ from spg.geometry.intersection import intersect
 from spg.identify.predicted import identify_by_prediction
 from spg.workflow._capture import capture, predict_facing
 from spg.workflow.context import SceneKind
+from spg.workflow.operator import Ask
 from spg.workflow.qa._measure import PhantomFix, locate_phantom, rotation_angle_deg
-from spg.workflow.qa.environment import CheckedInterlock, PhantomTruth
+from spg.workflow.qa.environment import CheckedInterlock, PhantomTruth, QANotRun
 from spg.workflow.qa.types import QAContext, QAResult
 
 __all__ = [
@@ -58,6 +59,7 @@ def _control_check(qa: QAContext) -> _ControlCheck | str:
     ctx = qa.ctx
     try:
         cameras = ctx.calibrated_cameras()
+        mount_control_frame(qa, "daily QA: the calibration check re-intersects its targets")
         ctx.setup.prepare(SceneKind.CALIBRATION)
         frames = ctx.grab()
     except SPGError as exc:
@@ -87,6 +89,32 @@ def _control_check(qa: QAContext) -> _ControlCheck | str:
     out = _ControlCheck(float(np.sqrt(np.mean(d**2))), float(d[worst]), ids[worst], len(ids))
     qa.memo["calibration"] = out
     return out
+
+
+def mount_control_frame(qa: QAContext, detail: str) -> None:
+    """Ask for the control frame on its mounts once per run (a refusal is remembered)."""
+    _ask_once(qa, Ask.MOUNT_CONTROL_FRAME, detail)
+
+
+def place_phantom(qa: QAContext, detail: str) -> None:
+    """Ask for the QA phantom at the isocentre (control frame removed) once per run."""
+    _ask_once(qa, Ask.PLACE_QA_PHANTOM, f"remove the control frame first; {detail}")
+
+
+def _ask_once(qa: QAContext, question: Ask, detail: str) -> None:
+    key = f"asked {question.name}"
+    previous = qa.memo.get(key)
+    if isinstance(previous, QANotRun):
+        raise previous
+    if previous is not None and qa.memo.get("scene") is question:
+        return
+    try:
+        qa.ask(question, detail)
+    except QANotRun as exc:
+        qa.memo[key] = exc
+        raise
+    qa.memo[key] = True
+    qa.memo["scene"] = question
 
 
 def calibration_rmse(qa: QAContext) -> QAResult:
@@ -121,7 +149,8 @@ def _static_fix(qa: QAContext) -> tuple[PhantomFix, PhantomTruth] | str:
         return cached
     out: tuple[PhantomFix, PhantomTruth] | str
     try:
-        phantom = qa.env.phantom_for("static localisation")
+        phantom = qa.env.placed_phantom_for("static localisation")
+        place_phantom(qa, "daily QA: static localisation, the phantom at rest")
         phantom.seat()
         out = (locate_phantom(qa.ctx, phantom.plan), phantom)
     except SPGError as exc:

@@ -2,8 +2,11 @@
 
 The QA stages never import the simulator.  A room hands them a :class:`QAEnvironment` whose
 members are small protocols; the simulated room (:mod:`spg.sim.qa`) provides all of them, with
-the truth a real room hides, and a configured room provides only what it really has.  A test
-whose capability is missing raises :class:`QAUnavailable` naming it.
+the truth a real room hides, and a configured room provides only what it really has: its relay,
+a :class:`PlacedPhantom` that the physicist places at the isocentre when asked, and the chair
+moving in real time (:class:`RealTimeClock`).  A test whose capability is missing raises
+:class:`QAUnavailable` naming it; a test whose question the operator answers "no" raises
+:class:`QANotRun` and is recorded as not run.
 
 Frames: every pose is ``beam_from_scan`` (mm); times are seconds on the clock the capability
 names.
@@ -11,9 +14,12 @@ names.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, TypeVar
+
+import numpy as np
 
 from spg.devices.protocols import Interlock
 from spg.errors import StageRefused
@@ -29,14 +35,25 @@ __all__ = [
     "HoldWitness",
     "MotionDrive",
     "PhantomTruth",
+    "PlacedPhantom",
     "QAEnvironment",
+    "QANotRun",
     "QAUnavailable",
+    "RealTimeClock",
     "SteppedClock",
 ]
 
 
 class QAUnavailable(StageRefused):
     """A QA test needs a capability this room does not offer."""
+
+
+class QANotRun(Exception):
+    """The operator declined a step of a QA test: the test ends as not run (never passed).
+
+    Deliberately not an :class:`~spg.errors.SPGError`: the tests' own handlers of device and
+    measurement errors (which fail the test) let it through to the runner.
+    """
 
 
 class CheckedInterlock(Interlock, Protocol):
@@ -152,6 +169,82 @@ class FaultBench(Protocol):
         ...
 
 
+class PlacedPhantom:
+    """The QA phantom of a configured room: placed by the physicist at its nominal pose.
+
+    Its plan is the phantom's CT (reference targets, the hidden target as the plan's tumour,
+    an entry point; scan frame, mm).  The physicist places it, when asked, with its hidden target
+    at the isocentre and its CT axes along the room's beam axes (the lasers); where it "really"
+    is, is that nominal pose — the daily static-localisation test measures SPG against it, as
+    TG-142/TG-147 prescribe for a phantom aligned to the lasers.  It knows nothing of where it
+    is after a chair move (the end-to-end test needs an independent measurement for that).
+
+    Parameters
+    ----------
+    plan : Plan
+        The phantom's CT.
+    target_diameter_mm : float
+        Diameter of its reference targets, mm.
+    placement : RigidTransform, optional
+        Its nominal ``beam_from_scan`` (default: hidden target at the isocentre, CT axes along
+        the beam axes).
+    """
+
+    def __init__(
+        self, plan: Plan, target_diameter_mm: float, placement: RigidTransform | None = None
+    ) -> None:
+        self._plan = plan
+        self._diameter = float(target_diameter_mm)
+        if placement is None:
+            matrix = np.eye(4)
+            matrix[:3, 3] = -np.asarray(plan.tumour_scan, dtype=np.float64)
+            placement = RigidTransform(source="scan", target="beam", matrix=matrix)
+        self._placement = placement
+
+    @property
+    def plan(self) -> Plan:
+        """The phantom's CT (scan frame, mm)."""
+        return self._plan
+
+    @property
+    def target_diameter_mm(self) -> float:
+        """Diameter of its reference targets, mm."""
+        return self._diameter
+
+    def seat(self) -> None:
+        """Nothing: the physicist placed it when the test asked (``Ask.PLACE_QA_PHANTOM``)."""
+
+    def true_beam_from_scan(self) -> RigidTransform:
+        """Its nominal placement (``beam_from_scan``, mm)."""
+        return self._placement
+
+
+class RealTimeClock:
+    """A :class:`SteppedClock` for a real chair: it cannot be held, so each step waits out the
+    frame interval in real time and returns the time then (monotonic, s).
+    """
+
+    def __init__(self) -> None:
+        self._now = time.monotonic()
+
+    def hold(self) -> float:
+        """The time now (a real chair keeps moving)."""
+        self._now = time.monotonic()
+        return self._now
+
+    def step(self, dt_s: float) -> float:
+        """Wait until ``dt_s`` after the last step (at once when late); the time then."""
+        target = self._now + dt_s
+        delay = target - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        self._now = max(target, time.monotonic())
+        return self._now
+
+    def release(self) -> None:
+        """Nothing to release."""
+
+
 @dataclass(frozen=True)
 class ChairKinematics:
     """What the dynamic test needs to know of the chair to predict its trajectory.
@@ -178,6 +271,10 @@ class QAEnvironment:
     interlock : callable, optional
         Opens the room's beam permit (off).
     phantom : PhantomTruth, optional
+        A phantom whose true pose is known at every moment (the simulated room).
+    placed_phantom : PhantomTruth, optional
+        A phantom known only at its nominal placement (a configured room's
+        :class:`PlacedPhantom`): enough for the static and dynamic tests.
     chair_clock : SteppedClock, optional
     motion : MotionDrive, optional
     witness : callable, optional
@@ -196,6 +293,7 @@ class QAEnvironment:
 
     interlock: Callable[[], CheckedInterlock] | None = None
     phantom: PhantomTruth | None = None
+    placed_phantom: PhantomTruth | None = None
     chair_clock: SteppedClock | None = None
     motion: MotionDrive | None = None
     witness: Callable[[], HoldWitness] | None = None
@@ -209,6 +307,12 @@ class QAEnvironment:
     def phantom_for(self, test: str) -> PhantomTruth:
         """The phantom, or :class:`QAUnavailable` naming the test."""
         return _need(self.phantom, "phantom", test)
+
+    def placed_phantom_for(self, test: str) -> PhantomTruth:
+        """The phantom with known truth, else the placed one, else :class:`QAUnavailable`."""
+        if self.phantom is not None:
+            return self.phantom
+        return _need(self.placed_phantom, "placed_phantom", test)
 
     def interlock_for(self, test: str) -> Callable[[], CheckedInterlock]:
         """The permit opener, or :class:`QAUnavailable`."""
@@ -242,18 +346,20 @@ def _need(value: _T | None, capability: str, test: str) -> _T:
     if value is None:
         raise QAUnavailable(
             f"QA test {test} needs {_WHAT[capability]}, which this room does not offer "
-            "(in a configured room the physicist's phantom prompts are not built yet; "
-            "run it in the simulated room)"
+            "(docs/QA.md: the tests of a configured room)"
         )
     return value
 
 
 _WHAT = {
     "interlock": "the beam permit relay",
-    "phantom": "a QA phantom with known truth",
+    "phantom": "a QA phantom whose true position is known after the chair moved it (an "
+    "independent measurement)",
+    "placed_phantom": "a QA phantom (room.toml [qa] phantom_plan: the phantom's CT)",
     "chair_clock": "a chair whose motion can be clocked frame by frame",
     "motion": "a phantom moved at a known speed with known truth",
     "witness": "the relay's own record of its openings over its real transport",
     "faults": "a fault-injection bench",
-    "chair": "the chair's kinematics and speeds",
+    "chair": "the chair's kinematics and speeds (room.toml [qa] chair_speed_mm_s and "
+    "chair_speed_deg_s)",
 }

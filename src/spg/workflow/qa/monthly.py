@@ -40,7 +40,9 @@ from spg.room.chair import ChairAxes, beam_from_patient, solve_axes
 from spg.workflow._capture import capture, predict_facing
 from spg.workflow.context import SceneKind, WorkflowContext
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
+from spg.workflow.operator import Ask
 from spg.workflow.qa._measure import PhantomFix, locate_phantom, track
+from spg.workflow.qa.daily import mount_control_frame, place_phantom
 from spg.workflow.qa.environment import ChairKinematics, HoldWitness, MotionDrive
 from spg.workflow.qa.types import QAContext, QAResult
 
@@ -107,12 +109,19 @@ def dynamic_localisation(qa: QAContext) -> QAResult:
     try:
         clock = qa.env.chair_clock_for(name)
         chair = qa.env.chair_for(name)
-        phantom = qa.env.phantom_for(name)
+        phantom = qa.env.placed_phantom_for(name)
+        cameras = ctx.calibrated_cameras()
+        place_phantom(qa, "monthly QA: dynamic localisation, the chair will move the phantom")
         phantom.seat()
         plan = phantom.plan
-        cameras = ctx.calibrated_cameras()
     except SPGError as exc:
         return QAResult.failed(name, tol, "mm", str(exc))
+    length = qa.tolerances.dynamic_move_mm
+    qa.ask(
+        Ask.CONFIRM_QA_TRAJECTORY,
+        f"{length:g} mm along X, Y and Z, a {length / 10:g}° turn, and back, at up to "
+        f"{chair.speed_mm_s:g} mm/s and {chair.speed_deg_s:g}°/s",
+    )
     dt = qa.env.frame_interval_s
     errors: list[float] = []
     speeds: list[float] = []
@@ -344,6 +353,7 @@ def camera_stability(qa: QAContext) -> QAResult:
     ctx = qa.ctx
     try:
         cameras = ctx.calibrated_cameras()
+        mount_control_frame(qa, "monthly QA: each camera is resected afresh on its targets")
         ctx.setup.prepare(SceneKind.CALIBRATION)
         frames = ctx.grab()
     except SPGError as exc:

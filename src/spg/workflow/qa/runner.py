@@ -3,7 +3,9 @@
 :func:`run_qa` runs the tests of a frequency (or the ones named) against a workflow context and
 a :class:`~spg.workflow.qa.environment.QAEnvironment`, records the run with every result in the
 records database (one transaction, one audit entry) and returns it.  A test that raises an SPG
-error is recorded as failed with the error as its detail; nothing is skipped silently.
+error is recorded as failed with the error as its detail; one whose step the operator declined
+(:class:`~spg.workflow.qa.environment.QANotRun`) is recorded as not run; nothing is skipped
+silently and neither counts as passed.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from spg.config.qa import QATolerances
 from spg.errors import InputError, SPGError
 from spg.workflow.context import WorkflowContext
 from spg.workflow.qa import annual, daily, monthly
-from spg.workflow.qa.environment import QAEnvironment
+from spg.workflow.qa.environment import QAEnvironment, QANotRun
 from spg.workflow.qa.types import Frequency, QAContext, QAResult, QARun, QATest
 
 __all__ = ["TESTS", "find_test", "run_qa", "select_tests"]
@@ -108,6 +110,8 @@ def run_qa(
     for test in chosen:
         try:
             result = test.run(qa)
+        except QANotRun as exc:
+            result = QAResult.not_run(test.name, str(exc))
         except SPGError as exc:
             result = QAResult.failed(test.name, 0.0, "", f"the test could not run: {exc}")
         results.append(result)

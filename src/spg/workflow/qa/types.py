@@ -10,11 +10,22 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from spg.config.qa import QATolerances
-from spg.errors import InputError
+from spg.errors import InputError, StageRefused
 from spg.workflow.context import WorkflowContext
-from spg.workflow.qa.environment import QAEnvironment
+from spg.workflow.operator import Ask
+from spg.workflow.qa.environment import QAEnvironment, QANotRun
 
-__all__ = ["Frequency", "QAContext", "QAResult", "QARun", "QATest"]
+__all__ = ["NOT_RUN", "Frequency", "QAContext", "QAResult", "QARun", "QATest", "qa_status"]
+
+#: How the detail of a test that did not run begins (the operator declined a step).
+NOT_RUN = "not run: "
+
+
+def qa_status(passed: bool, detail: str) -> str:
+    """``passed``, ``failed`` or ``not run`` (a stored result's detail says which)."""
+    if passed:
+        return "passed"
+    return "not run" if detail.startswith(NOT_RUN) else "failed"
 
 
 class Frequency(enum.Enum):
@@ -72,11 +83,22 @@ class QAResult:
         """A test that could not measure its figure."""
         return cls(name, False, None, tolerance, unit, detail)
 
+    @classmethod
+    def not_run(cls, name: str, why: str) -> QAResult:
+        """A test the operator stopped (a step declined): not passed, recorded as not run."""
+        return cls(name, False, None, 0.0, "", NOT_RUN + why)
+
+    @property
+    def status(self) -> str:
+        """``passed``, ``failed`` or ``not run``."""
+        return qa_status(self.passed, self.detail)
+
     def to_json(self) -> dict[str, Any]:
-        """``{name, passed, value, tolerance, unit, detail}``."""
+        """``{name, passed, status, value, tolerance, unit, detail}``."""
         return {
             "name": self.name,
             "passed": self.passed,
+            "status": self.status,
             "value": self.value,
             "tolerance": self.tolerance,
             "unit": self.unit,
@@ -94,6 +116,17 @@ class QAContext:
     env: QAEnvironment
     tolerances: QATolerances
     memo: dict[str, Any] = field(default_factory=dict)
+
+    def ask(self, question: Ask, detail: str) -> None:
+        """Ask the operator (recorded); a "no" ends the test as not run (:class:`QANotRun`).
+
+        In the simulated room the context's operator is unattended: the simulator places the
+        phantom and mounts the control frame itself.
+        """
+        try:
+            self.ctx.confirm(question, detail)
+        except StageRefused as exc:
+            raise QANotRun(str(exc)) from None
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,69 @@
+"""A configured room's QA capabilities (docs/QA.md: the tests of a configured room).
+
+Part of the composition root.  A room with real devices offers its QA tests what it really has:
+the permit relay (the daily interlock test), the QA phantom of ``[qa] phantom_plan`` that the
+physicist places at the isocentre when asked (static localisation), and — with the chair's speeds
+in ``[qa]`` — the chair moving in real time along the known trajectory (dynamic localisation).
+Tests that need a simulator's truth (the beam-hold latency's true crossing and the relay's own
+record, the fault bench, the phantom's position after the chair moved it) say so.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from spg.assembly.devices import open_interlock
+from spg.config import RoomConfig
+from spg.formats.plan import read_plan
+from spg.room.chair import ChairGeometry
+from spg.workflow.qa.environment import (
+    ChairKinematics,
+    PlacedPhantom,
+    QAEnvironment,
+    RealTimeClock,
+)
+
+__all__ = ["configured_qa_environment", "phantom_plan_path"]
+
+
+def phantom_plan_path(config: RoomConfig) -> Path | None:
+    """``[qa] phantom_plan``, relative to the directory of room.toml."""
+    name = config.qa.phantom_plan
+    if name is None:
+        return None
+    path = Path(name)
+    if path.is_absolute() or config.source.startswith("<"):
+        return path
+    return Path(config.source).parent / path
+
+
+def configured_qa_environment(config: RoomConfig, frame_interval_s: float | None) -> QAEnvironment:
+    """What a room with real devices offers its QA tests.
+
+    Raises
+    ------
+    InputError
+        ``[qa] phantom_plan`` names a missing or invalid plan file.
+    """
+    path = phantom_plan_path(config)
+    phantom = (
+        None
+        if path is None
+        else PlacedPhantom(read_plan(path), config.qa.phantom_target_diameter_mm)
+    )
+    speeds = (config.qa.chair_speed_mm_s, config.qa.chair_speed_deg_s)
+    chair = (
+        ChairKinematics(ChairGeometry(), speeds[0], speeds[1])
+        if speeds[0] is not None and speeds[1] is not None
+        else None
+    )
+    return QAEnvironment(
+        interlock=lambda: open_interlock(config.interlock),
+        placed_phantom=phantom,
+        chair_clock=RealTimeClock() if chair is not None else None,
+        chair=chair,
+        frame_interval_s=frame_interval_s if frame_interval_s is not None else 0.04,
+        monitoring_tolerance_mm=config.tolerances.monitoring_mm,
+        simulated=False,
+        room_name=config.name,
+    )

@@ -1,0 +1,122 @@
+"""QA in a configured room: the physicist is asked, through the operator interface (issue 14).
+
+The configured room's path — :class:`~spg.workflow.context.NoSetup` (nobody but the operator
+changes the room), the placed phantom, the real-time chair clock, no simulator truth — runs here
+on the simulated devices, with a scripted physicist whose answers are recorded and whose "yes"
+does what was asked in the simulated room.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from spg.geometry.frames import RigidTransform
+from spg.workflow.context import NoSetup, SceneKind
+from spg.workflow.operator import Ask
+from spg.workflow.qa.environment import PlacedPhantom, QAEnvironment, RealTimeClock
+from spg.workflow.qa.types import Frequency
+
+
+@dataclass
+class ScriptedPhysicist:
+    """Answers as scripted (yes unless refused) and, on yes, does the step in the room."""
+
+    sim: object
+    refuse: frozenset[Ask] = frozenset()
+    asked: list[Ask] = field(default_factory=list)
+
+    def ask(self, question: Ask, detail: str) -> bool:
+        self.asked.append(question)
+        if question in self.refuse:
+            return False
+        scene = {Ask.MOUNT_CONTROL_FRAME: SceneKind.CALIBRATION,
+                 Ask.PLACE_QA_PHANTOM: SceneKind.TREATMENT}.get(question)  # fmt: skip
+        if scene is not None:
+            self.sim.prepare(scene)  # type: ignore[attr-defined]
+        return True
+
+
+def _configured(bench, refuse=(), offset_mm=(0.0, 0.0, 0.0)):
+    """The bench's room as a configured room sees it, with the physicist scripted."""
+    sim = bench.sim
+    pose = sim.true_beam_from_scan()  # where the physicist places it: the lasers' pose
+    shifted = pose.matrix.copy()
+    shifted[:3, 3] += np.asarray(offset_mm)
+    placement = RigidTransform(source="scan", target="beam", matrix=shifted)
+    physicist = ScriptedPhysicist(sim, frozenset(refuse))
+    bench.ctx.setup = NoSetup()
+    bench.ctx.asks = physicist
+    sim.prepare(SceneKind.SYSTEM_CHECK)  # an empty room until the physicist acts
+    bench.env = QAEnvironment(
+        interlock=bench.env.interlock,
+        placed_phantom=PlacedPhantom(sim.plan, bench.env.phantom.target_diameter_mm, placement),
+        chair_clock=RealTimeClock(),
+        chair=bench.env.chair,
+        frame_interval_s=bench.env.frame_interval_s,
+        monitoring_tolerance_mm=bench.env.monitoring_tolerance_mm,
+        simulated=False,
+        room_name="configured",
+    )
+    return physicist
+
+
+def _asked(bench) -> list[tuple[str, str]]:
+    return [
+        (a.action, a.detail["answer"])
+        for a in bench.store.operator_actions()
+        if a.action.startswith("asked: ")
+    ]
+
+
+def test_daily_qa_asks_the_physicist_and_measures_with_the_rooms_devices(qa_bench):
+    bench = qa_bench()
+    physicist = _configured(bench)
+    run = bench.run(Frequency.DAILY)
+    assert run.passed, [r.to_json() for r in run.results]
+    assert physicist.asked == [Ask.MOUNT_CONTROL_FRAME, Ask.PLACE_QA_PHANTOM]
+    assert _asked(bench) == [
+        ("asked: mount the control frame on the chair", "yes"),
+        ("asked: place the QA phantom at the isocentre", "yes"),
+    ]
+
+
+def test_a_refusal_ends_the_test_as_not_run_never_passed(qa_bench):
+    bench = qa_bench()
+    _configured(bench, refuse={Ask.PLACE_QA_PHANTOM})
+    run = bench.run(Frequency.DAILY, "calibration-rmse", "static-position", "static-rotation")
+    status = {r.name: r.status for r in run.results}
+    assert status == {
+        "calibration-rmse": "passed",
+        "static-position": "not run",
+        "static-rotation": "not run",
+    }
+    assert not run.passed
+    stored = {r.name: r for r in bench.store.qa_run(run.run_id).results}
+    assert not stored["static-position"].passed and stored["static-position"].value is None
+    assert stored["static-position"].detail.startswith("not run: the operator declined to place")
+    assert _asked(bench)[-1] == ("asked: place the QA phantom at the isocentre", "no")
+
+
+def test_a_phantom_placed_off_the_isocentre_fails_static_localisation(qa_bench):
+    bench = qa_bench()
+    _configured(bench, offset_mm=(3.0, 0.0, 0.0))
+    run = bench.run(Frequency.DAILY, "static-position")
+    (result,) = run.results
+    assert result.status == "failed" and result.value == pytest.approx(3.0, abs=0.5)
+
+
+def test_monthly_in_a_configured_room(qa_bench):
+    bench = qa_bench()
+    physicist = _configured(bench, refuse={Ask.CONFIRM_QA_TRAJECTORY})
+    before = bench.ctx.chair.position()
+    run = bench.run(Frequency.MONTHLY, "dynamic-localisation", "beam-hold-latency")
+    dynamic, latency = run.results
+    assert dynamic.status == "not run" and "chair moves along the QA trajectory" in dynamic.detail
+    assert bench.ctx.chair.position() == before  # nothing moved without the confirmation
+    # The latency test needs the simulator's truth: it says which capability is missing.
+    assert latency.status == "failed"
+    assert "a phantom moved at a known speed with known truth" in latency.detail
+    assert Ask.CONFIRM_QA_TRAJECTORY in physicist.asked
