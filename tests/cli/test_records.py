@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -131,5 +132,41 @@ def test_session_report_html(
     with RecordStore.open(treated, create=False, migrate=False) as store:
         head = store.audit_head()
     assert head is not None and head[1] in html
-    code, _, err = run(capsys, "report", "session", "1", "--db", str(treated), "--out", "x.pdf")
-    assert code == 2 and "give a .html file" in err
+    code, _, err = run(capsys, "report", "session", "1", "--db", str(treated), "--out", "x.doc")
+    assert code == 2 and "give a .pdf or .html file" in err
+
+
+def pdf_text(data: bytes) -> str:
+    """The text shown on the pages of an uncompressed matplotlib PDF (its TJ strings)."""
+    assert data.startswith(b"%PDF-")
+    shown = []
+    for array in re.findall(rb"\[(.*?)\]\s*TJ", data, flags=re.S):
+        chunks = re.findall(rb"\(((?:\\.|[^\\)])*)\)", array)
+        shown.append(b"".join(re.sub(rb"\\(.)", rb"\1", c) for c in chunks).decode("cp1252"))
+    return "\n".join(shown)
+
+
+def test_session_report_pdf(
+    treated: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pdf = tmp_path / "session-1.pdf"
+    code, out, _ = run(capsys, "report", "session", "1", "--db", str(treated), "--out", str(pdf))
+    assert code == 0 and out.strip() == f"wrote {pdf}"
+    data = pdf.read_bytes()
+    assert data.startswith(b"%PDF-") and data.rstrip().endswith(b"%%EOF")
+    pages = int(re.search(rb"/Type /Pages[^>]*/Count (\d+)", data).group(1))  # type: ignore[union-attr]
+    assert pages >= 2  # the text, then the monitoring trace
+    text = pdf_text(data)
+    for expected in (
+        "patient : P-0001",
+        "room : G1",
+        "Field E - positioning run 1",
+        "-4.00, +3.00, -2.00",  # the correction sent to the chair
+        "IEC 61217 table-top terms",
+        "beam off at frame 29",
+        "audit log : intact",
+    ):
+        assert expected in " ".join(text.split()), expected
+    with RecordStore.open(treated, create=False, migrate=False) as store:
+        head = store.audit_head()
+    assert head is not None and head[1] in text.replace("\n", "")

@@ -4,7 +4,7 @@
 runs the tests of a frequency in the configured room (simulated by default) and records the run;
 ``spg qa list`` lists the tests; ``spg qa trend NAME --plot FILE`` plots a test over its runs;
 ``spg qa acknowledge RUN --reason TEXT`` records a physicist's review of a failed run;
-``spg qa report RUN --out FILE`` writes a run's report (``.txt`` or ``.html``).
+``spg qa report RUN --out FILE`` writes a run's report (``.txt``, ``.html`` or ``.pdf``).
 
 Exit status: 0 every test passed; 1 a test failed; 2 bad input or a refusal.
 """
@@ -25,7 +25,7 @@ from spg.cli._stage import announce, warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
-from spg.report.qa import qa_html_report, qa_text_report, qa_trend_plot
+from spg.report.qa import qa_html_report, qa_pdf_report, qa_text_report, qa_trend_plot
 from spg.store import RecordStore, default_database
 from spg.workflow.qa.runner import TESTS, find_test, run_qa
 from spg.workflow.qa.types import Frequency, QARun, QATest
@@ -49,8 +49,8 @@ DefectOption = Annotated[
 ]
 ReportOption = Annotated[
     Path | None,
-    typer.Option("--report", help="Write qa-RUN.txt and qa-RUN.html into this directory.",
-                 file_okay=False),
+    typer.Option("--report", help="Write qa-RUN.txt, qa-RUN.html and qa-RUN.pdf into this "
+                 "directory.", file_okay=False),
 ]  # fmt: skip
 OperatorOption = Annotated[str, typer.Option("--operator", help="Who runs the QA (recorded).")]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
@@ -113,7 +113,8 @@ def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path
     text_path.write_text(qa_text_report(record, acks), encoding="utf-8")
     html_path = directory / f"qa-{run_id}.html"
     html_path.write_text(qa_html_report(record, acks), encoding="utf-8")
-    return [text_path, html_path]
+    pdf_path = qa_pdf_report(record, directory / f"qa-{run_id}.pdf", acks)
+    return [text_path, html_path, pdf_path]
 
 
 def _print(run: QARun) -> None:
@@ -247,16 +248,20 @@ def acknowledge_command(
 @qa_app.command("report")
 def report_command(
     run: Annotated[int, typer.Argument(help="The QA run.")],
-    out: Annotated[Path, typer.Option("--out", help="A .txt or .html file.", dir_okay=False)],
+    out: Annotated[Path, typer.Option("--out", help="A .txt, .html or .pdf file.", dir_okay=False)],
     db: DbOption = None,
 ) -> None:
-    """Write a QA run's report as text or HTML."""
+    """Write a QA run's report as text, HTML or PDF."""
     suffix = out.suffix.lower()
-    if suffix not in (".txt", ".html"):
-        raise InputError("give a .txt or .html file", source=str(out), field="--out")
+    if suffix not in (".txt", ".html", ".pdf"):
+        raise InputError("give a .txt, .html or .pdf file", source=str(out), field="--out")
     with RecordStore.open(_database(db), create=False) as store:
         record = store.qa_run(run)
         acks = store.qa_acknowledgements(run)
+    if suffix == ".pdf":
+        qa_pdf_report(record, out, acks)
+        console.print(f"report: {out}")
+        return
     body = qa_text_report(record, acks) if suffix == ".txt" else qa_html_report(record, acks)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(body, encoding="utf-8")

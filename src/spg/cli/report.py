@@ -24,6 +24,7 @@ from spg.report import (
     calibration_check_report,
     calibration_report,
     fraction_report_html,
+    fraction_report_pdf,
     monitoring_plot,
     monitoring_report,
     residual_plot,
@@ -185,21 +186,27 @@ def session_command(
         int, typer.Argument(help="Session (fraction) id, as `spg records list sessions` shows.")
     ],
     out: Annotated[
-        Path, typer.Option("--out", help="The HTML file to write (print it from a browser).")
+        Path,
+        typer.Option("--out", help="The file to write: .pdf, or .html (print it from a browser)."),
     ],
     db: DbOption = None,
 ) -> None:
-    """The printable treatment report of one fraction: positioning, corrections, monitoring
-    trace and events, operators and the audit status (HTML).
+    """The printable treatment report of one fraction: positioning, corrections (incl. IEC
+    61217), monitoring trace and events, operators and the audit status (PDF or HTML).
     """
-    if out.suffix.lower() not in (".html", ".htm"):
+    suffix = out.suffix.lower()
+    if suffix not in (".html", ".htm", ".pdf"):
         raise InputError(
-            "the treatment report is written as HTML: give a .html file", field="--out"
+            "the treatment report is written as PDF or HTML: give a .pdf or .html file",
+            field="--out",
         )
     with _store(db) as store:
-        page = fraction_report_html(store, session_id)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(page, encoding="utf-8")
+        if suffix == ".pdf":
+            fraction_report_pdf(store, session_id, out)
+        else:
+            page = fraction_report_html(store, session_id)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(page, encoding="utf-8")
     typer.echo(f"wrote {out}")
 
 

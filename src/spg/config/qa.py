@@ -10,7 +10,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-__all__ = ["QATolerances", "parse_qa"]
+__all__ = ["NOT_RUN", "QATolerances", "parse_qa", "qa_status"]
+
+#: How the detail of a QA test that did not run begins (the operator declined one of its steps);
+#: the records keep pass/fail, so this prefix is what tells "not run" from "failed".
+NOT_RUN = "not run: "
+
+
+def qa_status(passed: bool, detail: str) -> str:
+    """``passed``, ``failed`` or ``not run`` (a stored result's detail says which)."""
+    if passed:
+        return "passed"
+    return "not run" if detail.startswith(NOT_RUN) else "failed"
 
 
 @dataclass(frozen=True)

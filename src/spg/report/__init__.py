@@ -21,12 +21,13 @@ if TYPE_CHECKING:
     from spg.report.monitoring import monitoring_report
     from spg.report.plots import monitoring_plot, residual_plot
     from spg.report.transformation import transformation_report
-    from spg.report.treatment import fraction_report_html
+    from spg.report.treatment import fraction_report_html, fraction_report_pdf
 
 __all__ = [
     "calibration_check_report",
     "calibration_report",
     "fraction_report_html",
+    "fraction_report_pdf",
     "monitoring_plot",
     "monitoring_report",
     "residual_plot",
@@ -45,6 +46,7 @@ _LAZY: dict[str, str] = {
     "residual_plot": "spg.report.plots",
     "transformation_report": "spg.report.transformation",
     "fraction_report_html": "spg.report.treatment",
+    "fraction_report_pdf": "spg.report.treatment",
 }
 
 

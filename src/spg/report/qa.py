@@ -4,6 +4,7 @@
   its tolerance, pass/fail, and any acknowledgement.
 * :func:`qa_html_report` — the same as a self-contained HTML page (print it to PDF from a
   browser), with the trend plots embedded when given.
+* :func:`qa_pdf_report` — the text report as an A4 PDF (:mod:`spg.report.pdf`).
 * :func:`qa_trend_plot` — one test's values over time against its tolerance band (PNG, Agg
   canvas; no pyplot state), failed runs marked.
 """
@@ -20,11 +21,13 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from spg.config.qa import qa_status
 from spg.errors import InputError
 from spg.report._text import Text, number, when
+from spg.report.pdf import write_text_pdf
 from spg.store.write_qa import QAAcknowledgementRecord, QAResultRecord, QARunRecord
 
-__all__ = ["qa_html_report", "qa_text_report", "qa_trend_plot"]
+__all__ = ["qa_html_report", "qa_pdf_report", "qa_text_report", "qa_trend_plot"]
 
 TrendPoint = tuple[dt.datetime, int, QAResultRecord]
 
@@ -32,6 +35,22 @@ TrendPoint = tuple[dt.datetime, int, QAResultRecord]
 def _value(r: QAResultRecord) -> str:
     digits = 0 if r.unit == "count" else (1 if r.unit == "ms" else 3)
     return number(r.value, digits)
+
+
+def _verdict(r: QAResultRecord) -> str:
+    return {"passed": "pass", "not run": "NOT RUN"}.get(qa_status(r.passed, r.detail), "FAIL")
+
+
+def qa_pdf_report(
+    run: QARunRecord,
+    path: Path,
+    acknowledgements: Sequence[QAAcknowledgementRecord] = (),
+) -> Path:
+    """Write the run's report as an A4 PDF (the text report's content)."""
+    title = f"SPG {run.frequency} QA, run {run.id} ({run.room})"
+    return write_text_pdf(
+        path, qa_text_report(run, acknowledgements), title=title, created=run.created_at
+    )
 
 
 def qa_text_report(
@@ -50,10 +69,7 @@ def qa_text_report(
     t.section("Tests")
     t.table(
         ["test", "value", "tolerance", "unit", "result"],
-        [
-            [r.name, _value(r), number(r.tolerance, 3), r.unit, "pass" if r.passed else "FAIL"]
-            for r in run.results
-        ],
+        [[r.name, _value(r), number(r.tolerance, 3), r.unit, _verdict(r)] for r in run.results],
     )
     t.section("Details")
     for r in run.results:
@@ -78,7 +94,7 @@ def qa_html_report(
     rows = "\n".join(
         f'<tr class="{"pass" if r.passed else "fail"}"><td>{e(r.name)}</td>'
         f"<td>{e(_value(r))}</td><td>{e(number(r.tolerance, 3))}</td><td>{e(r.unit)}</td>"
-        f"<td>{'pass' if r.passed else 'FAIL'}</td><td>{e(r.detail)}</td></tr>"
+        f"<td>{_verdict(r)}</td><td>{e(r.detail)}</td></tr>"
         for r in run.results
     )
     acks = "".join(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from spg.cli import main
+from tests.cli.test_records import pdf_text
 
 
 def _run(capsys, room, *args: str) -> tuple[int, str, str]:
@@ -54,6 +55,11 @@ def test_spg_qa_from_a_defect_to_its_acknowledgement(qa_bench, capsys, tmp_path)
     report = tmp_path / "run.html"
     code, _, _ = _run(capsys, bench, "qa", "report", str(run), *db, "--out", str(report))
     assert code == 0 and "Acknowledged" in report.read_text(encoding="utf-8")
+    pdf = tmp_path / "run.pdf"
+    code, _, _ = _run(capsys, bench, "qa", "report", str(run), *db, "--out", str(pdf))
+    text = " ".join(pdf_text(pdf.read_bytes()).split())
+    assert code == 0 and f"SPG daily QA, run {run}" in text and "Acknowledged" in text
+    assert "calibration-rmse" in text and "FAILED" in text
     assert main(["audit", "verify", *db]) == 0
 
 
@@ -66,7 +72,7 @@ def test_spg_qa_bad_input_is_one_line_and_exit_2(qa_bench, capsys):
         (["qa", "daily", *db, "--sim-defect", "gremlins"], "unknown defect 'gremlins'"),
         (["qa", "trend", "interlock", *db], "no stored result of QA test 'interlock'"),
         (["qa", "acknowledge", "99", *db, "--reason", "x"], "no record 99 in qa runs"),
-        (["qa", "report", "1", *db, "--out", "r.pdf"], "give a .txt or .html file"),
+        (["qa", "report", "1", *db, "--out", "r.doc"], "give a .txt, .html or .pdf file"),
     ]:
         code, _, err = _run(capsys, bench, *args)
         assert code == 2, args

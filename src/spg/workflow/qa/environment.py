@@ -353,8 +353,8 @@ def _need(value: _T | None, capability: str, test: str) -> _T:
 
 _WHAT = {
     "interlock": "the beam permit relay",
-    "phantom": "a QA phantom whose true position is known after the chair moved it (an "
-    "independent measurement)",
+    "phantom": "a QA phantom with known truth (its position after the chair moved it, measured "
+    "independently)",
     "placed_phantom": "a QA phantom (room.toml [qa] phantom_plan: the phantom's CT)",
     "chair_clock": "a chair whose motion can be clocked frame by frame",
     "motion": "a phantom moved at a known speed with known truth",

@@ -9,23 +9,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from spg.config.qa import QATolerances
+from spg.config.qa import NOT_RUN, QATolerances, qa_status
 from spg.errors import InputError, StageRefused
 from spg.workflow.context import WorkflowContext
 from spg.workflow.operator import Ask
 from spg.workflow.qa.environment import QAEnvironment, QANotRun
 
-__all__ = ["NOT_RUN", "Frequency", "QAContext", "QAResult", "QARun", "QATest", "qa_status"]
-
-#: How the detail of a test that did not run begins (the operator declined a step).
-NOT_RUN = "not run: "
-
-
-def qa_status(passed: bool, detail: str) -> str:
-    """``passed``, ``failed`` or ``not run`` (a stored result's detail says which)."""
-    if passed:
-        return "passed"
-    return "not run" if detail.startswith(NOT_RUN) else "failed"
+__all__ = ["Frequency", "QAContext", "QAResult", "QARun", "QATest"]
 
 
 class Frequency(enum.Enum):
