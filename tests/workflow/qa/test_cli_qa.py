@@ -25,7 +25,9 @@ def test_spg_qa_from_a_defect_to_its_acknowledgement(qa_bench, capsys, tmp_path)
     assert code == 0
     data = json.loads(out)
     assert data["passed"] is True and data["frequency"] == "daily"
-    assert set(data["tests"][0]) == {"name", "passed", "value", "tolerance", "unit", "detail"}
+    assert set(data["tests"][0]) == {
+        "name", "passed", "status", "value", "tolerance", "unit", "detail"
+    }  # fmt: skip
 
     code, out, _ = _run(capsys, bench, "qa", "daily", *room, *db, "--test", "calibration-rmse",
                         "--sim-defect", "scaled-control-frame", "--json",
