@@ -162,7 +162,6 @@ def test_session_report_pdf(
         "room : G1",
         "Field E - positioning run 1",
         "-4.00, +3.00, -2.00",  # the correction sent to the chair
-        "IEC 61217 table-top terms",
         "beam off at frame 29",
         "audit log : intact",
     ):
@@ -170,3 +169,13 @@ def test_session_report_pdf(
     with RecordStore.open(treated, create=False, migrate=False) as store:
         head = store.audit_head()
     assert head is not None and head[1] in text.replace("\n", "")
+
+
+def test_the_pdf_gives_a_recorded_move_in_iec_61217_terms() -> None:
+    from spg.report.treatment import _iec
+
+    move = {"lateral_mm": 1.0, "longitudinal_mm": -2.0, "vertical_mm": 0.5, "pitch_deg": 0.25,
+            "roll_deg": 0.0, "rotation_deg": -1.5, "beam_line_gantry_deg": 90.0}  # fmt: skip
+    assert _iec(move) == (
+        "lat +1.00, lng -2.00, vrt +0.50 mm; pitch +0.250, roll +0.000, rot -1.500 deg (gantry 90)"
+    )
