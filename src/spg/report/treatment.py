@@ -127,6 +127,7 @@ def fraction_report_html(
         when=when,
         num=lambda v, digits=3: number(v, digits),
         vec=_vector,
+        iec=lambda move: "-" if move is None else _iec(move),
     )
 
 
