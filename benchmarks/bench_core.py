@@ -11,6 +11,16 @@ Intersection (3 DLT cameras at the NAC stations about 3 m away, 8 targets, 0.001
 * the peer: ``scipy.optimize.least_squares`` (``lm``, analytic Jacobian) on the same image-space
   residuals from the same linear solution, 8 targets one after the other.
 
+Intersection of 40 targets with full statistics against the independent peers (issue 15), timed
+in turn in the same rounds (``benchmarks/_paired.py``), the ratios per round:
+
+* ``intersect`` 40 × 3 cameras (point, covariance, σ̂0, residuals, condition, status per target)
+  and 40 × 2;
+* a vectorised numpy N-view triangulation as its best user would write it (the homogeneous
+  ``(x·p3 − p1, y·p3 − p2)`` rows of every view stacked per target, one batched SVD, no
+  statistics), 40 × 3;
+* ``cv2.triangulatePoints`` (OpenCV's two-view DLT, no statistics), 40 × 2.
+
 Similarity (8 reference targets, 0.3 mm noise, a 130° rotation):
 
 * ``fit_similarity`` — closed form, Gauss-Newton, covariance, propagated stds, data snooping;
@@ -33,11 +43,13 @@ import platform
 import sys
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 import scipy
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from _paired import paired, ratio
 from _timing import timeit
 from spg.geometry import similarity_fit as sim
 from spg.geometry.camera import Camera, Exterior, Interior
@@ -45,6 +57,7 @@ from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.intersection import intersect
 from spg.geometry.lsq import gauss_newton
+from spg.geometry.ray_normals import linear_solution
 from spg.geometry.rotation import matrix_from_axis_angle
 from spg.geometry.similarity import similarity_closed_form, umeyama
 from spg.geometry.similarity_fit import fit_similarity
@@ -88,9 +101,7 @@ def intersection_cases(repeat: int, distortion: bool) -> tuple[dict[str, dict], 
 
     problems = [residual_jacobian(n) for n in range(8)]
     # Every solver starts from the same linear solution (what intersect() starts from).
-    from spg.geometry.intersection import _linear
-
-    x0 = _linear(P, ideal, np.ones((3, 8, 1)))
+    x0 = linear_solution(P, ideal, np.ones((3, 8, 1)))
 
     def scipy_all() -> list[np.ndarray]:
         return [least_squares(f, x0[n], jac=j, method="lm").x for n, (f, j) in enumerate(problems)]
@@ -101,6 +112,63 @@ def intersection_cases(repeat: int, distortion: bool) -> tuple[dict[str, dict], 
         f"intersect_batch_8x3_{tag}": timeit(lambda: intersect(cams, obs), repeat),
         f"scipy_lm_8x3_{tag}": timeit(scipy_all, max(50, repeat // 10)),
     }, agree
+
+
+def numpy_triangulate(P: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """The peer: ``(N, 3)`` points from ``(C, 3, 4)`` P and ``(C, N, 2)`` ideal image points."""
+    rows = xy[..., None] * P[:, None, 2, None, :] - P[:, None, :2, :]  # (C, N, 2, 4)
+    A = rows.transpose(1, 0, 2, 3).reshape(xy.shape[1], -1, 4)
+    h = np.linalg.svd(A)[2][:, -1]
+    return h[:, :3] / h[:, 3:]
+
+
+def peer_intersection_cases(rounds: int) -> tuple[dict[str, dict], dict[str, float], float]:
+    """40 targets, 3 cameras: ``intersect`` with statistics against numpy and OpenCV."""
+    rng = np.random.default_rng(2)
+    cams = [
+        DLTCamera.from_camera(
+            Camera(Interior(-13.0, 0.02, -0.01), Exterior.look_at(c, [0, 0, 0], up))
+        )
+        for c, up in STATIONS
+    ]
+    targets = rng.uniform(-150.0, 150.0, (40, 3))
+    obs = np.stack([c.project(targets) for c in cams]) + rng.normal(0.0, 0.001, (3, 40, 2))
+    P = np.stack([c.projection_matrix for c in cams])
+    P0, P1 = P[0], P[1]
+    x0, x1 = np.ascontiguousarray(obs[0].T), np.ascontiguousarray(obs[1].T)
+    two = cams[:2]
+    obs2 = obs[:2]
+
+    def cv2_two() -> np.ndarray:
+        h = cv2.triangulatePoints(P0, P1, x0, x1)
+        return (h[:3] / h[3]).T
+
+    ours3 = intersect(cams, obs)
+    ours2 = intersect(two, obs2)
+    # The same points (the peers minimise algebraic, not image, residuals: near, not equal).
+    agree = max(
+        float(np.max(np.abs(numpy_triangulate(P, obs) - ours3.points))),
+        float(np.max(np.abs(cv2_two() - ours2.points))),
+    )
+    cases = {
+        "intersect_stats_40x3": lambda: intersect(cams, obs),
+        "numpy_svd_triangulation_40x3": lambda: numpy_triangulate(P, obs),
+        "intersect_stats_40x2": lambda: intersect(two, obs2),
+        "cv2_triangulatePoints_40x2": cv2_two,
+    }
+    stats, samples = paired(cases, rounds)
+    ratios = {
+        "intersect 40x3 / numpy SVD 40x3": ratio(
+            samples, "intersect_stats_40x3", "numpy_svd_triangulation_40x3"
+        ),
+        "intersect 40x2 / cv2.triangulatePoints 40x2": ratio(
+            samples, "intersect_stats_40x2", "cv2_triangulatePoints_40x2"
+        ),
+        "intersect 40x3 / cv2.triangulatePoints 40x2": ratio(
+            samples, "intersect_stats_40x3", "cv2_triangulatePoints_40x2"
+        ),
+    }
+    return stats, ratios, agree
 
 
 def similarity_cases(repeat: int) -> tuple[dict[str, dict], float]:
@@ -149,9 +217,11 @@ def main() -> None:
     ideal, agree_i = intersection_cases(repeat, distortion=False)
     lens, agree_k = intersection_cases(repeat, distortion=True)
     simil, agree_s = similarity_cases(repeat)
+    peers, peer_ratios, agree_p = peer_intersection_cases(repeat)
     results.update(ideal)
     results.update(lens)
     results.update(simil)
+    results.update(peers)
 
     def ratio(peer: str, ours: str) -> float:
         return results[peer]["median_us"] / results[ours]["median_us"]
@@ -176,6 +246,10 @@ def main() -> None:
         )
     for name, value in ratios.items():
         print(f"{name:40s} {value:6.2f}x")
+    print("ours / peer, median of the per-round ratios (below 1: SPG faster; goal <= 1):")
+    for name, value in peer_ratios.items():
+        print(f"  {name:46s} {value:6.2f}")
+    print(f"  peers' points within {agree_p:.1e} mm of intersect's")
     print(
         f"same solutions: intersection {max(agree_i, agree_k):.1e} mm, "
         f"similarity parameters {agree_s:.1e}"
@@ -187,7 +261,11 @@ def main() -> None:
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
     }
-    print(json.dumps({"benchmark": "core", "results": results, "ratios": ratios, "meta": meta}))
+    load = os.getloadavg()[0]
+    meta["load_1min"] = load
+    print(f"load average (1 min) {load:.1f} on {os.cpu_count()} cores")
+    out = {"results": results, "ratios": ratios, "peer_ratios": peer_ratios, "meta": meta}
+    print(json.dumps({"benchmark": "core", **out}))
 
 
 if __name__ == "__main__":

@@ -458,9 +458,10 @@ def _test_description(critical: float, alpha: float, a_priori_sigma: float | Non
 
 
 def _camera(values: FloatArray, model: DistortionModel, pixel: PixelGeometry | None) -> DLTCamera:
-    coefficients = dict(zip(model.names, values[11:], strict=True))
-    distortion = BrownDistortion(**{k: float(v) for k, v in coefficients.items()})
-    return DLTCamera(values[:11].copy(), distortion if coefficients else None, pixel)
+    if not model.names:
+        return DLTCamera(values[:11].copy(), None, pixel)
+    coefficients = {k: float(v) for k, v in zip(model.names, values[11:], strict=True)}
+    return DLTCamera(values[:11].copy(), BrownDistortion(**coefficients), pixel)
 
 
 def _degenerate_reason(X: FloatArray, condition: float, max_condition: float) -> str:

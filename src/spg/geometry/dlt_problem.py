@@ -69,8 +69,10 @@ class DLTProblem:
         self.T_img_inv = np.eye(3)
         self.T_img_inv[:2, :2] /= self.s_img
         self.T_img_inv[:2, 2] = img_centre
-        # vec_r(A·X·B) = (A ⊗ Bᵀ)·vec_r(X): the linear map from normalised to raw P.
-        self.to_raw_matrix = np.kron(self.T_img_inv, self.T_obj.T)
+        # vec_r(A·X·B) = (A ⊗ Bᵀ)·vec_r(X): the linear map from normalised to raw P (the
+        # Kronecker product written out: np.kron costs more than the rest of the set-up).
+        A, B = self.T_img_inv, self.T_obj.T
+        self.to_raw_matrix = (A[:, None, :, None] * B[None, :, None, :]).reshape(12, 12)
 
     # --- linear solution ---------------------------------------------------------------
 

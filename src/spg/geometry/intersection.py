@@ -38,13 +38,7 @@ from numpy.typing import ArrayLike
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError, ShapeError
 from spg.geometry.camera import ProjectiveCamera
 from spg.geometry.lsq import DEFAULT_MAX_CONDITION
-from spg.geometry.ray_normals import (
-    condition_numbers,
-    image_residuals,
-    linear_solution,
-    linearise,
-    solve_normals,
-)
+from spg.geometry.ray_normals import condition_numbers, solve_normals
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
@@ -197,8 +191,14 @@ def _projection_matrices(cameras: Sequence[ProjectiveCamera]) -> FloatArray:
             raise InputError(
                 f"camera {k} is a {type(cam).__name__}, not a ProjectiveCamera", field="cameras"
             )
-        stack.append(as_array(P, (3, 4), f"camera {k} projection_matrix"))
-    return np.stack(stack)
+        if not (isinstance(P, np.ndarray) and P.shape == (3, 4) and P.dtype == np.float64):
+            P = as_array(P, (3, 4), f"camera {k} projection_matrix")
+        stack.append(P)
+    out = np.stack(stack)
+    if not np.isfinite(out).all():  # one check for all cameras
+        k = int(np.flatnonzero(~np.isfinite(out).all(axis=(1, 2)))[0])
+        raise ShapeError(f"camera {k} projection_matrix contains non-finite values")
+    return out
 
 
 def _observations(observations: ArrayLike, n_cameras: int) -> tuple[FloatArray, np.ndarray]:
@@ -206,6 +206,8 @@ def _observations(observations: ArrayLike, n_cameras: int) -> tuple[FloatArray, 
     obs = as_array(observations, (n_cameras, None, 2), "observations", finite=False)
     finite = np.isfinite(obs)
     seen: np.ndarray = np.asarray(finite.all(axis=-1))
+    if seen.all():
+        return obs, seen
     if np.any(np.isinf(obs)):
         raise ShapeError("observations contain infinite values (use NaN for 'not seen')")
     half = finite.any(axis=-1) & ~seen
@@ -216,14 +218,24 @@ def _observations(observations: ArrayLike, n_cameras: int) -> tuple[FloatArray, 
 
 
 def _ideal(cameras: Sequence[ProjectiveCamera], obs: FloatArray, seen: np.ndarray) -> FloatArray:
-    """Distortion-corrected observations, 0 where unseen (the mask keeps them out)."""
-    ideal = np.zeros_like(obs)
+    """``(N, C, 2)`` distortion-corrected observations, target-major; 0 where unseen.
+
+    A camera whose ``distortion`` is ``None`` (a DLT without additional parameters) corrects
+    nothing: its observations are used as they are, without a call.
+    """
+    n = obs.shape[1]
+    ideal = np.zeros((n, obs.shape[0], 2))
     for c, cam in enumerate(cameras):
         rows = seen[c]
-        if rows.all():
-            ideal[c] = as_array(cam.undistort(obs[c]), (obs.shape[1], 2), f"camera {c} undistort")
-        elif rows.any():
-            ideal[c, rows] = as_array(
+        if not rows.any():
+            continue
+        every = bool(rows.all())
+        if getattr(cam, "distortion", False) is None:
+            ideal[:, c] = obs[c] if every else np.where(rows[:, None], obs[c], 0.0)
+        elif every:
+            ideal[:, c] = as_array(cam.undistort(obs[c]), (n, 2), f"camera {c} undistort")
+        else:
+            ideal[rows, c] = as_array(
                 cam.undistort(obs[c, rows]), (int(rows.sum()), 2), f"camera {c} undistort"
             )
     return ideal
@@ -233,10 +245,70 @@ def _ideal(cameras: Sequence[ProjectiveCamera], obs: FloatArray, seen: np.ndarra
 # the iteration (the normal equations are :mod:`spg.geometry.ray_normals`)
 
 
+class _Rays:
+    """The cameras' pinhole model on ideal image mm, laid out target-major for matrix products.
+
+    ``A`` ``(C, 3, 3)`` and ``t`` ``(C, 3)`` are the parts of ``P = [A | t]``; a point's
+    homogeneous images are one ``(K, 3) @ (3, 3C)`` product.  ``ideal`` ``(K, C, 2)`` and
+    ``mask`` ``(K, C, 1)`` (1 seen, 0 not) are the observations of the targets being solved.
+    """
+
+    def __init__(self, P: FloatArray, ideal: FloatArray, mask: FloatArray) -> None:
+        self.C = P.shape[0]
+        self.A = P[:, :, :3]
+        self.t = P[:, :, 3]
+        self.AT = np.ascontiguousarray(self.A.reshape(3 * self.C, 3).T)  # (3, 3C)
+        self.tr = self.t.reshape(3 * self.C)
+        self.ideal = ideal
+        self.mask = mask
+
+    def subset(self, rows: np.ndarray) -> _Rays:
+        out = object.__new__(_Rays)
+        out.__dict__.update(self.__dict__)
+        out.ideal = self.ideal[rows]
+        out.mask = self.mask[rows]
+        return out
+
+    def linear(self) -> FloatArray:
+        """The linear intersection ``(K, 3)``; NaN rows where singular.
+
+        The equations of :func:`spg.geometry.ray_normals.linear_solution`, each row scaled to
+        unit length so that every ray counts equally whatever its distance.
+        """
+        ideal, A, t = self.ideal, self.A, self.t
+        a = ideal[..., None] * A[:, None, 2, :] - A[:, :2, :]  # (K, C, 2, 3)
+        b = t[:, :2] - ideal * t[:, None, 2]  # (K, C, 2)
+        scale = self.mask / np.sqrt(np.einsum("kcai,kcai->kca", a, a))
+        K = ideal.shape[0]
+        a = (a * scale[..., None]).reshape(K, 2 * self.C, 3)
+        aT = a.transpose(0, 2, 1)
+        return solve_normals(aT @ a, (aT @ (b * scale).reshape(K, 2 * self.C, 1))[..., 0])
+
+    def residuals(self, X: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``v = computed − observed`` ``(K, C, 2)`` at ``X``, the images and their depths."""
+        h = (X @ self.AT + self.tr).reshape(X.shape[0], self.C, 3)
+        w = h[..., 2:3]
+        uv = h[..., :2] / w
+        return (uv - self.ideal) * self.mask, uv, w
+
+    def linearise(self, X: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Residuals ``v`` ``(K, C, 2)``, normals ``N`` ``(K, 3, 3)`` and ``g = Jᵀv`` ``(K, 3)``.
+
+        The pinhole model linearised at ``X`` (Eq. 2.24-2.28), as
+        :func:`spg.geometry.ray_normals.linearise` but target-major.
+        """
+        v, uv, w = self.residuals(X)
+        A = self.A
+        # ∂(p_a·X̃ / p3·X̃)/∂X = (p_a − u_a·p3) / (p3·X̃), a = 1, 2.
+        J = (A[:, :2, :] - uv[..., None] * A[:, None, 2, :]) * (self.mask / w)[..., None]
+        K = X.shape[0]
+        Jr = J.reshape(K, 2 * self.C, 3)
+        JT = Jr.transpose(0, 2, 1)
+        return v, JT @ Jr, (JT @ v.reshape(K, 2 * self.C, 1))[..., 0]
+
+
 def _gauss_newton(
-    P: FloatArray,
-    ideal: FloatArray,
-    mask: FloatArray,
+    rays: _Rays,
     X: FloatArray,
     max_iterations: int,
     tolerance: float,
@@ -253,26 +325,31 @@ def _gauss_newton(
     iterations = np.zeros(K, dtype=int)
     previous = np.full(K, np.inf)  # the last step length per target
     N_last = np.full((K, 3, 3), np.nan)
+    todo = np.flatnonzero(alive)
     for _ in range(max_iterations):
-        todo = np.flatnonzero(alive & ~converged)
         if todo.size == 0:
             break
-        if todo.size == K:
-            v, N, g = linearise(P, X, ideal, mask)
-        else:
-            v, N, g = linearise(P, X[todo], ideal[:, todo], mask[:, todo])
+        whole = todo.size == K
+        v, N, g = rays.linearise(X) if whole else rays.subset(todo).linearise(X[todo])
         delta = solve_normals(N, g)  # Eq. 2.25: N·δ = Aᵀ·v, x ← x − δ
-        finite = np.isfinite(delta).all(axis=1) & np.isfinite(v).all(axis=(0, 2))
-        N_last[todo] = N
-        X[todo] -= delta
+        finite = np.isfinite(delta).all(axis=1) & np.isfinite(v).all(axis=(1, 2))
+        if whole:
+            N_last = N
+            X -= delta
+            Xt = X
+        else:
+            N_last[todo] = N
+            X[todo] -= delta
+            Xt = X[todo]
         iterations[todo] += 1
-        Xt = X[todo]
         step = np.sqrt(np.einsum("ki,ki->k", delta, delta))
         limit = tolerance * (1.0 + np.sqrt(np.einsum("ki,ki->k", Xt, Xt)))
-        converged[todo] = finite & (_remaining(step, previous[todo]) <= limit)
+        done = finite & (_remaining(step, previous[todo]) <= limit)
+        converged[todo] = done
         previous[todo] = step
         if not finite.all():
             alive[todo[~finite]] = False
+        todo = todo[finite & ~done]
     return X, iterations, alive, converged, N_last
 
 
@@ -285,9 +362,8 @@ def _remaining(step: FloatArray, previous: FloatArray) -> FloatArray:
     that a plain ``step ≤ tolerance`` test needs (a third of the cost of an intersection),
     while stating the same accuracy.  Without a contracting history the step itself is used.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = step / previous
-        estimate = step * rho / (1.0 - rho)
+    rho = step / previous  # the caller ignores divisions by 0 and inf/inf (np.errstate)
+    estimate = step * rho / (1.0 - rho)
     usable = (rho < 0.5) & np.isfinite(previous) & np.isfinite(estimate)
     return np.where(usable, np.minimum(estimate, step), step)
 
@@ -357,30 +433,30 @@ def intersect(
     idx = np.flatnonzero(rays >= 2)
     if idx.size:
         all_seen = idx.size == n
-        ideal = _ideal(cameras, obs, seen)
-        sn = seen if all_seen else seen[:, idx]
+        ideal = _ideal(cameras, obs, seen)  # (N, C, 2)
+        sn = seen.T if all_seen else seen.T[idx]  # (K, C)
         if not all_seen:
-            ideal = ideal[:, idx]
-        mask = sn[..., None].astype(np.float64)
+            ideal = ideal[idx]
+        model = _Rays(P, ideal, sn[..., None].astype(np.float64))
         with np.errstate(divide="ignore", invalid="ignore"):
-            X = linear_solution(P, ideal, mask)
-            X, its, alive, converged, N = _gauss_newton(
-                P, ideal, mask, X, max_iterations, tolerance
-            )
+            X = model.linear()
+            X, its, alive, converged, N = _gauss_newton(model, X, max_iterations, tolerance)
         iterations[idx] = its
         live = np.flatnonzero(alive)
         if live.size:
-            cond = condition_numbers(N[live])
+            cond = condition_numbers(N if live.size == idx.size else N[live])
             condition[idx[live]] = cond
             good = cond <= max_condition
             sel = live[good]
             if sel.size:
                 k = idx[sel]
-                vs = image_residuals(P, X[sel], ideal[:, sel], mask[:, sel])
-                cofactor[k] = np.linalg.inv(N[sel])  # Eq. 2.26
-                sigma0[k] = np.sqrt(np.einsum("cka,cka->k", vs, vs) / (2 * rays[k] - 3))
-                residuals[:, k] = np.where(sn[:, sel, None], vs, np.nan)
-                points[k] = X[sel]
+                every = sel.size == idx.size
+                part = model if every else model.subset(sel)
+                vs = part.residuals(X if every else X[sel])[0]  # (K', C, 2)
+                cofactor[k] = np.linalg.inv(N if every else N[sel])  # Eq. 2.26
+                sigma0[k] = np.sqrt(np.einsum("kca,kca->k", vs, vs) / (2 * rays[k] - 3))
+                residuals[:, k] = np.where(part.mask > 0, vs, np.nan).transpose(1, 0, 2)
+                points[k] = X if every else X[sel]
                 code[k] = np.where(converged[sel], _INTERSECTED, _NOT_CONVERGED)
 
     valid = code == _INTERSECTED
@@ -407,7 +483,7 @@ def intersect(
         residuals=residuals,
         iterations=iterations,
         condition=condition,
-        status=tuple(_STATUS[c] for c in code),
+        status=tuple(map(_STATUS.__getitem__, code.tolist())),
     )
 
 

@@ -168,7 +168,7 @@ def snoop(
     if W is None or W.ndim == 1:
         p = np.ones(m) if W is None else W * W
         # q_vv,ii = 1/p_i − a_i·N⁻¹·a_iᵀ, without forming the M×M matrix.
-        q_vv = 1.0 / p - np.einsum("ij,jk,ik->i", A, Q, A)
+        q_vv = 1.0 / p - np.einsum("ij,ij->i", A @ Q, A)  # a BLAS product: 3× the 3-term einsum
         redundancy = q_vv * p
     else:
         P = W.T @ W
@@ -196,7 +196,7 @@ def snoop(
     if sigma > 0 and math.isfinite(sigma):
         w[testable] = v[testable] / (sigma * np.sqrt(q_vv[testable]))
     order = np.argsort(-np.abs(w), kind="stable")
-    suspects = [int(i) for i in order if abs(w[i]) > critical]
+    suspects = order[np.abs(w[order]) > critical].tolist()
     w.setflags(write=False)
     redundancy.setflags(write=False)
     return Snooping(w=w, redundancy=redundancy, critical=critical, test=test, suspects=suspects)
