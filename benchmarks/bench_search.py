@@ -1,7 +1,7 @@
 """Full-image search and centring against plain OpenCV labelling (issue 15).
 
 For each image size from 512² to 4096² (rendered targets with known centres) this times, in the
-same run and interleaved:
+same rounds, in turn (``benchmarks/_paired.py``), so that a change of load hits each alike:
 
 * SPG: :func:`spg.imaging.detect.detect` with the threshold given, the default search
   (``cv2.findContours`` borders), the size gate and the §4.3.1 weighted centres;
@@ -11,8 +11,9 @@ same run and interleaved:
   is why SPG avoids it; the row shows if that changes.
 
 Each prints the median and interquartile range (ms), the RMSE of the centres against the truth
-(px), the peer ÷ SPG time ratio and, for SPG, the time per megapixel (linear cost means a flat
-column). Run: ``uv run python benchmarks/bench_search.py [--repeat N] [--sizes 512,2048]``.
+(px), the peer ÷ SPG time ratio (median of the per-round ratios) and, for SPG, the time per
+megapixel (linear cost means a flat column).
+Run: ``uv run python benchmarks/bench_search.py [--repeat N] [--sizes 512,2048]``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
-from _timing import timeit
+from _paired import paired, ratio
 from bench_imaging import nearest, scatter
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.pixel import PixelGeometry
@@ -102,7 +103,7 @@ def main() -> None:
             "peer": _peer(grey, 4),
             "withStats": _with_stats(grey),
         }
-        timing = {name: timeit(fn, args.repeat) for name, fn in cases.items()}
+        timing, samples = paired(cases, args.repeat, warmup=3)
         found = {name: fn() for name, fn in cases.items()}
         row = {
             "size": size,
@@ -112,7 +113,8 @@ def main() -> None:
             "iqr_ms": {k: v["iqr_us"] / 1e3 for k, v in timing.items()},
             "rmse_px": {k: _rmse(v, truth) for k, v in found.items()},
         }
-        row["peer_over_spg"] = row["median_ms"]["peer"] / row["median_ms"]["spg"]
+        # Median of the per-round ratios: the cases ran in turn, so a load change hits both.
+        row["peer_over_spg"] = 1.0 / ratio(samples, "spg", "peer")
         row["spg_ms_per_mpx"] = row["median_ms"]["spg"] / (size * size / 1e6)
         rows.append(row)
         print(f"\n{size}² with {row['targets']} targets (found {row['found']})")
@@ -121,10 +123,14 @@ def main() -> None:
                 f"  {name:10s} median {row['median_ms'][name]:8.3f} ms  "
                 f"IQR {row['iqr_ms'][name]:7.3f}  RMSE {row['rmse_px'][name]:.4f} px"
             )
+        goal = ""
+        if size == 2048:
+            goal = f"   goal 2048² <= 4 ms: {'yes' if row['median_ms']['spg'] <= 4.0 else 'no'}"
         print(
-            f"  peer ÷ SPG {row['peer_over_spg']:.2f}   "
-            f"SPG {row['spg_ms_per_mpx']:.3f} ms per megapixel"
+            f"  peer ÷ SPG {row['peer_over_spg']:.2f} (goal >= 1)   "
+            f"SPG {row['spg_ms_per_mpx']:.3f} ms per megapixel{goal}"
         )
+    print(f"\nload average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     if args.json:
         print(json.dumps(rows, indent=2))
 

@@ -10,7 +10,8 @@ import pytest
 from spg.geometry.camera import Camera
 from spg.geometry.dlt import DistortionModel
 from spg.geometry.dlt_calibration import calibrate_dlt
-from spg.imaging.detect import DetectOptions, detect
+from spg.imaging.centroid import block_moments
+from spg.imaging.detect import DetectOptions, _moments, detect
 from spg.imaging.distractors import random_distractors
 from spg.imaging.refine import RefineMethod
 from spg.imaging.search import SearchMethod, SizeGate
@@ -149,3 +150,24 @@ def test_options_are_validated() -> None:
     with pytest.raises(InputError, match="8-bit"):
         detect(np.zeros((4, 4), np.float64), DetectOptions(threshold=3))
     assert dataclasses.replace(DetectOptions(), threshold=7).threshold == 7
+
+
+def test_many_targets_with_a_few_large_blocks_are_centred_as_one_stack_would() -> None:
+    # From 256 targets on, detect() centres the blocks above the 90th percentile of size apart
+    # (so that a few large blocks do not pad every other): the figures must not change.
+    rng = np.random.default_rng(7)
+    grey = rng.integers(0, 256, (600, 800), dtype=np.uint8)
+    k = 400
+    w = rng.integers(4, 13, k)
+    h = rng.integers(4, 13, k)
+    w[:20], h[:20] = 40, 30  # the large ones
+    boxes = np.column_stack(
+        [rng.integers(0, 800 - 40, k), rng.integers(0, 600 - 30, k), w, h]
+    ).astype(np.int64)
+    for polarity in Polarity:
+        one = block_moments(grey, boxes, 128, polarity)
+        grouped = _moments(grey, boxes, 128, polarity)
+        np.testing.assert_array_equal(grouped.xy, one.xy)
+        np.testing.assert_array_equal(grouped.sum, one.sum)
+        np.testing.assert_array_equal(grouped.area, one.area)
+        np.testing.assert_array_equal(grouped.peak, one.peak)

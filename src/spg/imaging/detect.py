@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spg.imaging._checks import GreyImage, as_grey, check_threshold
-from spg.imaging.centroid import block_moments
+from spg.imaging.centroid import BlockMoments, block_moments
 from spg.imaging.refine import NoiseModel, RefineMethod, refine_gaussian
 from spg.imaging.search import SearchMethod, SizeGate, search
 from spg.imaging.targets import FlagRules, TargetList, flag_targets
@@ -136,7 +136,7 @@ def detect(image: GreyImage, options: DetectOptions | None = None) -> Detection:
         t, source = opts.threshold, "given"
     extents = search(binary_view(grey, t, opts.polarity), opts.method, opts.gate)
     boxes = extents.boxes
-    moments = block_moments(grey, boxes, t, opts.polarity)
+    moments = _moments(grey, boxes, t, opts.polarity)
     saturated_level = 255 if opts.polarity is Polarity.BRIGHT else 0
     flags = flag_targets(
         boxes, moments.area, moments.peak, moments.sum == 0, grey.shape, saturated_level, opts.rules
@@ -168,3 +168,44 @@ def detect(image: GreyImage, options: DetectOptions | None = None) -> Detection:
         rejected=extents.rejected,
         shape=(int(grey.shape[0]), int(grey.shape[1])),
     )
+
+
+#: Below this many targets one padded stack is cheapest whatever the block sizes.
+_GROUPED_FROM = 256
+
+
+def _moments(grey: GreyImage, boxes: NDArray[np.int64], t: int, polarity: Polarity) -> BlockMoments:
+    """:func:`~spg.imaging.centroid.block_moments` of many targets, the large blocks apart.
+
+    The centring stacks every block padded to the largest one; a few tall or wide blocks among
+    many (a large image, targets at several distances) would multiply the pixels it reads.  From
+    :data:`_GROUPED_FROM` targets on, the blocks up to the 90th percentile of height and width
+    are centred in one stack and the larger ones in another, when that reads at most two thirds
+    of the pixels: the cost stays linear in the target pixels.  Every block is centred alone
+    either way; the figures are the same.
+    """
+    k = len(boxes)
+    if k < _GROUPED_FROM:
+        return block_moments(grey, boxes, t, polarity)
+    h, w = boxes[:, 3], boxes[:, 2]
+    h90, w90 = np.percentile(h, 90), np.percentile(w, 90)
+    regular = (h <= h90) & (w <= w90)
+    large = np.flatnonzero(~regular)
+    small = np.flatnonzero(regular)
+    padded = k * int(h.max()) * int(w.max())
+    grouped = small.size * int(h[small].max()) * int(w[small].max())
+    if large.size:
+        grouped += large.size * int(h[large].max()) * int(w[large].max())
+    if not large.size or 3 * grouped > 2 * padded:
+        return block_moments(grey, boxes, t, polarity)
+    xy = np.empty((k, 2))
+    total = np.empty(k)
+    area = np.empty(k, dtype=np.int64)
+    peak = np.empty(k, dtype=np.int64)
+    for members in (small, large):
+        part = block_moments(grey, boxes[members], t, polarity)
+        xy[members] = part.xy
+        total[members] = part.sum
+        area[members] = part.area
+        peak[members] = part.peak
+    return BlockMoments(xy, total, area, peak)
