@@ -60,3 +60,28 @@ def test_a_singular_system_gives_nan_rows_only() -> None:
     x = solve_normals(N, np.ones((2, 3)))
     np.testing.assert_array_equal(x[0], np.ones(3))
     assert np.isnan(x[1]).all()
+
+
+def test_the_batch_intersections_target_major_equations_are_these() -> None:
+    # intersect() lays the same equations out target-major for matrix products
+    # (intersection._Rays): linear solution, residuals, normals and Jᵀv agree to rounding,
+    # also with an unseen ray.
+    from spg.geometry.intersection import _Rays
+
+    rng = np.random.default_rng(8)
+    moved = TARGETS + rng.normal(scale=1.0, size=TARGETS.shape)
+    ideal = _ideal(moved) + rng.normal(scale=1e-3, size=(len(CAMERAS), len(TARGETS), 2))
+    seen = SEEN.copy()
+    seen[0, 1] = 0.0
+    ideal[0, 1] = 0.0
+    rays = _Rays(P, ideal.transpose(1, 0, 2).copy(), seen.transpose(1, 0, 2).copy())
+    np.testing.assert_allclose(rays.linear(), linear_solution(P, ideal, seen), rtol=1e-12)
+    v, N, g = linearise(P, TARGETS, ideal, seen)
+    v_t, N_t, g_t = rays.linearise(TARGETS.copy())
+    np.testing.assert_allclose(v_t, v.transpose(1, 0, 2), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(N_t, N, rtol=1e-12, atol=1e-12 * float(np.abs(N).max()))
+    np.testing.assert_allclose(g_t, g, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        rays.residuals(moved)[0], image_residuals(P, moved, ideal, seen).transpose(1, 0, 2),
+        rtol=1e-12, atol=1e-15,
+    )  # fmt: skip

@@ -6,12 +6,14 @@ position.  With unit weights the Gauss-Newton step of the least-squares intersec
 ``δ = N⁻¹·Jᵀ·r`` (Eq. 2.25), ``N = JᵀJ`` summed over the rays (Eq. 2.24) and ``r`` the image
 residuals; ``N⁻¹`` is the cofactor matrix of the point (Eq. 2.26).
 
-Both intersection paths are built from these functions:
+Both intersection paths are built on these equations:
 
 * the batch (:func:`spg.geometry.intersection.intersect`, which positioning, the calibration and
   system checks of :mod:`spg.geometry.control_check` and the bundle's provisional points use)
-  linearises the pinhole model on ideal image mm at every iteration (:func:`linearise`) and solves
-  ``N·δ = Jᵀv`` for all targets at once;
+  linearises the pinhole model on ideal image mm at every iteration and solves ``N·δ = Jᵀv`` for
+  all targets at once — the equations of :func:`linear_solution` and :func:`linearise`, laid out
+  target-major for batched matrix products (``intersection._Rays``; the tests hold the two
+  equal), with :func:`solve_normals` and :func:`condition_numbers`;
 * the monitoring path (:class:`spg.geometry.monitoring.LinearisedIntersections`) linearises once,
   at each target's desired position, on observed image mm, and keeps the step operator
   ``N⁻¹Jᵀ`` (:func:`step_operator`) so that a frame costs one ``3 × 2n`` product.
