@@ -152,21 +152,18 @@ def test_one_target_moving_alone_is_named():
     assert "target R5 moved" in summary.reason
 
 
-def test_absent_target_drops_without_further_calculation(monkeypatch):
-    located: list[int] = []
-    original = monitoring_geometry.LinearisedIntersections.locate
-
-    def spy(self, n, moments):
-        located.append(n)
-        return original(self, n, moments)
-
-    monkeypatch.setattr(monitoring_geometry.LinearisedIntersections, "locate", spy)
+def test_absent_target_drops_and_the_first_failure_in_processing_order_is_named():
+    # All targets are evaluated in one vectorised pass; the decision is the one a loop over the
+    # targets in processing order would take: R1 (first) vanishes from cam3 while R5 (later)
+    # slides far beyond the tolerance in cam2 in the same frame, and R1 is named.
     summary, il, _ = run(script=Script(hide={4: (2, 0)}))  # R1 vanishes from cam3 at frame 4
     assert_dropped(summary, il, Fault.TARGET_ABSENT, 4)
     assert "target R1 in camera cam3" in summary.reason
-    # Frame 4 stopped at the first target: nothing after it was looked at.
-    assert located[-1] == 0 and located[-2] == 7
     assert np.isnan(summary.trace.tumour_displacement_mm[-1])
+    summary, il, _ = run(script=Script(hide={4: (2, 0)}, offset_px={4: (1, 4, 0.0, 9.0)}))
+    assert_dropped(summary, il, Fault.TARGET_ABSENT, 4)
+    assert "target R1 in camera cam3" in summary.reason
+    assert np.isnan(summary.trace.max_displacement_mm[-1])  # nothing before R1
 
 
 def test_target_leaving_its_window_is_held_at_the_edge():
@@ -275,8 +272,8 @@ def test_rig_exception_of_any_kind_drops_the_permit():
 @pytest.mark.parametrize(
     ("owner", "name"),
     [
-        (monitoring_centring.WindowCentring, "measure"),
-        (monitoring_geometry.LinearisedIntersections, "locate"),
+        (monitoring_centring.WindowCentring, "compute"),
+        (monitoring_geometry.LinearisedIntersections, "solve"),
         (monitoring_geometry.PointTransfer, "update"),
     ],
     ids=["centring", "intersection", "transform"],
@@ -287,7 +284,7 @@ def test_exception_inside_processing_drops_the_permit(monkeypatch, owner, name):
 
     def flaky(self, *args):
         count["n"] += 1
-        if count["n"] == 25:
+        if count["n"] == 25:  # once a frame
             raise FloatingPointError("injected")
         return original(self, *args)
 
@@ -487,7 +484,7 @@ def test_every_frame_event_and_permit_change_is_recorded(store):
 
 
 def test_records_are_complete_after_an_exception(store, monkeypatch):
-    original = monitoring_centring.WindowCentring.measure
+    original = monitoring_centring.WindowCentring.compute
     count = {"n": 0}
 
     def flaky(self, images):
@@ -496,7 +493,7 @@ def test_records_are_complete_after_an_exception(store, monkeypatch):
             raise RuntimeError("boom")
         return original(self, images)
 
-    monkeypatch.setattr(monitoring_centring.WindowCentring, "measure", flaky)
+    monkeypatch.setattr(monitoring_centring.WindowCentring, "compute", flaky)
     cfg = MonitoringSettings(max_frames=100, batch_frames=50)
     summary, _, _ = run(settings=cfg, records=MonitoringRecords(store, _calibrations(store)))
     frames = store.frames(summary.monitoring_id)
@@ -569,7 +566,7 @@ def test_garbage_collector_state_is_restored(monkeypatch, enabled):
     import gc
 
     seen: list[bool] = []
-    original = monitoring_centring.WindowCentring.measure
+    original = monitoring_centring.WindowCentring.compute
 
     def spy(self, images):
         seen.append(gc.isenabled())
@@ -577,7 +574,7 @@ def test_garbage_collector_state_is_restored(monkeypatch, enabled):
             raise RuntimeError("boom")
         return original(self, images)
 
-    monkeypatch.setattr(monitoring_centring.WindowCentring, "measure", spy)
+    monkeypatch.setattr(monitoring_centring.WindowCentring, "compute", spy)
     (gc.enable if enabled else gc.disable)()
     try:
         summary, _, _ = run()

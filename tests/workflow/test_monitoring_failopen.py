@@ -15,17 +15,17 @@ from tests.workflow.test_monitoring_scene import INTERVAL_S
 
 
 def test_nan_target_displacement_is_a_movement(monkeypatch):
-    original = monitoring_geometry.LinearisedIntersections.locate
+    original = monitoring_geometry.LinearisedIntersections.solve
     calls = {"n": 0}
 
-    def corrupt(self, n, moments):
-        ray = original(self, n, moments)
+    def corrupt(self, uv):
+        original(self, uv)
         calls["n"] += 1
-        if calls["n"] > 8 * 10 and ray < 0:  # from frame 10 on (8 targets a frame)
-            self.dx = math.nan
-        return ray
+        if calls["n"] > 10:  # from frame 10 on (one solve a frame): one target's x is NaN
+            self.displacement[3, 0] = math.nan
+            self.distance_sq[3] = math.nan
 
-    monkeypatch.setattr(monitoring_geometry.LinearisedIntersections, "locate", corrupt)
+    monkeypatch.setattr(monitoring_geometry.LinearisedIntersections, "solve", corrupt)
     summary, il, _ = run()
     assert_dropped(summary, il, Fault.TARGET_MOVED, 10)
 

@@ -75,7 +75,21 @@ class LinearisedIntersections:
         When a target's rays do not fix its position.
     """
 
-    __slots__ = ("_rows", "dx", "dy", "dz", "targets")
+    __slots__ = (
+        "_Q",
+        "_rows",
+        "_sq",
+        "_x",
+        "_y",
+        "displacement",
+        "distance_sq",
+        "dx",
+        "dy",
+        "dz",
+        "ray_slots",
+        "residual",
+        "targets",
+    )
 
     def __init__(
         self,
@@ -87,12 +101,14 @@ class LinearisedIntersections:
         X = as_array(points_mm, (None, 3), "points_mm")
         self.targets = tuple(int(k) for k in targets)
         rows: list[tuple[tuple[int, float, float, float, float, float, float], ...]] = []
+        operators: list[tuple[FloatArray, FloatArray]] = []
         for k in self.targets:
             mine = [i for i, r in enumerate(rays) if r.target == k]
             if len(mine) < 2:
                 raise InputError(f"target {k} has {len(mine)} ray(s); 2 are needed", field="rays")
             J = np.stack([observation_jacobian(cameras[rays[i].camera], X[k])[1] for i in mine])
             M = step_operator(J, _MAX_CONDITION, f"target {k}")  # (3, 2n): Eq. 2.25
+            operators.append((J, M))
             rows.append(
                 tuple(
                     (
@@ -109,9 +125,58 @@ class LinearisedIntersections:
             )
         self._rows = tuple(rows)
         self.dx = self.dy = self.dz = 0.0
+        # The vectorised form (:meth:`solve`): every target padded to ``n`` rays, padding rows
+        # pointing at the centring's zero row ``R``; per target the (3 + 2n, 2n) operator
+        # [M; I − J·M] gives the step and the image residuals of its rays at once.
+        K = len(self.targets)
+        R = len(rays)
+        n_max = max(len(r) for r in rows)
+        self.ray_slots = np.full((K, n_max), R, dtype=np.intp)
+        """``(K, n)`` the centring rows (rays) of each target; ``R`` marks an empty slot."""
+        Q = np.zeros((K, 3 + 2 * n_max, 2 * n_max))
+        for n, (J, M) in enumerate(operators):
+            mine = [row[0] for row in rows[n]]
+            self.ray_slots[n, : len(mine)] = mine
+            m = 2 * len(mine)
+            Q[n, :3, :m] = M
+            Q[n, 3 : 3 + m, :m] = np.eye(m) - J.reshape(m, 3) @ M
+        self._Q = Q
+        self._x = np.zeros((K, n_max, 2))
+        self._y = np.zeros((K, 3 + 2 * n_max, 1))
+        self.displacement = self._y[:, :3, 0]
+        """``(K, 3)`` after :meth:`solve`: each target's displacement, mm (NaN: a bad ray)."""
+        self.residual = self._y[:, 3:, 0]
+        """``(K, 2n)`` after :meth:`solve`: each ray's image residual after the intersection,
+        observed − fitted image mm (x, y per slot; 0 in empty slots)."""
+        self.distance_sq = np.empty(K)
+        """``(K,)`` after :meth:`solve`: squared displacement lengths, mm²."""
+        self._sq = np.empty((K, 3))
 
     def __len__(self) -> int:
         return len(self._rows)
+
+    def solve(self, uv: FloatArray) -> None:
+        """Every monitored target's displacement at once (§8.5 (iii), vectorised).
+
+        The same Gauss-Newton step as :meth:`locate` (Eq. 2.24-2.25) for all targets in one
+        batched product, and with it the image residuals of every ray after the intersection
+        (``(I − J·M)·x``, for the ray-consistency check).  A NaN in a ray's ``uv`` (an absent or
+        edge window, :class:`~spg.imaging.window_centring.WindowCentring`) makes its target's
+        displacement NaN, so that the tolerance test written ``not d² <= tol²`` holds.
+
+        Parameters
+        ----------
+        uv : (R + 1, 2) ndarray
+            Per ray the observed − predicted image mm; the last row zero (empty slots).
+
+        Notes
+        -----
+        Fills :attr:`displacement`, :attr:`distance_sq` and :attr:`residual`; allocates nothing.
+        """
+        np.take(uv, self.ray_slots, axis=0, out=self._x)
+        np.matmul(self._Q, self._x.reshape(len(self._x), -1, 1), out=self._y)
+        np.multiply(self.displacement, self.displacement, out=self._sq)
+        np.sum(self._sq, axis=1, out=self.distance_sq)
 
     def rays_of(self, n: int) -> tuple[int, ...]:
         """Moment rows (rays) of the ``n``-th monitored target."""
@@ -225,3 +290,114 @@ class PointTransfer:
             vz = mean_z + r20 * x + r21 * y + r22 * z - z
             out.append(math.sqrt(vx * vx + vy * vy + vz * vz))
         return out
+
+
+class RayConsistency:
+    """Per-target ray consistency: each ray's residual compared with its own baseline.
+
+    After the intersection every ray of a target keeps an image residual (observed − fitted,
+    :attr:`LinearisedIntersections.residual`).  At rest these are not zero — calibration and
+    positioning errors leave about 0.5 px — but they are steady, so a fixed gate on them would
+    have to be wider than the tolerance itself (docs/MONITORING.md).  What a one-camera
+    disturbance changes (a partial occlusion, a reflection merging into one window, a bumped
+    camera) is the residual *of that ray* relative to the others: a whole-patient movement moves
+    every ray consistently and leaves the residuals as they were (to the linearisation's second
+    order, well below a hundredth of a pixel at the tolerance).
+
+    The baseline is the mean residual of each ray over the first ``baseline_frames`` healthy
+    frames of monitoring (the patient is where positioning left them), and the ray's noise
+    ``σ̂`` the RMS of its residual's deviation from that mean (both axes together).  A ray is
+    inconsistent when its residual has moved from the baseline by more than
+
+        gate = max(gate_sigma · σ̂, floor)
+
+    ``floor`` (image mm, from ``floor_px``) covers what the noise of a still patient in a few
+    frames does not show: the centroid's pixel-locking bias changes by up to ≈ 0.06 px as a
+    target moves across a pixel (sub-tolerance breathing), and σ̂ from a short baseline can be
+    low.
+
+    Parameters
+    ----------
+    valid : (K, n) ndarray of bool
+        Which ray slots of :attr:`LinearisedIntersections.ray_slots` hold a ray.
+    floor_mm : (K, n) ndarray
+        The gate's floor per slot, image mm.
+    baseline_frames : int
+        Frames in the baseline (≥ 2).
+    gate_sigma : float
+        The gate in units of the measured noise.
+    """
+
+    def __init__(
+        self,
+        valid: np.ndarray,
+        floor_mm: np.ndarray,
+        baseline_frames: int,
+        gate_sigma: float,
+    ) -> None:
+        if int(baseline_frames) != baseline_frames or baseline_frames < 2:
+            raise InputError(f"must be an integer ≥ 2, got {baseline_frames}", field="frames")
+        if not (math.isfinite(gate_sigma) and gate_sigma > 0):
+            raise InputError(f"must be positive, got {gate_sigma}", field="gate_sigma")
+        K, n = valid.shape
+        self._valid = valid.astype(bool)
+        self._floor = np.where(self._valid, floor_mm, 0.0)
+        self.baseline_frames = int(baseline_frames)
+        self.gate_sigma = float(gate_sigma)
+        self._samples = np.zeros((self.baseline_frames, K, n, 2))
+        self.count = 0
+        self.baseline_mm = np.zeros((K, n, 2))
+        """``(K, n, 2)`` each ray's baseline residual, image mm (after the baseline)."""
+        self.sigma_mm = np.zeros((K, n))
+        """``(K, n)`` each ray's measured noise σ̂, image mm (after the baseline)."""
+        self.gate_mm = np.full((K, n), math.inf)
+        """``(K, n)`` each ray's gate, image mm (after the baseline; ∞ in empty slots)."""
+        self._inv_gate_sq = np.zeros((K, n))
+        self._d = np.empty((K, n, 2))
+        self._sq = np.empty((K, n, 2))
+        self._score = np.empty((K, n))
+        self.ready = False
+
+    def add(self, residual: FloatArray) -> bool:
+        """Add one healthy frame's ``(K, 2n)`` residuals to the baseline; True once complete."""
+        self._samples[self.count] = residual.reshape(self._samples.shape[1:])
+        self.count += 1
+        if self.count == self.baseline_frames:
+            samples = self._samples
+            self.baseline_mm = samples.mean(axis=0)
+            deviation = samples - self.baseline_mm
+            # RMS length of the deviation (both axes), unbiased.
+            var = (deviation * deviation).sum(axis=(0, 3)) / (self.baseline_frames - 1)
+            self.sigma_mm = np.where(self._valid, np.sqrt(var), 0.0)
+            gate = np.where(
+                self._valid, np.maximum(self.gate_sigma * self.sigma_mm, self._floor), 1.0
+            )
+            self.gate_mm = np.where(self._valid, gate, math.inf)
+            self._inv_gate_sq = np.where(self._valid, 1.0 / (gate * gate), 0.0)
+            self.ready = True
+        return self.ready
+
+    def consistent(self, residual: FloatArray) -> bool:
+        """True when every ray's residual is within its gate of its baseline (the hot path).
+
+        A NaN residual is inconsistent.  The per-slot score (squared change over squared gate)
+        stays in :attr:`score` for :meth:`worst`.
+        """
+        d = self._d
+        np.subtract(residual.reshape(d.shape), self.baseline_mm, out=d)
+        np.multiply(d, d, out=self._sq)
+        np.add(self._sq[:, :, 0], self._sq[:, :, 1], out=self._score)
+        self._score *= self._inv_gate_sq
+        return bool(self._score.max() <= 1.0)
+
+    @property
+    def score(self) -> FloatArray:
+        """``(K, n)`` after :meth:`consistent`: (change / gate)² per slot."""
+        return self._score
+
+    def worst(self) -> tuple[int, int, float, float]:
+        """After :meth:`consistent`: ``(target n, slot, change mm, gate mm)`` of the worst ray."""
+        score = np.where(np.isnan(self._score), math.inf, self._score)
+        n, slot = np.unravel_index(int(np.argmax(score)), score.shape)
+        change = float(np.sqrt(self._sq[n, slot].sum()))
+        return int(n), int(slot), change, float(self.gate_mm[n, slot])

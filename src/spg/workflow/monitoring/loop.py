@@ -15,7 +15,6 @@ import numpy as np
 
 from spg.devices.protocols import CameraRig, Interlock, PermitState
 from spg.errors import DeviceFault, InputError
-from spg.imaging.window_centring import CentringStatus, ray_status
 from spg.store import StoreError
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
@@ -86,7 +85,8 @@ class MonitoringLoop:
         if self._max_age_s is not None and frame_clock is None:
             raise InputError("max_frame_age_s needs a frame_clock", field="max_frame_age_s")
         # Per-frame results (floats; no allocation).
-        self._displacements_mm = np.zeros((len(prepared.targets), 3))
+        self._displacements_mm = prepared.targets.displacement  # (K, 3), written by solve
+        self._within = np.zeros(len(prepared.targets), dtype=bool)
         self._tolerance_mm = float(settings.tolerance_mm)
         self._tolerance_sq_mm2 = self._tolerance_mm * self._tolerance_mm
         self._frame_number = -1
@@ -161,44 +161,19 @@ class MonitoringLoop:
         self._last_frame_number = number
         self._last_timestamp_s = stamp
 
-        moments = self.prepared.centring.measure(images)
-        targets = self.prepared.targets
-        displacements = self._displacements_mm
-        tolerance_sq = self._tolerance_sq_mm2
-        largest_sq = 0.0
-        sum_dx = sum_dy = sum_dz = 0.0
-        n_targets = len(targets)
-        for target in range(n_targets):
-            ray = targets.locate(target, moments)
-            if ray >= 0:
-                self._failed_target = target
-                self._failed_ray = ray
-                self._max_mm = math.sqrt(largest_sq) if target else math.nan
-                if ray_status(moments[ray]) is CentringStatus.ABSENT:
-                    return Fault.TARGET_ABSENT
-                return Fault.TARGET_AT_EDGE
-            dx = targets.dx
-            dy = targets.dy
-            dz = targets.dz
-            distance_sq = dx * dx + dy * dy + dz * dz
-            if distance_sq > largest_sq:
-                largest_sq = distance_sq
-            # Written so that a NaN is a movement, not within tolerance.
-            if not distance_sq <= tolerance_sq:
-                self._failed_target = target
-                self._max_mm = (
-                    math.sqrt(largest_sq) if distance_sq <= largest_sq else math.sqrt(distance_sq)
-                )
-                return Fault.TARGET_MOVED
-            displacements[target, 0] = dx
-            displacements[target, 1] = dy
-            displacements[target, 2] = dz
-            sum_dx += dx
-            sum_dy += dy
-            sum_dz += dz
-        self._max_mm = math.sqrt(largest_sq)
-        tumour, entry = self.prepared.transfer.update(
-            displacements, sum_dx / n_targets, sum_dy / n_targets, sum_dz / n_targets
+        prepared = self.prepared
+        prepared.centring.compute(images)  # every window of every camera at once
+        targets = prepared.targets
+        targets.solve(prepared.centring.uv)  # every target's displacement and ray residuals
+        distance_sq = targets.distance_sq
+        # One vectorised test of every target; NaN (an absent or edge ray) is not ≤.
+        if not np.less_equal(distance_sq, self._tolerance_sq_mm2, out=self._within).all():
+            return self._first_failure()
+        self._max_mm = math.sqrt(float(distance_sq.max()))
+        displacements = targets.displacement
+        mean = displacements.mean(axis=0)
+        tumour, entry = prepared.transfer.update(
+            displacements, float(mean[0]), float(mean[1]), float(mean[2])
         )
         self._tumour_mm = tumour
         self._entry_mm = entry
@@ -206,7 +181,39 @@ class MonitoringLoop:
             return Fault.TUMOUR_MOVED
         if not entry <= self._tolerance_mm:
             return Fault.ENTRY_MOVED
+        consistency = prepared.consistency
+        if consistency.ready:
+            if not consistency.consistent(targets.residual):
+                return Fault.RAY_INCONSISTENT
+        else:
+            consistency.add(targets.residual)
         return None
+
+    def _first_failure(self) -> Fault:
+        """The first target in processing order that fails, as §8.5 (iii)-(iv) take them.
+
+        Off the common path (a frame that holds): its rays in order — an empty window is
+        ABSENT, weight on the border AT_EDGE — else its displacement is beyond the tolerance.
+        ``_max_mm`` is the largest displacement of the targets before it (and its own when it
+        moved), as a loop over the targets that stops at the first failure would give.
+        """
+        prepared = self.prepared
+        targets = prepared.targets
+        sums = prepared.centring.sums
+        distance_sq = targets.distance_sq
+        failing = int(np.argmin(self._within))  # the first False
+        largest_sq = float(distance_sq[:failing].max()) if failing else 0.0
+        self._failed_target = failing
+        for ray in targets.rays_of(failing):
+            if sums[ray, 0] == 0.0 or sums[ray, 3] > 0.0:  # §8.5 (iv): no further calculation
+                self._failed_ray = ray
+                self._max_mm = math.sqrt(largest_sq) if failing else math.nan
+                if sums[ray, 0] == 0.0:
+                    return Fault.TARGET_ABSENT
+                return Fault.TARGET_AT_EDGE
+        own = float(distance_sq[failing])
+        self._max_mm = math.sqrt(largest_sq) if own <= largest_sq else math.sqrt(own)
+        return Fault.TARGET_MOVED
 
     # ------------------------------------------------------------------ messages
     def _describe(self, fault: Fault) -> str:
@@ -236,7 +243,26 @@ class MonitoringLoop:
             return f"the tumour point moved {mm(self._tumour_mm)} mm (tolerance {tolerance:g} mm)"
         if fault is Fault.ENTRY_MOVED:
             return f"the entry point moved {mm(self._entry_mm)} mm (tolerance {tolerance:g} mm)"
+        if fault is Fault.RAY_INCONSISTENT:
+            return self._describe_inconsistency()
         return self._detail
+
+    def _describe_inconsistency(self) -> str:
+        """Which target, which camera, by how much (pixels), against which gate."""
+        prepared = self.prepared
+        consistency = prepared.consistency
+        n, slot, change_mm, gate_mm = consistency.worst()
+        ray = int(prepared.targets.ray_slots[n, slot])
+        camera = self._camera_names[prepared.centring.rays[ray].camera]
+        px = float(prepared.pixel_mm[ray])
+        sigma_px = float(consistency.sigma_mm[n, slot]) / px
+        return (
+            f"target {prepared.monitored_ids[n]} in camera {camera}: its ray no longer agrees "
+            f"with the other cameras (residual changed by {change_mm / px:.2f} px from the "
+            f"baseline; gate {gate_mm / px:.2f} px = max({consistency.gate_sigma:g} × noise "
+            f"{sigma_px:.3f} px, floor {self.settings.consistency_floor_px:g} px)): a partial "
+            "occlusion, a reflection in its window or a moved camera"
+        )
 
     def _interlock_cause(self, state: PermitState) -> str:
         """Why the interlock dropped the permit, in its own words (e.g. the heartbeat missed)."""

@@ -12,7 +12,7 @@ import numpy as np
 
 from spg.errors import InputError
 from spg.geometry.camera import ProjectiveCamera
-from spg.geometry.monitoring import LinearisedIntersections, PointTransfer
+from spg.geometry.monitoring import LinearisedIntersections, PointTransfer, RayConsistency
 from spg.geometry.windows import WindowLayout, plan_windows
 from spg.imaging.window_centring import WindowCentring
 from spg.workflow.monitoring.types import MonitoringReference, MonitoringSettings, ids_of
@@ -71,6 +71,19 @@ class PreparedMonitoring:
         self.targets = LinearisedIntersections(
             cameras, reference.targets_beam_mm, self.centring.rays, monitored
         )
+        slots = self.targets.ray_slots
+        R = len(self.centring.rays)
+        # The gate's floor per ray slot in image mm: floor_px times the camera's pixel size.
+        pixel_mm = np.array(
+            [float(np.mean(self.layout.pixel_scales[r.camera])) for r in self.centring.rays] + [0.0]
+        )
+        self.consistency = RayConsistency(
+            slots < R,
+            settings.consistency_floor_px * pixel_mm[slots],
+            settings.consistency_baseline_frames,
+            settings.consistency_gate_sigma,
+        )
+        self.pixel_mm = pixel_mm
         self.transfer = PointTransfer(
             reference.targets_beam_mm[list(monitored)],
             np.vstack([reference.tumour_beam_mm, reference.entry_beam_mm]),
@@ -105,6 +118,9 @@ class PreparedMonitoring:
             "frame_interval_s": settings.frame_interval_s,
             "beam_on_s": settings.beam_on_s,
             "max_frames": settings.max_frames,
+            "consistency_baseline_frames": settings.consistency_baseline_frames,
+            "consistency_gate_sigma": settings.consistency_gate_sigma,
+            "consistency_floor_px": settings.consistency_floor_px,
         }
 
 

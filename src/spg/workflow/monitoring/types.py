@@ -72,6 +72,9 @@ class Fault(enum.Enum):
     """Anything raised while processing a frame."""
     INTERLOCK = "interlock"
     """The interlock lost the permit (missed heartbeat, relay fault) or refused it."""
+    RAY_INCONSISTENT = "ray_inconsistent"
+    """One camera's ray of a target changed from its baseline against the others (a partial
+    occlusion, a reflection in its window, a bumped camera): the measurement is not trusted."""
 
     @property
     def is_movement(self) -> bool:
@@ -207,6 +210,13 @@ class MonitoringSettings:
         With a truth source, after a movement hold that came before the true displacement
         exceeded the tolerance (within the noise), keep grabbing this many frames — beam off,
         nothing processed — to find ``movement_frame``.
+    consistency_baseline_frames : int
+        Healthy frames at the start of monitoring that make the ray-consistency baseline
+        (:class:`~spg.geometry.monitoring.RayConsistency`); the check holds from the next one.
+    consistency_gate_sigma : float
+        The ray-consistency gate in units of each ray's noise measured over the baseline.
+    consistency_floor_px : float
+        The gate's floor, pixels (pixel-locking and a short baseline; see RayConsistency).
     """
 
     tolerance_mm: float = DEFAULT_TOLERANCE_MM
@@ -220,6 +230,9 @@ class MonitoringSettings:
     batch_frames: int = 50
     noise_allowance_mm: float = 0.25
     truth_followup_frames: int = 10
+    consistency_baseline_frames: int = 30
+    consistency_gate_sigma: float = 10.0
+    consistency_floor_px: float = 0.15
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tolerance_mm) and self.tolerance_mm > 0):
@@ -246,6 +259,15 @@ class MonitoringSettings:
             self.truth_followup_frames < 0
         ):
             raise InputError("must be an integer ≥ 0", field="truth_followup_frames")
+        frames = self.consistency_baseline_frames
+        if isinstance(frames, bool) or int(frames) != frames or not 2 <= frames <= 10_000:
+            raise InputError(
+                f"must be an integer 2-10000, got {frames!r}", field="consistency_baseline_frames"
+            )
+        for name in ("consistency_gate_sigma", "consistency_floor_px"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise InputError(f"must be positive, got {value}", field=name)
 
 
 @dataclass(frozen=True)
