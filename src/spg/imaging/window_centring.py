@@ -167,8 +167,7 @@ class WindowCentring:
         # predicted offset is (Δcolumn·sh, −Δrow·sv).
         self._base = base
         self._scale = scale * np.array([1.0, -1.0])
-        t = np.array([thresholds[r.camera] for r in rays], dtype=np.uint8)
-        self._t = t.reshape(R, 1, 1)
+        self._t = np.array([thresholds[r.camera] for r in rays], dtype=np.uint8).reshape(R, 1, 1)
         # Preallocated buffers: nothing is allocated per frame.
         self._grey = np.empty((R, hb, wb), dtype=np.uint8)
         self._w8_flat = np.zeros(R * hb * wb + 1, dtype=np.uint8)  # last element: always 0
