@@ -13,12 +13,13 @@ Printed: the monitoring figures of the issue (frames, processing p50 / p99, move
 beam-off frame, false holds) and the spread of the processing time (quartiles, p99.9, max,
 frames over 1 ms), with the ratio against an independent numpy implementation of the same
 decisions measured on the same frames in the same run (per camera a vectorised centre of
-gravity of all windows, per target a linear SVD triangulation, a Kabsch fit for the tumour and
-entry points; see :func:`peer_times`), and the frame guard's cost per grab (inside ``grab``,
-outside the processing time).
+gravity of all windows, all targets' N-view linear triangulation by batched normal equations,
+a Kabsch fit for the tumour and entry points; ``benchmarks/_monitoring_peer.py``), and the
+frame guard's cost per grab (inside ``grab``, outside the processing time).  A second pair of
+runs scales the scene: six 2048 × 1536 cameras and 128 synthetic targets (``--scaled-frames``).
 
     uv run --frozen python benchmarks/bench_monitoring.py [--frames 10000] [--camera mv|thesis]
-        [--bank 120] [--seed 3] [--json]
+        [--bank 120] [--seed 3] [--scaled-frames 2000] [--json]
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from _monitoring_peer import Replay, peer_times, scaled_scene
+from _monitoring_peer import ReplaySource as BankSource
 from spg.config import CameraConfig, CameraPreset, RoomConfig
 from spg.devices.frame_guard import FrameGuard, GuardSettings
 from spg.devices.interlock import HeartbeatInterlock
@@ -54,7 +57,6 @@ from spg.workflow.monitoring.run import (
     MonitoringReference,
     MonitoringSettings,
     MonitoringSummary,
-    prepare_monitoring,
     run_monitoring,
 )
 
@@ -171,90 +173,49 @@ def percentiles(ms: np.ndarray) -> dict[str, float]:
     }
 
 
-def _peer_windows(
-    shape: tuple[int, int], centres_px: np.ndarray, half_px: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Gather indices ``(K, h, w)``, window mask and pixel grids of K windows, numpy only."""
-    h, w = shape
-    hw, hh = int(half_px[:, 0].max()), int(half_px[:, 1].max())
-    dc, dr = np.arange(-hw, hw + 1), np.arange(-hh, hh + 1)
-    centre = np.rint(centres_px).astype(np.int64)
-    cols = np.clip(centre[:, 0:1] + dc, 0, w - 1)  # (K, w)
-    rows = np.clip(centre[:, 1:2] + dr, 0, h - 1)  # (K, h)
-    index = rows[:, :, None] * w + cols[:, None, :]
-    mask = (np.abs(dr)[None, :, None] <= half_px[:, None, None, 1]) & (
-        np.abs(dc)[None, None, :] <= half_px[:, None, None, 0]
+def as_replay(bench: Bench) -> Replay:
+    """The room bench's bank as a :class:`Replay` (for the peer and the scaled runs)."""
+    return Replay(
+        bench.cameras,
+        bench.names,
+        bench.reference,
+        bench.thresholds,
+        bench.bank,
+        bench.sim.frame_interval_s,
     )
-    return index, mask.astype(np.float64), cols.astype(np.float64), rows.astype(np.float64)
 
 
-def peer_times(bench: Bench, frames: int) -> np.ndarray:
-    """The same decisions written independently, as a numpy user would, ms per frame.
-
-    Per camera one fancy-indexed gather of all windows and the centre of gravity of
-    ``max(g − t, 0)`` (§4.3.1); per target, in order, the linear (DLT) triangulation of its
-    undistorted rays by an SVD of the ``(2n, 4)`` system (what ``cv2.triangulatePoints`` does,
-    for any number of cameras) and the tolerance check; then the rigid fit of the monitored
-    targets by Kabsch (``np.linalg.svd``) carrying the tumour and entry points.
-    """
-    layout = prepare_monitoring(bench.cameras, bench.names, bench.reference, bench.thresholds)
-    rays = layout.usable_rays()
-    monitored = list(layout.monitored)
-    plans = []
-    for c, cam in enumerate(bench.cameras):
-        mine = [r for r in rays if r.camera == c]
-        assert cam.pixel is not None
-        plans.append(
-            (
-                np.array([r.target for r in mine], dtype=np.int64),
-                _peer_windows(
-                    (cam.pixel.height, cam.pixel.width),
-                    np.array([r.predicted_px for r in mine]),
-                    np.array([r.half_px for r in mine], dtype=np.int64),
-                ),
-            )
+def scaled_run(n_cameras: int, n_targets: int, frames: int, peer_frames: int) -> dict[str, Any]:
+    """The loop and the peer on a synthetic scene of ``n_cameras`` × ``n_targets``."""
+    replay = scaled_scene(n_cameras, n_targets, bank=6)
+    source = BankSource(replay)
+    rig = GuardedRig(source, GuardSettings(frame_interval_s=replay.interval_s))
+    interlock = HeartbeatInterlock(SimulatedRelay(RelayModule(0.5)), heartbeat_timeout_s=0.5)
+    gc.collect()
+    try:
+        summary = run_monitoring(
+            rig,
+            interlock,
+            replay.cameras,
+            replay.reference,
+            replay.thresholds,
+            permit_reason="benchmark",
+            settings=MonitoringSettings(frame_interval_s=replay.interval_s, max_frames=frames),
         )
-    P = np.stack([cam.projection_matrix for cam in bench.cameras])  # (C, 3, 4)
-    ref = bench.reference.targets_beam_mm
-    ref_mon = ref[monitored]
-    ref0 = ref_mon - ref_mon.mean(axis=0)
-    points = np.vstack([bench.reference.tumour_beam_mm, bench.reference.entry_beam_mm])
-    seen_by = [np.array([r.camera for r in rays if r.target == k]) for k in monitored]
-    ideal = np.full((len(bench.cameras), len(ref), 2), np.nan)
-    times = []
-    for i in range(frames):
-        grab, _ = bench.bank[i % len(bench.bank)]
-        t0 = time.perf_counter()
-        for c, (targets, (index, mask, cols, rows)) in enumerate(plans):
-            g = grab[c].image.reshape(-1)[index].astype(np.float64)
-            wts = np.maximum(g - bench.thresholds[c], 0.0) * mask
-            s = wts.sum(axis=(1, 2))
-            if np.any(s == 0.0):
-                raise RuntimeError("peer: a target is absent")
-            xy = np.column_stack(
-                [(wts.sum(axis=1) * cols).sum(axis=1) / s, (wts.sum(axis=2) * rows).sum(axis=1) / s]
-            )
-            cam = bench.cameras[c]
-            assert cam.pixel is not None
-            ideal[c, targets] = cam.undistort(cam.pixel.to_image_mm(xy))
-        current = np.empty((len(monitored), 3))
-        for n, k in enumerate(monitored):
-            seen = seen_by[n]
-            Pk = P[seen]  # (n, 3, 4)
-            x = ideal[seen, k]  # (n, 2)
-            A = (x[:, :, None] * Pk[:, 2:3, :] - Pk[:, :2, :]).reshape(-1, 4)
-            X = np.linalg.svd(A)[2][-1]
-            current[n] = X[:3] / X[3]
-            if np.linalg.norm(current[n] - ref[k]) > 2.0:
-                raise RuntimeError("peer: a target moved")
-        mean = current.mean(axis=0)
-        U, _, Vt = np.linalg.svd((current - mean).T @ ref0)
-        R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-        moved = mean + (points - ref_mon.mean(axis=0)) @ R.T - points
-        if np.any(np.linalg.norm(moved, axis=1) > 2.0):
-            raise RuntimeError("peer: tumour or entry moved")
-        times.append((time.perf_counter() - t0) * 1e3)
-    return np.array(times)
+    finally:
+        interlock.close()
+    ours = percentiles(np.asarray(summary.trace.processing_ms))
+    peer = percentiles(peer_times(replay, peer_frames))
+    return {
+        "cameras": n_cameras,
+        "targets": n_targets,
+        "targets_monitored": len(summary.monitored),
+        "end": summary.end.value,
+        "processing_ms": ours,
+        "peer_numpy_ms": peer,
+        "ratio_peer_over_loop_p50": peer["p50"] / ours["p50"],
+        "ratio_peer_over_loop_p99": peer["p99"] / ours["p99"],
+    }
 
 
 def guard_cost(bench: Bench, frames: int) -> np.ndarray:
@@ -349,6 +310,9 @@ def main() -> int:
     # the machine-vision cameras (other seats lose one or two to a neighbour, see the summary).
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--peer-frames", type=int, default=2000)
+    parser.add_argument(
+        "--scaled-frames", type=int, default=2000, help="frames of the 6-camera, 128-target run"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     preset = CameraPreset.MACHINE_VISION if args.camera == "mv" else CameraPreset.THESIS
@@ -369,7 +333,8 @@ def main() -> int:
     attribution = preemption_attribution(bench, args.frames, movement)
     room.close()
     ms = np.asarray(summary.trace.processing_ms)
-    peer = peer_times(bench, args.peer_frames)
+    peer = peer_times(as_replay(bench), args.peer_frames)
+    scaled = scaled_run(6, 128, args.scaled_frames, min(args.peer_frames, 500))
     guard = guard_cost(bench, 1000)
     ours = percentiles(ms)
     peers = percentiles(peer)
@@ -385,6 +350,7 @@ def main() -> int:
         "ratio_peer_over_loop_p50": peers["p50"] / ours["p50"],
         "ratio_peer_over_loop_p99": peers["p99"] / ours["p99"],
         "frame_guard_ms_per_grab": percentiles(guard),
+        "scaled_6x128": scaled,
         "instrumented_run": attribution,
         "setup_s": setup_s,
         "machine": {
@@ -414,7 +380,16 @@ def main() -> int:
     )
     print(
         f"  independent numpy (peer): p50 {peers['p50']:.3f}, p99 {peers['p99']:.3f} ms — "
-        f"{results['ratio_peer_over_loop_p50']:.1f}× the loop's p50"
+        f"{results['ratio_peer_over_loop_p50']:.1f}× the loop's p50, "
+        f"{results['ratio_peer_over_loop_p99']:.1f}× its p99"
+    )
+    sc = results["scaled_6x128"]
+    print(
+        f"  6 cameras × 128 targets ({sc['targets_monitored']} monitored, synthetic): loop p50 "
+        f"{sc['processing_ms']['p50']:.3f} (IQR {sc['processing_ms']['iqr']:.3f}), p99 "
+        f"{sc['processing_ms']['p99']:.3f} ms; peer p50 {sc['peer_numpy_ms']['p50']:.3f}, p99 "
+        f"{sc['peer_numpy_ms']['p99']:.3f} ms — {sc['ratio_peer_over_loop_p50']:.1f}× (p50), "
+        f"{sc['ratio_peer_over_loop_p99']:.1f}× (p99)"
     )
     g = results["frame_guard_ms_per_grab"]
     print(f"  frame guard (inside grab): p50 {g['p50']:.3f} ms, p99 {g['p99']:.3f} ms per grab")

@@ -11,6 +11,7 @@ import enum
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from spg.config.monitoring import MonitoringConfig
 from spg.config.qa import QATolerances
 from spg.room.chair import ChairAxes
 from spg.room.presets import LayoutName
@@ -232,6 +233,8 @@ class RoomConfig:
         OpenIGTLink while monitoring; None (no ``[igtl]`` table) is off.
     qa : QATolerances
         The QA programme's tolerances (``[qa]``, :mod:`spg.config.qa`).
+    monitoring : MonitoringConfig
+        How the monitoring loop runs (``[monitoring]``, :mod:`spg.config.monitoring`).
     """
 
     source: str = "<default>"
@@ -244,6 +247,7 @@ class RoomConfig:
     tolerances: Tolerances = field(default_factory=Tolerances)
     igtl: IGTLConfig | None = None
     qa: QATolerances = field(default_factory=QATolerances)
+    monitoring: MonitoringConfig = field(default_factory=MonitoringConfig)
 
     @property
     def simulated(self) -> bool:

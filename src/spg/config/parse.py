@@ -32,6 +32,7 @@ from spg.config.model import (
     default_cameras,
     default_config,
 )
+from spg.config.monitoring import parse_monitoring
 from spg.config.qa import parse_qa
 from spg.errors import InputError
 from spg.room.chair import ChairAxes
@@ -348,6 +349,7 @@ def parse_config(
         )
         t.done("[igtl]")
     qa = parse_qa(root.table("qa"))
+    monitoring = parse_monitoring(root.table("monitoring"))
     root.done()
     return RoomConfig(
         source=source,
@@ -360,6 +362,7 @@ def parse_config(
         tolerances=tolerances,
         igtl=igtl,
         qa=qa,
+        monitoring=monitoring,
     )
 
 

@@ -18,7 +18,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 from numpy.typing import NDArray
 
 from spg.errors import InputError, ShapeError
@@ -110,7 +109,9 @@ class WindowCentring:
         # padded block of a small window near the edge may not): the window then sits off the
         # block's centre by `shift`.
         origin = np.empty((R, 2), dtype=np.int64)  # (column, row) of the block's first pixel
-        self._views: list[NDArray[np.uint8] | None] = [None] * C
+        self._views: list[tuple[tuple[int, int, int], tuple[int, int, int]]] = [
+            ((0, hb, wb), (1, 1, 1))
+        ] * C
         starts = np.empty(R, dtype=np.intp)
         inside = np.zeros((R, hb, wb), dtype=np.uint8)
         n_border = 2 * (wb + hb)
@@ -141,12 +142,9 @@ class WindowCentring:
             if s == e:
                 continue
             h, w = self._shapes[c]
-            # Every (hb, wb) block of the image as one strided view over its flat pixels.
-            n = h * w - ((hb - 1) * w + wb) + 1
-            template = np.zeros(h * w, dtype=np.uint8)
-            self._views[c] = as_strided(template, (n, hb, wb), (1, w, 1), writeable=False)
+            # Every (hb, wb) block of the image, by its first pixel's flat index.
+            self._views[c] = ((h * w - ((hb - 1) * w + wb) + 1, hb, wb), (1, w, 1))
         self._starts = starts
-        self._inside = inside
         self._border = border
         # Offsets from the block's centre: exact integer moments, then image mm per ray.
         jc = (jj - wb // 2).astype(np.float64)
@@ -167,7 +165,9 @@ class WindowCentring:
         # predicted offset is (Δcolumn·sh, −Δrow·sv).
         self._base = base
         self._scale = scale * np.array([1.0, -1.0])
-        self._t = np.array([thresholds[r.camera] for r in rays], dtype=np.uint8).reshape(R, 1, 1)
+        t = np.array([thresholds[r.camera] for r in rays], dtype=np.uint8).reshape(R, 1, 1)
+        outside = np.uint8(255 if self._bright else 0)
+        self._t = np.where(inside.astype(bool), t, outside).astype(np.uint8)  # (R, hb, wb)
         # Preallocated buffers: nothing is allocated per frame.
         self._grey = np.empty((R, hb, wb), dtype=np.uint8)
         self._w8_flat = np.zeros(R * hb * wb + 1, dtype=np.uint8)  # last element: always 0
@@ -206,28 +206,31 @@ class WindowCentring:
         grey = self._grey
         for c, (s, e) in enumerate(self._slices):
             image = images[c]
-            if image.shape != self._shapes[c] or image.dtype != np.uint8:
+            if (
+                image.shape != self._shapes[c]
+                or image.dtype != np.uint8
+                or not image.flags.c_contiguous
+            ):
                 raise ShapeError(
                     f"camera {c} delivered a {image.shape} {image.dtype} image; "
-                    f"{self._shapes[c]} uint8 expected"
+                    f"{self._shapes[c]} uint8 expected (C-contiguous)"
                 )
             if s != e:
-                view = self._views[c]
-                assert view is not None
-                if not image.flags.c_contiguous:
-                    raise ShapeError(f"camera {c} delivered an image that is not C-contiguous")
-                # The same strides over this frame's pixels: one gather of whole blocks.
-                blocks = as_strided(image.reshape(-1), view.shape, view.strides, writeable=False)
+                shape, strides = self._views[c]
+                # Every block of this frame's pixels as one strided view (no copy), then one
+                # gather of whole blocks.
+                blocks = np.ndarray(shape, np.uint8, image, 0, strides)
                 grey[s:e] = blocks[self._starts[s:e]]
         w8 = self._w8
         t = self._t
-        if self._bright:  # §4.3.1: the threshold subtracted, negatives set to zero
+        # §4.3.1: the threshold subtracted, negatives set to zero; outside its window a pixel's
+        # threshold is 255 (bright) or 0 (dark), so that its weight is 0 (no mask pass).
+        if self._bright:
             np.maximum(grey, t, out=w8)
             np.subtract(w8, t, out=w8)
         else:
             np.minimum(grey, t, out=w8)
             np.subtract(t, w8, out=w8)
-        np.multiply(w8, self._inside, out=w8)  # the window inside its block
         wf = self._wf
         np.copyto(wf, w8.reshape(wf.shape))
         np.matmul(wf, self._B, out=self._rows)  # per block row: Σw, Σw·j

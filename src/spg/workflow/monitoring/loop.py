@@ -87,6 +87,8 @@ class MonitoringLoop:
         # Per-frame results (floats; no allocation).
         self._displacements_mm = prepared.targets.displacement  # (K, 3), written by solve
         self._within = np.zeros(len(prepared.targets), dtype=bool)
+        self._mean_weights = np.full(len(prepared.targets), 1.0 / len(prepared.targets))
+        self._mean = np.zeros(3)
         self._tolerance_mm = float(settings.tolerance_mm)
         self._tolerance_sq_mm2 = self._tolerance_mm * self._tolerance_mm
         self._frame_number = -1
@@ -166,15 +168,16 @@ class MonitoringLoop:
         targets = prepared.targets
         targets.solve(prepared.centring.uv)  # every target's displacement and ray residuals
         distance_sq = targets.distance_sq
-        # One vectorised test of every target; NaN (an absent or edge ray) is not ≤.
-        if not np.less_equal(distance_sq, self._tolerance_sq_mm2, out=self._within).all():
+        # One test of every target: the largest squared displacement; a NaN (an absent or edge
+        # ray) propagates through the maximum and is not ≤ (a hold).
+        largest_sq = float(np.maximum.reduce(distance_sq))
+        if not largest_sq <= self._tolerance_sq_mm2:
             return self._first_failure()
-        self._max_mm = math.sqrt(float(distance_sq.max()))
+        self._max_mm = math.sqrt(largest_sq)
         displacements = targets.displacement
-        mean = displacements.mean(axis=0)
-        tumour, entry = prepared.transfer.update(
-            displacements, float(mean[0]), float(mean[1]), float(mean[2])
-        )
+        mean = np.matmul(self._mean_weights, displacements, out=self._mean)
+        mx, my, mz = mean.tolist()
+        tumour, entry = prepared.transfer.update(displacements, mx, my, mz)
         self._tumour_mm = tumour
         self._entry_mm = entry
         if not tumour <= self._tolerance_mm:  # NaN is a movement (see the targets' test)
@@ -201,6 +204,7 @@ class MonitoringLoop:
         targets = prepared.targets
         sums = prepared.centring.sums
         distance_sq = targets.distance_sq
+        np.less_equal(distance_sq, self._tolerance_sq_mm2, out=self._within)  # NaN: False
         failing = int(np.argmin(self._within))  # the first False
         largest_sq = float(distance_sq[:failing].max()) if failing else 0.0
         self._failed_target = failing
