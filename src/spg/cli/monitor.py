@@ -35,7 +35,7 @@ from spg.formats.plan import read_plan
 from spg.report.plots import monitoring_plot
 from spg.workflow.documents import monitor_stage_json
 from spg.workflow.monitoring.aids import SimulatedPatient
-from spg.workflow.monitoring.run import MonitoringSettings
+from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings
 from spg.workflow.monitoring.stage import MonitorStageResult, run_monitor_stage
 from spg.workflow.positioning import PositioningResult
 
@@ -167,6 +167,7 @@ def monitor_command(
             else room_config.tolerances.monitoring_mm,
             beam_on_s=beam_on,
             max_frames=max_frames,
+            realtime=RealtimeSettings.from_config(room_config.monitoring),
         )
     except InputError as exc:
         option = _SETTING_OPTIONS.get(exc.field or "")
@@ -283,6 +284,8 @@ def monitor_command(
                 soft_wrap=True,
             )
         raise typer.Exit(1)
+    for note in (s.realtime or {}).get("notes", ()):
+        err_console.print(f"spg: note: monitoring loop scheduling: {note}", soft_wrap=True)
     if s.held:
         err_console.print(f"spg: beam held: {s.reason}", soft_wrap=True)
         raise typer.Exit(1)

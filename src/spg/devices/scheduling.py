@@ -21,6 +21,7 @@ which the monitoring run logs and records.  Invalid requests are refused by the 
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -185,19 +186,13 @@ def snapshot(threads: Sequence[int]) -> tuple[_ThreadState, ...]:
     for tid in threads:
         policy = priority = nice = None
         cpus: frozenset[int] | None = None
-        try:
+        with contextlib.suppress(AttributeError, OSError):
             policy = os.sched_getscheduler(tid)
             priority = os.sched_getparam(tid).sched_priority
-        except (AttributeError, OSError):
-            pass
-        try:
+        with contextlib.suppress(AttributeError, OSError):
             nice = os.getpriority(os.PRIO_PROCESS, tid)
-        except (AttributeError, OSError):
-            pass
-        try:
+        with contextlib.suppress(AttributeError, OSError):
             cpus = frozenset(os.sched_getaffinity(tid))
-        except (AttributeError, OSError):
-            pass
         out.append(_ThreadState(tid, policy, priority, nice, cpus))
     return tuple(out)
 

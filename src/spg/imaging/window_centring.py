@@ -165,9 +165,9 @@ class WindowCentring:
         # predicted offset is (Δcolumn·sh, −Δrow·sv).
         self._base = base
         self._scale = scale * np.array([1.0, -1.0])
-        t = np.array([thresholds[r.camera] for r in rays], dtype=np.uint8).reshape(R, 1, 1)
+        per_ray = np.array([thresholds[r.camera] for r in rays], dtype=np.uint8).reshape(R, 1, 1)
         outside = np.uint8(255 if self._bright else 0)
-        self._t = np.where(inside.astype(bool), t, outside).astype(np.uint8)  # (R, hb, wb)
+        self._t = np.where(inside.astype(bool), per_ray, outside).astype(np.uint8)  # (R, hb, wb)
         # Preallocated buffers: nothing is allocated per frame.
         self._grey = np.empty((R, hb, wb), dtype=np.uint8)
         self._w8_flat = np.zeros(R * hb * wb + 1, dtype=np.uint8)  # last element: always 0

@@ -110,6 +110,8 @@ class MonitoringLoop:
         self.frames = 0
         self.movement_frame: int | None = None
         self.hold_true_mm: float | None = None
+        self.realtime: dict[str, Any] = {}
+        """How the loop ran (scheduling granted, refusals), for the summary."""
 
     # ------------------------------------------------------------------ the hot path
     def _process(self, frames: Sequence[Any]) -> Fault | None:
@@ -300,6 +302,15 @@ class MonitoringLoop:
         self.recorder.permit_changes(index)
         self._event(index, "permit_on", f"beam permit on: {self.permit_reason}", {})
         return None
+
+    def record_realtime_refusal(self, notes: str) -> None:
+        """Record (before the first frame) what the operating system did not grant the loop."""
+        self._event(
+            None,
+            "realtime",
+            f"the monitoring loop runs without all it asked for: {notes}",
+            {"realtime": self.realtime},
+        )
 
     def _event(self, index: int | None, kind: str, message: str, detail: dict[str, Any]) -> None:
         self.events.append(MonitoringEvent(index, kind, message))
@@ -546,6 +557,7 @@ class MonitoringLoop:
             permit_changes=self.recorder.permit_changes(self.beam_off_frame),
             monitoring_id=self.recorder.monitoring_id,
             trace=log.trace(),
+            realtime=self.realtime,
         )
 
 

@@ -50,7 +50,7 @@ after the run (:meth:`~spg.workflow.session.Session.held` after a hold).
 
 from __future__ import annotations
 
-import gc
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -58,12 +58,14 @@ import numpy as np
 
 from spg.devices.deadline import DEFAULT_GRAB_DEADLINE_S, DeadlineRig
 from spg.devices.protocols import CameraRig, Interlock, PermitState
+from spg.devices.scheduling import SchedulingOutcome
 from spg.errors import InputError, StageRefused
 from spg.geometry.camera import ProjectiveCamera
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import MonitoringRecorder, MonitoringRecords
 from spg.workflow.monitoring.loop import MonitoringLoop
 from spg.workflow.monitoring.publish import FramePublisher
+from spg.workflow.monitoring.realtime import RealtimeSettings, run_in_loop_thread
 from spg.workflow.monitoring.setup import PreparedMonitoring, prepare_monitoring
 from spg.workflow.monitoring.types import (
     Fault,
@@ -84,6 +86,7 @@ __all__ = [
     "MonitoringReference",
     "MonitoringSettings",
     "MonitoringSummary",
+    "RealtimeSettings",
     "TruthSource",
     "monitor_session",
     "prepare_monitoring",
@@ -184,47 +187,60 @@ def run_monitoring(
             "monitoring loop may raise it"
         )
     prepared = PreparedMonitoring(cameras, names, reference, thresholds, cfg)
-    recorder = MonitoringRecorder(records, interlock)
-    timed = DeadlineRig(rig, grab_deadline_s)
-    loop = MonitoringLoop(
-        timed,
-        interlock,
-        prepared,
-        cfg,
-        permit_reason,
-        stop,
-        truth,
-        recorder,
-        frame_clock,
-        progress,
-        publisher,
-        publish,
-    )
-    if publisher is not None:
-        rows = {t: k for k, t in enumerate(reference.target_ids)}
-        expected = np.asarray(reference.targets_beam_mm)[[rows[t] for t in prepared.monitored_ids]]
-        publisher.start(prepared.monitored_ids, expected)
-    recorder.start(prepared.monitored_ids, cfg.tolerance_mm, prepared.record_settings(cfg))
-    error: BaseException | None = None
-    # A collection pause of Python's garbage collector costs up to milliseconds; with automatic
-    # collection suspended none can fall between a frame's arrival and its decision.  The loop
-    # creates no reference cycles; the young generations are collected between frames after
-    # each recorded batch, and the collector's state is restored on the way out.
-    collecting = gc.isenabled()
-    gc.disable()
-    try:
-        loop.run()
-    except BaseException as exc:  # KeyboardInterrupt, or a failure outside the frame's try
-        error = exc
-        raise
-    finally:
+    abort = threading.Event()
+
+    def stopped() -> bool:
+        return abort.is_set() or (stop is not None and stop())
+
+    def body(outcome: SchedulingOutcome) -> MonitoringSummary:
+        # In the loop's own thread (monitoring.realtime): the grab worker started here inherits
+        # its scheduling; the records are written from here too.
+        recorder = MonitoringRecorder(records, interlock)
+        timed = DeadlineRig(rig, grab_deadline_s)
+        loop = MonitoringLoop(
+            timed,
+            interlock,
+            prepared,
+            cfg,
+            permit_reason,
+            stopped,
+            truth,
+            recorder,
+            frame_clock,
+            progress,
+            publisher,
+            publish,
+        )
+        loop.realtime = {"thread": cfg.realtime.thread, **outcome.as_dict()}
+        error: BaseException | None = None
         try:
-            loop.shutdown(error)
+            if publisher is not None:
+                rows = {t: k for k, t in enumerate(reference.target_ids)}
+                expected = np.asarray(reference.targets_beam_mm)[
+                    [rows[t] for t in prepared.monitored_ids]
+                ]
+                publisher.start(prepared.monitored_ids, expected)
+            recorder.start(
+                prepared.monitored_ids,
+                cfg.tolerance_mm,
+                {**prepared.record_settings(cfg), "realtime": loop.realtime},
+            )
+            if outcome.degraded:
+                loop.record_realtime_refusal("; ".join(outcome.notes))
+            loop.run()
+        except BaseException as exc:  # KeyboardInterrupt, or a failure outside the frame's try
+            error = exc
+            raise
         finally:
-            timed.stop()
-            if collecting:
-                gc.enable()
-    return loop.summary()
+            try:
+                loop.shutdown(error)
+            finally:
+                timed.stop()
+        return loop.summary()
+
+    # Garbage collection, scheduling, BLAS threads and the switch interval are set up (and
+    # restored) by the real-time runner around the whole run; see monitoring.realtime.
+    return run_in_loop_thread(body, cfg.realtime, abort, grab_deadline_s)
 
 
 def monitor_session(

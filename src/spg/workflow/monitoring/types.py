@@ -26,6 +26,7 @@ from spg.geometry.validate import FloatArray, as_array
 from spg.geometry.windows import WindowSettings
 from spg.imaging.threshold import Polarity
 from spg.store.db import MonitoringEnd
+from spg.workflow.monitoring.realtime import RealtimeSettings
 
 __all__ = [
     "DEFAULT_TOLERANCE_MM",
@@ -217,6 +218,9 @@ class MonitoringSettings:
         The ray-consistency gate in units of each ray's noise measured over the baseline.
     consistency_floor_px : float
         The gate's floor, pixels (pixel-locking and a short baseline; see RayConsistency).
+    realtime : RealtimeSettings
+        How the loop is run: its own thread, scheduling, BLAS threads, switch interval
+        (:mod:`spg.workflow.monitoring.realtime`; ``room.toml`` ``[monitoring]``).
     """
 
     tolerance_mm: float = DEFAULT_TOLERANCE_MM
@@ -233,6 +237,7 @@ class MonitoringSettings:
     consistency_baseline_frames: int = 30
     consistency_gate_sigma: float = 10.0
     consistency_floor_px: float = 0.15
+    realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tolerance_mm) and self.tolerance_mm > 0):
@@ -417,6 +422,9 @@ class MonitoringSummary:
     monitoring_id : int or None
         The record's id when a store was given.
     trace : MonitoringTrace
+    realtime : dict
+        How the loop ran: ``{"thread", "policy", "cpus", "threads", "notes"}`` — the scheduling
+        the operating system granted and every refusal (:mod:`spg.workflow.monitoring.realtime`).
     """
 
     end: MonitoringEnd
@@ -439,6 +447,7 @@ class MonitoringSummary:
     permit_changes: tuple[PermitChange, ...]
     monitoring_id: int | None
     trace: MonitoringTrace = field(repr=False)
+    realtime: dict[str, Any] = field(default_factory=dict)
 
     @property
     def held(self) -> bool:
@@ -472,6 +481,7 @@ class MonitoringSummary:
             "excluded": [list(e) for e in self.excluded],
             "windows_px": self.windows_px,
             "monitoring_id": self.monitoring_id,
+            "realtime": self.realtime,
         }
 
 
