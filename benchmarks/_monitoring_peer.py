@@ -48,15 +48,16 @@ class Replay:
 class ReplaySource:
     """The bank replayed with fresh frame numbers and capture times (a FrameSource).
 
-    ``clock`` (optional) paces the replay like a camera: each read waits until its frame's
-    capture time on that clock has come (``time.perf_counter`` for real time).
+    ``paced`` replays in real time like a camera: frame ``k`` (capture time ``k·interval``) is
+    not delivered before that time on ``time.perf_counter``; ``late_reads`` counts the frames
+    asked for more than one interval after their capture (the loop overran a period).
     """
 
     def __init__(self, replay: Replay, *, paced: bool = False) -> None:
         self.replay = replay
         self.k = -1
         self.paced = paced
-        self.t0 = time.perf_counter()
+        self.t0 = 0.0  # the first read's time: set-up before it does not count as late
         self.late_reads = 0
 
     @property
@@ -68,14 +69,14 @@ class ReplaySource:
         k = self.k
         frames, _ = self.replay.bank[k % len(self.replay.bank)]
         stamp = k * self.replay.interval_s
-        if self.paced:
-            due = self.t0 + stamp
-            wait = due - time.perf_counter()
+        if k == 0:
+            self.t0 = time.perf_counter()
+        if self.paced:  # like a camera: frame k is captured at k·interval and not before
+            wait = self.t0 + stamp - time.perf_counter()
             if wait > 0:
                 time.sleep(wait)
-            else:
-                self.late_reads += 1
-            stamp = time.perf_counter() - self.t0  # the capture time: when the frame came
+            elif wait < -self.replay.interval_s:
+                self.late_reads += 1  # the loop came back more than a period after its frame
         return tuple(Frame(f.camera, k, stamp, f.image) for f in frames)
 
     def truth(self, number: int) -> np.ndarray:

@@ -1,0 +1,171 @@
+"""Benchmark of the monitoring loop in real time at 30 Hz with CPU-bound load on every core.
+
+Issue 15's goal: with N busy processes (N = the number of CPUs), replaying rendered frames of
+the simulated room (three 2048 × 1536 cameras, eight targets, breathing sway) paced at 30 frames
+per second, the loop's per-frame processing time has p99 ≤ 1 ms, no frame takes more than one
+frame period, and there is no false hold, for 10 minutes (``--minutes 10``; the default is a
+short run).  The loop runs unchanged (``run_monitoring``, heartbeat interlock on a simulated
+relay with its keeper thread) under the real-time runner (:mod:`spg.workflow.monitoring.realtime`)
+with the scheduling asked for (``--scheduling``, default ``fifo``), and then, for comparison in
+the same load, without any scheduling change (``--no-compare`` skips it).
+
+Printed per pass: the scheduling granted (and any refusal), frames, processing p50 / p99 / p99.9
+/ max, frames over 1 ms and over one period, the grabs that came late (the loop was not back in
+time for the next frame), how the run ended (``dose_complete`` = no hold; any hold of a still
+patient is a false hold) and the load average.
+
+    uv run --frozen python benchmarks/bench_realtime.py [--seconds 20 | --minutes 10]
+        [--scheduling fifo|rr|nice|none] [--priority 50] [--cpus 1] [--load N] [--bank 60]
+        [--no-compare] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from _monitoring_peer import Replay, ReplaySource
+from bench_monitoring import build, percentiles
+from spg.config import CameraPreset
+from spg.devices.frame_guard import GuardSettings
+from spg.devices.interlock import HeartbeatInterlock
+from spg.devices.rig import GuardedRig
+from spg.devices.scheduling import SchedulingRequest
+from spg.sim.relay import RelayModule, SimulatedRelay
+from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings, run_monitoring
+
+RATE_HZ = 30.0
+
+
+def _burn(stop: Any) -> None:
+    """A CPU-bound load: pure Python arithmetic until told to stop."""
+    x = 0
+    while not stop.is_set():
+        for i in range(10_000):
+            x = (x * 31 + i) % 1_000_003
+
+
+def one_pass(replay: Replay, frames: int, realtime: RealtimeSettings) -> dict[str, Any]:
+    """One paced run of ``frames`` frames; its figures."""
+    source = ReplaySource(replay, paced=True)
+    rig = GuardedRig(source, GuardSettings(frame_interval_s=replay.interval_s))
+    interlock = HeartbeatInterlock(SimulatedRelay(RelayModule(0.5)), heartbeat_timeout_s=0.5)
+    t0 = time.perf_counter()
+    try:
+        summary = run_monitoring(
+            rig,
+            interlock,
+            replay.cameras,
+            replay.reference,
+            replay.thresholds,
+            permit_reason="benchmark",
+            settings=MonitoringSettings(
+                frame_interval_s=replay.interval_s, max_frames=frames, realtime=realtime
+            ),
+            truth=source.truth,
+        )
+    finally:
+        interlock.close()
+    wall_s = time.perf_counter() - t0
+    ms = np.asarray(summary.trace.processing_ms)
+    period_ms = 1e3 * replay.interval_s
+    return {
+        "realtime": summary.realtime,
+        "frames": summary.frames,
+        "processing_ms": percentiles(ms),
+        "over_period": int((ms > period_ms).sum()),
+        "late_grabs": source.late_reads,
+        "end": summary.end.value,
+        "reason": summary.reason,
+        "false_holds": int(summary.held),  # a still patient: any hold is false
+        "wall_s": wall_s,
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    length = parser.add_mutually_exclusive_group()
+    length.add_argument("--seconds", type=float, default=20.0, help="length of each pass")
+    length.add_argument("--minutes", type=float, help="length of each pass (10: the full goal)")
+    parser.add_argument("--scheduling", choices=("fifo", "rr", "nice", "none"), default="fifo")
+    parser.add_argument("--priority", type=int, default=50)
+    parser.add_argument("--nice", type=int, default=-10)
+    parser.add_argument("--cpus", type=int, nargs="*", default=[])
+    parser.add_argument("--load", type=int, default=os.cpu_count() or 1, help="busy processes")
+    parser.add_argument("--bank", type=int, default=60, help="rendered grabs replayed")
+    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--no-compare", action="store_true", help="skip the unscheduled pass")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    seconds = args.minutes * 60.0 if args.minutes is not None else args.seconds
+    frames = max(int(seconds * RATE_HZ), 60)
+
+    bench, room = build(args.seed, CameraPreset.MACHINE_VISION, args.bank)
+    room.close()
+    replay = Replay(
+        bench.cameras, bench.names, bench.reference, bench.thresholds, bench.bank, 1.0 / RATE_HZ
+    )
+    asked = RealtimeSettings(
+        scheduling=SchedulingRequest(args.scheduling, args.priority, args.nice, tuple(args.cpus))
+    )
+    passes = [("scheduled", asked)]
+    if not args.no_compare:
+        passes.append(("unscheduled", RealtimeSettings(scheduling=None)))
+
+    ctx = multiprocessing.get_context("spawn")
+    stop = ctx.Event()
+    workers = [ctx.Process(target=_burn, args=(stop,), daemon=True) for _ in range(args.load)]
+    for w in workers:
+        w.start()
+    time.sleep(1.0)  # let the load start
+    results: dict[str, Any] = {
+        "benchmark": "monitoring loop in real time (30 Hz, loaded)",
+        "rate_hz": RATE_HZ,
+        "frames_per_pass": frames,
+        "load_processes": args.load,
+        "cpus": os.cpu_count(),
+        "passes": {},
+    }
+    try:
+        for name, realtime in passes:
+            results["passes"][name] = one_pass(replay, frames, realtime)
+            results["passes"][name]["load_average"] = list(os.getloadavg())
+    finally:
+        stop.set()
+        for w in workers:
+            w.join(5.0)
+            if w.is_alive():
+                w.terminate()
+    if args.json:
+        print(json.dumps(results, indent=2))
+        return 0
+    print(
+        f"real-time monitoring benchmark: {frames} frames a pass at {RATE_HZ:g} Hz "
+        f"({frames / RATE_HZ / 60:.1f} min), {args.load} busy processes on {os.cpu_count()} CPUs"
+    )
+    for name, r in results["passes"].items():
+        p = r["processing_ms"]
+        rt = r["realtime"]
+        notes = "; ".join(rt.get("notes", [])) or (
+            "granted" if rt.get("policy") != "unchanged" else "nothing asked"
+        )
+        print(
+            f"  {name}: {rt.get('policy')} (cpus {rt.get('cpus')}, {notes}); frames {r['frames']}, "
+            f"processing p50 {p['p50']:.3f} (IQR {p['iqr']:.3f}), p99 {p['p99']:.3f}, p99.9 "
+            f"{p['p99_9']:.3f}, max {p['max']:.3f} ms; {p['over_1ms']} over 1 ms, "
+            f"{r['over_period']} over one period, {r['late_grabs']} late grabs; end {r['end']}"
+            f"{'' if r['end'] == 'dose_complete' else ' (' + r['reason'] + ')'}; false holds "
+            f"{r['false_holds']}; load {', '.join(f'{v:.2f}' for v in r['load_average'])}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
