@@ -71,7 +71,7 @@ def test_a_refusal_is_logged_recorded_and_not_fatal(monkeypatch, caplog):
 
     monkeypatch.setattr(os, "sched_setscheduler", refuse)
     monkeypatch.setattr(os, "setpriority", refuse)
-    with caplog.at_level(logging.WARNING, logger="spg.monitoring"):
+    with caplog.at_level(logging.WARNING, logger="spg.workflow.monitoring.realtime"):
         summary = run(RealtimeSettings(scheduling=SchedulingRequest("fifo", 60)))
     assert summary.end is MonitoringEnd.DOSE_COMPLETE
     assert summary.realtime["policy"] == "unchanged"

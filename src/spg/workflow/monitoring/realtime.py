@@ -12,8 +12,8 @@ in its own thread, ``spg-monitoring``, set up as follows before the first frame:
   keeper, publishers): they share the interpreter's lock, and a thread preempted by the load
   while it holds the lock would stall the loop however high its priority.  Their previous
   scheduling is restored afterwards.  A refusal is never fatal and never silent: it is logged
-  (logger ``spg.monitoring``), recorded with the run's settings and as a ``realtime`` event, and
-  is in the summary's ``realtime``.
+  (logger ``spg.workflow.monitoring.realtime``), recorded with the run's settings and as a
+  ``realtime`` event, and is in the summary's ``realtime``.
 * **Garbage collector**: one full collection, then :func:`gc.freeze` (everything set up so far
   moves to the permanent generation, so later collections do not walk it) and automatic
   collection off while the loop runs; the loop collects the young generations between frames,
@@ -52,7 +52,7 @@ from spg.errors import InputError
 
 __all__ = ["RealtimeSettings", "run_in_loop_thread"]
 
-_log = logging.getLogger("spg.monitoring")
+_log = logging.getLogger(__name__)
 _T = TypeVar("_T")
 
 #: How long the caller waits for the loop to end after Ctrl-C, beyond the grab deadline, s.
