@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from spg.devices.protocols import Frame
 from spg.geometry.camera import Camera, Exterior, Interior
@@ -197,36 +198,37 @@ def peer_times(replay: Replay, frames: int, tolerance_mm: float = 2.0) -> np.nda
     ideal = np.zeros((len(cams), K, 2))
     tol_sq = tolerance_mm * tolerance_mm
     times = np.empty(frames)
-    for i in range(frames):
-        grab, _ = replay.bank[i % len(replay.bank)]
-        t0 = time.perf_counter()
-        for c, (targets, index, mask, cols, rows, t) in enumerate(per_camera):
-            g = grab[c].image.reshape(-1)[index].astype(np.float32)
-            wts = np.maximum(g - t, np.float32(0.0)) * mask
-            cs = wts.sum(axis=1, dtype=np.float64)  # (k, w) column sums
-            rs = wts.sum(axis=2, dtype=np.float64)  # (k, h) row sums
-            s = cs.sum(axis=1)
-            if not np.all(s > 0.0):
-                raise RuntimeError("peer: a target is absent")
-            xy = np.column_stack([(cs * cols).sum(axis=1) / s, (rs * rows).sum(axis=1) / s])
-            cam = cams[c]
-            assert cam.pixel is not None
-            ideal[c, targets] = cam.undistort(cam.pixel.to_image_mm(xy))
-        x = ideal[slot_camera, np.arange(K)[:, None]]  # (K, n, 2)
-        # (x·p3 − p1, y·p3 − p2) per ray: A·X = b with A the first 3 columns.
-        rows_ = (x[..., None] * P[:, :, 2:3, :] - P[:, :, :2, :]) * weight  # (K, n, 2, 4)
-        A = rows_[..., :3].reshape(K, -1, 3)
-        b = -rows_[..., 3].reshape(K, -1)
-        At = A.transpose(0, 2, 1)
-        X = np.linalg.solve(At @ A, (At @ b[..., None]))[..., 0]
-        d = X - ref
-        if not np.all(np.einsum("ij,ij->i", d, d) <= tol_sq):
-            raise RuntimeError("peer: a target moved")
-        mean = X.mean(axis=0)
-        U, _, Vt = np.linalg.svd((X - mean).T @ ref0)
-        R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-        moved = mean + (points - ref_mean) @ R.T - points
-        if not np.all(np.einsum("ij,ij->i", moved, moved) <= tol_sq):
-            raise RuntimeError("peer: tumour or entry moved")
-        times[i] = (time.perf_counter() - t0) * 1e3
+    with threadpool_limits(limits=1, user_api="blas"):  # as the loop's runner does: fair
+        for i in range(frames):
+            grab, _ = replay.bank[i % len(replay.bank)]
+            t0 = time.perf_counter()
+            for c, (targets, index, mask, cols, rows, t) in enumerate(per_camera):
+                g = grab[c].image.reshape(-1)[index].astype(np.float32)
+                wts = np.maximum(g - t, np.float32(0.0)) * mask
+                cs = wts.sum(axis=1, dtype=np.float64)  # (k, w) column sums
+                rs = wts.sum(axis=2, dtype=np.float64)  # (k, h) row sums
+                s = cs.sum(axis=1)
+                if not np.all(s > 0.0):
+                    raise RuntimeError("peer: a target is absent")
+                xy = np.column_stack([(cs * cols).sum(axis=1) / s, (rs * rows).sum(axis=1) / s])
+                cam = cams[c]
+                assert cam.pixel is not None
+                ideal[c, targets] = cam.undistort(cam.pixel.to_image_mm(xy))
+            x = ideal[slot_camera, np.arange(K)[:, None]]  # (K, n, 2)
+            # (x·p3 − p1, y·p3 − p2) per ray: A·X = b with A the first 3 columns.
+            rows_ = (x[..., None] * P[:, :, 2:3, :] - P[:, :, :2, :]) * weight  # (K, n, 2, 4)
+            A = rows_[..., :3].reshape(K, -1, 3)
+            b = -rows_[..., 3].reshape(K, -1)
+            At = A.transpose(0, 2, 1)
+            X = np.linalg.solve(At @ A, (At @ b[..., None]))[..., 0]
+            d = X - ref
+            if not np.all(np.einsum("ij,ij->i", d, d) <= tol_sq):
+                raise RuntimeError("peer: a target moved")
+            mean = X.mean(axis=0)
+            U, _, Vt = np.linalg.svd((X - mean).T @ ref0)
+            R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+            moved = mean + (points - ref_mean) @ R.T - points
+            if not np.all(np.einsum("ij,ij->i", moved, moved) <= tol_sq):
+                raise RuntimeError("peer: tumour or entry moved")
+            times[i] = (time.perf_counter() - t0) * 1e3
     return times
