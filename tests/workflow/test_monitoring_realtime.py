@@ -87,3 +87,33 @@ def test_in_the_callers_thread_when_asked(monkeypatch):
     summary = run(RealtimeSettings(thread=False))
     assert {name for name, _, _ in seen} == {threading.current_thread().name}
     assert summary.realtime["thread"] is False and gc.isenabled()
+
+
+def test_ctrl_c_in_the_callers_thread_stops_the_loop_and_is_raised_again():
+    import _thread
+
+    import pytest
+
+    from spg.devices.protocols import PermitState
+
+    r, source = rig(cameras=CAMERAS)
+    il = SpyInterlock()
+    timer = threading.Timer(1.0, _thread.interrupt_main)
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_monitoring(
+                r,
+                il,
+                CAMERAS,
+                reference(),
+                THRESHOLDS,
+                permit_reason="test: operator confirmed",
+                settings=MonitoringSettings(max_frames=100_000, frame_interval_s=INTERVAL_S),
+                truth=source.truth,
+            )
+    finally:
+        timer.cancel()
+    assert il.state is not PermitState.ON
+    assert "request" in il.calls  # the permit had been raised, and was dropped on the way out
+    assert not any(t.name == "spg-monitoring" for t in threading.enumerate())

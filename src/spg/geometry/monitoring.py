@@ -21,9 +21,16 @@ below the centring noise (tested against :func:`spg.geometry.intersection.inters
 distortion is inside ``J`` and ``x(X₀)`` (the observed image positions), so no undistortion is
 needed per frame.
 
-Each target is evaluated on its own, in processing order, in plain float arithmetic (about a
-microsecond), so that the first target beyond the tolerance stops the frame before the others
-are looked at (§8.5: "any substantial movement is likely to affect the first reference target").
+Every target is evaluated at once (:meth:`LinearisedIntersections.solve`, one batched product
+that also gives each ray's residual after the intersection); the loop then decides as §8.5 (iii)
+does, target by target in processing order (the first failing target is the one named).  A
+scalar form (:meth:`LinearisedIntersections.locate`) is kept as the reference the tests compare
+with.
+
+Ray consistency
+---------------
+:class:`RayConsistency` gates the change of each ray's residual from a baseline taken at the
+start of monitoring, with a gate derived from the noise measured then (issue 13; see there).
 
 Tumour and entry point (closed form)
 ------------------------------------
@@ -48,7 +55,7 @@ from spg.geometry.rotation import proper_rotation
 from spg.geometry.validate import FloatArray, as_array
 from spg.geometry.windows import RayWindow, observation_jacobian
 
-__all__ = ["LinearisedIntersections", "PointTransfer"]
+__all__ = ["LinearisedIntersections", "PointTransfer", "RayConsistency"]
 
 # Largest accepted condition number of a target's equilibrated normal matrix JᵀJ
 # (:func:`spg.geometry.ray_normals.condition_numbers`; beyond it the rays are nearly parallel).

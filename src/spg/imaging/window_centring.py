@@ -1,13 +1,13 @@
 """Centring every trusted monitoring window on every frame, with no allocation (§4.3.1, §8.5).
 
 The weight of a pixel is its grey value above the threshold, ``max(g − t, 0)``, and a window's
-centroid is ``Σw·x/Σw`` (§4.3.1).  All windows of all cameras are laid out once as one
-``(R, h, w)`` block of flat pixel indices.  Each frame then costs one ``np.take`` per camera, the
-weights of every window at once and one batched product with a prepared matrix (see
-:class:`WindowCentring`); nothing is allocated but the list of moments.  The centroid comes out
-directly as the *residual* observed − predicted in image mm, which is what the intersection
-needs: the window's pixel grid is stored as image-mm offsets from the target's predicted image
-position.
+centroid is ``Σw·x/Σw`` (§4.3.1).  All windows of all cameras are laid out once as ``(R, h, w)``
+blocks of the largest window's size.  Each frame then costs, per camera, one gather of whole
+blocks through a strided view of the image, the 8-bit weights of every window at once (a
+per-pixel threshold of 255 outside a ray's own window makes those pixels weigh nothing) and two
+small matrix products for the integer moments (see :class:`WindowCentring`).  The centroid comes
+out directly as the *residual* observed − predicted in image mm, which is what the intersection
+needs.
 """
 
 from __future__ import annotations

@@ -152,6 +152,7 @@ def run_in_loop_thread(
     settings: RealtimeSettings,
     abort: threading.Event,
     wait_s: float,
+    abandon: Callable[[str], object],
 ) -> _T:
     """Run ``body`` (the loop's whole run) set up for real time (see the module notes).
 
@@ -165,6 +166,9 @@ def run_in_loop_thread(
         Set here when the caller's thread is interrupted (Ctrl-C).
     wait_s : float
         After an interrupt, how long to wait for the loop to end (its grab deadline).
+    abandon : callable
+        Called with a reason when the loop has not ended by then (the interlock's ``drop``):
+        the permit never outlives the caller's return.
 
     Returns
     -------
@@ -174,6 +178,9 @@ def run_in_loop_thread(
         with _realtime(settings) as outcome:
             return body(outcome)
     box: dict[str, object] = {}
+    # Its own end signal: a Thread.join interrupted by Ctrl-C may later return at once although
+    # the thread still runs (CPython before 3.13), so the caller waits on this event instead.
+    done = threading.Event()
 
     def target() -> None:
         try:
@@ -181,16 +188,20 @@ def run_in_loop_thread(
                 box["value"] = body(outcome)
         except BaseException as exc:  # handed to the caller's thread
             box["error"] = exc
+        finally:
+            done.set()
 
     thread = threading.Thread(target=target, name="spg-monitoring", daemon=True)
-    thread.start()
     try:
-        while thread.is_alive():
-            thread.join(0.25)
-    except KeyboardInterrupt:
+        thread.start()
+        while not done.wait(0.25):
+            pass
+    except BaseException:  # Ctrl-C (or anything) in the caller's thread: stop the loop first
         abort.set()
-        thread.join(wait_s + _STOP_GRACE_S)
+        if not done.wait(wait_s + _STOP_GRACE_S):
+            abandon("the monitoring loop did not stop after an interrupt")
         raise
+    thread.join()
     if "error" in box:
         error = box["error"]
         assert isinstance(error, BaseException)

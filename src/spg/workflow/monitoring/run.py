@@ -36,8 +36,10 @@ Timing: processing time runs from the frame's arrival (``grab`` returned) to the
 heartbeat or drop, the records and the truth are outside it.  The hot path allocates nothing
 but a few small Python objects: buffers are prepared once, per-target arithmetic is on floats.
 Figures go into preallocated columns and reach the record store in batches between frames.
-Python's automatic garbage collection is suspended while the loop runs (a collection pause can
-take milliseconds) and the young generations are collected between frames after each batch.
+The run executes in its own thread under the real-time runner
+(:mod:`spg.workflow.monitoring.realtime`: scheduling, ``gc.freeze`` and automatic collection
+off — a collection pause can take milliseconds — BLAS threads, switch interval); the young
+generations are collected between frames after each batch.
 
 Public API
 ----------
@@ -240,7 +242,7 @@ def run_monitoring(
 
     # Garbage collection, scheduling, BLAS threads and the switch interval are set up (and
     # restored) by the real-time runner around the whole run; see monitoring.realtime.
-    return run_in_loop_thread(body, cfg.realtime, abort, grab_deadline_s)
+    return run_in_loop_thread(body, cfg.realtime, abort, grab_deadline_s, interlock.drop)
 
 
 def monitor_session(
