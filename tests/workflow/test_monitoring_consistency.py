@@ -8,8 +8,15 @@ import numpy as np
 
 from spg.devices.protocols import PermitState
 from spg.devices.rig import GuardedRig
+from spg.store import RecordStore
 from spg.store.db import MonitoringEnd
-from spg.workflow.monitoring.run import Fault, MonitoringSettings, run_monitoring
+from spg.workflow.monitoring.run import (
+    Fault,
+    MonitoringRecords,
+    MonitoringSettings,
+    run_monitoring,
+)
+from tests.workflow.test_monitoring import _calibrations
 from tests.workflow.test_monitoring_scene import (
     INTERVAL_S,
     THRESHOLDS,
@@ -107,3 +114,26 @@ def test_still_breathing_patient_at_nominal_noise_is_not_held():
     summary, _ = run(source=source, frames=800)
     assert summary.end is MonitoringEnd.DOSE_COMPLETE, summary.reason
     assert summary.false_holds == 0 and summary.frames == 800
+
+
+def test_the_hold_is_recorded_like_the_other_reasons(tmp_path):
+    with RecordStore.open(tmp_path / "records.sqlite") as store:
+        _recorded(store)
+
+
+def _recorded(store):
+    r, src = rig(still, Script(offset_px={40: (1, 4, 0.0, 1.0)}), cameras=CAMERAS)
+    summary = run_monitoring(
+        r,
+        SpyInterlock(),
+        CAMERAS,
+        reference(),
+        THRESHOLDS,
+        permit_reason="test: operator confirmed",
+        settings=MonitoringSettings(max_frames=80, frame_interval_s=INTERVAL_S),
+        truth=src.truth,
+        records=MonitoringRecords(store, _calibrations(store)),
+    )
+    assert summary.fault is Fault.RAY_INCONSISTENT
+    frames = store.frames(summary.monitoring_id)
+    assert frames.fault[-1] == Fault.RAY_INCONSISTENT.value and not frames.permit_on[-1]

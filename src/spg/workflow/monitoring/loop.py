@@ -18,8 +18,16 @@ from spg.errors import DeviceFault, InputError
 from spg.store import StoreError
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
+from spg.workflow.monitoring.messages import (
+    beyond,
+    describe_exception,
+    inconsistency,
+    moved,
+    window_fault,
+)
 from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.setup import PreparedMonitoring
+from spg.workflow.monitoring.summary import summary_of
 from spg.workflow.monitoring.types import (
     Fault,
     FramePublication,
@@ -223,52 +231,24 @@ class MonitoringLoop:
 
     # ------------------------------------------------------------------ messages
     def _describe(self, fault: Fault) -> str:
-        """The sentence for a fault found by :meth:`_process` (built off the timed path).
-
-        Displacements are printed with enough decimals to show that they exceed the tolerance
-        (never "moved 2.00 mm (tolerance 2 mm)" for 2.001 mm).
-        """
-        ids = self.prepared.monitored_ids
-        tolerance = self._tolerance_mm
-
-        def mm(value: float) -> str:
-            return beyond(value, tolerance)
-
-        if fault in (Fault.TARGET_ABSENT, Fault.TARGET_AT_EDGE):
-            ray = self.prepared.centring.rays[self._failed_ray]
-            where = f"target {ids[self._failed_target]} in camera {self._camera_names[ray.camera]}"
-            if fault is Fault.TARGET_ABSENT:
-                return f"{where}: no target in its window (moved beyond the tolerance, or no light)"
-            return f"{where}: the target reaches its window's border (it is leaving the window)"
-        if fault is Fault.TARGET_MOVED:
-            return (
-                f"target {ids[self._failed_target]} moved {mm(self._max_mm)} mm from its desired "
-                f"position (tolerance {tolerance:g} mm)"
-            )
-        if fault is Fault.TUMOUR_MOVED:
-            return f"the tumour point moved {mm(self._tumour_mm)} mm (tolerance {tolerance:g} mm)"
-        if fault is Fault.ENTRY_MOVED:
-            return f"the entry point moved {mm(self._entry_mm)} mm (tolerance {tolerance:g} mm)"
-        if fault is Fault.RAY_INCONSISTENT:
-            return self._describe_inconsistency()
-        return self._detail
-
-    def _describe_inconsistency(self) -> str:
-        """Which target, which camera, by how much (pixels), against which gate."""
+        """The sentence for a fault found by :meth:`_process` (built off the timed path)."""
         prepared = self.prepared
-        consistency = prepared.consistency
-        n, slot, change_mm, gate_mm = consistency.worst()
-        ray = int(prepared.targets.ray_slots[n, slot])
-        camera = self._camera_names[prepared.centring.rays[ray].camera]
-        px = float(prepared.pixel_mm[ray])
-        sigma_px = float(consistency.sigma_mm[n, slot]) / px
-        return (
-            f"target {prepared.monitored_ids[n]} in camera {camera}: its ray no longer agrees "
-            f"with the other cameras (residual changed by {change_mm / px:.2f} px from the "
-            f"baseline; gate {gate_mm / px:.2f} px = max({consistency.gate_sigma:g} × noise "
-            f"{sigma_px:.3f} px, floor {self.settings.consistency_floor_px:g} px)): a partial "
-            "occlusion, a reflection in its window or a moved camera"
-        )
+        if fault in (Fault.TARGET_ABSENT, Fault.TARGET_AT_EDGE):
+            ray = prepared.centring.rays[self._failed_ray]
+            return window_fault(
+                fault, prepared.monitored_ids[self._failed_target], self._camera_names[ray.camera]
+            )
+        if fault is Fault.RAY_INCONSISTENT:
+            return inconsistency(prepared, self._camera_names, self.settings.consistency_floor_px)
+        values = {
+            Fault.TARGET_MOVED: self._max_mm,
+            Fault.TUMOUR_MOVED: self._tumour_mm,
+            Fault.ENTRY_MOVED: self._entry_mm,
+        }
+        if fault in values:
+            target = prepared.monitored_ids[self._failed_target] if self._failed_target >= 0 else ""
+            return moved(fault, target, values[fault], self._tolerance_mm)
+        return self._detail
 
     def _interlock_cause(self, state: PermitState) -> str:
         """Why the interlock dropped the permit, in its own words (e.g. the heartbeat missed)."""
@@ -523,58 +503,4 @@ class MonitoringLoop:
 
     def summary(self) -> MonitoringSummary:
         """The run's frozen result (after :meth:`shutdown`)."""
-        log = self.log
-        n = log.n
-        p50, p99, pmax = log.processing_percentiles()
-        measured = np.fmax(np.fmax(log.max_mm[:n], log.tumour_mm[:n]), log.entry_mm[:n])
-        finite = np.isfinite(measured)
-        truth = log.truth_mm[:n]
-        # Measured against true only where the frame was evaluated in full (a hold frame stops
-        # at the first failing target, so its figures cover only the points before it).
-        complete = np.isfinite(log.tumour_mm[:n]) & np.isfinite(log.entry_mm[:n])
-        both = complete & np.isfinite(truth)
-        assert self.end is not None
-        return MonitoringSummary(
-            end=self.end,
-            reason=self.reason,
-            fault=self.fault,
-            frames=n,
-            beam_on_frames=self.beam_on_frames,
-            processing_ms_p50=p50,
-            processing_ms_p99=p99,
-            processing_ms_max=pmax,
-            movement_frame=self.movement_frame,
-            beam_off_frame=self.beam_off_frame,
-            false_holds=self.false_holds(),
-            max_displacement_mm=float(measured[finite].max()) if finite.any() else None,
-            max_true_error_mm=(
-                float(np.abs(measured[both] - truth[both]).max()) if both.any() else None
-            ),
-            monitored=self.prepared.monitored_ids,
-            excluded=self.prepared.excluded,
-            windows_px=self.prepared.windows_px(),
-            events=tuple(self.events),
-            permit_changes=self.recorder.permit_changes(self.beam_off_frame),
-            monitoring_id=self.recorder.monitoring_id,
-            trace=log.trace(),
-            realtime=self.realtime,
-        )
-
-
-def describe_exception(exc: BaseException) -> str:
-    """``Type: message`` of an exception, for reasons and records."""
-    text = str(exc)
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
-def beyond(value_mm: float, tolerance_mm: float) -> str:
-    """``value_mm`` with 2 decimals, or as many more (up to 6) as show it is past the tolerance.
-
-    >>> beyond(2.0004, 2.0), beyond(2.5, 2.0)
-    ('2.0004', '2.50')
-    """
-    for digits in range(2, 7):
-        text = f"{value_mm:.{digits}f}"
-        if not value_mm > tolerance_mm or float(text) > tolerance_mm:
-            return text
-    return f"{value_mm:.6f}+"  # past the tolerance by less than a nanometre
+        return summary_of(self)

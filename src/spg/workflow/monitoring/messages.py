@@ -1,0 +1,75 @@
+"""The operator's sentences for what the monitoring loop found (built off the timed path).
+
+Displacements are printed with enough decimals to show that they exceed the tolerance (never
+"moved 2.00 mm (tolerance 2 mm)" for 2.001 mm, :func:`beyond`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from spg.workflow.monitoring.types import Fault
+
+if TYPE_CHECKING:
+    from spg.workflow.monitoring.setup import PreparedMonitoring
+
+__all__ = ["beyond", "describe_exception", "inconsistency", "moved", "window_fault"]
+
+
+def window_fault(fault: Fault, target: str, camera: str) -> str:
+    """An empty window (TARGET_ABSENT) or weight on its border (TARGET_AT_EDGE)."""
+    where = f"target {target} in camera {camera}"
+    if fault is Fault.TARGET_ABSENT:
+        return f"{where}: no target in its window (moved beyond the tolerance, or no light)"
+    return f"{where}: the target reaches its window's border (it is leaving the window)"
+
+
+def moved(fault: Fault, target: str, value_mm: float, tolerance_mm: float) -> str:
+    """A target, the tumour or the entry point beyond the tolerance."""
+    mm = beyond(value_mm, tolerance_mm)
+    if fault is Fault.TARGET_MOVED:
+        return (
+            f"target {target} moved {mm} mm from its desired position "
+            f"(tolerance {tolerance_mm:g} mm)"
+        )
+    what = "tumour" if fault is Fault.TUMOUR_MOVED else "entry"
+    return f"the {what} point moved {mm} mm (tolerance {tolerance_mm:g} mm)"
+
+
+def inconsistency(
+    prepared: PreparedMonitoring, camera_names: Sequence[str], floor_px: float
+) -> str:
+    """RAY_INCONSISTENT: which target, which camera, by how much (pixels), against which gate."""
+    consistency = prepared.consistency
+    n, slot, change_mm, gate_mm = consistency.worst()
+    ray = int(prepared.targets.ray_slots[n, slot])
+    camera = camera_names[prepared.centring.rays[ray].camera]
+    px = float(prepared.pixel_mm[ray])
+    sigma_px = float(consistency.sigma_mm[n, slot]) / px
+    return (
+        f"target {prepared.monitored_ids[n]} in camera {camera}: its ray no longer agrees "
+        f"with the other cameras (residual changed by {change_mm / px:.2f} px from the "
+        f"baseline; gate {gate_mm / px:.2f} px = max({consistency.gate_sigma:g} × noise "
+        f"{sigma_px:.3f} px, floor {floor_px:g} px)): a partial occlusion, a reflection in its "
+        "window or a moved camera"
+    )
+
+
+def describe_exception(exc: BaseException) -> str:
+    """``Type: message`` of an exception, for reasons and records."""
+    text = str(exc)
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def beyond(value_mm: float, tolerance_mm: float) -> str:
+    """``value_mm`` with 2 decimals, or as many more (up to 6) as show it is past the tolerance.
+
+    >>> beyond(2.0004, 2.0), beyond(2.5, 2.0)
+    ('2.0004', '2.50')
+    """
+    for digits in range(2, 7):
+        text = f"{value_mm:.{digits}f}"
+        if not value_mm > tolerance_mm or float(text) > tolerance_mm:
+            return text
+    return f"{value_mm:.6f}+"  # past the tolerance by less than a nanometre
