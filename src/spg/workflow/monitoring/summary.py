@@ -2,20 +2,21 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
 from spg.workflow.monitoring.types import MonitoringSummary
 
-if TYPE_CHECKING:
-    from spg.workflow.monitoring.loop import MonitoringLoop
-
 __all__ = ["summary_of"]
 
 
-def summary_of(loop: MonitoringLoop) -> MonitoringSummary:
-    """The run's :class:`MonitoringSummary` (after :meth:`MonitoringLoop.shutdown`)."""
+def summary_of(loop: Any) -> MonitoringSummary:
+    """The run's :class:`MonitoringSummary` from a finished monitoring loop.
+
+    ``loop`` is a :class:`~spg.workflow.monitoring.loop.MonitoringLoop` after its ``shutdown``
+    (typed loosely: the loop imports this module).
+    """
     log = loop.log
     n = log.n
     p50, p99, pmax = log.processing_percentiles()
