@@ -113,7 +113,8 @@ def main() -> int:
         bench.cameras, bench.names, bench.reference, bench.thresholds, bench.bank, 1.0 / RATE_HZ
     )
     asked = RealtimeSettings(
-        scheduling=SchedulingRequest(args.scheduling, args.priority, args.nice, tuple(args.cpus))
+        scheduling=SchedulingRequest(args.scheduling, args.priority, args.nice, tuple(args.cpus)),
+        switch_interval_s=0.0005,  # no Python renderer in this replay: the short interval helps
     )
     passes = [("scheduled", asked)]
     if not args.no_compare:

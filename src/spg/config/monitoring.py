@@ -9,7 +9,7 @@ Every key is optional::
     nice = -10                     # -20..19: "nice", and the fallback when real time is refused
     cpus = [1]                     # CPU affinity of the loop's threads; empty: any CPU
     blas_threads = 1               # BLAS threads while the loop runs (1-64)
-    switch_interval_ms = 0.5       # the interpreter's thread switch interval while it runs
+    switch_interval_ms = 5.0       # the interpreter's thread switch interval while it runs
 
 Parsed by :func:`parse_monitoring` from the configuration's table reader: an unknown key, a
 wrong type or a value out of range is an error naming the file and the key
@@ -37,7 +37,7 @@ class MonitoringConfig:
     nice: int = -10
     cpus: tuple[int, ...] = ()
     blas_threads: int = 1
-    switch_interval_ms: float = 0.5
+    switch_interval_ms: float = 5.0
 
 
 class _Table(Protocol):

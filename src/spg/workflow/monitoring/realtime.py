@@ -14,14 +14,16 @@ in its own thread, ``spg-monitoring``, set up as follows before the first frame:
   scheduling is restored afterwards.  A refusal is never fatal and never silent: it is logged
   (logger ``spg.workflow.monitoring.realtime``), recorded with the run's settings and as a
   ``realtime`` event, and is in the summary's ``realtime``.
-* **Garbage collector**: one full collection, then :func:`gc.freeze` (everything set up so far
-  moves to the permanent generation, so later collections do not walk it) and automatic
+* **Garbage collector**: :func:`gc.freeze` (everything set up so far moves to the permanent
+  generation, so later collections do not walk it) and automatic
   collection off while the loop runs; the loop collects the young generations between frames,
   after each recorded batch.  The collector's state is restored on the way out.
 * **BLAS threads** pinned (threadpoolctl; 1 by default): a multi-threaded BLAS on a loaded machine
   turned a 0.6 ms frame into 30 ms.
-* **Interpreter switch interval** lowered (0.5 ms by default): a thread that holds the
-  interpreter's lock must hand it over within that when the loop waits for it.
+* **Interpreter switch interval** when asked (``room.toml`` ``switch_interval_ms``; Python's
+  5 ms by default): a thread that holds the interpreter's lock must hand it over within that
+  when the loop waits for it.  0.5 ms served the loop under load (bench_realtime) but slowed
+  the simulated cameras, which render in a Python thread, enough to drop frames.
 
 The caller's thread waits; Ctrl-C there (``KeyboardInterrupt``) stops the loop before its next
 grab (the permit is dropped on the loop's way out) and is raised again once the loop has ended.
@@ -38,7 +40,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import TypeVar
 
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from spg.config.monitoring import MonitoringConfig
 from spg.devices.scheduling import (
@@ -58,6 +60,15 @@ _T = TypeVar("_T")
 #: How long the caller waits for the loop to end after Ctrl-C, beyond the grab deadline, s.
 _STOP_GRACE_S = 2.0
 
+_CONTROLLER: list[ThreadpoolController] = []
+
+
+def _controller() -> ThreadpoolController:
+    """One threadpool controller per process (finding the BLAS libraries takes milliseconds)."""
+    if not _CONTROLLER:
+        _CONTROLLER.append(ThreadpoolController())
+    return _CONTROLLER[0]
+
 
 @dataclass(frozen=True)
 class RealtimeSettings:
@@ -72,13 +83,13 @@ class RealtimeSettings:
     blas_threads : int, optional
         BLAS threads while the loop runs; None leaves them.
     switch_interval_s : float, optional
-        The interpreter's switch interval while the loop runs; None leaves it.
+        The interpreter's switch interval while the loop runs; None leaves it (default).
     """
 
     thread: bool = True
     scheduling: SchedulingRequest | None = None
     blas_threads: int | None = 1
-    switch_interval_s: float | None = 0.0005
+    switch_interval_s: float | None = None
 
     def __post_init__(self) -> None:
         s = self.scheduling
@@ -126,11 +137,12 @@ def _realtime(settings: RealtimeSettings) -> Iterator[SchedulingOutcome]:
         _log.warning("monitoring loop scheduling: %s", note)
     previous_interval = sys.getswitchinterval()
     collecting = gc.isenabled()
-    gc.collect()
+    # No full collection here: in a large process it can take longer than a camera's pre-roll
+    # (the monthly latency QA starts its phantom 0.4 s after asking); freezing is immediate.
     gc.freeze()
     gc.disable()
     blas = (
-        threadpool_limits(limits=settings.blas_threads, user_api="blas")
+        _controller().limit(limits=settings.blas_threads, user_api="blas")
         if settings.blas_threads is not None
         else contextlib.nullcontext()
     )
