@@ -4,7 +4,7 @@
 runs the tests of a frequency in the configured room (simulated by default) and records the run;
 ``spg qa list`` lists the tests; ``spg qa trend NAME --plot FILE`` plots a test over its runs;
 ``spg qa acknowledge RUN --reason TEXT`` records a physicist's review of a failed run;
-``spg qa report RUN --out FILE`` writes a run's report (``.txt`` or ``.html``).
+``spg qa report RUN --out FILE`` writes a run's report (``.txt``, ``.html`` or ``.pdf``).
 
 Exit status: 0 every test passed; 1 a test failed; 2 bad input or a refusal.
 """
@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.table import Table
 
-from spg.cli._options import CalibrationsOption, ConfigOption, DbOption, SeedOption
+from spg.cli._operator import TerminalOperator
+from spg.cli._options import CalibrationsOption, ConfigOption, DbOption, SeedOption, YesOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import announce, warn_failed_daily_qa
 from spg.cli.app import app
@@ -51,8 +52,8 @@ DefectOption = Annotated[
 ]
 ReportOption = Annotated[
     Path | None,
-    typer.Option("--report", help="Write qa-RUN.txt and qa-RUN.html into this directory.",
-                 file_okay=False),
+    typer.Option("--report", help="Write qa-RUN.txt, qa-RUN.html and qa-RUN.pdf into this "
+                 "directory.", file_okay=False),
 ]  # fmt: skip
 OperatorOption = Annotated[str, typer.Option("--operator", help="Who runs the QA (recorded).")]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
@@ -75,6 +76,7 @@ def _run(
     report: Path | None,
     operator: str,
     json_output: bool,
+    yes: bool = False,
 ) -> None:
     from spg.assembly.rooms import open_stage
     from spg.workflow.qa.runner import run_qa
@@ -84,6 +86,10 @@ def _run(
         room_config, db=db, calibrations=calibrations, seed=seed, operator=operator
     ) as stage:
         env = stage.room.qa_environment(defects or [])
+        if not room_config.simulated:
+            # The physicist places the phantom, mounts the control frame and confirms the
+            # chair's trajectory; in the simulated room the simulator does it.
+            stage.context.asks = TerminalOperator(yes=yes, simulated=False)
         store = stage.context.store
         announce(stage.notes)  # on standard error: the JSON on standard output stays clean
         if not json_output:
@@ -108,7 +114,7 @@ def _run(
 
 
 def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path]:
-    from spg.report.qa import qa_html_report, qa_text_report
+    from spg.report.qa import qa_html_report, qa_pdf_report, qa_text_report
 
     directory.mkdir(parents=True, exist_ok=True)
     record = store.qa_run(run_id)
@@ -117,7 +123,8 @@ def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path
     text_path.write_text(qa_text_report(record, acks), encoding="utf-8")
     html_path = directory / f"qa-{run_id}.html"
     html_path.write_text(qa_html_report(record, acks), encoding="utf-8")
-    return [text_path, html_path]
+    pdf_path = qa_pdf_report(record, directory / f"qa-{run_id}.pdf", acks)
+    return [text_path, html_path, pdf_path]
 
 
 def _print(run: QARun) -> None:
@@ -126,7 +133,9 @@ def _print(run: QARun) -> None:
         table.add_column(column)
     for r in run.results:
         value = "-" if r.value is None else f"{r.value:.3f}"
-        verdict = "[green]pass[/green]" if r.passed else "[red]FAIL[/red]"
+        verdict = {"passed": "[green]pass[/green]", "not run": "[yellow]NOT RUN[/yellow]"}.get(
+            r.status, "[red]FAIL[/red]"
+        )
         table.add_row(r.name, value, f"{r.tolerance:g}", r.unit, verdict, r.detail)
     console.print(table)
     if run.passed:
@@ -150,11 +159,12 @@ def _command(frequency: str) -> None:
         report: ReportOption = None,
         operator: OperatorOption = "spg command line",
         json_output: JsonOption = False,
+        yes: YesOption = False,
     ) -> None:
         from spg.workflow.qa.types import Frequency
 
         _run(Frequency(frequency), config, db, calibrations, seed, test, sim_defect, report,
-             operator, json_output)  # fmt: skip
+             operator, json_output, yes)  # fmt: skip
 
     command.__doc__ = f"Run the {frequency} QA tests (spg qa list names them) and record the run."
     qa_app.command(frequency)(command)
@@ -260,19 +270,23 @@ def acknowledge_command(
 @qa_app.command("report")
 def report_command(
     run: Annotated[int, typer.Argument(help="The QA run.")],
-    out: Annotated[Path, typer.Option("--out", help="A .txt or .html file.", dir_okay=False)],
+    out: Annotated[Path, typer.Option("--out", help="A .txt, .html or .pdf file.", dir_okay=False)],
     db: DbOption = None,
 ) -> None:
-    """Write a QA run's report as text or HTML."""
-    from spg.report.qa import qa_html_report, qa_text_report
+    """Write a QA run's report as text, HTML or PDF."""
+    from spg.report.qa import qa_html_report, qa_pdf_report, qa_text_report
     from spg.store import RecordStore
 
     suffix = out.suffix.lower()
-    if suffix not in (".txt", ".html"):
-        raise InputError("give a .txt or .html file", source=str(out), field="--out")
+    if suffix not in (".txt", ".html", ".pdf"):
+        raise InputError("give a .txt, .html or .pdf file", source=str(out), field="--out")
     with RecordStore.open(_database(db), create=False) as store:
         record = store.qa_run(run)
         acks = store.qa_acknowledgements(run)
+    if suffix == ".pdf":
+        qa_pdf_report(record, out, acks)
+        console.print(f"report: {out}")
+        return
     body = qa_text_report(record, acks) if suffix == ".txt" else qa_html_report(record, acks)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(body, encoding="utf-8")
