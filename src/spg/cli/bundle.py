@@ -4,6 +4,11 @@
 :func:`spg.geometry.bundle.adjust.adjust_bundle` and prints the Appendix-A style report, or one JSON
 object with ``--json``; ``--report`` also writes the report to a file.
 
+``spg bundle --bal FILE [--json] [--out FILE]`` adjusts a "Bundle Adjustment in the Large" problem
+(:mod:`spg.formats.bal`, :func:`spg.geometry.bundle.bal_adjust.adjust_bal`), prints the initial
+and final cost, the RMS reprojection error, the iterations and the time, and writes the adjusted
+problem in BAL format with ``--out``.
+
 ``spg survey STATIONS OBSERVATIONS [--json] [--report FILE]`` reads the theodolite files
 (:mod:`spg.formats.survey`) and runs :func:`spg.geometry.survey.adjust_survey`.
 
@@ -38,12 +43,37 @@ def _write(path: Path, text: str) -> None:
 @app.command("bundle")
 def bundle_command(
     project: Annotated[
-        Path, typer.Argument(help="PROJECT.json: cameras, images, points, observations.")
-    ],
+        Path | None,
+        typer.Argument(help="PROJECT.json: cameras, images, points, observations."),
+    ] = None,
+    bal: Annotated[
+        Path | None,
+        typer.Option(
+            "--bal",
+            help="Adjust this 'Bundle Adjustment in the Large' problem file instead of a project.",
+            dir_okay=False,
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="With --bal: write the adjusted problem (BAL format) here.",
+            dir_okay=False,
+        ),
+    ] = None,
     json_output: ReportJsonOption = False,
     report: ReportOption = None,
 ) -> None:
     """Adjust a bundle of images with additional parameters (§2.2); exit 1 if not converged."""
+    if (project is None) == (bal is None):
+        raise InputError("give either PROJECT.json or --bal FILE (one of them)", field="PROJECT")
+    if bal is not None:
+        _bal(bal, out, json_output, report)
+        return
+    if out is not None:
+        raise InputError("--out writes a BAL problem: it needs --bal FILE", field="--out")
+    assert project is not None
     result = adjust_project(project)
     text = format_report(result, f"BUNDLE ADJUSTMENT {project.name}")
     if report is not None:
@@ -53,6 +83,21 @@ def bundle_command(
     else:
         console.print(text, end="", markup=False, highlight=False, soft_wrap=True)
     raise typer.Exit(0 if result.converged else 1)
+
+
+def _bal(path: Path, out: Path | None, json_output: bool, report: Path | None) -> None:
+    from spg.report.bal import bal_report, bal_to_json
+    from spg.workflow.core_tasks import adjust_bal_file
+
+    run = adjust_bal_file(path, out)
+    text = bal_report(run.result, run.seconds, path.name)
+    if report is not None:
+        _write(report, text)
+    if json_output:
+        emit_json(bal_to_json(run.result, run.seconds, str(path)))
+    else:
+        console.print(text, end="", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(0 if run.result.converged else 1)
 
 
 @app.command("survey")

@@ -21,6 +21,7 @@ from spg.formats.calibration import load_calibration, save_calibration
 from spg.formats.points import PointTable, match_ids, read_points
 from spg.formats.survey import read_observations, read_stations
 from spg.geometry.bundle.adjust import adjust_bundle
+from spg.geometry.bundle.bal_adjust import BALResult
 from spg.geometry.bundle.result import BundleResult
 from spg.geometry.camera import ProjectiveCamera
 from spg.geometry.control_check import ControlCheck, check_against_control
@@ -270,6 +271,32 @@ def adjust_project(project: Path) -> BundleResult:
     """Read a PROJECT.json file and adjust its bundle (§2.2)."""
     problem, options = read_project(project)
     return adjust_bundle(problem, options)
+
+
+@dataclass(frozen=True)
+class BALRun:
+    """A BAL file adjusted: the result and the seconds the adjustment took (reading excluded)."""
+
+    result: BALResult
+    seconds: float
+
+
+def adjust_bal_file(path: Path, out: Path | None = None) -> BALRun:
+    """Read a BAL file, adjust it (:func:`~spg.geometry.bundle.bal_adjust.adjust_bal`) and write
+    the adjusted problem in BAL format to ``out`` when given.
+    """
+    import time
+
+    from spg.formats.bal import read_bal, write_bal
+    from spg.geometry.bundle.bal_adjust import adjust_bal
+
+    problem = read_bal(path)
+    start = time.perf_counter()
+    result = adjust_bal(problem)
+    seconds = time.perf_counter() - start
+    if out is not None:
+        write_bal(out, result.problem)
+    return BALRun(result, seconds)
 
 
 def survey_files(

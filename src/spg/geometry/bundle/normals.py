@@ -18,6 +18,14 @@ memory grows linearly with the number of observations.  With ``V_i = L_i·L_iᵀ
 points as a dense rank-update (BLAS ``syrk``), so the work is linear in the number of points and
 quadratic in the number of camera-side unknowns, and the transient memory is one chunk.
 
+Where the reduced system is sparse — each point seen by few images, each image with few unknowns
+of its own, as in a BAL problem — the dense chunks are mostly zeros, and ``S`` is accumulated
+from *pairs of observations of one point* instead: ``Y_o·Y_o'ᵀ`` belongs to the rows of image
+``o`` and the columns of image ``o'``, so the blocks are summed per pair of images (sorted once,
+``np.add.reduceat``) and only those sums are scattered into ``S``.  :func:`reduction_plan`
+chooses between the two from their operation counts (``Σ nᵢ²·k²`` against ``C²·3M``); both give
+the same ``S`` to rounding.
+
 Fixed point coordinates have their design-matrix columns zeroed and a unit diagonal in ``V``,
 which is the same as deleting them (§2.2.1, last paragraph); fixed camera-side parameters are not
 unknowns at all.
@@ -35,15 +43,128 @@ from spg.geometry.validate import FloatArray
 __all__ = [
     "NormalBlocks",
     "ReducedSolution",
+    "ReductionPlan",
     "SPDFactor",
     "dense_chunk",
     "factor_spd",
     "point_chunks",
+    "reduction_plan",
     "solve_reduced",
 ]
 
 # Floats in one dense chunk of Y (8 MB): wide enough for BLAS to run at full speed.
 _CHUNK_FLOATS = 1_000_000
+# Floats of pair blocks k×k computed at once on the pair path (16 MB).
+_PAIR_FLOATS = 2_000_000
+# A multiply-add of a dense BLAS syrk costs about this many times less than one of the pair
+# path's small batched products with its reduction and scatter (measured on the 60-image network
+# and on problem-49-7776 with one BLAS thread).
+_PAIR_PENALTY = 8.0
+
+
+@dataclass(frozen=True)
+class _PairChunk:
+    first: np.ndarray  # (n,) observations, sorted by (group of first, group of second)
+    second: np.ndarray  # (n,)
+    starts: np.ndarray  # (g,) where each group pair begins in this chunk
+    index: np.ndarray  # (g, k, k) flat index into the padded (C + 1)² matrix
+
+
+@dataclass(frozen=True)
+class ReductionPlan:
+    """How ``Σ Y·Yᵀ`` is accumulated for one structure of observations (see the module notes).
+
+    Attributes
+    ----------
+    dense : bool
+        Dense chunks with BLAS ``syrk`` (``True``) or pairs of observations (``False``).
+    pairs : tuple
+        Chunks of observation pairs ``o < o'`` of one point (pair path only).
+    singles : tuple
+        Chunks of the observations themselves, ``o = o'`` (pair path only).
+    """
+
+    dense: bool
+    pairs: tuple[_PairChunk, ...] = ()
+    singles: tuple[_PairChunk, ...] = ()
+
+
+def _chunks(
+    first: np.ndarray,
+    second: np.ndarray,
+    key_first: np.ndarray,
+    key_second: np.ndarray,
+    group_G: np.ndarray,
+    n_groups: int,
+    n_camera: int,
+) -> tuple[_PairChunk, ...]:
+    """Sort pairs by their group pair and cut them into chunks with their reduction indices."""
+    key = key_first * n_groups + key_second
+    order = np.argsort(key, kind="stable")
+    first, second, key = first[order], second[order], key[order]
+    k = group_G.shape[1]
+    per = max(1, _PAIR_FLOATS // (k * k))
+    out = []
+    for a in range(0, len(key), per):
+        kc = key[a : a + per]
+        starts = np.flatnonzero(np.r_[True, kc[1:] != kc[:-1]])
+        ga, gb = np.divmod(kc[starts], n_groups)
+        index = group_G[ga][:, :, None] * (n_camera + 1) + group_G[gb][:, None, :]
+        out.append(_PairChunk(first[a : a + per], second[a : a + per], starts, index))
+    return tuple(out)
+
+
+def reduction_plan(
+    ptr: np.ndarray, G: np.ndarray, group: np.ndarray, n_camera: int
+) -> ReductionPlan:
+    """Choose and prepare the accumulation of the reduced matrix for one observation structure.
+
+    Parameters
+    ----------
+    ptr : (M + 1,) ndarray of int
+        Observations of point ``i`` are ``ptr[i]:ptr[i + 1]``.
+    G : (N, k) ndarray of int
+        Camera-side rows of each observation (``n_camera`` = not an unknown).
+    group : (N,) ndarray of int
+        The image of each observation: observations of one image share their rows ``G``.
+    n_camera : int
+        Number of camera-side unknowns ``C``.
+
+    Returns
+    -------
+    ReductionPlan
+    """
+    counts = np.diff(ptr)
+    n_obs, k = G.shape
+    pair_cost = float(np.sum(counts * (counts + 1) // 2)) * k * k * _PAIR_PENALTY
+    dense_cost = 0.5 * n_camera * n_camera * 3.0 * len(counts)
+    if n_obs == 0 or n_camera == 0 or pair_cost >= dense_cost:
+        return ReductionPlan(True)
+    n_groups = int(group.max()) + 1
+    group_G = np.full((n_groups, k), n_camera, dtype=np.int64)
+    group_G[group] = G
+    if not np.array_equal(group_G[group], G):
+        raise ValueError("observations of one group must share their camera-side rows")
+    point = np.repeat(np.arange(len(counts)), counts)
+    obs = np.arange(n_obs)
+    later = counts[point] - 1 - (obs - ptr[point])  # observations after o of the same point
+    first = np.repeat(obs, later)
+    offset = np.arange(len(first)) - np.repeat(np.cumsum(later) - later, later)
+    second = first + 1 + offset
+    pairs = _chunks(first, second, group[first], group[second], group_G, n_groups, n_camera)
+    singles = _chunks(obs, obs, group, group, group_G, n_groups, n_camera)
+    return ReductionPlan(False, pairs, singles)
+
+
+def _pair_sum(Y: FloatArray, chunks: tuple[_PairChunk, ...], n_camera: int) -> FloatArray:
+    """``Σ Y_o·Y_o'ᵀ`` over the chunks' pairs, scattered into a padded ``(C + 1)²`` matrix."""
+    size = (n_camera + 1) * (n_camera + 1)
+    acc = np.zeros(size)
+    for ch in chunks:
+        B = np.matmul(Y[ch.first], Y[ch.second].transpose(0, 2, 1))
+        Bs = np.add.reduceat(B, ch.starts, axis=0)
+        acc += np.bincount(ch.index.ravel(), weights=Bs.ravel(), minlength=size)
+    return acc.reshape(n_camera + 1, n_camera + 1)
 
 
 @dataclass(frozen=True)
@@ -68,6 +189,8 @@ class NormalBlocks:
         Observations of point ``i`` are ``ptr[i]:ptr[i + 1]`` (observations sorted by point).
     obs_point : (N,) ndarray of int
         Point of each observation.
+    plan : ReductionPlan, optional
+        How to accumulate the reduced matrix (dense chunks when not given).
     """
 
     V: FloatArray
@@ -78,6 +201,7 @@ class NormalBlocks:
     G: np.ndarray
     ptr: np.ndarray
     obs_point: np.ndarray
+    plan: ReductionPlan | None = None
 
     @property
     def n_camera(self) -> int:
@@ -259,16 +383,24 @@ def solve_reduced(blocks: NormalBlocks, lam: float) -> ReducedSolution:
     if lam > 0.0:
         S[np.diag_indices(C)] *= 1.0 + lam
     rhs = blocks.bc.copy()
-    from scipy.linalg.blas import dsyrk  # SciPy only when a bundle is adjusted
+    plan = blocks.plan
+    if plan is not None and not plan.dense:
+        A = _pair_sum(Y, plan.pairs, C)
+        D = _pair_sum(Y, plan.singles, C)
+        S -= (D + A + A.T)[:C, :C]
+        g = np.einsum("nkj,nj->nk", Y, z[pt])
+        rhs -= np.bincount(blocks.G.ravel(), weights=g.ravel(), minlength=C + 1)[:C]
+    else:
+        from scipy.linalg.blas import dsyrk  # SciPy only when a bundle is adjusted
 
-    upper = np.zeros((C, C), order="F")
-    for lo, hi in point_chunks(V.shape[0], C):
-        a, b = blocks.ptr[lo], blocks.ptr[hi]
-        Yd = dense_chunk(Y[a:b], blocks.G[a:b], pt[a:b], lo, hi, C)
-        upper = dsyrk(1.0, Yd, beta=1.0, c=upper, overwrite_c=True)
-        rhs -= Yd @ z[lo:hi].ravel()
-    upper = np.triu(upper)
-    S -= upper + np.triu(upper, 1).T
+        upper = np.zeros((C, C), order="F")
+        for lo, hi in point_chunks(V.shape[0], C):
+            a, b = blocks.ptr[lo], blocks.ptr[hi]
+            Yd = dense_chunk(Y[a:b], blocks.G[a:b], pt[a:b], lo, hi, C)
+            upper = dsyrk(1.0, Yd, beta=1.0, c=upper, overwrite_c=True)
+            rhs -= Yd @ z[lo:hi].ravel()
+        upper = np.triu(upper)
+        S -= upper + np.triu(upper, 1).T
     factor = factor_spd(S)
     dc = factor.solve(rhs)
     dc_pad = np.append(dc, 0.0)
