@@ -327,3 +327,63 @@ def test_survey_with_control_targets(capsys, tmp_path):
     assert code == 0, out.err
     res = json.loads(out.out)
     assert len(res["targets"]) == 36 and "12" not in res["targets"]
+
+
+def _bal_file(tmp_path, seed=3):
+    from spg.formats.bal import write_bal
+    from spg.geometry.bundle.synthesis import synthetic_bal
+
+    net = synthetic_bal(np.random.default_rng(seed), n_cameras=5, n_points=40, noise=0.3)
+    path = tmp_path / "problem.txt"
+    write_bal(path, net.problem)
+    return path
+
+
+def test_bal_json_report_and_out_file(capsys, tmp_path):
+    from spg.formats.bal import read_bal
+    from spg.geometry.bundle.bal_adjust import bal_cost
+
+    path = _bal_file(tmp_path)
+    out = tmp_path / "adjusted.txt"
+    code = main(["bundle", "--bal", str(path), "--json", "--out", str(out)])
+    res = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert res["converged"] is True
+    assert {"initial_cost", "final_cost", "rms_px", "iterations", "seconds"} <= set(res)
+    assert (res["cameras"], res["points"]) == (5, 40)
+    assert res["final_cost"] < res["initial_cost"]
+    adjusted = read_bal(out)
+    assert bal_cost(adjusted) == pytest.approx(res["final_cost"], rel=1e-12)
+    assert res["rms_px"] == pytest.approx(math.sqrt(res["final_cost"] / res["observations"]))
+    code = main(["bundle", "--bal", str(path), "--report", str(tmp_path / "r.txt")])
+    text = capsys.readouterr().out
+    assert code == 0 and "final cost" in text and "RMS reprojection" in text
+    assert (tmp_path / "r.txt").read_text() == text
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        ([], "give either PROJECT.json or --bal FILE"),
+        (["PROJECT.json", "--bal", "x.txt"], "give either PROJECT.json or --bal FILE"),
+        (["PROJECT.json", "--out", "x.txt"], "--out writes a BAL problem: it needs --bal"),
+        (["--bal", "missing.txt"], "missing.txt: no such file"),
+    ],
+)
+def test_bal_usage_errors_are_one_line(capsys, tmp_path, monkeypatch, args, match):
+    monkeypatch.chdir(tmp_path)
+    code = main(["bundle", *args])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("spg: error: ") and match in err and err.count("\n") == 1
+
+
+def test_a_bad_bal_file_names_the_line(capsys, tmp_path):
+    path = _bal_file(tmp_path)
+    lines = path.read_text().splitlines()
+    lines[3] = "0 99 1.0 2.0"
+    path.write_text("\n".join(lines) + "\n")
+    code = main(["bundle", "--bal", str(path)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "problem.txt, line 4: field 2: point index 99 is outside 0 … 39" in err

@@ -1,6 +1,7 @@
 """Synthetic bundle networks with known truth, for tests and benchmarks.
 
-A cloud of object points inside a cube is photographed by convergent images on a ring around it;
+A cloud of object points inside a cube is photographed by convergent images on a ring around it
+(:func:`synthetic_network`; :func:`synthetic_bal` does the same with BAL cameras);
 the observations are the exact projections (additional parameters applied, Eq. 2.48-2.49) plus
 optional Gaussian noise, and the provisional values are the truth plus random perturbations.  The
 random generator is passed in, so every network is reproducible.
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spg.geometry.bundle.bal import BALProblem, project
 from spg.geometry.bundle.model import (
     INTERIOR_NAMES,
     AdditionalParameters,
@@ -28,9 +30,10 @@ from spg.geometry.bundle.problem import (
     PointSet,
 )
 from spg.geometry.camera import Exterior
+from spg.geometry.rotation import axis_angle_from_matrix
 from spg.geometry.validate import FloatArray
 
-__all__ = ["SyntheticNetwork", "synthetic_network"]
+__all__ = ["SyntheticBAL", "SyntheticNetwork", "synthetic_bal", "synthetic_network"]
 
 
 @dataclass(frozen=True)
@@ -157,3 +160,72 @@ def synthetic_network(
     points = PointSet([f"P{i + 1}" for i in range(n_points)], prov_pts, fixed)
     problem = BundleProblem((camera,), images, points, ObservationSet(img_idx, pt_idx, xy))
     return SyntheticNetwork(problem, pts, ext, interior, noise)
+
+
+@dataclass(frozen=True)
+class SyntheticBAL:
+    """A BAL problem (start values = truth + perturbations) and the truth it was made from."""
+
+    problem: BALProblem
+    cameras: FloatArray
+    points: FloatArray
+
+
+def synthetic_bal(
+    rng: np.random.Generator,
+    *,
+    n_cameras: int = 6,
+    n_points: int = 60,
+    visibility: float = 0.7,
+    noise: float = 0.0,
+    perturb: tuple[float, float, float] = (0.02, 0.02, 0.01),
+) -> SyntheticBAL:
+    """A ring of BAL cameras (:mod:`spg.geometry.bundle.bal`) around a cloud of points.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    n_cameras, n_points : int
+    visibility : float
+        Probability that a camera sees a point (every point keeps at least two cameras).
+    noise : float
+        Standard deviation of the image noise, pixels.
+    perturb : (float, float, float)
+        Relative standard deviations of the start values: points and translations (of the
+        cloud's size), rotations (radians) and the focal length (of itself); ``k1``, ``k2``
+        start at zero.
+
+    Returns
+    -------
+    SyntheticBAL
+    """
+    pts = rng.uniform(-1.0, 1.0, (n_points, 3))
+    cams = np.empty((n_cameras, 9))
+    for j in range(n_cameras):
+        az = 2 * np.pi * j / n_cameras
+        centre = 6.0 * np.array([np.sin(az), 0.3 * np.cos(3 * az), np.cos(az)])
+        z_axis = centre / np.linalg.norm(centre)  # a BAL camera looks down its −z axis
+        x_axis = np.cross([0.0, 1.0, 0.0], z_axis)
+        x_axis /= np.linalg.norm(x_axis)
+        R = np.vstack([x_axis, np.cross(z_axis, x_axis), z_axis])
+        cams[j, :3] = axis_angle_from_matrix(R)
+        cams[j, 3:6] = -R @ centre
+        cams[j, 6] = rng.uniform(500.0, 900.0)
+        cams[j, 7] = rng.normal(0.0, 0.05)
+        cams[j, 8] = rng.normal(0.0, 0.01)
+    seen = rng.random((n_cameras, n_points)) < visibility
+    for i in np.flatnonzero(seen.sum(axis=0) < 2):
+        seen[rng.choice(n_cameras, 2, replace=False), i] = True
+    cam_idx, pt_idx = np.nonzero(seen)
+    xy = project(cams, pts, cam_idx, pt_idx, jacobian=False).pixel
+    if noise > 0:
+        xy = xy + rng.normal(0.0, noise, xy.shape)
+    p_pts, p_rot, p_f = perturb
+    start_c = cams.copy()
+    start_c[:, :3] += rng.normal(0.0, p_rot, (n_cameras, 3))
+    start_c[:, 3:6] += rng.normal(0.0, p_pts, (n_cameras, 3))
+    start_c[:, 6] *= 1.0 + rng.normal(0.0, p_f, n_cameras)
+    start_c[:, 7:] = 0.0
+    start_p = pts + rng.normal(0.0, p_pts, pts.shape)
+    problem = BALProblem(cam_idx, pt_idx, xy, start_c, start_p)
+    return SyntheticBAL(problem, cams, pts)
