@@ -147,7 +147,7 @@ def test_bad_input_names_the_line(text, line, match):
 
 def test_an_unobserved_point_is_refused():
     text = _edit(5, "1 1 7 8")  # point 2 no longer observed
-    with pytest.raises(InputError, match="point 2 .* no observation"):
+    with pytest.raises(InputError, match=r"point 2 .* no observation"):
         parse_bal(text, "bad.txt")
 
 

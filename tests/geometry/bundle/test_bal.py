@@ -138,7 +138,7 @@ def test_an_unobserved_camera_or_point_is_refused():
         p.camera_index, p.point_index, p.observations,
         np.vstack([p.cameras, p.cameras[:1]]), p.points,
     )  # fmt: skip
-    with pytest.raises(DegenerateGeometry, match="camera 4 .* no observations"):
+    with pytest.raises(DegenerateGeometry, match=r"camera 4 .* no observations"):
         adjust_bal(extra)
 
 
