@@ -15,8 +15,24 @@ spread of the wall times, the ratio SciPy/SPG, the largest coordinate difference
 solutions relative to the network's extent.  A sweep over 1,000 … 10,000 points then records
 SPG's peak traced memory (tracemalloc), which must grow linearly with the number of points.
 
+Two further cases (issue 15), each chosen by its option:
+
+* ``--bal``: the BAL problem-49-7776 (``../shared/data/external/bal``, read in place) from its
+  published start, SPG (:func:`spg.geometry.bundle.bal_adjust.adjust_bal`: Levenberg-Marquardt on
+  the partitioned normals) against ``scipy.optimize.least_squares`` formulated as SciPy's
+  bundle-adjustment cookbook does it (the same camera model written with numpy, ``trf``,
+  ``jac_sparsity``, ``x_scale="jac"``, ``ftol=1e-4``), in the same run: final costs (½Σr²), RMS,
+  median and spread of SPG's time, SciPy's time (one solve: about 3 minutes; ``--skip-scipy``
+  leaves it out) and the ratio.
+* ``--network60``: the 60-image, 26,000-point self-calibration network (Brown's lens model, eight
+  interior parameters free, each point in a random 20 % of the images): SPG's full adjustment
+  (covariance and snooping) and solve only, median and spread.  No peer is run for it (SciPy's
+  formulation above has no shared interior unknowns); its goal is absolute, ≤ 10 s.
+
     uv run --frozen python benchmarks/bench_bundle.py            # all sizes (a few minutes)
     uv run --frozen python benchmarks/bench_bundle.py --sizes thesis 1000 --json out.json
+    uv run --frozen python benchmarks/bench_bundle.py --sizes --memory --bal --network60
+    uv run --frozen python benchmarks/bench_bundle.py --sizes --memory --bal --skip-scipy
 """
 
 from __future__ import annotations
@@ -28,14 +44,18 @@ import platform
 import statistics
 import time
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 import scipy
 import scipy.sparse
 from scipy.optimize import least_squares
 
+from spg.formats.bal import read_bal
 from spg.geometry.bundle.adjust import adjust_bundle
-from spg.geometry.bundle.model import corrected
+from spg.geometry.bundle.bal import BALProblem
+from spg.geometry.bundle.bal_adjust import adjust_bal, bal_cost
+from spg.geometry.bundle.model import AdditionalParameters, corrected
 from spg.geometry.bundle.problem import BundleOptions
 from spg.geometry.bundle.synthesis import SyntheticNetwork, synthetic_network
 from spg.geometry.rotation import axis_angle_from_matrix, matrix_from_angles
@@ -202,9 +222,135 @@ def memory_sweep(points: list[int]) -> list[dict[str, float]]:
     return out
 
 
+BAL_FILE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "external" / "bal"
+BAL_FILE = BAL_FILE / "problem-49-7776-pre.txt"
+
+
+class CookbookBAL:
+    """SciPy's bundle-adjustment cookbook formulation of a BAL problem (the peer).
+
+    One flat vector (9 per camera, then 3 per point), residuals of the BAL camera model written
+    with numpy (rotation by Rodrigues' formula applied to the points), and the Jacobian's sparsity
+    pattern (each residual row depends on its camera's 9 and its point's 3 columns), for
+    ``least_squares(method="trf", jac_sparsity=…, x_scale="jac", ftol=1e-4)``.
+    """
+
+    def __init__(self, problem: BALProblem) -> None:
+        self.n_cam, self.n_pt = problem.n_cameras, problem.n_points
+        self.cam, self.pt = problem.camera_index, problem.point_index
+        self.obs = problem.observations
+        self.x0 = np.concatenate([problem.cameras.ravel(), problem.points.ravel()])
+
+    @staticmethod
+    def _rotate(X: np.ndarray, w: np.ndarray) -> np.ndarray:
+        theta = np.linalg.norm(w, axis=1)[:, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            k = np.nan_to_num(w / theta)
+        cos, sin = np.cos(theta), np.sin(theta)
+        along = np.sum(X * k, axis=1)[:, None]
+        return cos * X + sin * np.cross(k, X) + along * (1.0 - cos) * k
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        cams = x[: 9 * self.n_cam].reshape(self.n_cam, 9)[self.cam]
+        X = x[9 * self.n_cam :].reshape(self.n_pt, 3)[self.pt]
+        P = self._rotate(X, cams[:, :3]) + cams[:, 3:6]
+        p = -P[:, :2] / P[:, 2, None]
+        n = np.sum(p * p, axis=1)
+        r = 1.0 + cams[:, 7] * n + cams[:, 8] * n * n
+        return ((r * cams[:, 6])[:, None] * p - self.obs).ravel()
+
+    def sparsity(self) -> scipy.sparse.csr_matrix:
+        n = len(self.cam)
+        rows = np.repeat(np.arange(2 * n), 12)
+        cam_cols = 9 * self.cam[:, None] + np.arange(9)[None, :]
+        pt_cols = 9 * self.n_cam + 3 * self.pt[:, None] + np.arange(3)[None, :]
+        cols = np.repeat(np.hstack([cam_cols, pt_cols]), 2, axis=0).ravel()
+        shape = (2 * n, self.x0.size)
+        return scipy.sparse.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape)
+
+
+def run_bal(path: Path, repeat: int, skip_scipy: bool) -> dict[str, object]:
+    """SPG against the cookbook's least_squares on one BAL file, from the same start."""
+    problem = read_bal(path)
+    start = bal_cost(problem)
+    adjust_bal(problem)  # warm-up (lazy imports)
+    t_spg, res = _timed(lambda: adjust_bal(problem), repeat)
+    out: dict[str, object] = {
+        "file": path.name,
+        "cameras": problem.n_cameras,
+        "points": problem.n_points,
+        "observations": len(problem.camera_index),
+        "initial_cost": start,
+        "spg": _summary(t_spg),
+        "spg_final_cost": res.final_cost,  # type: ignore[attr-defined]
+        "spg_rms_px": res.rms,  # type: ignore[attr-defined]
+        "spg_iterations": res.iterations,  # type: ignore[attr-defined]
+    }
+    if skip_scipy:
+        return out
+    peer = CookbookBAL(problem)
+    pattern = peer.sparsity()
+    assert abs(0.5 * float(np.sum(peer.residuals(peer.x0) ** 2)) - start) <= 1e-9 * start
+    t_scipy, sol = _timed(
+        lambda: least_squares(
+            peer.residuals, peer.x0, jac_sparsity=pattern, x_scale="jac", ftol=1e-4, method="trf"
+        ),
+        1,
+    )
+    out.update(
+        scipy=_summary(t_scipy),
+        scipy_final_cost=float(sol.cost),  # type: ignore[attr-defined]
+        scipy_rms_px=float(np.sqrt(2.0 * sol.cost / sol.fun.size)),  # type: ignore[attr-defined]
+        scipy_nfev=int(sol.nfev),  # type: ignore[attr-defined]
+        ratio_scipy_over_spg=statistics.median(t_scipy) / statistics.median(t_spg),
+    )
+    return out
+
+
+def network60_problem():  # type: ignore[no-untyped-def]
+    """The 60-image, 26,000-point self-calibration network of issue 15 (seeded)."""
+    return synthetic_network(
+        np.random.default_rng(60),
+        n_points=26_000,
+        n_images=60,
+        visibility=0.2,
+        model=AdditionalParameters.BROWN,
+        truth={"xp": 0.05, "yp": -0.03, "k1": 1e-4, "k2": -1e-7},
+        free_interior=("c", "xp", "yp", "k1", "k2", "k3", "p1", "p2"),
+        noise=NOISE,
+    ).problem
+
+
+def run_network60(repeat: int) -> dict[str, object]:
+    """SPG's full adjustment and solve of the 60-image network, median and spread."""
+    problem = network60_problem()
+    opts = BundleOptions(image_std=NOISE)
+    t0 = time.process_time()
+    res = adjust_bundle(problem, opts)  # also the warm-up
+    cpu_first = time.process_time() - t0
+    t_full, res = _timed(lambda: adjust_bundle(problem, opts), repeat)
+    opts_solve = BundleOptions(image_std=NOISE, covariance=False)
+    t_solve, _ = _timed(lambda: adjust_bundle(problem, opts_solve), repeat)
+    return {
+        "observations": len(problem.observations),
+        "unknowns": res.dof,  # type: ignore[attr-defined]
+        "spg_full": _summary(t_full),
+        "spg_solve": _summary(t_solve),
+        "cpu_first_run_s": cpu_first,
+        "iterations": res.iterations,  # type: ignore[attr-defined]
+        "sigma0": res.sigma0,  # type: ignore[attr-defined]
+        "converged": res.converged,  # type: ignore[attr-defined]
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES))
+    ap.add_argument("--sizes", nargs="*", default=list(SIZES), choices=list(SIZES))
+    ap.add_argument("--bal", action="store_true", help="run BAL problem-49-7776 against SciPy")
+    ap.add_argument("--bal-file", type=Path, default=BAL_FILE, help="another BAL file")
+    ap.add_argument("--bal-repeat", type=int, default=3, help="SPG runs of the BAL problem")
+    ap.add_argument("--skip-scipy", action="store_true", help="--bal without SciPy's solve")
+    ap.add_argument("--network60", action="store_true", help="run the 60-image network")
     ap.add_argument(
         "--memory",
         nargs="*",
@@ -258,17 +404,57 @@ def main() -> None:
                 f"peak memory = {icpt:.1f} MB + {slope * 1024:.2f} kB per observation "
                 f"(largest deviation from the line {worst:.1%}): linear in points"
             )
-    ok = all(
-        r["relative_difference"] <= 1e-6 and r["ratio_scipy_over_spg_solve"] > 1  # type: ignore[operator]
-        for r in results
-    )
-    print(
-        "SPG reaches SciPy's solution to 1e-6 and solves faster at every size:",
-        "yes" if ok else "NO",
-    )
+    if results:
+        ok = all(
+            r["relative_difference"] <= 1e-6 and r["ratio_scipy_over_spg_solve"] > 1  # type: ignore[operator]
+            for r in results
+        )
+        print(
+            "SPG reaches SciPy's solution to 1e-6 and solves faster at every size:",
+            "yes" if ok else "NO",
+        )
+    bal = run_bal(args.bal_file, args.bal_repeat, args.skip_scipy) if args.bal else None
+    if bal is not None:
+        sp = bal["spg"]
+        print(
+            f"BAL {bal['file']}: {bal['cameras']} cameras, {bal['points']} points, "
+            f"{bal['observations']} observations, initial cost {bal['initial_cost']:.6e}"
+        )
+        print(
+            f"  SPG   final cost {bal['spg_final_cost']:.6e}, RMS {bal['spg_rms_px']:.4f} px, "
+            f"{bal['spg_iterations']} iterations, {sp['median_s']:.2f} s "  # type: ignore[index]
+            f"[{sp['min_s']:.2f}-{sp['max_s']:.2f}] over {sp['runs']} runs"  # type: ignore[index]
+        )
+        if "scipy" in bal:
+            print(
+                f"  SciPy final cost {bal['scipy_final_cost']:.6e}, RMS "
+                f"{bal['scipy_rms_px']:.4f} px, {bal['scipy_nfev']} evaluations, "
+                f"{bal['scipy']['median_s']:.2f} s (one run)"  # type: ignore[index]
+            )
+            better = bal["spg_final_cost"] <= bal["scipy_final_cost"]  # type: ignore[operator]
+            ratio = bal["ratio_scipy_over_spg"]
+            print(
+                f"  ratio SciPy/SPG {ratio:.1f}; SPG's cost <= SciPy's: {'yes' if better else 'NO'}"
+                f"; >= 10x faster: {'yes' if ratio >= 10 else 'NO'}"  # type: ignore[operator]
+            )
+    net60 = run_network60(3) if args.network60 else None
+    if net60 is not None:
+        f, s_ = net60["spg_full"], net60["spg_solve"]
+        print(
+            f"60-image network: {net60['observations']} observations, {net60['iterations']} "
+            f"iterations, converged {net60['converged']}; full {f['median_s']:.2f} s "  # type: ignore[index]
+            f"[{f['min_s']:.2f}-{f['max_s']:.2f}], solve {s_['median_s']:.2f} s "  # type: ignore[index]
+            f"[{s_['min_s']:.2f}-{s_['max_s']:.2f}] over {f['runs']} runs; first run "  # type: ignore[index]
+            f"{net60['cpu_first_run_s']:.2f} s CPU; goal <= 10 s: "
+            f"{'yes' if f['median_s'] <= 10 else 'NO'}"  # type: ignore[index]
+        )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"meta": meta, "results": results, "memory": sweep}, fh, indent=2)
+            json.dump(
+                {"meta": meta, "results": results, "memory": sweep, "bal": bal, "network60": net60},
+                fh,
+                indent=2,
+            )
 
 
 if __name__ == "__main__":

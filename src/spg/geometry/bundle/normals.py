@@ -22,7 +22,7 @@ Where the reduced system is sparse — each point seen by few images, each image
 of its own, as in a BAL problem — the dense chunks are mostly zeros, and ``S`` is accumulated
 from *pairs of observations of one point* instead: ``Y_o·Y_o'ᵀ`` belongs to the rows of image
 ``o`` and the columns of image ``o'``, so the blocks are summed per pair of images (sorted once,
-``np.add.reduceat``) and only those sums are scattered into ``S``.  :func:`reduction_plan`
+a sparse summing matrix) and only those sums are scattered into ``S``.  :func:`reduction_plan`
 chooses between the two from their operation counts (``Σ nᵢ²·k²`` against ``C²·3M``); both give
 the same ``S`` to rounding.
 
@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -66,7 +67,7 @@ _PAIR_PENALTY = 8.0
 class _PairChunk:
     first: np.ndarray  # (n,) observations, sorted by (group of first, group of second)
     second: np.ndarray  # (n,)
-    starts: np.ndarray  # (g,) where each group pair begins in this chunk
+    summing: Any  # (g, n) scipy.sparse CSR of ones: the sum of each group pair's blocks
     index: np.ndarray  # (g, k, k) flat index into the padded (C + 1)² matrix
 
 
@@ -102,15 +103,20 @@ def _chunks(
     key = key_first * n_groups + key_second
     order = np.argsort(key, kind="stable")
     first, second, key = first[order], second[order], key[order]
+    from scipy.sparse import csr_matrix  # SciPy only when a bundle is adjusted
+
     k = group_G.shape[1]
     per = max(1, _PAIR_FLOATS // (k * k))
     out = []
     for a in range(0, len(key), per):
         kc = key[a : a + per]
-        starts = np.flatnonzero(np.r_[True, kc[1:] != kc[:-1]])
+        n = len(kc)
+        new_group = np.r_[True, kc[1:] != kc[:-1]]
+        starts = np.flatnonzero(new_group)
         ga, gb = np.divmod(kc[starts], n_groups)
         index = group_G[ga][:, :, None] * (n_camera + 1) + group_G[gb][:, None, :]
-        out.append(_PairChunk(first[a : a + per], second[a : a + per], starts, index))
+        summing = csr_matrix((np.ones(n), np.arange(n), np.r_[starts, n]), shape=(len(starts), n))
+        out.append(_PairChunk(first[a : a + per], second[a : a + per], summing, index))
     return tuple(out)
 
 
@@ -160,9 +166,12 @@ def _pair_sum(Y: FloatArray, chunks: tuple[_PairChunk, ...], n_camera: int) -> F
     """``Σ Y_o·Y_o'ᵀ`` over the chunks' pairs, scattered into a padded ``(C + 1)²`` matrix."""
     size = (n_camera + 1) * (n_camera + 1)
     acc = np.zeros(size)
+    k = Y.shape[1]
     for ch in chunks:
-        B = np.matmul(Y[ch.first], Y[ch.second].transpose(0, 2, 1))
-        Bs = np.add.reduceat(B, ch.starts, axis=0)
+        B = np.matmul(
+            np.take(Y, ch.first, axis=0), np.take(Y, ch.second, axis=0).transpose(0, 2, 1)
+        )
+        Bs = ch.summing @ B.reshape(len(B), k * k)  # one sum per pair of groups
         acc += np.bincount(ch.index.ravel(), weights=Bs.ravel(), minlength=size)
     return acc.reshape(n_camera + 1, n_camera + 1)
 
@@ -373,7 +382,7 @@ def solve_reduced(blocks: NormalBlocks, lam: float) -> ReducedSolution:
         V = V + lam * np.einsum("mij,ij->mij", V, np.eye(3))
     Linv = _block_cholesky_inverse(V)
     pt = blocks.obs_point
-    Y = np.einsum("nki,nji->nkj", blocks.W, Linv[pt])  # W_o·L⁻ᵀ
+    Y = np.matmul(blocks.W, Linv[pt].transpose(0, 2, 1))  # W_o·L⁻ᵀ
     z = np.einsum("mij,mj->mi", Linv, blocks.bp)  # L⁻¹·c̈
     C = blocks.n_camera
     if C == 0:
