@@ -134,29 +134,37 @@ def _blocks(layout: Layout, state: State, lin: _Linear) -> NormalBlocks:
     C = layout.n_camera
     ptr = layout.ptr
     Jp, Jc, e_w = lin.Jp, lin.Jc, lin.e_w
-    V = np.add.reduceat(np.einsum("nri,nrj->nij", Jp, Jp), ptr[:-1], axis=0)
-    bp = -np.add.reduceat(np.einsum("nri,nr->ni", Jp, e_w), ptr[:-1], axis=0)
+    JpT = Jp.transpose(0, 2, 1)
+    V = np.add.reduceat(np.matmul(JpT, Jp), ptr[:-1], axis=0)
+    bp = -np.add.reduceat(np.matmul(JpT, e_w[:, :, None])[:, :, 0], ptr[:-1], axis=0)
     diag = np.einsum("mii->mi", V)  # a writable view of the diagonals
     diag += np.where(layout.point_fixed, 1.0, layout.point_w)
     bp -= layout.point_w * (state.points - layout.point_prior)
-    W = np.einsum("nrk,nri->nki", Jc, Jp)
-    G = layout.G
-    U = np.zeros((C + 1) * (C + 1))
-    bc = np.zeros(C + 1)
-    for a in range(0, len(G), _OBS_CHUNK):
-        Jc_c, G_c = Jc[a : a + _OBS_CHUNK], G[a : a + _OBS_CHUNK]
-        Uo = np.einsum("nra,nrb->nab", Jc_c, Jc_c)
-        flat = G_c[:, :, None] * (C + 1) + G_c[:, None, :]
-        U += np.bincount(flat.ravel(), weights=Uo.ravel(), minlength=U.size)
-        g = np.einsum("nrk,nr->nk", Jc_c, e_w[a : a + _OBS_CHUNK])
-        bc -= np.bincount(G_c.ravel(), weights=g.ravel(), minlength=C + 1)
+    JcT = Jc.transpose(0, 2, 1)
+    W = np.matmul(JcT, Jp)
+    # U and its right-hand side image by image (all observations of an image share their
+    # camera-side rows): one BLAS product over the image's stacked design-matrix rows, then one
+    # scatter per image.
+    k = Jc.shape[2]
+    by_image, bounds, image_G = layout.image_order()
+    Jc2 = Jc[by_image].reshape(-1, k)
+    e2 = e_w[by_image].reshape(-1)
+    U_img = np.empty((len(image_G), k, k))
+    g_img = np.empty((len(image_G), k))
+    for j in range(len(image_G)):
+        J = Jc2[2 * bounds[j] : 2 * bounds[j + 1]]
+        U_img[j] = J.T @ J
+        g_img[j] = J.T @ e2[2 * bounds[j] : 2 * bounds[j + 1]]
+    flat = image_G[:, :, None] * (C + 1) + image_G[:, None, :]
+    U = np.bincount(flat.ravel(), weights=U_img.ravel(), minlength=(C + 1) * (C + 1))
+    bc = -np.bincount(image_G.ravel(), weights=g_img.ravel(), minlength=C + 1)
     Um = U.reshape(C + 1, C + 1)[:C, :C].copy()
-    b = bc[:C].copy()
+    b_ = bc[:C].copy()
     if layout.prior_idx.size:
         Um[layout.prior_idx, layout.prior_idx] += layout.prior_w
         dv = layout.camera_values(state)[layout.prior_idx] - layout.prior_val
-        b[layout.prior_idx] -= layout.prior_w * dv
-    return NormalBlocks(V, bp, Um, b, W, G, ptr, layout.obs_point)
+        b_[layout.prior_idx] -= layout.prior_w * dv
+    return NormalBlocks(V, bp, Um, b_, W, layout.G, ptr, layout.obs_point, layout.plan())
 
 
 def _check_datum(
@@ -191,7 +199,7 @@ def _reduced_matrix(blocks: NormalBlocks) -> FloatArray:
     from spg.geometry.bundle.normals import _block_cholesky_inverse, dense_chunk, point_chunks
 
     Linv = _block_cholesky_inverse(blocks.V)
-    Y = np.einsum("nki,nji->nkj", blocks.W, Linv[blocks.obs_point])
+    Y = np.matmul(blocks.W, Linv[blocks.obs_point].transpose(0, 2, 1))
     S = blocks.U.copy()
     C = blocks.n_camera
     for lo, hi in point_chunks(blocks.V.shape[0], C):

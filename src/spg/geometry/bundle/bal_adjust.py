@@ -143,7 +143,7 @@ class _Structure:
                 )
         self.ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.by_cam = np.argsort(self.cam, kind="stable")  # every camera is observed
-        self.cam_starts = np.concatenate([[0], np.cumsum(cam_counts)[:-1]]).astype(np.int64)
+        self.cam_bounds = np.concatenate([[0], np.cumsum(cam_counts)]).astype(np.int64)
         self.C = 9 * n_cam
         self.G = 9 * self.cam[:, None] + np.arange(9)[None, :]
         self.plan = reduction_plan(self.ptr, self.G, self.cam, self.C)
@@ -157,16 +157,17 @@ class _Structure:
     def blocks(self, r: FloatArray, Jc: FloatArray, Jp: FloatArray) -> NormalBlocks:
         V = np.add.reduceat(np.matmul(Jp.transpose(0, 2, 1), Jp), self.ptr[:-1], axis=0)
         bp = -np.add.reduceat(np.einsum("nri,nr->ni", Jp, r), self.ptr[:-1], axis=0)
-        # U is block diagonal: one 9×9 block per camera, the sum over its observations.
-        Uo = np.matmul(Jc[self.by_cam].transpose(0, 2, 1), Jc[self.by_cam])  # (n, 9, 9)
+        # U is block diagonal: one 9×9 block per camera, one BLAS product over its stacked rows.
         n_cam = self.C // 9
+        Jc2 = Jc[self.by_cam].reshape(-1, 9)
+        r2 = r[self.by_cam].reshape(-1)
         U = np.zeros((self.C, self.C))
-        cams = np.arange(n_cam)
-        U.reshape(n_cam, 9, n_cam, 9)[cams, :, cams, :] = np.add.reduceat(
-            Uo, self.cam_starts, axis=0
-        )
-        g = np.einsum("nrk,nr->nk", Jc, r)
-        bc = -np.bincount(self.G.ravel(), weights=g.ravel(), minlength=self.C).astype(np.float64)
+        bc = np.empty(self.C)
+        b = self.cam_bounds
+        for j in range(n_cam):
+            J = Jc2[2 * b[j] : 2 * b[j + 1]]
+            U[9 * j : 9 * j + 9, 9 * j : 9 * j + 9] = J.T @ J
+            bc[9 * j : 9 * j + 9] = -(J.T @ r2[2 * b[j] : 2 * b[j + 1]])
         W = np.matmul(Jc.transpose(0, 2, 1), Jp)  # (n, 9, 3)
         return NormalBlocks(V, bp, U, bc, W, self.G, self.ptr, self.pt, self.plan)
 

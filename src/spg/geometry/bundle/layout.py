@@ -24,6 +24,7 @@ from spg.geometry.bundle.model import (
     continuous_angles,
     rotations_and_axes,
 )
+from spg.geometry.bundle.normals import ReductionPlan, reduction_plan
 from spg.geometry.bundle.problem import BundleOptions, BundleProblem
 from spg.geometry.rotation import angles_from_matrix, matrix_from_angles, matrix_from_axis_angle
 from spg.geometry.validate import FloatArray
@@ -204,6 +205,10 @@ class Layout:
         )
         gext = np.where(self.ext_index >= 0, self.ext_index, self.n_camera)
         self.G = np.concatenate([gext[self.obs_image], gint[self.obs_camera]], axis=1)
+        # Camera-side rows of each image's observations (the same for all of them).
+        self.image_G = np.concatenate([gext, gint[self.cam_of_image]], axis=1)
+        self._image_order: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._plan: ReductionPlan | None = None
 
         # --- point control -------------------------------------------------------------------
         act = self.active
@@ -223,6 +228,23 @@ class Layout:
                 f"{self.n_observations} observations cannot determine {self.n_unknowns} "
                 "unknowns (§2.2 (iv))"
             )
+
+    def image_order(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(by_image, bounds, image_G)``: the observations sorted by image, where each image's
+        run begins (``K + 1``), and the camera-side rows of each image ``(K, k)``.
+        """
+        if self._image_order is None:
+            by_image = np.argsort(self.obs_image, kind="stable")
+            counts = np.bincount(self.obs_image, minlength=len(self.image_G))
+            bounds = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+            self._image_order = (by_image, bounds, self.image_G)
+        return self._image_order
+
+    def plan(self) -> ReductionPlan:
+        """How the reduced matrix is accumulated (:func:`.normals.reduction_plan`)."""
+        if self._plan is None:
+            self._plan = reduction_plan(self.ptr, self.G, self.obs_image, self.n_camera)
+        return self._plan
 
     def initial_state(self) -> State:
         """The provisional values."""

@@ -57,10 +57,10 @@ __all__ = [
 _CHUNK_FLOATS = 1_000_000
 # Floats of pair blocks k×k computed at once on the pair path (16 MB).
 _PAIR_FLOATS = 2_000_000
-# A multiply-add of a dense BLAS syrk costs about this many times less than one of the pair
-# path's small batched products with its reduction and scatter (measured on the 60-image network
-# and on problem-49-7776 with one BLAS thread).
-_PAIR_PENALTY = 8.0
+# An entry of a dense BLAS syrk costs about this many times less than one of the pair path's
+# small batched products with its gathers, sums and scatter (measured with one BLAS thread: about
+# 8 ns against 0.5 ns on the 2-core machine, 14 camera-side columns per observation).
+_PAIR_PENALTY = 16.0
 
 
 @dataclass(frozen=True)

@@ -101,6 +101,8 @@ def precision(
     Qpad = np.zeros((C + 1, C + 1))
     Qpad[:C, :C] = Q_cc
     Q_pp = np.empty((M, 3, 3))
+    _, _, image_G = layout.image_order()
+    Q_img = Qpad[image_G[:, :, None], image_G[:, None, :]]  # (K, k, k)
     hat = np.empty((n, 2))  # p·a·Q·aᵀ per coordinate
     for lo, hi in point_chunks(M, C):
         a, b = blocks.ptr[lo], blocks.ptr[hi]
@@ -109,26 +111,29 @@ def precision(
             Yd = dense_chunk(Y[a:b], blocks.G[a:b], pt[a:b], lo, hi, C)
             Z = Q_cc @ Yd
             k3 = hi - lo
-            inner = np.einsum("rpa,rpb->pab", Yd.reshape(C, k3, 3), Z.reshape(C, k3, 3))
+            # inner_p = Y_pᵀ·Q_cc·Y_p, one 3×3 per point (batched over the chunk's points)
+            inner = np.matmul(
+                Yd.reshape(C, k3, 3).transpose(1, 2, 0), Z.reshape(C, k3, 3).transpose(1, 0, 2)
+            )
         else:
             Z = np.zeros((0, 3 * (hi - lo)))
             inner = np.zeros((hi - lo, 3, 3))
         inner[:, [0, 1, 2], [0, 1, 2]] += 1.0
-        Q_pp[lo:hi] = np.einsum("pji,pjk,pkl->pil", Linv_c, inner, Linv_c)
+        Q_pp[lo:hi] = np.matmul(Linv_c.transpose(0, 2, 1), np.matmul(inner, Linv_c))
         # Observation terms.
         Gc = blocks.G[a:b]
         Jc_c, Jp_c = Jc[a:b], Jp[a:b]
         local_pt = pt[a:b] - lo
-        Qcc_o = Qpad[Gc[:, :, None], Gc[:, None, :]]
-        term = np.einsum("nra,nab,nrb->nr", Jc_c, Qcc_o, Jc_c)
+        Qcc_o = Q_img[layout.obs_image[a:b]]  # Q_cc on the observation's own rows
+        term = np.sum(np.matmul(Jc_c, Qcc_o) * Jc_c, axis=2)
         if C:
             cols = 3 * local_pt[:, None] + np.arange(3)[None, :]
             real = Gc < C
             Zg = Z[np.where(real, Gc, 0)[:, :, None], cols[:, None, :]]  # (n, k, 3)
             Zg *= real[:, :, None]
-            Qcp = -np.einsum("nkj,nji->nki", Zg, Linv_c[local_pt])
-            term += 2.0 * np.einsum("nra,nai,nri->nr", Jc_c, Qcp, Jp_c)
-        term += np.einsum("nri,nij,nrj->nr", Jp_c, Q_pp[lo:hi][local_pt], Jp_c)
+            Qcp = -np.matmul(Zg, Linv_c[local_pt])
+            term += 2.0 * np.sum(np.matmul(Jc_c, Qcp) * Jp_c, axis=2)
+        term += np.sum(np.matmul(Jp_c, Q_pp[lo:hi][local_pt]) * Jp_c, axis=2)
         hat[a:b] = term
     fixed = layout.point_fixed
     Q_pp = np.where(fixed[:, :, None] | fixed[:, None, :], 0.0, Q_pp)
