@@ -50,6 +50,7 @@ import numpy as np
 import scipy
 import scipy.sparse
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from spg.formats.bal import read_bal
 from spg.geometry.bundle.adjust import adjust_bundle
@@ -133,12 +134,16 @@ class ScipyBundle:
         return scipy.sparse.csr_matrix((np.ones(r_.size, dtype=np.int8), (r_, c_)), shape=shape)
 
 
-def _timed(fn, repeat: int) -> tuple[list[float], object]:
+def _timed(fn, repeat: int, cpu: list[float] | None = None) -> tuple[list[float], object]:
+    """Wall times of ``repeat`` calls (and their CPU times appended to ``cpu``)."""
     times, out = [], None
     for _ in range(repeat):
+        c = time.process_time()
         t = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)
+        if cpu is not None:
+            cpu.append(time.process_time() - c)
     return times, out
 
 
@@ -162,21 +167,22 @@ def run(name: str, repeat_spg: int, repeat_scipy: int) -> dict[str, object]:
 
     sb = ScipyBundle(net)
     pattern = sb.sparsity()
-    t_scipy, sol = _timed(
-        lambda: least_squares(
-            sb.residuals,
-            sb.x0,
-            jac_sparsity=pattern,
-            method="trf",
-            x_scale="jac",
-            ftol=1e-12,
-            xtol=1e-12,
-            gtol=1e-12,
-            max_nfev=100,
-            tr_options=TR_OPTIONS,
-        ),
-        repeat_scipy,
-    )
+    with threadpool_limits(limits=1, user_api="blas"):  # as SPG's adjustment pins it
+        t_scipy, sol = _timed(
+            lambda: least_squares(
+                sb.residuals,
+                sb.x0,
+                jac_sparsity=pattern,
+                method="trf",
+                x_scale="jac",
+                ftol=1e-12,
+                xtol=1e-12,
+                gtol=1e-12,
+                max_nfev=100,
+                tr_options=TR_OPTIONS,
+            ),
+            repeat_scipy,
+        )
     _, _, pts_scipy = sb.unpack(sol.x)  # type: ignore[attr-defined]
     extent = float(np.ptp(net.points, axis=0).max())
     diff = float(np.abs(res.points.xyz - pts_scipy).max())  # type: ignore[attr-defined]
@@ -274,7 +280,8 @@ def run_bal(path: Path, repeat: int, skip_scipy: bool) -> dict[str, object]:
     problem = read_bal(path)
     start = bal_cost(problem)
     adjust_bal(problem)  # warm-up (lazy imports)
-    t_spg, res = _timed(lambda: adjust_bal(problem), repeat)
+    cpu_spg: list[float] = []
+    t_spg, res = _timed(lambda: adjust_bal(problem), repeat, cpu_spg)
     out: dict[str, object] = {
         "file": path.name,
         "cameras": problem.n_cameras,
@@ -282,6 +289,7 @@ def run_bal(path: Path, repeat: int, skip_scipy: bool) -> dict[str, object]:
         "observations": len(problem.camera_index),
         "initial_cost": start,
         "spg": _summary(t_spg),
+        "spg_cpu": _summary(cpu_spg),
         "spg_final_cost": res.final_cost,  # type: ignore[attr-defined]
         "spg_rms_px": res.rms,  # type: ignore[attr-defined]
         "spg_iterations": res.iterations,  # type: ignore[attr-defined]
@@ -291,14 +299,26 @@ def run_bal(path: Path, repeat: int, skip_scipy: bool) -> dict[str, object]:
     peer = CookbookBAL(problem)
     pattern = peer.sparsity()
     assert abs(0.5 * float(np.sum(peer.residuals(peer.x0) ** 2)) - start) <= 1e-9 * start
-    t_scipy, sol = _timed(
-        lambda: least_squares(
-            peer.residuals, peer.x0, jac_sparsity=pattern, x_scale="jac", ftol=1e-4, method="trf"
-        ),
-        1,
-    )
+    cpu_scipy: list[float] = []
+    # The BLAS on one thread for SciPy too, as for SPG's adjustment: on a shared machine spinning
+    # BLAS threads would slow the peer, not its algorithm.
+    with threadpool_limits(limits=1, user_api="blas"):
+        t_scipy, sol = _timed(
+            lambda: least_squares(
+                peer.residuals,
+                peer.x0,
+                jac_sparsity=pattern,
+                x_scale="jac",
+                ftol=1e-4,
+                method="trf",
+            ),
+            1,
+            cpu_scipy,
+        )
     out.update(
         scipy=_summary(t_scipy),
+        scipy_cpu=_summary(cpu_scipy),
+        ratio_cpu=statistics.median(cpu_scipy) / statistics.median(cpu_spg),
         scipy_final_cost=float(sol.cost),  # type: ignore[attr-defined]
         scipy_rms_px=float(np.sqrt(2.0 * sol.cost / sol.fun.size)),  # type: ignore[attr-defined]
         scipy_nfev=int(sol.nfev),  # type: ignore[attr-defined]
@@ -328,10 +348,12 @@ def run_network60(repeat: int) -> dict[str, object]:
     t0 = time.process_time()
     res = adjust_bundle(problem, opts)  # also the warm-up
     cpu_first = time.process_time() - t0
-    t_full, res = _timed(lambda: adjust_bundle(problem, opts), repeat)
+    cpu_full: list[float] = []
+    t_full, res = _timed(lambda: adjust_bundle(problem, opts), repeat, cpu_full)
     opts_solve = BundleOptions(image_std=NOISE, covariance=False)
     t_solve, _ = _timed(lambda: adjust_bundle(problem, opts_solve), repeat)
     return {
+        "spg_full_cpu": _summary(cpu_full),
         "observations": len(problem.observations),
         "unknowns": res.dof,  # type: ignore[attr-defined]
         "spg_full": _summary(t_full),
@@ -351,6 +373,7 @@ def main() -> None:
     ap.add_argument("--bal-repeat", type=int, default=3, help="SPG runs of the BAL problem")
     ap.add_argument("--skip-scipy", action="store_true", help="--bal without SciPy's solve")
     ap.add_argument("--network60", action="store_true", help="run the 60-image network")
+    ap.add_argument("--network60-repeat", type=int, default=3, help="its timed runs (each kind)")
     ap.add_argument(
         "--memory",
         nargs="*",
@@ -423,21 +446,24 @@ def main() -> None:
         print(
             f"  SPG   final cost {bal['spg_final_cost']:.6e}, RMS {bal['spg_rms_px']:.4f} px, "
             f"{bal['spg_iterations']} iterations, {sp['median_s']:.2f} s "  # type: ignore[index]
-            f"[{sp['min_s']:.2f}-{sp['max_s']:.2f}] over {sp['runs']} runs"  # type: ignore[index]
+            f"[{sp['min_s']:.2f}-{sp['max_s']:.2f}] over {sp['runs']} runs, CPU "  # type: ignore[index]
+            f"{bal['spg_cpu']['median_s']:.2f} s"  # type: ignore[index]
         )
         if "scipy" in bal:
             print(
                 f"  SciPy final cost {bal['scipy_final_cost']:.6e}, RMS "
                 f"{bal['scipy_rms_px']:.4f} px, {bal['scipy_nfev']} evaluations, "
-                f"{bal['scipy']['median_s']:.2f} s (one run)"  # type: ignore[index]
+                f"{bal['scipy']['median_s']:.2f} s (one run), CPU "  # type: ignore[index]
+                f"{bal['scipy_cpu']['median_s']:.2f} s"  # type: ignore[index]
             )
             better = bal["spg_final_cost"] <= bal["scipy_final_cost"]  # type: ignore[operator]
             ratio = bal["ratio_scipy_over_spg"]
             print(
-                f"  ratio SciPy/SPG {ratio:.1f}; SPG's cost <= SciPy's: {'yes' if better else 'NO'}"
-                f"; >= 10x faster: {'yes' if ratio >= 10 else 'NO'}"  # type: ignore[operator]
+                f"  ratio SciPy/SPG {ratio:.1f} (wall), {bal['ratio_cpu']:.1f} (CPU); SPG's cost "
+                f"<= SciPy's: {'yes' if better else 'NO'}; >= 10x faster: "
+                f"{'yes' if ratio >= 10 else 'NO'}"  # type: ignore[operator]
             )
-    net60 = run_network60(3) if args.network60 else None
+    net60 = run_network60(args.network60_repeat) if args.network60 else None
     if net60 is not None:
         f, s_ = net60["spg_full"], net60["spg_solve"]
         print(
@@ -445,7 +471,8 @@ def main() -> None:
             f"iterations, converged {net60['converged']}; full {f['median_s']:.2f} s "  # type: ignore[index]
             f"[{f['min_s']:.2f}-{f['max_s']:.2f}], solve {s_['median_s']:.2f} s "  # type: ignore[index]
             f"[{s_['min_s']:.2f}-{s_['max_s']:.2f}] over {f['runs']} runs; first run "  # type: ignore[index]
-            f"{net60['cpu_first_run_s']:.2f} s CPU; goal <= 10 s: "
+            f"{net60['cpu_first_run_s']:.2f} s CPU, full median "
+            f"{net60['spg_full_cpu']['median_s']:.2f} s CPU; goal <= 10 s: "  # type: ignore[index]
             f"{'yes' if f['median_s'] <= 10 else 'NO'}"  # type: ignore[index]
         )
     if args.json:
