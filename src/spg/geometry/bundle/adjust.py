@@ -156,8 +156,9 @@ def _blocks(layout: Layout, state: State, lin: _Linear) -> NormalBlocks:
         U_img[j] = J.T @ J
         g_img[j] = J.T @ e2[2 * bounds[j] : 2 * bounds[j + 1]]
     flat = image_G[:, :, None] * (C + 1) + image_G[:, None, :]
-    U = np.bincount(flat.ravel(), weights=U_img.ravel(), minlength=(C + 1) * (C + 1))
-    bc = -np.bincount(image_G.ravel(), weights=g_img.ravel(), minlength=C + 1)
+    size = (C + 1) * (C + 1)
+    U = np.asarray(np.bincount(flat.ravel(), weights=U_img.ravel(), minlength=size), np.float64)
+    bc = -np.asarray(np.bincount(image_G.ravel(), weights=g_img.ravel(), minlength=C + 1), float)
     Um = U.reshape(C + 1, C + 1)[:C, :C].copy()
     b_ = bc[:C].copy()
     if layout.prior_idx.size:
