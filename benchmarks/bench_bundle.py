@@ -55,7 +55,7 @@ from threadpoolctl import threadpool_limits
 from spg.formats.bal import read_bal
 from spg.geometry.bundle.adjust import adjust_bundle
 from spg.geometry.bundle.bal import BALProblem
-from spg.geometry.bundle.bal_adjust import adjust_bal, bal_cost
+from spg.geometry.bundle.bal_adjust import BALOptions, adjust_bal, bal_cost
 from spg.geometry.bundle.model import AdditionalParameters, corrected
 from spg.geometry.bundle.problem import BundleOptions
 from spg.geometry.bundle.synthesis import SyntheticNetwork, synthetic_network
@@ -280,8 +280,13 @@ def run_bal(path: Path, repeat: int, skip_scipy: bool) -> dict[str, object]:
     problem = read_bal(path)
     start = bal_cost(problem)
     adjust_bal(problem)  # warm-up (lazy imports)
+    # SPG with the cookbook's tolerance (a step that lowers the cost by less than 1e-4 of it
+    # ends the adjustment, SciPy's ftol) and with its own default (1e-6, Ceres' default).
+    same = BALOptions(function_tolerance=1e-4)
     cpu_spg: list[float] = []
-    t_spg, res = _timed(lambda: adjust_bal(problem), repeat, cpu_spg)
+    t_spg, res = _timed(lambda: adjust_bal(problem, same), repeat, cpu_spg)
+    cpu_def: list[float] = []
+    t_def, res_def = _timed(lambda: adjust_bal(problem), repeat, cpu_def)
     out: dict[str, object] = {
         "file": path.name,
         "cameras": problem.n_cameras,
@@ -293,6 +298,10 @@ def run_bal(path: Path, repeat: int, skip_scipy: bool) -> dict[str, object]:
         "spg_final_cost": res.final_cost,  # type: ignore[attr-defined]
         "spg_rms_px": res.rms,  # type: ignore[attr-defined]
         "spg_iterations": res.iterations,  # type: ignore[attr-defined]
+        "spg_default": _summary(t_def),
+        "spg_default_cpu": _summary(cpu_def),
+        "spg_default_final_cost": res_def.final_cost,  # type: ignore[attr-defined]
+        "spg_default_iterations": res_def.iterations,  # type: ignore[attr-defined]
     }
     if skip_scipy:
         return out
@@ -319,6 +328,8 @@ def run_bal(path: Path, repeat: int, skip_scipy: bool) -> dict[str, object]:
         scipy=_summary(t_scipy),
         scipy_cpu=_summary(cpu_scipy),
         ratio_cpu=statistics.median(cpu_scipy) / statistics.median(cpu_spg),
+        ratio_default=statistics.median(t_scipy) / statistics.median(t_def),
+        ratio_default_cpu=statistics.median(cpu_scipy) / statistics.median(cpu_def),
         scipy_final_cost=float(sol.cost),  # type: ignore[attr-defined]
         scipy_rms_px=float(np.sqrt(2.0 * sol.cost / sol.fun.size)),  # type: ignore[attr-defined]
         scipy_nfev=int(sol.nfev),  # type: ignore[attr-defined]
@@ -443,11 +454,18 @@ def main() -> None:
             f"BAL {bal['file']}: {bal['cameras']} cameras, {bal['points']} points, "
             f"{bal['observations']} observations, initial cost {bal['initial_cost']:.6e}"
         )
+        sd = bal["spg_default"]
         print(
-            f"  SPG   final cost {bal['spg_final_cost']:.6e}, RMS {bal['spg_rms_px']:.4f} px, "
-            f"{bal['spg_iterations']} iterations, {sp['median_s']:.2f} s "  # type: ignore[index]
-            f"[{sp['min_s']:.2f}-{sp['max_s']:.2f}] over {sp['runs']} runs, CPU "  # type: ignore[index]
-            f"{bal['spg_cpu']['median_s']:.2f} s"  # type: ignore[index]
+            f"  SPG, ftol 1e-4 (the cookbook's): final cost {bal['spg_final_cost']:.6e}, RMS "
+            f"{bal['spg_rms_px']:.4f} px, {bal['spg_iterations']} iterations, "
+            f"{sp['median_s']:.2f} s [{sp['min_s']:.2f}-{sp['max_s']:.2f}] over "  # type: ignore[index]
+            f"{sp['runs']} runs, CPU {bal['spg_cpu']['median_s']:.2f} s"  # type: ignore[index]
+        )
+        print(
+            f"  SPG, default 1e-6: final cost {bal['spg_default_final_cost']:.6e}, "
+            f"{bal['spg_default_iterations']} iterations, {sd['median_s']:.2f} s "  # type: ignore[index]
+            f"[{sd['min_s']:.2f}-{sd['max_s']:.2f}], CPU "  # type: ignore[index]
+            f"{bal['spg_default_cpu']['median_s']:.2f} s"  # type: ignore[index]
         )
         if "scipy" in bal:
             print(
@@ -459,9 +477,13 @@ def main() -> None:
             better = bal["spg_final_cost"] <= bal["scipy_final_cost"]  # type: ignore[operator]
             ratio = bal["ratio_scipy_over_spg"]
             print(
-                f"  ratio SciPy/SPG {ratio:.1f} (wall), {bal['ratio_cpu']:.1f} (CPU); SPG's cost "
-                f"<= SciPy's: {'yes' if better else 'NO'}; >= 10x faster: "
-                f"{'yes' if ratio >= 10 else 'NO'}"  # type: ignore[operator]
+                f"  ratio SciPy/SPG at ftol 1e-4: {ratio:.1f} (wall), {bal['ratio_cpu']:.1f} (CPU);"
+                f" at SPG's default: {bal['ratio_default']:.1f} (wall), "
+                f"{bal['ratio_default_cpu']:.1f} (CPU)"
+            )
+            print(
+                f"  SPG's cost <= SciPy's: {'yes' if better else 'NO'}; >= 10x faster (ftol "
+                f"1e-4, wall): {'yes' if ratio >= 10 else 'NO'}"  # type: ignore[operator]
             )
     net60 = run_network60(args.network60_repeat) if args.network60 else None
     if net60 is not None:

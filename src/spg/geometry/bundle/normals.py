@@ -21,10 +21,10 @@ quadratic in the number of camera-side unknowns, and the transient memory is one
 Where the reduced system is sparse — each point seen by few images, each image with few unknowns
 of its own, as in a BAL problem — the dense chunks are mostly zeros, and ``S`` is accumulated
 from *pairs of observations of one point* instead: ``Y_o·Y_o'ᵀ`` belongs to the rows of image
-``o`` and the columns of image ``o'``, so the blocks are summed per pair of images (sorted once,
-a sparse summing matrix) and only those sums are scattered into ``S``.  :func:`reduction_plan`
-chooses between the two from their operation counts (``Σ nᵢ²·k²`` against ``C²·3M``); both give
-the same ``S`` to rounding.
+``o`` and the columns of image ``o'``, so the blocks are summed per pair of images (sorted once;
+one BLAS product per pair of images) and only those sums are scattered into ``S``.
+:func:`reduction_plan` chooses between the two from their operation counts (``Σ nᵢ²·k²``
+against ``C²·3M``); both give the same ``S`` to rounding.
 
 Fixed point coordinates have their design-matrix columns zeroed and a unit diagonal in ``V``,
 which is the same as deleting them (§2.2.1, last paragraph); fixed camera-side parameters are not
@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -67,7 +66,7 @@ _PAIR_PENALTY = 16.0
 class _PairChunk:
     first: np.ndarray  # (n,) observations, sorted by (group of first, group of second)
     second: np.ndarray  # (n,)
-    summing: Any  # (g, n) scipy.sparse CSR of ones: the sum of each group pair's blocks
+    bounds: np.ndarray  # (g + 1,) where each group pair's run begins (and the chunk's end)
     index: np.ndarray  # (g, k, k) flat index into the padded (C + 1)² matrix
 
 
@@ -103,8 +102,6 @@ def _chunks(
     key = key_first * n_groups + key_second
     order = np.argsort(key, kind="stable")
     first, second, key = first[order], second[order], key[order]
-    from scipy.sparse import csr_matrix  # SciPy only when a bundle is adjusted
-
     k = group_G.shape[1]
     per = max(1, _PAIR_FLOATS // (k * k))
     out = []
@@ -115,8 +112,8 @@ def _chunks(
         starts = np.flatnonzero(new_group)
         ga, gb = np.divmod(kc[starts], n_groups)
         index = group_G[ga][:, :, None] * (n_camera + 1) + group_G[gb][:, None, :]
-        summing = csr_matrix((np.ones(n), np.arange(n), np.r_[starts, n]), shape=(len(starts), n))
-        out.append(_PairChunk(first[a : a + per], second[a : a + per], summing, index))
+        bounds = np.r_[starts, n].astype(np.int64)
+        out.append(_PairChunk(first[a : a + per], second[a : a + per], bounds, index))
     return tuple(out)
 
 
@@ -163,16 +160,23 @@ def reduction_plan(
 
 
 def _pair_sum(Y: FloatArray, chunks: tuple[_PairChunk, ...], n_camera: int) -> FloatArray:
-    """``Σ Y_o·Y_o'ᵀ`` over the chunks' pairs, scattered into a padded ``(C + 1)²`` matrix."""
+    """``Σ Y_o·Y_o'ᵀ`` over the chunks' pairs, scattered into a padded ``(C + 1)²`` matrix.
+
+    The pairs of one group pair are contiguous: their sum is one BLAS product of the stacked
+    ``(3·n, k)`` blocks, ``Fᵀ·S`` — a loop over pairs of images, not over points or observations.
+    """
     size = (n_camera + 1) * (n_camera + 1)
-    acc = np.zeros(size)
     k = Y.shape[1]
+    Yt = np.ascontiguousarray(Y.transpose(0, 2, 1))  # (N, 3, k): rows (observation, axis)
+    acc = np.zeros(size)
     for ch in chunks:
-        B = np.matmul(
-            np.take(Y, ch.first, axis=0), np.take(Y, ch.second, axis=0).transpose(0, 2, 1)
-        )
-        Bs = ch.summing @ B.reshape(len(B), k * k)  # one sum per pair of groups
-        acc += np.bincount(ch.index.ravel(), weights=Bs.ravel(), minlength=size)
+        F = np.take(Yt, ch.first, axis=0).reshape(-1, k)
+        S = np.take(Yt, ch.second, axis=0).reshape(-1, k)
+        b = 3 * ch.bounds
+        sums = np.empty((len(ch.bounds) - 1, k, k))
+        for g in range(len(sums)):
+            sums[g] = F[b[g] : b[g + 1]].T @ S[b[g] : b[g + 1]]
+        acc += np.bincount(ch.index.ravel(), weights=sums.ravel(), minlength=size)
     return acc.reshape(n_camera + 1, n_camera + 1)
 
 
