@@ -11,6 +11,7 @@ import enum
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from spg.config.monitoring import MonitoringConfig
 from spg.config.qa import QATolerances
 from spg.room.chair import ChairAxes
 from spg.room.presets import LayoutName
@@ -296,6 +297,8 @@ class RoomConfig:
         The QA programme's tolerances (``[qa]``, :mod:`spg.config.qa`).
     survey : SurveyConfig
         The surveyed control-frame and chair-target files (``[survey]``).
+    monitoring : MonitoringConfig
+        How the monitoring loop runs (``[monitoring]``, :mod:`spg.config.monitoring`).
     """
 
     source: str = "<default>"
@@ -309,6 +312,7 @@ class RoomConfig:
     igtl: IGTLConfig | None = None
     qa: QATolerances = field(default_factory=QATolerances)
     survey: SurveyConfig = field(default_factory=SurveyConfig)
+    monitoring: MonitoringConfig = field(default_factory=MonitoringConfig)
 
     @property
     def simulated_scene(self) -> bool:

@@ -36,6 +36,7 @@ from spg.config.model import (
     default_cameras,
     default_config,
 )
+from spg.config.monitoring import parse_monitoring
 from spg.config.qa import parse_qa
 from spg.errors import InputError
 from spg.room.chair import ChairAxes
@@ -414,6 +415,7 @@ def parse_config(
         t.done("[igtl]")
     qa = parse_qa(root.table("qa"))
     survey = _parse_survey(root.table("survey"), base) if root.has("survey") else SurveyConfig()
+    monitoring = parse_monitoring(root.table("monitoring"))
     root.done()
     return RoomConfig(
         source=source,
@@ -427,6 +429,7 @@ def parse_config(
         igtl=igtl,
         qa=qa,
         survey=survey,
+        monitoring=monitoring,
     )
 
 

@@ -15,12 +15,19 @@ import numpy as np
 
 from spg.devices.protocols import CameraRig, Interlock, PermitState
 from spg.errors import DeviceFault, InputError
-from spg.imaging.window_centring import CentringStatus, ray_status
 from spg.store import StoreError
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
+from spg.workflow.monitoring.messages import (
+    beyond,
+    describe_exception,
+    inconsistency,
+    moved,
+    window_fault,
+)
 from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.setup import PreparedMonitoring
+from spg.workflow.monitoring.summary import summary_of
 from spg.workflow.monitoring.types import (
     Fault,
     FramePublication,
@@ -86,7 +93,10 @@ class MonitoringLoop:
         if self._max_age_s is not None and frame_clock is None:
             raise InputError("max_frame_age_s needs a frame_clock", field="max_frame_age_s")
         # Per-frame results (floats; no allocation).
-        self._displacements_mm = np.zeros((len(prepared.targets), 3))
+        self._displacements_mm = prepared.targets.displacement  # (K, 3), written by solve
+        self._within = np.zeros(len(prepared.targets), dtype=bool)
+        self._mean_weights = np.full(len(prepared.targets), 1.0 / len(prepared.targets))
+        self._mean = np.zeros(3)
         self._tolerance_mm = float(settings.tolerance_mm)
         self._tolerance_sq_mm2 = self._tolerance_mm * self._tolerance_mm
         self._frame_number = -1
@@ -108,6 +118,8 @@ class MonitoringLoop:
         self.frames = 0
         self.movement_frame: int | None = None
         self.hold_true_mm: float | None = None
+        self.realtime: dict[str, Any] = {}
+        """How the loop ran (scheduling granted, refusals), for the summary."""
 
     # ------------------------------------------------------------------ the hot path
     def _process(self, frames: Sequence[Any]) -> Fault | None:
@@ -161,81 +173,81 @@ class MonitoringLoop:
         self._last_frame_number = number
         self._last_timestamp_s = stamp
 
-        moments = self.prepared.centring.measure(images)
-        targets = self.prepared.targets
-        displacements = self._displacements_mm
-        tolerance_sq = self._tolerance_sq_mm2
-        largest_sq = 0.0
-        sum_dx = sum_dy = sum_dz = 0.0
-        n_targets = len(targets)
-        for target in range(n_targets):
-            ray = targets.locate(target, moments)
-            if ray >= 0:
-                self._failed_target = target
-                self._failed_ray = ray
-                self._max_mm = math.sqrt(largest_sq) if target else math.nan
-                if ray_status(moments[ray]) is CentringStatus.ABSENT:
-                    return Fault.TARGET_ABSENT
-                return Fault.TARGET_AT_EDGE
-            dx = targets.dx
-            dy = targets.dy
-            dz = targets.dz
-            distance_sq = dx * dx + dy * dy + dz * dz
-            if distance_sq > largest_sq:
-                largest_sq = distance_sq
-            # Written so that a NaN is a movement, not within tolerance.
-            if not distance_sq <= tolerance_sq:
-                self._failed_target = target
-                self._max_mm = (
-                    math.sqrt(largest_sq) if distance_sq <= largest_sq else math.sqrt(distance_sq)
-                )
-                return Fault.TARGET_MOVED
-            displacements[target, 0] = dx
-            displacements[target, 1] = dy
-            displacements[target, 2] = dz
-            sum_dx += dx
-            sum_dy += dy
-            sum_dz += dz
+        prepared = self.prepared
+        prepared.centring.compute(images)  # every window of every camera at once
+        targets = prepared.targets
+        targets.solve(prepared.centring.uv)  # every target's displacement and ray residuals
+        distance_sq = targets.distance_sq
+        # One test of every target: the largest squared displacement; a NaN (an absent or edge
+        # ray) propagates through the maximum and is not ≤ (a hold).
+        largest_sq = float(np.maximum.reduce(distance_sq))
+        if not largest_sq <= self._tolerance_sq_mm2:
+            return self._first_failure()
         self._max_mm = math.sqrt(largest_sq)
-        tumour, entry = self.prepared.transfer.update(
-            displacements, sum_dx / n_targets, sum_dy / n_targets, sum_dz / n_targets
-        )
+        displacements = targets.displacement
+        mean = np.matmul(self._mean_weights, displacements, out=self._mean)
+        mx, my, mz = mean.tolist()
+        tumour, entry = prepared.transfer.update(displacements, mx, my, mz)
         self._tumour_mm = tumour
         self._entry_mm = entry
         if not tumour <= self._tolerance_mm:  # NaN is a movement (see the targets' test)
             return Fault.TUMOUR_MOVED
         if not entry <= self._tolerance_mm:
             return Fault.ENTRY_MOVED
+        consistency = prepared.consistency
+        if consistency.ready:
+            if not consistency.consistent(targets.residual):
+                return Fault.RAY_INCONSISTENT
+        else:
+            consistency.add(targets.residual)
         return None
+
+    def _first_failure(self) -> Fault:
+        """The first target in processing order that fails, as §8.5 (iii)-(iv) take them.
+
+        Off the common path (a frame that holds): its rays in order — an empty window is
+        ABSENT, weight on the border AT_EDGE — else its displacement is beyond the tolerance.
+        ``_max_mm`` is the largest displacement of the targets before it (and its own when it
+        moved), as a loop over the targets that stops at the first failure would give.
+        """
+        prepared = self.prepared
+        targets = prepared.targets
+        sums = prepared.centring.sums
+        distance_sq = targets.distance_sq
+        np.less_equal(distance_sq, self._tolerance_sq_mm2, out=self._within)  # NaN: False
+        failing = int(np.argmin(self._within))  # the first False
+        largest_sq = float(distance_sq[:failing].max()) if failing else 0.0
+        self._failed_target = failing
+        for ray in targets.rays_of(failing):
+            if sums[ray, 0] == 0.0 or sums[ray, 3] > 0.0:  # §8.5 (iv): no further calculation
+                self._failed_ray = ray
+                self._max_mm = math.sqrt(largest_sq) if failing else math.nan
+                if sums[ray, 0] == 0.0:
+                    return Fault.TARGET_ABSENT
+                return Fault.TARGET_AT_EDGE
+        own = float(distance_sq[failing])
+        self._max_mm = math.sqrt(largest_sq) if own <= largest_sq else math.sqrt(own)
+        return Fault.TARGET_MOVED
 
     # ------------------------------------------------------------------ messages
     def _describe(self, fault: Fault) -> str:
-        """The sentence for a fault found by :meth:`_process` (built off the timed path).
-
-        Displacements are printed with enough decimals to show that they exceed the tolerance
-        (never "moved 2.00 mm (tolerance 2 mm)" for 2.001 mm).
-        """
-        ids = self.prepared.monitored_ids
-        tolerance = self._tolerance_mm
-
-        def mm(value: float) -> str:
-            return beyond(value, tolerance)
-
+        """The sentence for a fault found by :meth:`_process` (built off the timed path)."""
+        prepared = self.prepared
         if fault in (Fault.TARGET_ABSENT, Fault.TARGET_AT_EDGE):
-            ray = self.prepared.centring.rays[self._failed_ray]
-            where = f"target {ids[self._failed_target]} in camera {self._camera_names[ray.camera]}"
-            if fault is Fault.TARGET_ABSENT:
-                return f"{where}: no target in its window (moved beyond the tolerance, or no light)"
-            return f"{where}: the target reaches its window's border (it is leaving the window)"
-        if fault is Fault.TARGET_MOVED:
-            return (
-                f"target {ids[self._failed_target]} moved {mm(self._max_mm)} mm from its desired "
-                f"position (tolerance {tolerance:g} mm)"
+            ray = prepared.centring.rays[self._failed_ray]
+            return window_fault(
+                fault, prepared.monitored_ids[self._failed_target], self._camera_names[ray.camera]
             )
-        if fault is Fault.TUMOUR_MOVED:
-            return f"the tumour point moved {mm(self._tumour_mm)} mm (tolerance {tolerance:g} mm)"
-        if fault is Fault.ENTRY_MOVED:
-            return f"the entry point moved {mm(self._entry_mm)} mm (tolerance {tolerance:g} mm)"
+        if fault is Fault.RAY_INCONSISTENT:
+            return inconsistency(prepared, self._camera_names, self.settings.consistency_floor_px)
+        values = {
+            Fault.TARGET_MOVED: self._max_mm,
+            Fault.TUMOUR_MOVED: self._tumour_mm,
+            Fault.ENTRY_MOVED: self._entry_mm,
+        }
+        if fault in values:
+            target = prepared.monitored_ids[self._failed_target] if self._failed_target >= 0 else ""
+            return moved(fault, target, values[fault], self._tolerance_mm)
         return self._detail
 
     def _interlock_cause(self, state: PermitState) -> str:
@@ -270,6 +282,15 @@ class MonitoringLoop:
         self.recorder.permit_changes(index)
         self._event(index, "permit_on", f"beam permit on: {self.permit_reason}", {})
         return None
+
+    def record_realtime_refusal(self, notes: str) -> None:
+        """Record (before the first frame) what the operating system did not grant the loop."""
+        self._event(
+            None,
+            "realtime",
+            f"the monitoring loop runs without all it asked for: {notes}",
+            {"realtime": self.realtime},
+        )
 
     def _event(self, index: int | None, kind: str, message: str, detail: dict[str, Any]) -> None:
         self.events.append(MonitoringEvent(index, kind, message))
@@ -482,57 +503,4 @@ class MonitoringLoop:
 
     def summary(self) -> MonitoringSummary:
         """The run's frozen result (after :meth:`shutdown`)."""
-        log = self.log
-        n = log.n
-        p50, p99, pmax = log.processing_percentiles()
-        measured = np.fmax(np.fmax(log.max_mm[:n], log.tumour_mm[:n]), log.entry_mm[:n])
-        finite = np.isfinite(measured)
-        truth = log.truth_mm[:n]
-        # Measured against true only where the frame was evaluated in full (a hold frame stops
-        # at the first failing target, so its figures cover only the points before it).
-        complete = np.isfinite(log.tumour_mm[:n]) & np.isfinite(log.entry_mm[:n])
-        both = complete & np.isfinite(truth)
-        assert self.end is not None
-        return MonitoringSummary(
-            end=self.end,
-            reason=self.reason,
-            fault=self.fault,
-            frames=n,
-            beam_on_frames=self.beam_on_frames,
-            processing_ms_p50=p50,
-            processing_ms_p99=p99,
-            processing_ms_max=pmax,
-            movement_frame=self.movement_frame,
-            beam_off_frame=self.beam_off_frame,
-            false_holds=self.false_holds(),
-            max_displacement_mm=float(measured[finite].max()) if finite.any() else None,
-            max_true_error_mm=(
-                float(np.abs(measured[both] - truth[both]).max()) if both.any() else None
-            ),
-            monitored=self.prepared.monitored_ids,
-            excluded=self.prepared.excluded,
-            windows_px=self.prepared.windows_px(),
-            events=tuple(self.events),
-            permit_changes=self.recorder.permit_changes(self.beam_off_frame),
-            monitoring_id=self.recorder.monitoring_id,
-            trace=log.trace(),
-        )
-
-
-def describe_exception(exc: BaseException) -> str:
-    """``Type: message`` of an exception, for reasons and records."""
-    text = str(exc)
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
-def beyond(value_mm: float, tolerance_mm: float) -> str:
-    """``value_mm`` with 2 decimals, or as many more (up to 6) as show it is past the tolerance.
-
-    >>> beyond(2.0004, 2.0), beyond(2.5, 2.0)
-    ('2.0004', '2.50')
-    """
-    for digits in range(2, 7):
-        text = f"{value_mm:.{digits}f}"
-        if not value_mm > tolerance_mm or float(text) > tolerance_mm:
-            return text
-    return f"{value_mm:.6f}+"  # past the tolerance by less than a nanometre
+        return summary_of(self)
