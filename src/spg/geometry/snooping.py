@@ -96,13 +96,15 @@ def critical_value(alpha: float, dof: int | None = None) -> float:
     """
     if not 0.0 < alpha < 1.0:
         raise InputError(f"must lie in (0, 1), got {alpha}", field="alpha")
-    from scipy import stats  # imported lazily: scipy.stats costs ~0.2 s at start-up
+    # scipy.special's quantiles are the ones scipy.stats.norm/t.ppf call, without importing
+    # scipy.stats (about 0.2 s idle on every bundle, calibration and positioning run)
+    from scipy import special
 
     if dof is None:
-        return float(stats.norm.ppf(1.0 - alpha / 2.0))
+        return float(special.ndtri(1.0 - alpha / 2.0))
     if dof < 2:
         return math.inf
-    t = float(stats.t.ppf(1.0 - alpha / 2.0, dof - 1))
+    t = float(special.stdtrit(dof - 1, 1.0 - alpha / 2.0))
     return math.sqrt(dof) * t / math.sqrt(dof - 1 + t * t)
 
 
