@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -10,7 +11,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from spg.devices.protocols import Frame
+from spg.devices.protocols import CameraControl, Frame
+from spg.devices.rig import checked_setting, no_control
 from spg.errors import DeviceFault, InputError
 
 __all__ = ["VideoCaptureSource", "VideoFileSource"]
@@ -88,6 +90,21 @@ class VideoFileSource:
         self._captures = []
 
 
+#: The OpenCV properties behind SPG's camera controls.
+_PROPERTIES = {"gain": cv2.CAP_PROP_GAIN, "offset": cv2.CAP_PROP_BRIGHTNESS}
+
+
+def _reported(capture: Any, prop: int) -> bool:
+    """Whether the device reports property ``prop``: OpenCV returns 0 (or -1) for a property the
+    backend does not know, and ``set`` returns False for one it cannot set; setting the value it
+    reported tells the two cases of a real 0 apart."""
+    try:
+        value = float(capture.get(prop))
+        return math.isfinite(value) and value != -1.0 and bool(capture.set(prop, value))
+    except cv2.error:
+        return False
+
+
 class VideoCaptureSource:
     """Live cameras through OpenCV ``VideoCapture`` (a device index or a URL per camera).
 
@@ -95,6 +112,10 @@ class VideoCaptureSource:
     which keeps free-running cameras within a frame of each other.  The frame counter counts
     successful grabs and the capture time is the rig clock when the grab returned, so lost
     frames show up as gaps in time (set ``GuardSettings.frame_interval_s``).
+
+    Gain and offset (:class:`~spg.devices.protocols.AdjustableCameras`) are ``CAP_PROP_GAIN``
+    and ``CAP_PROP_BRIGHTNESS``, offered for a camera only when its device reports them (found
+    when the camera is opened), in the device's own units; OpenCV reports no range.
 
     Parameters
     ----------
@@ -121,11 +142,39 @@ class VideoCaptureSource:
             self.close()
             raise
         self._counter = 0
+        self._supported = {
+            name: tuple(c for c, prop in _PROPERTIES.items() if _reported(capture, prop))
+            for name, capture in zip(self._cameras, self._captures, strict=True)
+        }
 
     @property
     def cameras(self) -> tuple[str, ...]:
         """Camera names in grab order."""
         return self._cameras
+
+    def _capture(self, camera: str) -> Any:
+        if camera not in self._cameras:
+            raise InputError(f"no camera {camera!r}; cameras: {', '.join(self._cameras)}")
+        return self._captures[self._cameras.index(camera)]
+
+    def controls(self, camera: str) -> tuple[CameraControl, ...]:
+        """The gain/offset the device of ``camera`` reports (none: empty)."""
+        capture = self._capture(camera)
+        return tuple(
+            CameraControl(name, float(capture.get(_PROPERTIES[name])))
+            for name in self._supported[camera]
+        )
+
+    def set_control(self, camera: str, name: str, value: float) -> CameraControl:
+        """Set ``CAP_PROP_GAIN`` or ``CAP_PROP_BRIGHTNESS`` of ``camera``."""
+        capture = self._capture(camera)
+        control = next((c for c in self.controls(camera) if c.name == name), None)
+        if control is None:
+            raise no_control(camera, name)
+        v = checked_setting(camera, control, value)
+        if not capture.set(_PROPERTIES[name], v):
+            raise DeviceFault(f"camera {camera}: the device refused {name} {v:g}")
+        return CameraControl(name, float(capture.get(_PROPERTIES[name])))
 
     def read(self) -> tuple[Frame, ...]:
         """Latch every camera, then decode; a camera that fails raises DeviceFault."""

@@ -3,7 +3,8 @@
 Each interface has a real driver and a simulator, separate classes with the same methods, so the
 workflow never knows which it talks to:
 
-* :class:`CameraRig` — synchronised grabs from several cameras (:class:`Frame`).
+* :class:`CameraRig` — synchronised grabs from several cameras (:class:`Frame`); a frame source
+  whose cameras have a gain or an offset offers them as :class:`AdjustableCameras`.
 * :class:`Chair` — the patient chair's controller (§7.4, §8.4.4).
 * :class:`Relay` — one relay output of a relay module, the low-level half of the beam permit.
 * :class:`Interlock` — the fail-safe beam permit built on a :class:`Relay` (§7.1, §8.5).
@@ -25,6 +26,9 @@ from spg.geometry.motion import PatientMotion
 from spg.room.chair import ChairAxes
 
 __all__ = [
+    "CONTROLS",
+    "AdjustableCameras",
+    "CameraControl",
     "CameraRig",
     "Chair",
     "ChairMoveResult",
@@ -82,6 +86,59 @@ class Frame:
         view = image.view()
         view.setflags(write=False)
         object.__setattr__(self, "image", view)
+
+
+#: The camera controls SPG knows: the sensor's gain (a factor on the grey values) and its offset
+#: (black level, added to them), §4.2.3's "by inspection" beside the threshold.
+CONTROLS = ("gain", "offset")
+
+
+@dataclass(frozen=True)
+class CameraControl:
+    """One adjustable setting of one camera, where the camera supports it.
+
+    Attributes
+    ----------
+    name : str
+        One of :data:`CONTROLS`.
+    value : float
+        The current setting, in the device's own units (``unit``).
+    minimum, maximum : float or None
+        The range the device accepts; None where the device does not report one.
+    step : float or None
+        The smallest change it distinguishes; None where unknown.
+    unit : str
+        ``"×"`` for a factor, ``"grey levels"``, or ``"device units"`` (a driver that passes the
+        device's own scale through, e.g. OpenCV's ``CAP_PROP_GAIN``).
+    """
+
+    name: str
+    value: float
+    minimum: float | None = None
+    maximum: float | None = None
+    step: float | None = None
+    unit: str = "device units"
+
+
+@runtime_checkable
+class AdjustableCameras(Protocol):
+    """A frame source (or rig) whose cameras have gain and/or offset controls."""
+
+    def controls(self, camera: str) -> tuple[CameraControl, ...]:
+        """The controls camera ``camera`` supports now (empty: none)."""
+        ...
+
+    def set_control(self, camera: str, name: str, value: float) -> CameraControl:
+        """Set control ``name`` of ``camera``; returns it as the device now reports it.
+
+        Raises
+        ------
+        InputError
+            An unknown camera, a control the camera does not support, a value out of range.
+        DeviceFault
+            The device refused the setting.
+        """
+        ...
 
 
 @runtime_checkable

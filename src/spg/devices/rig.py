@@ -11,14 +11,38 @@ the simulated cameras (:mod:`spg.sim.cameras`), and :class:`CombinedSource` over
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Protocol, runtime_checkable
 
 from spg.devices.frame_guard import FrameGuard, GuardSettings
-from spg.devices.protocols import Frame
+from spg.devices.protocols import AdjustableCameras, CameraControl, Frame
 from spg.errors import DeviceFault, InputError
 
-__all__ = ["CombinedSource", "FrameSource", "GuardedRig"]
+__all__ = ["CombinedSource", "FrameSource", "GuardedRig", "checked_setting", "no_control"]
+
+
+def no_control(camera: str, name: str) -> InputError:
+    """The error for a control that camera ``camera`` does not have."""
+    return InputError(f"camera {camera} has no {name} control", field="name")
+
+
+def checked_setting(camera: str, control: CameraControl, value: float) -> float:
+    """``value`` for ``control`` of ``camera`` if finite and within the control's range.
+
+    Raises
+    ------
+    InputError
+        Naming the camera, the control and its range.
+    """
+    v = float(value)
+    lo, hi = control.minimum, control.maximum
+    if not math.isfinite(v) or (lo is not None and v < lo) or (hi is not None and v > hi):
+        span = f" ({lo:g} to {hi:g} {control.unit})" if lo is not None and hi is not None else ""
+        raise InputError(
+            f"camera {camera}: {control.name} {value} is out of range{span}", field=control.name
+        )
+    return v
 
 
 @runtime_checkable
@@ -72,6 +96,19 @@ class GuardedRig:
             raise DeviceFault("the camera rig is closed")
         return self.guard.validate(self.source.read())
 
+    def controls(self, camera: str) -> tuple[CameraControl, ...]:
+        """The source's gain/offset of ``camera`` (:class:`~spg.devices.protocols.
+        AdjustableCameras`); empty when the source has none."""
+        source = self.source
+        return source.controls(camera) if isinstance(source, AdjustableCameras) else ()
+
+    def set_control(self, camera: str, name: str, value: float) -> CameraControl:
+        """Set the source's control ``name`` of ``camera`` (InputError where it has none)."""
+        source = self.source
+        if not isinstance(source, AdjustableCameras):
+            raise no_control(camera, name)
+        return source.set_control(camera, name, value)
+
     def close(self) -> None:
         """Release the source (idempotent)."""
         if not self._closed:
@@ -110,6 +147,24 @@ class CombinedSource:
     def cameras(self) -> tuple[str, ...]:
         """Camera names in grab order."""
         return self._order
+
+    def _source_of(self, camera: str) -> FrameSource:
+        for s in self._sources:
+            if camera in s.cameras:
+                return s
+        raise InputError(f"no camera {camera!r}; cameras: {', '.join(self._order)}")
+
+    def controls(self, camera: str) -> tuple[CameraControl, ...]:
+        """The gain/offset of ``camera`` in the source that has it (empty: none)."""
+        source = self._source_of(camera)
+        return source.controls(camera) if isinstance(source, AdjustableCameras) else ()
+
+    def set_control(self, camera: str, name: str, value: float) -> CameraControl:
+        """Set control ``name`` of ``camera`` in the source that has it."""
+        source = self._source_of(camera)
+        if not isinstance(source, AdjustableCameras):
+            raise no_control(camera, name)
+        return source.set_control(camera, name, value)
 
     def read(self) -> tuple[Frame, ...]:
         """One read of every source, reordered (a source's missing frame stays missing)."""

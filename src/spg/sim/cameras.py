@@ -40,8 +40,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spg.devices.frame_guard import GuardSettings
-from spg.devices.protocols import Frame
-from spg.devices.rig import GuardedRig
+from spg.devices.protocols import CameraControl, Frame
+from spg.devices.rig import GuardedRig, checked_setting, no_control
 from spg.errors import InputError
 from spg.geometry.camera import Camera
 from spg.geometry.frames import RigidTransform
@@ -209,6 +209,7 @@ class SimulatedCameras:
         self._pose_times: list[float] = []
         self._poses: list[RigidTransform] = []
         self._buffer_frames = 0
+        self._settings_by_camera: dict[str, dict[str, float]] = {}  # gain/offset (set_control)
 
     # ------------------------------------------------------------------ control
     @property
@@ -379,6 +380,35 @@ class SimulatedCameras:
         self._last_pick[name] = pick
         return bank[pick]
 
+    # ------------------------------------------------------------------ gain and offset
+    def controls(self, camera: str) -> tuple[CameraControl, ...]:
+        """Every simulated camera has a gain (×0.25-4) and an offset (±100 grey levels),
+        applied to the rendered grey values: ``clip(gain·g + offset, 0, 255)``."""
+        if camera not in self.cameras:
+            raise InputError(f"no camera {camera!r}; cameras: {', '.join(self.cameras)}")
+        now = self._settings_by_camera.get(camera, {})
+        return (
+            CameraControl("gain", now.get("gain", 1.0), 0.25, 4.0, 0.05, "×"),
+            CameraControl("offset", now.get("offset", 0.0), -100.0, 100.0, 1.0, "grey levels"),
+        )
+
+    def set_control(self, camera: str, name: str, value: float) -> CameraControl:
+        """Set the gain or offset of ``camera`` from the next frame on."""
+        control = next((c for c in self.controls(camera) if c.name == name), None)
+        if control is None:
+            raise no_control(camera, name)
+        self._settings_by_camera.setdefault(camera, {})[name] = checked_setting(
+            camera, control, value
+        )
+        return next(c for c in self.controls(camera) if c.name == name)
+
+    def _adjusted(self, camera: str, image: np.ndarray) -> np.ndarray:
+        now = self._settings_by_camera.get(camera)
+        if not now or (now.get("gain", 1.0) == 1.0 and now.get("offset", 0.0) == 0.0):
+            return image
+        grey = image.astype(np.float32) * now.get("gain", 1.0) + now.get("offset", 0.0)
+        return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
+
     def read(self) -> tuple[Frame, ...]:
         """Render one synchronised frame per camera."""
         index, stamp = self._next_time()
@@ -398,7 +428,7 @@ class SimulatedCameras:
             discs = Discs(seen.ids, seen.points, seen.normals, seen.diameters_mm)
             rendering = self._renderer(name, scene).render(discs, self._rngs[name])
             truths[name] = rendering.truth
-            frames.append(Frame(name, index, stamp, rendering.image))
+            frames.append(Frame(name, index, stamp, self._adjusted(name, rendering.image)))
         self.last = SimulatedGrab(
             frame_number=index,
             timestamp_s=stamp,
