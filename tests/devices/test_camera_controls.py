@@ -73,7 +73,7 @@ class _Capture:
         self.props = dict(props)
         self.refuse = refuse
 
-    def isOpened(self) -> bool:  # noqa: N802 - OpenCV's name
+    def isOpened(self) -> bool:
         return True
 
     def get(self, prop: int) -> float:

@@ -96,6 +96,28 @@ class MoveDecision(BaseModel):
     confirm: bool
 
 
+class QARequest(BaseModel):
+    """A QA run: daily, monthly or annual, optionally only the named tests."""
+
+    frequency: str
+    tests: list[str] = Field(default_factory=list, max_length=20)
+
+
+class QAAcknowledgement(BaseModel):
+    """A physicist's review of a failed QA run."""
+
+    run: int
+    reason: str = Field(max_length=2000)
+
+
+class CameraSetting(BaseModel):
+    """A camera control (gain, offset) set to a value, where the camera supports it."""
+
+    camera: str
+    name: str
+    value: float
+
+
 class Simulation(BaseModel):
     """A simulation-panel action: move_patient (amount mm), occlude, reflection, freeze, drop
     (amount grabs), clear.
@@ -381,6 +403,36 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         server.audit(v, "records: audit verified", {"ok": report.ok})
         return {"ok": report.ok, "entries": report.entries, "problem": report.reason}
 
+    # ------------------------------------------------------------------ QA (physicist)
+    @app.get("/api/qa", summary="The QA tests, the runs with results and reviews, the gate")
+    def qa(v: Seen) -> dict[str, Any]:
+        server.require(v, Permission.RECORDS, "the QA records")
+        return server.qa.view()
+
+    @app.post("/api/qa/run", summary="Run QA tests as spg qa daily|monthly|annual does")
+    def qa_run(body: QARequest, v: Acting) -> dict[str, Any]:
+        return server.run_qa(v, body.frequency, body.tests)
+
+    @app.post("/api/qa/acknowledge", summary="A physicist acknowledges a failed QA run")
+    def qa_acknowledge(body: QAAcknowledgement, v: Acting) -> dict[str, Any]:
+        ack = server.acknowledge_qa(v, body.run, body.reason)
+        return {"acknowledgement": ack, "notice": server.qa.notice}
+
+    @app.get("/api/qa/trend/{name}", summary="A QA test's values over its runs (spg qa trend)")
+    def qa_trend(name: str, v: Seen) -> dict[str, Any]:
+        server.require(v, Permission.RECORDS, "the QA records")
+        return server.qa.trend(name)
+
+    @app.get("/api/qa/reports/{run_id}", summary="A QA run's HTML report (spg qa report)")
+    def qa_report(run_id: int, v: Seen) -> Response:
+        server.require(v, Permission.RECORDS, "the QA records")
+        return Response(server.qa.report(run_id), media_type="text/html")
+
+    # ------------------------------------------------------------------ camera controls
+    @app.post("/api/camera-control", summary="Set a camera's gain or offset (where supported)")
+    def camera_control(body: CameraSetting, v: Acting) -> dict[str, Any]:
+        return server.set_camera_control(v, body.camera, body.name, body.value)
+
     # ------------------------------------------------------------------ live data
     cache: dict[str, Any] = {"key": None, "text": ""}
     cache_lock = threading.Lock()
@@ -399,6 +451,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
             tr.connections,
             st.chair.pending is not None,
             st.positioning_running(),
+            server.qa.notice,
         )
         with cache_lock:
             if cache["key"] != key:
@@ -408,6 +461,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                         **tr.view(),
                         "chair_move_pending": key[7],
                         "positioning_running": key[8],
+                        "qa_notice": key[9],
                     }
                 )
                 cache["key"] = key

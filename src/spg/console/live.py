@@ -139,6 +139,8 @@ class LiveView:
     size_px : (int, int)
         The search's size gate.
     rate_hz, width : float, int
+    controls : callable, optional
+        Camera name → its gain/offset controls as dicts (empty where it has none).
     """
 
     def __init__(
@@ -153,8 +155,10 @@ class LiveView:
         rate_hz: float = 10.0,
         width: int = 512,
         search_period_s: float = 0.5,
+        controls: Callable[[str], list[dict[str, Any]]] | None = None,
     ) -> None:
         self.slot = LatestSlot()
+        self._controls = controls if controls is not None else (lambda camera: [])
         self._grab = grab
         self._latest = latest
         self._views = views
@@ -240,6 +244,7 @@ class LiveView:
                     "found": found,
                     "expected": view.expected,
                     "windows": view.windows,
+                    "controls": self._controls(f.camera),
                     "fault": self.faults.get(f.camera) or self.faults.get("rig"),
                 }
             )

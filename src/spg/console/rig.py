@@ -22,8 +22,8 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from spg.devices.protocols import CameraRig, Frame
-from spg.devices.rig import GuardedRig
+from spg.devices.protocols import AdjustableCameras, CameraControl, CameraRig, Frame
+from spg.devices.rig import GuardedRig, no_control
 from spg.errors import InputError
 from spg.sim.camera_faults import CameraFault, CameraFaultKind, FaultyCameras
 
@@ -121,6 +121,25 @@ class ConsoleRig:
         if camera not in self.cameras:
             raise InputError(f"no camera {camera!r}; cameras: {', '.join(self.cameras)}")
         self.faulty.inject(CameraFault(kind, camera, at_grab=self._reads, grabs=grabs))
+
+    def controls(self, camera: str) -> tuple[CameraControl, ...]:
+        """The gain/offset ``camera`` supports (empty where the room's cameras have none)."""
+        inner = self.inner
+        return inner.controls(camera) if isinstance(inner, AdjustableCameras) else ()
+
+    def set_control(self, camera: str, name: str, value: float) -> CameraControl:
+        """Set the gain or offset of ``camera`` (InputError where it has none)."""
+        inner = self.inner
+        if not isinstance(inner, AdjustableCameras):
+            raise no_control(camera, name)
+        return inner.set_control(camera, name, value)
+
+    def clear_faults(self) -> None:
+        """End every injected camera fault (the simulation panel's "Clear")."""
+        if self.faulty is not None and isinstance(self.inner, GuardedRig):
+            self.faulty = FaultyCameras(self.inner.source)
+            self._reads = 0
+            self.inner.guard.reset()
 
     def close(self) -> None:
         """Release the room's rig."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import datetime as dt
 import secrets
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,12 +19,14 @@ import numpy as np
 from sqlalchemy import select
 
 from spg.assembly.rooms import OpenRoom, open_room
-from spg.config import RoomConfig
+from spg.config import IGTLConfig, RoomConfig
 from spg.console.live import CameraView, LiveView
+from spg.console.qa import ConsoleQA
 from spg.console.rig import ConsoleRig, Occluder
 from spg.console.service import ConsoleStages
 from spg.console.treatment import DisconnectPolicy, Treatment
 from spg.console.users import Permission, Role, UserDirectory, Viewer
+from spg.devices.igtl import IGTLServer, MonitoringStream
 from spg.errors import InputError, StageRefused
 from spg.formats.plan import read_plan
 from spg.report.monitoring import monitoring_report
@@ -37,6 +39,8 @@ from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore, db
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import room_frame_interval_s
+from spg.workflow.positioning import PositioningResult
+from spg.workflow.qa_gate import require_daily_qa
 from spg.workflow.session import Stage
 
 __all__ = ["ConsoleServer", "ConsoleSettings", "Refused"]
@@ -76,6 +80,9 @@ class ConsoleSettings:
         The simulated patient's breathing sway, mm.
     live_rate_hz : float
         Live-view rate.
+    igtl : IGTLConfig or None
+        Serve OpenIGTLink while monitoring on this port and interface (``room.toml``'s
+        ``[igtl]``, as ``spg monitor --igtl``); None (the default) is off.
     """
 
     database: Path | str
@@ -88,6 +95,7 @@ class ConsoleSettings:
     beam_on_s: float = 600.0
     sway_mm: float = 0.2
     live_rate_hz: float = 10.0
+    igtl: IGTLConfig | None = None
 
 
 class ConsoleServer:
@@ -131,6 +139,7 @@ class ConsoleServer:
         self.ctx.rig = self.rig
         self.interlock = self.room.interlock()
         self.stages = ConsoleStages(self.ctx, plans)
+        self.qa = ConsoleQA(self.ctx, self.stages.chair.inner, self.room.qa_environment, config.qa)
         self.treatment = Treatment(
             self.ctx,
             self.interlock,
@@ -153,7 +162,17 @@ class ConsoleServer:
             searching=lambda: not self.treatment.running,
             size_px=self.ctx.settings.target_size_px,
             rate_hz=settings.live_rate_hz,
+            controls=self._controls,
         )
+        self.igtl: IGTLServer | None = None
+        if settings.igtl is not None:
+            try:
+                self.igtl = IGTLServer(settings.igtl.port, settings.igtl.host)
+            except BaseException:
+                self.live.close()
+                self.room.close()
+                self.store.close()
+                raise
         self.live.start()
         self._closed = False
 
@@ -168,6 +187,8 @@ class ConsoleServer:
             self.treatment.join(5.0)
         self.stages.chair.release()
         self.live.close()
+        if self.igtl is not None:
+            self.igtl.close()
         try:
             self.interlock.close()
         finally:
@@ -223,6 +244,7 @@ class ConsoleServer:
         self.require(viewer, Permission.OPERATE, action)
         if self.treatment.running:
             raise StageRefused("monitoring is running: press Stop first")
+        self.qa.refresh()  # the daily-QA banner at the start of every stage, as spg shows it
         if needs is not None:
             try:
                 self.ctx.session.require(needs)
@@ -257,10 +279,43 @@ class ConsoleServer:
         )
         self.ctx.operator = viewer.name
         try:
-            self.treatment.start(positioned, settings, viewer.name)
+            require_daily_qa(self.ctx, "monitoring")
+            self.treatment.start(positioned, settings, viewer.name, stream=self._igtl_stream)
         except StageRefused as exc:
             self.audit(viewer, "monitoring: refused", {"reason": str(exc)})
             raise
+
+    def _igtl_stream(self, positioned: PositioningResult) -> MonitoringStream | None:
+        """The run's OpenIGTLink stream (as ``spg monitor --igtl``), or None when it is off."""
+        last = positioned.last
+        if self.igtl is None or last is None:
+            return None
+        return MonitoringStream(
+            self.igtl,
+            beam_from_scan=last.transform.transform.as_matrix(),
+            tumour_scan_mm=positioned.plan.tumour_scan,
+        )
+
+    # ------------------------------------------------------------------ QA
+    def run_qa(self, viewer: Viewer, frequency: str, tests: list[str]) -> dict[str, Any]:
+        """A QA run by a physicist (``spg qa daily|monthly|annual``), with the rig owned."""
+        self.require(viewer, Permission.QA, "QA")
+        run = self.run_stage(
+            viewer,
+            f"qa: {frequency} run",
+            lambda: self.qa.run(frequency, tests, viewer.name),
+            {"frequency": frequency, "tests": tests},
+        )
+        self.treatment.log(
+            f"{frequency} QA run {run.run_id} by {viewer.name}: "
+            + ("passed" if run.passed else "FAILED (" + ", ".join(run.failed) + ")")
+        )
+        return dict(run.to_json())
+
+    def acknowledge_qa(self, viewer: Viewer, run_id: int, reason: str) -> int:
+        """A physicist acknowledges failed QA run ``run_id`` with ``reason`` (audited)."""
+        self.require(viewer, Permission.QA, "acknowledging a QA run")
+        return self.qa.acknowledge(run_id, reason, viewer.name)
 
     # ------------------------------------------------------------------ live view
     def _live_grab(self) -> None:
@@ -311,6 +366,23 @@ class ConsoleServer:
                     if self.treatment.running:
                         windows.append([float(x) - half, float(y) - half, 2 * half, 2 * half])
         return CameraView(threshold, found, expected, windows)
+
+    def _controls(self, camera: str) -> list[dict[str, Any]]:
+        return [asdict(c) for c in self.rig.controls(camera)]
+
+    def set_camera_control(
+        self, viewer: Viewer, camera: str, name: str, value: float
+    ) -> dict[str, Any]:
+        """Set a camera's gain or offset where the camera supports it; audited."""
+        self.require(viewer, Permission.OPERATE, "camera controls")
+        self.ctx.slot(name=camera)
+        control = self.rig.set_control(camera, name, value)
+        self.audit(
+            viewer,
+            "live view: camera control set",
+            {"camera": camera, "name": name, "value": control.value},
+        )
+        return asdict(control)
 
     def set_threshold(self, viewer: Viewer, camera: str, threshold: int | None) -> None:
         """The operator's threshold of the live view's binary image (§4.2.3)."""
@@ -374,9 +446,10 @@ class ConsoleServer:
             text = f"camera {cam} {'frozen' if action == 'freeze' else 'dropped'} for {grabs} grabs"
         elif action == "clear":
             self.rig.occluders = ()
+            self.rig.clear_faults()
             contents = sim.cameras.contents
             sim.cameras.set_contents(replace(contents, distractors=frozenset()))
-            text = "occlusions and reflections cleared"
+            text = "occlusions, reflections and camera faults cleared"
         else:
             raise InputError(
                 f"unknown simulation {action!r} "
@@ -500,4 +573,5 @@ class ConsoleServer:
             "system_check": s.system_check is not None and s.system_check == s.current,
             "positioned": s.positioned_plan is not None,
             "simulated": self.sim is not None,
+            "qa_notice": self.qa.notice,
         }

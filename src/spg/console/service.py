@@ -42,6 +42,7 @@ from spg.workflow.calibration import (
 )
 from spg.workflow.context import WorkflowContext
 from spg.workflow.positioning import PositioningIteration, PositioningResult, position_patient
+from spg.workflow.qa_gate import require_daily_qa
 from spg.workflow.references import ReferenceIdentification, identify_references
 from spg.workflow.session import Stage
 from spg.workflow.system_check import SystemCheck, run_system_check
@@ -60,6 +61,14 @@ def _f(value: float | None, digits: int = 4) -> float | None:
 
 def _xy(p: np.ndarray) -> list[float | None]:
     return [_f(float(v), 2) for v in p]
+
+
+def _iec(it: PositioningIteration) -> dict[str, float | None]:
+    """The iteration's move in IEC 61217 table-top terms (the workflow's
+    :attr:`~spg.workflow.determination.PositioningIteration.iec61217`): lateral, longitudinal,
+    vertical (mm), pitch, roll, rotation (degrees).
+    """
+    return {k: _f(v, 3) for k, v in it.iec61217.degrees().items()}
 
 
 @dataclass(frozen=True)
@@ -336,6 +345,7 @@ class ConsoleStages:
         self._positioning_idle()
         plan = self.plan()
         self.ctx.session.require(Stage.POSITIONING)
+        require_daily_qa(self.ctx, "positioning")  # at once, not after the capture
         if self.naming_edited:
             ident = identify_references(self.ctx, plan, operator_ids=self.naming).confirm()
         else:
@@ -528,6 +538,7 @@ class ConsoleStages:
                         for i, r in zip(it.ids, it.transform.residuals, strict=True)
                     ],
                     "suspects": [s.id for s in it.transform.suspects],
+                    "iec61217": _iec(it),
                 }
             )
         pending = self.chair.pending
@@ -565,6 +576,8 @@ class ConsoleStages:
                 "entry_axis_error_deg": None
                 if latest is None
                 else _f(latest["entry_axis_error_deg"]),
+                # The same move as an IEC 61217 table-top correction, as the workflow recorded it.
+                "iec61217": None if latest is None else latest["iec61217"],
                 "chair_axes": pending.current_axes,
             }
         r = self.positioned
@@ -579,20 +592,39 @@ class ConsoleStages:
         return out
 
     def _latest_iteration(self) -> dict[str, Any] | None:
-        """The positioning run's last recorded determination (written before its move)."""
+        """The positioning run's last recorded determination (written before its move), with
+        its move in IEC 61217 table-top terms as the workflow recorded it.
+        """
         from sqlalchemy import select
 
         from spg.store import db
 
+        t = db.TableTopCorrection
         with self.ctx.store.read_connection() as c:
             row = c.execute(
                 select(
                     db.PositioningIteration.tumour_beam_mm,
                     db.PositioningIteration.entry_axis_error_deg,
+                    t.lateral_mm,
+                    t.longitudinal_mm,
+                    t.vertical_mm,
+                    t.pitch_deg,
+                    t.roll_deg,
+                    t.rotation_deg,
+                    t.beam_line_gantry_deg,
                 )
+                .outerjoin(t, t.iteration_id == db.PositioningIteration.id)
                 .order_by(db.PositioningIteration.id.desc())
                 .limit(1)
             ).first()
         if row is None:
             return None
-        return {"tumour_beam_mm": list(row[0]), "entry_axis_error_deg": row[1]}
+        keys = ("lateral_mm", "longitudinal_mm", "vertical_mm", "pitch_deg", "roll_deg")
+        iec = dict(zip((*keys, "rotation_deg", "beam_line_gantry_deg"), row[2:], strict=True))
+        return {
+            "tumour_beam_mm": list(row[0]),
+            "entry_axis_error_deg": row[1],
+            "iec61217": None
+            if iec["lateral_mm"] is None
+            else {k: _f(v, 3) for k, v in iec.items()},
+        }

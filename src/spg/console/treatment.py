@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from spg.console.live import LatestSlot
+from spg.devices.igtl import MonitoringStream
 from spg.devices.protocols import Interlock, PermitState
 from spg.errors import SPGError, StageRefused
 from spg.store import RecordStore
@@ -148,9 +149,17 @@ class Treatment:
 
     # ------------------------------------------------------------------ start and stop
     def start(
-        self, positioned: PositioningResult | None, settings: MonitoringSettings, by: str
+        self,
+        positioned: PositioningResult | None,
+        settings: MonitoringSettings,
+        by: str,
+        *,
+        stream: Callable[[PositioningResult], MonitoringStream | None] | None = None,
     ) -> None:
         """Start monitoring the patient ``positioned`` left aligned.
+
+        ``stream`` makes the run's OpenIGTLink publisher (``spg monitor --igtl``'s
+        :class:`~spg.devices.igtl.MonitoringStream`), closed when the run ends.
 
         Raises
         ------
@@ -183,6 +192,8 @@ class Treatment:
             f"{positioned.plan_id}, entry {positioned.entry_id}"
         )
 
+        publisher = stream(positioned) if stream is not None else None
+
         def run() -> None:
             try:
                 if self.prepare is not None:
@@ -195,6 +206,7 @@ class Treatment:
                     permit_reason=reason,
                     stop=self._stop.is_set,
                     publish=self._publish,
+                    publisher=publisher,
                 )
                 s = self.summary
                 self._held = s.end.value != "dose_complete" and (self._was_on or s.held)
@@ -209,6 +221,8 @@ class Treatment:
                 try:
                     if self.prepare is not None:
                         self.prepare(False)
+                    if publisher is not None:
+                        publisher.close()
                 finally:
                     self.owner.release()
 

@@ -47,6 +47,7 @@ class Permission(enum.Enum):
     SIMULATE = "simulate"  #: the simulation panel (physicist)
     USERS = "users"  #: manage users (admin)
     RECORDS = "records"  #: read the records and verify the audit
+    QA = "qa"  #: run the QA tests and acknowledge a failed run (physicist)
 
 
 class Role(enum.Enum):
@@ -62,7 +63,7 @@ class Role(enum.Enum):
         p = Permission
         return {
             Role.THERAPIST: frozenset({p.OPERATE, p.RECORDS}),
-            Role.PHYSICIST: frozenset({p.OPERATE, p.RECORDS, p.ACCEPT, p.SIMULATE}),
+            Role.PHYSICIST: frozenset({p.OPERATE, p.RECORDS, p.ACCEPT, p.SIMULATE, p.QA}),
             Role.ADMIN: frozenset({p.USERS, p.RECORDS}),
         }[self]
 

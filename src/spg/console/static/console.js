@@ -51,6 +51,7 @@ function show(screen) {
   if (screen === "positioning") refreshPositioning();
   if (screen === "records") refreshRecords();
   if (screen === "users") refreshUsers();
+  if (screen === "qa") refreshQA();
   if (screen === "simulation") {
     const allowed = can("physicist") && state.simulated;
     $("simulation-refused").hidden = allowed;
@@ -152,6 +153,7 @@ function drawLive(msg) {
     fig.querySelector("svg").innerHTML = svg;
     if (![...sel.options].some((o) => o.value === cam.name)) sel.add(new Option(cam.name, cam.name));
     if (sel.value === cam.name) {
+      drawCameraControls(cam);
       $("threshold-suggested").textContent = cam.suggested;
       if (document.activeElement !== $("threshold")) { $("threshold").value = cam.threshold; $("threshold-value").textContent = cam.threshold; }
     }
@@ -160,6 +162,28 @@ function drawLive(msg) {
   if (state.screen === "calibration") drawCalibrationImages(msg);
   if (state.screen === "positioning") drawNamingImages(msg);
 }
+// Gain and offset, only for a camera that supports them (the live message lists its controls).
+function drawCameraControls(cam) {
+  const box = $("camera-controls");
+  const controls = cam.controls || [];
+  const key = cam.name + "|" + controls.map((c) => c.name).join(",");
+  if (box.dataset.key !== key) {
+    box.dataset.key = key;
+    box.innerHTML = controls.map((c) => {
+      const label = c.name.charAt(0).toUpperCase() + c.name.slice(1);
+      const range = (c.minimum !== null ? ` min="${c.minimum}"` : "") + (c.maximum !== null ? ` max="${c.maximum}"` : "") + ` step="${c.step !== null ? c.step : "any"}"`;
+      return `<label>${esc(label)} <input type="number" data-control="${esc(c.name)}"${range} value="${c.value}"></label><span class="unit">${esc(c.unit)}</span>`;
+    }).join("");
+    for (const input of box.querySelectorAll("input[data-control]")) {
+      input.addEventListener("change", () => act(() => api("POST", "/api/camera-control", { camera: cam.name, name: input.dataset.control, value: Number(input.value) })));
+    }
+  }
+  for (const c of controls) {
+    const input = box.querySelector(`input[data-control="${c.name}"]`);
+    if (input && document.activeElement !== input) input.value = c.value;
+  }
+}
+$("threshold-camera").addEventListener("change", () => { if (state.live) drawLive(state.live); });
 $("threshold").addEventListener("input", () => { $("threshold-value").textContent = $("threshold").value; });
 $("threshold").addEventListener("change", () => act(() => api("POST", "/api/threshold", { camera: $("threshold-camera").value, threshold: Number($("threshold").value) })));
 $("threshold-suggest").addEventListener("click", () => act(() => api("POST", "/api/threshold", { camera: $("threshold-camera").value, threshold: null })));
@@ -179,7 +203,13 @@ function connect() {
   ws.onclose = () => { state.ws = null; if (state.user) setTimeout(connect, 1000); };
 }
 
+function showQANotice(notice) {
+  const b = $("qa-banner");
+  b.hidden = !notice;
+  b.textContent = notice ? "warning: " + notice : "";  // the line spg prints before every stage
+}
 function onStatus(s) {
+  showQANotice(s.qa_notice);
   if (s.frame && s.frame.captured_at_ms && s.running) window.spgLatency.status.push(Date.now() - s.frame.captured_at_ms);
   const el = $("permit");
   if (el.textContent !== s.permit) {
@@ -289,10 +319,10 @@ async function refreshPositioning(data) {
   names.innerHTML = p.references.map((r) => `<option>${esc(r)}</option>`).join("");
   const res = p.result;
   $("positioning-state").textContent = p.running ? "positioning…" : res ? `run ${res.run_id}: ${res.outcome}${res.reason ? " — " + res.reason : ""}${res.aligned ? `; collimator λ ${num(res.collimator_deg, 2)}°` : ""}` : p.error || (p.identification ? `${p.identification.mode} naming${p.identification.edited ? " (edited)" : ""}${p.identification.reason ? ": " + p.identification.reason : ""}` : "");
-  let t = "<tr><th>it.</th><th>σ̂0 mm</th><th>tumour mm</th><th>entry axis °</th><th>within tolerance</th><th>residuals mm</th><th>suspects</th></tr>";
+  let t = "<tr><th>it.</th><th>σ̂0 mm</th><th>tumour mm</th><th>entry axis °</th><th>within tolerance</th><th>residuals mm</th><th>suspects</th><th>move, IEC 61217 lat/lng/vrt mm, pitch/roll/rot °</th></tr>";
   for (const it of p.iterations) {
     const r = it.residuals.map((x) => `${x.id} ${Math.hypot(...x.v_mm.map((v) => v || 0)).toFixed(2)}`).join(", ");
-    t += `<tr><td>${it.number}</td><td>${num(it.sigma0_mm)}</td><td>${num(it.tumour_error_mm)}</td><td>${num(it.entry_axis_error_deg)}</td><td class="${it.within_tolerance ? "good" : ""}">${it.within_tolerance ? "yes" : "no"}</td><td>${esc(r)}</td><td>${esc(it.suspects.join(", "))}</td></tr>`;
+    t += `<tr><td>${it.number}</td><td>${num(it.sigma0_mm)}</td><td>${num(it.tumour_error_mm)}</td><td>${num(it.entry_axis_error_deg)}</td><td class="${it.within_tolerance ? "good" : ""}">${it.within_tolerance ? "yes" : "no"}</td><td>${esc(r)}</td><td>${esc(it.suspects.join(", "))}</td><td>${it.iec61217 && !it.within_tolerance ? iecShort(it.iec61217) : "-"}</td></tr>`;
   }
   $("iterations").innerHTML = p.iterations.length ? `<caption>Tolerance ${p.tolerance_mm} mm, ${p.tolerance_deg}°</caption>` + t : "";
   const m = p.pending_move;
@@ -301,8 +331,20 @@ async function refreshPositioning(data) {
     let mt = `<caption>Move ${m.number}; tolerance ${p.tolerance_mm} mm, ${p.tolerance_deg}°; entry axis now ${num(m.entry_axis_error_deg)}°</caption><tr><th></th><th>Target</th><th>Current</th><th>Delta</th></tr>`;
     for (const r of m.rows) mt += `<tr><td>${esc(r.what)}</td><td>${num(r.target, 2)}</td><td>${num(r.current, 2)}</td><td>${num(r.delta, 2)}</td></tr>`;
     $("move-table").innerHTML = mt;
+    $("move-iec").innerHTML = m.iec61217 ? iecTable(m.iec61217) : "";
   }
   if (state.live) drawNamingImages(state.live);
+}
+// The chair correction in IEC 61217 table-top terms, as the workflow computed and recorded it.
+const IEC = [["lateral_mm", "lateral (mm)"], ["longitudinal_mm", "longitudinal (mm)"], ["vertical_mm", "vertical (mm)"],
+  ["pitch_deg", "pitch (°)"], ["roll_deg", "roll (°)"], ["rotation_deg", "rotation (°)"]];
+function iecTable(c) {
+  let t = `<caption>The same move as an IEC 61217 table-top correction${c.beam_line_gantry_deg !== undefined && c.beam_line_gantry_deg !== null ? ` (beam line at gantry ${num(c.beam_line_gantry_deg, 0)}°)` : ""}</caption><tr><th>IEC 61217</th><th>Delta</th></tr>`;
+  for (const [k, label] of IEC) t += `<tr><td>${label}</td><td>${num(c[k], 2)}</td></tr>`;
+  return t;
+}
+function iecShort(c) {
+  return IEC.map(([k]) => num(c[k], 2)).join(" / ");
 }
 function drawNamingImages(msg) {
   const p = state.positioning;
@@ -404,6 +446,57 @@ async function refreshRecords() {
     table("Audited actions", r.actions, ["id", "created_at", "operator", "action", "detail"]);
 }
 $("records-refresh").addEventListener("click", refreshRecords);
+
+// ------------------------------------------------------------------ QA (the same run_qa as spg qa)
+function qaValue(r) { return r.value === null || r.value === undefined ? "-" : Number(r.value).toFixed(3); }
+async function refreshQA(data) {
+  const q = data || await act(() => api("GET", "/api/qa"));
+  if (!q) return;
+  state.qa = q;
+  showQANotice(q.notice);
+  const sel = $("qa-test");
+  for (const t of q.tests) if (![...sel.options].some((o) => o.value === t.name)) sel.add(new Option(`${t.name} (${t.frequency})`, t.name));
+  const last = q.runs[0];
+  if (last) {
+    let t = `<caption>${esc(last.frequency)} QA run ${last.id} by ${esc(last.operator)}: ${last.passed ? "passed" : "FAILED"}</caption><tr><th>test</th><th>value</th><th>tolerance</th><th>unit</th><th>result</th><th>detail</th></tr>`;
+    for (const r of last.results) t += `<tr><td>${esc(r.name)}</td><td>${qaValue(r)}</td><td>${r.tolerance}</td><td>${esc(r.unit)}</td><td class="${r.passed ? "good" : "bad"}">${r.passed ? "pass" : "FAIL"}</td><td>${esc(r.detail)}</td></tr>`;
+    $("qa-results").innerHTML = t;
+    $("qa-state").textContent = `last run ${last.id}: ${last.frequency} ${last.passed ? "passed" : "FAILED"}${last.acknowledged.length ? " (acknowledged)" : ""}`;
+  } else { $("qa-results").innerHTML = ""; $("qa-state").textContent = "no QA run recorded"; }
+  const open = q.runs.find((r) => !r.passed && !r.acknowledged.length);
+  $("qa-acknowledge").hidden = !open || !can("physicist");
+  if (open) { $("qa-ack-run").textContent = `Failed ${open.frequency} QA run ${open.id}`; state.qaOpen = open.id; }
+  const rows = q.runs.map((r) => ({ ...r, result: r.passed ? "passed" : "FAILED", reviewed: r.acknowledged.map((a) => `${a.by}: ${a.reason}`).join("; ") }));
+  $("qa-runs").innerHTML = table("QA runs", rows, ["id", "at", "frequency", "operator", "result", "reviewed"], (r) => `<a href="/api/qa/reports/${r.id}" target="_blank">report</a>`);
+}
+for (const b of document.querySelectorAll("button[data-qa]")) {
+  b.addEventListener("click", () => act(async () => {
+    say(`Running the ${b.dataset.qa} QA…`);
+    const run = await api("POST", "/api/qa/run", { frequency: b.dataset.qa });
+    say(`${run.frequency} QA run ${run.run_id}: ${run.passed ? "passed" : "FAILED"}`);
+    await refreshQA();
+  }));
+}
+$("qa-ack").addEventListener("click", () => act(async () => {
+  await api("POST", "/api/qa/acknowledge", { run: state.qaOpen, reason: $("qa-reason").value });
+  $("qa-reason").value = ""; await refreshQA();
+}));
+$("qa-trend-show").addEventListener("click", () => act(async () => {
+  const tr = await api("GET", "/api/qa/trend/" + encodeURIComponent($("qa-test").value));
+  const runs = tr.runs;
+  let t = `<caption>QA trend: ${esc(tr.name)}</caption><tr><th>run</th><th>when</th><th>value</th><th>tolerance</th><th>result</th></tr>`;
+  for (const r of runs) t += `<tr><td>${r.run_id}</td><td>${esc(r.at)}</td><td>${qaValue(r)}</td><td>${r.tolerance} ${esc(r.unit)}</td><td class="${r.passed ? "good" : "bad"}">${r.passed ? "pass" : "FAIL"}</td></tr>`;
+  $("qa-trend").innerHTML = t;
+  // The plot: values over the runs, the tolerance band from 0 to the limit.
+  const W = 640, H = 180, pad = 10;
+  const top = Math.max(1e-9, ...runs.map((r) => Math.max(r.tolerance, r.value ?? 0))) * 1.2;
+  const y = (v) => H - pad - ((H - 2 * pad) * v) / top;
+  const x = (k) => pad + ((W - 2 * pad) * (runs.length > 1 ? k / (runs.length - 1) : 0.5));
+  let svg = "";
+  if (runs.length) svg += `<rect class="band" x="0" y="${y(runs[runs.length - 1].tolerance)}" width="${W}" height="${H - pad - y(runs[runs.length - 1].tolerance)}"></rect><line class="limit" x1="0" x2="${W}" y1="${y(runs[runs.length - 1].tolerance)}" y2="${y(runs[runs.length - 1].tolerance)}"></line>`;
+  runs.forEach((r, k) => { if (r.value !== null) svg += `<circle class="${r.passed ? "pass" : "fail"}" cx="${x(k)}" cy="${y(r.value)}" r="5"><title>run ${r.run_id}: ${qaValue(r)} ${esc(r.unit)}</title></circle>`; });
+  $("qa-trend-plot").innerHTML = svg;
+}));
 $("audit-verify").addEventListener("click", () => act(async () => {
   const v = await api("POST", "/api/audit/verify");
   $("audit-result").textContent = v.ok ? `audit ok: ${v.entries} entries` : `audit BROKEN: ${v.problem}`;
