@@ -97,7 +97,8 @@ _PROPERTIES = {"gain": cv2.CAP_PROP_GAIN, "offset": cv2.CAP_PROP_BRIGHTNESS}
 def _reported(capture: Any, prop: int) -> bool:
     """Whether the device reports property ``prop``: OpenCV returns 0 (or -1) for a property the
     backend does not know, and ``set`` returns False for one it cannot set; setting the value it
-    reported tells the two cases of a real 0 apart."""
+    reported tells the two cases of a real 0 apart.
+    """
     try:
         value = float(capture.get(prop))
         return math.isfinite(value) and value != -1.0 and bool(capture.set(prop, value))

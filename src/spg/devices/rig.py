@@ -98,7 +98,8 @@ class GuardedRig:
 
     def controls(self, camera: str) -> tuple[CameraControl, ...]:
         """The source's gain/offset of ``camera`` (:class:`~spg.devices.protocols.
-        AdjustableCameras`); empty when the source has none."""
+        AdjustableCameras`); empty when the source has none.
+        """
         source = self.source
         return source.controls(camera) if isinstance(source, AdjustableCameras) else ()
 

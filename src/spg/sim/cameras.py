@@ -383,7 +383,8 @@ class SimulatedCameras:
     # ------------------------------------------------------------------ gain and offset
     def controls(self, camera: str) -> tuple[CameraControl, ...]:
         """Every simulated camera has a gain (×0.25-4) and an offset (±100 grey levels),
-        applied to the rendered grey values: ``clip(gain·g + offset, 0, 255)``."""
+        applied to the rendered grey values: ``clip(gain·g + offset, 0, 255)``.
+        """
         if camera not in self.cameras:
             raise InputError(f"no camera {camera!r}; cameras: {', '.join(self.cameras)}")
         now = self._settings_by_camera.get(camera, {})
