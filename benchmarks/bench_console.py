@@ -1,23 +1,31 @@
 """Benchmark of the operator console (issue 10): frame-to-browser latency and the monitoring
-loop's per-frame time with browsers attached.
+loop's per-frame time with 0, 1 and 3 browsers attached, in the same run.
 
 The console is served by uvicorn in-process on the simulated room; the stages are taken through
-its HTTP API (calibrate, accept, system check, position with every chair move confirmed).  Then,
-in the same run, three monitoring runs of ``--beam-on`` seconds of (simulated) beam each: with no
-browser, with one and with three Chromium pages (Playwright, Debian's ``/usr/bin/chromium``)
-logged in on the monitoring screen.  Printed:
+its HTTP API (calibrate, accept, system check, position with every chair move confirmed).  Three
+Chromium pages (Playwright, Debian's ``/usr/bin/chromium``) are logged in; a condition with *k*
+browsers has *k* of them on the monitoring screen (WebSocket open) and the others on
+``about:blank`` (WebSocket closed; the console counts the connections before the run starts).
+After one discarded warm-up run, ``--rounds`` rounds each run the three conditions once, in an
+order rotated from round to round, ``--beam-on`` seconds of (simulated) beam per run.
 
-* the loop's per-frame processing time, p50 and p99, per run, and the ratio of p99 with one and
-  three browsers against none (goal ≤ 1.10; there is no independent peer for this figure, so the
-  reference is the same loop without browsers, measured in the same run);
-* the latency from a frame's capture (the wall-clock arrival of the grab) to the browser's
-  handling of its live image and of its monitoring state (the beam-permit status), p50 and p99,
-  measured in the browser (goal ≤ 100 ms p99 for the permit state).
+Printed, with the median over the rounds and the spread (min-max):
 
-The permit's heartbeat timeout is raised to 2 s (as in the demo's tests) so that a busy shared
-machine does not end a run by a late heartbeat.
+* the loop's per-frame processing time, p50 and p99 per run, and the ratio of p99 with one and
+  three browsers against none **of the same round** (goal ≤ 1.10).  The reference is the same
+  loop without browsers, measured beside it: there is no independent peer for this figure;
+* the latency from a frame's capture (the wall-clock time its grab arrived in SPG, on the
+  monitoring thread) to the browser's handling of the monitoring state of that frame (the beam
+  permit, ``Date.now()`` in the page), p50 and p99 over every browser run (goal ≤ 100 ms p99),
+  and the same for the live image.
 
-    uv run --frozen python benchmarks/bench_console.py [--beam-on 4] [--json]
+Why last session's ratio was contradictory (0.40-1.46): one run per condition, always in the
+order none → one → three, the first one straight after positioning, and a p99 over 401 frames —
+the fourth-worst frame, which a single disturbance of a shared machine sets.  Rounds in rotated
+order, a discarded warm-up and the per-round ratio remove the order and drift; the spread shows
+what is left.
+
+    uv run --frozen python benchmarks/bench_console.py [--beam-on 3] [--rounds 3] [--json]
 """
 
 from __future__ import annotations
@@ -103,14 +111,14 @@ def _monitor(client: httpx.Client, server: ConsoleServer) -> dict[str, Any]:
     s = server.treatment.summary
     if s is None or s.end.value != "dose_complete":
         raise SystemExit(f"monitoring did not complete: {None if s is None else s.reason}")
-    t = s.trace.processing_ms
+    t = np.asarray(s.trace.processing_ms, dtype=float)
+    span = float(s.trace.timestamp_s[-1] - s.trace.timestamp_s[0]) if len(t) > 1 else 0.0
     return {
-        "frames": len(t),
+        "frames": int(t.size),
         "p50_ms": float(np.percentile(t, 50)),
         "p99_ms": float(np.percentile(t, 99)),
-        "fps": float(len(t) / max(1e-9, float(s.trace.timestamp_s[-1] - s.trace.timestamp_s[0])))
-        if len(t) > 1
-        else 0.0,
+        "fps": float(t.size / span) if span > 0 else 0.0,
+        "processing_ms": t,
     }
 
 
@@ -127,69 +135,133 @@ def _percentiles(values: list[float]) -> dict[str, float]:
     }
 
 
+def _spread(values: list[float]) -> dict[str, float]:
+    return {
+        "median": float(np.median(values)),
+        "min": float(np.min(values)),
+        "max": float(np.max(values)),
+    }
+
+
+def _attach(pages: list[Any], url: str, k: int, server: ConsoleServer) -> None:
+    """Put ``k`` pages on the monitoring screen and the others on about:blank."""
+    for i, page in enumerate(pages):
+        if i < k and not page.url.startswith(url):
+            page.goto(url + "/#monitoring")
+            page.get_by_text("bench (").wait_for()
+        elif i >= k and page.url.startswith(url):
+            page.goto("about:blank")
+    deadline = time.monotonic() + 30.0
+    while server.treatment.connections != k:
+        if time.monotonic() > deadline:
+            raise SystemExit(f"{server.treatment.connections} connections, {k} expected")
+        time.sleep(0.05)
+    time.sleep(0.5)  # the first live messages of a fresh page are sent before the run
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--beam-on", type=float, default=4.0, help="simulated seconds of beam")
+    parser.add_argument("--beam-on", type=float, default=3.0, help="simulated seconds of beam")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of the three conditions")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
 
+    began = time.perf_counter()
+    conditions = (0, 1, 3)
+    runs: list[dict[str, Any]] = []
+    latency: dict[str, list[float]] = {"permit": [], "live": []}
     with tempfile.TemporaryDirectory() as tmp:
         server, web, url = _serve(Path(tmp), args.beam_on)
-        results: dict[str, Any] = {"machine": platform.platform(), "beam_on_s": args.beam_on}
+        results: dict[str, Any] = {
+            "machine": platform.platform(),
+            "beam_on_s": args.beam_on,
+            "rounds": args.rounds,
+        }
         try:
             with httpx.Client(base_url=url, timeout=300.0) as client, sync_playwright() as p:
                 _prepare(client)
-                runs = {"none": _monitor(client, server)}
                 browser = p.chromium.launch(
                     executable_path="/usr/bin/chromium", args=["--no-sandbox"]
                 )
                 pages = []
-                for n in (1, 3):
-                    while len(pages) < n:
-                        page = browser.new_context().new_page()
-                        page.goto(url + "/")
-                        page.get_by_label("User name", exact=True).fill("bench")
-                        page.get_by_label("Password", exact=True).fill(PASSWORD)
-                        page.get_by_role("button", name="Log in").click()
-                        page.get_by_text("bench (").wait_for()
-                        page.goto(url + "/#monitoring")
-                        pages.append(page)
-                    time.sleep(1.0)
-                    for page in pages:
-                        page.evaluate("() => { spgLatency.live = []; spgLatency.status = []; }")
-                    runs[f"{n}_browser"] = _monitor(client, server)
-                    lat = pages[0].evaluate("() => spgLatency")
-                    runs[f"{n}_browser"]["live_latency"] = _percentiles(lat["live"])
-                    runs[f"{n}_browser"]["permit_latency"] = _percentiles(lat["status"])
+                for _ in range(3):
+                    page = browser.new_context().new_page()
+                    page.goto(url + "/")
+                    page.get_by_label("User name", exact=True).fill("bench")
+                    page.get_by_label("Password", exact=True).fill(PASSWORD)
+                    page.get_by_role("button", name="Log in").click()
+                    page.get_by_text("bench (").wait_for()
+                    pages.append(page)
+                _attach(pages, url, 0, server)
+                _monitor(client, server)  # warm-up, discarded
+                for r in range(args.rounds):
+                    order = conditions[r % 3 :] + conditions[: r % 3]
+                    for k in order:
+                        _attach(pages, url, k, server)
+                        for page in pages[:k]:
+                            page.evaluate("() => { spgLatency.live = []; spgLatency.status = []; }")
+                        run = _monitor(client, server) | {"round": r, "browsers": k}
+                        if k:
+                            lat = pages[0].evaluate("() => spgLatency")
+                            latency["permit"] += lat["status"]
+                            latency["live"] += lat["live"]
+                        runs.append(run)
                 browser.close()
-            none = runs["none"]["p99_ms"]
-            for key in ("1_browser", "3_browser"):
-                runs[key]["p99_ratio_vs_none"] = runs[key]["p99_ms"] / none
-            results["runs"] = runs
         finally:
             web.should_exit = True
             server.close()
+    summary: dict[str, Any] = {}
+    for k in conditions:
+        mine = [x for x in runs if x["browsers"] == k]
+        pooled = np.concatenate([x["processing_ms"] for x in mine])
+        summary[str(k)] = {
+            "frames": int(pooled.size),
+            "p50_ms": _spread([x["p50_ms"] for x in mine]),
+            "p99_ms": _spread([x["p99_ms"] for x in mine]),
+            "pooled_p99_ms": float(np.percentile(pooled, 99)),
+            "fps": float(np.median([x["fps"] for x in mine])),
+        }
+        if k:
+            ratios = []
+            for r in range(args.rounds):
+                none = next(x for x in runs if x["round"] == r and x["browsers"] == 0)
+                this = next(x for x in runs if x["round"] == r and x["browsers"] == k)
+                ratios.append(this["p99_ms"] / none["p99_ms"])
+            summary[str(k)]["p99_ratio_vs_none"] = _spread(ratios)
+    results["conditions"] = summary
+    results["permit_latency"] = _percentiles(latency["permit"])
+    results["live_latency"] = _percentiles(latency["live"])
+    results["runs"] = [{k: v for k, v in x.items() if k != "processing_ms"} for x in runs]
+    results["wall_s"] = time.perf_counter() - began
     if args.json:
         print(json.dumps(results, indent=2))
         return
-    print(f"console benchmark, {args.beam_on:g} s of simulated beam per run — {results['machine']}")
-    for key, r in results["runs"].items():
+    print(
+        f"console benchmark: {args.rounds} rounds of 0/1/3 browsers (rotated), "
+        f"{args.beam_on:g} s of simulated beam per run — {results['machine']}"
+    )
+
+    def fmt(q: dict[str, float], d: int = 3) -> str:
+        return f"{q['median']:.{d}f} ({q['min']:.{d}f}-{q['max']:.{d}f})"
+
+    for k, c in summary.items():
         line = (
-            f"{key:>10}: {r['frames']:5d} frames ({r['fps']:.1f} frames/s of capture time), loop "
-            f"p50 {r['p50_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms"
+            f"{k} browser(s): {c['frames']:5d} frames, loop p50 {fmt(c['p50_ms'])} ms, "
+            f"p99 {fmt(c['p99_ms'])} ms, pooled p99 {c['pooled_p99_ms']:.3f} ms"
         )
-        if "p99_ratio_vs_none" in r:
-            line += f", p99 ÷ none {r['p99_ratio_vs_none']:.2f} (goal ≤ 1.10)"
+        if "p99_ratio_vs_none" in c:
+            line += f", p99 ÷ none (same round) {fmt(c['p99_ratio_vs_none'], 2)} (goal ≤ 1.10)"
         print(line)
-        for name in ("live_latency", "permit_latency"):
-            if name in r:
-                q = r[name]
-                if q["n"]:
-                    print(
-                        f"{'':12}{name.replace('_', ' ')}: p50 {q['p50_ms']:.1f} ms, IQR "
-                        f"{q['iqr_ms']:.1f} ms, p99 {q['p99_ms']:.1f} ms ({q['n']} samples)"
-                    )
+    for name in ("permit_latency", "live_latency"):
+        q = results[name]
+        if q["n"]:
+            print(
+                f"{name.replace('_', ' ')} (capture → browser): p50 {q['p50_ms']:.1f} ms, IQR "
+                f"{q['iqr_ms']:.1f} ms, p99 {q['p99_ms']:.1f} ms ({q['n']} samples)"
+                + (" (goal ≤ 100 ms p99)" if name == "permit_latency" else "")
+            )
+    print(f"run time {results['wall_s']:.0f} s")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 import uvicorn
 
-from spg.config import SimInterlockConfig, default_config
+from spg.config import IGTLConfig, SimInterlockConfig, default_config
 from spg.console.app import create_app
 from spg.console.server import ConsoleServer, ConsoleSettings
 from spg.console.users import Role
@@ -90,7 +90,12 @@ def serve(tmp: Path, **settings: Any) -> Iterator[Console]:
 
 @pytest.fixture(scope="module")
 def console(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Console]:
-    yield from serve(tmp_path_factory.mktemp("console"), disconnect_grace_s=0.3)
+    # OpenIGTLink while monitoring, as a room.toml with [igtl] asks (off unless configured).
+    yield from serve(
+        tmp_path_factory.mktemp("console"),
+        disconnect_grace_s=0.3,
+        igtl=IGTLConfig(port=_free_port()),
+    )
 
 
 @pytest.fixture(scope="session")

@@ -8,11 +8,14 @@ in file order.
 from __future__ import annotations
 
 import contextlib
+import socket
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
 
 import httpx
+import pyigtl
 import pytest
 from playwright.sync_api import Page, expect
 
@@ -86,12 +89,52 @@ def position(page: Page, *, correct_one_name: bool = False) -> None:
             table = page.get_by_role("table", name="Proposed chair move")
             for column in ("Target", "Current", "Delta"):
                 expect(table).to_contain_text(column)
+            iec = page.get_by_role("table", name="IEC 61217 table-top correction")
+            for term in ("lateral", "longitudinal", "vertical", "pitch", "roll", "rotation"):
+                expect(iec).to_contain_text(term)
             move.click()
             expect(move).to_be_hidden()
         if "aligned" in (state.text_content() or ""):
             return
         page.wait_for_timeout(100)
     pytest.fail(f"positioning did not end aligned: {state.text_content()}")
+
+
+class IGTLClient:
+    """Reads the console's OpenIGTLink stream as 3D Slicer would; messages checked with
+    pyigtl's header parser (as the command line's test)."""
+
+    def __init__(self, port: int) -> None:
+        self.conn = socket.create_connection(("127.0.0.1", port), timeout=5.0)
+        self.conn.settimeout(0.2)
+        self.data = bytearray()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+
+    def _read(self) -> None:
+        while not self.stop.is_set():
+            try:
+                chunk = self.conn.recv(65536)
+            except TimeoutError:
+                continue
+            if not chunk:
+                return
+            self.data.extend(chunk)
+
+    def messages(self) -> list[tuple[str, str, bytes]]:
+        self.stop.set()
+        self.thread.join(5.0)
+        self.conn.close()
+        data, out = bytes(self.data), []
+        while len(data) >= 58:
+            header = pyigtl.MessageBase.parse_header(data[:58])
+            size = header["body_size"]
+            if len(data) < 58 + size:
+                break  # the stream was cut mid-message when the client stopped reading
+            out.append((header["message_type"], header["device_name"], data[58 : 58 + size]))
+            data = data[58 + size :]
+        return out
 
 
 def test_stage_out_of_order_is_refused_as_on_the_command_line(
@@ -140,9 +183,14 @@ def test_full_simulated_treatment(console: Console, pages: dict[str, Page]) -> N
     # Positioning with one corrected name, every chair move confirmed by "Move chair".
     position(t, correct_one_name=True)
     expect(t.get_by_role("table", name="Positioning iterations")).to_contain_text("yes")
-    # Monitoring: the beam permit comes on.
+    # The positioning report gives the chair correction in IEC 61217 terms too.
+    run_id = console.server.stages.positioned.run_id  # type: ignore[union-attr]
+    assert "IEC lat, lng, vrt" in console.server.report("positioning", run_id)
+    # Monitoring: the beam permit comes on; OpenIGTLink streams it (configured port).
     t.goto(console.url + "/#monitoring")
     expect(permit(t)).to_have_text("OFF")
+    assert console.server.igtl is not None
+    slicer = IGTLClient(console.server.igtl.port)
     click(t, "Start monitoring")
     expect(permit(t)).to_have_text("ON", timeout=20_000)
     expect(t.get_by_role("table", name="Target displacements")).to_contain_text("tumour")
@@ -153,6 +201,16 @@ def test_full_simulated_treatment(console: Console, pages: dict[str, Page]) -> N
     expect(permit(t)).to_have_text("HELD", timeout=1_000)
     assert time.monotonic() - moved < 1.0
     expect(t.get_by_role("list", name="Event log")).to_contain_text("monitoring ended: movement")
+    console.server.treatment.join(10.0)
+    deadline = time.monotonic() + 5.0  # the server sends what the closed stream queued
+    while b"OFF" not in slicer.data and time.monotonic() < deadline:
+        time.sleep(0.05)
+    messages = slicer.messages()
+    permits = [body[4:].decode() for kind, name, body in messages if name == "PermitState"]
+    poses = [body for kind, name, body in messages if name == "PatientToBeam"]
+    assert "ON" in permits and permits[-1] == "OFF"  # the hold reached 3D Slicer
+    assert poses and all(len(p) == 48 for p in poses)
+    assert {kind for kind, _, _ in messages} >= {"STRING", "TRANSFORM"}
     # All of it in the records and the audit.
     t.goto(console.url + "/#records")
     click(t, "Verify audit")

@@ -18,7 +18,7 @@ import typer
 
 from spg.cli._render import console, err_console
 from spg.cli.app import app
-from spg.config import load_config
+from spg.config import IGTLConfig, load_config
 from spg.errors import InputError
 from spg.store import RecordStore, default_database, local_directory
 
@@ -102,6 +102,14 @@ def console_command(
     session_hours: Annotated[
         float, typer.Option("--session-hours", help="How long a login lasts, hours.")
     ] = 8.0,
+    igtl_port: Annotated[
+        int | None,
+        typer.Option(
+            "--igtl-port",
+            help="Serve OpenIGTLink while monitoring on this port (default: room.toml's [igtl]; "
+            "off when neither is given).",
+        ),
+    ] = None,
 ) -> None:
     """Serve the operator console in a browser (docs/CONSOLE.md)."""
     import uvicorn
@@ -120,6 +128,11 @@ def console_command(
     if not session_hours > 0:
         raise InputError("must be positive", field="--session-hours")
     room_config = load_config(config)
+    igtl = room_config.igtl
+    if igtl_port is not None:
+        if not 0 < igtl_port < 65536:
+            raise InputError(f"{igtl_port} is not a TCP port", field="--igtl-port")
+        igtl = IGTLConfig(port=igtl_port, host=igtl.host if igtl is not None else "127.0.0.1")
     database = db if db is not None else default_database()
     settings = ConsoleSettings(
         database=database,
@@ -130,6 +143,7 @@ def console_command(
         seed=seed,
         session_ttl_s=session_hours * 3600.0,
         on_disconnect=policy,
+        igtl=igtl,
     )
     server = ConsoleServer(room_config, settings)
     try:
@@ -138,6 +152,8 @@ def console_command(
         console.print(
             f"SPG console: {scheme}://{shown}:{port}/  (API: {scheme}://{shown}:{port}/docs)"
         )
+        if server.igtl is not None:
+            console.print(f"OpenIGTLink while monitoring: port {server.igtl.port}")
         if server.setup_token is not None:
             console.print(
                 f"No users yet: create the first admin in the browser with the one-time setup "
