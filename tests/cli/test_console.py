@@ -20,6 +20,13 @@ def test_other_hosts_need_tls(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert not (tmp_path / "r.sqlite").exists()
 
 
+def test_igtl_port_is_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["console", "--igtl-port", "70000", "--db", str(tmp_path / "r.sqlite")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("spg: error: --igtl-port: 70000 is not a TCP port")
+    assert not (tmp_path / "r.sqlite").exists()
+
+
 def test_bind_rule() -> None:
     assert check_bind("127.0.0.1", None, None) is False
     assert check_bind("::1", None, None) is False

@@ -49,6 +49,8 @@ def test_roles_and_their_permissions():
     assert {Permission.ACCEPT, Permission.SIMULATE} <= Role.PHYSICIST.permissions
     assert Permission.USERS in Role.ADMIN.permissions
     assert Permission.OPERATE not in Role.ADMIN.permissions
+    assert Permission.QA in Role.PHYSICIST.permissions  # run QA, acknowledge a failed run
+    assert Permission.QA not in Role.THERAPIST.permissions | Role.ADMIN.permissions
     with pytest.raises(InputError, match="roles: therapist, physicist, admin"):
         Role.parse("surgeon")
 
