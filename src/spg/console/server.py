@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
 
 from spg.assembly.rooms import OpenRoom, open_room
 from spg.config import IGTLConfig, RoomConfig
+from spg.console import records
 from spg.console.live import CameraView, LiveView
 from spg.console.qa import ConsoleQA
 from spg.console.rig import ConsoleRig, Occluder
@@ -29,14 +29,11 @@ from spg.console.users import Permission, Role, UserDirectory, Viewer
 from spg.devices.igtl import IGTLServer, MonitoringStream
 from spg.errors import InputError, StageRefused
 from spg.formats.plan import read_plan
-from spg.report.monitoring import monitoring_report
-from spg.report.plots import monitoring_plot
-from spg.report.transformation import transformation_report
 from spg.room.elements import DistractorKind
 from spg.sim.camera_faults import CameraFaultKind
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.room import SimulatedRoom
-from spg.store import RecordStore, db
+from spg.store import RecordStore
 from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import room_frame_interval_s
 from spg.workflow.positioning import PositioningResult
@@ -468,97 +465,16 @@ class ConsoleServer:
 
     # ------------------------------------------------------------------ records
     def records(self) -> dict[str, Any]:
-        """Patients, plans, positioning runs, monitoring runs and logins, newest first."""
-        out: dict[str, Any] = {}
-        with self.store.read_connection() as c:
-            out["plans"] = [
-                {
-                    "id": r.id,
-                    "patient": r.patient_id,
-                    "created_at": r.created_at.isoformat(),
-                    "source": r.source,
-                }
-                for r in c.execute(select(db.PlanRow).order_by(db.PlanRow.id.desc()).limit(100))
-            ]
-            out["positioning"] = [
-                {
-                    "id": r.id,
-                    "plan_id": r.plan_id,
-                    "entry": r.entry_point,
-                    "created_at": r.created_at.isoformat(),
-                }
-                for r in c.execute(
-                    select(db.PositioningRun).order_by(db.PositioningRun.id.desc()).limit(100)
-                )
-            ]
-            ends = {
-                r.monitoring_id: (r.end.value, r.reason)
-                for r in c.execute(
-                    select(
-                        db.MonitoringSummary.monitoring_id,
-                        db.MonitoringSummary.end,
-                        db.MonitoringSummary.reason,
-                    )
-                )
-            }
-            out["monitoring"] = [
-                {
-                    "id": r.id,
-                    "positioning_run_id": r.positioning_run_id,
-                    "created_at": r.created_at.isoformat(),
-                    "end": ends.get(r.id, (None, None))[0],
-                    "reason": ends.get(r.id, (None, None))[1],
-                }
-                for r in c.execute(
-                    select(db.MonitoringRun).order_by(db.MonitoringRun.id.desc()).limit(100)
-                )
-            ]
-            out["sessions"] = [
-                {
-                    "id": r.id,
-                    "user": r.user,
-                    "created_at": r.created_at.isoformat(),
-                    "expires_at": r.expires_at.isoformat(),
-                }
-                for r in c.execute(
-                    select(db.ConsoleSession).order_by(db.ConsoleSession.id.desc()).limit(50)
-                )
-            ]
-            out["actions"] = [
-                {
-                    "id": r.id,
-                    "operator": r.operator,
-                    "action": r.action,
-                    "created_at": r.created_at.isoformat(),
-                    "detail": r.detail,
-                }
-                for r in c.execute(
-                    select(db.OperatorAction).order_by(db.OperatorAction.id.desc()).limit(200)
-                )
-            ]
-        out["patients"] = sorted({p["patient"] for p in out["plans"]})
-        return out
+        """Patients, plans, runs, logins and actions (:func:`spg.console.records.records`)."""
+        return records.records(self.store)
 
     def report(self, kind: str, record_id: int) -> str:
         """The text report of a positioning or monitoring run (as ``spg report``)."""
-        if kind == "positioning":
-            run = self.store.positioning(record_id)
-            return transformation_report(run, self.store.plan(run.plan_id))
-        if kind == "monitoring":
-            record = self.store.monitoring(record_id)
-            frames = self.store.frames(record_id)
-            return monitoring_report(
-                record, frames, self.store.permit_changes(monitoring_id=record_id)
-            )
-        raise InputError(f"no report of kind {kind!r} (positioning, monitoring)", field="kind")
+        return records.report(self.store, kind, record_id)
 
     def monitoring_png(self, record_id: int, directory: Path) -> bytes:
         """The monitoring trace plot (as ``spg report monitoring --plot``) as PNG bytes."""
-        record = self.store.monitoring(record_id)
-        frames = self.store.frames(record_id)
-        path = directory / f"monitoring-{record_id}.png"
-        monitoring_plot(frames, record.tolerance_mm, path)
-        return path.read_bytes()
+        return records.monitoring_png(self.store, record_id, directory)
 
     # ------------------------------------------------------------------ status
     def session_view(self) -> dict[str, Any]:
