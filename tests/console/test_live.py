@@ -1,4 +1,4 @@
-"""The live views through the browser: a frozen or dropped camera shown in red with its fault,
+"""The live views through the browser: a frozen, dropped or desynchronised camera shown in red,
 gain and offset shown for a camera that supports them (and only then), and the QA screen with
 the daily-QA gate (issue 10; issue 14 from the console).
 
@@ -86,6 +86,17 @@ def test_frozen_and_dropped_cameras_are_shown_in_red(fresh: Console, phyllis: Pa
     expect(page.locator("#message")).to_contain_text("camera faults cleared")
     page.goto(fresh.url + "/#live")
     expect(healthy).not_to_have_class("camera fault", timeout=TIMEOUT_MS)
+    expect(page.locator("#live-cameras figure.fault")).to_have_count(0, timeout=TIMEOUT_MS)
+    # A desynchronised camera: the grab's cameras out of sync, in red.
+    simulate(page, fresh, "Desynchronise camera", "cam1", 100_000)
+    page.goto(fresh.url + "/#live")
+    expect(healthy).to_have_class("camera fault", timeout=TIMEOUT_MS)
+    expect(healthy.locator(".fault-text")).to_contain_text("out of sync")
+    expect(healthy.locator(".fault-text")).to_contain_text("cam1")
+    assert healthy.evaluate("e => getComputedStyle(e).borderTopColor") == RED
+    page.goto(fresh.url + "/#simulation")
+    page.get_by_role("button", name="Clear", exact=True).click()
+    page.goto(fresh.url + "/#live")
     expect(page.locator("#live-cameras figure.fault")).to_have_count(0, timeout=TIMEOUT_MS)
 
 

@@ -119,8 +119,8 @@ class CameraSetting(BaseModel):
 
 
 class Simulation(BaseModel):
-    """A simulation-panel action: move_patient (amount mm), occlude, reflection, freeze, drop
-    (amount grabs), clear.
+    """A simulation-panel action: move_patient (amount mm), occlude, reflection, freeze, drop,
+    desync (amount grabs), clear.
     """
 
     action: str

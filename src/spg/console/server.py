@@ -436,11 +436,15 @@ class ConsoleServer:
             kinds = set(contents.distractors) ^ {DistractorKind.GLOSSY_WOOD}
             sim.cameras.set_contents(replace(contents, distractors=frozenset(kinds)))
             text = "stray reflection " + ("on" if DistractorKind.GLOSSY_WOOD in kinds else "off")
-        elif action in ("freeze", "drop"):
+        elif action in ("freeze", "drop", "desync"):
             grabs = 200 if amount is None else int(amount)
-            kind = CameraFaultKind.FREEZE if action == "freeze" else CameraFaultKind.MISSING
+            kind, what = {
+                "freeze": (CameraFaultKind.FREEZE, "frozen"),
+                "drop": (CameraFaultKind.MISSING, "dropped"),
+                "desync": (CameraFaultKind.DESYNC, "desynchronised"),
+            }[action]
             self.rig.inject(kind, cam, grabs)
-            text = f"camera {cam} {'frozen' if action == 'freeze' else 'dropped'} for {grabs} grabs"
+            text = f"camera {cam} {what} for {grabs} grabs"
         elif action == "clear":
             self.rig.occluders = ()
             self.rig.clear_faults()
@@ -450,7 +454,7 @@ class ConsoleServer:
         else:
             raise InputError(
                 f"unknown simulation {action!r} "
-                "(move_patient, occlude, reflection, freeze, drop, clear)",
+                "(move_patient, occlude, reflection, freeze, drop, desync, clear)",
                 field="action",
             )
         self.audit(viewer, "simulation: " + action, {"camera": cam, "amount": amount, "what": text})
