@@ -34,7 +34,6 @@ import argparse
 import json
 import platform
 import socket
-import sys
 import tempfile
 import threading
 import time
@@ -54,9 +53,7 @@ from spg.console.users import Role
 PASSWORD = "benchmark password"
 
 
-def _serve(
-    tmp: Path, beam_on_s: float, switch_interval_ms: float | None
-) -> tuple[ConsoleServer, uvicorn.Server, str]:
+def _serve(tmp: Path, beam_on_s: float) -> tuple[ConsoleServer, uvicorn.Server, str]:
     config = replace(
         default_config(),
         interlock=SimInterlockConfig(heartbeat_timeout_ms=2000.0, watchdog_ms=2000.0),
@@ -64,14 +61,7 @@ def _serve(
     server = ConsoleServer(
         config,
         ConsoleSettings(
-            database=tmp / "records.sqlite",
-            calibration_dir=tmp / "cal",
-            beam_on_s=beam_on_s,
-            **(
-                {}
-                if switch_interval_ms is None
-                else {"switch_interval_s": switch_interval_ms / 1e3 if switch_interval_ms else None}
-            ),
+            database=tmp / "records.sqlite", calibration_dir=tmp / "cal", beam_on_s=beam_on_s
         ),
     )
     server.users.add_user("bench", Role.PHYSICIST, PASSWORD, by="benchmark")
@@ -173,12 +163,6 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--beam-on", type=float, default=3.0, help="simulated seconds of beam")
     parser.add_argument("--rounds", type=int, default=3, help="rounds of the three conditions")
-    parser.add_argument(
-        "--switch-interval-ms",
-        type=float,
-        default=None,
-        help="the console's thread switch interval (default the console's 0.5 ms; 0: Python's 5)",
-    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
@@ -188,9 +172,8 @@ def main() -> None:
     runs: list[dict[str, Any]] = []
     latency: dict[str, list[float]] = {"permit": [], "live": []}
     with tempfile.TemporaryDirectory() as tmp:
-        server, web, url = _serve(Path(tmp), args.beam_on, args.switch_interval_ms)
+        server, web, url = _serve(Path(tmp), args.beam_on)
         results: dict[str, Any] = {
-            "switch_interval_ms": sys.getswitchinterval() * 1e3,
             "machine": platform.platform(),
             "beam_on_s": args.beam_on,
             "rounds": args.rounds,
@@ -256,16 +239,15 @@ def main() -> None:
         return
     print(
         f"console benchmark: {args.rounds} rounds of 0/1/3 browsers (rotated), "
-        f"{args.beam_on:g} s of simulated beam per run, thread switch interval "
-        f"{results['switch_interval_ms']:g} ms — {results['machine']}"
+        f"{args.beam_on:g} s of simulated beam per run — {results['machine']}"
     )
 
     def fmt(q: dict[str, float], d: int = 3) -> str:
         return f"{q['median']:.{d}f} ({q['min']:.{d}f}-{q['max']:.{d}f})"
 
-    for key, c in summary.items():
+    for k, c in summary.items():
         line = (
-            f"{key} browser(s): {c['frames']:5d} frames, loop p50 {fmt(c['p50_ms'])} ms, "
+            f"{k} browser(s): {c['frames']:5d} frames, loop p50 {fmt(c['p50_ms'])} ms, "
             f"p99 {fmt(c['p99_ms'])} ms, pooled p99 {c['pooled_p99_ms']:.3f} ms"
         )
         if "p99_ratio_vs_none" in c:

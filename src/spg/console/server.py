@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import datetime as dt
 import secrets
-import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -81,12 +80,6 @@ class ConsoleSettings:
     igtl : IGTLConfig or None
         Serve OpenIGTLink while monitoring on this port and interface (``room.toml``'s
         ``[igtl]``, as ``spg monitor --igtl``); None (the default) is off.
-    switch_interval_s : float or None
-        The interpreter's thread switch interval while the console runs (``sys.
-        setswitchinterval``; None keeps Python's 5 ms).  The monitoring loop shares the
-        interpreter lock with the live view, the web server and the WebSockets: a frame that
-        needs the lock while another thread holds it waits up to one interval, so the default
-        0.5 ms bounds what attached browsers add to a frame's time (bench_console.py).
     """
 
     database: Path | str
@@ -100,7 +93,6 @@ class ConsoleSettings:
     sway_mm: float = 0.2
     live_rate_hz: float = 10.0
     igtl: IGTLConfig | None = None
-    switch_interval_s: float | None = 0.0005
 
 
 class ConsoleServer:
@@ -126,9 +118,6 @@ class ConsoleServer:
     ) -> None:
         self.config = config
         self.settings = settings
-        self._switch_interval = sys.getswitchinterval()
-        if settings.switch_interval_s is not None:
-            sys.setswitchinterval(settings.switch_interval_s)
         plans = {}
         for path in settings.plan_files:
             plan = read_plan(path)
@@ -204,7 +193,6 @@ class ConsoleServer:
                 self.room.close()
             finally:
                 self.store.close()
-                sys.setswitchinterval(self._switch_interval)
 
     # ------------------------------------------------------------------ authorisation
     def require(self, viewer: Viewer, permission: Permission, what: str) -> None:
