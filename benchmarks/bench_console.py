@@ -6,8 +6,11 @@ its HTTP API (calibrate, accept, system check, position with every chair move co
 Chromium pages (Playwright, Debian's ``/usr/bin/chromium``) are logged in; a condition with *k*
 browsers has *k* of them on the monitoring screen (WebSocket open) and the others on
 ``about:blank`` (WebSocket closed; the console counts the connections before the run starts).
-After one discarded warm-up run, ``--rounds`` rounds each run the three conditions once, in an
-order rotated from round to round, ``--beam-on`` seconds of (simulated) beam per run.
+A fourth condition is a diagnostic: no browser, but one WebSocket reader in its own process (the
+console's whole server-side work for one connection — live images encoded and sent, the state
+sent — without a browser renderer's processor load on the same machine).  After one discarded
+warm-up run, ``--rounds`` rounds each run the four conditions once, in an order rotated from
+round to round, ``--beam-on`` seconds of (simulated) beam per run.
 
 Printed, with the median over the rounds and the spread (min-max):
 
@@ -34,6 +37,8 @@ import argparse
 import json
 import platform
 import socket
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -143,8 +148,32 @@ def _spread(values: list[float]) -> dict[str, float]:
     }
 
 
-def _attach(pages: list[Any], url: str, k: int, server: ConsoleServer) -> None:
-    """Put ``k`` pages on the monitoring screen and the others on about:blank."""
+#: A WebSocket reader without a browser, in its own process: the console's server-side work for
+#: one connection without a renderer's processor load (the "reader" diagnostic condition).
+_READER = """
+import sys
+from websockets.sync.client import connect
+with connect(sys.argv[1], additional_headers={"Cookie": sys.argv[2]}, max_size=None) as ws:
+    for _ in ws:
+        pass
+"""
+
+
+def _attach(
+    pages: list[Any],
+    url: str,
+    k: int,
+    server: ConsoleServer,
+    reader: list[subprocess.Popen[bytes]],
+    cookie: str,
+) -> None:
+    """Put ``k`` pages on the monitoring screen and the others on about:blank; ``k == -1``: no
+    page but one WebSocket reader process."""
+    if k != -1 and reader:
+        reader.pop().terminate()
+    if k == -1 and not reader:
+        ws = "ws://" + url.split("://", 1)[1] + "/ws"
+        reader.append(subprocess.Popen([sys.executable, "-c", _READER, ws, cookie]))
     for i, page in enumerate(pages):
         if i < k and not page.url.startswith(url):
             page.goto(url + "/#monitoring")
@@ -152,7 +181,7 @@ def _attach(pages: list[Any], url: str, k: int, server: ConsoleServer) -> None:
         elif i >= k and page.url.startswith(url):
             page.goto("about:blank")
     deadline = time.monotonic() + 30.0
-    while server.treatment.connections != k:
+    while server.treatment.connections != abs(k):
         if time.monotonic() > deadline:
             raise SystemExit(f"{server.treatment.connections} connections, {k} expected")
         time.sleep(0.05)
@@ -162,13 +191,14 @@ def _attach(pages: list[Any], url: str, k: int, server: ConsoleServer) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--beam-on", type=float, default=3.0, help="simulated seconds of beam")
-    parser.add_argument("--rounds", type=int, default=3, help="rounds of the three conditions")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of the four conditions")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
 
     began = time.perf_counter()
-    conditions = (0, 1, 3)
+    conditions = (0, -1, 1, 3)  # browsers; -1: one WebSocket reader process, no browser
+    reader: list[subprocess.Popen[bytes]] = []
     runs: list[dict[str, Any]] = []
     latency: dict[str, list[float]] = {"permit": [], "live": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -181,6 +211,7 @@ def main() -> None:
         try:
             with httpx.Client(base_url=url, timeout=300.0) as client, sync_playwright() as p:
                 _prepare(client)
+                cookie = f"spg_session={client.cookies['spg_session']}"
                 browser = p.chromium.launch(
                     executable_path="/usr/bin/chromium", args=["--no-sandbox"]
                 )
@@ -193,22 +224,26 @@ def main() -> None:
                     page.get_by_role("button", name="Log in").click()
                     page.get_by_text("bench (").wait_for()
                     pages.append(page)
-                _attach(pages, url, 0, server)
+                _attach(pages, url, 0, server, reader, cookie)
                 _monitor(client, server)  # warm-up, discarded
                 for r in range(args.rounds):
-                    order = conditions[r % 3 :] + conditions[: r % 3]
+                    n = len(conditions)
+                    order = conditions[r % n :] + conditions[: r % n]
                     for k in order:
-                        _attach(pages, url, k, server)
-                        for page in pages[:k]:
+                        _attach(pages, url, k, server, reader, cookie)
+                        for page in pages[: max(k, 0)]:
                             page.evaluate("() => { spgLatency.live = []; spgLatency.status = []; }")
                         run = _monitor(client, server) | {"round": r, "browsers": k}
-                        if k:
+                        if k > 0:
                             lat = pages[0].evaluate("() => spgLatency")
                             latency["permit"] += lat["status"]
                             latency["live"] += lat["live"]
                         runs.append(run)
+                _attach(pages, url, 0, server, reader, cookie)
                 browser.close()
         finally:
+            for process in reader:
+                process.terminate()
             web.should_exit = True
             server.close()
     summary: dict[str, Any] = {}
@@ -238,16 +273,18 @@ def main() -> None:
         print(json.dumps(results, indent=2))
         return
     print(
-        f"console benchmark: {args.rounds} rounds of 0/1/3 browsers (rotated), "
+        f"console benchmark: {args.rounds} rounds of 0 browsers, 1 reader, 1 and 3 browsers "
+        "(rotated), "
         f"{args.beam_on:g} s of simulated beam per run — {results['machine']}"
     )
 
     def fmt(q: dict[str, float], d: int = 3) -> str:
         return f"{q['median']:.{d}f} ({q['min']:.{d}f}-{q['max']:.{d}f})"
 
-    for k, c in summary.items():
+    for key, c in summary.items():
+        name = "1 reader (no browser)" if key == "-1" else f"{key} browser(s)"
         line = (
-            f"{k} browser(s): {c['frames']:5d} frames, loop p50 {fmt(c['p50_ms'])} ms, "
+            f"{name:>21}: {c['frames']:5d} frames, loop p50 {fmt(c['p50_ms'])} ms, "
             f"p99 {fmt(c['p99_ms'])} ms, pooled p99 {c['pooled_p99_ms']:.3f} ms"
         )
         if "p99_ratio_vs_none" in c:
