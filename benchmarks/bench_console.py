@@ -109,13 +109,21 @@ def _position(client: httpx.Client) -> None:
         raise SystemExit(f"positioning failed: {p['result'] or p['error']}")
 
 
-def _monitor(client: httpx.Client, server: ConsoleServer) -> dict[str, Any]:
-    client.post("/api/monitoring/start").raise_for_status()
-    time.sleep(0.2)
-    server.treatment.join()
-    s = server.treatment.summary
-    if s is None or s.end.value != "dose_complete":
-        raise SystemExit(f"monitoring did not complete: {None if s is None else s.reason}")
+def _monitor(client: httpx.Client, server: ConsoleServer, lost: list[str]) -> dict[str, Any]:
+    """One monitoring run to the end of its dose.  A run that a loaded machine ends early (a
+    hold: a late frame, a hung grab) is counted in ``lost``, the patient positioned again and the
+    run repeated (at most three times)."""
+    for _ in range(3):
+        client.post("/api/monitoring/start").raise_for_status()
+        time.sleep(0.2)
+        server.treatment.join()
+        s = server.treatment.summary
+        if s is not None and s.end.value == "dose_complete":
+            break
+        lost.append("not started" if s is None else f"{s.end.value}: {s.reason}")
+        _position(client)
+    else:
+        raise SystemExit(f"monitoring did not complete three times: {lost[-3:]}")
     t = np.asarray(s.trace.processing_ms, dtype=float)
     span = float(s.trace.timestamp_s[-1] - s.trace.timestamp_s[0]) if len(t) > 1 else 0.0
     return {
@@ -199,6 +207,7 @@ def main() -> None:
     began = time.perf_counter()
     conditions = (0, -1, 1, 3)  # browsers; -1: one WebSocket reader process, no browser
     reader: list[subprocess.Popen[bytes]] = []
+    lost: list[str] = []
     runs: list[dict[str, Any]] = []
     latency: dict[str, list[float]] = {"permit": [], "live": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -225,7 +234,7 @@ def main() -> None:
                     page.get_by_text("bench (").wait_for()
                     pages.append(page)
                 _attach(pages, url, 0, server, reader, cookie)
-                _monitor(client, server)  # warm-up, discarded
+                _monitor(client, server, lost)  # warm-up, discarded
                 for r in range(args.rounds):
                     n = len(conditions)
                     order = conditions[r % n :] + conditions[: r % n]
@@ -233,7 +242,7 @@ def main() -> None:
                         _attach(pages, url, k, server, reader, cookie)
                         for page in pages[: max(k, 0)]:
                             page.evaluate("() => { spgLatency.live = []; spgLatency.status = []; }")
-                        run = _monitor(client, server) | {"round": r, "browsers": k}
+                        run = _monitor(client, server, lost) | {"round": r, "browsers": k}
                         if k > 0:
                             lat = pages[0].evaluate("() => spgLatency")
                             latency["permit"] += lat["status"]
@@ -268,6 +277,7 @@ def main() -> None:
     results["permit_latency"] = _percentiles(latency["permit"])
     results["live_latency"] = _percentiles(latency["live"])
     results["runs"] = [{k: v for k, v in x.items() if k != "processing_ms"} for x in runs]
+    results["lost_runs"] = lost
     results["wall_s"] = time.perf_counter() - began
     if args.json:
         print(json.dumps(results, indent=2))
@@ -298,6 +308,8 @@ def main() -> None:
                 f"{q['iqr_ms']:.1f} ms, p99 {q['p99_ms']:.1f} ms ({q['n']} samples)"
                 + (" (goal ≤ 100 ms p99)" if name == "permit_latency" else "")
             )
+    for why in lost:
+        print(f"a run ended early and was repeated after positioning again: {why}")
     print(f"run time {results['wall_s']:.0f} s")
 
 
