@@ -34,3 +34,18 @@ def test_first_admin_by_the_setup_token(tmp_path: Path) -> None:
         assert again.setup_token is None
     finally:
         again.close()
+
+
+def test_a_taken_openigtlink_port_is_refused_clearly(tmp_path: Path) -> None:
+    import socket
+
+    from spg.config import IGTLConfig
+    from spg.errors import DeviceFault
+
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        settings = ConsoleSettings(
+            database=tmp_path / "r.sqlite", calibration_dir=tmp_path / "cal", igtl=IGTLConfig(port)
+        )
+        with pytest.raises(DeviceFault, match=f"OpenIGTLink: cannot listen on 127.0.0.1:{port}"):
+            ConsoleServer(default_config(), settings)

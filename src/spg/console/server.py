@@ -165,8 +165,9 @@ class ConsoleServer:
         if settings.igtl is not None:
             try:
                 self.igtl = IGTLServer(settings.igtl.port, settings.igtl.host)
-            except BaseException:
+            except BaseException:  # the port is taken: release what is already open
                 self.live.close()
+                self.interlock.close()
                 self.room.close()
                 self.store.close()
                 raise
