@@ -21,6 +21,18 @@ Faults (:class:`CameraFaultKind`), each for one camera from grab ``at_grab`` (0-
 
 Wrap any source (simulated, recorded, live) and put a :class:`~spg.devices.rig.GuardedRig`
 around the result; the guard must turn every one of these into a fault.
+
+Target faults (:class:`TargetFault`) are not frame faults: the frames are healthy, but one
+target is disturbed in one camera's image only, so that only the monitoring loop's own checks
+can catch it.  They need the truth of what was rendered, so the simulated cameras apply them
+(:meth:`~spg.sim.cameras.SimulatedCameras.disturb`):
+
+``OCCLUDED``
+    The target is hidden from that camera (a hand, a blanket, the gantry): it is not drawn.
+``REFLECTION``
+    A stray specular reflection (a glossy surface, a wet mask) touches the target in that
+    camera: a saturated spot of ``size`` target radii whose centre lies ``offset`` target
+    radii from the target's centre (1: its rim), drawn over the rendered frame.
 """
 
 from __future__ import annotations
@@ -30,11 +42,21 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
+import numpy as np
+from numpy.typing import NDArray
+
 from spg.devices.protocols import Frame
 from spg.devices.rig import FrameSource
 from spg.errors import DeviceFault, InputError
 
-__all__ = ["CameraFault", "CameraFaultKind", "FaultyCameras"]
+__all__ = [
+    "CameraFault",
+    "CameraFaultKind",
+    "FaultyCameras",
+    "TargetFault",
+    "TargetFaultKind",
+    "draw_reflection",
+]
 
 
 class CameraFaultKind(enum.Enum):
@@ -180,3 +202,83 @@ class FaultyCameras:
     def close(self) -> None:
         """Close the wrapped source."""
         self.source.close()
+
+
+class TargetFaultKind(enum.Enum):
+    """How one target is disturbed in one camera (see the module notes)."""
+
+    OCCLUDED = "occluded"
+    REFLECTION = "reflection"
+
+
+@dataclass(frozen=True)
+class TargetFault:
+    """One target disturbed in one camera's image only.
+
+    Parameters
+    ----------
+    kind : TargetFaultKind
+    camera : str
+        The camera whose image is disturbed (the other cameras see the target as it is).
+    target : str
+        The target's id.
+    offset : float
+        ``REFLECTION``: distance of the spot's centre from the target's centre, in target radii
+        (1: on its rim, so that the spot touches it).
+    size : float
+        ``REFLECTION``: the spot's radius, in target radii.
+    """
+
+    kind: TargetFaultKind
+    camera: str
+    target: str
+    offset: float = 1.0
+    size: float = 0.8
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.kind, TargetFaultKind):
+            raise InputError(f"must be a TargetFaultKind, got {self.kind!r}", field="kind")
+        for name, low, high in (("offset", 0.0, 5.0), ("size", 0.1, 5.0)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and low <= value <= high):
+                raise InputError(f"must be within [{low}, {high}], got {value}", field=name)
+
+
+def draw_reflection(
+    image: NDArray[np.uint8],
+    centre_px: NDArray[np.float64],
+    radius_px: float,
+    fault: TargetFault,
+) -> NDArray[np.uint8]:
+    """``image`` with a saturated reflection touching the target at ``centre_px``.
+
+    Parameters
+    ----------
+    image : (H, W) uint8
+    centre_px : (2,) float64
+        The target's image centre ``(column, row)``, pixels.
+    radius_px : float
+        The target's image radius, pixels.
+    fault : TargetFault
+        A ``REFLECTION``: where the spot lies (straight up in the image from the target, by
+        ``offset`` radii) and how big it is (``size`` radii).
+
+    Returns
+    -------
+    (H, W) uint8
+        A new image; the spot is a flat-topped disc at full scale with a one-pixel soft edge.
+    """
+    out = image.copy()
+    spot = np.asarray(centre_px, dtype=np.float64) - np.array([0.0, fault.offset * radius_px])
+    r = max(fault.size * radius_px, 1.0)
+    h, w = out.shape
+    x0, x1 = max(int(spot[0] - r - 2), 0), min(int(spot[0] + r + 3), w)
+    y0, y1 = max(int(spot[1] - r - 2), 0), min(int(spot[1] + r + 3), h)
+    if x0 >= x1 or y0 >= y1:
+        return out
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    distance = np.hypot(xx - spot[0], yy - spot[1])
+    cover = np.clip(r + 0.5 - distance, 0.0, 1.0)
+    block = out[y0:y1, x0:x1].astype(np.float64)
+    out[y0:y1, x0:x1] = np.round(block + cover * (255.0 - block)).astype(np.uint8)
+    return out

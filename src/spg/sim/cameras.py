@@ -21,6 +21,12 @@ A frame-path latency (:attr:`SimulatedCameras.latency_s`, a QA defect of docs/QA
 the room as it was that long before the frame's time stamp: the chair's pose from the history of
 earlier grabs and the patient's motion at the earlier time.
 
+Target faults (:class:`~spg.sim.camera_faults.TargetFault`, set by
+:meth:`SimulatedCameras.disturb`): one target hidden from one camera, or touched there by a stray
+reflection, while every other camera sees it as it is — the faults only the monitoring loop's
+own checks can catch.  Lights off is :meth:`SimulatedCameras.set_contents` with
+``ring_lights=False``.
+
 Speed: each camera's background (ambient light, distractors, vignetting and a few independent
 noise realisations) is prepared once (:class:`~spg.imaging.synth.FrameRenderer`); a frame then
 costs only the targets' neighbourhoods.  Consecutive frames never reuse a noise realisation, so an
@@ -63,6 +69,7 @@ from spg.room.model import (
     cameras_by_name,
     perturbed_camera,
 )
+from spg.sim.camera_faults import TargetFault, TargetFaultKind, draw_reflection
 from spg.sim.patient_motion import PatientMotionModel
 
 __all__ = ["PoseSource", "SimulatedCameras", "SimulatedGrab", "simulated_rig"]
@@ -201,7 +208,9 @@ class SimulatedCameras:
         self._motion_start_s: float | None = None
         if motion is not None:
             self.set_motion(motion)
-        self._renderers: dict[str, tuple[tuple[object, ...], list[FrameRenderer]]] = {}
+        # Per camera, the prepared backgrounds of the last two scenes (lights on and off, a
+        # distractor on and off): switching back is then free.
+        self._renderers: dict[str, dict[tuple[object, ...], list[FrameRenderer]]] = {}
         self._last_pick: dict[str, int] = {}
         self.last: SimulatedGrab | None = None
         self.latency_s = 0.0
@@ -209,6 +218,7 @@ class SimulatedCameras:
         self._pose_times: list[float] = []
         self._poses: list[RigidTransform] = []
         self._buffer_frames = 0
+        self._target_faults: tuple[TargetFault, ...] = ()
 
     # ------------------------------------------------------------------ control
     @property
@@ -224,6 +234,18 @@ class SimulatedCameras:
     def set_contents(self, contents: SceneContents) -> None:
         """Change what is in the room (frame on its mounts, chair, patient, distractors)."""
         self._contents = contents
+
+    @property
+    def target_faults(self) -> tuple[TargetFault, ...]:
+        """The target faults applied to every grab from now on (see the module notes)."""
+        return self._target_faults
+
+    def disturb(self, *faults: TargetFault) -> None:
+        """Apply these target faults to every grab from now on (none: clear them)."""
+        for fault in faults:
+            if fault.camera not in self.room.camera_names:
+                raise InputError(f"no camera {fault.camera!r} in the room", field="camera")
+        self._target_faults = tuple(faults)
 
     def set_motion(self, motion: PatientMotionModel | None, start_s: float | None = None) -> None:
         """Let the patient move by ``motion`` from ``start_s`` (default: the next frame's time)."""
@@ -358,8 +380,9 @@ class SimulatedCameras:
         camera = self.true_cameras[name]
         drawn = self._image_distractors(camera, scene.distractors)
         key = (scene.ring_lights, tuple(_distractor_key(d) for d in drawn))
-        cached = self._renderers.get(name)
-        if cached is None or cached[0] != key:
+        cached = self._renderers.setdefault(name, {})
+        bank = cached.get(key)
+        if bank is None:
             settings = replace(self._settings, lighting=self._lighting(scene))
             assert camera.pixel is not None
             # Independent noise realisations of the background, each its own renderer, so that
@@ -367,10 +390,12 @@ class SimulatedCameras:
             count = 3 if camera.pixel.width * camera.pixel.height <= 1_100_000 else 2
             rng = self._rngs[name]
             bank = [FrameRenderer(camera, settings, drawn, rng, bank_size=1) for _ in range(count)]
-            self._renderers[name] = (key, bank)
+            while len(cached) >= 2:
+                del cached[next(iter(cached))]
+            cached[key] = bank
             self._last_pick.pop(name, None)
-            cached = self._renderers[name]
-        bank = cached[1]
+        else:
+            cached[key] = cached.pop(key)  # the most recently used last
         last = self._last_pick.get(name)
         rng = self._rngs[name]
         pick = int(rng.integers(len(bank) - 1)) if len(bank) > 1 else 0
@@ -395,10 +420,28 @@ class SimulatedCameras:
         for name in self.cameras:
             camera = self.true_cameras[name]
             seen = self.room.visible_targets(camera, scene)
-            discs = Discs(seen.ids, seen.points, seen.normals, seen.diameters_mm)
+            faults = [f for f in self._target_faults if f.camera == name]
+            keep = np.array(
+                [
+                    not any(f.kind is TargetFaultKind.OCCLUDED and f.target == i for f in faults)
+                    for i in seen.ids
+                ],
+                dtype=bool,
+            )
+            ids = tuple(i for i, k in zip(seen.ids, keep, strict=True) if k)
+            discs = Discs(ids, seen.points[keep], seen.normals[keep], seen.diameters_mm[keep])
             rendering = self._renderer(name, scene).render(discs, self._rngs[name])
+            image = rendering.image
+            for fault in faults:
+                if fault.kind is TargetFaultKind.REFLECTION and fault.target in ids:
+                    k = ids.index(fault.target)
+                    distance = float(np.linalg.norm(discs.centres[k] - camera.exterior.centre))
+                    assert camera.pixel is not None
+                    radius = 0.5 * discs.diameters[k] * abs(camera.interior.c) / distance
+                    centre = rendering.truth.ellipse_px[k]
+                    image = draw_reflection(image, centre, radius / camera.pixel.sh, fault)
             truths[name] = rendering.truth
-            frames.append(Frame(name, index, stamp, rendering.image))
+            frames.append(Frame(name, index, stamp, image))
         self.last = SimulatedGrab(
             frame_number=index,
             timestamp_s=stamp,

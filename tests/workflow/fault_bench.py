@@ -1,0 +1,202 @@
+"""The fault matrix's bench: the rendered room monitored through the real loop, the permit on a
+Modbus TCP relay module (issue 13's fault matrix; tests/workflow/test_fault_matrix.py).
+
+The room is rendered once per test module (the thesis' 512 × 512 cameras: cheap); each run gets
+a fresh relay module behind the same Modbus TCP server, a fresh heartbeat interlock on the real
+Modbus driver, and records in a fresh store.  A fault is injected just before grab
+:data:`FAULT_AT_GRAB`; the run then reports, besides the summary, when the faulty frame
+arrived and when the relay's contact opened, both on ``time.monotonic`` (the module's clock).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from spg.devices.interlock import HeartbeatInterlock
+from spg.devices.modbus_relay import ModbusRelay
+from spg.devices.protocols import Frame
+from spg.geometry.dlt import DLTCamera
+from spg.geometry.frames import RigidTransform
+from spg.imaging.threshold import suggest_threshold
+from spg.room.elements import THESIS_CAMERA
+from spg.room.model import standard_room
+from spg.room.presets import LayoutName, layout
+from spg.sim.cameras import SimulatedCameras, simulated_rig
+from spg.sim.relay import ModbusRelaySimulator, RelayModule
+from spg.store import RecordStore
+from spg.workflow.monitoring.run import (
+    MonitoringRecords,
+    MonitoringReference,
+    MonitoringSettings,
+    MonitoringSummary,
+    run_monitoring,
+)
+
+#: The 1-based grab before which the fault is injected (frame index FAULT_AT_GRAB - 1).
+FAULT_AT_GRAB = 6
+#: The relay's time: the Modbus driver's request timeout (one write opens the contact), s.
+RELAY_S = 0.2
+#: The relay module's own watchdog, s (generous: the machine running the tests is shared).
+WATCHDOG_S = 0.8
+#: The interlock's heartbeat timeout, s.
+HEARTBEAT_S = 0.8
+
+
+def calibrations(store: RecordStore, names: Sequence[str]) -> list[int]:
+    """Stand-in accepted calibrations, one per camera (the runs' records need their ids)."""
+    return [
+        store.record_calibration(
+            camera=name,
+            station=str(k + 1),
+            point_ids=["1", "2", "3", "4", "5", "6"],
+            image_mm=np.zeros((6, 2)),
+            residuals_mm=np.zeros((6, 2)),
+            parameters={"b11": 1.0},
+            std_devs={"b11": 0.0},
+            sigma0_mm=0.001,
+            dof=1,
+            iterations=1,
+            accepted=True,
+        )
+        for k, name in enumerate(names)
+    ]
+
+
+@dataclass
+class FaultRun:
+    """One monitored run with its fault: the summary, the relay module and the times."""
+
+    summary: MonitoringSummary
+    module: RelayModule
+    interlock: HeartbeatInterlock
+    store: RecordStore
+    fault_arrived_s: float | None
+    frame_interval_s: float
+
+    @property
+    def opened_s(self) -> float:
+        """When the contact opened after the fault (module clock), s."""
+        after = [t for t in self.module.opened_at() if t >= (self.fault_arrived_s or 0.0)]
+        assert after, f"the relay never opened: {self.module.opened_at()}"
+        return after[0]
+
+
+class _Injecting:
+    """The rig with a callable run just before one grab, and that grab's arrival time."""
+
+    def __init__(self, rig: object, inject: Callable[[], None], at: int) -> None:
+        self._rig = rig
+        self._inject = inject
+        self._at = at
+        self._count = 0
+        self.cameras = tuple(rig.cameras)  # type: ignore[attr-defined]
+        self.arrived_s: float | None = None
+
+    def grab(self) -> tuple[Frame, ...]:
+        self._count += 1
+        if self._count == self._at:
+            self._inject()
+        frames = tuple(self._rig.grab())  # type: ignore[attr-defined]
+        if self._count == self._at:
+            self.arrived_s = time.monotonic()
+        return frames
+
+    def close(self) -> None:
+        """The bench's rig stays open."""
+
+
+@dataclass
+class FaultBench:
+    """The rendered room, its monitoring set-up and a Modbus TCP relay module server."""
+
+    rig: object
+    cameras: list[DLTCamera]
+    reference: MonitoringReference
+    thresholds: list[int]
+    server: ModbusRelaySimulator
+    directory: Path
+    _runs: int = field(default=0)
+
+    @property
+    def sim(self) -> SimulatedCameras:
+        source = self.rig.source  # type: ignore[attr-defined]
+        assert isinstance(source, SimulatedCameras)
+        return source
+
+    def reset(self) -> None:
+        """The healthy room back: lights on, no target fault, the guard reset."""
+        self.sim.disturb()
+        self.sim.set_contents(replace(self.sim.contents, ring_lights=True))
+        self.rig.guard.reset()  # type: ignore[attr-defined]
+
+    def interlock(self) -> tuple[HeartbeatInterlock, RelayModule]:
+        """A fresh module behind the server and a heartbeat interlock on the Modbus driver."""
+        module = RelayModule(WATCHDOG_S)
+        self.server.module = module
+        relay = ModbusRelay(self.server.host, self.server.port, timeout_s=RELAY_S)
+        return HeartbeatInterlock(relay, heartbeat_timeout_s=HEARTBEAT_S), module
+
+    def run(self, inject: Callable[[], None], *, max_frames: int = 40) -> FaultRun:
+        """Monitor with ``inject`` called before grab :data:`FAULT_AT_GRAB`, recording."""
+        self._runs += 1
+        self.reset()
+        store = RecordStore.open(self.directory / f"records-{self._runs}.sqlite")
+        interlock, module = self.interlock()
+        rig = _Injecting(self.rig, inject, FAULT_AT_GRAB)
+        try:
+            summary = run_monitoring(
+                rig,
+                interlock,
+                self.cameras,
+                self.reference,
+                self.thresholds,
+                permit_reason="fault matrix: no beam",
+                settings=MonitoringSettings(
+                    frame_interval_s=self.sim.frame_interval_s,
+                    max_frames=max_frames,
+                    batch_frames=4,
+                ),
+                records=MonitoringRecords(store, calibrations(store, self.sim.cameras)),
+            )
+        finally:
+            interlock.close()
+            self.reset()
+        return FaultRun(summary, module, interlock, store, rig.arrived_s, self.sim.frame_interval_s)
+
+
+def make_bench(directory: Path) -> FaultBench:
+    """The NAC layout with thesis cameras, seed 0; still patient; the server started."""
+    room = standard_room(room_layout=layout(LayoutName.NAC, THESIS_CAMERA))
+    rig = simulated_rig(room, seed=0)
+    sim = rig.source
+    cameras = [DLTCamera.from_camera(sim.true_cameras[n]) for n in sim.cameras]
+    pose = room.beam_from_scan(RigidTransform.identity(source="patient", target="beam"))
+    head = room.head
+    first = sim.read()  # the end of positioning: thresholds and visibility as it had them
+    grab = sim.last
+    assert grab is not None
+    ids = head.reference.ids
+    seen = np.array([[i in grab.renders[n].ids for i in ids] for n in sim.cameras])
+    reference = MonitoringReference(
+        ids,
+        pose.apply(head.reference.points),
+        pose.apply(head.tumour[None])[0],
+        pose.apply(head.entries["E1"][None])[0],
+        head.reference.diameters_mm,
+        seen=seen,
+        neighbours_beam_mm=room.chair_targets.transformed(grab.beam_from_patient).points,
+    )
+    thresholds = [suggest_threshold(f.image).threshold for f in first]
+    # Prepare the lights-off backgrounds now: a first switch costs a few hundred milliseconds of
+    # rendering, which would otherwise fall inside the run and stall the heartbeat.
+    sim.set_contents(replace(sim.contents, ring_lights=False))
+    sim.read()
+    sim.set_contents(replace(sim.contents, ring_lights=True))
+    server = ModbusRelaySimulator(RelayModule(WATCHDOG_S))
+    server.start()
+    return FaultBench(rig, cameras, reference, thresholds, server, directory)
