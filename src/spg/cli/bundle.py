@@ -23,6 +23,7 @@ from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.geometry.survey import VerticalAngle
+from spg.outputs import write_private_text
 from spg.report.bundle import format_report, result_to_json
 from spg.report.survey import survey_report, survey_to_json
 from spg.workflow.core_tasks import adjust_project, survey_files
@@ -30,7 +31,7 @@ from spg.workflow.core_tasks import adjust_project, survey_files
 
 def _write(path: Path, text: str) -> None:
     try:
-        path.write_text(text, encoding="utf-8")
+        write_private_text(path, text)
     except OSError as exc:
         raise InputError(f"cannot write the report: {exc}", source=str(path)) from None
 

@@ -24,6 +24,7 @@ from spg.cli._stage import announce, warn_failed_daily_qa
 from spg.cli.app import app
 from spg.config import load_config
 from spg.errors import InputError
+from spg.outputs import write_private_text
 from spg.report.qa import qa_html_report, qa_text_report, qa_trend_plot
 from spg.store import RecordStore, default_database
 from spg.workflow.qa.runner import TESTS, find_test, run_qa
@@ -104,9 +105,9 @@ def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path
     record = store.qa_run(run_id)
     acks = store.qa_acknowledgements(run_id)
     text_path = directory / f"qa-{run_id}.txt"
-    text_path.write_text(qa_text_report(record, acks), encoding="utf-8")
+    write_private_text(text_path, qa_text_report(record, acks))
     html_path = directory / f"qa-{run_id}.html"
-    html_path.write_text(qa_html_report(record, acks), encoding="utf-8")
+    write_private_text(html_path, qa_html_report(record, acks))
     return [text_path, html_path]
 
 
@@ -250,5 +251,5 @@ def report_command(
         acks = store.qa_acknowledgements(run)
     body = qa_text_report(record, acks) if suffix == ".txt" else qa_html_report(record, acks)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(body, encoding="utf-8")
+    write_private_text(out, body)
     console.print(f"report: {out}")

@@ -20,6 +20,7 @@ import typer
 from spg.cli._options import DbOption
 from spg.cli.app import app
 from spg.errors import InputError
+from spg.outputs import write_private_text
 from spg.report import (
     calibration_check_report,
     calibration_report,
@@ -81,7 +82,7 @@ def _emit(text: str, out: Path | None) -> None:
         typer.echo(text, nl=False)
         return
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text, encoding="utf-8")
+    write_private_text(out, text)
     typer.echo(f"wrote {out}")
 
 
@@ -199,7 +200,7 @@ def session_command(
     with _store(db) as store:
         page = fraction_report_html(store, session_id)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(page, encoding="utf-8")
+    write_private_text(out, page)
     typer.echo(f"wrote {out}")
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from spg.devices.protocols import Frame
 from spg.errors import DeviceFault, InputError
 from spg.imaging.io import read_grey, write_grey
+from spg.outputs import private_file
 
 __all__ = ["ImageSequenceSource", "RecordingSource", "write_recording"]
 
@@ -58,7 +59,7 @@ def write_recording(directory: str | Path, grabs: Iterable[Sequence[Frame]]) -> 
             write_grey(root / rel, np.asarray(frame.image))
             rows.append((frame.camera, frame.frame_number, f"{frame.timestamp_s:.6f}", rel))
         count += 1
-    with index_path.open("w", newline="", encoding="utf-8") as fh:
+    with private_file(index_path, "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(_COLUMNS)
         writer.writerows(rows)

@@ -40,6 +40,7 @@ from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import B_NAMES, DistortionModel, DLTCamera
 from spg.geometry.dlt_calibration import DLTCalibration
 from spg.geometry.pixel import PixelGeometry
+from spg.outputs import write_private_text
 
 __all__ = [
     "FORMAT",
@@ -189,7 +190,7 @@ def save_calibration(path: str | Path, calibration: DLTCalibration | DLTCamera) 
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"
     p = Path(path)
     try:
-        p.write_text(text, encoding="utf-8")
+        write_private_text(p, text)
     except OSError as exc:
         raise InputError(f"cannot write the calibration: {exc}", source=str(p)) from None
 

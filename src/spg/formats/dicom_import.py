@@ -19,9 +19,7 @@ Nothing is written unless everything checked out.
 from __future__ import annotations
 
 import math
-import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +38,7 @@ from spg.formats.dicom_rt import (
 from spg.formats.plan import Plan, format_plan
 from spg.geometry.contours import ray_exit
 from spg.geometry.validate import FloatArray
+from spg.outputs import write_private_text
 
 __all__ = ["ImportedPlan", "import_plan", "write_plan_atomically"]
 
@@ -207,13 +206,6 @@ def write_plan_atomically(path: str | Path, plan: Plan) -> None:
     target = Path(path)
     text = format_plan(plan)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".spg-plan-", dir=target.parent or ".")
+        write_private_text(target, text)
     except OSError as exc:
-        raise InputError(f"cannot write here: {exc.strerror}", source=str(target)) from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, target)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
         raise InputError(f"cannot write: {exc.strerror}", source=str(target)) from None

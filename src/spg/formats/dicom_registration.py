@@ -30,6 +30,7 @@ import numpy as np
 from spg.errors import InputError
 from spg.geometry.iec61217 import TableTopCorrection
 from spg.geometry.validate import FloatArray, as_array
+from spg.outputs import private_file
 
 __all__ = [
     "SPATIAL_REGISTRATION",
@@ -198,7 +199,8 @@ def write_spatial_registration(
         text = "couch {:.1f} {:.1f} {:.1f} mm {:.2f} {:.2f} {:.2f} deg (IEC 61217)".format(*values)
         ds.ContentDescription = text[:64]  # LO
     try:
-        ds.save_as(str(path), enforce_file_format=True)
+        with private_file(path, "wb") as handle:
+            ds.save_as(handle, enforce_file_format=True)
     except OSError as exc:
         raise InputError(f"cannot write: {exc.strerror}", source=str(path)) from None
     return sop_uid

@@ -33,6 +33,7 @@ import numpy as np
 from spg.errors import InputError
 from spg.formats.text import data_lines, expect_fields, new_id, parse_numbers, read_text
 from spg.geometry.validate import FloatArray
+from spg.outputs import write_private_text
 from spg.room.plan import Plan
 
 __all__ = ["DICOM_KEYS", "format_plan", "parse_plan", "read_plan", "write_plan"]
@@ -144,4 +145,4 @@ def format_plan(plan: Plan) -> str:
 
 def write_plan(path: str | Path, plan: Plan) -> None:
     """Write ``plan`` to ``path``."""
-    Path(path).write_text(format_plan(plan), encoding="utf-8")
+    write_private_text(path, format_plan(plan))

@@ -17,6 +17,7 @@ import numpy as np
 from spg.errors import InputError
 from spg.formats.text import data_lines, expect_fields, new_id, parse_numbers, read_text
 from spg.geometry.validate import FloatArray
+from spg.outputs import write_private_text
 
 __all__ = [
     "MAX_POINTS",
@@ -148,7 +149,7 @@ def format_points(points: Mapping[str, FloatArray] | PointTable, digits: int = 4
 
 def write_points(path: str | Path, points: Mapping[str, FloatArray] | PointTable) -> None:
     """Write points in the format :func:`read_points` reads."""
-    Path(path).write_text(format_points(points), encoding="utf-8")
+    write_private_text(path, format_points(points))
 
 
 def point_json(

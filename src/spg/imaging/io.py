@@ -19,6 +19,7 @@ from spg import inputs
 from spg.errors import InputError, ShapeError
 from spg.imaging._checks import GreyImage, as_grey
 from spg.imaging.scene import Scene, parse_scene
+from spg.outputs import private_file
 
 __all__ = ["load_scene", "read_grey", "write_grey", "write_rgb"]
 
@@ -106,9 +107,19 @@ def write_rgb(path: str | Path, image: NDArray[np.uint8]) -> None:
     _save(Image.fromarray(np.ascontiguousarray(rgb)), path)
 
 
+def _format(path: str | Path) -> str:
+    """PIL's format name for the file's suffix (PIL needs it to write to an open file)."""
+    suffix = Path(path).suffix.lower()
+    name = Image.registered_extensions().get(suffix)
+    if name is None:
+        raise ValueError(f"unknown file extension: {suffix or '(none)'}")
+    return name
+
+
 def _save(img: Image.Image, path: str | Path) -> None:
     try:
-        img.save(path)
+        with private_file(path, "wb") as handle:
+            img.save(handle, format=_format(path))
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"cannot write the image: {exc}", source=str(path)) from None
 

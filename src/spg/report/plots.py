@@ -26,6 +26,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from spg.errors import InputError
+from spg.outputs import private_file
 from spg.store.records import CalibrationRecord
 
 __all__ = ["TraceLike", "monitoring_plot", "residual_plot"]
@@ -37,7 +38,8 @@ def _save(fig: Figure, path: str | Path) -> Path:
         raise InputError("plots are written as PNG: give a .png file", source=str(out))
     out.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(out, format="png", dpi=120)
+    with private_file(out, "wb") as handle:
+        fig.savefig(handle, format="png", dpi=120)
     return out
 
 

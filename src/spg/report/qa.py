@@ -21,6 +21,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from spg.errors import InputError
+from spg.outputs import private_file
 from spg.report._text import Text, number, when
 from spg.store.write_qa import QAAcknowledgementRecord, QAResultRecord, QARunRecord
 
@@ -168,5 +169,6 @@ def qa_trend_plot(points: Sequence[TrendPoint], path: str | Path) -> Path:
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(out, format="png", dpi=110)
+    with private_file(out, "wb") as handle:
+        fig.savefig(handle, format="png", dpi=110)
     return out

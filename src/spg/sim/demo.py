@@ -34,6 +34,7 @@ import numpy as np
 from spg.config import RoomConfig, default_config
 from spg.errors import InputError
 from spg.formats.plan import write_plan
+from spg.outputs import write_private_text
 from spg.report import (
     calibration_check_report,
     calibration_report,
@@ -314,7 +315,7 @@ def claim_directory(directory: Path, seed: int) -> None:
                 field="--keep",
             )
         return
-    marker.write_text(f"{seed}\n", encoding="utf-8")
+    write_private_text(marker, f"{seed}\n")
 
 
 def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> list[Path]:
@@ -337,7 +338,7 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
     written = []
     for name, text in texts.items():
         path = directory / name
-        path.write_text(text, encoding="utf-8")
+        write_private_text(path, text)
         written.append(path)
     written.append(residual_plot(list(records.values()), directory / "residuals.png"))
     m = result.monitoring
@@ -345,14 +346,14 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
         record = store.monitoring(m.monitoring_id)
         frames = store.frames(m.monitoring_id)
         path = directory / "monitoring.txt"
-        path.write_text(
+        write_private_text(
+            path,
             monitoring_report(
                 record,
                 frames,
                 store.permit_changes(monitoring_id=record.id),
                 store.provenance(record.positioning_run_id),
             ),
-            encoding="utf-8",
         )
         written.append(path)
         written.append(
