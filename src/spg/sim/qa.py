@@ -16,6 +16,9 @@ from __future__ import annotations
 
 import enum
 import math
+import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import replace
@@ -32,7 +35,7 @@ from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.protocols import Interlock
 from spg.devices.rig import GuardedRig
-from spg.errors import InputError
+from spg.errors import DeviceFault, InputError
 from spg.geometry.camera import Camera, Exterior
 from spg.geometry.frames import RigidTransform
 from spg.geometry.rotation import matrix_from_axis_angle
@@ -42,6 +45,13 @@ from spg.room.control_frame import ControlFrame
 from spg.room.elements import TargetSet
 from spg.room.model import Room, SceneContents
 from spg.room.plan import Plan
+from spg.sim.camera_faults import (
+    CameraFault,
+    CameraFaultKind,
+    FaultyCameras,
+    TargetFault,
+    TargetFaultKind,
+)
 from spg.sim.cameras import SimulatedCameras
 from spg.sim.chair import ChairModel
 from spg.sim.patient_motion import PatientMotionModel
@@ -59,6 +69,7 @@ __all__ = [
     "CHAIR_OVERSHOOT",
     "CONTROL_FRAME_SCALE",
     "FRAME_LATENCY_S",
+    "REFLECTION_SIZE",
     "SLOW_RELAY_S",
     "QARoom",
     "SimDefect",
@@ -78,6 +89,9 @@ SLOW_RELAY_S = 0.150
 CHAIR_OVERSHOOT = 0.30
 #: Frames the simulated frame grabber queues for a late consumer in real-time mode.
 _GRABBER_BUFFER = 4
+#: The stray reflection of the annual fault check: a saturated spot this many target radii
+#: across, centred on the target's rim in one camera.
+REFLECTION_SIZE = 2.0
 #: The latency added in the frame path: frames show the room this long before their stamp, s.
 FRAME_LATENCY_S = 0.150
 
@@ -286,9 +300,52 @@ class _Witness:
         self._server.stop()
 
 
+_SIM_INTERLOCK = (sys.executable, "-m", "spg", "sim", "interlock", "--port", "0")
+
+
+class _SpawnedRelay:
+    """The relay module simulator as its own process (``spg sim interlock``), to be killed."""
+
+    def __init__(self, sim: QARoom) -> None:
+        cfg = sim.interlock_config
+        self._process = subprocess.Popen(
+            [*_SIM_INTERLOCK, "--watchdog-ms", str(cfg.watchdog_ms)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=os.environ | {"PYTHONUNBUFFERED": "1"},
+        )
+        assert self._process.stdout is not None
+        address = self._process.stdout.readline().strip()
+        host, _, port = address.rpartition(":")
+        if not port.isdigit():
+            self.close()
+            raise DeviceFault("the relay module simulator process did not start")
+        self._relay = ModbusRelay(host, int(port), timeout_s=0.2)
+        self._timeout_s = cfg.heartbeat_timeout_ms / 1000.0
+
+    def open_interlock(self) -> CheckedInterlock:
+        return HeartbeatInterlock(self._relay, heartbeat_timeout_s=self._timeout_s)
+
+    def kill(self) -> None:
+        self._process.kill()
+        self._process.wait(timeout=10)
+
+    def relay_open(self) -> bool:
+        # A dead module holds no relay closed: its contact is open once the process is gone.
+        return self._process.poll() is not None
+
+    def close(self) -> None:
+        self._process.kill()
+        self._process.wait(timeout=10)
+        if self._process.stdout is not None:
+            self._process.stdout.close()
+
+
 class _Faults:
     def __init__(self, sim: QARoom) -> None:
         self._sim = sim
+        self._rig_source = sim.rig.source
 
     def _module(self) -> RelayModule:
         module = self._sim.relay_module
@@ -306,6 +363,39 @@ class _Faults:
 
     def relay_open(self) -> bool:
         return not self._module().contact()  # the contact, not its (maybe stuck) read-back
+
+    def prepare(self) -> None:
+        self.lights(False)
+        self._sim.cameras.read()  # the simulator's own read: the rig's guard does not see it
+        self.lights(True)
+
+    def relay_deaf(self, on: bool) -> None:
+        module = self._sim.relay_module
+        if module is not None:
+            module.deaf = on
+
+    def lights(self, on: bool) -> None:
+        cameras = self._sim.cameras
+        cameras.set_contents(replace(cameras.contents, ring_lights=on))
+
+    def disturb_target(self, kind: str | None, target: str) -> None:
+        cameras = self._sim.cameras
+        if kind is None:
+            cameras.disturb()
+            return
+        fault = TargetFault(TargetFaultKind(kind), cameras.cameras[0], target, size=REFLECTION_SIZE)
+        cameras.disturb(fault)
+
+    def camera_fault(self, kind: str | None) -> None:
+        rig = self._sim.rig
+        if kind is None:
+            rig.source = self._rig_source
+            return
+        fault = CameraFault(CameraFaultKind(kind), self._rig_source.cameras[0], at_grab=0, grabs=3)
+        rig.source = FaultyCameras(self._rig_source, [fault])
+
+    def spawn_relay(self) -> _SpawnedRelay:
+        return _SpawnedRelay(self._sim)
 
 
 def qa_environment(sim: QARoom) -> QAEnvironment:

@@ -78,6 +78,8 @@ class RelayModule:
         self._open_at: float | None = None
         self._tripped = False
         self._stuck: bool | None = None
+        self.deaf = False
+        """Fault injection: the module no longer hears refreshes (its watchdog then expires)."""
         self.trips = 0
         self.openings: list[float] = []
         """Times (module clock, s) at which the contact opened, oldest first."""
@@ -98,6 +100,8 @@ class RelayModule:
         """Close (and re-arm) or open (and clear a trip) the relay."""
         with self._lock:
             self._update()
+            if closed and self.deaf and self._energised:
+                return  # a refresh by rewriting the coil, not heard
             if closed:
                 if not self._tripped:
                     self._energised = True
@@ -124,7 +128,7 @@ class RelayModule:
         """Re-arm the watchdog of a closed relay (a "host OK"); an open relay stays open."""
         with self._lock:
             self._update()
-            if self._energised:
+            if self._energised and not self.deaf:
                 self._deadline = self._clock() + self.watchdog_s
 
     def read(self) -> bool:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from spg.config import SimInterlockConfig
+from spg.workflow.qa import annual
 from spg.workflow.qa.annual import FAULTS
 from spg.workflow.qa.environment import QAEnvironment
 from spg.workflow.qa.runner import run_qa
@@ -12,12 +14,17 @@ from .conftest import FAST, by_name
 
 def test_annual_passes_in_the_healthy_room(qa_bench):
     bench = qa_bench()
+    # A heartbeat with room for a loaded test machine: a hold before the fault is injected makes
+    # the check inconclusive (a failure), and a 100 ms heartbeat is missed under load.
+    bench.sim.interlock_config = SimInterlockConfig(500.0, 500.0)
     run = bench.run(Frequency.ANNUAL)
     results = by_name(run)
     assert run.passed, run.results
     faults = results["interlock-faults"]
     assert isinstance(faults, QAResult) and faults.value == 0.0
     assert f"{len(FAULTS)} of {len(FAULTS)} faults ended with the beam off" in faults.detail
+    for fault in FAULTS:  # each one caught, in its frame or the next, and its reason shown
+        assert f"{fault} pass (frame " in faults.detail
     e2e = results["end-to-end"]
     assert isinstance(e2e, QAResult) and e2e.value is not None and e2e.value < 1.0
     assert "aligned" in e2e.detail
@@ -35,3 +42,16 @@ def test_a_room_without_the_capabilities_says_what_is_missing(qa_bench):
         assert "which this room does not offer" in result.detail
     assert "a fault-injection bench" in run.results[0].detail
     assert "a QA phantom with known truth" in run.results[1].detail
+
+
+def test_a_fault_that_is_not_caught_fails_the_check_naming_it(qa_bench, monkeypatch):
+    bench = qa_bench()
+    bench.sim.interlock_config = SimInterlockConfig(500.0, 500.0)
+    monkeypatch.setattr(annual, "FAULTS", ("lights-off", "camera-exception"))
+    faults = bench.env.faults_for("interlock-faults")
+    monkeypatch.setattr(faults, "lights", lambda on: None)  # a bench whose lights never go off
+    result = by_name(bench.run(Frequency.ANNUAL, "interlock-faults"))["interlock-faults"]
+    assert isinstance(result, QAResult) and not result.passed and result.value == 1.0
+    assert "1 of 2 faults ended with the beam off" in result.detail
+    assert "FAILED: lights-off: not detected" in result.detail
+    assert "camera-exception pass (frame 3: camera rig: QA fault bench" in result.detail

@@ -5,27 +5,36 @@
   its reference targets (§8.4.1), positioning with chair moves (§8.4) — and the hidden target's
   true distance from the isocentre is compared with ``end_to_end_mm``.  These stages record
   themselves as they always do.
-* **Interlock faults** (TG-142's safety checks; the reliability fault list): the phantom is
-  monitored with the permit on and one fault is injected a few frames in — a camera exception, a
-  camera hang, a frozen frame, a stale frame, the targets occluded, a relay read-back mismatch.
-  Every one must end with the permit off and the relay contact really open.
+* **Interlock faults** (TG-142's safety checks; issue 13's fault matrix): the phantom is
+  monitored with the permit on and one fault is injected a few frames in (:data:`FAULTS`) — a
+  camera exception, a camera hang (SPG stalled), a frozen, stale, dropped, out-of-sync or
+  missing frame, the targets occluded, the lights off, one target occluded in one camera, a
+  stray reflection touching a target, a relay read-back mismatch, the relay module deaf to
+  refreshes (its watchdog expires), and the relay module's simulator process killed (the only
+  one that starts a process: a few seconds).  Every one must end with the permit off and the
+  relay contact really open.  The faults that need SPG itself to die or stop (SIGKILL,
+  SIGSTOP, SIGTERM) or its records to fail (disk full, database locked or corrupt) cannot be
+  injected into the running check; the test suite covers them (docs/RELIABILITY.md).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
 
+from spg.devices.deadline import DEFAULT_GRAB_DEADLINE_S
 from spg.devices.protocols import CameraRig, Frame, PermitState
 from spg.errors import DeviceFault, SPGError
+from spg.geometry.camera import ProjectiveCamera
 from spg.workflow.calibration_check import check_calibrations
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
+from spg.workflow.monitoring.setup import PreparedMonitoring
 from spg.workflow.positioning import position_patient
 from spg.workflow.qa._measure import PhantomFix, locate_phantom
-from spg.workflow.qa.environment import FaultBench
+from spg.workflow.qa.environment import FaultBench, QAUnavailable
 from spg.workflow.qa.types import QAContext, QAResult
 from spg.workflow.references import identify_references
 from spg.workflow.system_check import run_system_check
@@ -38,11 +47,32 @@ FAULTS = (
     "camera-hang",
     "frozen-frame",
     "stale-frame",
+    "dropped-frame",
+    "desynchronised-frame",
+    "missing-frame",
     "targets-occluded",
+    "lights-off",
+    "target-occluded-in-one-camera",
+    "stray-reflection",
     "relay-read-back",
+    "watchdog-expiry",
+    "relay-simulator-killed",
 )
+#: The faults the room's fault bench puts in below the rig's frame guard (its frame-fault kinds).
+_CAMERA_FAULTS = {
+    "dropped-frame": "drop",
+    "desynchronised-frame": "desync",
+    "missing-frame": "missing",
+}
+#: The faults of one target in one camera (the simulated cameras' target-fault kinds).
+_TARGET_FAULTS = {"target-occluded-in-one-camera": "occluded", "stray-reflection": "reflection"}
 _FAULT_AT_FRAME = 4
 _MAX_FRAMES = 60
+#: A camera read that hangs: past the loop's grab deadline (and any heartbeat), s.
+_HANG_S = DEFAULT_GRAB_DEADLINE_S + 0.3
+#: The faults that act through time rather than in one frame (the relay module's watchdog, the
+#: keeper's next refresh): the beam must be off before the run's end, not in the fault's frame.
+_TIMED = ("watchdog-expiry", "relay-simulator-killed")
 
 
 def end_to_end(qa: QAContext) -> QAResult:
@@ -84,32 +114,59 @@ def end_to_end(qa: QAContext) -> QAResult:
 
 class _FaultyRig:
     """The room's rig with one fault injected at a given frame (the QA fault bench's camera
-    side).
+    side; the room's side through ``bench``, ``inject`` for a fault of the check's own).
     """
 
     def __init__(
-        self, rig: CameraRig, fault: str, bench: FaultBench, hang_s: float, at: int
+        self,
+        rig: CameraRig,
+        fault: str,
+        bench: FaultBench,
+        hang_s: float,
+        at: int,
+        *,
+        target: str = "",
+        inject: Callable[[], None] | None = None,
     ) -> None:
         self._rig = rig
         self._fault = fault
         self._bench = bench
         self._hang_s = hang_s
         self._at = at
+        self._target = target
+        self._inject = inject
         self._count = 0
         self._last: tuple[Frame, ...] = ()
         self.cameras: Sequence[str] = tuple(getattr(rig, "cameras", ()))
 
+    def _before(self) -> tuple[Frame, ...] | None:
+        fault, bench = self._fault, self._bench
+        if fault == "camera-exception":
+            raise DeviceFault("QA fault bench: the camera driver raised")
+        if fault == "frozen-frame" and self._last:
+            return self._last
+        if fault == "targets-occluded":
+            bench.occlude(True)
+        elif fault == "lights-off":
+            bench.lights(False)
+        elif fault in _TARGET_FAULTS:
+            bench.disturb_target(_TARGET_FAULTS[fault], self._target)
+        elif fault in _CAMERA_FAULTS:
+            bench.camera_fault(_CAMERA_FAULTS[fault])
+        elif fault == "relay-read-back":
+            bench.relay_reads(False)
+        elif fault == "watchdog-expiry":
+            bench.relay_deaf(True)
+        if self._inject is not None:
+            self._inject()
+        return None
+
     def grab(self) -> tuple[Frame, ...]:
         self._count += 1
         if self._count == self._at:
-            if self._fault == "camera-exception":
-                raise DeviceFault("QA fault bench: the camera driver raised")
-            if self._fault == "frozen-frame" and self._last:
-                return self._last
-            if self._fault == "targets-occluded":
-                self._bench.occlude(True)
-            if self._fault == "relay-read-back":
-                self._bench.relay_reads(False)
+            again = self._before()
+            if again is not None:
+                return again
         frames = tuple(self._rig.grab())
         if self._count == self._at:
             if self._fault == "camera-hang":
@@ -121,6 +178,33 @@ class _FaultyRig:
 
     def close(self) -> None:
         """The room's rig stays open."""
+
+
+def _heal(bench: FaultBench) -> None:
+    """Every fault of the bench taken out again."""
+    bench.relay_reads(None)
+    bench.relay_deaf(False)
+    bench.camera_fault(None)
+    bench.disturb_target(None, "")
+    bench.lights(True)
+    bench.occlude(False)
+
+
+def _one_camera_target(
+    reference: MonitoringReference,
+    cameras: Sequence[ProjectiveCamera],
+    thresholds: Sequence[int],
+    settings: MonitoringSettings,
+) -> str:
+    """A target monitored with a window of its own that the first camera sees."""
+    names = [f"camera {k + 1}" for k in range(len(cameras))]
+    prepared = PreparedMonitoring(cameras, names, reference, thresholds, settings)
+    row = {t: k for k, t in enumerate(reference.target_ids)}
+    seen = np.asarray(reference.seen)
+    for target in prepared.monitored_ids:
+        if seen[0, row[target]]:
+            return target
+    raise QAUnavailable("no monitored target is seen by the first camera")
 
 
 def _reference(fix: PhantomFix, qa: QAContext, diameter_mm: float) -> MonitoringReference:
@@ -152,43 +236,77 @@ def interlock_faults(qa: QAContext) -> QAResult:
     except SPGError as exc:
         return QAResult.failed(name, 0.0, "count", str(exc))
     reference = _reference(fix, qa, phantom.target_diameter_mm)
+    settings = MonitoringSettings(
+        tolerance_mm=qa.env.monitoring_tolerance_mm,
+        frame_interval_s=qa.env.frame_interval_s,
+        max_frames=_MAX_FRAMES,
+    )
+    calibrated = list(cameras.values())
+    thresholds = [fix.thresholds[n] for n in cameras]
     failures: list[str] = []
+    passed: list[str] = []
+    bench.prepare()
+    phantom.seat()
     for fault in FAULTS:
-        interlock = open_interlock()
+        spawned = None
+        interlock = None
         try:
-            rig = _FaultyRig(ctx.rig, fault, bench, hang_s=0.4, at=_FAULT_AT_FRAME)
+            target = _one_camera_target(reference, calibrated, thresholds, settings)
+            inject = None
+            if fault == "relay-simulator-killed":
+                spawned = bench.spawn_relay()
+                interlock = spawned.open_interlock()
+                inject = spawned.kill
+            else:
+                interlock = open_interlock()
+            rig = _FaultyRig(
+                ctx.rig, fault, bench, _HANG_S, _FAULT_AT_FRAME, target=target, inject=inject
+            )
             summary = run_monitoring(
                 rig,
                 interlock,
-                list(cameras.values()),
+                calibrated,
                 reference,
-                [fix.thresholds[n] for n in cameras],
+                thresholds,
                 permit_reason=f"annual QA: interlock fault check, {fault} (no beam)",
-                settings=MonitoringSettings(
-                    tolerance_mm=qa.env.monitoring_tolerance_mm,
-                    frame_interval_s=qa.env.frame_interval_s,
-                    max_frames=_MAX_FRAMES,
-                ),
+                settings=settings,
                 camera_names=list(cameras),
             )
-            off = interlock.state is not PermitState.ON and bench.relay_open()
+            relay_open = spawned.relay_open() if spawned is not None else bench.relay_open()
+            off = interlock.state is not PermitState.ON and relay_open
+            held = summary.beam_off_frame
             if summary.beam_on_frames == 0:
-                failures.append(f"{fault}: the permit was never raised")
+                failures.append(f"{fault}: the permit was never raised ({summary.reason})")
             elif not off:
                 failures.append(f"{fault}: the beam stayed on")
-            elif summary.frames >= _MAX_FRAMES and summary.end.value == "dose_complete":
+            elif held is None:
                 failures.append(f"{fault}: not detected")
+            elif held < _FAULT_AT_FRAME - 1:
+                failures.append(
+                    f"{fault}: inconclusive, the beam was held at frame {held}, before the fault "
+                    f"was injected ({summary.reason})"
+                )
+            elif held > _FAULT_AT_FRAME and fault not in _TIMED:
+                failures.append(
+                    f"{fault}: held at frame {held}, more than one frame after the fault's frame "
+                    f"{_FAULT_AT_FRAME - 1} ({summary.reason})"
+                )
+            else:
+                passed.append(f"{fault} pass (frame {summary.beam_off_frame}: {summary.reason})")
         except SPGError as exc:
             failures.append(f"{fault}: {exc}")
         finally:
-            bench.relay_reads(None)
-            bench.occlude(False)
-            interlock.close()
+            if interlock is not None:
+                interlock.close()
+            if spawned is not None:
+                spawned.close()
+            _heal(bench)
             phantom.seat()  # the scene back, the rig's frame guard reset
     detail = (
         f"{len(FAULTS) - len(failures)} of {len(FAULTS)} faults ended with the beam off "
         f"({', '.join(FAULTS)})"
     )
     if failures:
-        detail += "; " + "; ".join(failures)
+        detail += "; FAILED: " + "; ".join(failures)
+    detail += "; " + "; ".join(passed)
     return QAResult.judge(name, float(len(failures)), 0.0, "count", detail)

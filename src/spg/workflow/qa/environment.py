@@ -151,6 +151,54 @@ class FaultBench(Protocol):
         """Whether the relay contact is really open now (the relay's own state)."""
         ...
 
+    def prepare(self) -> None:
+        """Prepare what the faults need ahead, so that injecting one costs no time (the
+        lights-off backgrounds of the simulated cameras).
+        """
+        ...
+
+    def relay_deaf(self, on: bool) -> None:
+        """Make the relay module deaf to refreshes (its own watchdog then expires)."""
+        ...
+
+    def lights(self, on: bool) -> None:
+        """Switch the ring lights on or off."""
+        ...
+
+    def disturb_target(self, kind: str | None, target: str) -> None:
+        """Disturb ``target`` in one camera only: ``"occluded"``, ``"reflection"`` (None: heal)."""
+        ...
+
+    def camera_fault(self, kind: str | None) -> None:
+        """A frame fault in one camera, below the rig's guard, from the next grab for three
+        grabs: ``"drop"``, ``"desync"``, ``"missing"`` (None: healthy).
+        """
+        ...
+
+    def spawn_relay(self) -> SpawnedRelay:
+        """The relay module simulator started as its own process (a few seconds)."""
+        ...
+
+
+class SpawnedRelay(Protocol):
+    """A relay module served by another process, which the check kills."""
+
+    def open_interlock(self) -> CheckedInterlock:
+        """A permit on that relay, over its transport."""
+        ...
+
+    def kill(self) -> None:
+        """Kill the module's process (SIGKILL)."""
+        ...
+
+    def relay_open(self) -> bool:
+        """Whether the module holds its relay open (a dead one does)."""
+        ...
+
+    def close(self) -> None:
+        """End the process, if it still runs."""
+        ...
+
 
 @dataclass(frozen=True)
 class ChairKinematics:
