@@ -17,6 +17,8 @@ import matplotlib
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 
+from spg.outputs import private_file
+
 __all__ = ["write_text_pdf"]
 
 _A4_IN = (8.27, 11.69)
@@ -79,7 +81,8 @@ def write_text_pdf(
     }
     with (
         matplotlib.rc_context({"pdf.compression": 0, "pdf.fonttype": 3}),
-        PdfPages(path, metadata=metadata) as pdf,
+        private_file(path, "wb") as handle,
+        PdfPages(handle, metadata=metadata) as pdf,
     ):
         for number, page_lines in enumerate(pages, start=1):
             fig = Figure(figsize=_A4_IN)
