@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 
 from spg.config.qa import qa_status
 from spg.errors import InputError
+from spg.outputs import private_file
 from spg.report._text import Text, number, when
 from spg.report.pdf import write_text_pdf
 from spg.store.write_qa import QAAcknowledgementRecord, QAResultRecord, QARunRecord
@@ -184,5 +185,6 @@ def qa_trend_plot(points: Sequence[TrendPoint], path: str | Path) -> Path:
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(out, format="png", dpi=110)
+    with private_file(out, "wb") as handle:
+        fig.savefig(handle, format="png", dpi=110)
     return out
