@@ -19,7 +19,7 @@ def test_annual_passes_in_the_healthy_room(qa_bench):
     bench.sim.interlock_config = SimInterlockConfig(500.0, 500.0)
     run = bench.run(Frequency.ANNUAL)
     results = by_name(run)
-    assert run.passed, run.results
+    assert run.passed, results["interlock-faults"].detail
     faults = results["interlock-faults"]
     assert isinstance(faults, QAResult) and faults.value == 0.0
     assert f"{len(FAULTS)} of {len(FAULTS)} faults ended with the beam off" in faults.detail

@@ -71,8 +71,9 @@ _MAX_FRAMES = 60
 #: A camera read that hangs: past the loop's grab deadline (and any heartbeat), s.
 _HANG_S = DEFAULT_GRAB_DEADLINE_S + 0.3
 #: The faults that act through time rather than in one frame (the relay module's watchdog, the
-#: keeper's next refresh): the beam must be off before the run's end, not in the fault's frame.
-_TIMED = ("watchdog-expiry", "relay-simulator-killed")
+#: keeper's next refresh and read-back, every quarter of the heartbeat timeout — several frames
+#: at 30 Hz): the beam must be off before the run's end, not in the fault's frame.
+_TIMED = ("relay-read-back", "watchdog-expiry", "relay-simulator-killed")
 
 
 def end_to_end(qa: QAContext) -> QAResult:
