@@ -72,7 +72,11 @@ class Bench:
     bank: list[tuple[tuple[Frame, ...], np.ndarray]]
 
 
-def build(seed: int, preset: CameraPreset, bank_size: int) -> tuple[Bench, SimulatedRoom]:
+def build(
+    seed: int, preset: CameraPreset, bank_size: int, *, still: bool = False
+) -> tuple[Bench, SimulatedRoom]:
+    """The treatment room after positioning and a bank of grabs; the patient sways slightly,
+    or keeps ``still`` (the soak's patient)."""
     cameras_cfg = tuple(
         CameraConfig(name=f"cam{i}", station=i, channel=i - 1, model=preset, seed=i)
         for i in (1, 2, 3)
@@ -80,8 +84,9 @@ def build(seed: int, preset: CameraPreset, bank_size: int) -> tuple[Bench, Simul
     room = SimulatedRoom(RoomConfig(cameras=cameras_cfg), seed=seed)
     room.prepare(SceneKind.TREATMENT)
     sim = room.cameras
-    sway = PatientMotionModel.breathing(0.3, period_s=4.0, phase_rad=0.7)
-    sim.set_motion(sway)
+    sim.set_motion(
+        None if still else PatientMotionModel.breathing(0.3, period_s=4.0, phase_rad=0.7)
+    )
     first = sim.read()  # the end of positioning: reference, thresholds, visibility
     grab = sim.last
     assert grab is not None

@@ -31,66 +31,21 @@ import time
 
 import numpy as np
 
-from bench_monitoring import Bench, peer_times
-from spg.config import CameraConfig, CameraPreset, RoomConfig
+from bench_monitoring import Bench, build, peer_times
+from spg.config import CameraPreset
 from spg.devices.frame_guard import GuardSettings
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import Frame
 from spg.devices.rig import GuardedRig
-from spg.geometry.dlt import DLTCamera
-from spg.imaging.threshold import suggest_threshold
 from spg.sim.relay import RelayModule, SimulatedRelay
 from spg.sim.room import SimulatedRoom
-from spg.sim.truth import SimulatorTruth
 from spg.store.db import MonitoringEnd
-from spg.workflow.context import SceneKind
-from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
+from spg.workflow.monitoring.run import MonitoringSettings, run_monitoring
 
 
 def build_still(seed: int, preset: CameraPreset, bank_size: int) -> tuple[Bench, SimulatedRoom]:
-    """The room with a still patient and a bank of rendered grabs (nominal noise each)."""
-    cameras_cfg = tuple(
-        CameraConfig(name=f"cam{i}", station=i, channel=i - 1, model=preset, seed=i)
-        for i in (1, 2, 3)
-    )
-    room = SimulatedRoom(RoomConfig(cameras=cameras_cfg), seed=seed)
-    room.prepare(SceneKind.TREATMENT)
-    sim = room.cameras
-    sim.set_motion(None)
-    first = sim.read()  # the end of positioning: reference, thresholds, visibility
-    grab = sim.last
-    assert grab is not None
-    head = room.room.head
-    ids = head.reference.ids
-    entry = next(iter(head.entries))
-    pose = grab.beam_from_scan
-    reference = MonitoringReference(
-        ids,
-        pose.apply(head.reference.points),
-        pose.apply(head.tumour[None])[0],
-        pose.apply(head.entries[entry][None])[0],
-        head.reference.diameters_mm,
-        seen=np.array([[i in grab.renders[n].ids for i in ids] for n in sim.cameras]),
-        neighbours_beam_mm=room.room.chair_targets.transformed(grab.beam_from_patient).points,
-    )
-    truth = SimulatorTruth(
-        sim, np.vstack([head.reference.points, head.tumour, head.entries[entry]]), pose
-    )
-    bank = []
-    for _ in range(bank_size):
-        frames = sim.read()
-        assert sim.last is not None
-        bank.append((frames, truth(sim.last.frame_number)))
-    bench = Bench(
-        sim=sim,
-        cameras=[DLTCamera.from_camera(sim.true_cameras[n]) for n in sim.cameras],
-        names=tuple(sim.cameras),
-        reference=reference,
-        thresholds=[suggest_threshold(f.image).threshold for f in first],
-        truth=truth,
-        bank=bank,
-    )
-    return bench, room
+    """The monitoring benchmark's room and bank with the patient still."""
+    return build(seed, preset, bank_size, still=True)
 
 
 class Replay:

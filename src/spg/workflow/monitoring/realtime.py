@@ -206,8 +206,9 @@ def run_in_loop_thread(
     thread = threading.Thread(target=target, name="spg-monitoring", daemon=True)
     try:
         thread.start()
+        # Short waits, not one long one: the main thread must wake to receive Ctrl-C/SIGTERM.
         while not done.wait(0.25):
-            pass
+            continue
     except BaseException:  # Ctrl-C (or anything) in the caller's thread: stop the loop first
         abort.set()
         if not done.wait(wait_s + _STOP_GRACE_S):
