@@ -111,19 +111,23 @@ def test_gain_and_offset_where_the_camera_supports_them(fresh: Console, phyllis:
     gain.dispatch_event("change")
     expect(gain).to_have_value("1.5")
     rig = fresh.server.rig
-    expect_value = {c.name: c.value for c in rig.controls("cam1")}
-    for _ in range(100):
-        if expect_value["gain"] == 1.5:
-            break
-        page.wait_for_timeout(50)
-        expect_value = {c.name: c.value for c in rig.controls("cam1")}
-    assert expect_value == {"gain": 1.5, "offset": 0.0}
-    done = [(a.operator, a.action, a.detail) for a in fresh.server.store.operator_actions()]
-    assert (
+    wanted = (
         "phyllis",
         "live view: camera control set",
         {"camera": "cam1", "name": "gain", "value": 1.5},
-    ) in done
+    )
+
+    def done() -> list[tuple[str, str, dict[str, object]]]:
+        return [(a.operator, a.action, a.detail) for a in fresh.server.store.operator_actions()]
+
+    # The server sets the control and then writes the audit entry: wait for both
+    # (the rig's value can be seen before the audit row is committed).
+    for _ in range(100):
+        if wanted in done():
+            break
+        page.wait_for_timeout(50)
+    assert {c.name: c.value for c in rig.controls("cam1")} == {"gain": 1.5, "offset": 0.0}
+    assert wanted in done()
     # A camera without controls shows none.
     original = rig.controls
     rig.controls = lambda camera: ()  # type: ignore[method-assign]
