@@ -1,13 +1,14 @@
-"""Centring every trusted monitoring window on every frame, with no allocation (§4.3.1, §8.5).
+"""Centring every trusted monitoring window on every frame, into preallocated buffers (§4.3.1,
+§8.5).
 
 The weight of a pixel is its grey value above the threshold, ``max(g − t, 0)``, and a window's
 centroid is ``Σw·x/Σw`` (§4.3.1).  All windows of all cameras are laid out once as ``(R, h, w)``
 blocks of the largest window's size.  Each frame then costs, per camera, one gather of whole
-blocks through a strided view of the image, the 8-bit weights of every window at once (a
-per-pixel threshold of 255 outside a ray's own window makes those pixels weigh nothing) and two
-small matrix products for the integer moments (see :class:`WindowCentring`).  The centroid comes
-out directly as the *residual* observed − predicted in image mm, which is what the intersection
-needs.
+blocks through a strided view of the image clipped at each pixel's threshold (a per-pixel
+threshold of 255 outside a ray's own window makes those pixels weigh nothing), then for all
+cameras together one gather of the windows' border pixels and one matrix product for the
+integer moments (see :class:`WindowCentring`).  The centroid comes out directly as the
+*residual* observed − predicted in image mm, which is what the intersection needs.
 """
 
 from __future__ import annotations
@@ -40,19 +41,23 @@ class CentringStatus(enum.IntEnum):
 class WindowCentring:
     """All trusted windows of a :class:`WindowLayout`, centred frame after frame (§8.5).
 
-    Each frame (:meth:`compute`): per camera one strided gather of the window blocks, the
-    weights ``max(g − t, 0)`` of every window at once in ``uint8`` (§4.3.1), the window mask,
-    and two small matrix products that give, per ray, the integer sums::
+    Each frame (:meth:`compute`): per camera one strided gather of the window blocks clipped at
+    the threshold, ``max(g, t)`` (§4.3.1; the window mask is in the per-pixel ``t``), then one
+    gather of every window's border pixels and one matrix product that give, per ray, the
+    integer sums::
 
         S0 = Σw,   S1 = Σw·j,   S2 = Σw·i,   m3 = Σw on the border
 
-    (``j``, ``i`` the column and row offsets from the block's centre).  The weights and offsets
-    are integers, so every sum is exact in ``float32`` (the bound is checked when the layout
-    is prepared; ``float64`` is used beyond it): the result does not depend on the order of
-    the additions, and is the same as the thesis' double-precision sums.  From them
+    (``w = max(g, t) − t``; ``j``, ``i`` the column and row offsets from the block's centre).
+    The product sums ``max(g, t)``; the threshold's own share ``Σt·(1, j, i, border)`` is a
+    constant of the layout, computed once and subtracted.  The values and offsets are
+    integers, so every sum is exact in ``float32`` (the bound is checked when the layout is
+    prepared; ``float64`` is used beyond it): the result does not depend on the order of the
+    additions, and is the same as the thesis' double-precision sums.  From them
     :attr:`uv` is the centroid as observed − predicted image mm, ``(R, 2)``, with NaN in the
     rows of a ray that is absent (``S0 = 0``) or reaches its border (``m3 > 0``), so that the
-    displacement computed from it is NaN, i.e. a hold.  Nothing is allocated per frame.
+    displacement computed from it is NaN, i.e. a hold.  Every result goes into a buffer
+    allocated with the layout (only the gather's block copy is made per camera and frame).
 
     Parameters
     ----------
@@ -145,19 +150,30 @@ class WindowCentring:
             # Every (hb, wb) block of the image, by its first pixel's flat index.
             self._views[c] = ((h * w - ((hb - 1) * w + wb) + 1, hb, wb), (1, w, 1))
         self._starts = starts
-        self._border = border
         # Offsets from the block's centre: exact integer moments, then image mm per ray.
         jc = (jj - wb // 2).astype(np.float64)
         ic = (ii - hb // 2).astype(np.float64)
         bound = 255.0 * hb * wb * max(wb // 2, hb // 2, 1)
         self._dtype: type[np.floating[Any]] = np.float32 if bound < 2.0**24 else np.float64
         dt = self._dtype
-        self._B = np.stack([np.ones(wb), jc], axis=1).astype(dt)  # (wb, 2): Σ over a row
-        Cm = np.zeros((hb, 2, 3))
-        Cm[:, 0, 0] = 1.0  # S0 = Σ rows' Σw
-        Cm[:, 1, 1] = 1.0  # S1 = Σ rows' Σw·j
-        Cm[:, 0, 2] = ic  # S2 = Σ rows' Σw · i
-        self._C = Cm.reshape(hb * 2, 3).astype(dt)
+        # Per ray one row of X: the block's clipped grey values (P), its border's (gathered
+        # from them), and a constant zero that the border's padding slots point at.
+        P = hb * wb
+        L = P + n_border + 1
+        ray_of, cell = np.divmod(border, P)
+        self._border_index = np.where(
+            border >= R * P, np.arange(R)[:, None] * L + (L - 1), ray_of * L + cell
+        ).astype(np.intp)
+        # The moments' operator: S0 = Σw, S1 = Σw·j, S2 = Σw·i over the block, m3 = Σw on the
+        # border; for dark targets the weight is t − min(g, t), hence the sign.
+        sign = 1.0 if self._bright else -1.0
+        M = np.zeros((L, 4))
+        M[:P, 0] = 1.0
+        M[:P, 1] = np.tile(jc, hb)
+        M[:P, 2] = np.repeat(ic, wb)
+        M[P : P + n_border, 3] = 1.0
+        M *= sign
+        self._M = M.astype(dt)
         # The block's centre relative to the predicted position, pixels (column, row).
         base = origin + np.array([wb // 2, hb // 2]) - predicted
         scale = np.array([layout.pixel_scales[r.camera] for r in rays], dtype=np.float64)
@@ -168,17 +184,19 @@ class WindowCentring:
         per_ray = np.array([thresholds[r.camera] for r in rays], dtype=np.uint8).reshape(R, 1, 1)
         outside = np.uint8(255 if self._bright else 0)
         self._t = np.where(inside.astype(bool), per_ray, outside).astype(np.uint8)  # (R, hb, wb)
+        # What the threshold alone contributes (a pixel at the threshold weighs nothing): the
+        # product of the thresholds' own X, exact in integers, subtracted from every frame's.
+        Xt = np.zeros((R, L))
+        Xt[:, :P] = self._t.reshape(R, P)
+        Xt[:, P : P + n_border] = Xt.reshape(-1)[self._border_index]
+        self._const = (Xt @ M).astype(dt)
         # Preallocated buffers: nothing is allocated per frame.
-        self._grey = np.empty((R, hb, wb), dtype=np.uint8)
-        self._w8_flat = np.zeros(R * hb * wb + 1, dtype=np.uint8)  # last element: always 0
-        self._w8 = self._w8_flat[:-1].reshape(R, hb, wb)
-        self._wf = np.empty((R * hb, wb), dtype=dt)
-        self._rows = np.empty((R * hb, 2), dtype=dt)
-        self._S = np.empty((R, 3), dtype=dt)
-        self._b8 = np.empty((R, n_border), dtype=np.uint8)
-        self._bf = np.empty((R, n_border), dtype=dt)
-        self._ones_border = np.ones(n_border, dtype=dt)
-        self._m3 = np.empty(R, dtype=dt)
+        self._X = np.zeros((R, L), dtype=dt)
+        self._X_flat = self._X.reshape(-1)
+        self._blocks = self._X[:, :P].reshape(R, hb, wb)
+        self._ring = self._X[:, P : P + n_border]
+        self._raw = np.empty((R, 4), dtype=dt)
+        self._window_shape = (hb, wb)
         self.sums = np.empty((R, 4))
         self._inv = np.empty((R, 1))
         self._ok = np.empty(R, dtype=bool)
@@ -191,7 +209,7 @@ class WindowCentring:
     @property
     def window_shape(self) -> tuple[int, int]:
         """``(rows, columns)`` of the padded window block."""
-        return int(self._grey.shape[1]), int(self._grey.shape[2])
+        return self._window_shape
 
     def compute(self, images: Sequence[NDArray[np.uint8]]) -> None:
         """Centre every trusted window of one frame (one image per camera, rig order).
@@ -203,7 +221,8 @@ class WindowCentring:
         ShapeError
             An image of the wrong shape or type, or not C-contiguous.
         """
-        grey = self._grey
+        blocks_out = self._blocks
+        clip = np.maximum if self._bright else np.minimum
         for c, (s, e) in enumerate(self._slices):
             image = images[c]
             if (
@@ -217,30 +236,17 @@ class WindowCentring:
                 )
             if s != e:
                 shape, strides = self._views[c]
-                # Every block of this frame's pixels as one strided view (no copy), then one
-                # gather of whole blocks.
+                # Every block of this frame's pixels as one strided view (no copy), one gather
+                # of whole blocks, clipped at each pixel's threshold (§4.3.1): max(g, t) for
+                # bright targets.  Outside its window a pixel's threshold is 255 (bright) or 0
+                # (dark), so that it is clipped to a constant and weighs nothing.
                 blocks = np.ndarray(shape, np.uint8, image, 0, strides)
-                grey[s:e] = blocks[self._starts[s:e]]
-        w8 = self._w8
-        t = self._t
-        # §4.3.1: the threshold subtracted, negatives set to zero; outside its window a pixel's
-        # threshold is 255 (bright) or 0 (dark), so that its weight is 0 (no mask pass).
-        if self._bright:
-            np.maximum(grey, t, out=w8)
-            np.subtract(w8, t, out=w8)
-        else:
-            np.minimum(grey, t, out=w8)
-            np.subtract(t, w8, out=w8)
-        wf = self._wf
-        np.copyto(wf, w8.reshape(wf.shape))
-        np.matmul(wf, self._B, out=self._rows)  # per block row: Σw, Σw·j
-        np.matmul(self._rows.reshape(len(grey), -1), self._C, out=self._S)
-        np.take(self._w8_flat, self._border, out=self._b8)
-        np.copyto(self._bf, self._b8)
-        np.matmul(self._bf, self._ones_border, out=self._m3)
+                clip(blocks[self._starts[s:e]], self._t[s:e], out=blocks_out[s:e])
+        np.take(self._X_flat, self._border_index, out=self._ring)  # the border's pixels
+        np.matmul(self._X, self._M, out=self._raw)
+        # Σ(max(g, t) − t)·m = Σmax(g, t)·m − Σt·m: the threshold's part is a constant.
         sums = self.sums
-        sums[:, :3] = self._S
-        sums[:, 3] = self._m3
+        np.subtract(self._raw, self._const, out=sums)
         # Trusted: S0 > 0 and no border weight (S0 ≤ 255·h·w ≪ 1e30, m3 ≥ 1 when not zero).
         ok = self._ok
         np.multiply(sums[:, 3], 1e30, out=self._tmp)
