@@ -117,13 +117,29 @@ def test_point_transfer_is_the_closed_form_rigid_transform(rotvec_deg, translati
     points = np.vstack([TUMOUR, ENTRY])
     transfer = PointTransfer(TARGETS, points)
     D = moved - TARGETS
-    got = transfer.update(D, *D.mean(axis=0))
+    got = transfer.update(D)
     fit = similarity_closed_form(
         TARGETS, moved, source="beam", target="beam", scale=ScaleMode.FIXED, fixed_scale=1.0
     )
     want = np.linalg.norm(fit.apply(points) - points, axis=1)
     np.testing.assert_allclose(got, want, atol=1e-9)
     np.testing.assert_allclose(transfer.rotation, fit.rotation, atol=1e-9)
+
+
+def test_point_transfer_beyond_the_closed_form_takes_the_svd():
+    from spg.geometry.rotation import matrix_from_axis_angle
+
+    R = matrix_from_axis_angle(np.radians([0.0, 150.0, 20.0]))  # beyond the quaternion's 120°
+    moved = TARGETS @ R.T + np.array([1.0, -2.0, 0.5])
+    points = np.vstack([TUMOUR, ENTRY])
+    transfer = PointTransfer(TARGETS, points)
+    got = transfer.update(moved - TARGETS)
+    np.testing.assert_allclose(transfer.rotation, R, atol=1e-12)
+    want = np.linalg.norm(
+        (points - TARGETS.mean(axis=0)) @ R.T + moved.mean(axis=0) - points, axis=1
+    )
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    assert transfer.mean_mm == pytest.approx(tuple((moved - TARGETS).mean(axis=0)), abs=1e-12)
 
 
 def test_point_transfer_needs_three_targets_off_a_line():

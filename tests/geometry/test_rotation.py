@@ -17,6 +17,8 @@ from spg.geometry.rotation import (
     matrix_from_axis_angle,
     matrix_from_quaternion,
     matrix_from_rodrigues,
+    proper_rotation,
+    proper_rotation_floats,
     quaternion_from_matrix,
     rodrigues_from_matrix,
     rot_x,
@@ -252,3 +254,40 @@ def test_skew_is_the_cross_product() -> None:
 def test_bad_shapes_and_values_rejected(fn, arg) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ShapeError):
         fn(arg)
+
+
+# ------------------------------------------------------------------------------ nearest rotation
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    rotvec_deg=st.tuples(*[st.floats(-60.0, 60.0)] * 3),
+    spread=st.tuples(*[st.floats(0.2, 1.0)] * 3),
+    seed=st.integers(0, 2**16),
+)
+def test_quaternion_form_is_the_svd_rotation(rotvec_deg, spread, seed) -> None:
+    rng = np.random.default_rng(seed)
+    old = rng.normal(0.0, 60.0, (int(rng.integers(3, 12)), 3)) * np.asarray(spread)
+    R = matrix_from_axis_angle(np.radians(rotvec_deg))
+    new = old @ R.T + rng.normal(0.0, 0.5, old.shape)
+    cross = (new - new.mean(axis=0)).T @ (old - old.mean(axis=0))
+    got = proper_rotation_floats(*cross.reshape(-1).tolist())
+    assert got is not None
+    np.testing.assert_allclose(
+        np.array(got).reshape(3, 3), proper_rotation(cross)[0], rtol=0, atol=1e-13
+    )
+
+
+def test_quaternion_form_declines_what_it_cannot_do_exactly() -> None:
+    rng = np.random.default_rng(4)
+    old = rng.normal(0.0, 50.0, (8, 3))
+    turned = old @ matrix_from_axis_angle(np.radians([0.0, 0.0, 150.0])).T  # beyond 120°
+    line = np.outer(np.arange(8.0), [1.0, 2.0, 0.5]) + rng.normal(0.0, 1e-3, (8, 3))
+    for new, ref in ((turned, old), (line, line)):
+        cross = (new - new.mean(axis=0)).T @ (ref - ref.mean(axis=0))
+        assert proper_rotation_floats(*cross.reshape(-1).tolist()) is None
+    assert proper_rotation_floats(*[math.nan] * 9) is None
+    # A reflection is not a rotation: the proper one flips the weakest direction.
+    got = proper_rotation_floats(3.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, -1.0)
+    assert got is not None
+    np.testing.assert_allclose(np.array(got).reshape(3, 3), np.eye(3), atol=1e-15)

@@ -35,9 +35,10 @@ start of monitoring, with a gate derived from the noise measured then (issue 13;
 Tumour and entry point (closed form)
 ------------------------------------
 After the last target, the rigid transform that carries the targets' reference positions onto
-their current ones is solved in closed form (Umeyama 1991 / Kabsch: one 3×3 SVD, the same
-estimate as :func:`spg.geometry.similarity.similarity_closed_form` with the scale held at 1 — a
-head does not change size, and a free scale would only add noise), and applied to the tumour
+their current ones is solved in closed form (Umeyama 1991 / Kabsch, the same estimate as
+:func:`spg.geometry.similarity.similarity_closed_form` with the scale held at 1 — a head does not
+change size, and a free scale would only add noise; the rotation by Horn's quaternion form in
+plain floats, equal to the 3×3 SVD's to 1e-13), and applied to the tumour
 and entry points' reference positions.  Their displacements are checked against the tolerance.
 """
 
@@ -51,7 +52,7 @@ import numpy as np
 from spg.errors import DegenerateGeometry, InputError
 from spg.geometry.camera import ProjectiveCamera
 from spg.geometry.ray_normals import step_operator
-from spg.geometry.rotation import proper_rotation
+from spg.geometry.rotation import proper_rotation, proper_rotation_floats
 from spg.geometry.validate import FloatArray, as_array
 from spg.geometry.windows import RayWindow, observation_jacobian
 
@@ -242,8 +243,8 @@ class PointTransfer:
     -----
     With both point sets reduced to the reference centroid, the cross-covariance of current and
     reference positions is ``H = Σ(ref⁰ + d − d̄)·ref⁰ᵀ = H₀ + Dᵀ·ref⁰`` (``Σref⁰ = 0``), so a
-    frame costs one ``3 × K × 3`` product and one 3×3 SVD; the points move by
-    ``d̄ + (R − I)·p⁰``.
+    frame costs one ``3 × K × 4`` product (``H`` and the mean ``d̄``) and the closed-form
+    rotation of ``H`` in plain floats; the points move by ``d̄ + (R − I)·p⁰``.
     """
 
     def __init__(self, reference_mm: FloatArray, points_mm: FloatArray) -> None:
@@ -258,38 +259,52 @@ class PointTransfer:
         sv = np.linalg.svd(self._ref0, compute_uv=False)
         if sv[1] <= 1e-6 * max(sv[0], 1e-300):
             raise DegenerateGeometry("the monitored targets are collinear")
+        K = ref.shape[0]
         self._H0 = self._ref0.T @ self._ref0
+        self._H0_rows = tuple(float(v) for v in self._H0.reshape(-1))
+        # One product gives the cross-covariance's change and the mean displacement:
+        # Dᵀ·[ref⁰ | 1/K] (3 × 4).
+        self._A = np.hstack([self._ref0, np.full((K, 1), 1.0 / K)])
+        self._HM = np.empty((3, 4))
         self._p0 = [tuple(float(v) for v in p) for p in pts - centroid]
-        self._H = np.empty((3, 3))
-        self._R = np.eye(3)
+        self._r: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        self.mean_mm = (0.0, 0.0, 0.0)
+        """The last :meth:`update`'s mean displacement of the targets ``(x, y, z)``, mm."""
 
     @property
     def rotation(self) -> FloatArray:
         """The last fitted rotation (3, 3) (a copy)."""
-        return self._R.copy()
+        return np.array(self._r).reshape(3, 3)
 
-    def update(
-        self, displacement_mm: FloatArray, mean_x: float, mean_y: float, mean_z: float
-    ) -> list[float]:
+    def update(self, displacement_mm: FloatArray) -> list[float]:
         """Fit the rigid motion to the targets' displacements and carry the points along.
+
+        The rotation is :func:`~spg.geometry.rotation.proper_rotation_floats` (Horn's
+        quaternion form in plain floats, no LAPACK call), or the SVD of
+        :func:`~spg.geometry.rotation.proper_rotation` where that form declines.
 
         Parameters
         ----------
         displacement_mm : (K, 3) ndarray
             Current − reference position of each monitored target, mm.
-        mean_x, mean_y, mean_z : float
-            Its column means (the loop has them as floats already).
 
         Returns
         -------
         list of float
             ``(P,)`` displacement lengths of the points, mm.
         """
-        H = self._H
-        np.matmul(displacement_mm.T, self._ref0, out=H)
-        H += self._H0  # cross-covariance new⁰ᵀ·old⁰ (Umeyama 1991)
-        R = proper_rotation(H, out=self._R)[0]  # the same Umeyama rotation as the similarity fit
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+        # Cross-covariance new⁰ᵀ·old⁰ = H₀ + Dᵀ·ref⁰ (Umeyama 1991) and the mean d̄.
+        (h0, h1, h2, mean_x), (h3, h4, h5, mean_y), (h6, h7, h8, mean_z) = np.matmul(
+            displacement_mm.T, self._A, out=self._HM
+        ).tolist()
+        g0, g1, g2, g3, g4, g5, g6, g7, g8 = self._H0_rows
+        H = (h0 + g0, h1 + g1, h2 + g2, h3 + g3, h4 + g4, h5 + g5, h6 + g6, h7 + g7, h8 + g8)
+        r = proper_rotation_floats(*H)
+        if r is None:  # the same Umeyama rotation by the SVD
+            r = tuple(proper_rotation(np.array(H).reshape(3, 3))[0].reshape(-1).tolist())
+        self._r = r
+        self.mean_mm = (mean_x, mean_y, mean_z)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
         out = []
         for x, y, z in self._p0:  # d̄ + (R − I)·p⁰
             vx = mean_x + r00 * x + r01 * y + r02 * z - x

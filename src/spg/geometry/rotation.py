@@ -284,3 +284,128 @@ def proper_rotation(
     if sign < 0.0:
         U[:, 2] *= -1.0
     return np.matmul(U, Vt, out=out), D, sign
+
+
+# Below this, the largest eigenvalue of Horn's matrix is not separated enough from the next for
+# the closed form (p'(λ) ≥ _SEPARATION·λ³; targets spread in one direction only come near it).
+_SEPARATION = 0.25
+
+
+def proper_rotation_floats(
+    h00: float,
+    h01: float,
+    h02: float,
+    h10: float,
+    h11: float,
+    h12: float,
+    h20: float,
+    h21: float,
+    h22: float,
+) -> tuple[float, float, float, float, float, float, float, float, float] | None:
+    """:func:`proper_rotation` in plain floats, by Horn's quaternion form (Horn 1987).
+
+    The rotation that maximises ``tr(Rᵀ·cross)`` over proper rotations is ``R(q)`` for the unit
+    quaternion ``q`` that is the eigenvector of the largest eigenvalue ``λ`` of Horn's symmetric,
+    traceless 4×4 matrix ``N`` built from ``cross``.  ``λ`` is the largest root of
+    ``det(N − λI) = λ⁴ + c₂λ² + c₁λ + c₀`` (``c₂ = −2·‖cross‖²``, ``c₁ = −8·det(cross)``,
+    ``c₀ = det N``), found by Newton's method from the upper bound ``√3·‖cross‖`` (from above
+    the iteration decreases monotonically onto the largest root, as all roots are real), and
+    ``q`` is a column of ``adj(N − λI) = p'(λ)·q·qᵀ`` (Theobald 2005's "quaternion
+    characteristic polynomial").  No array and no LAPACK call: for the monitoring loop's one
+    rotation a frame.
+
+    Parameters
+    ----------
+    h00, …, h22 : float
+        ``cross`` (3×3) by rows, as for :func:`proper_rotation` (``new⁰ ≈ R·old⁰``).
+
+    Returns
+    -------
+    tuple of 9 floats or None
+        ``R`` by rows; None when the closed form is not reliable — the largest eigenvalue not
+        well separated (nearly collinear points, or no fit at all: NaN) or a rotation of more
+        than 120° — and :func:`proper_rotation` is to be used instead.
+    """
+    # Horn's S = Σ old⁰·new⁰ᵀ = crossᵀ.
+    sxx, sxy, sxz = h00, h10, h20
+    syx, syy, syz = h01, h11, h21
+    szx, szy, szz = h02, h12, h22
+    n00 = sxx + syy + szz
+    n01 = syz - szy
+    n02 = szx - sxz
+    n03 = sxy - syx
+    n11 = sxx - syy - szz
+    n12 = sxy + syx
+    n13 = szx + sxz
+    n22 = syy - sxx - szz
+    n23 = syz + szy
+    n33 = szz - sxx - syy
+    frob = (h00 * h00 + h01 * h01 + h02 * h02 + h10 * h10 + h11 * h11 + h12 * h12) + (
+        h20 * h20 + h21 * h21 + h22 * h22
+    )
+    c2 = -2.0 * frob
+    c1 = -8.0 * (
+        h00 * (h11 * h22 - h12 * h21)
+        - h01 * (h10 * h22 - h12 * h20)
+        + h02 * (h10 * h21 - h11 * h20)
+    )
+    # det N by the 2×2 minors of rows 0-1 and 2-3 (Laplace).
+    s0 = n00 * n11 - n01 * n01
+    s1 = n00 * n12 - n02 * n01
+    s2 = n00 * n13 - n03 * n01
+    s3 = n01 * n12 - n02 * n11
+    s4 = n01 * n13 - n03 * n11
+    s5 = n02 * n13 - n03 * n12
+    t5 = n22 * n33 - n23 * n23
+    t4 = n12 * n33 - n23 * n13
+    t3 = n12 * n23 - n22 * n13
+    t2 = n02 * n33 - n23 * n03
+    t1 = n02 * n23 - n22 * n03
+    t0 = n02 * n13 - n12 * n03
+    c0 = s0 * t5 - s1 * t4 + s2 * t3 + s3 * t2 - s4 * t1 + s5 * t0
+    lam = (3.0 * frob) ** 0.5  # ≥ σ₁ + σ₂ + σ₃ ≥ λ
+    dp = 0.0
+    for _ in range(64):
+        l2 = lam * lam
+        dp = (4.0 * l2 + 2.0 * c2) * lam + c1
+        if not dp > _SEPARATION * l2 * lam:
+            return None  # not separated (or NaN)
+        step = ((l2 + c2) * l2 + c1 * lam + c0) / dp
+        lam -= step
+        if abs(step) <= 1e-12 * lam:  # quadratic convergence: the next step would be < 1 ulp
+            break
+    else:
+        return None
+    # q ∝ the cofactors of row 0 of A = N − λI (rows 1-3 of A).
+    a11 = n11 - lam
+    a22 = n22 - lam
+    a33 = n33 - lam
+    m01 = n02 * n13 - n12 * n03  # 2×2 minors of rows 2, 3 (columns i, j)
+    m02 = n02 * n23 - a22 * n03
+    m03 = n02 * a33 - n23 * n03
+    m12 = n12 * n23 - a22 * n13
+    m13 = n12 * a33 - n23 * n13
+    m23 = a22 * a33 - n23 * n23
+    w = a11 * m23 - n12 * m13 + n13 * m12
+    x = -(n01 * m23 - n12 * m03 + n13 * m02)
+    y = n01 * m13 - a11 * m03 + n13 * m01
+    z = -(n01 * m12 - a11 * m02 + n12 * m01)
+    norm_sq = w * w + x * x + y * y + z * z
+    dp = (4.0 * lam * lam + 2.0 * c2) * lam + c1
+    if not norm_sq >= 0.25 * dp * dp:  # ‖adj column 0‖ = |p'(λ)|·|w|: |w| < ½ is beyond 120°
+        return None
+    s = 1.0 / norm_sq
+    ww, xx, yy, zz = w * w * s, x * x * s, y * y * s, z * z * s
+    xy, xz, yz = x * y * s, x * z * s, y * z * s
+    wx, wy, wz = w * x * s, w * y * s, w * z * s
+    return (
+        ww + xx - yy - zz,
+        2.0 * (xy - wz),
+        2.0 * (xz + wy),
+        2.0 * (xy + wz),
+        ww - xx + yy - zz,
+        2.0 * (yz - wx),
+        2.0 * (xz - wy),
+        2.0 * (yz + wx),
+        ww - xx - yy + zz,
+    )

@@ -95,8 +95,6 @@ class MonitoringLoop:
         # Per-frame results (floats; no allocation).
         self._displacements_mm = prepared.targets.displacement  # (K, 3), written by solve
         self._within = np.zeros(len(prepared.targets), dtype=bool)
-        self._mean_weights = np.full(len(prepared.targets), 1.0 / len(prepared.targets))
-        self._mean = np.zeros(3)
         self._tolerance_mm = float(settings.tolerance_mm)
         self._tolerance_sq_mm2 = self._tolerance_mm * self._tolerance_mm
         self._frame_number = -1
@@ -184,10 +182,7 @@ class MonitoringLoop:
         if not largest_sq <= self._tolerance_sq_mm2:
             return self._first_failure()
         self._max_mm = math.sqrt(largest_sq)
-        displacements = targets.displacement
-        mean = np.matmul(self._mean_weights, displacements, out=self._mean)
-        mx, my, mz = mean.tolist()
-        tumour, entry = prepared.transfer.update(displacements, mx, my, mz)
+        tumour, entry = prepared.transfer.update(targets.displacement)
         self._tumour_mm = tumour
         self._entry_mm = entry
         if not tumour <= self._tolerance_mm:  # NaN is a movement (see the targets' test)
