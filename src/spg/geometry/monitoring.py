@@ -88,6 +88,7 @@ class LinearisedIntersections:
         "_rows",
         "_sq",
         "_x",
+        "_x_column",
         "_y",
         "displacement",
         "distance_sq",
@@ -150,6 +151,7 @@ class LinearisedIntersections:
             Q[n, 3 : 3 + m, :m] = np.eye(m) - J.reshape(m, 3) @ M
         self._Q = Q
         self._x = np.zeros((K, n_max, 2))
+        self._x_column = self._x.reshape(K, 2 * n_max, 1)
         self._y = np.zeros((K, 3 + 2 * n_max, 1))
         self.displacement = self._y[:, :3, 0]
         """``(K, 3)`` after :meth:`solve`: each target's displacement, mm (NaN: a bad ray)."""
@@ -181,10 +183,10 @@ class LinearisedIntersections:
         -----
         Fills :attr:`displacement`, :attr:`distance_sq` and :attr:`residual`; allocates nothing.
         """
-        np.take(uv, self.ray_slots, axis=0, out=self._x)
-        np.matmul(self._Q, self._x.reshape(len(self._x), -1, 1), out=self._y)
+        uv.take(self.ray_slots, axis=0, out=self._x)  # the methods, not np.take: no wrapper
+        np.matmul(self._Q, self._x_column, out=self._y)
         np.multiply(self.displacement, self.displacement, out=self._sq)
-        np.sum(self._sq, axis=1, out=self.distance_sq)
+        np.add.reduce(self._sq, axis=1, out=self.distance_sq)
 
     def rays_of(self, n: int) -> tuple[int, ...]:
         """Moment rows (rays) of the ``n``-th monitored target."""
@@ -377,6 +379,8 @@ class RayConsistency:
         self._inv_gate_sq = np.zeros((K, n))
         self._d = np.empty((K, n, 2))
         self._sq = np.empty((K, n, 2))
+        self._sq_x = self._sq[:, :, 0]  # views made once, not per frame
+        self._sq_y = self._sq[:, :, 1]
         self._score = np.empty((K, n))
         self.ready = False
 
@@ -408,9 +412,9 @@ class RayConsistency:
         d = self._d
         np.subtract(residual.reshape(d.shape), self.baseline_mm, out=d)
         np.multiply(d, d, out=self._sq)
-        np.add(self._sq[:, :, 0], self._sq[:, :, 1], out=self._score)
+        np.add(self._sq_x, self._sq_y, out=self._score)
         self._score *= self._inv_gate_sq
-        return bool(self._score.max() <= 1.0)
+        return bool(np.maximum.reduce(self._score, axis=None) <= 1.0)
 
     @property
     def score(self) -> FloatArray:

@@ -198,8 +198,13 @@ class WindowCentring:
         self._raw = np.empty((R, 4), dtype=dt)
         self._window_shape = (hb, wb)
         self.sums = np.empty((R, 4))
+        self._s0_view = self.sums[:, 0]  # views made once, not per frame
+        self._s0_column = self.sums[:, 0:1]
+        self._s12_view = self.sums[:, 1:3]
+        self._m3_view = self.sums[:, 3]
         self._inv = np.empty((R, 1))
         self._ok = np.empty(R, dtype=bool)
+        self._ok_column = self._ok[:, None]
         self._tmp = np.empty(R)
         self.uv = np.zeros((R + 1, 2))
         self._uv = self.uv[:R]
@@ -242,20 +247,19 @@ class WindowCentring:
                 # (dark), so that it is clipped to a constant and weighs nothing.
                 blocks = np.ndarray(shape, np.uint8, image, 0, strides)
                 clip(blocks[self._starts[s:e]], self._t[s:e], out=blocks_out[s:e])
-        np.take(self._X_flat, self._border_index, out=self._ring)  # the border's pixels
+        self._X_flat.take(self._border_index, out=self._ring)  # the border's pixels
         np.matmul(self._X, self._M, out=self._raw)
         # Σ(max(g, t) − t)·m = Σmax(g, t)·m − Σt·m: the threshold's part is a constant.
         sums = self.sums
         np.subtract(self._raw, self._const, out=sums)
         # Trusted: S0 > 0 and no border weight (S0 ≤ 255·h·w ≪ 1e30, m3 ≥ 1 when not zero).
-        ok = self._ok
-        np.multiply(sums[:, 3], 1e30, out=self._tmp)
-        np.greater(sums[:, 0], self._tmp, out=ok)
+        np.multiply(self._m3_view, 1e30, out=self._tmp)
+        np.greater(self._s0_view, self._tmp, out=self._ok)
         inv = self._inv
         inv.fill(math.nan)
-        np.divide(1.0, sums[:, 0:1], out=inv, where=ok[:, None])
+        np.divide(1.0, self._s0_column, out=inv, where=self._ok_column)
         uv = self._uv
-        np.multiply(sums[:, 1:3], inv, out=uv)  # the centroid from the block's centre, pixels
+        np.multiply(self._s12_view, inv, out=uv)  # the centroid from the block's centre, pixels
         uv += self._base
         uv *= self._scale
 
