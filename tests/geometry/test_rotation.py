@@ -273,9 +273,14 @@ def test_quaternion_form_is_the_svd_rotation(rotvec_deg, spread, seed) -> None:
     cross = (new - new.mean(axis=0)).T @ (old - old.mean(axis=0))
     got = proper_rotation_floats(*cross.reshape(-1).tolist())
     assert got is not None
-    np.testing.assert_allclose(
-        np.array(got).reshape(3, 3), proper_rotation(cross)[0], rtol=0, atol=1e-13
-    )
+    want = proper_rotation(cross)[0]
+    np.testing.assert_allclose(np.array(got).reshape(3, 3), want, rtol=0, atol=1e-13)
+    # From the tight bound tr H₀ + 2·‖ΔH‖ (H₀ the unrotated cross-covariance) the same.
+    H0 = (old - old.mean(axis=0)).T @ (old - old.mean(axis=0))
+    bound = float(np.trace(H0) + 2.0 * np.linalg.norm(cross - H0))
+    tight = proper_rotation_floats(*cross.reshape(-1).tolist(), bound=bound)
+    assert tight is not None
+    np.testing.assert_allclose(np.array(tight).reshape(3, 3), want, rtol=0, atol=1e-13)
 
 
 def test_quaternion_form_declines_what_it_cannot_do_exactly() -> None:

@@ -264,6 +264,7 @@ class PointTransfer:
         K = ref.shape[0]
         self._H0 = self._ref0.T @ self._ref0
         self._H0_rows = tuple(float(v) for v in self._H0.reshape(-1))
+        self._trace_H0 = float(np.trace(self._H0))  # Horn's λ of H₀ (no rotation)
         # One product gives the cross-covariance's change and the mean displacement:
         # Dᵀ·[ref⁰ | 1/K] (3 × 4).
         self._A = np.hstack([self._ref0, np.full((K, 1), 1.0 / K)])
@@ -301,7 +302,10 @@ class PointTransfer:
         ).tolist()
         g0, g1, g2, g3, g4, g5, g6, g7, g8 = self._H0_rows
         H = (h0 + g0, h1 + g1, h2 + g2, h3 + g3, h4 + g4, h5 + g5, h6 + g6, h7 + g7, h8 + g8)
-        r = proper_rotation_floats(*H)
+        change = (h0 * h0 + h1 * h1 + h2 * h2 + h3 * h3 + h4 * h4 + h5 * h5) + (
+            h6 * h6 + h7 * h7 + h8 * h8
+        )
+        r = proper_rotation_floats(*H, bound=self._trace_H0 + 2.0 * math.sqrt(change))
         if r is None:  # the same Umeyama rotation by the SVD
             r = tuple(proper_rotation(np.array(H).reshape(3, 3))[0].reshape(-1).tolist())
         self._r = r

@@ -16,6 +16,8 @@ Conventions
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from spg.errors import DegenerateGeometry
@@ -301,6 +303,7 @@ def proper_rotation_floats(
     h20: float,
     h21: float,
     h22: float,
+    bound: float = math.inf,
 ) -> tuple[float, float, float, float, float, float, float, float, float] | None:
     """:func:`proper_rotation` in plain floats, by Horn's quaternion form (Horn 1987).
 
@@ -318,6 +321,11 @@ def proper_rotation_floats(
     ----------
     h00, …, h22 : float
         ``cross`` (3×3) by rows, as for :func:`proper_rotation` (``new⁰ ≈ R·old⁰``).
+    bound : float, optional
+        A known upper bound of ``λ`` (Newton starts from the smaller of it and ``√3·‖cross‖``,
+        so a tight one saves iterations).  For ``cross = H₀ + ΔH`` with ``H₀`` symmetric
+        positive semi-definite, ``tr H₀ + 2·‖ΔH‖`` is one (Weyl's inequality; ``N`` is linear in
+        ``cross``, ``N(H₀)``'s largest eigenvalue is ``tr H₀`` and ``‖N(ΔH)‖ = 2·‖ΔH‖``).
 
     Returns
     -------
@@ -363,7 +371,7 @@ def proper_rotation_floats(
     t1 = n02 * n23 - n22 * n03
     t0 = n02 * n13 - n12 * n03
     c0 = s0 * t5 - s1 * t4 + s2 * t3 + s3 * t2 - s4 * t1 + s5 * t0
-    lam = (3.0 * frob) ** 0.5  # ≥ σ₁ + σ₂ + σ₃ ≥ λ
+    lam = min((3.0 * frob) ** 0.5, bound)  # √3·‖cross‖ ≥ σ₁ + σ₂ + σ₃ ≥ λ
     dp = 0.0
     for _ in range(64):
         l2 = lam * lam
