@@ -6,8 +6,8 @@ centroid is ``Σw·x/Σw`` (§4.3.1).  All windows of all cameras are laid out o
 blocks of the largest window's size.  Each frame then costs, per camera, one gather of whole
 blocks through a strided view of the image clipped at each pixel's threshold (a per-pixel
 threshold of 255 outside a ray's own window makes those pixels weigh nothing), then for all
-cameras together one gather of the windows' border pixels and one matrix product for the
-integer moments (see :class:`WindowCentring`).  The centroid comes out directly as the
+cameras together one matrix product for the integer moments, and one gather of the windows'
+border pixels with its sum (see :class:`WindowCentring`).  The centroid comes out directly as the
 *residual* observed − predicted in image mm, which is what the intersection needs.
 """
 
@@ -43,8 +43,8 @@ class WindowCentring:
 
     Each frame (:meth:`compute`): per camera one strided gather of the window blocks clipped at
     the threshold, ``max(g, t)`` (§4.3.1; the window mask is in the per-pixel ``t``), then one
-    gather of every window's border pixels and one matrix product that give, per ray, the
-    integer sums::
+    matrix product over every block, and one gather of every window's border pixels with its
+    product, that give, per ray, the integer sums::
 
         S0 = Σw,   S1 = Σw·j,   S2 = Σw·i,   m3 = Σw on the border
 
@@ -156,24 +156,19 @@ class WindowCentring:
         bound = 255.0 * hb * wb * max(wb // 2, hb // 2, 1)
         self._dtype: type[np.floating[Any]] = np.float32 if bound < 2.0**24 else np.float64
         dt = self._dtype
-        # Per ray one row of X: the block's clipped grey values (P), its border's (gathered
-        # from them), and a constant zero that the border's padding slots point at.
+        # The moments' operator on a block's clipped grey values: S0 = Σw, S1 = Σw·j,
+        # S2 = Σw·i (the fourth column, the border's, is a product of its own); for dark targets
+        # the weight is t − min(g, t), hence the sign.
         P = hb * wb
-        L = P + n_border + 1
-        ray_of, cell = np.divmod(border, P)
-        self._border_index = np.where(
-            border >= R * P, np.arange(R)[:, None] * L + (L - 1), ray_of * L + cell
-        ).astype(np.intp)
-        # The moments' operator: S0 = Σw, S1 = Σw·j, S2 = Σw·i over the block, m3 = Σw on the
-        # border; for dark targets the weight is t − min(g, t), hence the sign.
         sign = 1.0 if self._bright else -1.0
-        M = np.zeros((L, 4))
-        M[:P, 0] = 1.0
-        M[:P, 1] = np.tile(jc, hb)
-        M[:P, 2] = np.repeat(ic, wb)
-        M[P : P + n_border, 3] = 1.0
+        M = np.zeros((P, 4))
+        M[:, 0] = 1.0
+        M[:, 1] = np.tile(jc, hb)
+        M[:, 2] = np.repeat(ic, wb)
         M *= sign
         self._M = M.astype(dt)
+        self._border = border  # flat block cells; padding: the zero after the last block
+        self._ring_sum = np.full(n_border, sign, dtype=dt)
         # The block's centre relative to the predicted position, pixels (column, row).
         base = origin + np.array([wb // 2, hb // 2]) - predicted
         scale = np.array([layout.pixel_scales[r.camera] for r in rays], dtype=np.float64)
@@ -185,17 +180,19 @@ class WindowCentring:
         outside = np.uint8(255 if self._bright else 0)
         self._t = np.where(inside.astype(bool), per_ray, outside).astype(np.uint8)  # (R, hb, wb)
         # What the threshold alone contributes (a pixel at the threshold weighs nothing): the
-        # product of the thresholds' own X, exact in integers, subtracted from every frame's.
-        Xt = np.zeros((R, L))
-        Xt[:, :P] = self._t.reshape(R, P)
-        Xt[:, P : P + n_border] = Xt.reshape(-1)[self._border_index]
-        self._const = (Xt @ M).astype(dt)
+        # same sums of the thresholds themselves, exact in integers, subtracted every frame.
+        t_flat = np.append(self._t.reshape(-1).astype(np.float64), 0.0)
+        const = np.empty((R, 4))
+        const[:, :3] = t_flat[:-1].reshape(R, P) @ M[:, :3]
+        const[:, 3] = sign * t_flat[border].sum(axis=1)
+        self._const = const.astype(dt)
         # Preallocated buffers: nothing is allocated per frame.
-        self._X = np.zeros((R, L), dtype=dt)
-        self._X_flat = self._X.reshape(-1)
-        self._blocks = self._X[:, :P].reshape(R, hb, wb)
-        self._ring = self._X[:, P : P + n_border]
+        self._X_flat = np.zeros(R * P + 1, dtype=dt)  # the last element: always 0 (padding)
+        self._X = self._X_flat[:-1].reshape(R, P)
+        self._blocks = self._X.reshape(R, hb, wb)
+        self._ring = np.empty((R, n_border), dtype=dt)
         self._raw = np.empty((R, 4), dtype=dt)
+        self._raw_m3 = self._raw[:, 3]
         self._window_shape = (hb, wb)
         self.sums = np.empty((R, 4))
         self._s0_view = self.sums[:, 0]  # views made once, not per frame
@@ -247,8 +244,9 @@ class WindowCentring:
                 # (dark), so that it is clipped to a constant and weighs nothing.
                 blocks = np.ndarray(shape, np.uint8, image, 0, strides)
                 clip(blocks[self._starts[s:e]], self._t[s:e], out=blocks_out[s:e])
-        self._X_flat.take(self._border_index, out=self._ring)  # the border's pixels
+        self._X_flat.take(self._border, out=self._ring)  # the border's pixels
         np.matmul(self._X, self._M, out=self._raw)
+        np.matmul(self._ring, self._ring_sum, out=self._raw_m3)
         # Σ(max(g, t) − t)·m = Σmax(g, t)·m − Σt·m: the threshold's part is a constant.
         sums = self.sums
         np.subtract(self._raw, self._const, out=sums)
