@@ -179,6 +179,27 @@ def test_moments_are_the_thesis_centre_of_gravity():
     assert np.median(rx) == pytest.approx(0.37, abs=0.05)
 
 
+def test_large_windows_sum_in_double_precision_alike():
+    """Windows whose sums could pass 2²⁴ are summed in float64: same moments as the §4.3.1
+    block routine, bright and dark."""
+    wide = WindowSettings(margin_px=20)
+    layout = plan_windows(CAMERAS, NAMES, TARGETS[:1], np.full(1, 8.0), 2.0, settings=wide)
+    centring = WindowCentring(layout, (60, 70, 80))
+    assert centring._dtype is np.float64  # the bound 255·h·w·half passes 2²⁴
+    images = [blob_image(cam.project_pixel(TARGETS[:1]) + 0.3) for cam in CAMERAS]
+    moments = centring.measure(images)
+    for ray, m in zip(centring.rays, moments, strict=True):
+        (cx, cy), (hw, hh) = np.rint(ray.predicted_px).astype(int), ray.half_px
+        box = [[cx - hw, cy - hh, 2 * hw + 1, 2 * hh + 1]]
+        ref = block_moments(images[ray.camera], box, (60, 70, 80)[ray.camera])
+        assert m[0] == pytest.approx(ref.sum[0], rel=1e-12)
+        sh, _ = layout.pixel_scales[ray.camera]
+        assert m[1] / m[0] == pytest.approx((ref.xy[0, 0] - ray.predicted_px[0]) * sh, abs=1e-12)
+        assert m[3] == 0.0
+    dark = WindowCentring(layout, (195, 185, 175), Polarity.DARK).measure([255 - i for i in images])
+    np.testing.assert_allclose(np.array(dark), np.array(moments), rtol=1e-12)
+
+
 def test_empty_and_edge_windows():
     layout = plan_windows(CAMERAS, NAMES, TARGETS, np.full(8, 8.0), 2.0)
     centring = WindowCentring(layout, (60, 60, 60))
