@@ -305,9 +305,12 @@ class PointTransfer:
         change = (h0 * h0 + h1 * h1 + h2 * h2 + h3 * h3 + h4 * h4 + h5 * h5) + (
             h6 * h6 + h7 * h7 + h8 * h8
         )
-        r = proper_rotation_floats(*H, bound=self._trace_H0 + 2.0 * math.sqrt(change))
-        if r is None:  # the same Umeyama rotation by the SVD
-            r = tuple(proper_rotation(np.array(H).reshape(3, 3))[0].reshape(-1).tolist())
+        quick = proper_rotation_floats(*H, bound=self._trace_H0 + 2.0 * math.sqrt(change))
+        r: tuple[float, ...] = (
+            quick
+            if quick is not None  # else the same Umeyama rotation by the SVD
+            else tuple(proper_rotation(np.array(H).reshape(3, 3))[0].reshape(-1).tolist())
+        )
         self._r = r
         self.mean_mm = (mean_x, mean_y, mean_z)
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = r

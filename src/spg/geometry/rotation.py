@@ -32,6 +32,7 @@ __all__ = [
     "matrix_from_quaternion",
     "matrix_from_rodrigues",
     "proper_rotation",
+    "proper_rotation_floats",
     "quaternion_from_matrix",
     "rodrigues_from_matrix",
     "rot_x",
