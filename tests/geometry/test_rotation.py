@@ -272,14 +272,17 @@ def test_quaternion_form_is_the_svd_rotation(rotvec_deg, spread, seed) -> None:
     new = old @ R.T + rng.normal(0.0, 0.5, old.shape)
     cross = (new - new.mean(axis=0)).T @ (old - old.mean(axis=0))
     got = proper_rotation_floats(*cross.reshape(-1).tolist())
-    assert got is not None
+    sv = np.linalg.svd(cross, compute_uv=False)
+    if got is None:  # declined only where the points lie nearly on a line
+        assert (sv[1] + sv[2]) / sv.sum() < 0.1  # p′(λ) < λ³/4 needs this (p′ ≥ 2.67·ratio·λ³)
+        return
     want = proper_rotation(cross)[0]
     np.testing.assert_allclose(np.array(got).reshape(3, 3), want, rtol=0, atol=1e-13)
     # From the tight bound tr H₀ + 2·‖ΔH‖ (H₀ the unrotated cross-covariance) the same.
     H0 = (old - old.mean(axis=0)).T @ (old - old.mean(axis=0))
     bound = float(np.trace(H0) + 2.0 * np.linalg.norm(cross - H0))
     tight = proper_rotation_floats(*cross.reshape(-1).tolist(), bound=bound)
-    assert tight is not None
+    assert tight is not None  # the same separation test, from a tighter start
     np.testing.assert_allclose(np.array(tight).reshape(3, 3), want, rtol=0, atol=1e-13)
 
 
