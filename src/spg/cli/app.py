@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import importlib
 from importlib.metadata import PackageNotFoundError, version
-from typing import Annotated, Any, get_args
+from typing import Annotated, Any
 
 import typer
 import typer.main
 from typer import _click
-from typer.core import TyperGroup, TyperOption
+from typer.core import TyperGroup
 
+from spg.cli import _coerce
 from spg.errors import InputError
 
 __all__ = ["COMMANDS", "LazyCommandGroup", "app", "spg_version"]
@@ -40,22 +41,9 @@ def spg_version() -> str:
         return "unknown"
 
 
-# Typer's help shows every option's type, flags included ("--yes <bool>", as if it took a
-# value) and a pair as "<float,float>..." (as if commas separated repeated values).  Show no
-# type for a flag and one placeholder per value of a tuple: "--pixel-scale <float> <float>".
-_typer_display = TyperOption.display_type_rich
-
-
-def _display_type(self: TyperOption, ctx: _click.Context) -> str | None:
-    if self.metavar is None and self.is_flag:
-        return None
-    descriptor = self.type_descriptor
-    if self.metavar is None and descriptor.is_tuple:
-        return " ".join(f"<{self._bare_type(a)}>" for a in get_args(descriptor.annotation))
-    return _typer_display(self, ctx)
-
-
-TyperOption.display_type_rich = _display_type  # type: ignore[method-assign]
+# Values are converted without pydantic where they are plain (``_coerce``): Typer's adapters
+# would import it for the first option any command parses.
+_coerce.install()
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate-room": (
@@ -200,6 +188,9 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    # Click's plain help and usage errors: Typer's rich panels import rich.markdown (markdown-it,
+    # pygments), longer than NumPy takes to import, for every --help and usage error.
+    rich_markup_mode=None,
 )
 
 
