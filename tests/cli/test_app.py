@@ -25,15 +25,19 @@ HEAVY = (
     "scipy",
     "PIL",
 )
+#: What Typer would load for a --help or an option's value: its pydantic adapters and its rich
+#: help (``spg.cli._coerce``, ``rich_markup_mode=None``); no help and no ``import spg.cli`` may.
+START_UP = ("pydantic", "rich")
 
 # ``spg CMD --help`` and ``spg CMD SUB --help`` for every command and subcommand, in one fresh
 # interpreter: heavy libraries never unload, so none in ``sys.modules`` after all of them means
 # none loaded by any, and the first command that loads one is named with it.  A help that fails
-# fails the probe.
+# fails the probe.  One root group serves every help, as the lazy group loads and builds each
+# command on first use (``main`` would rebuild the root, and with it every command loaded so far).
 _HELP_PROBE = """
 import contextlib, io, json, sys
 import typer.main
-from spg.cli import app, main
+from spg.cli import app
 heavy = {heavy!r}
 group = typer.main.get_command(app)
 found, codes = {{}}, {{}}
@@ -43,7 +47,10 @@ for name in {names!r}:
     argvs += [[name, sub, "--help"] for sub in getattr(command, "commands", {{}})]
     for argv in argvs:
         with contextlib.redirect_stdout(io.StringIO()):
-            codes[" ".join(argv)] = main(argv)
+            try:
+                group.main(argv, prog_name="spg")
+            except SystemExit as end:
+                codes[" ".join(argv)] = end.code
         new = [h for h in heavy if h in sys.modules and h not in found]
         found.update(dict.fromkeys(new, " ".join(argv)))
 print(json.dumps({{"loaded": found, "codes": codes}}))
@@ -51,7 +58,7 @@ print(json.dumps({{"loaded": found, "codes": codes}}))
 
 
 def _help_probe(names: list[str]) -> dict[str, dict[str, object]]:
-    probe = _HELP_PROBE.format(heavy=HEAVY, names=names)
+    probe = _HELP_PROBE.format(heavy=HEAVY + START_UP, names=names)
     out = subprocess.run(
         [sys.executable, "-c", probe], check=True, capture_output=True, text=True
     ).stdout
@@ -66,11 +73,23 @@ def _loaded_after(code: str) -> list[str]:
         [sys.executable, "-c", probe], check=True, capture_output=True, text=True
     ).stdout
     modules = set(json.loads(out.strip().splitlines()[-1]))
-    return [name for name in HEAVY if name in modules]
+    return [name for name in HEAVY + START_UP if name in modules]
 
 
 def test_import_spg_cli_loads_no_heavy_library() -> None:
     assert _loaded_after("import spg.cli") == []
+
+
+def test_a_command_starts_without_pydantic_or_rich() -> None:
+    # A real run converts its options directly (spg.cli._coerce) and, with --json, prints no rich.
+    code = (
+        "import contextlib, io\n"
+        "from spg.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+        "    code = main(['align', '--tumour', '0', '0', '0', '--entry', '0', '0', '100', '--json'])\n"
+        "assert code == 0 and '\"translation\"' in out.getvalue(), out.getvalue()\n"
+    )
+    assert _loaded_after(code) == []
 
 
 def test_root_help_lists_every_command_without_importing_them() -> None:
@@ -102,14 +121,15 @@ def test_every_commands_help_loads_no_heavy_library() -> None:
 
 
 def test_the_help_probe_names_the_command_that_loads_a_library() -> None:
-    # The probe is not vacuous: a command whose help read the records would be named.
-    probe = _HELP_PROBE.format(heavy=HEAVY, names=["audit"]).replace(
-        "        codes[", "        import spg.store.db\n        codes[", 1
+    # The probe is not vacuous: a command whose help loaded a library would be named.  (A small
+    # standard module stands in for a heavy one, so that the check costs little.)
+    probe = _HELP_PROBE.format(heavy=("wave",), names=["align", "audit"]).replace(
+        "            try:", "            'audit' in argv and __import__('wave')\n            try:", 1
     )
     out = subprocess.run(
         [sys.executable, "-c", probe], check=True, capture_output=True, text=True
     ).stdout
-    assert json.loads(out.strip().splitlines()[-1])["loaded"]["sqlalchemy"] == "audit --help"
+    assert json.loads(out.strip().splitlines()[-1])["loaded"] == {"wave": "audit --help"}
 
 
 def test_qa_commands_are_one_per_frequency() -> None:

@@ -10,8 +10,6 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from rich.progress import BarColumn, Progress, TextColumn
-
 from spg.cli._render import err_console
 
 __all__ = ["Steps", "steps"]
@@ -23,12 +21,14 @@ Steps = Callable[[str, int, int], None]
 @contextmanager
 def steps(stage: str) -> Iterator[Steps]:
     """A progress reporter for ``stage`` (e.g. ``"calibrate-room"``) for the block's duration."""
+    from rich.progress import BarColumn, Progress, TextColumn
+
     if err_console.is_terminal:
         with Progress(
             TextColumn(f"{stage}: " + "{task.description:<40}"),
             BarColumn(),
             TextColumn("{task.completed:>3.0f}/{task.total:<3.0f}"),
-            console=err_console,
+            console=err_console.rich,
             transient=True,
         ) as bars:
             task = bars.add_task("starting", total=1)

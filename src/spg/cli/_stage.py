@@ -19,10 +19,10 @@ from spg.cli._options import (
 )
 from spg.cli._options import JsonObjectOption as JsonOption
 from spg.cli._render import err_console
-from spg.config import RoomConfig, load_config
 from spg.errors import InputError
 
 if TYPE_CHECKING:  # the room and the records load SQLAlchemy, OpenCV …: only when a stage runs
+    from spg.config import RoomConfig
     from spg.store import RecordStore
     from spg.workflow.context import WorkflowContext
 
@@ -87,6 +87,7 @@ def stage_context(
     (:class:`~spg.cli._operator.TerminalOperator`; ``yes``: every question answered yes).
     """
     from spg.assembly.rooms import open_stage
+    from spg.config import load_config
 
     room_config = load_config(config)
     who = operator_name(room_config, operator)

@@ -151,11 +151,10 @@ class LazyCommandGroup(TyperGroup):
 
     def _load(self, cmd_name: str, module: str) -> Any:
         importlib.import_module(module)
-        built = typer.main.get_command(app)
-        if not isinstance(built, TyperGroup) or cmd_name not in built.commands:
+        command = _build(cmd_name)
+        if command is None:
             msg = f"{module} does not register the command {cmd_name!r} that spg.cli.app names"
             raise RuntimeError(msg)
-        command = built.commands[cmd_name]
         self.commands[cmd_name] = command
         return command
 
@@ -192,6 +191,31 @@ app = typer.Typer(
     # pygments), longer than NumPy takes to import, for every --help and usage error.
     rich_markup_mode=None,
 )
+
+
+def _build(cmd_name: str) -> Any:
+    """The Click command or group registered on :data:`app` as ``cmd_name``, or None.
+
+    Only that command is built (as ``typer.main.get_command(app)`` would build it, with the root's
+    settings): building every registered one costs a command's start the others' options.
+    """
+    for info in app.registered_commands:
+        name = info.name or typer.main.get_command_name(getattr(info.callback, "__name__", ""))
+        if name == cmd_name:
+            return typer.main.get_command_from_info(
+                info,
+                pretty_exceptions_short=app.pretty_exceptions_short,
+                rich_markup_mode=app.rich_markup_mode,
+            )
+    for group in app.registered_groups:
+        if group.name == cmd_name:
+            return typer.main.get_group_from_info(
+                group,
+                pretty_exceptions_short=app.pretty_exceptions_short,
+                suggest_commands=app.suggest_commands,
+                rich_markup_mode=app.rich_markup_mode,
+            )
+    return None
 
 
 def _print_version(value: bool) -> None:

@@ -28,13 +28,11 @@ from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.geometry.survey import VerticalAngle
-from spg.outputs import write_private_text
-from spg.report.bundle import format_report, result_to_json
-from spg.report.survey import survey_report, survey_to_json
-from spg.workflow.core_tasks import adjust_project, survey_files
 
 
 def _write(path: Path, text: str) -> None:
+    from spg.outputs import write_private_text
+
     try:
         write_private_text(path, text)
     except OSError as exc:
@@ -67,6 +65,9 @@ def bundle_command(
     report: ReportOption = None,
 ) -> None:
     """Adjust a bundle of images with additional parameters (§2.2); exit 1 if not converged."""
+    from spg.report.bundle import format_report, result_to_json
+    from spg.workflow.core_tasks import adjust_project
+
     if (project is None) == (bal is None):
         raise InputError("give either PROJECT.json or --bal FILE (one of them)", field="PROJECT")
     if bal is not None:
@@ -127,6 +128,9 @@ def survey_command(
     report: ReportOption = None,
 ) -> None:
     """Coordinate targets from theodolite angles by fictitious images (§6.2)."""
+    from spg.report.survey import survey_report, survey_to_json
+    from spg.workflow.core_tasks import survey_files
+
     result = survey_files(
         stations, observations, vertical=vertical, control=control, max_off_axis_deg=max_off_axis
     )

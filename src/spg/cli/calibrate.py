@@ -12,27 +12,29 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
-from rich.table import Table
 
 from spg.cli._options import JsonOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.errors import InputError
 from spg.geometry.dlt import DistortionModel
-from spg.geometry.dlt_calibration import DLTCalibration
-from spg.geometry.pixel import MAX_RASTER_SIDE, PixelGeometry
-from spg.report.core import calibration_json
-from spg.workflow.core_tasks import calibrate_files
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from spg.geometry.dlt_calibration import DLTCalibration
+    from spg.geometry.pixel import PixelGeometry
 
 
 def _pixel(
     scale: tuple[float, float], origin: tuple[float, float], size: tuple[int, int] | None
 ) -> PixelGeometry:
     """The raster; without ``--image-size`` the image is 2·cx × 2·cy pixels (Eq. 2.52-2.53)."""
+    from spg.geometry.pixel import MAX_RASTER_SIDE, PixelGeometry
+
     if size is None:
         if not all(math.isfinite(c) and abs(c) <= MAX_RASTER_SIDE for c in origin):
             raise InputError(
@@ -68,6 +70,9 @@ def _fmt(value: float, digits: int = 6) -> str:
 
 def _report(cal: DLTCalibration, pixel: PixelGeometry, image_mm: dict[str, np.ndarray]) -> None:
     """A readable report in the spirit of the thesis' Appendix B."""
+    import numpy as np
+    from rich.table import Table
+
     console.print(
         f"[bold]DLT camera calibration[/bold] — distortion model {cal.distortion.value}, "
         f"{len(cal.ids)} points, aspect ratio sh/sv = {pixel.aspect_ratio:.5f}",
@@ -181,6 +186,9 @@ def calibrate_command(
     json_output: JsonOption = False,
 ) -> None:
     """Calibrate one camera by the DLT (Eq. 2.50-2.51); exit 1 when the result is rejected."""
+    from spg.report.core import calibration_json
+    from spg.workflow.core_tasks import calibrate_files
+
     pixel = _pixel(pixel_scale, pixel_origin, image_size)
     run = calibrate_files(
         control,

@@ -18,7 +18,6 @@ import typer
 
 from spg.cli._render import console, err_console
 from spg.cli.app import app
-from spg.config import IGTLConfig, load_config
 from spg.errors import InputError
 
 users_app = typer.Typer(help="Console users (therapist, physicist, admin).", no_args_is_help=True)
@@ -113,6 +112,7 @@ def console_command(
     """Serve the operator console in a browser (docs/CONSOLE.md)."""
     import uvicorn
 
+    from spg.config import IGTLConfig, load_config
     from spg.console.app import create_app
     from spg.console.server import ConsoleServer, ConsoleSettings
     from spg.console.treatment import DisconnectPolicy

@@ -17,19 +17,17 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
-from rich.table import Table
 
 from spg.cli._options import JsonOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
-from spg.geometry.alignment import Alignment, align
-from spg.geometry.similarity import ScaleMode
-from spg.report.core import align_json, intersect_json, transform_json
-from spg.workflow.core_tasks import IntersectRun, TransformRun, intersect_files, transform_files
+
+if TYPE_CHECKING:
+    from spg.geometry.alignment import Alignment
+    from spg.workflow.core_tasks import IntersectRun, TransformRun
 
 
 def _fmt(value: float | None, digits: int = 4) -> str:
@@ -41,6 +39,8 @@ def _fmt(value: float | None, digits: int = 4) -> str:
 
 
 def _intersect_report(run: IntersectRun) -> None:
+    from rich.table import Table
+
     ids, result, checked, check = run.ids, run.result, run.checked, run.check
     table = Table(title="Intersected targets (mm)", title_justify="left")
     for name in ("id", "X", "Y", "Z", "sX", "sY", "sZ", "rays", "sigma0"):
@@ -111,6 +111,9 @@ def intersect_command(
     json_output: JsonOption = False,
 ) -> None:
     """Intersect targets seen by two or more calibrated cameras (§8.1.5, §8.3)."""
+    from spg.report.core import intersect_json
+    from spg.workflow.core_tasks import intersect_files
+
     run = intersect_files(camera, observations, check)
     if json_output:
         emit_json(intersect_json(run.ids, run.result, run.checked, run.check))
@@ -127,6 +130,11 @@ def intersect_command(
 
 
 def _transform_report(run: TransformRun) -> None:
+    import numpy as np
+    from rich.table import Table
+
+    from spg.geometry.similarity import ScaleMode
+
     fit, moved, moved_ids = run.fit, run.moved, run.moved_ids
     mode = "free" if fit.scale_mode is ScaleMode.FREE else "held fixed"
     console.print(
@@ -213,6 +221,9 @@ def transform_command(
     json_output: JsonOption = False,
 ) -> None:
     """Fit new = t + s·R·old to common points (Eq. 8.1-8.2) and transform further points."""
+    from spg.report.core import transform_json
+    from spg.workflow.core_tasks import transform_files
+
     run = transform_files(old, new, fixed_scale=fixed_scale, apply=apply, sigma=sigma)
     if json_output:
         emit_json(transform_json(run.fit, run.moved, run.moved_ids))
@@ -225,6 +236,8 @@ def transform_command(
 
 
 def _align_report(result: Alignment) -> None:
+    from rich.table import Table
+
     t = result.translation
     console.print("[bold]Alignment with the beam[/bold] (beam frame; degrees right-handed)")
     table = Table(title_justify="left")
@@ -270,6 +283,9 @@ def align_command(
     json_output: JsonOption = False,
 ) -> None:
     """Translations and rotations that put tumour and entry point on the beam (Eq. 8.3-8.8)."""
+    from spg.geometry.alignment import align
+    from spg.report.core import align_json
+
     result = align(tumour, entry, second_tumour_point)
     if json_output:
         emit_json(align_json(result))

@@ -10,13 +10,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.progress import BarColumn, Progress, TaskID, TextColumn
-from rich.table import Table
 
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import JsonOption, num
 from spg.cli.app import app
-from spg.config import load_config
 
 if TYPE_CHECKING:  # the simulated treatment loads SQLAlchemy, OpenCV, matplotlib …
     from spg.sim.demo import DemoStage
@@ -52,6 +49,9 @@ def demo_command(
     json_output: JsonOption = False,
 ) -> None:
     """Run the full simulated treatment: calibrate, check, position, monitor (chapter 8)."""
+    from rich.progress import BarColumn, Progress, TaskID, TextColumn
+
+    from spg.config import load_config
     from spg.sim.demo import DemoSettings, claim_directory, run_demo
 
     settings = DemoSettings(seed=seed, config=load_config(config))
@@ -61,7 +61,7 @@ def demo_command(
         TextColumn("{task.description:<30}"),
         BarColumn(),
         TextColumn("{task.completed:>5.0f}/{task.total:<5.0f}"),
-        console=err_console,
+        console=err_console.rich,
         transient=json_output,
     ) as bars:
         tasks: dict[DemoStage, TaskID] = {}
@@ -82,6 +82,8 @@ def demo_command(
 
 
 def _print_demo(f: dict[str, Any], shortfalls: list[str]) -> None:
+    from rich.table import Table
+
     table = Table(title=f"SPG simulated treatment (seed {f['seed']})")
     table.add_column("stage")
     table.add_column("result")

@@ -15,18 +15,11 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
-from rich.table import Table
 
 from spg.cli._options import JsonObjectOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
-from spg.config import load_config
-from spg.room.chair import ChairGeometry
-from spg.sim.chair import ChairModel
-from spg.sim.chair_pty import serve_chair
-from spg.sim.relay import ModbusRelaySimulator, RelayModule, serve_modbus_relay
 
 devices_app = typer.Typer(help="The treatment room's devices.", no_args_is_help=True)
 sim_app = typer.Typer(help="Device simulators, each run as its own process.", no_args_is_help=True)
@@ -48,7 +41,10 @@ def devices_check(
     json_output: JsonObjectOption = False,
 ) -> None:
     """Exercise each configured device: query the chair, cycle the permit, grab a frame."""
+    from rich.table import Table
+
     from spg.assembly.check import check_configured_devices  # the room's drivers, OpenCV …
+    from spg.config import load_config
 
     _quiet_pymodbus()
     report = check_configured_devices(load_config(config))
@@ -76,6 +72,12 @@ def sim_chair(
     ] = False,
 ) -> None:
     """Serve the simulated chair controller on a pseudo-terminal (prints its path)."""
+    import numpy as np
+
+    from spg.room.chair import ChairGeometry
+    from spg.sim.chair import ChairModel
+    from spg.sim.chair_pty import serve_chair
+
     model = ChairModel(
         ChairGeometry(has_roll_axis=roll_axis),
         rng=np.random.default_rng(seed),
@@ -100,6 +102,8 @@ def sim_interlock(
     watchdog_ms: Annotated[float, typer.Option(help="Module watchdog time, ms.")] = 100.0,
 ) -> None:
     """Serve the simulated Modbus TCP relay module (prints host:port)."""
+    from spg.sim.relay import ModbusRelaySimulator, RelayModule, serve_modbus_relay
+
     _quiet_pymodbus()
     simulator = ModbusRelaySimulator(
         RelayModule(watchdog_ms / 1000.0), host=host, port=port, coil=coil, unit=unit

@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from spg.cli._options import JsonObjectOption
 from spg.cli._render import console, emit_json
@@ -59,6 +58,8 @@ def detect_command(
 
     Positions are (x, y) = (column, row) in pixels, the centre of the top-left pixel at (0, 0).
     """
+    from rich.table import Table
+
     from spg.imaging.search import SizeGate  # OpenCV, SciPy: only when an image is read
     from spg.report.imaging import detection_json
     from spg.workflow.image_tasks import detect_file

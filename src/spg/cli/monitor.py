@@ -21,18 +21,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.cli._operator import TerminalOperator
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import OperatorOption, announce, operator_name, warn_failed_daily_qa
 from spg.cli.app import app
-from spg.config import load_config
-from spg.devices.igtl import DEFAULT_PORT, IGTLServer, MonitoringStream
+from spg.devices.igtl import DEFAULT_PORT
 from spg.errors import InputError
-from spg.formats.plan import read_plan
 
 if TYPE_CHECKING:  # the room and the workflow load SQLAlchemy, OpenCV …: only when it runs
+    from spg.devices.igtl import MonitoringStream
     from spg.workflow.monitoring.stage import MonitorStageResult
     from spg.workflow.positioning import PositioningResult
 
@@ -156,7 +154,12 @@ def monitor_command(
     ] = None,
 ) -> None:
     """Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5)."""
+    from rich.progress import BarColumn, Progress, TextColumn
+
     from spg.assembly.rooms import open_stage
+    from spg.config import load_config
+    from spg.devices.igtl import IGTLServer, MonitoringStream
+    from spg.formats.plan import read_plan
     from spg.workflow.documents import monitor_stage_json
     from spg.workflow.monitoring.aids import SimulatedPatient
     from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings
@@ -223,7 +226,7 @@ def monitor_command(
                 TextColumn("monitoring"),
                 BarColumn(),
                 TextColumn("{task.completed} frames"),
-                console=err_console,
+                console=err_console.rich,
                 transient=True,
                 disable=json_output,
             ) as bar,

@@ -8,14 +8,16 @@ exit status 2, and nothing written.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
-from spg.formats.dicom_import import ImportedPlan, import_plan, write_plan_atomically
-from spg.formats.plan import Plan
+
+if TYPE_CHECKING:
+    from spg.formats.dicom_import import ImportedPlan
+    from spg.formats.plan import Plan
 
 plan_app = typer.Typer(
     name="plan",
@@ -143,6 +145,8 @@ def import_command(
     ] = False,
 ) -> None:
     """Import a DICOM RT (Ion) Plan: beams, isocentre, source direction, entry, references."""
+    from spg.formats.dicom_import import import_plan, write_plan_atomically
+
     result = import_plan(
         plan_file,
         structures,

@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.table import Table
 
 from spg.cli._progress import steps
 from spg.cli._render import console, emit_json, err_console
@@ -27,7 +26,6 @@ from spg.cli._stage import (
 )
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.formats.plan import read_plan
 
 if TYPE_CHECKING:  # the workflow loads SQLAlchemy, OpenCV, SciPy: only when the stage runs
     from spg.workflow.determination import PositioningIteration
@@ -47,6 +45,8 @@ def _parse_names(items: list[str]) -> dict[str, dict[int, str]]:
 
 
 def _print_identification(ident: ReferenceIdentification) -> None:
+    from rich.table import Table
+
     table = Table(title=f"Reference targets ({ident.mode.value} identification, §8.4.1)")
     table.add_column("id")
     for cam in ident.cameras:
@@ -107,6 +107,7 @@ def position_command(
     ] = None,
 ) -> None:
     """Identify the reference targets and align the patient with the beam (§8.4)."""
+    from spg.formats.plan import read_plan
     from spg.workflow.documents import position_json
     from spg.workflow.positioning import identify_and_position
     from spg.workflow.registration_export import export_registration, require_dicom_frame
@@ -173,6 +174,8 @@ def position_command(
 
 
 def _print_positioning(r: PositioningResult) -> None:
+    from rich.table import Table
+
     table = Table(title=f"Positioning run {r.run_id} (§8.4), entry {r.entry_id}")
     for column in (
         "it.",

@@ -15,16 +15,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.table import Table
 
 from spg.cli._operator import TerminalOperator
 from spg.cli._options import CalibrationsOption, ConfigOption, DbOption, SeedOption, YesOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import announce, warn_failed_daily_qa
 from spg.cli.app import app
-from spg.config import load_config
 from spg.errors import InputError
-from spg.outputs import write_private_text
 
 # The room, the records and the tests load SQLAlchemy, OpenCV, matplotlib …: inside the commands.
 if TYPE_CHECKING:
@@ -80,6 +77,7 @@ def _run(
     yes: bool = False,
 ) -> None:
     from spg.assembly.rooms import open_stage
+    from spg.config import load_config
     from spg.workflow.qa.runner import run_qa
 
     room_config = load_config(config)
@@ -115,6 +113,7 @@ def _run(
 
 
 def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path]:
+    from spg.outputs import write_private_text
     from spg.report.qa import qa_html_report, qa_pdf_report, qa_text_report
 
     directory.mkdir(parents=True, exist_ok=True)
@@ -129,6 +128,8 @@ def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path
 
 
 def _print(run: QARun) -> None:
+    from rich.table import Table
+
     table = Table(title=f"{run.frequency.value} QA, run {run.run_id} ({run.room})")
     for column in ("test", "value", "tolerance", "unit", "result", "detail"):
         table.add_column(column)
@@ -178,6 +179,8 @@ for _frequency in FREQUENCIES:
 @qa_app.command("list")
 def list_command(json_output: JsonOption = False) -> None:
     """List the QA tests with their frequency and source."""
+    from rich.table import Table
+
     from spg.workflow.qa.runner import TESTS
 
     if json_output:
@@ -209,6 +212,8 @@ def trend_command(
     json_output: JsonOption = False,
 ) -> None:
     """A test's values over its runs, against the tolerance band."""
+    from rich.table import Table
+
     from spg.store import RecordStore
     from spg.workflow.qa.runner import find_test
 
@@ -275,6 +280,7 @@ def report_command(
     db: DbOption = None,
 ) -> None:
     """Write a QA run's report as text, HTML or PDF."""
+    from spg.outputs import write_private_text
     from spg.report.qa import qa_html_report, qa_pdf_report, qa_text_report
     from spg.store import RecordStore
 

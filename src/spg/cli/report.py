@@ -20,7 +20,6 @@ import typer
 from spg.cli._options import DbOption
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.outputs import write_private_text
 
 # The records (SQLAlchemy) and the plots (matplotlib) load inside the command that needs them.
 if TYPE_CHECKING:
@@ -73,6 +72,8 @@ def _with_head(store: RecordStore, text: str) -> str:
 
 
 def _emit(text: str, out: Path | None) -> None:
+    from spg.outputs import write_private_text
+
     if out is None:
         typer.echo(text, nl=False)
         return
@@ -201,6 +202,7 @@ def session_command(
     """The printable treatment report of one fraction: positioning, corrections (incl. IEC
     61217), monitoring trace and events, operators and the audit status (PDF or HTML).
     """
+    from spg.outputs import write_private_text
     from spg.report import fraction_report_html, fraction_report_pdf
 
     suffix = out.suffix.lower()

@@ -13,7 +13,6 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from spg.cli._progress import steps
 from spg.cli._render import console, emit_json
@@ -47,6 +46,8 @@ def calibrate_room_command(
     json_output: JsonOption = False,
 ) -> None:
     """Calibrate every camera at its station (§8.1) and check the calibrations (§9.1)."""
+    from rich.table import Table
+
     from spg.workflow.calibration import calibrate_room
     from spg.workflow.documents import calibrate_room_json
 
@@ -109,6 +110,8 @@ def system_check_command(
     json_output: JsonOption = False,
 ) -> None:
     """Coordinate the chair targets at chair zero and compare with their survey (§8.3)."""
+    from rich.table import Table
+
     from spg.workflow.documents import system_check_json
     from spg.workflow.system_check import run_system_check
 
