@@ -86,7 +86,7 @@ def test_a_command_starts_without_pydantic_or_rich() -> None:
         "import contextlib, io\n"
         "from spg.cli import main\n"
         "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
-        "    code = main(['align', '--tumour', '0', '0', '0', '--entry', '0', '0', '100', '--json'])\n"
+        "    code = main(['align', '--tumour', *'000', '--entry', *'009', '--json'])\n"
         "assert code == 0 and '\"translation\"' in out.getvalue(), out.getvalue()\n"
     )
     assert _loaded_after(code) == []
@@ -123,13 +123,21 @@ def test_every_commands_help_loads_no_heavy_library() -> None:
 def test_the_help_probe_names_the_command_that_loads_a_library() -> None:
     # The probe is not vacuous: a command whose help loaded a library would be named.  (A small
     # standard module stands in for a heavy one, so that the check costs little.)
+    stand_in = "            'audit' in argv and __import__('wave')\n"
     probe = _HELP_PROBE.format(heavy=("wave",), names=["align", "audit"]).replace(
-        "            try:", "            'audit' in argv and __import__('wave')\n            try:", 1
+        "            try:", stand_in + "            try:", 1
     )
     out = subprocess.run(
         [sys.executable, "-c", probe], check=True, capture_output=True, text=True
     ).stdout
     assert json.loads(out.strip().splitlines()[-1])["loaded"] == {"wave": "audit --help"}
+
+
+def test_monitor_help_names_the_default_igtl_port() -> None:
+    from spg.cli.monitor import IGTL_PORT
+    from spg.devices.igtl import DEFAULT_PORT
+
+    assert IGTL_PORT == DEFAULT_PORT
 
 
 def test_qa_commands_are_one_per_frequency() -> None:

@@ -4,14 +4,18 @@ loads a command module only when its command runs.
 Command modules stay thin: they parse arguments, call one library or workflow function and render
 the result (a readable report, or one JSON object with ``--json``). :data:`COMMANDS` names the
 module of each command with its one-line help, so ``spg --help`` lists every command without
-importing any of them, and ``spg CMD`` imports only ``CMD``'s module. A command module imports
-only light modules at module level (typer, rich, NumPy, :mod:`spg.config`, :mod:`spg.errors`,
-option types); the heavy libraries its work needs (SQLAlchemy and Alembic through the records,
-OpenCV and SciPy through the images and the room, matplotlib and Pillow for a plot, pydicom,
-FastAPI and uvicorn) are imported inside the command function that uses them, and only on the
-path that needs them (matplotlib only when a plot is asked for). Type names for signatures come
-from ``TYPE_CHECKING`` imports. So ``spg CMD --help`` starts as fast as ``spg --help``;
-``tests/cli/test_app.py`` fails when the help of any command or subcommand loads one of them.
+importing any of them, and ``spg CMD`` imports only ``CMD``'s module and builds only ``CMD``'s
+Click command (:func:`_build`). A command module imports at its top only light modules (typer,
+:mod:`spg.cli._options`, :mod:`spg.cli._render`, :mod:`spg.errors`, the enums and constants its
+options name); rich tables and progress bars, NumPy, the workflow and everything heavy its work
+needs (SQLAlchemy and Alembic through the records, OpenCV and SciPy through the images and the
+room, matplotlib and Pillow for a plot, pydicom, FastAPI and uvicorn) are imported inside the
+function that uses them, and only on the path that needs them (matplotlib only when a plot is
+asked for). Type names for signatures come from ``TYPE_CHECKING`` imports. The help is Click's
+plain layout (``rich_markup_mode=None``: Typer's rich help loads rich.markdown) and option values
+are converted by :mod:`spg.cli._coerce` (Typer's own conversion loads pydantic). So
+``spg CMD --help`` starts as fast as ``spg --help``; ``tests/cli/test_app.py`` fails when the help
+of any command or subcommand loads one of them, rich or pydantic.
 A new command is registered on :data:`app` in its module *and* listed in :data:`COMMANDS`
 (``tests/cli/test_app.py`` checks that the two agree).
 """

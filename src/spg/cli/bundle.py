@@ -27,7 +27,7 @@ from spg.cli._options import ReportJsonOption, ReportOption
 from spg.cli._render import console, emit_json
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.geometry.survey import VerticalAngle
+from spg.geometry.choices import VerticalAngle
 
 
 def _write(path: Path, text: str) -> None:

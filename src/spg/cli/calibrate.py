@@ -20,7 +20,7 @@ from spg.cli._options import JsonOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli.app import app
 from spg.errors import InputError
-from spg.geometry.dlt import DistortionModel
+from spg.geometry.choices import DistortionModel
 
 if TYPE_CHECKING:
     import numpy as np

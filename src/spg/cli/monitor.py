@@ -26,13 +26,17 @@ from spg.cli._operator import TerminalOperator
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import OperatorOption, announce, operator_name, warn_failed_daily_qa
 from spg.cli.app import app
-from spg.devices.igtl import DEFAULT_PORT
 from spg.errors import InputError
 
 if TYPE_CHECKING:  # the room and the workflow load SQLAlchemy, OpenCV …: only when it runs
     from spg.devices.igtl import MonitoringStream
     from spg.workflow.monitoring.stage import MonitorStageResult
     from spg.workflow.positioning import PositioningResult
+
+
+#: OpenIGTLink's registered port, ``--igtl``'s default in the help: the same as
+#: ``spg.devices.igtl.DEFAULT_PORT``, which loads NumPy (``tests/cli/test_app.py`` checks).
+IGTL_PORT = 18944
 
 
 def _print(r: MonitorStageResult) -> None:
@@ -146,7 +150,7 @@ def monitor_command(
     json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     igtl: Annotated[
         bool,
-        typer.Option("--igtl", help=f"Serve OpenIGTLink while monitoring (port {DEFAULT_PORT})."),
+        typer.Option("--igtl", help=f"Serve OpenIGTLink while monitoring (port {IGTL_PORT})."),
     ] = False,
     igtl_port: Annotated[
         int | None,
@@ -158,7 +162,7 @@ def monitor_command(
 
     from spg.assembly.rooms import open_stage
     from spg.config import load_config
-    from spg.devices.igtl import IGTLServer, MonitoringStream
+    from spg.devices.igtl import DEFAULT_PORT, IGTLServer, MonitoringStream
     from spg.formats.plan import read_plan
     from spg.workflow.documents import monitor_stage_json
     from spg.workflow.monitoring.aids import SimulatedPatient

@@ -23,7 +23,6 @@ in the sign convention of :mod:`spg.geometry.camera` (``c < 0``, the camera look
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +30,7 @@ from numpy.typing import ArrayLike
 
 from spg.errors import DegenerateGeometry, InputError
 from spg.geometry.camera import Camera, Exterior, Interior
+from spg.geometry.choices import DistortionModel
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.pixel import PixelGeometry
 from spg.geometry.validate import FloatArray, as_array
@@ -62,48 +62,6 @@ def projection_from_b(b: FloatArray) -> FloatArray:
 def b_of(P: FloatArray) -> FloatArray:
     """The 11 parameters of a ``(3, 4)`` matrix already normalised to ``P34 = 1``."""
     return np.concatenate([P[0], P[1], P[2, :3]])
-
-
-class DistortionModel(enum.Enum):
-    """Which additional parameters (Eq. 2.45) a DLT calibration estimates."""
-
-    NONE = "none"
-    K1 = "k1"
-    K1K2 = "k1k2"
-    K1K2K3 = "k1k2k3"
-    BROWN = "brown"
-    FULL = "full"
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        """The estimated coefficients.
-
-        ``brown`` is radial k1, k2 with decentring p1, p2; ``full`` adds k3.
-        """
-        return _MODEL_NAMES[self]
-
-    @classmethod
-    def from_names(cls, names: tuple[str, ...] | list[str]) -> DistortionModel:
-        """The model that estimates exactly ``names`` (in any order)."""
-        wanted = set(names)
-        for model, model_names in _MODEL_NAMES.items():
-            if set(model_names) == wanted:
-                return model
-        raise InputError(
-            f"no distortion model estimates exactly {sorted(wanted)}; models: "
-            + ", ".join(f"{m.value} {list(n)}" for m, n in _MODEL_NAMES.items()),
-            field="parameters",
-        )
-
-
-_MODEL_NAMES: dict[DistortionModel, tuple[str, ...]] = {
-    DistortionModel.NONE: (),
-    DistortionModel.K1: ("k1",),
-    DistortionModel.K1K2: ("k1", "k2"),
-    DistortionModel.K1K2K3: ("k1", "k2", "k3"),
-    DistortionModel.BROWN: ("k1", "k2", "p1", "p2"),
-    DistortionModel.FULL: ("k1", "k2", "k3", "p1", "p2"),
-}
 
 
 @dataclass(frozen=True)

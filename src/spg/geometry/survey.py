@@ -29,7 +29,6 @@ the scale grows as ``1/cos²`` off axis, which would distort the equal weights.
 
 from __future__ import annotations
 
-import enum
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -49,6 +48,7 @@ from spg.geometry.bundle.problem import (
 )
 from spg.geometry.bundle.result import BundleResult
 from spg.geometry.camera import Exterior
+from spg.geometry.choices import VerticalAngle
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
@@ -68,15 +68,6 @@ __all__ = [
 FICTITIOUS_PRINCIPAL_DISTANCE = 206.265
 #: One second of arc in radians.
 ARCSEC = math.pi / (180.0 * 3600.0)
-
-
-class VerticalAngle(enum.Enum):
-    """How the vertical angle is counted."""
-
-    ZENITH = "zenith"
-    """From the zenith, 0° up to 180° down (90° horizontal)."""
-    ELEVATION = "elevation"
-    """Above the horizon, −90° to 90°."""
 
 
 @dataclass(frozen=True)

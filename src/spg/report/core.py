@@ -7,16 +7,18 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from spg.formats.points import point_json
-from spg.geometry.alignment import Alignment
-from spg.geometry.control_check import ControlCheck
-from spg.geometry.dlt_calibration import DLTCalibration
-from spg.geometry.intersection import Intersections
-from spg.geometry.motion import PatientMotion
-from spg.geometry.pixel import PixelGeometry
-from spg.geometry.similarity_fit import SimilarityFit, TransformedPoints
+
+if TYPE_CHECKING:  # names of the results only: ``spg align`` need not load the calibration's
+    from spg.geometry.alignment import Alignment
+    from spg.geometry.control_check import ControlCheck
+    from spg.geometry.dlt_calibration import DLTCalibration
+    from spg.geometry.intersection import Intersections
+    from spg.geometry.motion import PatientMotion
+    from spg.geometry.pixel import PixelGeometry
+    from spg.geometry.similarity_fit import SimilarityFit, TransformedPoints
 
 __all__ = ["align_json", "calibration_json", "intersect_json", "json_number", "transform_json"]
 
