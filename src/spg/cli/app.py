@@ -23,7 +23,6 @@ A new command is registered on :data:`app` in its module *and* listed in :data:`
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version
 from typing import Annotated, Any
 
 import typer
@@ -39,6 +38,8 @@ __all__ = ["COMMANDS", "LazyCommandGroup", "app", "spg_version"]
 
 def spg_version() -> str:
     """The installed version of SPG (distribution ``spg-positioning``)."""
+    from importlib.metadata import PackageNotFoundError, version  # only for --version
+
     try:
         return version("spg-positioning")
     except PackageNotFoundError:  # pragma: no cover - running from an uninstalled tree
