@@ -12,26 +12,27 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from spg.errors import InputError
-from spg.formats.bundle import read_project
-from spg.formats.calibration import load_calibration, save_calibration
 from spg.formats.points import PointTable, match_ids, read_points
-from spg.formats.survey import read_observations, read_stations
-from spg.geometry.bundle.adjust import adjust_bundle
-from spg.geometry.bundle.bal_adjust import BALResult
-from spg.geometry.bundle.result import BundleResult
-from spg.geometry.camera import ProjectiveCamera
-from spg.geometry.control_check import ControlCheck, check_against_control
-from spg.geometry.dlt import DistortionModel
-from spg.geometry.dlt_calibration import DLTCalibration, calibrate_dlt
-from spg.geometry.intersection import Intersections, intersect
-from spg.geometry.pixel import PixelGeometry
-from spg.geometry.similarity import ScaleMode
-from spg.geometry.similarity_fit import SimilarityFit, TransformedPoints, fit_similarity
-from spg.geometry.survey import SurveyResult, VerticalAngle, adjust_survey
+from spg.geometry.choices import DistortionModel, VerticalAngle
+
+if TYPE_CHECKING:
+    from spg.geometry.bundle.bal_adjust import BALResult
+    from spg.geometry.bundle.result import BundleResult
+    from spg.geometry.camera import ProjectiveCamera
+    from spg.geometry.control_check import ControlCheck
+    from spg.geometry.dlt_calibration import DLTCalibration
+    from spg.geometry.intersection import Intersections
+    from spg.geometry.pixel import PixelGeometry
+    from spg.geometry.similarity_fit import SimilarityFit, TransformedPoints
+    from spg.geometry.survey import SurveyResult
+
+# Each task imports the geometry and formats it needs inside its function, so that a command
+# starts by loading only its own task (issue 15's start-up goal).
 
 __all__ = [
     "CalibrateRun",
@@ -107,6 +108,8 @@ def read_cameras(
     calibrations: list[Path], observations: list[Path]
 ) -> tuple[list[ProjectiveCamera], list[PointTable], tuple[str, ...], np.ndarray]:
     """Cameras, observation tables, all target ids and the ``(C, N, 2)`` image-mm array."""
+    from spg.formats.calibration import load_calibration
+
     if len(observations) != len(calibrations):
         raise InputError(
             f"{len(calibrations)} --camera option(s) but {len(observations)} observation "
@@ -141,6 +144,8 @@ def check_against_survey(
     control: Path, ids: tuple[str, ...], result: Intersections, tables: list[PointTable]
 ) -> tuple[list[str], ControlCheck | None]:
     """Compare the intersected targets with the surveyed control (intersected − surveyed)."""
+    from spg.geometry.control_check import check_against_control
+
     surveyed = read_points(control, 3)
     known = set(surveyed.ids)
     for table in tables:  # every observed target must be a control target (§9.1)
@@ -190,6 +195,9 @@ def calibrate_files(
     out : Path, optional
         Where to write the calibration file — only when it is accepted.
     """
+    from spg.formats.calibration import load_calibration, save_calibration
+    from spg.geometry.dlt_calibration import calibrate_dlt
+
     control_table, obs_table = match_ids(read_points(control, 3), read_points(observations, 2))
     image_mm = pixel.to_image_mm(obs_table.values)
     previous = load_calibration(initial) if initial is not None else None
@@ -220,6 +228,8 @@ def intersect_files(
     control : Path, optional
         Surveyed control (``id X Y Z``, mm) to compare the intersected targets with.
     """
+    from spg.geometry.intersection import intersect
+
     cameras, tables, ids, obs_mm = read_cameras(calibrations, observations)
     result = intersect(cameras, obs_mm)
     if control is None:
@@ -249,6 +259,9 @@ def transform_files(
     sigma : float, optional
         A-priori standard deviation of the new coordinates, mm (Baarda's test instead of Pope's).
     """
+    from spg.geometry.similarity import ScaleMode
+    from spg.geometry.similarity_fit import fit_similarity
+
     old_table, new_table = match_ids(read_points(old, 3), read_points(new, 3))
     if sigma is not None and not (math.isfinite(sigma) and sigma > 0):
         raise InputError(f"must be a positive number of mm, got {sigma}", field="--sigma")
@@ -269,6 +282,9 @@ def transform_files(
 
 def adjust_project(project: Path) -> BundleResult:
     """Read a PROJECT.json file and adjust its bundle (§2.2)."""
+    from spg.formats.bundle import read_project
+    from spg.geometry.bundle.adjust import adjust_bundle
+
     problem, options = read_project(project)
     return adjust_bundle(problem, options)
 
@@ -321,6 +337,9 @@ def survey_files(
     max_off_axis_deg : float
         Directions further off a fictitious image's axis only orient the station, degrees.
     """
+    from spg.formats.survey import read_observations, read_stations
+    from spg.geometry.survey import adjust_survey
+
     if not 0.0 < max_off_axis_deg < 90.0:
         raise InputError(
             f"must lie in (0, 90) degrees, got {max_off_axis_deg}", field="--max-off-axis"
