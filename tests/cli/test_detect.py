@@ -73,7 +73,7 @@ def test_detect_json_finds_the_rendered_targets(
     ]
     assert main([*args, "--json", "--overlay", str(overlay), "--binary", str(binary)]) == 0
     found = json.loads(capsys.readouterr().out)
-    assert found["threshold"] == 60 and found["method"] == "contours" and found["refine"] == "none"
+    assert found["threshold"] == 60 and found["method"] == "components" and found["refine"] == "none"
     xy = np.array([[t["x"], t["y"]] for t in found["targets"]])
     truth = np.array([[t["x"], t["y"]] for t in report["targets"]])
     assert len(xy) == 6

@@ -137,7 +137,7 @@ def test_auto_threshold_and_dark_polarity(frame_render: Rendering) -> None:
 
 def test_detection_json_form(frame_render: Rendering) -> None:
     d = detect(frame_render.image, DetectOptions(threshold=50, gate=GATE)).as_dict()
-    assert d["threshold"] == 50 and d["method"] == "contours" and len(d["targets"]) == 20
+    assert d["threshold"] == 50 and d["method"] == "components" and len(d["targets"]) == 20
     record = d["targets"][0]
     assert set(record) >= {"x", "y", "width", "height", "area", "sum", "peak", "flags"}
 

@@ -160,7 +160,7 @@ def test_thesis_quirk_lobes_joined_at_the_start_pixel() -> None:
     assert search_contours(image).boxes.tolist() == [[1, 1, 6, 4]]
 
 
-def test_dense_binaries_use_opencv_statistics_with_the_same_result() -> None:
+def test_a_large_target_beside_small_ones_is_found_by_all() -> None:
     image = np.zeros((700, 700), np.uint8)
     image[50:600, 100:600] = 1  # 275 000 target pixels
     image[640:643, 10:14] = 1

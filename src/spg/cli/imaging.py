@@ -43,7 +43,7 @@ def detect_command(
     method: Annotated[
         SearchMethod,
         typer.Option("--method", help="The thesis' chain code, or a fast path (same targets)."),
-    ] = SearchMethod.CONTOURS,
+    ] = SearchMethod.COMPONENTS,
     refine: Annotated[
         RefineMethod, typer.Option("--refine", help="Least-squares refinement of the centres.")
     ] = RefineMethod.NONE,

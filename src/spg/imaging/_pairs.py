@@ -40,3 +40,17 @@ def pairs_by_column(
     offsets = np.arange(total) - np.repeat(np.cumsum(sizes) - sizes, sizes)
     j = by_x[np.repeat(start, sizes) + offsets]
     return i.astype(np.int64), j.astype(np.int64)
+
+
+def touching_pairs(boxes: IntArray) -> tuple[IntArray, IntArray]:
+    """Pairs of blocks ``(left, top, width, height)`` that overlap or touch, ``i ≠ j``.
+
+    Every such pair appears at least once, as ``(i, j)`` with ``left[i] ≤ left[j]`` (both ways
+    round where the left columns are equal); the pairs that overlap, or where one block holds
+    the other, are among them.
+    """
+    k = boxes.shape[0]
+    x0, y0, h = boxes[:, 0], boxes[:, 1], boxes[:, 3]
+    i, j = pairs_by_column(x0, np.arange(k), x0, x0 + boxes[:, 2])
+    near = (j != i) & (y0[j] <= y0[i] + h[i]) & (y0[j] + h[j] >= y0[i])
+    return i[near], j[near]

@@ -17,9 +17,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spg.imaging._checks import GreyImage, as_grey, check_threshold
+from spg.imaging._pairs import touching_pairs
 from spg.imaging.centroid import BlockMoments, block_moments
 from spg.imaging.refine import NoiseModel, RefineMethod, refine_gaussian
-from spg.imaging.search import SearchMethod, SizeGate, search
+from spg.imaging.runs import label_components, overlapping
+from spg.imaging.search import Extents, SearchMethod, SizeGate, search, select_components
 from spg.imaging.targets import FlagRules, TargetList, flag_targets
 from spg.imaging.threshold import Polarity, ThresholdMethod, binary_view, suggest_threshold
 
@@ -40,8 +42,9 @@ class DetectOptions:
     gate : SizeGate
         Preset target sizes.
     method : SearchMethod
-        The thesis' chain-code search, or a fast path: OpenCV border following (CONTOURS, the
-        default) or component labelling (COMPONENTS); all give the same targets.
+        The thesis' chain-code search, or a fast path: component labelling by runs, which
+        centres the targets in the same pass (COMPONENTS, the default and the fastest), or
+        OpenCV border following (CONTOURS); all give the same targets and centres.
     refine : RefineMethod
         NONE: the thesis' weighted centre of gravity.  GAUSSIAN: least-squares refinement.
     noise : NoiseModel, optional
@@ -53,7 +56,7 @@ class DetectOptions:
     auto: ThresholdMethod = ThresholdMethod.PLATEAU
     polarity: Polarity = Polarity.BRIGHT
     gate: SizeGate = field(default_factory=SizeGate)
-    method: SearchMethod = SearchMethod.CONTOURS
+    method: SearchMethod = SearchMethod.COMPONENTS
     refine: RefineMethod = RefineMethod.NONE
     noise: NoiseModel | None = None
     rules: FlagRules = field(default_factory=FlagRules)
@@ -134,12 +137,24 @@ def detect(image: GreyImage, options: DetectOptions | None = None) -> Detection:
         t, source = suggestion.threshold, opts.auto.value
     else:
         t, source = opts.threshold, "given"
-    extents = search(binary_view(grey, t, opts.polarity), opts.method, opts.gate)
+    binary = binary_view(grey, t, opts.polarity)
+    touching = None
+    if opts.method is SearchMethod.COMPONENTS:
+        extents, moments, touching = _labelled(grey, binary, t, opts.polarity, opts.gate)
+    else:
+        extents = search(binary, opts.method, opts.gate)
+        moments = _moments(grey, extents.boxes, t, opts.polarity)
     boxes = extents.boxes
-    moments = _moments(grey, boxes, t, opts.polarity)
     saturated_level = 255 if opts.polarity is Polarity.BRIGHT else 0
     flags = flag_targets(
-        boxes, moments.area, moments.peak, moments.sum == 0, grey.shape, saturated_level, opts.rules
+        boxes,
+        moments.area,
+        moments.peak,
+        moments.sum == 0,
+        grey.shape,
+        saturated_level,
+        opts.rules,
+        touching,
     )
     xy = moments.xy
     refined = np.zeros(len(boxes), dtype=bool)
@@ -209,3 +224,53 @@ def _moments(grey: GreyImage, boxes: NDArray[np.int64], t: int, polarity: Polari
         area[members] = part.area
         peak[members] = part.peak
     return BlockMoments(xy, total, area, peak)
+
+
+def _labelled(
+    grey: GreyImage, binary: NDArray[np.uint8], t: int, polarity: Polarity, gate: SizeGate
+) -> tuple[Extents, BlockMoments, NDArray[np.bool_]]:
+    """Search and centre in one pass over the target pixels (the COMPONENTS path).
+
+    The labelling adds up each component's centring sums over its own pixels
+    (:func:`~spg.imaging.runs.label_components`).  Over a target's extent that is the §4.3.1
+    block sum whenever no other component has pixels there, which only a component whose
+    extent overlaps another's can have: those targets alone are centred on their blocks
+    (:func:`~spg.imaging.centroid.block_moments`).  Both are exact sums of whole numbers, so
+    the centres are bit for bit those of the block centring.  One search for neighbouring
+    extents serves the nesting, the overlaps and the MERGED flag (returned: which accepted
+    extents touch another).
+    """
+    comps = label_components(binary, grey, t, polarity)
+    pairs = touching_pairs(comps.boxes)
+    extents, accepted = select_components(comps, gate, pairs)
+    if (
+        comps.sum is None
+        or comps.sum_x is None
+        or comps.sum_y is None
+        or comps.plain_x is None
+        or comps.plain_y is None
+        or comps.peak is None
+    ):
+        raise RuntimeError("labelling with a grey image gave no centring sums")
+    total = comps.sum[accepted]
+    area = comps.area[accepted]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x = np.where(total > 0, comps.sum_x[accepted] / total, comps.plain_x[accepted] / area)
+        y = np.where(total > 0, comps.sum_y[accepted] / total, comps.plain_y[accepted] / area)
+    moments = BlockMoments(np.column_stack([x, y]), total, area, comps.peak[accepted])
+    crowded = np.flatnonzero(overlapping(pairs, comps.boxes)[accepted])
+    if crowded.size:
+        block = block_moments(grey, extents.boxes[crowded], t, polarity)
+        moments.xy[crowded] = block.xy
+        moments.sum[crowded] = block.sum
+        moments.area[crowded] = block.area
+        moments.peak[crowded] = block.peak
+    # The accepted extents touching another accepted one.
+    place = np.full(comps.area.size, -1)
+    place[accepted] = np.arange(accepted.size)
+    i, j = place[pairs[0]], place[pairs[1]]
+    both = (i >= 0) & (j >= 0)
+    touching = np.zeros(accepted.size, dtype=bool)
+    touching[i[both]] = True
+    touching[j[both]] = True
+    return extents, moments, touching

@@ -14,13 +14,16 @@ The thesis routine (:func:`search_chaincode`)
     discarded.
 
 The fast paths
-    :func:`search_components` labels the 8-connected components with OpenCV's
-    ``connectedComponents`` and takes each component's bounding box.  (In the OpenCV build we
-    use, ``connectedComponentsWithStats`` is several times slower than labelling and taking the
-    extents of the sparse foreground pixels ourselves; for dense binaries, where that is no
-    longer true, it is used instead.)  :func:`search_contours` follows the components' outer
-    borders with ``cv2.findContours`` — chain coding again, in a well-kept library — and is the
-    fastest (about 1 ms on 2048 × 2048 against 1.5-2 for the labelling); it is the default.
+    :func:`search_components` labels the 8-connected components by runs
+    (:func:`spg.imaging.runs.label_components`: the foreground pixels cut into row runs, runs
+    joined to the runs they touch in the row above, with no label image and no Python work per
+    target; OpenCV's own labelling with statistics only for binaries with very many runs, where
+    it is cheaper) and takes each component's bounding box.  :func:`spg.imaging.detect.detect`
+    gets the targets' centring sums from the same pass, which makes it the default and the
+    fastest path.  :func:`search_contours` follows the components' outer borders with
+    ``cv2.findContours`` — chain coding again, in a well-kept library.  (In the OpenCV build we
+    use, ``connectedComponentsWithStats`` is pathologically slow on sparse binaries, and the
+    plain ``connectedComponents`` writes a label for every pixel.)
 
 Where they agree, and where they cannot
     For targets whose extents are apart — every real target image — all three give the same
@@ -45,6 +48,7 @@ from numpy.typing import NDArray
 from spg.errors import InputError, ShapeError
 from spg.imaging._pairs import pairs_by_column
 from spg.imaging.methods import SearchMethod
+from spg.imaging.runs import Components, label_components
 
 __all__ = [
     "EdgeTrace",
@@ -55,6 +59,7 @@ __all__ = [
     "search_chaincode",
     "search_components",
     "search_contours",
+    "select_components",
     "trace_edge",
 ]
 
@@ -288,15 +293,12 @@ def search_chaincode(binary: NDArray[np.generic], gate: SizeGate | None = None) 
     return _gated(np.array(boxes, dtype=np.int64).reshape(-1, 4), gate, SearchMethod.CHAINCODE)
 
 
-# Above this many target pixels labelling with OpenCV's own statistics is faster than ours.
-_DENSE_PIXELS = 200_000
-
-
 def search_components(binary: NDArray[np.generic], gate: SizeGate | None = None) -> Extents:
-    """The fast path: 8-connected components (OpenCV) and their bounding boxes.
+    """The fast path: 8-connected components (labelled by runs) and their bounding boxes.
 
     Components are reported in the thesis' scan order; a component lying wholly inside the
     bounding block of an earlier one is dropped, as the thesis' block erasure would drop it.
+    The labelling is :func:`spg.imaging.runs.label_components`.
 
     Parameters
     ----------
@@ -308,60 +310,63 @@ def search_components(binary: NDArray[np.generic], gate: SizeGate | None = None)
     -------
     Extents
     """
+    return select_components(label_components(_as_binary(binary)), gate)[0]
+
+
+def select_components(
+    components: Components,
+    gate: SizeGate | None = None,
+    pairs: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
+) -> tuple[Extents, NDArray[np.int64]]:
+    """The targets among labelled components: nested ones dropped, then the size gate.
+
+    ``pairs`` are the components' :func:`~spg.imaging._pairs.touching_pairs`, where at hand.
+
+    Returns
+    -------
+    extents : Extents
+    accepted : (K,) int64
+        Index into ``components`` of each accepted extent.
+    """
     gate = gate or SizeGate()
-    b = _as_binary(binary)
-    w = b.shape[1]
-    points = cv2.findNonZero(b)
-    if points is None:
-        empty = np.zeros((0, 4), dtype=np.int64)
-        return Extents(empty, empty, SearchMethod.COMPONENTS)
-    pts = points.reshape(-1, 2)
-    if pts.shape[0] > _DENSE_PIXELS:
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(b, connectivity=8)
-        boxes = stats[1:, :4].astype(np.int64)
-        counts = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
-        first = np.full(boxes.shape[0], np.iinfo(np.int64).max)
-        lab = labels[pts[:, 1], pts[:, 0]].astype(np.int64) - 1
-        raster = pts[:, 1].astype(np.int64) * w + pts[:, 0]
-        np.minimum.at(first, lab, raster)
-    else:
-        _, labels = cv2.connectedComponents(b, connectivity=8, ltype=cv2.CV_32S)
-        lab = labels[pts[:, 1], pts[:, 0]]
-        # Sort the (raster-ordered) pixels by label, stably: each group starts at its first pixel.
-        order = np.argsort(lab, kind="stable")
-        lab_sorted = lab[order]
-        starts = np.flatnonzero(np.diff(lab_sorted, prepend=-1))
-        xs = pts[order, 0].astype(np.int64)
-        ys = pts[order, 1].astype(np.int64)
-        left = np.minimum.reduceat(xs, starts)
-        right = np.maximum.reduceat(xs, starts)
-        top = np.minimum.reduceat(ys, starts)
-        bottom = np.maximum.reduceat(ys, starts)
-        boxes = np.column_stack([left, top, right - left + 1, bottom - top + 1])
-        counts = np.diff(np.append(starts, lab_sorted.size)).astype(np.int64)
-        first = ys[starts] * w + xs[starts]
-    scan = np.argsort(first, kind="stable")
-    boxes, counts = boxes[scan], counts[scan]
-    boxes = boxes[~_inside_earlier(boxes, counts)]
-    return _gated(boxes, gate, SearchMethod.COMPONENTS)
+    boxes = components.boxes
+    kept = np.flatnonzero(~_inside_earlier(boxes, components.area, pairs))
+    ok = gate.accepts(boxes[kept, 2], boxes[kept, 3])
+    extents = Extents(
+        np.ascontiguousarray(boxes[kept[ok]]),
+        np.ascontiguousarray(boxes[kept[~ok]]),
+        SearchMethod.COMPONENTS,
+    )
+    return extents, kept[ok]
 
 
-def _inside_earlier(boxes: BoxArray, counts: NDArray[np.int64]) -> NDArray[np.bool_]:
+def _inside_earlier(
+    boxes: BoxArray,
+    counts: NDArray[np.int64],
+    pairs: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
+) -> NDArray[np.bool_]:
     """Which boxes lie wholly inside an earlier box (scan order).
 
     Containment is transitive, so "inside any earlier box" is exactly what the thesis' erasure of
     the earlier blocks removes.  Only boxes with room for another component (at least 3 × 3 and
-    not completely filled) can contain one, which keeps this cheap on noisy binaries.
+    not completely filled) can contain one, which keeps this cheap on noisy binaries.  ``pairs``
+    (from :func:`~spg.imaging._pairs.touching_pairs`) saves finding the candidates again.
     """
     n = boxes.shape[0]
     drop = np.zeros(n, dtype=bool)
     if n < 2:
         return drop
     x0, y0, w, h = boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3]
-    containers = np.flatnonzero((w >= 3) & (h >= 3) & (counts < w * h))
-    if containers.size == 0:
-        return drop
-    i, j = pairs_by_column(x0, containers, x0[containers], x0[containers] + w[containers] - 1)
+    can_hold = (w >= 3) & (h >= 3) & (counts < w * h)
+    if pairs is None:
+        containers = np.flatnonzero(can_hold)
+        if containers.size == 0:
+            return drop
+        i, j = pairs_by_column(x0, containers, x0[containers], x0[containers] + w[containers] - 1)
+    else:
+        i, j = pairs
+        keep = can_hold[i]
+        i, j = i[keep], j[keep]
     nested = (
         (j > i) & (x0[j] + w[j] <= x0[i] + w[i]) & (y0[j] >= y0[i]) & (y0[j] + h[j] <= y0[i] + h[i])
     )
@@ -419,7 +424,7 @@ def search_contours(binary: NDArray[np.generic], gate: SizeGate | None = None) -
 
 def search(
     binary: NDArray[np.generic],
-    method: SearchMethod = SearchMethod.CONTOURS,
+    method: SearchMethod = SearchMethod.COMPONENTS,
     gate: SizeGate | None = None,
 ) -> Extents:
     """Find target extents with the chosen routine (see the module notes)."""

@@ -172,6 +172,7 @@ def flag_targets(
     shape: tuple[int, int],
     saturated_level: int,
     rules: FlagRules | None = None,
+    touching: NDArray[np.bool_] | None = None,
 ) -> NDArray[np.int64]:
     """The :class:`TargetFlag` bits of each target, ``(K,)`` int64.
 
@@ -188,6 +189,8 @@ def flag_targets(
     saturated_level : int
         255 for bright targets, 0 for dark ones.
     rules : FlagRules, optional
+    touching : (K,) bool, optional
+        Which extents overlap or touch another's, where the caller knows already.
     """
     rules = rules or FlagRules()
     h, w = shape
@@ -200,13 +203,21 @@ def flag_targets(
     flags |= np.where(longer > rules.elongation * shorter, int(TargetFlag.ELONGATED), 0)
     sparse = area < rules.fill * bw * bh
     # Extents that overlap or touch (grown by one pixel) another's.
-    n = boxes.shape[0]
+    if touching is None:
+        touching = _touching(x0, y0, bw, bh)
+    flags |= np.where(sparse | touching, int(TargetFlag.MERGED), 0)
+    flags |= np.where(zero_sum, int(TargetFlag.ZERO_SUM), 0)
+    return flags
+
+
+def _touching(
+    x0: NDArray[np.int64], y0: NDArray[np.int64], bw: NDArray[np.int64], bh: NDArray[np.int64]
+) -> NDArray[np.bool_]:
+    n = x0.shape[0]
     touching = np.zeros(n, dtype=bool)
     if n > 1:
         i, j = pairs_by_column(x0, np.arange(n), x0, x0 + bw)
         hit = (j != i) & (y0[j] <= y0[i] + bh[i]) & (y0[j] + bh[j] >= y0[i])
         touching[i[hit]] = True
         touching[j[hit]] = True
-    flags |= np.where(sparse | touching, int(TargetFlag.MERGED), 0)
-    flags |= np.where(zero_sum, int(TargetFlag.ZERO_SUM), 0)
-    return flags
+    return touching
