@@ -4,7 +4,10 @@ For each image size from 512² to 4096² (rendered targets with known centres) t
 same rounds, in turn (``benchmarks/_paired.py``), so that a change of load hits each alike:
 
 * SPG: :func:`spg.imaging.detect.detect` with the threshold given, the default search
-  (``cv2.findContours`` borders), the size gate and the §4.3.1 weighted centres;
+  (component labelling by runs, the §4.3.1 weighted centres taken in the same pass) and the
+  size gate;
+* SPG's ``CONTOURS`` path (``cv2.findContours`` borders, then each extent centred), for
+  comparison with the default;
 * the peer: ``cv2.threshold`` + ``cv2.connectedComponents`` + ``np.bincount`` weighted centroids
   over the foreground pixels only, as its best user would write it;
 * ``cv2.connectedComponentsWithStats`` with its own centroids — slow in some OpenCV builds, which
@@ -31,7 +34,7 @@ from bench_imaging import nearest, scatter
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.pixel import PixelGeometry
 from spg.imaging.detect import DetectOptions, detect
-from spg.imaging.search import SizeGate
+from spg.imaging.search import SearchMethod, SizeGate
 from spg.imaging.synth import RenderQuality, RenderSettings, render
 
 THRESHOLD = 60
@@ -98,8 +101,10 @@ def main() -> None:
     for size in (int(s) for s in args.sizes.split(",")):
         grey, truth, gate = _scene(size)
         opts = DetectOptions(threshold=THRESHOLD, gate=gate)
+        contours = DetectOptions(threshold=THRESHOLD, gate=gate, method=SearchMethod.CONTOURS)
         cases: dict[str, Callable[[], np.ndarray]] = {
             "spg": lambda g=grey, o=opts: detect(g, o).targets.xy,
+            "contours": lambda g=grey, o=contours: detect(g, o).targets.xy,
             "peer": _peer(grey, 4),
             "withStats": _with_stats(grey),
         }
@@ -115,6 +120,7 @@ def main() -> None:
         }
         # Median of the per-round ratios: the cases ran in turn, so a load change hits both.
         row["peer_over_spg"] = 1.0 / ratio(samples, "spg", "peer")
+        row["contours_over_spg"] = 1.0 / ratio(samples, "spg", "contours")
         row["spg_ms_per_mpx"] = row["median_ms"]["spg"] / (size * size / 1e6)
         rows.append(row)
         print(f"\n{size}² with {row['targets']} targets (found {row['found']})")
@@ -128,6 +134,7 @@ def main() -> None:
             goal = f"   goal 2048² <= 4 ms: {'yes' if row['median_ms']['spg'] <= 4.0 else 'no'}"
         print(
             f"  peer ÷ SPG {row['peer_over_spg']:.2f} (goal >= 1)   "
+            f"contours ÷ SPG {row['contours_over_spg']:.2f}   "
             f"SPG {row['spg_ms_per_mpx']:.3f} ms per megapixel{goal}"
         )
     print(f"\nload average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")

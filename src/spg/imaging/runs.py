@@ -217,9 +217,9 @@ def label_components(
     values = grey.reshape(-1).take((key >> 32) * width + (key & _COLUMN))
     xs = points[:, 0]
 
-    def per_run(per_pixel: NDArray[np.generic]) -> IntArray:
+    def per_run(per_pixel: NDArray[np.uint8] | IntArray) -> IntArray:
         total = np.cumsum(per_pixel, dtype=np.int64)
-        return total[run_end] - total[run_start] + per_pixel[run_start]
+        return total[run_end] - total[run_start] + per_pixel[run_start].astype(np.int64)
 
     run_g = per_run(values)  # Σ g
     run_gx = per_run(np.multiply(values, xs, dtype=np.int64))  # Σ g · column
@@ -234,7 +234,7 @@ def label_components(
         np.minimum.at(peak, label, np.minimum.reduceat(values, run_start).astype(np.int64))
 
     def per_component(sums: IntArray) -> FloatArray:
-        return np.bincount(label, weights=sums, minlength=n)
+        return np.asarray(np.bincount(label, weights=sums, minlength=n), dtype=np.float64)
 
     return Components(
         boxes=boxes,
@@ -281,7 +281,8 @@ def _dense(
         np.minimum.at(peak, lab, values)
 
     def per_component(per_pixel: IntArray) -> FloatArray:
-        return np.bincount(lab, weights=per_pixel, minlength=n - 1)[scan]
+        sums = np.bincount(lab, weights=per_pixel, minlength=n - 1)[scan]
+        return np.asarray(sums, dtype=np.float64)
 
     return Components(
         boxes=boxes,
