@@ -111,16 +111,12 @@ def test_noisy_network_sigma0_and_coverage_of_standard_deviations():
     assert len(res.suspects) <= 8  # about 2 false alarms expected at α0 = 0.001 on 1920 tests
 
 
-def test_partitioned_statistics_equal_the_dense_solution():
-    """Q from Eq. 2.37-2.41 equals the inverse of the full normal matrix (small problem)."""
+def _dense_statistics(res, options):  # type: ignore[no-untyped-def]
+    """Redundancy, w and Q of the full design matrix at the result's estimate."""
     import spg.geometry.bundle.adjust as bundle_mod
     from spg.geometry.bundle.layout import Layout
     from spg.geometry.snooping import snoop
 
-    sigma = 0.002
-    net = synthetic_network(np.random.default_rng(3), n_points=14, n_images=4, noise=sigma)
-    options = BundleOptions(image_std=sigma)
-    res = adjust_bundle(net.problem, options)
     layout = Layout(res.problem, options)
     state = layout.initial_state()
     state.exterior[:] = _ext_rows(res)
@@ -136,13 +132,42 @@ def test_partitioned_statistics_equal_the_dense_solution():
     keep = np.flatnonzero(np.any(A != 0, axis=0))
     keep = keep[keep != C]
     A = A[:, keep]
-    v = lin.e_w.ravel()
-    dense = snoop(A, v, None, res.sigma0, alpha=0.001)
+    dense = snoop(A, lin.e_w.ravel(), None, res.sigma0, alpha=0.001)
+    return layout, dense, np.linalg.inv(A.T @ A), list(keep)
+
+
+def test_statistics_from_the_last_normals_match_those_at_the_estimate():
+    """After a converged last step the cofactors come from the normals of the estimate before it.
+
+    They differ from a fresh linearisation at the returned estimate only by the effect of that
+    last correction (vTPv moved by less than the threshold): far below any figure reported.
+    """
+    sigma = 0.002
+    net = synthetic_network(np.random.default_rng(3), n_points=14, n_images=4, noise=sigma)
+    options = BundleOptions(image_std=sigma)
+    res = adjust_bundle(net.problem, options)
+    assert res.converged and "relative decrease" in res.reason
+    layout, dense, _, _ = _dense_statistics(res, options)
+    np.testing.assert_allclose(res.redundancy[layout.order].ravel(), dense.redundancy, atol=1e-6)
+    np.testing.assert_allclose(res.standardized[layout.order].ravel(), dense.w, rtol=1e-5)
+
+
+def test_partitioned_statistics_equal_the_dense_solution():
+    """Q from Eq. 2.37-2.41 equals the inverse of the full normal matrix (small problem).
+
+    Iterated until no step lowers vTPv, so the statistics come from the normals at the estimate.
+    """
+    sigma = 0.002
+    net = synthetic_network(np.random.default_rng(3), n_points=14, n_images=4, noise=sigma)
+    options = BundleOptions(image_std=sigma, threshold=1e-15)
+    res = adjust_bundle(net.problem, options)
+    assert "relative decrease" not in res.reason
+    layout, dense, Q, keep = _dense_statistics(res, options)
+    C = layout.n_camera
     r_part = res.redundancy[layout.order].ravel()
     np.testing.assert_allclose(r_part, dense.redundancy, atol=1e-9)
     w_part = res.standardized[layout.order].ravel()
     np.testing.assert_allclose(w_part, dense.w, atol=1e-7)
-    Q = np.linalg.inv(A.T @ A)
     k = 5  # a free point (the first four are control)
     cols = [list(keep).index(C + 1 + 3 * k + j) for j in range(3)]
     np.testing.assert_allclose(

@@ -270,6 +270,8 @@ def _adjust(problem: BundleProblem, options: BundleOptions) -> BundleResult:
     converged = False
     reason = f"stopped after max_iterations = {options.max_iterations} solutions"
     blocks = _blocks(layout, state, lin)
+    # The undamped solution of ``blocks``, where one is at hand (for the statistics).
+    undamped: ReducedSolution | None = None
     first: ReducedSolution | None = _check_datum(layout, state, blocks, options)
     if first is None:  # ill-conditioned point blocks at the start: begin damped
         lam = 1e-4
@@ -280,6 +282,7 @@ def _adjust(problem: BundleProblem, options: BundleOptions) -> BundleResult:
         try:
             sol = first if first is not None else solve_reduced(blocks, lam)
             first = None
+            undamped = sol if lam == 0.0 else None
         except SingularBlock as exc:
             # A step made a block singular (the datum was checked at the provisional values):
             # damp it, as Levenberg-Marquardt does, rather than refuse.
@@ -297,18 +300,25 @@ def _adjust(problem: BundleProblem, options: BundleOptions) -> BundleResult:
         cost_trial = _cost(layout, trial, e_trial)
         if math.isfinite(cost_trial) and cost_trial < cost:
             decrease = (cost - cost_trial) / cost
-            undamped, lam_used = lam == 0.0, lam
+            undamped_step, lam_used = lam == 0.0, lam
             state, cost = trial, cost_trial
             history.append(cost)
             lam = lam / 10.0 if lam > 1e-7 else 0.0
             # Converged on an undamped step, or a lightly damped one (a point block that stays
             # singular keeps λ from reaching zero).
-            if (undamped or lam_used <= 1e-4) and decrease <= options.threshold:
+            if (undamped_step or lam_used <= 1e-4) and decrease <= options.threshold:
                 converged, reason = True, f"relative decrease of vTPv {decrease:.2g} <= threshold"
+                # The normals of the previous estimate serve the statistics: they differ from
+                # those of this one by the last correction, which moved vTPv by less than the
+                # threshold (the design matrix by far less than 1e-9 of itself).  The
+                # residuals are this estimate's.
+                e_w = e_trial
+                lin = _Linear(e_trial, lin.Jp, lin.Jc, lin.depth)
                 break
             e_w, lin = _residuals(layout, state, jacobian=True)
             assert lin is not None
             blocks = _blocks(layout, state, lin)
+            undamped = None
             continue
         if (
             lam == 0.0
@@ -321,14 +331,20 @@ def _adjust(problem: BundleProblem, options: BundleOptions) -> BundleResult:
         if lam > 1e12:
             reason = "no damped step lowers vTPv: the model or its provisional values are wrong"
             break
-    # Statistics belong to the returned estimate: linearise once more there.
-    e_w, lin = _residuals(layout, state, jacobian=options.covariance)
-    if lin is None:
-        lin = _Linear(e_w, np.empty((0, 2, 3)), np.empty((0, 2, 0)), np.empty(0))
-    else:
-        blocks = _blocks(layout, state, lin)
+    # ``lin`` and ``blocks`` are the linearisation at the returned estimate, or (after a last,
+    # converged step) at the one before it; ``e_w`` is the returned estimate's residuals.
     return _result(
-        layout, state, blocks, lin, problem, options, converged, reason, iterations, history
+        layout,
+        state,
+        blocks,
+        lin,
+        undamped,
+        problem,
+        options,
+        converged,
+        reason,
+        iterations,
+        history,
     )
 
 
@@ -337,6 +353,7 @@ def _result(
     state: State,
     blocks: NormalBlocks,
     lin: _Linear,
+    solved: ReducedSolution | None,
     problem: BundleProblem,
     options: BundleOptions,
     converged: bool,
@@ -353,7 +370,7 @@ def _result(
     prec: Precision | None = None
     if options.covariance:
         try:
-            sol = solve_reduced(blocks, 0.0)
+            sol = solved if solved is not None else solve_reduced(blocks, 0.0)
         except SingularBlock as exc:
             _check_datum(layout, state, blocks, options)
             # Only ill-conditioned point blocks: the estimates exist, their precision does not.

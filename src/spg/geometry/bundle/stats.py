@@ -98,43 +98,34 @@ def precision(
     Linv = solution.Linv
     Y = solution.Y
     pt = blocks.obs_point
-    Qpad = np.zeros((C + 1, C + 1))
-    Qpad[:C, :C] = Q_cc
     Q_pp = np.empty((M, 3, 3))
-    _, _, image_G = layout.image_order()
-    Q_img = Qpad[image_G[:, :, None], image_G[:, None, :]]  # (K, k, k)
-    hat = np.empty((n, 2))  # p·a·Q·aᵀ per coordinate
+    hat = _camera_terms(layout, Jc, Q_cc)  # p·a_c·Q_cc·a_cᵀ, then the point terms are added
     for lo, hi in point_chunks(M, C):
         a, b = blocks.ptr[lo], blocks.ptr[hi]
         Linv_c = Linv[lo:hi]
+        Jc_c, Jp_c = Jc[a:b], Jp[a:b]
+        local_pt = pt[a:b] - lo
         if C:
             Yd = dense_chunk(Y[a:b], blocks.G[a:b], pt[a:b], lo, hi, C)
             Z = Q_cc @ Yd
-            k3 = hi - lo
-            # inner_p = Y_pᵀ·Q_cc·Y_p, one 3×3 per point (batched over the chunk's points)
-            inner = np.matmul(
-                Yd.reshape(C, k3, 3).transpose(1, 2, 0), Z.reshape(C, k3, 3).transpose(1, 0, 2)
+            # Z_p on each observation's own camera-side rows (zero where no unknown).
+            Gc = blocks.G[a:b]
+            real = Gc < C
+            flat = np.where(real, Gc, 0)[:, :, None] * Z.shape[1] + (3 * local_pt)[:, None, None]
+            Zg = np.take(Z.ravel(), flat + np.arange(3))  # (n, k, 3)
+            Zg *= real[:, :, None]
+            # inner_p = Y_pᵀ·Q_cc·Y_p = Σ over the point's observations of Y_oᵀ·Z_p[G_o]: Y_p is
+            # the sum of the observations' blocks scattered to their rows.
+            inner = np.add.reduceat(
+                np.matmul(Y[a:b].transpose(0, 2, 1), Zg), blocks.ptr[lo:hi] - a, axis=0
             )
+            Qcp = -np.matmul(Zg, Linv_c[local_pt])
+            hat[a:b] += 2.0 * np.sum(np.matmul(Jc_c, Qcp) * Jp_c, axis=2)
         else:
-            Z = np.zeros((0, 3 * (hi - lo)))
             inner = np.zeros((hi - lo, 3, 3))
         inner[:, [0, 1, 2], [0, 1, 2]] += 1.0
         Q_pp[lo:hi] = np.matmul(Linv_c.transpose(0, 2, 1), np.matmul(inner, Linv_c))
-        # Observation terms.
-        Gc = blocks.G[a:b]
-        Jc_c, Jp_c = Jc[a:b], Jp[a:b]
-        local_pt = pt[a:b] - lo
-        Qcc_o = Q_img[layout.obs_image[a:b]]  # Q_cc on the observation's own rows
-        term = np.sum(np.matmul(Jc_c, Qcc_o) * Jc_c, axis=2)
-        if C:
-            cols = 3 * local_pt[:, None] + np.arange(3)[None, :]
-            real = Gc < C
-            Zg = Z[np.where(real, Gc, 0)[:, :, None], cols[:, None, :]]  # (n, k, 3)
-            Zg *= real[:, :, None]
-            Qcp = -np.matmul(Zg, Linv_c[local_pt])
-            term += 2.0 * np.sum(np.matmul(Jc_c, Qcp) * Jp_c, axis=2)
-        term += np.sum(np.matmul(Jp_c, Q_pp[lo:hi][local_pt]) * Jp_c, axis=2)
-        hat[a:b] = term
+        hat[a:b] += np.sum(np.matmul(Jp_c, Q_pp[lo:hi][local_pt]) * Jp_c, axis=2)
     fixed = layout.point_fixed
     Q_pp = np.where(fixed[:, :, None] | fixed[:, None, :], 0.0, Q_pp)
     redundancy = np.clip(1.0 - hat, 0.0, 1.0)
@@ -166,3 +157,27 @@ def precision(
     if sigma > 0 and math.isfinite(sigma):
         w[testable] = e_w[testable] / (sigma * np.sqrt(redundancy[testable]))
     return Precision(Q_cc, Q_pp, redundancy, w, prior, critical, test)
+
+
+def _camera_terms(layout: Layout, Jc: FloatArray, Q_cc: FloatArray) -> FloatArray:
+    """``p·a_c·Q_cc·a_cᵀ`` of every image coordinate, ``(N, 2)``: one product per image.
+
+    The observations of an image share their camera-side rows, so ``Q_cc`` on those rows is one
+    ``k × k`` matrix per image, applied to the image's stacked design-matrix rows at once.
+    """
+    n, _, k = Jc.shape
+    C = Q_cc.shape[0]
+    out = np.zeros((n, 2))
+    if C == 0 or n == 0:
+        return out
+    by_image, bounds, image_G = layout.image_order()
+    Qpad = np.zeros((C + 1, C + 1))
+    Qpad[:C, :C] = Q_cc
+    Q_img = Qpad[image_G[:, :, None], image_G[:, None, :]]  # (K, k, k)
+    Jc2 = Jc[by_image].reshape(-1, k)
+    term = np.empty(2 * n)
+    for j in range(len(image_G)):
+        J = Jc2[2 * bounds[j] : 2 * bounds[j + 1]]
+        term[2 * bounds[j] : 2 * bounds[j + 1]] = np.einsum("ij,ij->i", J @ Q_img[j], J)
+    out[by_image] = term.reshape(n, 2)
+    return out
