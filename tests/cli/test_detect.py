@@ -73,7 +73,8 @@ def test_detect_json_finds_the_rendered_targets(
     ]
     assert main([*args, "--json", "--overlay", str(overlay), "--binary", str(binary)]) == 0
     found = json.loads(capsys.readouterr().out)
-    assert found["threshold"] == 60 and found["method"] == "components" and found["refine"] == "none"
+    assert found["threshold"] == 60 and found["refine"] == "none"
+    assert found["method"] == "components"
     xy = np.array([[t["x"], t["y"]] for t in found["targets"]])
     truth = np.array([[t["x"], t["y"]] for t in report["targets"]])
     assert len(xy) == 6
