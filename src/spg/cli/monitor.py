@@ -21,20 +21,22 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.progress import BarColumn, Progress, TextColumn
 
 from spg.cli._operator import TerminalOperator
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import OperatorOption, announce, operator_name, warn_failed_daily_qa
 from spg.cli.app import app
-from spg.config import load_config
-from spg.devices.igtl import DEFAULT_PORT, IGTLServer, MonitoringStream
 from spg.errors import InputError
-from spg.formats.plan import read_plan
 
 if TYPE_CHECKING:  # the room and the workflow load SQLAlchemy, OpenCV …: only when it runs
+    from spg.devices.igtl import MonitoringStream
     from spg.workflow.monitoring.stage import MonitorStageResult
     from spg.workflow.positioning import PositioningResult
+
+
+#: OpenIGTLink's registered port, ``--igtl``'s default in the help: the same as
+#: ``spg.devices.igtl.DEFAULT_PORT``, which loads NumPy (``tests/cli/test_app.py`` checks).
+IGTL_PORT = 18944
 
 
 def _print(r: MonitorStageResult) -> None:
@@ -148,7 +150,7 @@ def monitor_command(
     json_output: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     igtl: Annotated[
         bool,
-        typer.Option("--igtl", help=f"Serve OpenIGTLink while monitoring (port {DEFAULT_PORT})."),
+        typer.Option("--igtl", help=f"Serve OpenIGTLink while monitoring (port {IGTL_PORT})."),
     ] = False,
     igtl_port: Annotated[
         int | None,
@@ -156,7 +158,12 @@ def monitor_command(
     ] = None,
 ) -> None:
     """Monitor the patient with the beam on until the dose, Ctrl-C or a movement (§8.5)."""
+    from rich.progress import BarColumn, Progress, TextColumn
+
     from spg.assembly.rooms import open_stage
+    from spg.config import load_config
+    from spg.devices.igtl import DEFAULT_PORT, IGTLServer, MonitoringStream
+    from spg.formats.plan import read_plan
     from spg.workflow.documents import monitor_stage_json
     from spg.workflow.monitoring.aids import SimulatedPatient
     from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings
@@ -223,7 +230,7 @@ def monitor_command(
                 TextColumn("monitoring"),
                 BarColumn(),
                 TextColumn("{task.completed} frames"),
-                console=err_console,
+                console=err_console.rich,
                 transient=True,
                 disable=json_output,
             ) as bar,
