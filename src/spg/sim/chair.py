@@ -453,6 +453,10 @@ class SimulatedChair:
         assert isinstance(status, StatusReport)
         self._next = status.last_seq + 1
         self._closed = False
+        # A move's DONE or FAIL that arrives with the reply to a query made meanwhile (another
+        # thread reading the position during the move), kept for the move's own wait.
+        self._events: list[ChairMessage] = []
+        self._events_lock = threading.Lock()
 
     def _take_seq(self) -> int:
         if self._closed:
@@ -462,11 +466,17 @@ class SimulatedChair:
 
     def _send(self, message: HostMessage) -> ChairMessage:
         replies = self.model.handle(message)
+        found = None
         for reply in replies:
             if reply.seq == message.seq and isinstance(
                 reply, Ack | Nak | PositionReport | StatusReport
             ):
-                return reply
+                found = reply
+            elif isinstance(reply, Done | Fail):
+                with self._events_lock:
+                    self._events.append(reply)
+        if found is not None:
+            return found
         raise DeviceFault(f"simulated chair: no reply to {message!r}")
 
     def _run(self, message: Move | Zero, what: str) -> ChairMoveResult:
@@ -478,7 +488,9 @@ class SimulatedChair:
             )
         waited = 0.0
         while True:
-            for event in self.model.poll():
+            with self._events_lock:
+                events, self._events = [*self._events, *self.model.poll()], []
+            for event in events:
                 if isinstance(event, Done) and event.seq == message.seq:
                     return ChairMoveResult(event.seq, event.axes, event.dropped_roll_deg)
                 if isinstance(event, Fail) and event.seq == message.seq:

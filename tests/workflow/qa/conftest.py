@@ -64,7 +64,9 @@ def calibrated_room(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def qa_bench(calibrated_room: Path, tmp_path: Path) -> Iterator[Callable[..., QABench]]:
     made: list[QABench] = []
 
-    def make(defects: Sequence[str] = (), *, fresh: bool = False) -> QABench:
+    def make(
+        defects: Sequence[str] = (), *, fresh: bool = False, time_scale: float = 50.0
+    ) -> QABench:
         directory = tmp_path / f"room{len(made)}"
         if fresh:
             directory.mkdir()
@@ -72,7 +74,7 @@ def qa_bench(calibrated_room: Path, tmp_path: Path) -> Iterator[Callable[..., QA
         else:
             shutil.copytree(calibrated_room, directory)
         config = load_config(directory / "room.toml")
-        sim = SimulatedRoom(config, seed=0)
+        sim = SimulatedRoom(config, seed=0, time_scale=time_scale)
         env = sim.qa_environment(defects)
         store = RecordStore.open(directory / "spg-records.sqlite")
         ctx = sim.context(store, directory / "spg-calibrations", operator="qa tester")

@@ -8,12 +8,14 @@ does what was asked in the simulated room.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
 
 from spg.geometry.frames import RigidTransform
+from spg.sim.qa import SLOW_RELAY_S
 from spg.workflow.context import NoSetup, SceneKind
 from spg.workflow.operator import Ask
 from spg.workflow.qa.environment import PlacedPhantom, QAEnvironment, RealTimeClock
@@ -109,14 +111,29 @@ def test_a_phantom_placed_off_the_isocentre_fails_static_localisation(qa_bench):
 
 
 def test_monthly_in_a_configured_room(qa_bench):
-    bench = qa_bench()
+    bench = qa_bench(time_scale=1.0)  # a real chair moves in real time
     physicist = _configured(bench, refuse={Ask.CONFIRM_QA_TRAJECTORY})
     before = bench.ctx.chair.position()
     run = bench.run(Frequency.MONTHLY, "dynamic-localisation", "beam-hold-latency")
     dynamic, latency = run.results
     assert dynamic.status == "not run" and "chair moves along the QA trajectory" in dynamic.detail
-    assert bench.ctx.chair.position() == before  # nothing moved without the confirmation
-    # The latency test needs the simulator's truth: it says which capability is missing.
-    assert latency.status == "failed"
-    assert "a phantom moved at a known speed with known truth" in latency.detail
     assert Ask.CONFIRM_QA_TRAJECTORY in physicist.asked
+    # The latency test asks for its own moves: the chair crosses the tolerance, timed by the
+    # chair's and the relay's read-backs.
+    assert Ask.CONFIRM_QA_CROSSINGS in physicist.asked
+    assert "crossing from the chair's read-back → relay read-back open" in latency.detail
+    speed = re.search(r"by the chair at ([0-9.]+) mm/s", latency.detail)
+    assert speed and float(speed[1]) == pytest.approx(20.0, rel=0.05)  # from the read-back
+    # Measured, and judged on it (the figure itself depends on the host's load: the simulated
+    # cameras render on the same cores).
+    assert latency.value is not None and latency.value > 0.0, latency.detail
+    assert latency.passed is (latency.value <= 100.0)
+    assert bench.ctx.chair.position() == before  # the chair brought the phantom back
+
+
+def test_a_slow_relay_fails_the_latency_in_a_configured_room(qa_bench):
+    bench = qa_bench(["slow-relay"], time_scale=1.0)
+    _configured(bench)
+    (latency,) = bench.run(Frequency.MONTHLY, "beam-hold-latency").results
+    assert latency.status == "failed" and latency.value is not None
+    assert latency.value > 1000 * SLOW_RELAY_S, latency.detail

@@ -33,7 +33,9 @@ from spg.workflow.calibration_check import check_calibrations
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
 from spg.workflow.monitoring.setup import PreparedMonitoring
 from spg.workflow.positioning import position_patient
+from spg.workflow.operator import Entry
 from spg.workflow.qa._measure import PhantomFix, locate_phantom
+from spg.workflow.qa.daily import place_phantom
 from spg.workflow.qa.environment import FaultBench, QAUnavailable
 from spg.workflow.qa.types import QAContext, QAResult
 from spg.workflow.references import identify_references
@@ -77,11 +79,16 @@ _TIMED = ("relay-read-back", "watchdog-expiry", "relay-simulator-killed")
 
 
 def end_to_end(qa: QAContext) -> QAResult:
-    """The hidden target's true distance from the isocentre after the full chain (mm)."""
+    """The hidden target's distance from the isocentre after the full chain (mm).
+
+    In the simulated room the truth gives it; in a configured room the physicist measures it
+    independently of SPG and enters it (:data:`~spg.workflow.operator.Entry.HIDDEN_TARGET_OFFSET`).
+    """
     name, tol = "end-to-end", qa.tolerances.end_to_end_mm
     ctx = qa.ctx
     try:
-        phantom = qa.env.phantom_for(name)
+        phantom = qa.env.placed_phantom_for(name)
+        truth = qa.env.phantom is not None
         plan = phantom.plan
         check = check_calibrations(ctx)
         if not check.passed:
@@ -91,6 +98,8 @@ def end_to_end(qa: QAContext) -> QAResult:
         system = run_system_check(ctx)
         if not system.passed:
             return QAResult.failed(name, tol, "mm", f"the system check failed: {system.reason}")
+        if not truth:
+            place_phantom(qa, "annual QA: end to end, SPG positions it by the full chain")
         phantom.seat()
         ident = identify_references(ctx, plan)
         if not ident.ok:
@@ -98,16 +107,31 @@ def end_to_end(qa: QAContext) -> QAResult:
         positioned = position_patient(ctx, plan, ident.confirm())
     except SPGError as exc:
         return QAResult.failed(name, tol, "mm", str(exc))
-    pose = phantom.true_beam_from_scan()
-    _, entry = plan.entry(positioned.entry_id)
-    tumour, entry_beam = pose.apply(np.vstack([plan.tumour_scan, entry]))
-    error = float(np.linalg.norm(tumour))
-    axis = entry_beam - tumour
-    angle = float(np.degrees(np.arccos(np.clip(axis[2] / np.linalg.norm(axis), -1.0, 1.0))))
     detail = (
         f"positioning run {positioned.run_id} {positioned.outcome.value} after "
-        f"{len(positioned.iterations)} determination(s); true entry-axis error {angle:.2f}°"
+        f"{len(positioned.iterations)} determination(s)"
     )
+    if truth:
+        pose = phantom.true_beam_from_scan()
+        _, entry = plan.entry(positioned.entry_id)
+        tumour, entry_beam = pose.apply(np.vstack([plan.tumour_scan, entry]))
+        error = float(np.linalg.norm(tumour))
+        axis = entry_beam - tumour
+        angle = float(np.degrees(np.arccos(np.clip(axis[2] / np.linalg.norm(axis), -1.0, 1.0))))
+        detail += f"; true entry-axis error {angle:.2f}°"
+    else:
+        if not positioned.aligned:  # nothing to measure: the chain itself failed
+            return QAResult.failed(name, tol, "mm", f"{detail}: {positioned.reason}")
+        offset = qa.enter(
+            Entry.HIDDEN_TARGET_OFFSET,
+            f"{detail}; measure it independently of SPG (film, portal or CBCT image, or the "
+            "phantom's mechanical readout)",
+        )
+        error = float(np.linalg.norm(offset))
+        detail += (
+            f"; measured offset ({offset[0]:.2f}, {offset[1]:.2f}, {offset[2]:.2f}) mm "
+            f"entered by {ctx.operator}"
+        )
     if not positioned.aligned:
         return QAResult(name, False, error, tol, "mm", f"{detail}: {positioned.reason}")
     return QAResult.judge(name, error, tol, "mm", detail)

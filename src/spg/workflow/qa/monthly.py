@@ -42,6 +42,7 @@ from spg.workflow.context import SceneKind, WorkflowContext
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
 from spg.workflow.operator import Ask
 from spg.workflow.qa._measure import PhantomFix, locate_phantom, track
+from spg.workflow.qa.crossings import chair_crossings
 from spg.workflow.qa.daily import mount_control_frame, place_phantom
 from spg.workflow.qa.environment import ChairKinematics, HoldWitness, MotionDrive
 from spg.workflow.qa.types import QAContext, QAResult
@@ -203,6 +204,8 @@ def beam_hold_latency(qa: QAContext) -> QAResult:
     """Worst time from the true crossing of the tolerance to the relay opening (ms)."""
     name, tol = "beam-hold-latency", qa.tolerances.latency_ms
     ctx = qa.ctx
+    if qa.env.motion is None and qa.env.chair is not None:
+        return chair_crossings(qa)  # a configured room: the chair crosses, read-backs time it
     try:
         motion = qa.env.motion_for(name)
         open_witness = qa.env.witness_for(name)

@@ -12,7 +12,7 @@ from typing import Any
 from spg.config.qa import NOT_RUN, QATolerances, qa_status
 from spg.errors import InputError, StageRefused
 from spg.workflow.context import WorkflowContext
-from spg.workflow.operator import Ask
+from spg.workflow.operator import Ask, Entry
 from spg.workflow.qa.environment import QAEnvironment, QANotRun
 
 __all__ = ["Frequency", "QAContext", "QAResult", "QARun", "QATest"]
@@ -117,6 +117,36 @@ class QAContext:
             self.ctx.confirm(question, detail)
         except StageRefused as exc:
             raise QANotRun(str(exc)) from None
+
+    def enter(self, entry: Entry, detail: str) -> tuple[float, ...]:
+        """The values the operator enters for ``entry``, recorded with who entered them.
+
+        Raises
+        ------
+        QANotRun
+            The operator interface cannot take values, or nothing was entered: no default.
+        InputError
+            The operator entered something other than ``entry.size`` finite numbers.
+        """
+        enter = getattr(self.ctx.asks, "enter", None)
+        if enter is None:
+            raise QANotRun(f"this operator interface cannot {entry.value}")
+        values = enter(entry, detail)
+        who = self.ctx.operator
+        if values is None:
+            self.ctx.record_action(f"asked: {entry.value}", {"detail": detail, "answer": None})
+            raise QANotRun(f"nothing was entered: {entry.value}")
+        numbers = tuple(float(v) for v in values)
+        if len(numbers) != entry.size or not all(math.isfinite(v) for v in numbers):
+            raise InputError(
+                f"{entry.value}: expected {entry.size} finite numbers, got {values!r}",
+                field="entry",
+            )
+        self.ctx.record_action(
+            f"entered: {entry.value}",
+            {"detail": detail, "values": list(numbers), "entered_by": who},
+        )
+        return numbers
 
 
 @dataclass(frozen=True)
