@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.table import Table
 
-from spg.cli._operator import TerminalOperator
+from spg.cli._operator import TerminalOperator, parse_numbers
 from spg.cli._options import CalibrationsOption, ConfigOption, DbOption, SeedOption, YesOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import announce, warn_failed_daily_qa
@@ -29,6 +29,7 @@ from spg.outputs import write_private_text
 # The room, the records and the tests load SQLAlchemy, OpenCV, matplotlib …: inside the commands.
 if TYPE_CHECKING:
     from spg.store import RecordStore
+    from spg.workflow.operator import Entry
     from spg.workflow.qa.types import Frequency, QARun, QATest
 
 #: The values of :class:`spg.workflow.qa.types.Frequency`, one command each (a test checks).
@@ -57,6 +58,13 @@ ReportOption = Annotated[
                  "directory.", file_okay=False),
 ]  # fmt: skip
 OperatorOption = Annotated[str, typer.Option("--operator", help="Who runs the QA (recorded).")]
+OffsetOption = Annotated[
+    str | None,
+    typer.Option("--measured-offset", help="End to end in a configured room: the hidden target's "
+                 "offset from the isocentre measured independently of SPG (film, portal or CBCT "
+                 "image), 'X Y Z' mm in the beam frame; recorded with --operator as who entered "
+                 "it. Without it the physicist is prompted on a terminal."),
+]  # fmt: skip
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
 
 
@@ -78,11 +86,13 @@ def _run(
     operator: str,
     json_output: bool,
     yes: bool = False,
+    measured_offset: str | None = None,
 ) -> None:
     from spg.assembly.rooms import open_stage
     from spg.workflow.qa.runner import run_qa
 
     room_config = load_config(config)
+    entries = _entries(measured_offset)
     with open_stage(
         room_config, db=db, calibrations=calibrations, seed=seed, operator=operator
     ) as stage:
@@ -90,7 +100,7 @@ def _run(
         if not room_config.simulated:
             # The physicist places the phantom, mounts the control frame and confirms the
             # chair's trajectory; in the simulated room the simulator does it.
-            stage.context.asks = TerminalOperator(yes=yes, simulated=False)
+            stage.context.asks = TerminalOperator(yes=yes, simulated=False, values=entries)
         store = stage.context.store
         announce(stage.notes)  # on standard error: the JSON on standard output stays clean
         if not json_output:
@@ -112,6 +122,18 @@ def _run(
         for path in written:
             console.print(f"report: {path}")
     raise typer.Exit(0 if run.passed else 1)
+
+
+def _entries(measured_offset: str | None) -> dict[Entry, tuple[float, ...]]:
+    from spg.workflow.operator import Entry
+
+    if measured_offset is None:
+        return {}
+    entry = Entry.HIDDEN_TARGET_OFFSET
+    try:
+        return {entry: parse_numbers(measured_offset, entry.size)}
+    except ValueError as exc:
+        raise InputError(str(exc), field="--measured-offset") from None
 
 
 def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path]:
@@ -161,11 +183,12 @@ def _command(frequency: str) -> None:
         operator: OperatorOption = "spg command line",
         json_output: JsonOption = False,
         yes: YesOption = False,
+        measured_offset: OffsetOption = None,
     ) -> None:
         from spg.workflow.qa.types import Frequency
 
         _run(Frequency(frequency), config, db, calibrations, seed, test, sim_defect, report,
-             operator, json_output, yes)  # fmt: skip
+             operator, json_output, yes, measured_offset)  # fmt: skip
 
     command.__doc__ = f"Run the {frequency} QA tests (spg qa list names them) and record the run."
     qa_app.command(frequency)(command)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 
 from spg.cli import main
+from spg.cli._operator import TerminalOperator, parse_numbers
+from spg.workflow.operator import Entry
 from tests.cli.test_records import pdf_text
 
 
@@ -75,6 +77,7 @@ def test_spg_qa_bad_input_is_one_line_and_exit_2(qa_bench, capsys):
         (["qa", "trend", "interlock", *db], "no stored result of QA test 'interlock'"),
         (["qa", "acknowledge", "99", *db, "--reason", "x"], "no record 99 in qa runs"),
         (["qa", "report", "1", *db, "--out", "r.doc"], "give a .txt, .html or .pdf file"),
+        (["qa", "annual", *db, "--measured-offset", "0.2 0.1"], "expected 3 finite numbers"),
     ]:
         code, _, err = _run(capsys, bench, *args)
         assert code == 2, args
@@ -87,3 +90,11 @@ def test_spg_qa_list(capsys):
     tests = json.loads(capsys.readouterr().out)["tests"]
     assert {t["frequency"] for t in tests} == {"daily", "monthly", "annual"}
     assert any(t["name"] == "beam-hold-latency" and t["source"] == "TG-142" for t in tests)
+
+
+def test_the_terminal_takes_a_measured_offset_from_its_option_never_a_default():
+    entry = Entry.HIDDEN_TARGET_OFFSET
+    given = TerminalOperator(yes=True, simulated=False, interactive=False,
+                             values={entry: parse_numbers("0.2, -0.1 0.4", 3)})  # fmt: skip
+    assert given.enter(entry, "") == (0.2, -0.1, 0.4)
+    assert TerminalOperator(yes=True, simulated=False, interactive=False).enter(entry, "") is None

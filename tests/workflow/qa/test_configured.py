@@ -17,9 +17,11 @@ import pytest
 from spg.geometry.frames import RigidTransform
 from spg.sim.qa import SLOW_RELAY_S
 from spg.workflow.context import NoSetup, SceneKind
-from spg.workflow.operator import Ask
-from spg.workflow.qa.environment import PlacedPhantom, QAEnvironment, RealTimeClock
-from spg.workflow.qa.types import Frequency
+from spg.workflow.operator import Ask, Entry, Unattended
+from spg.workflow.qa.environment import PlacedPhantom, QAEnvironment, QANotRun, RealTimeClock
+from spg.workflow.qa.types import Frequency, QAContext
+
+from .conftest import FAST
 
 
 @dataclass
@@ -29,6 +31,8 @@ class ScriptedPhysicist:
     sim: object
     refuse: frozenset[Ask] = frozenset()
     asked: list[Ask] = field(default_factory=list)
+    measurement_error_mm: tuple[float, float, float] | None = (0.0, 0.0, 0.0)
+    """What the independent measurement (film, CBCT) adds to the truth; None: enters nothing."""
 
     def ask(self, question: Ask, detail: str) -> bool:
         self.asked.append(question)
@@ -39,6 +43,16 @@ class ScriptedPhysicist:
         if scene is not None:
             self.sim.prepare(scene)  # type: ignore[attr-defined]
         return True
+
+    def enter(self, entry: Entry, detail: str) -> tuple[float, ...] | None:
+        """The hidden target's offset from the isocentre as an independent measurement gives
+        it (here: the simulator's truth, plus the scripted measurement error)."""
+        assert entry is Entry.HIDDEN_TARGET_OFFSET
+        if self.measurement_error_mm is None:
+            return None
+        sim = self.sim
+        tumour = sim.true_beam_from_scan().apply(sim.plan.tumour_scan[None])[0]  # type: ignore[attr-defined]
+        return tuple(float(v) for v in tumour + np.asarray(self.measurement_error_mm))
 
 
 def _configured(bench, refuse=(), offset_mm=(0.0, 0.0, 0.0)):
@@ -137,3 +151,34 @@ def test_a_slow_relay_fails_the_latency_in_a_configured_room(qa_bench):
     (latency,) = bench.run(Frequency.MONTHLY, "beam-hold-latency").results
     assert latency.status == "failed" and latency.value is not None
     assert latency.value > 1000 * SLOW_RELAY_S, latency.detail
+
+
+def test_end_to_end_in_a_configured_room_takes_the_physicists_measurement(qa_bench):
+    bench = qa_bench()
+    physicist = _configured(bench)
+    (e2e,) = bench.run(Frequency.ANNUAL, "end-to-end").results
+    assert e2e.passed and e2e.value is not None and e2e.value < 1.0, e2e.detail
+    assert "entered by qa tester" in e2e.detail and "aligned" in e2e.detail
+    assert Ask.PLACE_QA_PHANTOM in physicist.asked
+    (entered,) = [a for a in bench.store.operator_actions() if a.action.startswith("entered: ")]
+    assert entered.detail["entered_by"] == "qa tester"
+    assert np.linalg.norm(entered.detail["values"]) == pytest.approx(e2e.value)
+    # …and a measured 1.5 mm fails it (MPPG 9.a: 1 mm), whatever SPG believes.
+    physicist.measurement_error_mm = (1.5, 0.0, 0.0)
+    bench.ctx.chair.move_to_zero()  # the room as the next run finds it: chair home, phantom out
+    bench.sim.prepare(SceneKind.SYSTEM_CHECK)
+    (again,) = bench.run(Frequency.ANNUAL, "end-to-end").results
+    assert again.status == "failed" and again.value == pytest.approx(1.5, abs=0.3), again.detail
+
+
+def test_end_to_end_without_a_measurement_is_not_run(qa_bench):
+    bench = qa_bench()
+    qa = QAContext(bench.ctx, bench.env, FAST)
+    bench.ctx.asks = Unattended()  # --yes: nobody to enter a measurement
+    with pytest.raises(QANotRun, match="cannot enter the hidden target's measured offset"):
+        qa.enter(Entry.HIDDEN_TARGET_OFFSET, "")
+    physicist = ScriptedPhysicist(bench.sim, measurement_error_mm=None)
+    bench.ctx.asks = physicist
+    with pytest.raises(QANotRun, match="nothing was entered"):
+        qa.enter(Entry.HIDDEN_TARGET_OFFSET, "")
+    assert bench.store.operator_actions()[-1].detail["answer"] is None

@@ -32,8 +32,8 @@ from spg.geometry.camera import ProjectiveCamera
 from spg.workflow.calibration_check import check_calibrations
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
 from spg.workflow.monitoring.setup import PreparedMonitoring
-from spg.workflow.positioning import position_patient
 from spg.workflow.operator import Entry
+from spg.workflow.positioning import position_patient
 from spg.workflow.qa._measure import PhantomFix, locate_phantom
 from spg.workflow.qa.daily import place_phantom
 from spg.workflow.qa.environment import FaultBench, QAUnavailable
