@@ -9,15 +9,26 @@ does what was asked in the simulated room.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
 
+from spg.config import SimInterlockConfig
 from spg.geometry.frames import RigidTransform
+from spg.sim.camera_faults import (
+    CameraFault,
+    CameraFaultKind,
+    FaultyCameras,
+    TargetFault,
+    TargetFaultKind,
+)
 from spg.sim.qa import SLOW_RELAY_S
 from spg.workflow.context import NoSetup, SceneKind
 from spg.workflow.operator import Ask, Entry, Unattended
+from spg.workflow.qa import room_faults
 from spg.workflow.qa.environment import PlacedPhantom, QAEnvironment, QANotRun, RealTimeClock
 from spg.workflow.qa.types import Frequency, QAContext
 
@@ -31,6 +42,8 @@ class ScriptedPhysicist:
     sim: object
     refuse: frozenset[Ask] = frozenset()
     asked: list[Ask] = field(default_factory=list)
+    hands: dict[Ask, Callable[[str], None]] = field(default_factory=dict)
+    """What the physicist does in the room on a yes to a physical fault (or the restore)."""
     measurement_error_mm: tuple[float, float, float] | None = (0.0, 0.0, 0.0)
     """What the independent measurement (film, CBCT) adds to the truth; None: enters nothing."""
 
@@ -42,6 +55,11 @@ class ScriptedPhysicist:
                  Ask.PLACE_QA_PHANTOM: SceneKind.TREATMENT}.get(question)  # fmt: skip
         if scene is not None:
             self.sim.prepare(scene)  # type: ignore[attr-defined]
+        act = self.hands.get(question)
+        if act is not None and question is Ask.QA_RESTORE_ROOM:
+            act(detail)
+        elif act is not None:  # a moment after the permit came on
+            threading.Timer(0.4, act, (detail,)).start()
         return True
 
     def enter(self, entry: Entry, detail: str) -> tuple[float, ...] | None:
@@ -182,3 +200,73 @@ def test_end_to_end_without_a_measurement_is_not_run(qa_bench):
     with pytest.raises(QANotRun, match="nothing was entered"):
         qa.enter(Entry.HIDDEN_TARGET_OFFSET, "")
     assert bench.store.operator_actions()[-1].detail["answer"] is None
+
+
+def _hands(sim) -> dict[Ask, Callable[[str], None]]:
+    """The physical faults, made in the simulated room as a physicist makes them in a real one."""
+    cameras, rig = sim.cameras, sim.rig
+    source = rig.source
+
+    def lights(on: bool) -> None:
+        cameras.set_contents(replace(cameras.contents, ring_lights=on))
+
+    def cover(detail: str) -> None:  # a hand over the target named: no camera sees it
+        match = re.search(r"target (\w+)", detail)
+        assert match, detail
+        kind = TargetFaultKind.OCCLUDED
+        cameras.disturb(*(TargetFault(kind, c, match[1]) for c in cameras.cameras))
+
+    def unplug(_: str) -> None:
+        stop = CameraFault(CameraFaultKind.STOP, source.cameras[0], at_grab=0, grabs=10**6)
+        rig.source = FaultyCameras(source, [stop])
+
+    def restore(_: str) -> None:
+        rig.source = source
+        cameras.disturb()
+        lights(True)
+
+    lights(False)  # the simulator renders its lights-off backgrounds ahead
+    cameras.read()
+    lights(True)
+    return {
+        Ask.QA_LIGHTS_OFF: lambda _: lights(False),
+        Ask.QA_COVER_TARGET: cover,
+        Ask.QA_UNPLUG_CAMERA: unplug,
+        Ask.QA_RESTORE_ROOM: restore,
+    }
+
+
+def test_interlock_faults_in_a_configured_room(qa_bench, monkeypatch):
+    bench = qa_bench()
+    bench.sim.interlock_config = SimInterlockConfig(500.0, 500.0)  # room for a loaded host
+    physicist = _configured(bench)
+    physicist.hands = _hands(bench.sim)
+    monkeypatch.setattr(room_faults, "PHYSICAL_WINDOW_S", 5.0)  # the scripted hand acts at once
+    (faults,) = bench.run(Frequency.ANNUAL, "interlock-faults").results
+    total = len(room_faults.SOFTWARE_FAULTS) + len(room_faults.PHYSICAL_FAULTS)
+    assert faults.passed, faults.detail
+    assert f"{total} of {total} faults ended with the beam off" in faults.detail
+    for fault in (*room_faults.SOFTWARE_FAULTS, *room_faults.PHYSICAL_FAULTS):
+        assert f"{fault} pass (frame " in faults.detail
+    asked = [a for a in physicist.asked if a.name.startswith("QA_")]
+    assert asked == [Ask.QA_LIGHTS_OFF, Ask.QA_RESTORE_ROOM, Ask.QA_COVER_TARGET,
+                     Ask.QA_RESTORE_ROOM, Ask.QA_UNPLUG_CAMERA, Ask.QA_RESTORE_ROOM]  # fmt: skip
+    assert ("asked: unplug one camera once the beam permit is on", "yes") in _asked(bench)
+
+
+def test_a_fault_the_loop_does_not_catch_fails_the_configured_check(qa_bench, monkeypatch):
+    bench = qa_bench()
+    bench.sim.interlock_config = SimInterlockConfig(500.0, 500.0)
+    physicist = _configured(bench, refuse={Ask.QA_COVER_TARGET})
+    physicist.hands = {Ask.QA_UNPLUG_CAMERA: lambda _: None}  # said yes, never unplugged it
+    monkeypatch.setattr(room_faults, "SOFTWARE_FAULTS", ("frozen-frame",))
+    monkeypatch.setattr(room_faults, "PHYSICAL_WINDOW_S", 1.0)
+    monkeypatch.setattr(  # lights off: only the one fault
+        room_faults, "PHYSICAL_FAULTS",
+        {k: v for k, v in room_faults.PHYSICAL_FAULTS.items() if k != "lights-off"},
+    )  # fmt: skip
+    (faults,) = bench.run(Frequency.ANNUAL, "interlock-faults").results
+    assert faults.status == "failed" and faults.value == 2.0, faults.detail
+    assert "target-covered-by-hand: not run (the operator declined" in faults.detail
+    assert "camera-unplugged: not detected within 1 s" in faults.detail
+    assert "frozen-frame pass (frame 3" in faults.detail

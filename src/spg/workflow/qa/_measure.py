@@ -27,8 +27,16 @@ from spg.identify.predicted import identify_by_prediction
 from spg.room.plan import Plan
 from spg.workflow._capture import Capture, capture
 from spg.workflow.context import WorkflowContext
+from spg.workflow.monitoring.types import MonitoringReference
 
-__all__ = ["PhantomFix", "PhantomNotFound", "locate_phantom", "rotation_angle_deg", "track"]
+__all__ = [
+    "PhantomFix",
+    "PhantomNotFound",
+    "locate_phantom",
+    "monitoring_reference",
+    "rotation_angle_deg",
+    "track",
+]
 
 _MIN_TARGETS = 4
 
@@ -66,6 +74,21 @@ class PhantomFix:
     def target_beam_mm(self, plan: Plan) -> FloatArray:
         """The plan's tumour (the phantom's hidden target) where this fix puts it, mm."""
         return np.asarray(self.fit.apply(plan.tumour_scan[None])[0], dtype=np.float64)
+
+
+def monitoring_reference(fix: PhantomFix, plan: Plan, diameter_mm: float) -> MonitoringReference:
+    """The phantom monitored where ``fix`` found it: its targets, hidden target and entry point."""
+    _, entry = plan.entry()
+    moved = fix.fit.apply(np.vstack([plan.tumour_scan, entry]))
+    return MonitoringReference(
+        target_ids=fix.ids,
+        targets_beam_mm=fix.points_beam_mm,
+        tumour_beam_mm=moved[0],
+        entry_beam_mm=moved[1],
+        diameters_mm=diameter_mm,
+        seen=fix.seen,
+        plan_id="QA phantom",
+    )
 
 
 def rotation_angle_deg(R: FloatArray) -> float:

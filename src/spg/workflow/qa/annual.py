@@ -19,24 +19,19 @@
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Sequence
-from dataclasses import replace
-
 import numpy as np
 
-from spg.devices.deadline import DEFAULT_GRAB_DEADLINE_S
-from spg.devices.protocols import CameraRig, Frame, PermitState
-from spg.errors import DeviceFault, SPGError
-from spg.geometry.camera import ProjectiveCamera
+from spg.devices.protocols import PermitState
+from spg.errors import SPGError
 from spg.workflow.calibration_check import check_calibrations
-from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
-from spg.workflow.monitoring.setup import PreparedMonitoring
+from spg.workflow.monitoring.run import MonitoringSettings, run_monitoring
 from spg.workflow.operator import Entry
 from spg.workflow.positioning import position_patient
-from spg.workflow.qa._measure import PhantomFix, locate_phantom
+from spg.workflow.qa._measure import locate_phantom, monitoring_reference
 from spg.workflow.qa.daily import place_phantom
-from spg.workflow.qa.environment import FaultBench, QAUnavailable
+from spg.workflow.qa.environment import FaultBench
+from spg.workflow.qa.fault_rig import FaultyRig, judge_fault, one_camera_target
+from spg.workflow.qa.room_faults import room_interlock_faults
 from spg.workflow.qa.types import QAContext, QAResult
 from spg.workflow.references import identify_references
 from spg.workflow.system_check import run_system_check
@@ -60,18 +55,8 @@ FAULTS = (
     "watchdog-expiry",
     "relay-simulator-killed",
 )
-#: The faults the room's fault bench puts in below the rig's frame guard (its frame-fault kinds).
-_CAMERA_FAULTS = {
-    "dropped-frame": "drop",
-    "desynchronised-frame": "desync",
-    "missing-frame": "missing",
-}
-#: The faults of one target in one camera (the simulated cameras' target-fault kinds).
-_TARGET_FAULTS = {"target-occluded-in-one-camera": "occluded", "stray-reflection": "reflection"}
 _FAULT_AT_FRAME = 4
 _MAX_FRAMES = 60
-#: A camera read that hangs: past the loop's grab deadline (and any heartbeat), s.
-_HANG_S = DEFAULT_GRAB_DEADLINE_S + 0.3
 #: The faults that act through time rather than in one frame (the relay module's watchdog, the
 #: keeper's next refresh and read-back, every quarter of the heartbeat timeout — several frames
 #: at 30 Hz): the beam must be off before the run's end, not in the fault's frame.
@@ -137,74 +122,6 @@ def end_to_end(qa: QAContext) -> QAResult:
     return QAResult.judge(name, error, tol, "mm", detail)
 
 
-class _FaultyRig:
-    """The room's rig with one fault injected at a given frame (the QA fault bench's camera
-    side; the room's side through ``bench``, ``inject`` for a fault of the check's own).
-    """
-
-    def __init__(
-        self,
-        rig: CameraRig,
-        fault: str,
-        bench: FaultBench,
-        hang_s: float,
-        at: int,
-        *,
-        target: str = "",
-        inject: Callable[[], None] | None = None,
-    ) -> None:
-        self._rig = rig
-        self._fault = fault
-        self._bench = bench
-        self._hang_s = hang_s
-        self._at = at
-        self._target = target
-        self._inject = inject
-        self._count = 0
-        self._last: tuple[Frame, ...] = ()
-        self.cameras: Sequence[str] = tuple(getattr(rig, "cameras", ()))
-
-    def _before(self) -> tuple[Frame, ...] | None:
-        fault, bench = self._fault, self._bench
-        if fault == "camera-exception":
-            raise DeviceFault("QA fault bench: the camera driver raised")
-        if fault == "frozen-frame" and self._last:
-            return self._last
-        if fault == "targets-occluded":
-            bench.occlude(True)
-        elif fault == "lights-off":
-            bench.lights(False)
-        elif fault in _TARGET_FAULTS:
-            bench.disturb_target(_TARGET_FAULTS[fault], self._target)
-        elif fault in _CAMERA_FAULTS:
-            bench.camera_fault(_CAMERA_FAULTS[fault])
-        elif fault == "relay-read-back":
-            bench.relay_reads(False)
-        elif fault == "watchdog-expiry":
-            bench.relay_deaf(True)
-        if self._inject is not None:
-            self._inject()
-        return None
-
-    def grab(self) -> tuple[Frame, ...]:
-        self._count += 1
-        if self._count == self._at:
-            again = self._before()
-            if again is not None:
-                return again
-        frames = tuple(self._rig.grab())
-        if self._count == self._at:
-            if self._fault == "camera-hang":
-                time.sleep(self._hang_s)
-            if self._fault == "stale-frame":
-                frames = tuple(replace(f, timestamp_s=f.timestamp_s - 10.0) for f in frames)
-        self._last = frames
-        return frames
-
-    def close(self) -> None:
-        """The room's rig stays open."""
-
-
 def _heal(bench: FaultBench) -> None:
     """Every fault of the bench taken out again."""
     bench.relay_reads(None)
@@ -215,42 +132,12 @@ def _heal(bench: FaultBench) -> None:
     bench.occlude(False)
 
 
-def _one_camera_target(
-    reference: MonitoringReference,
-    cameras: Sequence[ProjectiveCamera],
-    thresholds: Sequence[int],
-    settings: MonitoringSettings,
-) -> str:
-    """A target monitored with a window of its own that the first camera sees."""
-    names = [f"camera {k + 1}" for k in range(len(cameras))]
-    prepared = PreparedMonitoring(cameras, names, reference, thresholds, settings)
-    row = {t: k for k, t in enumerate(reference.target_ids)}
-    seen = np.asarray(reference.seen)
-    for target in prepared.monitored_ids:
-        if seen[0, row[target]]:
-            return target
-    raise QAUnavailable("no monitored target is seen by the first camera")
-
-
-def _reference(fix: PhantomFix, qa: QAContext, diameter_mm: float) -> MonitoringReference:
-    plan = qa.env.phantom_for("interlock faults").plan
-    _, entry = plan.entry()
-    moved = fix.fit.apply(np.vstack([plan.tumour_scan, entry]))
-    return MonitoringReference(
-        target_ids=fix.ids,
-        targets_beam_mm=fix.points_beam_mm,
-        tumour_beam_mm=moved[0],
-        entry_beam_mm=moved[1],
-        diameters_mm=diameter_mm,
-        seen=fix.seen,
-        plan_id="QA phantom",
-    )
-
-
 def interlock_faults(qa: QAContext) -> QAResult:
     """How many injected faults did not end with the beam off (count; must be 0)."""
     name = "interlock-faults"
     ctx = qa.ctx
+    if qa.env.faults is None and qa.env.phantom is None and qa.env.placed_phantom is not None:
+        return room_interlock_faults(qa)  # a configured room: software faults, then physical
     try:
         bench = qa.env.faults_for(name)
         open_interlock = qa.env.interlock_for(name)
@@ -260,7 +147,7 @@ def interlock_faults(qa: QAContext) -> QAResult:
         fix = locate_phantom(ctx, phantom.plan, cameras)
     except SPGError as exc:
         return QAResult.failed(name, 0.0, "count", str(exc))
-    reference = _reference(fix, qa, phantom.target_diameter_mm)
+    reference = monitoring_reference(fix, phantom.plan, phantom.target_diameter_mm)
     settings = MonitoringSettings(
         tolerance_mm=qa.env.monitoring_tolerance_mm,
         frame_interval_s=qa.env.frame_interval_s,
@@ -276,7 +163,7 @@ def interlock_faults(qa: QAContext) -> QAResult:
         spawned = None
         interlock = None
         try:
-            target = _one_camera_target(reference, calibrated, thresholds, settings)
+            target = one_camera_target(reference, calibrated, thresholds, settings)
             inject = None
             if fault == "relay-simulator-killed":
                 spawned = bench.spawn_relay()
@@ -284,8 +171,8 @@ def interlock_faults(qa: QAContext) -> QAResult:
                 inject = spawned.kill
             else:
                 interlock = open_interlock()
-            rig = _FaultyRig(
-                ctx.rig, fault, bench, _HANG_S, _FAULT_AT_FRAME, target=target, inject=inject
+            rig = FaultyRig(
+                ctx.rig, fault, _FAULT_AT_FRAME, bench=bench, target=target, inject=inject
             )
             summary = run_monitoring(
                 rig,
@@ -299,23 +186,9 @@ def interlock_faults(qa: QAContext) -> QAResult:
             )
             relay_open = spawned.relay_open() if spawned is not None else bench.relay_open()
             off = interlock.state is not PermitState.ON and relay_open
-            held = summary.beam_off_frame
-            if summary.beam_on_frames == 0:
-                failures.append(f"{fault}: the permit was never raised ({summary.reason})")
-            elif not off:
-                failures.append(f"{fault}: the beam stayed on")
-            elif held is None:
-                failures.append(f"{fault}: not detected")
-            elif held < _FAULT_AT_FRAME - 1:
-                failures.append(
-                    f"{fault}: inconclusive, the beam was held at frame {held}, before the fault "
-                    f"was injected ({summary.reason})"
-                )
-            elif held > _FAULT_AT_FRAME and fault not in _TIMED:
-                failures.append(
-                    f"{fault}: held at frame {held}, more than one frame after the fault's frame "
-                    f"{_FAULT_AT_FRAME - 1} ({summary.reason})"
-                )
+            failure = judge_fault(fault, summary, off, _FAULT_AT_FRAME, timed=fault in _TIMED)
+            if failure is not None:
+                failures.append(failure)
             else:
                 passed.append(f"{fault} pass (frame {summary.beam_off_frame}: {summary.reason})")
         except SPGError as exc:

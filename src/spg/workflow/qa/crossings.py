@@ -33,10 +33,9 @@ from spg.errors import SPGError
 from spg.geometry.motion import PatientMotion
 from spg.geometry.validate import FloatArray
 from spg.room.chair import ChairAxes, beam_from_patient
-from spg.room.plan import Plan
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
 from spg.workflow.operator import Ask
-from spg.workflow.qa._measure import PhantomFix, locate_phantom
+from spg.workflow.qa._measure import PhantomFix, locate_phantom, monitoring_reference
 from spg.workflow.qa.daily import place_phantom
 from spg.workflow.qa.environment import ChairKinematics, CheckedInterlock
 from spg.workflow.qa.types import QAContext, QAResult
@@ -164,7 +163,7 @@ def chair_crossings(qa: QAContext) -> QAResult:
         f"{count} moves of {distance:g} mm and back along X, Y and Z at the chair's speed, "
         "with the beam permit on (no beam)",
     )
-    reference = _reference(fix, phantom.plan, phantom.target_diameter_mm)
+    reference = monitoring_reference(fix, phantom.plan, phantom.target_diameter_mm)
     points = np.vstack([fix.points_beam_mm, reference.tumour_beam_mm, reference.entry_beam_mm])
     axes = np.eye(3)
     phases = np.random.default_rng(14)
@@ -207,20 +206,6 @@ def _judge(results: list[_Crossing], tolerance_mm: float, tol: float, repeated: 
         detail += "; " + "; ".join(notes)
         return QAResult(_NAME, False, float(a.max()), tol, "ms", detail)
     return QAResult.judge(_NAME, float(a.max()), tol, "ms", detail)
-
-
-def _reference(fix: PhantomFix, plan: Plan, diameter_mm: float) -> MonitoringReference:
-    _, entry = plan.entry()
-    moved = fix.fit.apply(np.vstack([plan.tumour_scan, entry]))
-    return MonitoringReference(
-        target_ids=fix.ids,
-        targets_beam_mm=fix.points_beam_mm,
-        tumour_beam_mm=moved[0],
-        entry_beam_mm=moved[1],
-        diameters_mm=diameter_mm,
-        seen=fix.seen,
-        plan_id="QA phantom",
-    )
 
 
 def _one(
