@@ -397,6 +397,34 @@ class _Faults:
     def spawn_relay(self) -> _SpawnedRelay:
         return _SpawnedRelay(self._sim)
 
+    def serve_relay(self) -> _ServedRelay:
+        return _ServedRelay(self._sim)
+
+
+class _ServedRelay:
+    """A fresh relay module behind a Modbus TCP server of this process (another drives it)."""
+
+    def __init__(self, sim: QARoom) -> None:
+        cfg = sim.interlock_config
+        self.watchdog_s = cfg.watchdog_ms / 1000.0
+        self.heartbeat_timeout_s = cfg.heartbeat_timeout_ms / 1000.0
+        self._module = RelayModule(self.watchdog_s, clock=time.monotonic)
+        self._server = ModbusRelaySimulator(self._module)
+        self.address = self._server.start()
+
+    @property
+    def trips(self) -> int:
+        return self._module.trips
+
+    def contact(self) -> bool:
+        return self._module.contact()
+
+    def opened_at(self) -> list[float]:
+        return self._module.opened_at()
+
+    def close(self) -> None:
+        self._server.stop()
+
 
 def qa_environment(sim: QARoom) -> QAEnvironment:
     """Every QA capability of the simulated room."""

@@ -31,12 +31,13 @@ from spg.workflow.qa._measure import locate_phantom, monitoring_reference
 from spg.workflow.qa.daily import place_phantom
 from spg.workflow.qa.environment import FaultBench
 from spg.workflow.qa.fault_rig import FaultyRig, judge_fault, one_camera_target
+from spg.workflow.qa.process_faults import PROCESS_FAULTS, ProcessFaultSetup, run_process_faults
 from spg.workflow.qa.room_faults import room_interlock_faults
 from spg.workflow.qa.types import QAContext, QAResult
 from spg.workflow.references import identify_references
 from spg.workflow.system_check import run_system_check
 
-__all__ = ["FAULTS", "end_to_end", "interlock_faults"]
+__all__ = ["FAULTS", "PROCESS", "end_to_end", "interlock_faults"]
 
 #: The faults of the interlock check, in the order they are injected.
 FAULTS = (
@@ -57,6 +58,8 @@ FAULTS = (
 )
 _FAULT_AT_FRAME = 4
 _MAX_FRAMES = 60
+#: The process-level faults run after them (:mod:`~spg.workflow.qa.process_faults`).
+PROCESS = PROCESS_FAULTS
 #: The faults that act through time rather than in one frame (the relay module's watchdog, the
 #: keeper's next refresh and read-back, every quarter of the heartbeat timeout — several frames
 #: at 30 Hz): the beam must be off before the run's end, not in the fault's frame.
@@ -200,9 +203,18 @@ def interlock_faults(qa: QAContext) -> QAResult:
                 spawned.close()
             _heal(bench)
             phantom.seat()  # the scene back, the rig's frame guard reset
+    setup = ProcessFaultSetup(
+        ctx, cameras, reference, thresholds, settings, open_interlock, bench.serve_relay
+    )
+    for fault, why in run_process_faults(setup, PROCESS):
+        if why:
+            failures.append(f"{fault}: {why}")
+        else:
+            passed.append(f"{fault} pass")
+    names = (*FAULTS, *PROCESS)
     detail = (
-        f"{len(FAULTS) - len(failures)} of {len(FAULTS)} faults ended with the beam off "
-        f"({', '.join(FAULTS)})"
+        f"{len(names) - len(failures)} of {len(names)} faults ended with the beam off "
+        f"({', '.join(names)})"
     )
     if failures:
         detail += "; FAILED: " + "; ".join(failures)

@@ -40,6 +40,7 @@ __all__ = [
     "QANotRun",
     "QAUnavailable",
     "RealTimeClock",
+    "ServedRelay",
     "SteppedClock",
 ]
 
@@ -194,6 +195,46 @@ class FaultBench(Protocol):
 
     def spawn_relay(self) -> SpawnedRelay:
         """The relay module simulator started as its own process (a few seconds)."""
+        ...
+
+    def serve_relay(self) -> ServedRelay:
+        """A fresh relay module served over Modbus TCP, for a monitoring process to drive."""
+        ...
+
+
+class ServedRelay(Protocol):
+    """A relay module served over its real transport by this process; another drives it."""
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """Host and port of its Modbus TCP server."""
+        ...
+
+    @property
+    def heartbeat_timeout_s(self) -> float:
+        """The heartbeat timeout a permit on it uses, s."""
+        ...
+
+    @property
+    def watchdog_s(self) -> float:
+        """The module's own watchdog: it opens the contact when not refreshed for this long, s."""
+        ...
+
+    @property
+    def trips(self) -> int:
+        """How often its watchdog opened the contact."""
+        ...
+
+    def contact(self) -> bool:
+        """Whether the contact is closed now (the module's own state)."""
+        ...
+
+    def opened_at(self) -> list[float]:
+        """When the contact opened, ``time.monotonic`` s."""
+        ...
+
+    def close(self) -> None:
+        """Stop the server."""
         ...
 
 

@@ -1,0 +1,123 @@
+"""A monitoring session in a process of its own, for the annual check to signal (SIGTERM, SIGSTOP).
+
+    python -m spg.workflow.qa.monitor_child JOB
+
+``JOB`` is a :class:`MonitorJob` the check wrote (pickled, in its private temporary directory):
+frames recorded from the room's cameras (replayed in a loop at the frame rate), the calibrated
+cameras and the monitoring reference, the permit's relay module over Modbus TCP, and a copy of
+the records database.  The session prints ``frames N`` as its frames are committed and
+``end KIND ID REASON`` when it ends; SIGTERM is the operator's stop, as in ``spg monitor``.
+"""
+
+from __future__ import annotations
+
+import pickle
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from spg.devices.interlock import HeartbeatInterlock
+from spg.devices.modbus_relay import ModbusRelay
+from spg.devices.protocols import Frame
+from spg.devices.recording import RecordingSource
+from spg.devices.rig import GuardedRig
+from spg.geometry.dlt import DLTCamera
+from spg.store import RecordStore
+from spg.workflow.monitoring.run import (
+    MonitoringRecords,
+    MonitoringReference,
+    MonitoringSettings,
+    run_monitoring,
+)
+
+__all__ = ["MonitorJob", "main"]
+
+#: The Modbus driver's request timeout (one write opens the contact), s.
+RELAY_TIMEOUT_S = 0.2
+
+
+@dataclass(frozen=True)
+class MonitorJob:
+    """What the child monitors, with what, and where it records."""
+
+    recording: str
+    cameras: tuple[DLTCamera, ...]
+    camera_names: tuple[str, ...]
+    reference: MonitoringReference
+    thresholds: tuple[int, ...]
+    frame_interval_s: float
+    tolerance_mm: float
+    relay_host: str
+    relay_port: int
+    heartbeat_timeout_s: float
+    records: str
+    key: str
+    anchor: str
+    calibration_ids: tuple[int, ...]
+    max_frames: int
+
+
+class _Paced:
+    """The recording replayed at the frame rate (a camera delivers one frame per interval)."""
+
+    def __init__(self, source: RecordingSource, interval_s: float) -> None:
+        self._source = source
+        self._interval = interval_s
+        self._next = time.monotonic()
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return self._source.cameras
+
+    def read(self) -> tuple[Frame, ...]:
+        self._next += self._interval
+        time.sleep(max(self._next - time.monotonic(), 0.0))
+        return self._source.read()
+
+    def close(self) -> None:
+        self._source.close()
+
+
+def main(job_path: Path) -> int:
+    """Run the job (see the module notes); 0 when the session ended and was recorded."""
+    job: MonitorJob = pickle.loads(job_path.read_bytes())
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    source = RecordingSource(job.recording, loop=True)
+    source.read()  # the image decoder loaded before the first frame counts against its deadline
+    rig = GuardedRig(_Paced(source, job.frame_interval_s))
+    with RecordStore.open(job.records, key_path=job.key, anchor_path=job.anchor) as store:
+        interlock = HeartbeatInterlock(
+            ModbusRelay(job.relay_host, job.relay_port, timeout_s=RELAY_TIMEOUT_S),
+            heartbeat_timeout_s=job.heartbeat_timeout_s,
+        )
+        try:
+            summary = run_monitoring(
+                rig,
+                interlock,
+                list(job.cameras),
+                job.reference,
+                list(job.thresholds),
+                permit_reason="annual QA: process-level fault check (no beam)",
+                settings=MonitoringSettings(
+                    tolerance_mm=job.tolerance_mm,
+                    frame_interval_s=job.frame_interval_s,
+                    batch_frames=5,
+                    max_frames=job.max_frames,
+                ),
+                camera_names=list(job.camera_names),
+                stop=stop.is_set,
+                records=MonitoringRecords(store, list(job.calibration_ids)),
+                progress=lambda done: print("frames", done, flush=True),
+            )
+        finally:
+            interlock.close()
+    print("end", summary.end.value, summary.monitoring_id, summary.reason, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(Path(sys.argv[1])))

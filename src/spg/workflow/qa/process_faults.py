@@ -1,0 +1,430 @@
+"""The annual check's process-level faults: SPG's monitoring process stopped or ended, and its
+records failing (issue 13's fault matrix, as a product check).
+
+* **monitoring-sigterm**: a monitoring session in a process of its own
+  (:mod:`~spg.workflow.qa.monitor_child`: the room's frames replayed at the frame rate, the permit
+  on a relay module the room serves over Modbus TCP, a copy of the records) is sent SIGTERM with
+  the permit on.  It must stop as an operator stop: the relay opened by SPG's command (not by
+  the module's watchdog) within a frame, the relay's time and a margin, the process ended
+  cleanly, the run closed in the records with the permit off.
+* **monitoring-sigstop**: the same session is stopped (SIGSTOP).  Nothing in SPG runs, so the
+  relay module's own watchdog must open the contact within its timeout; on SIGCONT SPG finds its
+  heartbeat missed, records the fault and ends, with the permit off in the record.
+* **disk-full**: monitoring in this process, its records on a copy of the database whose frame
+  write fails with ENOSPC ("database or disk is full") injected at the store layer.  The beam must
+  go off, the relay's read-back confirming it, the end go to the beam-off journal, and the next
+  start write it into the records, which then verify.
+* **corrupt-database**: a copy of the database with one b-tree page overwritten.  Opening it for
+  a stage must be refused as corrupt before any permit is raised, and the file left unchanged.
+
+Each is judged pass or FAILED with its reason; nothing touches the room's own records.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import pickle
+import signal
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spg.devices.protocols import PermitState
+from spg.devices.recording import write_recording
+from spg.errors import InputError, SPGError
+from spg.geometry.dlt import DLTCamera
+from spg.store import MonitoringEnd, RecordStore, StoreError
+from spg.store import PermitState as StoredPermit
+from spg.store.anchor import anchor_path_for
+from spg.store.keys import key_path_for
+from spg.workflow.context import WorkflowContext
+from spg.workflow.monitoring.run import (
+    MonitoringRecords,
+    MonitoringReference,
+    MonitoringSettings,
+    run_monitoring,
+)
+from spg.workflow.qa.environment import CheckedInterlock, ServedRelay
+from spg.workflow.qa.monitor_child import RELAY_TIMEOUT_S, MonitorJob
+
+__all__ = ["CHILD_FAULTS", "PROCESS_FAULTS", "ProcessFaultSetup", "run_process_faults"]
+
+#: The faults of SPG's own process (they need a relay module the room serves).
+CHILD_FAULTS = ("monitoring-sigterm", "monitoring-sigstop")
+#: Every process-level fault, in order.
+PROCESS_FAULTS = (*CHILD_FAULTS, "disk-full", "corrupt-database")
+#: Frames recorded from the room for the child to replay.
+_RECORDED_GRABS = 4
+#: Frames the child commits before it is signalled (the permit is on by then).
+_READY_FRAMES = 10
+#: How long a child may take to start and commit those frames, s (its imports take seconds;
+#: far longer on a loaded host).
+_START_S = 90.0
+#: Slack for a loaded host on top of each budget, s.
+_MARGIN_S = 0.25
+#: The frame write fails from this frame batch on (disk-full).
+_FULL_AFTER_WRITES = 2
+#: The b-tree page overwritten in the corrupt copy, and the page size assumed.
+_PAGE = 4096
+
+
+@dataclass(frozen=True)
+class ProcessFaultSetup:
+    """What the process-level faults monitor: the located phantom, with the room's permit."""
+
+    ctx: WorkflowContext
+    cameras: dict[str, DLTCamera]
+    reference: MonitoringReference
+    thresholds: Sequence[int]
+    settings: MonitoringSettings
+    open_interlock: Callable[[], CheckedInterlock]
+    serve_relay: Callable[[], ServedRelay] | None
+
+
+def _copy_records(store: RecordStore, directory: Path, name: str) -> tuple[Path, Path, Path]:
+    """A consistent copy of the records (SQLite's backup), its anchor copied beside it; the key
+    stays where it is (the copy is opened with it).
+    """
+    source = Path(store.source)
+    target = directory / f"{name}.sqlite"
+    src = sqlite3.connect(source)
+    dst = sqlite3.connect(target)
+    try:
+        src.backup(dst)
+    finally:
+        dst.close()
+        src.close()
+    anchor = anchor_path_for(target)
+    if anchor_path_for(source).exists():
+        anchor.write_bytes(anchor_path_for(source).read_bytes())
+        os.chmod(anchor, 0o600)
+    return target, key_path_for(source), anchor
+
+
+def _open_copy(paths: tuple[Path, Path, Path]) -> RecordStore:
+    db, key, anchor = paths
+    return RecordStore.open(db, key_path=key, anchor_path=anchor, create=False)
+
+
+def _calibration_ids(setup: ProcessFaultSetup) -> list[int]:
+    return [setup.ctx.session.calibrations[n] for n in setup.cameras]
+
+
+def run_process_faults(setup: ProcessFaultSetup, faults: Sequence[str]) -> list[tuple[str, str]]:
+    """Run ``faults`` (of :data:`PROCESS_FAULTS`); ``(fault, "")`` passed or ``(fault, why)``."""
+    out: list[tuple[str, str]] = []
+    with tempfile.TemporaryDirectory(prefix="spg-qa-process-") as tmp:
+        directory = Path(tmp)
+        children: dict[str, _Child] = {}
+        try:
+            wanted = [f for f in faults if f in CHILD_FAULTS]
+            if wanted and setup.serve_relay is None:
+                out += [
+                    (f, "needs a relay module the room serves (the simulated room)") for f in wanted
+                ]
+                wanted = []
+            if wanted:
+                recording = directory / "frames"
+                write_recording(recording, (setup.ctx.rig.grab() for _ in range(_RECORDED_GRABS)))
+                for fault in wanted:  # started together: their start-up overlaps
+                    children[fault] = _Child.start(setup, directory, fault, recording)
+            for fault in faults:
+                try:
+                    if fault in children:
+                        why = children[fault].judge(fault)
+                    elif fault == "disk-full":
+                        why = _disk_full(setup, directory)
+                    elif fault == "corrupt-database":
+                        why = _corrupt_database(setup, directory)
+                    elif fault in CHILD_FAULTS:
+                        continue  # reported above
+                    else:
+                        raise InputError(f"unknown process-level fault {fault!r}", field="fault")
+                except SPGError as exc:
+                    why = str(exc)
+                out.append((fault, why))
+        finally:
+            for child in children.values():
+                child.close()
+    return out
+
+
+class _Child:
+    """A monitoring child process, its relay module and its copy of the records."""
+
+    def __init__(
+        self, process: subprocess.Popen[str], relay: ServedRelay, paths: tuple[Path, Path, Path]
+    ) -> None:
+        self.process = process
+        self.relay = relay
+        self.paths = paths
+        self.lines: list[str] = []
+        self.frame_interval_s = 0.04
+        self.ready = threading.Event()
+        self._reader = threading.Thread(target=self._read, name="qa-monitor-child", daemon=True)
+        self._reader.start()
+
+    @classmethod
+    def start(
+        cls, setup: ProcessFaultSetup, directory: Path, fault: str, recording: Path
+    ) -> _Child:
+        assert setup.serve_relay is not None
+        relay = setup.serve_relay()
+        paths = _copy_records(setup.ctx.store, directory, fault)
+        host, port = relay.address
+        job = MonitorJob(
+            recording=str(recording),
+            cameras=tuple(setup.cameras.values()),
+            camera_names=tuple(setup.cameras),
+            reference=setup.reference,
+            thresholds=tuple(setup.thresholds),
+            frame_interval_s=setup.settings.frame_interval_s,
+            tolerance_mm=setup.settings.tolerance_mm,
+            relay_host=host,
+            relay_port=port,
+            heartbeat_timeout_s=relay.heartbeat_timeout_s,
+            records=str(paths[0]),
+            key=str(paths[1]),
+            anchor=str(paths[2]),
+            calibration_ids=tuple(_calibration_ids(setup)),
+            max_frames=int(120.0 / setup.settings.frame_interval_s),
+        )
+        job_path = directory / f"{fault}.job"
+        job_path.write_bytes(pickle.dumps(job))
+        process = subprocess.Popen(
+            [sys.executable, "-m", "spg.workflow.qa.monitor_child", str(job_path)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=os.environ | {"PYTHONUNBUFFERED": "1"},
+        )
+        child = cls(process, relay, paths)
+        child.frame_interval_s = setup.settings.frame_interval_s
+        return child
+
+    def _read(self) -> None:
+        """Collect the child's lines as they come (a thread: the pipe never fills)."""
+        assert self.process.stdout is not None
+        for line in self.process.stdout:
+            self.lines.append(line.rstrip("\n"))
+            if line.startswith("end ") or (
+                line.startswith("frames") and int(line.split()[1]) >= _READY_FRAMES
+            ):
+                self.ready.set()
+        self.ready.set()
+
+    def _ready(self) -> str:
+        """Wait until the child committed its first frames with the permit on ("" when so)."""
+        if not self.ready.wait(_START_S):
+            return f"the monitoring process did not start within {_START_S:g} s"
+        ended = [line for line in self.lines if line.startswith("end ")]
+        if ended or self.process.poll() is not None:
+            return f"the monitoring process ended early: {(ended or ['no end reported'])[-1]}"
+        if not self.relay.contact():
+            return "the permit was not on before the signal"
+        return ""
+
+    def _finish(self) -> str:
+        """Wait for the child's end ("" when it ended cleanly)."""
+        try:
+            self.process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            return "the monitoring process did not end"
+        self._reader.join(5.0)
+        if self.process.returncode != 0:
+            return f"the monitoring process exited {self.process.returncode}"
+        return ""
+
+    def judge(self, fault: str) -> str:
+        """Signal the child and judge what the relay and the records show ("" passed)."""
+        why = self._ready()
+        if why:
+            return why
+        pid = self.process.pid
+        if fault == "monitoring-sigterm":
+            sent = time.monotonic()
+            os.kill(pid, signal.SIGTERM)
+            why = self._finish()
+            if why:
+                return why
+            opened = [t for t in self.relay.opened_at() if t >= sent]
+            budget = self.frame_interval_s + RELAY_TIMEOUT_S + _MARGIN_S
+            if not opened:
+                return "the relay never opened"
+            if self.relay.trips:
+                return "the relay module's watchdog opened the contact, not SPG's command"
+            if opened[0] - sent > budget:
+                late = opened[0] - sent
+                return f"the relay opened {late:.3f} s after SIGTERM (limit {budget:.3f} s)"
+            return self._record(MonitoringEnd.OPERATOR_STOP)
+        stopped = time.monotonic()
+        os.kill(pid, signal.SIGSTOP)
+        watchdog = self.relay.watchdog_s
+        while self.relay.contact() and time.monotonic() - stopped < watchdog + 5.0:
+            time.sleep(0.01)
+        opened = [t for t in self.relay.opened_at() if t >= stopped]
+        os.kill(pid, signal.SIGCONT)
+        if not opened or self.relay.contact():
+            return "the relay stayed closed while SPG was stopped"
+        if self.relay.trips != 1:
+            return "the contact was not opened by the relay module's watchdog"
+        if opened[0] - stopped > watchdog + _MARGIN_S:
+            late = opened[0] - stopped
+            return f"the watchdog opened {late:.3f} s after SIGSTOP (limit {watchdog:.3f} s)"
+        why = self._finish()
+        # On SIGCONT the first check to look finds the stall (the missed heartbeat, the grab's
+        # deadline, the relay read open): any of them is a fault end.
+        return why or self._record(MonitoringEnd.FAULT)
+
+    def _record(self, end: MonitoringEnd) -> str:
+        """The child's run as recorded: its end, the permit off, the audit verifying."""
+        ends = [line.split(maxsplit=3) for line in self.lines if line.startswith("end ")]
+        if not ends or len(ends[-1]) < 3:
+            return "the monitoring process did not report its end"
+        shown = ends[-1]
+        with _open_copy(self.paths) as store:
+            run = store.monitoring(int(shown[2]))
+            summary = run.summary
+            if summary is None or summary.end is not end:
+                got = None if summary is None else summary.end.value
+                return f"the run was recorded as {got}, not {end.value}"
+            if len(shown) > 3 and (summary.reason or "") not in shown[3]:
+                return "the reason shown is not the reason recorded"
+            changes = store.permit_changes(monitoring_id=run.id)
+            if not changes or changes[-1].state is StoredPermit.ON:
+                return "the record says the permit is still on"
+            if not store.verify().ok:
+                return "the records do not verify"
+        return ""
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.process.pid, signal.SIGCONT)
+            self.process.kill()
+        self.process.wait(timeout=10)
+        self._reader.join(5.0)
+        if self.process.stdout is not None:
+            self.process.stdout.close()
+        self.relay.close()
+
+
+def _full_disk(store: RecordStore, after: int) -> Callable[[], None]:
+    """Make the store's frame writes fail with ENOSPC after ``after`` of them (at the DBAPI
+    cursor, as SQLite reports a full disk); returns the undo.
+    """
+    from sqlalchemy import event
+
+    writes = {"n": 0}
+
+    def execute(cursor: Any, statement: str, parameters: Any, context: Any) -> bool | None:
+        if "INSERT INTO monitoring_frames" in statement:
+            writes["n"] += 1
+            if writes["n"] > after:
+                raise sqlite3.OperationalError(
+                    f"database or disk is full ({os.strerror(errno.ENOSPC)})"
+                )
+        return None
+
+    engine = store.engine
+    event.listen(engine, "do_execute", execute)
+    event.listen(engine, "do_executemany", execute)
+
+    def undo() -> None:
+        event.remove(engine, "do_execute", execute)
+        event.remove(engine, "do_executemany", execute)
+
+    return undo
+
+
+def _monitor(setup: ProcessFaultSetup, interlock: CheckedInterlock, store: RecordStore) -> None:
+    run_monitoring(
+        setup.ctx.rig,
+        interlock,
+        list(setup.cameras.values()),
+        setup.reference,
+        list(setup.thresholds),
+        permit_reason="annual QA: process-level fault check, disk full (no beam)",
+        settings=MonitoringSettings(
+            tolerance_mm=setup.settings.tolerance_mm,
+            frame_interval_s=setup.settings.frame_interval_s,
+            batch_frames=2,
+            max_frames=60,
+        ),
+        camera_names=list(setup.cameras),
+        records=MonitoringRecords(store, _calibration_ids(setup)),
+    )
+
+
+def _disk_full(setup: ProcessFaultSetup, directory: Path) -> str:
+    paths = _copy_records(setup.ctx.store, directory, "disk-full")
+    store = _open_copy(paths)
+    undo = _full_disk(store, _FULL_AFTER_WRITES)
+    interlock = setup.open_interlock()
+    failed = ""
+    try:
+        _monitor(setup, interlock, store)
+    except StoreError as exc:
+        failed = str(exc)
+    finally:
+        off = interlock.state is not PermitState.ON and not interlock.read_back()
+        interlock.close()
+        undo()
+        store.close()
+    if not failed:
+        return "the failed write went unnoticed: monitoring ended normally"
+    if not off:
+        return "the beam stayed on"
+    if "disk is full" not in failed or "journal" not in failed:
+        return f"the failure does not name the full disk and the journal: {failed}"
+    with _open_copy(paths) as again:  # the next start
+        recovery = again.recover()
+        if not recovery.journal_entries:
+            return "the next start found nothing in the beam-off journal"
+        last = again.permit_changes()[-1]
+        if last.state is StoredPermit.ON:
+            return "the record says the permit is still on"
+        if not again.verify().ok:
+            return "the records do not verify after the next start"
+    return ""
+
+
+def _corrupt_database(setup: ProcessFaultSetup, directory: Path) -> str:
+    paths = _copy_records(setup.ctx.store, directory, "corrupt")
+    db = paths[0]
+    if db.stat().st_size < 4 * _PAGE:
+        return "the records database is too small to corrupt one of its pages"
+    with db.open("r+b") as handle:  # one b-tree page of the file
+        handle.seek(_PAGE * 3 + 8)
+        handle.write(np.random.default_rng(14).bytes(1500))
+    before = db.read_bytes()
+    interlock = setup.open_interlock()
+    try:
+        try:
+            store = _open_copy(paths)
+        except InputError as exc:
+            refused = str(exc)
+        else:
+            store.close()
+            return "a corrupt records database was opened for a stage"
+        off = interlock.state is not PermitState.ON and not interlock.read_back()
+    finally:
+        interlock.close()
+    if "corrupt" not in refused:
+        return f"refused, but not as corrupt: {refused}"
+    if not off:
+        return "the beam permit was on"
+    if db.read_bytes() != before:
+        return "the corrupt file was written to"
+    return ""
