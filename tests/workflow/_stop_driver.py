@@ -8,13 +8,14 @@ SIGSTOP (driven by test_fault_matrix.py as a subprocess).
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
+from spg.devices.rig import GuardedRig
 from spg.store import RecordStore
 from spg.workflow.monitoring.run import MonitoringRecords, MonitoringSettings, run_monitoring
+from spg.workflow.qa.monitor_child import Paced
 from tests.workflow.fault_bench import HEARTBEAT_S, RELAY_S, calibrations
 from tests.workflow.test_monitoring_scene import (
     INTERVAL_S,
@@ -24,24 +25,8 @@ from tests.workflow.test_monitoring_scene import (
     rig,
 )
 
-
-class _Paced:
-    """The synthetic rig at the frame rate (the synthetic source runs in virtual time)."""
-
-    def __init__(self) -> None:
-        self._rig, _ = rig(cameras=CAMERAS)
-        self.cameras = self._rig.cameras
-        self._next = time.monotonic()
-
-    def grab(self):  # type: ignore[no-untyped-def]
-        self._next += INTERVAL_S
-        time.sleep(max(self._next - time.monotonic(), 0.0))
-        return self._rig.grab()
-
-    def close(self) -> None:
-        self._rig.close()
-
-
+#: The synthetic cameras (the synthetic source is paced at the frame rate by the product's
+#: :class:`~spg.workflow.qa.monitor_child.Paced`, as the annual QA check's monitoring child is).
 CAMERAS = make_cameras()
 
 
@@ -51,7 +36,7 @@ def main(path: Path, host: str, port: int) -> None:
             ModbusRelay(host, port, timeout_s=RELAY_S), heartbeat_timeout_s=HEARTBEAT_S
         )
         summary = run_monitoring(
-            _Paced(),
+            GuardedRig(Paced(rig(cameras=CAMERAS)[1], INTERVAL_S)),
             interlock,
             CAMERAS,
             reference(),

@@ -23,7 +23,7 @@ from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.protocols import Frame
 from spg.devices.recording import RecordingSource
-from spg.devices.rig import GuardedRig
+from spg.devices.rig import FrameSource, GuardedRig
 from spg.geometry.dlt import DLTCamera
 from spg.store import RecordStore
 from spg.workflow.monitoring.run import (
@@ -33,7 +33,7 @@ from spg.workflow.monitoring.run import (
     run_monitoring,
 )
 
-__all__ = ["MonitorJob", "main"]
+__all__ = ["MonitorJob", "Paced", "main"]
 
 #: The Modbus driver's request timeout (one write opens the contact), s.
 RELAY_TIMEOUT_S = 0.2
@@ -60,24 +60,29 @@ class MonitorJob:
     max_frames: int
 
 
-class _Paced:
-    """The recording replayed at the frame rate (a camera delivers one frame per interval)."""
+class Paced:
+    """A frame source read at the frame rate (a camera delivers one frame per interval): a
+    recording, or a synthetic source that runs in virtual time.
+    """
 
-    def __init__(self, source: RecordingSource, interval_s: float) -> None:
+    def __init__(self, source: FrameSource, interval_s: float) -> None:
         self._source = source
         self._interval = interval_s
         self._next = time.monotonic()
 
     @property
     def cameras(self) -> tuple[str, ...]:
+        """The source's cameras."""
         return self._source.cameras
 
     def read(self) -> tuple[Frame, ...]:
+        """The source's next grab, one frame interval after the last."""
         self._next += self._interval
         time.sleep(max(self._next - time.monotonic(), 0.0))
         return self._source.read()
 
     def close(self) -> None:
+        """Close the source."""
         self._source.close()
 
 
@@ -88,7 +93,7 @@ def main(job_path: Path) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     source = RecordingSource(job.recording, loop=True)
     source.read()  # the image decoder loaded before the first frame counts against its deadline
-    rig = GuardedRig(_Paced(source, job.frame_interval_s))
+    rig = GuardedRig(Paced(source, job.frame_interval_s))
     with RecordStore.open(job.records, key_path=job.key, anchor_path=job.anchor) as store:
         interlock = HeartbeatInterlock(
             ModbusRelay(job.relay_host, job.relay_port, timeout_s=RELAY_TIMEOUT_S),
