@@ -243,11 +243,14 @@ def test_interlock_faults_in_a_configured_room(qa_bench, monkeypatch):
     physicist.hands = _hands(bench.sim)
     monkeypatch.setattr(room_faults, "PHYSICAL_WINDOW_S", 5.0)  # the scripted hand acts at once
     (faults,) = bench.run(Frequency.ANNUAL, "interlock-faults").results
-    total = len(room_faults.SOFTWARE_FAULTS) + len(room_faults.PHYSICAL_FAULTS)
+    total = sum(map(len, (room_faults.SOFTWARE_FAULTS, room_faults.PHYSICAL_FAULTS,
+                          room_faults.RECORD_FAULTS)))  # fmt: skip
     assert faults.passed, faults.detail
     assert f"{total} of {total} faults ended with the beam off" in faults.detail
     for fault in (*room_faults.SOFTWARE_FAULTS, *room_faults.PHYSICAL_FAULTS):
         assert f"{fault} pass (frame " in faults.detail
+    for fault in room_faults.RECORD_FAULTS:
+        assert f"{fault} pass" in faults.detail
     asked = [a for a in physicist.asked if a.name.startswith("QA_")]
     assert asked == [Ask.QA_LIGHTS_OFF, Ask.QA_RESTORE_ROOM, Ask.QA_COVER_TARGET,
                      Ask.QA_RESTORE_ROOM, Ask.QA_UNPLUG_CAMERA, Ask.QA_RESTORE_ROOM]  # fmt: skip
@@ -260,6 +263,7 @@ def test_a_fault_the_loop_does_not_catch_fails_the_configured_check(qa_bench, mo
     physicist = _configured(bench, refuse={Ask.QA_COVER_TARGET})
     physicist.hands = {Ask.QA_UNPLUG_CAMERA: lambda _: None}  # said yes, never unplugged it
     monkeypatch.setattr(room_faults, "SOFTWARE_FAULTS", ("frozen-frame",))
+    monkeypatch.setattr(room_faults, "RECORD_FAULTS", ())
     monkeypatch.setattr(room_faults, "PHYSICAL_WINDOW_S", 1.0)
     monkeypatch.setattr(  # lights off: only the one fault
         room_faults, "PHYSICAL_FAULTS",

@@ -117,6 +117,12 @@ def _open_copy(paths: tuple[Path, Path, Path]) -> RecordStore:
     return RecordStore.open(db, key_path=key, anchor_path=anchor, create=False)
 
 
+def _interval(setup: ProcessFaultSetup) -> float:
+    """The cameras' frame interval, s (the room's; 25 Hz where the settings leave it open)."""
+    interval = setup.settings.frame_interval_s
+    return 0.04 if interval is None else float(interval)
+
+
 def _calibration_ids(setup: ProcessFaultSetup) -> list[int]:
     return [setup.ctx.session.calibrations[n] for n in setup.cameras]
 
@@ -189,7 +195,7 @@ class _Child:
             camera_names=tuple(setup.cameras),
             reference=setup.reference,
             thresholds=tuple(setup.thresholds),
-            frame_interval_s=setup.settings.frame_interval_s,
+            frame_interval_s=_interval(setup),
             tolerance_mm=setup.settings.tolerance_mm,
             relay_host=host,
             relay_port=port,
@@ -198,7 +204,7 @@ class _Child:
             key=str(paths[1]),
             anchor=str(paths[2]),
             calibration_ids=tuple(_calibration_ids(setup)),
-            max_frames=int(120.0 / setup.settings.frame_interval_s),
+            max_frames=int(120.0 / _interval(setup)),
         )
         job_path = directory / f"{fault}.job"
         job_path.write_bytes(pickle.dumps(job))
@@ -210,7 +216,7 @@ class _Child:
             env=os.environ | {"PYTHONUNBUFFERED": "1"},
         )
         child = cls(process, relay, paths)
-        child.frame_interval_s = setup.settings.frame_interval_s
+        child.frame_interval_s = _interval(setup)
         return child
 
     def _read(self) -> None:
@@ -358,7 +364,7 @@ def _monitor(setup: ProcessFaultSetup, interlock: CheckedInterlock, store: Recor
         permit_reason="annual QA: process-level fault check, disk full (no beam)",
         settings=MonitoringSettings(
             tolerance_mm=setup.settings.tolerance_mm,
-            frame_interval_s=setup.settings.frame_interval_s,
+            frame_interval_s=_interval(setup),
             batch_frames=2,
             max_frames=60,
         ),

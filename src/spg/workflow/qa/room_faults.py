@@ -9,8 +9,9 @@ from the permit.  The faults only a person can make (:data:`PHYSICAL_FAULTS`: th
 switched off, a target covered by hand, a camera unplugged) are prompted one by one through the
 operator interface while the permit is on; each is judged from what the loop saw — a hold of the
 kind that fault must cause, within :data:`PHYSICAL_WINDOW_S` — and the physicist is asked to
-restore the room before the next.  Every fault must end with the beam off and the relay's
-read-back confirming the contact open.
+restore the room before the next.  Then the records' faults run on copies of the room's
+database (:data:`RECORD_FAULTS`, :mod:`~spg.workflow.qa.process_faults`).  Every fault must end
+with the beam off and the relay's read-back confirming the contact open.
 """
 
 from __future__ import annotations
@@ -32,9 +33,16 @@ from spg.workflow.qa.fault_rig import (
     judge_fault,
     one_camera_target,
 )
+from spg.workflow.qa.process_faults import ProcessFaultSetup, run_process_faults
 from spg.workflow.qa.types import QAContext, QAResult
 
-__all__ = ["PHYSICAL_FAULTS", "PHYSICAL_WINDOW_S", "SOFTWARE_FAULTS", "room_interlock_faults"]
+__all__ = [
+    "PHYSICAL_FAULTS",
+    "PHYSICAL_WINDOW_S",
+    "RECORD_FAULTS",
+    "SOFTWARE_FAULTS",
+    "room_interlock_faults",
+]
 
 _NAME = "interlock-faults"
 #: The faults software injects between the room's devices and the loop, in order.
@@ -74,6 +82,9 @@ PHYSICAL_FAULTS = {
         Ask.QA_UNPLUG_CAMERA, frozenset({Fault.FRAME_FAULT, Fault.EXCEPTION, Fault.LATE_FRAME})
     ),
 }
+#: The process-level faults of the records, run on copies of the room's database (SIGTERM and
+#: SIGSTOP of a monitoring process need a relay module the check serves: the simulated room's).
+RECORD_FAULTS = ("disk-full", "corrupt-database")
 #: How long the check waits, with the permit on, for a physical fault to be caught, s.
 PHYSICAL_WINDOW_S = 30.0
 _FAULT_AT_FRAME = 4
@@ -178,8 +189,16 @@ def room_interlock_faults(qa: QAContext) -> QAResult:
             qa.ask(Ask.QA_RESTORE_ROOM, f"after {fault}, before the next fault")
         except QANotRun:
             restored = False
-    total = len(SOFTWARE_FAULTS) + len(PHYSICAL_FAULTS)
-    names = (*SOFTWARE_FAULTS, *PHYSICAL_FAULTS)
+    setup = ProcessFaultSetup(
+        ctx, cameras, reference, thresholds, settings(_MAX_FRAMES), open_interlock, None
+    )
+    for fault, why in run_process_faults(setup, RECORD_FAULTS):
+        if why:
+            failures.append(f"{fault}: {why}")
+        else:
+            passed.append(f"{fault} pass")
+    names = (*SOFTWARE_FAULTS, *PHYSICAL_FAULTS, *RECORD_FAULTS)
+    total = len(names)
     detail = (
         f"{total - len(failures)} of {total} faults ended with the beam off, the relay's "
         f"read-back confirming it ({', '.join(names)}; the physical ones prompted)"
