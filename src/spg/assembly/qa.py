@@ -1,11 +1,12 @@
 """A configured room's QA capabilities (docs/QA.md: the tests of a configured room).
 
 Part of the composition root.  A room with real devices offers its QA tests what it really has:
-the permit relay (the daily interlock test), the QA phantom of ``[qa] phantom_plan`` that the
-physicist places at the isocentre when asked (static localisation), and — with the chair's speeds
-in ``[qa]`` — the chair moving in real time along the known trajectory (dynamic localisation).
-Tests that need a simulator's truth (the beam-hold latency's true crossing and the relay's own
-record, the fault bench, the phantom's position after the chair moved it) say so.
+the permit relay (the daily interlock test, the latency test's relay read-back, the fault
+check), the QA phantom of ``[qa] phantom_plan`` that the physicist places at the isocentre when
+asked, and — with the chair's speeds in ``[qa]`` — the chair moving in real time (dynamic
+localisation, and the latency test's crossings timed by its read-back).  The fault check injects
+its software faults around the room's rig and prompts for the physical ones; the end-to-end test
+takes the physicist's independent measurement (docs/QA.md, "A configured room").
 """
 
 from __future__ import annotations

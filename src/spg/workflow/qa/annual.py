@@ -12,9 +12,12 @@
   stray reflection touching a target, a relay read-back mismatch, the relay module deaf to
   refreshes (its watchdog expires), and the relay module's simulator process killed (the only
   one that starts a process: a few seconds).  Every one must end with the permit off and the
-  relay contact really open.  The faults that need SPG itself to die or stop (SIGKILL,
-  SIGSTOP, SIGTERM) or its records to fail (disk full, database locked or corrupt) cannot be
-  injected into the running check; the test suite covers them (docs/RELIABILITY.md).
+  relay contact really open.  Then the process-level faults
+  (:mod:`~spg.workflow.qa.process_faults`): SIGTERM and SIGSTOP of a monitoring process, a full
+  disk, a corrupt database.  In a configured room the check is
+  :mod:`~spg.workflow.qa.room_faults` (software faults, then physical ones, prompted).
+* In a configured room the end-to-end test's error is the physicist's measurement, independent
+  of SPG, entered through the operator interface (no default: without it, not run).
 """
 
 from __future__ import annotations

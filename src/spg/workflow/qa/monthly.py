@@ -13,7 +13,9 @@
   relay on its real transport) and moved through the treatment tolerance at known speeds.  The
   latency is the relay's own time stamp of its contact opening minus the true instant of the
   crossing from the simulator's truth: both sides measured, nothing assumed.  Median, p99 and
-  worst are reported; the worst must be within ``latency_ms``.
+  worst are reported; the worst must be within ``latency_ms``.  In a configured room the chair
+  makes the crossings and both instants come from the chair's and the relay's read-backs
+  (:mod:`~spg.workflow.qa.crossings`).
 * **Camera stability** (TG-147 "camera drift"): each camera is resected afresh on the control
   frame (a new DLT, Eq. 2.50) and its view of the isocentre compared with its accepted
   calibration's; the image shift is converted to the smallest displacement at the isocentre
