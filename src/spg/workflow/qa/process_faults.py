@@ -366,7 +366,7 @@ def _monitor(setup: ProcessFaultSetup, interlock: CheckedInterlock, store: Recor
             tolerance_mm=setup.settings.tolerance_mm,
             frame_interval_s=_interval(setup),
             batch_frames=2,
-            max_frames=60,
+            max_frames=30,
         ),
         camera_names=list(setup.cameras),
         records=MonitoringRecords(store, _calibration_ids(setup)),
