@@ -31,6 +31,7 @@ def test_unattended_answers_yes() -> None:
         Ask.CONFIRM_IDENTIFICATION,
         Ask.CONFIRM_MOVE,
         Ask.CONFIRM_QA_TRAJECTORY,
+        Ask.CONFIRM_QA_CROSSINGS,
     }
 
 

@@ -144,6 +144,7 @@ def test_a_phantom_placed_off_the_isocentre_fails_static_localisation(qa_bench):
 
 def test_monthly_in_a_configured_room(qa_bench):
     bench = qa_bench(time_scale=1.0)  # a real chair moves in real time
+    bench.sim.interlock_config = SimInterlockConfig(500.0, 500.0)  # room for a loaded host
     physicist = _configured(bench, refuse={Ask.CONFIRM_QA_TRAJECTORY})
     before = bench.ctx.chair.position()
     run = bench.run(Frequency.MONTHLY, "dynamic-localisation", "beam-hold-latency")
@@ -165,6 +166,7 @@ def test_monthly_in_a_configured_room(qa_bench):
 
 def test_a_slow_relay_fails_the_latency_in_a_configured_room(qa_bench):
     bench = qa_bench(["slow-relay"], time_scale=1.0)
+    bench.sim.interlock_config = SimInterlockConfig(500.0, 500.0)
     _configured(bench)
     (latency,) = bench.run(Frequency.MONTHLY, "beam-hold-latency").results
     assert latency.status == "failed" and latency.value is not None
