@@ -4,14 +4,18 @@ loads a command module only when its command runs.
 Command modules stay thin: they parse arguments, call one library or workflow function and render
 the result (a readable report, or one JSON object with ``--json``). :data:`COMMANDS` names the
 module of each command with its one-line help, so ``spg --help`` lists every command without
-importing any of them, and ``spg CMD`` imports only ``CMD``'s module. A command module imports
-only light modules at module level (typer, rich, NumPy, :mod:`spg.config`, :mod:`spg.errors`,
-option types); the heavy libraries its work needs (SQLAlchemy and Alembic through the records,
-OpenCV and SciPy through the images and the room, matplotlib and Pillow for a plot, pydicom,
-FastAPI and uvicorn) are imported inside the command function that uses them, and only on the
-path that needs them (matplotlib only when a plot is asked for). Type names for signatures come
-from ``TYPE_CHECKING`` imports. So ``spg CMD --help`` starts as fast as ``spg --help``;
-``tests/cli/test_app.py`` fails when the help of any command or subcommand loads one of them.
+importing any of them, and ``spg CMD`` imports only ``CMD``'s module and builds only ``CMD``'s
+Click command (:func:`_build`). A command module imports at its top only light modules (typer,
+:mod:`spg.cli._options`, :mod:`spg.cli._render`, :mod:`spg.errors`, the enums and constants its
+options name); rich tables and progress bars, NumPy, the workflow and everything heavy its work
+needs (SQLAlchemy and Alembic through the records, OpenCV and SciPy through the images and the
+room, matplotlib and Pillow for a plot, pydicom, FastAPI and uvicorn) are imported inside the
+function that uses them, and only on the path that needs them (matplotlib only when a plot is
+asked for). Type names for signatures come from ``TYPE_CHECKING`` imports. The help is Click's
+plain layout (``rich_markup_mode=None``: Typer's rich help loads rich.markdown) and option values
+are converted by :mod:`spg.cli._coerce` (Typer's own conversion loads pydantic). So
+``spg CMD --help`` starts as fast as ``spg --help``; ``tests/cli/test_app.py`` fails when the help
+of any command or subcommand loads one of them, rich or pydantic.
 A new command is registered on :data:`app` in its module *and* listed in :data:`COMMANDS`
 (``tests/cli/test_app.py`` checks that the two agree).
 """
@@ -19,14 +23,14 @@ A new command is registered on :data:`app` in its module *and* listed in :data:`
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version
-from typing import Annotated, Any, get_args
+from typing import Annotated, Any
 
 import typer
 import typer.main
 from typer import _click
-from typer.core import TyperGroup, TyperOption
+from typer.core import TyperGroup
 
+from spg.cli import _coerce
 from spg.errors import InputError
 
 __all__ = ["COMMANDS", "LazyCommandGroup", "app", "spg_version"]
@@ -34,28 +38,17 @@ __all__ = ["COMMANDS", "LazyCommandGroup", "app", "spg_version"]
 
 def spg_version() -> str:
     """The installed version of SPG (distribution ``spg-positioning``)."""
+    from importlib.metadata import PackageNotFoundError, version  # only for --version
+
     try:
         return version("spg-positioning")
     except PackageNotFoundError:  # pragma: no cover - running from an uninstalled tree
         return "unknown"
 
 
-# Typer's help shows every option's type, flags included ("--yes <bool>", as if it took a
-# value) and a pair as "<float,float>..." (as if commas separated repeated values).  Show no
-# type for a flag and one placeholder per value of a tuple: "--pixel-scale <float> <float>".
-_typer_display = TyperOption.display_type_rich
-
-
-def _display_type(self: TyperOption, ctx: _click.Context) -> str | None:
-    if self.metavar is None and self.is_flag:
-        return None
-    descriptor = self.type_descriptor
-    if self.metavar is None and descriptor.is_tuple:
-        return " ".join(f"<{self._bare_type(a)}>" for a in get_args(descriptor.annotation))
-    return _typer_display(self, ctx)
-
-
-TyperOption.display_type_rich = _display_type  # type: ignore[method-assign]
+# Values are converted without pydantic where they are plain (``_coerce``): Typer's adapters
+# would import it for the first option any command parses.
+_coerce.install()
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate-room": (
@@ -163,11 +156,10 @@ class LazyCommandGroup(TyperGroup):
 
     def _load(self, cmd_name: str, module: str) -> Any:
         importlib.import_module(module)
-        built = typer.main.get_command(app)
-        if not isinstance(built, TyperGroup) or cmd_name not in built.commands:
+        command = _build(cmd_name)
+        if command is None:
             msg = f"{module} does not register the command {cmd_name!r} that spg.cli.app names"
             raise RuntimeError(msg)
-        command = built.commands[cmd_name]
         self.commands[cmd_name] = command
         return command
 
@@ -200,7 +192,35 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    # Click's plain help and usage errors: Typer's rich panels import rich.markdown (markdown-it,
+    # pygments), longer than NumPy takes to import, for every --help and usage error.
+    rich_markup_mode=None,
 )
+
+
+def _build(cmd_name: str) -> Any:
+    """The Click command or group registered on :data:`app` as ``cmd_name``, or None.
+
+    Only that command is built (as ``typer.main.get_command(app)`` would build it, with the root's
+    settings): building every registered one costs a command's start the others' options.
+    """
+    for info in app.registered_commands:
+        name = info.name or typer.main.get_command_name(getattr(info.callback, "__name__", ""))
+        if name == cmd_name:
+            return typer.main.get_command_from_info(
+                info,
+                pretty_exceptions_short=app.pretty_exceptions_short,
+                rich_markup_mode=app.rich_markup_mode,
+            )
+    for group in app.registered_groups:
+        if group.name == cmd_name:
+            return typer.main.get_group_from_info(
+                group,
+                pretty_exceptions_short=app.pretty_exceptions_short,
+                suggest_commands=app.suggest_commands,
+                rich_markup_mode=app.rich_markup_mode,
+            )
+    return None
 
 
 def _print_version(value: bool) -> None:

@@ -15,16 +15,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.table import Table
 
 from spg.cli._operator import TerminalOperator, parse_numbers
 from spg.cli._options import CalibrationsOption, ConfigOption, DbOption, SeedOption, YesOption
 from spg.cli._render import console, emit_json, err_console
 from spg.cli._stage import announce, warn_failed_daily_qa
 from spg.cli.app import app
-from spg.config import load_config
 from spg.errors import InputError
-from spg.outputs import write_private_text
 
 # The room, the records and the tests load SQLAlchemy, OpenCV, matplotlib …: inside the commands.
 if TYPE_CHECKING:
@@ -89,6 +86,7 @@ def _run(
     measured_offset: str | None = None,
 ) -> None:
     from spg.assembly.rooms import open_stage
+    from spg.config import load_config
     from spg.workflow.qa.runner import run_qa
 
     room_config = load_config(config)
@@ -137,6 +135,7 @@ def _entries(measured_offset: str | None) -> dict[Entry, tuple[float, ...]]:
 
 
 def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path]:
+    from spg.outputs import write_private_text
     from spg.report.qa import qa_html_report, qa_pdf_report, qa_text_report
 
     directory.mkdir(parents=True, exist_ok=True)
@@ -151,6 +150,8 @@ def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path
 
 
 def _print(run: QARun) -> None:
+    from rich.table import Table
+
     table = Table(title=f"{run.frequency.value} QA, run {run.run_id} ({run.room})")
     for column in ("test", "value", "tolerance", "unit", "result", "detail"):
         table.add_column(column)
@@ -201,6 +202,8 @@ for _frequency in FREQUENCIES:
 @qa_app.command("list")
 def list_command(json_output: JsonOption = False) -> None:
     """List the QA tests with their frequency and source."""
+    from rich.table import Table
+
     from spg.workflow.qa.runner import TESTS
 
     if json_output:
@@ -232,6 +235,8 @@ def trend_command(
     json_output: JsonOption = False,
 ) -> None:
     """A test's values over its runs, against the tolerance band."""
+    from rich.table import Table
+
     from spg.store import RecordStore
     from spg.workflow.qa.runner import find_test
 
@@ -298,6 +303,7 @@ def report_command(
     db: DbOption = None,
 ) -> None:
     """Write a QA run's report as text, HTML or PDF."""
+    from spg.outputs import write_private_text
     from spg.report.qa import qa_html_report, qa_pdf_report, qa_text_report
     from spg.store import RecordStore
 
