@@ -13,7 +13,9 @@
   relay on its real transport) and moved through the treatment tolerance at known speeds.  The
   latency is the relay's own time stamp of its contact opening minus the true instant of the
   crossing from the simulator's truth: both sides measured, nothing assumed.  Median, p99 and
-  worst are reported; the worst must be within ``latency_ms``.
+  worst are reported; the worst must be within ``latency_ms``.  In a configured room the chair
+  makes the crossings and both instants come from the chair's and the relay's read-backs
+  (:mod:`~spg.workflow.qa.crossings`).
 * **Camera stability** (TG-147 "camera drift"): each camera is resected afresh on the control
   frame (a new DLT, Eq. 2.50) and its view of the isocentre compared with its accepted
   calibration's; the image shift is converted to the smallest displacement at the isocentre
@@ -42,6 +44,7 @@ from spg.workflow.context import SceneKind, WorkflowContext
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
 from spg.workflow.operator import Ask
 from spg.workflow.qa._measure import PhantomFix, locate_phantom, track
+from spg.workflow.qa.crossings import chair_crossings
 from spg.workflow.qa.daily import mount_control_frame, place_phantom
 from spg.workflow.qa.environment import ChairKinematics, HoldWitness, MotionDrive
 from spg.workflow.qa.types import QAContext, QAResult
@@ -203,6 +206,8 @@ def beam_hold_latency(qa: QAContext) -> QAResult:
     """Worst time from the true crossing of the tolerance to the relay opening (ms)."""
     name, tol = "beam-hold-latency", qa.tolerances.latency_ms
     ctx = qa.ctx
+    if qa.env.motion is None and qa.env.chair is not None:
+        return chair_crossings(qa)  # a configured room: the chair crosses, read-backs time it
     try:
         motion = qa.env.motion_for(name)
         open_witness = qa.env.witness_for(name)
