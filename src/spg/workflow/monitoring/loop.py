@@ -15,6 +15,7 @@ import numpy as np
 
 from spg.devices.protocols import CameraRig, Interlock, PermitState
 from spg.errors import DeviceFault, InputError
+from spg.imaging.window_mass import WindowMass
 from spg.store import StoreError
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
@@ -22,7 +23,9 @@ from spg.workflow.monitoring.messages import (
     beyond,
     describe_exception,
     inconsistency,
+    mass_change,
     moved,
+    stamp_not_after,
     window_fault,
 )
 from spg.workflow.monitoring.publish import FramePublisher
@@ -107,6 +110,14 @@ class MonitoringLoop:
         self._failed_target = -1
         self._failed_ray = -1
         self._detail = ""
+        # Each window's mass against the baseline of the ray-consistency check (same frames).
+        self._mass = WindowMass(
+            np.isin(np.arange(len(prepared.centring.rays)), prepared.targets.ray_slots),
+            settings.consistency_baseline_frames,
+            settings.consistency_gate_sigma,
+            settings.consistency_mass_floor,
+        )
+        self._by_mass = False
         # Outcome.
         self.end: MonitoringEnd | None = None
         self.reason = ""
@@ -145,17 +156,12 @@ class MonitoringLoop:
         if last is not None and number <= last:
             self._detail = f"frame {number} is not newer than frame {last}"
             return Fault.FRAME_FAULT
-        late_after_s = self._late_after_s
-        if (
-            late_after_s is not None
-            and self._last_timestamp_s is not None
-            and stamp - self._last_timestamp_s > late_after_s
-        ):
-            self._detail = (
-                f"frame {number} came {1e3 * (stamp - self._last_timestamp_s):.1f} ms after the "
-                f"previous one (limit {1e3 * late_after_s:.1f} ms)"
-            )
-            return Fault.LATE_FRAME
+        # The frame's own time first (valid, then on the frame clock), then against the previous
+        # frame's: each fault is held in the frame that carries it, with its own reason (a stamp
+        # set back would otherwise pass, and the next, honest frame be "late" after it).
+        if not math.isfinite(stamp):
+            self._detail = f"frame {number} has no valid capture time ({stamp!r})"
+            return Fault.FRAME_FAULT
         max_age_s = self._max_age_s
         if max_age_s is not None and self.frame_clock is not None:
             age = self.frame_clock() - stamp
@@ -168,6 +174,18 @@ class MonitoringLoop:
                     else f"frame {number} was captured {-1e3 * age:.1f} ms after the frame "
                     f"clock's present (limit {1e3 * max_age_s:.1f} ms): the frame clock stopped "
                     "or is not the clock of the capture times"
+                )
+                return Fault.LATE_FRAME
+        previous = self._last_timestamp_s
+        if previous is not None:
+            if not previous < stamp:
+                self._detail = stamp_not_after(number, last, stamp, previous)
+                return Fault.FRAME_FAULT
+            late_after_s = self._late_after_s
+            if late_after_s is not None and stamp - previous > late_after_s:
+                self._detail = (
+                    f"frame {number} came {1e3 * (stamp - previous):.1f} ms after the "
+                    f"previous one (limit {1e3 * late_after_s:.1f} ms)"
                 )
                 return Fault.LATE_FRAME
         self._last_frame_number = number
@@ -195,11 +213,17 @@ class MonitoringLoop:
         if not entry <= self._tolerance_mm:
             return Fault.ENTRY_MOVED
         consistency = prepared.consistency
+        s0 = prepared.centring.sums[:, 0]
         if consistency.ready:
+            # The mass first: it names the disturbed camera even where two rays cannot.
+            if not self._mass.consistent(s0):
+                self._by_mass = True
+                return Fault.RAY_INCONSISTENT
             if not consistency.consistent(targets.residual):
                 return Fault.RAY_INCONSISTENT
         else:
             consistency.add(targets.residual)
+            self._mass.add(s0)
         return None
 
     def _first_failure(self) -> Fault:
@@ -238,6 +262,8 @@ class MonitoringLoop:
             return window_fault(
                 fault, prepared.monitored_ids[self._failed_target], self._camera_names[ray.camera]
             )
+        if fault is Fault.RAY_INCONSISTENT and self._by_mass:
+            return mass_change(prepared, self._camera_names, self._mass)
         if fault is Fault.RAY_INCONSISTENT:
             return inconsistency(prepared, self._camera_names, self.settings.consistency_floor_px)
         values = {

@@ -9,12 +9,23 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from spg.workflow.monitoring.types import Fault
 
 if TYPE_CHECKING:
+    from spg.imaging.window_mass import WindowMass
     from spg.workflow.monitoring.setup import PreparedMonitoring
 
-__all__ = ["beyond", "describe_exception", "inconsistency", "moved", "window_fault"]
+__all__ = [
+    "beyond",
+    "describe_exception",
+    "inconsistency",
+    "mass_change",
+    "moved",
+    "stamp_not_after",
+    "window_fault",
+]
 
 
 def window_fault(fault: Fault, target: str, camera: str) -> str:
@@ -53,6 +64,33 @@ def inconsistency(
         f"baseline; gate {gate_mm / px:.2f} px = max({consistency.gate_sigma:g} × noise "
         f"{sigma_px:.3f} px, floor {floor_px:g} px)): a partial occlusion, a reflection in its "
         "window or a moved camera"
+    )
+
+
+def mass_change(prepared: PreparedMonitoring, camera_names: Sequence[str], mass: WindowMass) -> str:
+    """RAY_INCONSISTENT by a window's mass: which target, which camera, by how much, the gate."""
+    ray, change, gate = mass.worst(prepared.centring.sums[:, 0])
+    window = prepared.centring.rays[ray]
+    n = int(np.flatnonzero((prepared.targets.ray_slots == ray).any(axis=1))[0])
+    sigma = float(mass.sigma[ray]) / float(mass.mean[ray])
+    return (
+        f"target {prepared.monitored_ids[n]} in camera {camera_names[window.camera]}: its "
+        f"window's brightness changed by {100 * change:+.0f} % from the baseline (gate "
+        f"±{100 * gate:.0f} % = max({mass.gate_sigma:g} × noise {100 * sigma:.1f} %, floor "
+        f"{100 * mass.floor:g} %)): a reflection or a partial occlusion in its window"
+    )
+
+
+def stamp_not_after(number: int, last: int | None, stamp: float, previous: float) -> str:
+    """The reason for a capture time that is not later than the previous frame's."""
+    if stamp == previous:
+        return (
+            f"frame {number} has the capture time of frame {last} ({stamp:.3f} s): the capture "
+            "clock stopped"
+        )
+    return (
+        f"frame {number} was captured {1e3 * (previous - stamp):.1f} ms before frame {last}: "
+        "its capture time went back (a stale frame, or the capture clock was set back)"
     )
 
 

@@ -218,6 +218,10 @@ class MonitoringSettings:
         The ray-consistency gate in units of each ray's noise measured over the baseline.
     consistency_floor_px : float
         The gate's floor, pixels (pixel-locking and a short baseline; see RayConsistency).
+    consistency_mass_floor : float
+        Each window's mass (its thresholded sum) is gated too, from the same baseline, at
+        ``max(consistency_gate_sigma · σ̂, consistency_mass_floor · mean)``
+        (:class:`~spg.imaging.window_mass.WindowMass`: a reflection or partial occlusion).
     realtime : RealtimeSettings
         How the loop is run: its own thread, scheduling, BLAS threads, switch interval
         (:mod:`spg.workflow.monitoring.realtime`; ``room.toml`` ``[monitoring]``).
@@ -237,6 +241,7 @@ class MonitoringSettings:
     consistency_baseline_frames: int = 30
     consistency_gate_sigma: float = 10.0
     consistency_floor_px: float = 0.15
+    consistency_mass_floor: float = 0.25
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     def __post_init__(self) -> None:
@@ -269,7 +274,7 @@ class MonitoringSettings:
             raise InputError(
                 f"must be an integer 2-10000, got {frames!r}", field="consistency_baseline_frames"
             )
-        for name in ("consistency_gate_sigma", "consistency_floor_px"):
+        for name in ("consistency_gate_sigma", "consistency_floor_px", "consistency_mass_floor"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise InputError(f"must be positive, got {value}", field=name)
