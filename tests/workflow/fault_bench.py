@@ -141,13 +141,21 @@ class FaultBench:
         relay = ModbusRelay(self.server.host, self.server.port, timeout_s=RELAY_S)
         return HeartbeatInterlock(relay, heartbeat_timeout_s=HEARTBEAT_S), module
 
-    def run(self, inject: Callable[[], None], *, max_frames: int = 40) -> FaultRun:
-        """Monitor with ``inject`` called before grab :data:`FAULT_AT_GRAB`, recording."""
+    def run(
+        self,
+        inject: Callable[[], None],
+        *,
+        max_frames: int = 40,
+        at: int = FAULT_AT_GRAB,
+        baseline_frames: int = 30,
+    ) -> FaultRun:
+        """Monitor with ``inject`` called before grab ``at`` (1-based), recording; a short
+        ray-consistency baseline (``baseline_frames``) lets a fault come after it cheaply."""
         self._runs += 1
         self.reset()
         store = RecordStore.open(self.directory / f"records-{self._runs}.sqlite")
         interlock, module = self.interlock()
-        rig = _Injecting(self.rig, inject, FAULT_AT_GRAB)
+        rig = _Injecting(self.rig, inject, at)
         try:
             summary = run_monitoring(
                 rig,
@@ -160,6 +168,7 @@ class FaultBench:
                     frame_interval_s=self.sim.frame_interval_s,
                     max_frames=max_frames,
                     batch_frames=4,
+                    consistency_baseline_frames=baseline_frames,
                 ),
                 records=MonitoringRecords(store, calibrations(store, self.sim.cameras)),
             )

@@ -94,13 +94,16 @@ def bench(tmp_path_factory: pytest.TempPathFactory, spawned: Spawned) -> Iterato
     made.rig.close()  # type: ignore[attr-defined]
 
 
-def assert_beam_off_in_the_faulty_frame(run: FaultRun, fault: Fault, reason: str) -> None:
-    """Off in the frame of the fault, the contact opened by command within the relay's time,
-    the reason recorded as shown, and every frame decided recorded."""
+def assert_beam_off_in_the_faulty_frame(
+    run: FaultRun, fault: Fault, reason: str, at: int = FAULT_AT_GRAB
+) -> None:
+    """Off in the frame of the fault (injected before grab ``at``), the contact opened by
+    command within the relay's time, the reason recorded as shown, and every frame decided
+    recorded."""
     s = run.summary
-    assert s.beam_on_frames >= FAULT_AT_GRAB - 1, "the permit was on before the fault"
+    assert s.beam_on_frames >= at - 1, "the permit was on before the fault"
     assert run.interlock.state is not PermitState.ON and not run.module.contact()
-    assert s.fault is fault and s.beam_off_frame == FAULT_AT_GRAB - 1, s.reason
+    assert s.fault is fault and s.beam_off_frame == at - 1, s.reason
     assert reason in s.reason
     assert run.fault_arrived_s is not None
     # One frame period (the frame carrying the fault is the one decided) plus the relay's time.
@@ -135,16 +138,39 @@ def test_one_target_occluded_in_one_camera(bench: FaultBench) -> None:
     )
 
 
-def test_a_stray_reflection_touching_a_target(bench: FaultBench) -> None:
-    # A saturated spot on R5's rim in one camera pulls that camera's centroid of it: its ray no
-    # longer meets the other cameras' where the target is.
-    fault = TargetFault(TargetFaultKind.REFLECTION, "cam1", "R5", offset=1.0, size=0.8)
-    run = bench.run(lambda: bench.sim.disturb(fault))
-    assert_beam_off_in_the_faulty_frame(run, Fault.TARGET_MOVED, "target R5 moved")
+#: A ray-consistency baseline of a few frames, so that a fault after it costs few frames (the
+#: 3-D checks alone during the baseline: tests/workflow/test_monitoring_consistency.py).
+SHORT_BASELINE = 3
+
+
+@pytest.mark.parametrize(
+    ("size", "fault", "words"),
+    [
+        # A spot of 0.2 target radii (its 1-pixel floor) on R5's rim pulls its centroid in cam2
+        # along the epipolar line of R5's two rays (cam1, cam2): the residual absorbs it, the 3-D
+        # displacement stays within the tolerance; the window's mass does not.
+        (0.2, Fault.RAY_INCONSISTENT, "window's brightness changed by +"),
+        # The matrix's 0.8 radii: the centroid pulled beyond the tolerance, named as what it is.
+        (0.8, Fault.RAY_INCONSISTENT, "window's brightness changed by +"),
+        # The annual QA's 2 radii reaches the window's border.
+        (2.0, Fault.TARGET_AT_EDGE, "reaches its window's border"),
+    ],
+)
+def test_a_stray_reflection_touching_a_target(
+    bench: FaultBench, size: float, fault: Fault, words: str
+) -> None:
+    """A saturated spot on R5's rim in one camera, after the ray-consistency baseline: held in
+    its frame, naming the target and the camera."""
+    reflection = TargetFault(TargetFaultKind.REFLECTION, "cam2", "R5", offset=1.0, size=size)
+    at = SHORT_BASELINE + 2  # the second frame after the baseline
+    run = bench.run(lambda: bench.sim.disturb(reflection), at=at, baseline_frames=SHORT_BASELINE)
+    assert_beam_off_in_the_faulty_frame(run, fault, "target R5 in camera cam2", at)
+    assert words in run.summary.reason
 
 
 def test_a_healthy_run_on_the_bench_holds_nothing(bench: FaultBench) -> None:
-    run = bench.run(lambda: None, max_frames=12)
+    # The short baseline of the reflection tests: its gates hold nothing on a healthy room.
+    run = bench.run(lambda: None, max_frames=8, baseline_frames=SHORT_BASELINE)
     assert run.summary.end is MonitoringEnd.DOSE_COMPLETE and run.summary.false_holds == 0
     assert run.module.trips == 0
     run.store.close()

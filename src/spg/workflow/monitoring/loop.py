@@ -200,7 +200,8 @@ class MonitoringLoop:
         # ray) propagates through the maximum and is not ≤ (a hold).
         largest_sq = float(np.maximum.reduce(distance_sq))
         if not largest_sq <= self._tolerance_sq_mm2:
-            return self._first_failure()
+            fault = self._first_failure()
+            return self._or_disturbed(fault) if fault is Fault.TARGET_MOVED else fault
         self._max_mm = math.sqrt(largest_sq)
         displacements = targets.displacement
         mean = np.matmul(self._mean_weights, displacements, out=self._mean)
@@ -209,13 +210,13 @@ class MonitoringLoop:
         self._tumour_mm = tumour
         self._entry_mm = entry
         if not tumour <= self._tolerance_mm:  # NaN is a movement (see the targets' test)
-            return Fault.TUMOUR_MOVED
+            return self._or_disturbed(Fault.TUMOUR_MOVED)
         if not entry <= self._tolerance_mm:
-            return Fault.ENTRY_MOVED
+            return self._or_disturbed(Fault.ENTRY_MOVED)
         consistency = prepared.consistency
         s0 = prepared.centring.sums[:, 0]
         if consistency.ready:
-            # The mass first: it names the disturbed camera even where two rays cannot.
+            # The mass first: it names the disturbed camera where two rays cannot tell which.
             if not self._mass.consistent(s0):
                 self._by_mass = True
                 return Fault.RAY_INCONSISTENT
@@ -225,6 +226,17 @@ class MonitoringLoop:
             consistency.add(targets.residual)
             self._mass.add(s0)
         return None
+
+    def _or_disturbed(self, fault: Fault) -> Fault:
+        """A displacement beyond the tolerance while a window's mass changed beyond its gate is
+        a reflection or an occlusion pulling a centroid, not the patient: RAY_INCONSISTENT,
+        naming the window (off the common path; before the baseline, the movement stands).
+        """
+        mass = self._mass
+        if mass.ready and not mass.consistent(self.prepared.centring.sums[:, 0]):
+            self._by_mass = True
+            return Fault.RAY_INCONSISTENT
+        return fault
 
     def _first_failure(self) -> Fault:
         """The first target in processing order that fails, as §8.5 (iii)-(iv) take them.
