@@ -105,7 +105,12 @@ CASES = {
         Fault.FRAME_FAULT,
         "was captured 9960.0 ms before frame 5: its capture time went back",
     ),
-    "10 s in the past, frame clock": (lambda t, p: t - 10.0, True, Fault.LATE_FRAME, "ms old"),
+    "10 s in the past, frame clock": (
+        lambda t, p: t - 10.0,
+        True,
+        Fault.LATE_FRAME,
+        "frame 6 is 10005.0 ms old (limit 100.0 ms)",
+    ),
     "1 ms before the previous": (
         lambda t, p: p - 0.001,
         False,
@@ -128,7 +133,7 @@ CASES = {
         lambda t, p: t + 10.0,
         True,
         Fault.LATE_FRAME,
-        "ms after the frame clock's present",
+        "frame 6 was captured 9995.0 ms after the frame clock's present",
     ),
     "NaN": (lambda t, p: math.nan, False, Fault.FRAME_FAULT, "has no valid capture time (nan)"),
     "infinite, frame clock": (
