@@ -13,12 +13,18 @@ It prints the count of runs that passed each check (all must pass), the time of 
 (median, spread) and, as the peer, the time of a plain ``sqlite3`` ``PRAGMA integrity_check``
 of the same file measured in the same run (recovery includes a ``quick_check``).
 
-    uv run --frozen python benchmarks/bench_reliability.py [--runs 200] [--seed 0] [--json]
+    uv run --frozen python benchmarks/bench_reliability.py [--runs 200] [--seed 0] [--jobs 1]
+        [--json]
+
+``--jobs N`` runs N of the campaign's runs at a time (each in its own directory, with the delay
+the seed gives its index, so the runs are those of ``--jobs 1``); the recovery times then include
+the other runs' load, and only the pass counts and the ratio measured in the same runs compare.
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import os
 import platform
@@ -128,40 +134,66 @@ def one_run(directory: Path, delay_s: float) -> dict[str, object]:
     }
 
 
+def run_in_directory(delay_s: float) -> dict[str, object]:
+    """One run in a fresh temporary directory (a worker's task); a run that fails to run is
+    reported with its error and passes no check."""
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            return one_run(Path(tmp), delay_s)
+    except Exception as exc:
+        return {"error": f"{type(exc).__name__}: {exc}"}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=1, help="runs at a time")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
-    results = []
-    for k in range(args.runs):
-        with tempfile.TemporaryDirectory() as tmp:
-            results.append(one_run(Path(tmp), float(rng.uniform(0.0, 1.0))))
-        print(f"run {k + 1}/{args.runs}: {json.dumps(results[-1])}", file=sys.stderr, flush=True)
-    recover = np.array([r["recover_ms"] for r in results])
-    peer = np.array([r["peer_ms"] for r in results])
+    delays = [float(rng.uniform(0.0, 1.0)) for _ in range(args.runs)]
+    results: list[dict[str, object]] = []
+    with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        futures = {pool.submit(run_in_directory, d): k for k, d in enumerate(delays)}
+        for future in concurrent.futures.as_completed(futures):
+            results.append(future.result())
+            k = futures[future]
+            print(
+                f"run {k + 1} ({len(results)}/{args.runs} done): {json.dumps(results[-1])}",
+                file=sys.stderr,
+                flush=True,
+            )
+    ran = [r for r in results if "error" not in r]
+    recover = np.array([r["recover_ms"] for r in ran])
+    peer = np.array([r["peer_ms"] for r in ran])
     q1, med, q3 = np.percentile(recover, [25, 50, 75])
     p1, pmed, p3 = np.percentile(peer, [25, 50, 75])
     report = {
         "runs": len(results),
-        "nothing_lost": sum(r["lost"] == 0 for r in results),
-        "verified": sum(bool(r["verified"]) for r in results),
-        "run_closed_abnormally": sum(bool(r["closed"]) for r in results),
-        "permit_recorded_off": sum(bool(r["permit_off"]) for r in results),
-        "verified_after_recovery": sum(bool(r["verified_after"]) for r in results),
-        "frames_committed_median": float(np.median([r["frames"] for r in results])),
+        "failed_to_run": len(results) - len(ran),
+        "nothing_lost": sum(r["lost"] == 0 for r in ran),
+        "verified": sum(bool(r["verified"]) for r in ran),
+        "run_closed_abnormally": sum(bool(r["closed"]) for r in ran),
+        "permit_recorded_off": sum(bool(r["permit_off"]) for r in ran),
+        "verified_after_recovery": sum(bool(r["verified_after"]) for r in ran),
+        "frames_committed_median": float(np.median([r["frames"] for r in ran])),
         "recovery_ms": {"median": float(med), "iqr": float(q3 - q1)},
         "peer_integrity_check_ms": {"median": float(pmed), "iqr": float(p3 - p1)},
         "ratio_recovery_to_peer": float(med / pmed) if pmed > 0 else None,
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
+        "jobs": args.jobs,
+        "machine": {
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "load_average": list(os.getloadavg()),
+        },
     }
     if args.json:
         print(json.dumps(report, indent=2))
         return
-    print(f"kill -9 campaign: {report['runs']} runs (seed {args.seed})")
+    print(f"kill -9 campaign: {report['runs']} runs (seed {args.seed}, {args.jobs} at a time)")
     for key in (
+        "failed_to_run",
         "nothing_lost",
         "verified",
         "run_closed_abnormally",
