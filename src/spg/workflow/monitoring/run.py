@@ -9,8 +9,9 @@ complete, the operator stops, or the patient moves.  Processing one frame (§8.5
 1. **Frame checks.**  The rig's frame guard already refused dropped, duplicated, frozen and
    out-of-sync frames (:mod:`spg.devices.frame_guard`; they arrive here as a
    :class:`~spg.errors.DeviceFault`); the loop checks that every camera delivered, in order,
-   a newer frame than before, not later than ``late_factor`` frame intervals after the previous
-   one and not older than ``max_frame_age_s``.
+   a newer frame than before with a valid capture time later than the previous one's, not later
+   than ``late_factor`` frame intervals after it and not older (nor further ahead) than
+   ``max_frame_age_s`` on the frame clock — each in the frame that carries it.
 2. **Centring** in fixed windows around each reference target's expected image position — no
    thresholding dialogue, no identification, no search (§8.5 (i)-(ii)); the window size follows
    Fig. 8.5 from the target's image size and the tolerance

@@ -66,7 +66,8 @@ class Fault(enum.Enum):
     ENTRY_MOVED = "entry_moved"
     """The transformed entry point moved beyond the tolerance."""
     FRAME_FAULT = "frame_fault"
-    """The rig reported a dropped, duplicated, frozen, out-of-sync or missing frame."""
+    """The rig reported a dropped, duplicated, frozen, out-of-sync or missing frame, or the frame's
+    counter or capture time is not later than the previous one's (or not a valid time)."""
     LATE_FRAME = "late_frame"
     """A frame older than allowed, or too long after the previous one."""
     EXCEPTION = "exception"
