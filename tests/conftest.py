@@ -3,6 +3,7 @@ of the suite."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -10,11 +11,28 @@ import pytest
 from hypothesis import settings
 
 from tests._postgres import PostgresServer, find_binaries, running_server
+from tests._store_template import Upgrade, replaying_upgrade
 
 # Hypothesis' default 200 ms deadline per example measures the machine, not the code: on a shared
 # 2-core machine a correct property test failed on it.  Timing belongs in the benchmarks.
 settings.register_profile("spg", deadline=None)
 settings.load_profile("spg")
+
+
+@functools.cache
+def _replaying() -> Upgrade:
+    from spg.store.migrate import upgrade
+
+    return replaying_upgrade(upgrade)
+
+
+@pytest.fixture(autouse=True)
+def _replayed_store_schema(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A fresh SQLite store gets the schema at head replayed, not migrated again (see
+    tests/_store_template.py; a test module about the migration overrides this fixture)."""
+    import spg.store.core
+
+    monkeypatch.setattr(spg.store.core, "upgrade", _replaying())
 
 
 class FakeClock:

@@ -18,6 +18,12 @@ from spg.store.migrate import MIGRATIONS_DIR, head_revision, known_revisions, up
 from .conftest import record_treatment
 
 
+@pytest.fixture(autouse=True)
+def _replayed_store_schema() -> None:
+    """Every store of this file is migrated by Alembic itself (the suite's other tests get the
+    schema replayed from a session template, tests/_store_template.py)."""
+
+
 def test_migrated_schema_matches_the_orm_metadata(store: RecordStore) -> None:
     with store.engine.connect() as connection:
         context = MigrationContext.configure(connection, opts={"compare_type": True})
