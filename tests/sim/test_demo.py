@@ -10,7 +10,7 @@ import pytest
 from spg.cli import main
 from spg.config import SimInterlockConfig, default_config
 from spg.formats.plan import read_plan
-from spg.sim.demo import DemoSettings, DemoStage, run_demo
+from spg.sim.demo import DemoResult, DemoSettings, DemoStage, run_demo
 from spg.sim.room import ChairLink
 from spg.store import RecordStore
 
@@ -65,34 +65,12 @@ LENIENT = replace(
 )
 
 
-def _run(seed, keep=None, stages=None):
+def _run(seed):
     return run_demo(
         DemoSettings(
             seed=seed, config=LENIENT, link=ChairLink.IN_PROCESS, movement_after_s=(0.3, 0.6)
-        ),
-        keep=keep,
-        progress=lambda stage, done, total: stages.append(stage) if stages is not None else None,
+        )
     )
-
-
-@pytest.mark.slow
-def test_demo_meets_the_figures_and_keeps_its_records(tmp_path):
-    stages: list[DemoStage] = []
-    result = _run(1, tmp_path, stages)
-    assert result.shortfalls() == []
-    _check_figures(json.loads(json.dumps(result.figures(), default=float)))
-    assert list(dict.fromkeys(stages)) == list(DemoStage)
-    assert result.database == tmp_path / "spg-records.sqlite"
-    assert read_plan(tmp_path / "plan.txt").reference_ids == result.positioning.plan.reference_ids
-    assert sorted(p.name for p in (tmp_path / "calibrations").iterdir()) == [
-        "station-1.json",
-        "station-2.json",
-        "station-3.json",
-    ]
-    reports = {p.name for p in (tmp_path / "reports").iterdir()}
-    assert {"positioning.txt", "monitoring.txt", "residuals.png", "monitoring.png"} <= reports
-    assert "Determination 1" in (tmp_path / "reports" / "positioning.txt").read_text()
-    assert main(["audit", "verify", "--db", str(result.database)]) == 0
 
 
 @pytest.mark.slow
@@ -104,8 +82,27 @@ def test_demo_meets_the_figures_in_a_temporary_directory():
 
 
 @pytest.mark.slow
-def test_spg_demo_json_over_the_chair_protocol(tmp_path, capsys):
-    """The command itself, with the chair simulator on a pseudo-terminal (the default)."""
+def test_spg_demo_json_over_the_chair_protocol_keeps_its_records(tmp_path, capsys, monkeypatch):
+    """The command itself, with the chair simulator on a pseudo-terminal (the default), and
+    what it keeps: one run (a demo run is the suite's most expensive test) for both."""
+    import spg.sim.demo
+
+    real = spg.sim.demo.run_demo
+    runs: list[tuple[DemoResult, list[DemoStage]]] = []
+
+    def observed(settings, *, keep=None, database=None, progress=None):
+        stages: list[DemoStage] = []
+
+        def report(stage, done, total):
+            stages.append(stage)
+            if progress is not None:
+                progress(stage, done, total)
+
+        result = real(settings, keep=keep, database=database, progress=report)
+        runs.append((result, stages))
+        return result
+
+    monkeypatch.setattr(spg.sim.demo, "run_demo", observed)
     config = tmp_path / "room.toml"
     config.write_text(
         "[interlock]\nkind = 'sim'\nheartbeat_timeout_ms = 2000\nwatchdog_ms = 2000\n",
@@ -121,6 +118,23 @@ def test_spg_demo_json_over_the_chair_protocol(tmp_path, capsys):
     with RecordStore.open(keep / "spg-records.sqlite", create=False) as store:
         sent = [e.sent.split()[0] for e in store.chair_exchanges()]
     assert sent == ["$ZERO"] + ["$MOVE"] * moves
+
+    # What the run kept: the records, the stations' files, the plan, the reports.
+    ((result, stages),) = runs
+    assert result.shortfalls() == []
+    _check_figures(json.loads(json.dumps(result.figures(), default=float)))
+    assert list(dict.fromkeys(stages)) == list(DemoStage)
+    assert result.database == keep / "spg-records.sqlite"
+    assert read_plan(keep / "plan.txt").reference_ids == result.positioning.plan.reference_ids
+    assert sorted(p.name for p in (keep / "calibrations").iterdir()) == [
+        "station-1.json",
+        "station-2.json",
+        "station-3.json",
+    ]
+    reports = {p.name for p in (keep / "reports").iterdir()}
+    assert {"positioning.txt", "monitoring.txt", "residuals.png", "monitoring.png"} <= reports
+    assert "Determination 1" in (keep / "reports" / "positioning.txt").read_text()
+    assert main(["audit", "verify", "--db", str(result.database)]) == 0
 
 
 def test_keep_refuses_a_directory_of_another_seed(tmp_path, capsys):
