@@ -79,6 +79,9 @@ def run_and_kill(path: Path, after_lines: int) -> list[list[str]]:
 @pytest.mark.parametrize("after_lines", [9, 61])
 def test_every_reported_record_survives_a_kill(tmp_path: Path, after_lines: int) -> None:
     path = tmp_path / "records.sqlite"
+    # Created here, so the writer's time goes to the writes the kill interrupts, not to the
+    # migration (a fresh store's creation is test_migrate.py's business).
+    RecordStore.open(path).close()
     reports = run_and_kill(path, after_lines)
     assert len(reports) >= after_lines
     raw = sqlite3.connect(path)

@@ -21,6 +21,9 @@ def test_kill_during_monitoring_loses_no_committed_record(tmp_path):
     errors = tmp_path / "driver.err"
     reported: list[list[str]] = []
     deadline = time.monotonic() + 120
+    # The store exists before the session starts (as in a room in service): the driver's time
+    # goes to the stages and the monitoring the kill interrupts, not to the migration.
+    RecordStore.open(tmp_path / "spg-records.sqlite").close()
     with (
         errors.open("w") as err,
         subprocess.Popen(
