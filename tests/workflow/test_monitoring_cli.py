@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import socket
+import sqlite3
 import threading
 import time
 from pathlib import Path
@@ -196,12 +197,27 @@ def test_sigterm_ends_monitoring_like_ctrl_c(room, capsys, monkeypatch):
     assert _run(patient, "system-check")[0] == 0
     capsys.readouterr()
 
+    runs_before = _count(room["db"], "SELECT coalesce(max(id), 0) FROM monitoring_runs")
+    ended = threading.Event()
+
     def terminate():
+        # Once the new run has committed frames (monitoring under way, not still positioning),
+        # rather than after a fixed wait that a loaded machine may spend positioning.
+        deadline = time.monotonic() + 120
+        while not ended.is_set() and time.monotonic() < deadline:
+            frames = _count(
+                room["db"],
+                "SELECT count(*) FROM monitoring_frames WHERE monitoring_id > ?",
+                runs_before,
+            )
+            if frames > 0:
+                break
+            time.sleep(0.05)
         handler = handlers.get(signal.SIGTERM)
         assert callable(handler)
         handler(signal.SIGTERM, None)  # as the kernel would deliver it
 
-    timer = threading.Timer(4.0, terminate)
+    timer = threading.Thread(target=terminate, daemon=True)
     timer.start()
     try:
         code, out, err = _run(
@@ -216,12 +232,23 @@ def test_sigterm_ends_monitoring_like_ctrl_c(room, capsys, monkeypatch):
             capsys=capsys,
         )
     finally:
-        timer.cancel()
+        ended.set()
+        timer.join(timeout=30)
     assert code == 0, err
     m = json.loads(out)["monitoring"]
     assert m["end"] == "operator_stop"
     with RecordStore.open(room["db"], create=False) as store:
         rec = store.monitoring(m["monitoring_id"])
         assert rec.summary is not None and rec.summary.end.value == "operator_stop"
+        assert rec.summary.frames > 0  # stopped while monitoring, not before it began
         assert store.permit_changes(monitoring_id=rec.id)[-1].state.value == "off"
         assert store.verify().ok
+
+
+def _count(db: Path, query: str, *args: object) -> int:
+    """One count from the records database, read-only beside the writer (WAL)."""
+    raw = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5.0)
+    try:
+        return int(raw.execute(query, args).fetchone()[0])
+    finally:
+        raw.close()
