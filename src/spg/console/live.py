@@ -31,7 +31,7 @@ from spg.errors import DeviceFault
 from spg.imaging.detect import DetectOptions, SizeGate, detect
 from spg.imaging.threshold import ThresholdMethod
 
-__all__ = ["LatestSlot", "LiveView", "encode_camera"]
+__all__ = ["LatestSlot", "LiveFrame", "LiveView", "encode_camera"]
 
 
 class LatestSlot:
@@ -54,6 +54,31 @@ class LatestSlot:
             return self._version, self._value
 
 
+@dataclass(frozen=True)
+class LiveFrame:
+    """An image for the live view: a camera's frame, or one the monitoring process downscaled.
+
+    Attributes
+    ----------
+    camera : str
+    frame_number : int
+    image : (h, w) ndarray of uint8
+    full_size : (int, int)
+        The camera's full ``(width, height)``, pixels (larger than ``image`` when downscaled).
+    """
+
+    camera: str
+    frame_number: int
+    image: np.ndarray
+    full_size: tuple[int, int]
+
+    @classmethod
+    def of(cls, frame: Frame) -> LiveFrame:
+        """A full-size camera frame."""
+        h, w = frame.image.shape[:2]
+        return cls(frame.camera, frame.frame_number, frame.image, (w, h))
+
+
 def _jpeg(image: np.ndarray, quality: int = 70) -> str:
     ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:  # pragma: no cover - cv2 encodes every uint8 image
@@ -71,7 +96,12 @@ class CameraView:
     windows: list[list[float]]
 
 
-def encode_camera(image: np.ndarray, width: int, threshold: int | None) -> dict[str, Any]:
+def encode_camera(
+    image: np.ndarray,
+    width: int,
+    threshold: int | None,
+    full_size: tuple[int, int] | None = None,
+) -> dict[str, Any]:
     """The downscaled grey and binary JPEGs of one image and its suggested threshold.
 
     Parameters
@@ -81,6 +111,8 @@ def encode_camera(image: np.ndarray, width: int, threshold: int | None) -> dict[
         Width of the downscaled image, pixels.
     threshold : int or None
         The binary view's threshold; None uses the suggestion.
+    full_size : (int, int), optional
+        The camera's full ``(width, height)`` when ``image`` is already downscaled.
 
     Returns
     -------
@@ -90,8 +122,15 @@ def encode_camera(image: np.ndarray, width: int, threshold: int | None) -> dict[
     """
     grey = np.asarray(image, dtype=np.uint8)
     h, w = grey.shape[:2]
-    scale = min(1.0, width / w)
-    small = cv2.resize(grey, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA)
+    small: np.ndarray
+    if full_size is not None and full_size[0] > w:
+        small = grey  # downscaled already (by the monitoring process)
+        scale = w / full_size[0]
+        w, h = full_size
+    else:
+        scale = min(1.0, width / w)
+        size = (round(w * scale), round(h * scale))
+        small = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
     suggested, _ = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     t = int(suggested) if threshold is None else int(threshold)
     _, binary = cv2.threshold(small, t - 1, 255, cv2.THRESH_BINARY)
@@ -129,7 +168,7 @@ class LiveView:
         Grabs now if the rig is free (returns without grabbing otherwise); raises
         :class:`~spg.errors.DeviceFault` for a faulty grab.
     latest : callable
-        The latest grab as ``(frames, arrived_s)`` or None.
+        The latest images as ``(live frames, arrived_s)`` or None.
     views : callable
         Camera name → :class:`CameraView` (overlays and threshold) for the current stage.
     watching : callable
@@ -147,7 +186,7 @@ class LiveView:
         self,
         *,
         grab: Callable[[], None],
-        latest: Callable[[], tuple[tuple[Frame, ...], float] | None],
+        latest: Callable[[], tuple[tuple[LiveFrame, ...], float] | None],
         views: Callable[[str], CameraView],
         watching: Callable[[], bool],
         searching: Callable[[], bool],
@@ -225,14 +264,15 @@ class LiveView:
                 self.slot.put(json.dumps({"type": "live", "cameras": [], "faults": self.faults}))
             return
         frames, arrived = latest
-        if latest is self._last and not self.faults:
+        key = (arrived, tuple(f.frame_number for f in frames))
+        if key == self._last and not self.faults:
             return
-        self._last = latest
+        self._last = key
         search = self._searching() and time.monotonic() - self._searched_at > self.search_period_s
         cameras = []
         for f in frames:
             view = self._views(f.camera)
-            encoded = encode_camera(f.image, self.width, view.threshold)
+            encoded = encode_camera(f.image, self.width, view.threshold, f.full_size)
             if search:
                 self._found[f.camera] = search_targets(f.image, view.threshold, self.size_px)
             found = view.found or [[x, y, None, "found"] for x, y in self._found.get(f.camera, [])]

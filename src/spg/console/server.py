@@ -3,13 +3,16 @@ live view, put together once per ``spg console`` (docs/CONSOLE.md).
 
 :class:`ConsoleServer` owns everything the HTTP routes (:mod:`spg.console.app`) act on.  Stage
 clicks run on the request's worker thread while holding the rig's owner lock, so a stage, the
-live view and a monitoring run never grab at the same time.
+live view and a monitoring run never grab at the same time.  A monitoring run is a process of
+its own (:mod:`spg.console.monitor_child`); the forkserver it is forked from is started with
+the console, so "Start monitoring" does not wait for SPG's imports.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import secrets
+import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -20,7 +23,8 @@ import numpy as np
 from spg.assembly.rooms import OpenRoom, open_room
 from spg.config import IGTLConfig, RoomConfig
 from spg.console import records
-from spg.console.live import CameraView, LiveView
+from spg.console.live import CameraView, LiveFrame, LiveView
+from spg.console.monitor_child import PRELOAD, RunSpec, build_run
 from spg.console.qa import ConsoleQA
 from spg.console.rig import ConsoleRig, Occluder
 from spg.console.service import ConsoleStages
@@ -34,7 +38,8 @@ from spg.sim.camera_faults import CameraFaultKind
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
-from spg.workflow.monitoring.run import MonitoringSettings
+from spg.workflow.monitoring.process import MonitoringProcess, warm_up
+from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings
 from spg.workflow.monitoring.stage import room_frame_interval_s
 from spg.workflow.positioning import PositioningResult
 from spg.workflow.qa_gate import require_daily_qa
@@ -134,19 +139,19 @@ class ConsoleServer:
         self.ctx = self.room.context(self.store, settings.calibration_dir, operator="console")
         self.rig = ConsoleRig(self.ctx.rig, simulated=self.sim is not None)
         self.ctx.rig = self.rig
-        self.interlock = self.room.interlock()
         self.stages = ConsoleStages(self.ctx, plans)
         self.qa = ConsoleQA(self.ctx, self.stages.chair.inner, self.room.qa_environment, config.qa)
         self.treatment = Treatment(
             self.ctx,
-            self.interlock,
             self.rig.owner,
             self.store,
+            self._launch,
             on_disconnect=settings.on_disconnect,
             disconnect_grace_s=settings.disconnect_grace_s,
-            prepare=self._breathing if self.sim is not None else None,
-            arrival=lambda: 0.0 if self.rig.latest is None else self.rig.latest.arrived_s,
         )
+        # The monitoring processes' forkserver, started now (its imports take seconds).
+        self._warm = threading.Thread(target=warm_up, args=(PRELOAD,), daemon=True)
+        self._warm.start()
         kwargs: dict[str, Any] = {} if clock is None else {"clock": clock}
         self.users = UserDirectory(self.store, session_ttl_s=settings.session_ttl_s, **kwargs)
         self.setup_token: str | None = None if self.users.has_users() else secrets.token_urlsafe(16)
@@ -167,7 +172,6 @@ class ConsoleServer:
                 self.igtl = IGTLServer(settings.igtl.port, settings.igtl.host)
             except BaseException:  # the port is taken: release what is already open
                 self.live.close()
-                self.interlock.close()
                 self.room.close()
                 self.store.close()
                 raise
@@ -180,20 +184,15 @@ class ConsoleServer:
         if self._closed:
             return
         self._closed = True
-        if self.treatment.running:
-            self.treatment.stop("spg console", "the console is shutting down")
-            self.treatment.join(5.0)
+        self.treatment.close()
         self.stages.chair.release()
         self.live.close()
         if self.igtl is not None:
             self.igtl.close()
         try:
-            self.interlock.close()
+            self.room.close()
         finally:
-            try:
-                self.room.close()
-            finally:
-                self.store.close()
+            self.store.close()
 
     # ------------------------------------------------------------------ authorisation
     def require(self, viewer: Viewer, permission: Permission, what: str) -> None:
@@ -274,6 +273,7 @@ class ConsoleServer:
             tolerance_mm=self.config.tolerances.monitoring_mm,
             beam_on_s=self.settings.beam_on_s,
             frame_interval_s=interval,
+            realtime=RealtimeSettings.from_config(self.config.monitoring),
         )
         self.ctx.operator = viewer.name
         try:
@@ -282,6 +282,54 @@ class ConsoleServer:
         except StageRefused as exc:
             self.audit(viewer, "monitoring: refused", {"reason": str(exc)})
             raise
+
+    def _launch(
+        self,
+        positioned: PositioningResult,
+        settings: MonitoringSettings,
+        reason: str,
+        on_message: Callable[[tuple[Any, ...]], None],
+        stream: bool,
+    ) -> MonitoringProcess:
+        """The run's process, given the room and the scene as this console left them."""
+        if self.sim is None or not self.config.simulated:
+            raise StageRefused(
+                "monitoring from the console runs in its own process, which is built for the "
+                "simulated room; handing real cameras, chair or relay over to it is not built "
+                "yet: monitor this room with spg monitor"
+            )
+        sim = self.sim
+        controls = {
+            camera: {c.name: c.value for c in self.rig.controls(camera)}
+            for camera in self.ctx.camera_names
+        }
+        spec = RunSpec(
+            config=self.config,
+            seed=self.settings.seed,
+            database=str(self.settings.database),
+            calibration_dir=self.settings.calibration_dir,
+            operator=self.ctx.operator,
+            session=self.ctx.session,
+            positioned=positioned,
+            settings=settings,
+            permit_reason=reason,
+            thresholds=dict(self.ctx.thresholds),
+            chair=sim.state(None),
+            contents=sim.cameras.contents,
+            motion=PatientMotionModel.breathing(self.settings.sway_mm),
+            occluders=self.rig.occluders,
+            controls={k: v for k, v in controls.items() if v},
+        )
+        return MonitoringProcess(
+            build_run,
+            spec,
+            on_message,
+            preload=PRELOAD,
+            preview_width=self.live.width,
+            preview_hz=self.settings.live_rate_hz,
+            stop_grace_s=self.treatment.stop_grace_s,
+            stream=stream,
+        )
 
     def _igtl_stream(self, positioned: PositioningResult) -> MonitoringStream | None:
         """The run's OpenIGTLink stream (as ``spg monitor --igtl``), or None when it is off."""
@@ -325,9 +373,19 @@ class ConsoleServer:
             finally:
                 self.rig.owner.release()
 
-    def _latest(self) -> tuple[tuple[Any, ...], float] | None:
+    def _latest(self) -> tuple[tuple[LiveFrame, ...], float] | None:
+        if self.treatment.running:  # the monitoring process's images, downscaled there
+            _, previews = self.treatment.previews.get()
+            if previews is None:
+                return None
+            shown, arrived = previews
+            return tuple(
+                LiveFrame(p.camera, p.frame_number, p.image, p.full_size) for p in shown
+            ), arrived
         g = self.rig.latest
-        return None if g is None else (g.frames, g.arrived_s)
+        if g is None:
+            return None
+        return tuple(LiveFrame.of(f) for f in g.frames), g.arrived_s
 
     def _camera_view(self, camera: str) -> CameraView:
         threshold = self.thresholds.get(camera, self.ctx.threshold(camera))
@@ -416,7 +474,8 @@ class ConsoleServer:
             motion = PatientMotionModel.breathing(self.settings.sway_mm).with_sudden(
                 SuddenMovement(at_s=0.0, translation_mm=mm * direction, duration_s=0.02)
             )
-            sim.cameras.set_motion(motion)
+            if not self.treatment.command("motion", {"motion": motion}):
+                sim.cameras.set_motion(motion)
             text = f"patient moved by {mm:g} mm"
         elif action == "occlude":
             positioned = self.stages.positioned
@@ -431,11 +490,13 @@ class ConsoleServer:
                 *self.rig.occluders,
                 Occluder(cam, (float(px[k, 0]), float(px[k, 1])), 30.0),
             )
+            self.treatment.command("occluders", {"occluders": self.rig.occluders})
             text = f"target {positioned.reference_ids[k]} occluded in camera {cam}"
         elif action == "reflection":
             contents = sim.cameras.contents
             kinds = set(contents.distractors) ^ {DistractorKind.GLOSSY_WOOD}
             sim.cameras.set_contents(replace(contents, distractors=frozenset(kinds)))
+            self.treatment.command("contents", {"contents": sim.cameras.contents})
             text = "stray reflection " + ("on" if DistractorKind.GLOSSY_WOOD in kinds else "off")
         elif action in ("freeze", "drop", "desync"):
             grabs = 200 if amount is None else int(amount)
@@ -444,13 +505,17 @@ class ConsoleServer:
                 "drop": (CameraFaultKind.MISSING, "dropped"),
                 "desync": (CameraFaultKind.DESYNC, "desynchronised"),
             }[action]
-            self.rig.inject(kind, cam, grabs)
+            if not self.treatment.command("fault", {"kind": kind, "camera": cam, "grabs": grabs}):
+                self.rig.inject(kind, cam, grabs)
             text = f"camera {cam} {what} for {grabs} grabs"
         elif action == "clear":
             self.rig.occluders = ()
             self.rig.clear_faults()
             contents = sim.cameras.contents
             sim.cameras.set_contents(replace(contents, distractors=frozenset()))
+            if self.treatment.command("occluders", {"occluders": ()}):
+                self.treatment.command("clear_faults", {})
+                self.treatment.command("contents", {"contents": sim.cameras.contents})
             text = "occlusions, reflections and camera faults cleared"
         else:
             raise InputError(
@@ -461,12 +526,6 @@ class ConsoleServer:
         self.audit(viewer, "simulation: " + action, {"camera": cam, "amount": amount, "what": text})
         self.treatment.log(f"simulation ({viewer.name}): {text}")
         return text
-
-    def _breathing(self, on: bool) -> None:
-        if self.sim is not None:
-            self.sim.cameras.set_motion(
-                PatientMotionModel.breathing(self.settings.sway_mm) if on else None
-            )
 
     # ------------------------------------------------------------------ records
     def records(self) -> dict[str, Any]:

@@ -1,23 +1,32 @@
-"""Monitoring from the console (§8.5): the loop on its own thread, its results read from a slot,
-"Stop", and the hold when every console connection is lost (docs/CONSOLE.md, "Monitoring").
+"""Monitoring from the console (§8.5): the loop in its own process, its results read through a
+pipe, "Stop", and the hold when every console connection is lost (docs/CONSOLE.md,
+"Monitoring").
 
-The console never sits on the monitoring loop's path.  :class:`Treatment` starts
-:func:`~spg.workflow.monitoring.stage.monitor_positioned` on a thread with two hooks only: the
-loop's ``stop`` (an :class:`threading.Event`, read before each grab) and its ``publish``, which
-stores each decided frame in a :class:`~spg.console.live.LatestSlot` — one assignment, after the
-frame's permit action.  The permit itself is decided by the loop alone.
+The console never sits on the monitoring loop's path.  :class:`Treatment` starts each run as a
+:class:`~spg.workflow.monitoring.process.MonitoringProcess` (made by the server's ``launch``):
+a separate operating-system process that owns the cameras, the permit relay and its own
+record-store connection for the run and decides the permit by itself.  This process only sends
+commands ("Stop", the simulation panel's actions, whether anyone watches the live view) and
+reads what the child reports — the permit state, each decided frame, the latest downscaled
+images and the run's end — into latest-value slots on the pipe's reader thread.
 
-"Stop" sets the event, so the loop ends with an operator stop at its next frame and drops the
-permit; should the loop not have ended within ``stop_grace_s``, the console drops the permit
-through the interlock itself.  When the last console connection closes while the beam is on,
-the treatment is held the same way after ``disconnect_grace_s`` (``on_disconnect = "hold"``,
-the default), because nobody could press Stop any more.
+"Stop" asks the child to end the loop before its next grab; the child drops the permit itself
+should the loop not have ended ``stop_grace_s`` later, and should the child not have ended
+``kill_after_s`` after that, this process kills it: its relay heartbeat stops and the relay's
+watchdog opens the permit.  A child that dies (killed, crashed) is shown HELD with the exit
+code, and its unfinished monitoring record is closed as ended abnormally by the record store's
+recovery (:meth:`~spg.store.RecordStore.recover`), with the permit recorded off.  When the last
+console connection closes while the beam is on, the treatment is held the same way after
+``disconnect_grace_s`` (``on_disconnect = "hold"``, the default), because nobody could press
+Stop any more; and when this process itself dies the child sees its pipe close, drops the
+permit and ends.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+import signal
 import threading
 import time
 from collections import deque
@@ -27,17 +36,22 @@ from typing import Any
 
 from spg.console.live import LatestSlot
 from spg.devices.igtl import MonitoringStream
-from spg.devices.protocols import Interlock, PermitState
-from spg.errors import SPGError, StageRefused
+from spg.devices.protocols import PermitState
+from spg.errors import StageRefused
 from spg.store import RecordStore
 from spg.workflow.context import WorkflowContext
+from spg.workflow.monitoring.process import MonitoringProcess
 from spg.workflow.monitoring.run import MonitoringSettings, MonitoringSummary
-from spg.workflow.monitoring.stage import monitor_positioned
-from spg.workflow.monitoring.types import FramePublication
 from spg.workflow.positioning import PositioningResult
 from spg.workflow.session import Stage
 
-__all__ = ["BeamPermit", "DisconnectPolicy", "Treatment"]
+__all__ = ["BeamPermit", "DisconnectPolicy", "Launch", "Treatment"]
+
+#: Starts a run's process: ``(positioned, settings, permit_reason, on_message, stream)``.
+Launch = Callable[
+    [PositioningResult, MonitoringSettings, str, Callable[[tuple[Any, ...]], None], bool],
+    MonitoringProcess,
+]
 
 
 class BeamPermit(enum.Enum):
@@ -67,71 +81,78 @@ def _num(value: float) -> float | None:
     return round(value, 4) if math.isfinite(value) else None
 
 
+def _signal_name(code: int | None) -> str:
+    if code is None:
+        return "no exit code"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
 class Treatment:
     """Monitoring runs for the console (see the module notes).
 
     Parameters
     ----------
     ctx : WorkflowContext
-    interlock : Interlock
-        The room's beam permit, kept for the console's lifetime.
     owner : threading.Lock
-        The rig's owner lock, held by a run from start to end.
+        The rig's owner lock, held by a run from start to end (the child owns the cameras).
     store : RecordStore
+    launch : Launch
+        Starts a run's process.
     on_disconnect : DisconnectPolicy
     disconnect_grace_s, stop_grace_s : float
-    prepare : callable, optional
-        Called before and after each run with True/False (the simulated patient's breathing).
-    arrival : callable
-        The wall-clock arrival time of the rig's latest grab, s (the frame a publication is
-        about, for the browser's latency figure).
+    kill_after_s : float
+        After Stop, how long the child has to end before it is killed, s.
     """
 
     def __init__(
         self,
         ctx: WorkflowContext,
-        interlock: Interlock,
         owner: threading.Lock,
         store: RecordStore,
+        launch: Launch,
         *,
         on_disconnect: DisconnectPolicy = DisconnectPolicy.HOLD,
         disconnect_grace_s: float = 1.0,
         stop_grace_s: float = 0.25,
-        prepare: Callable[[bool], None] | None = None,
-        arrival: Callable[[], float] = time.time,
+        kill_after_s: float = 3.0,
     ) -> None:
         self.ctx = ctx
-        self.interlock = interlock
         self.owner = owner
         self.store = store
+        self.launch = launch
         self.on_disconnect = on_disconnect
         self.disconnect_grace_s = disconnect_grace_s
         self.stop_grace_s = stop_grace_s
-        self.prepare = prepare
-        self.arrival = arrival
+        self.kill_after_s = kill_after_s
         self.frames = LatestSlot()
+        self.previews = LatestSlot()
         self.events: deque[Event] = deque(maxlen=200)
         self.summary: MonitoringSummary | None = None
         self.tolerance_mm = 2.0
-        self.permit_since_ms: float | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self.process: MonitoringProcess | None = None
+        self._active = threading.Event()
+        self._state = PermitState.OFF
         self._held = False
         self._was_on = False
+        self._watching = False
+        self._publisher: MonitoringStream | None = None
         self._connections = 0
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ state
     @property
     def running(self) -> bool:
-        """Whether a monitoring run is in progress."""
-        t = self._thread
-        return t is not None and t.is_alive()
+        """Whether a monitoring run is in progress (its process has not ended)."""
+        return self._active.is_set()
 
     def permit(self) -> BeamPermit:
-        """The beam-permit state to show."""
-        state = self.interlock.state
-        if self.running and state is PermitState.ON:
+        """The beam-permit state to show (as the monitoring process reports it)."""
+        if self.running and self._state is PermitState.ON:
             return BeamPermit.ON
         if self._held or (self.running and self._was_on):
             return BeamPermit.HELD
@@ -141,11 +162,67 @@ class Treatment:
         """Add a line to the event log."""
         self.events.append(Event(time.time(), text))
 
-    def _publish(self, frame: FramePublication) -> None:
-        # Called by the loop after each decided frame: store it, nothing else.
-        if frame.permit_on and not self._was_on:
-            self._was_on = True
-        self.frames.put((frame, self.arrival()))
+    # ------------------------------------------------------------------ the child's messages
+    def _message(self, message: tuple[Any, ...]) -> None:
+        kind = message[0]
+        if kind == "frame":
+            frame, arrived = message[1], message[2]
+            if frame.permit_on:
+                self._was_on = True
+            self.frames.put((frame, arrived))
+        elif kind == "permit":
+            state = PermitState(message[1])
+            if state is PermitState.ON:
+                self._was_on = True
+            self._state = state
+        elif kind == "preview":
+            self.previews.put((message[1], message[2]))
+        elif kind == "stream_start" and self._publisher is not None:
+            self._publisher.start(message[1], message[2])
+        elif kind == "stream" and self._publisher is not None:
+            self._publisher.publish(message[1], message[2], message[3])
+        elif kind == "log":
+            self.log(str(message[1]))
+        elif kind == "end":
+            s: MonitoringSummary = message[1]
+            self.summary = s
+            self.ctx.session = message[2]
+            self._held = s.end.value != "dose_complete" and (self._was_on or s.held)
+            self.log(f"monitoring ended: {s.end.value} — {s.reason}")
+        elif kind == "failed":
+            self._held = self._was_on or message[1] != "refused"
+            what = "could not run" if message[1] == "refused" else "failed"
+            self.log(f"monitoring {what}: {message[2]}")
+        elif kind == "died":
+            self._died(message[1])
+        elif kind == "closed":
+            self._closed()
+
+    def _died(self, code: int | None) -> None:
+        # The child ended without a result: its heartbeat stopped, the relay's watchdog opened.
+        self._held = self._held or self._was_on
+        self._state = PermitState.OFF
+        self.log(
+            f"the monitoring process ended without a result ({_signal_name(code)}): its relay "
+            "heartbeat stopped and the relay's watchdog opened the beam permit"
+        )
+        try:  # the owner lock is still held: no live run owns the unfinished record
+            recovery = self.store.recover()
+        except Exception as exc:
+            self.log(f"the records could not be reconciled: {type(exc).__name__}: {exc}")
+            return
+        for note in recovery.notes:
+            self.log(note)
+
+    def _closed(self) -> None:
+        self._state = PermitState.OFF
+        publisher, self._publisher = self._publisher, None
+        try:
+            if publisher is not None:
+                publisher.close()
+        finally:
+            self._active.clear()
+            self.owner.release()
 
     # ------------------------------------------------------------------ start and stop
     def start(
@@ -156,10 +233,11 @@ class Treatment:
         *,
         stream: Callable[[PositioningResult], MonitoringStream | None] | None = None,
     ) -> None:
-        """Start monitoring the patient ``positioned`` left aligned.
+        """Start monitoring the patient ``positioned`` left aligned, in its own process.
 
         ``stream`` makes the run's OpenIGTLink publisher (``spg monitor --igtl``'s
-        :class:`~spg.devices.igtl.MonitoringStream`), closed when the run ends.
+        :class:`~spg.devices.igtl.MonitoringStream`), fed here from the child's frames and
+        closed when the run ends.
 
         Raises
         ------
@@ -175,97 +253,110 @@ class Treatment:
         self.ctx.session.require(Stage.MONITORING, str(positioned.plan_id))
         if not self.owner.acquire(timeout=5.0):
             raise StageRefused("the cameras are busy with another stage")
-        self._stop.clear()
-        self._held = False
-        self._was_on = False
-        self.summary = None
-        self.tolerance_mm = settings.tolerance_mm
-        self.frames = LatestSlot()
-        self.store.record_operator_action(
-            operator=by,
-            action="monitoring: beam enable requested",
-            detail={"positioning_run": positioned.run_id, "plan_id": positioned.plan_id},
-        )
-        self.log(f"{by} started monitoring (positioning run {positioned.run_id})")
-        reason = (
-            f"console user {by}: positioning run {positioned.run_id} aligned, plan "
-            f"{positioned.plan_id}, entry {positioned.entry_id}"
-        )
-
-        publisher = stream(positioned) if stream is not None else None
-
-        def run() -> None:
-            try:
-                if self.prepare is not None:
-                    self.prepare(True)
-                self.summary = monitor_positioned(
-                    self.ctx,
-                    positioned,
-                    self.interlock,
-                    settings=settings,
-                    permit_reason=reason,
-                    stop=self._stop.is_set,
-                    publish=self._publish,
-                    publisher=publisher,
-                )
-                s = self.summary
-                self._held = s.end.value != "dose_complete" and (self._was_on or s.held)
-                self.log(f"monitoring ended: {s.end.value} — {s.reason}")
-            except SPGError as exc:
-                self._held = self._was_on
-                self.log(f"monitoring could not run: {exc}")
-            except Exception as exc:  # the loop dropped the permit; say why
-                self._held = True
-                self.log(f"monitoring failed: {type(exc).__name__}: {exc}")
-            finally:
-                try:
-                    if self.prepare is not None:
-                        self.prepare(False)
-                    if publisher is not None:
-                        publisher.close()
-                finally:
-                    self.owner.release()
-
-        self._thread = threading.Thread(target=run, name="spg-console-monitoring", daemon=True)
-        self._thread.start()
+        try:
+            self._held = False
+            self._was_on = False
+            self._state = PermitState.OFF
+            self.summary = None
+            self.tolerance_mm = settings.tolerance_mm
+            self.frames = LatestSlot()
+            self.previews = LatestSlot()
+            self.store.record_operator_action(
+                operator=by,
+                action="monitoring: beam enable requested",
+                detail={"positioning_run": positioned.run_id, "plan_id": positioned.plan_id},
+            )
+            self.log(f"{by} started monitoring (positioning run {positioned.run_id})")
+            reason = (
+                f"console user {by}: positioning run {positioned.run_id} aligned, plan "
+                f"{positioned.plan_id}, entry {positioned.entry_id}"
+            )
+            self._publisher = stream(positioned) if stream is not None else None
+            self._active.set()
+            self.process = self.launch(
+                positioned, settings, reason, self._message, self._publisher is not None
+            )
+        except BaseException:
+            self._active.clear()
+            if self._publisher is not None:
+                self._publisher.close()
+                self._publisher = None
+            self.owner.release()
+            raise
+        if self._watching:
+            self.process.watch(True)
 
     def stop(self, by: str, why: str = "Stop pressed") -> None:
-        """Hold the beam now (§8.5): the loop stops at its next frame, else the console drops
-        the permit itself after ``stop_grace_s``.  Always allowed, audited.
+        """Hold the beam now (§8.5): the loop stops before its next grab; the child drops the
+        permit itself after ``stop_grace_s``, and is killed after ``kill_after_s`` more.
+        Always allowed, audited.
         """
-        self._stop.set()
+        process = self.process
         running = self.running
+        if running and process is not None:
+            process.stop(why)
         self.store.record_operator_action(
             operator=by, action="monitoring: stop pressed", detail={"why": why, "running": running}
         )
         self.log(f"{by}: {why}")
-        if running:
+        if running and process is not None:
             self._held = self._held or self._was_on
-            timer = threading.Timer(self.stop_grace_s, self._drop_if_running, args=(why,))
+            timer = threading.Timer(
+                self.stop_grace_s + self.kill_after_s, self._kill_if_running, args=(process,)
+            )
             timer.daemon = True
             timer.start()
 
-    def _drop_if_running(self, why: str) -> None:
-        if self.running and self.interlock.state is PermitState.ON:
-            self.interlock.drop(f"console: {why}")
+    def _kill_if_running(self, process: MonitoringProcess) -> None:
+        if process.alive:
+            self.log("the monitoring process did not end after Stop: killed")
+            process.kill()
 
     def join(self, timeout: float | None = None) -> None:
-        """Wait for the run to end."""
-        t = self._thread
-        if t is not None:
-            t.join(timeout)
+        """Wait for the run to end (its process, its messages and the owner lock's release)."""
+        process = self.process
+        if process is not None:
+            process.join(timeout)
+
+    def command(self, name: str, args: dict[str, Any]) -> bool:
+        """Send a simulation command to the running child; False when no run is in progress."""
+        process = self.process
+        if not self.running or process is None:
+            return False
+        process.command(name, args)
+        return True
+
+    def close(self) -> None:
+        """Hold and end any run (the console is shutting down)."""
+        if self.running:
+            self.stop("spg console", "the console is shutting down")
+            self.join(5.0)
+        process = self.process
+        if process is not None and process.alive:
+            process.close()
 
     # ------------------------------------------------------------------ connections
+    def watch(self, on: bool) -> None:
+        """Whether a browser watches the live view (the child then sends its images)."""
+        if on != self._watching:
+            self._watching = on
+            process = self.process
+            if self.running and process is not None:
+                process.watch(on)
+
     def connected(self) -> None:
         """A console connection opened."""
         with self._lock:
             self._connections += 1
+        self.watch(True)
 
     def disconnected(self) -> None:
         """A console connection closed; the last one while the beam is on holds it."""
         with self._lock:
             self._connections -= 1
             last = self._connections <= 0
+        if last:
+            self.watch(False)
         if last and self.running and self.on_disconnect is DisconnectPolicy.HOLD:
             timer = threading.Timer(self.disconnect_grace_s, self._check_connections)
             timer.daemon = True
