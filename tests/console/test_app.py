@@ -8,6 +8,8 @@ in file order.
 from __future__ import annotations
 
 import contextlib
+import os
+import signal
 import socket
 import threading
 import time
@@ -310,9 +312,27 @@ def test_closing_the_browser_while_the_beam_is_on_holds_the_beam(
     page.goto(console.url + "/#monitoring")
     click(page, "Start monitoring")
     expect(permit(page)).to_have_text("ON", timeout=20_000)
+    # The loop runs in its own process: killed (SIGKILL), the beam stays off, HELD with the
+    # reason, and the record is closed as ended abnormally with the permit recorded off.
+    treatment = console.server.treatment
+    store = console.server.store
+    process = treatment.process
+    assert process is not None and process.process.pid != os.getpid()
+    run_id = store.monitoring_runs()[-1].id
+    os.kill(process.process.pid, signal.SIGKILL)
+    expect(permit(page)).to_have_text("HELD")
+    treatment.join(10.0)
+    assert not treatment.running and treatment.permit().value == "HELD"
+    expect(page.get_by_role("list", name="Event log")).to_contain_text("killed by SIGKILL")
+    assert "watchdog opened the beam permit" in " ".join(e.text for e in treatment.events)
+    record = store.monitoring(run_id)
+    assert record.summary is not None and record.summary.end.value == "ended_abnormally"
+    assert store.permit_changes()[-1].state.value == "off"
+    # That run never ended, so the positioning stands: monitor again, then lose every browser.
+    click(page, "Start monitoring")
+    expect(permit(page)).to_have_text("ON", timeout=20_000)
     for other in browser.contexts:
         other.close()  # every console connection is lost
-    treatment = console.server.treatment
     treatment.join(10.0)
     assert not treatment.running
     assert treatment.permit().value == "HELD"
@@ -325,3 +345,5 @@ def test_closing_the_browser_while_the_beam_is_on_holds_the_beam(
     assert "connection was lost" in str(last.detail) or any(
         "connection was lost" in str(a.detail) for a in console.server.store.operator_actions()
     )
+    assert store.permit_changes()[-1].state.value == "off" and store.verify().ok
+

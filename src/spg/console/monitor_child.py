@@ -17,6 +17,7 @@ PatientMotionModel`), ``contents``, ``occluders``, ``fault`` and ``clear_faults`
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,10 @@ from spg.sim.patient_motion import PatientMotionModel
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.monitoring.process import ChildRun
-from spg.workflow.monitoring.run import MonitoringSettings
+from spg.workflow.monitoring.publish import FramePublisher
+from spg.workflow.monitoring.run import MonitoringSettings, MonitoringSummary
+from spg.workflow.monitoring.stage import monitor_positioned
+from spg.workflow.monitoring.types import Publisher
 from spg.workflow.positioning import PositioningResult
 from spg.workflow.session import Session
 
@@ -135,12 +139,24 @@ def build_run(spec: RunSpec) -> ChildRun:
         finally:
             store.close()
 
+    def run(
+        stop: Callable[[], bool], publish: Publisher, publisher: FramePublisher | None
+    ) -> tuple[MonitoringSummary, Session]:
+        summary = monitor_positioned(
+            ctx,
+            spec.positioned,
+            interlock,
+            settings=spec.settings,
+            permit_reason=spec.permit_reason,
+            stop=stop,
+            publish=publish,
+            publisher=publisher,
+        )
+        return summary, ctx.session
+
     return ChildRun(
-        ctx=ctx,
         interlock=interlock,
-        positioned=spec.positioned,
-        settings=spec.settings,
-        permit_reason=spec.permit_reason,
+        run=run,
         latest=latest,
         command=command,
         close=close,

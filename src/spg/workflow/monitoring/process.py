@@ -57,17 +57,15 @@ import numpy as np
 
 from spg.devices.protocols import Frame, Interlock, PermitState
 from spg.errors import DeviceFault, SPGError
-from spg.workflow.context import WorkflowContext
-from spg.workflow.monitoring.run import MonitoringSettings
-from spg.workflow.monitoring.stage import monitor_positioned
-from spg.workflow.monitoring.types import FramePublication
-from spg.workflow.positioning import PositioningResult
+from spg.workflow.monitoring.publish import FramePublisher
+from spg.workflow.monitoring.types import FramePublication, Publisher
 
 __all__ = [
     "START_METHOD",
     "ChildRun",
     "MonitoringProcess",
     "Preview",
+    "RunBody",
     "warm_up",
 ]
 
@@ -97,19 +95,22 @@ class Preview:
     full_size: tuple[int, int]
 
 
+#: The run itself, called in the child's main thread with the loop's ``stop`` flag, its
+#: ``publish`` hook and a frame publisher (None unless streaming); returns ``(summary, session)``
+#: (:func:`~spg.workflow.monitoring.stage.monitor_positioned` and the context's new session).
+RunBody = Callable[[Callable[[], bool], Publisher, FramePublisher | None], tuple[Any, Any]]
+
+
 @dataclass
 class ChildRun:
     """What the child's ``build`` returns: a run ready to start, on devices it owns.
 
     Attributes
     ----------
-    ctx : WorkflowContext
-        On the child's rig and its own record-store connection; its ``session`` is the parent's.
     interlock : Interlock
-        The permit this run drives (opened in the child, closed at its end).
-    positioned : PositioningResult
-    settings : MonitoringSettings
-    permit_reason : str
+        The permit the run drives (opened in the child, closed here at the run's end).
+    run : RunBody
+        The monitoring run (on the child's rig and its own record-store connection).
     latest : callable
         The rig's latest grab as ``(frames, arrived_s)`` (wall-clock s) or None.
     command : callable
@@ -119,11 +120,8 @@ class ChildRun:
         Releases the devices and the records (after the interlock is closed).
     """
 
-    ctx: WorkflowContext
     interlock: Interlock
-    positioned: PositioningResult
-    settings: MonitoringSettings
-    permit_reason: str
+    run: RunBody
     latest: Callable[[], tuple[Sequence[Frame], float] | None]
     command: Callable[[str, dict[str, Any]], str]
     close: Callable[[], None]
@@ -460,17 +458,8 @@ def _child_main(
     reporter.start()
     out.send(("ready", multiprocessing.current_process().pid))
     try:
-        summary = monitor_positioned(
-            run.ctx,
-            run.positioned,
-            run.interlock,
-            settings=run.settings,
-            permit_reason=run.permit_reason,
-            stop=stop.is_set,
-            publish=publish,
-            publisher=forward,
-        )
-        final: Message = ("end", summary, run.ctx.session)
+        summary, session = run.run(stop.is_set, publish, forward)
+        final: Message = ("end", summary, session)
     except SPGError as exc:
         final = ("failed", "refused", str(exc))
     except BaseException as exc:  # the loop dropped the permit on its way out; say why
