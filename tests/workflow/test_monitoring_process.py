@@ -40,12 +40,10 @@ def build(spec: dict[str, Any]) -> ChildRun:
         interlock.request_permit("test")
         while not stop() and interlock.heartbeat() is PermitState.ON:
             frames[0] += 1
-            publish(
-                FramePublication(
-                    frames[0], frames[0], time.monotonic(), 0.1, 0.0, 0.0, 0.0,
-                    np.zeros(1), ("T1",), True, None,
-                )  # fmt: skip
-            )
+            n = frames[0]
+            now = time.monotonic()
+            zero = np.zeros(1)
+            publish(FramePublication(n, n, now, 0.1, 0.0, 0.0, 0.0, zero, ("T1",), True, None))
             time.sleep(1 / 30)
         interlock.drop("stopped")
         return {"frames": frames[0]}, "session after"
