@@ -12,13 +12,16 @@ sent — without a browser renderer's processor load on the same machine).  Afte
 warm-up run, ``--rounds`` rounds each run the four conditions once, in an order rotated from
 round to round, ``--beam-on`` seconds of (simulated) beam per run.
 
+The monitoring loop runs in its own process (docs/CONSOLE.md, "Monitoring in its own process");
+its per-frame times are the run's summary, which that process hands back at the end of the run.
+
 Printed, with the median over the rounds and the spread (min-max):
 
 * the loop's per-frame processing time, p50 and p99 per run, and the ratio of p99 with one and
   three browsers against none **of the same round** (goal ≤ 1.10).  The reference is the same
   loop without browsers, measured beside it: there is no independent peer for this figure;
-* the latency from a frame's capture (the wall-clock time its grab arrived in SPG, on the
-  monitoring thread) to the browser's handling of the monitoring state of that frame (the beam
+* the latency from a frame's capture (the wall-clock time its grab arrived in SPG, in the
+  monitoring process) to the browser's handling of the monitoring state of that frame (the beam
   permit, ``Date.now()`` in the page), p50 and p99 over every browser run (goal ≤ 100 ms p99),
   and the same for the live image.
 

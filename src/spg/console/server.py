@@ -298,6 +298,11 @@ class ConsoleServer:
                 "simulated room; handing real cameras, chair or relay over to it is not built "
                 "yet: monitor this room with spg monitor"
             )
+        if self.store.key_path is None:
+            raise StageRefused(
+                "monitoring runs in its own process with its own connection to the records; an "
+                "in-memory database cannot be shared with it: give --db a file or a database URL"
+            )
         sim = self.sim
         controls = {
             camera: {c.name: c.value for c in self.rig.controls(camera)}
