@@ -12,7 +12,8 @@ its own record-store connection.
 
 While the run lasts the simulation panel's actions reach the child's scene as commands
 (:func:`build_run`'s ``command``): ``motion`` (a :class:`~spg.sim.patient_motion.
-PatientMotionModel`), ``contents``, ``occluders``, ``fault`` and ``clear_faults``.
+PatientMotionModel`), ``contents``, ``occluders``, ``fault``, ``clear_faults`` and ``control``
+(a camera's gain or offset, set in the live view).
 """
 
 from __future__ import annotations
@@ -126,6 +127,8 @@ def build_run(spec: RunSpec) -> ChildRun:
             rig.occluders = tuple(args["occluders"])
         elif name == "fault":
             rig.inject(args["kind"], args["camera"], int(args["grabs"]))
+        elif name == "control":
+            rig.set_control(args["camera"], args["name"], float(args["value"]))
         elif name == "clear_faults":
             rig.clear_faults()
         else:

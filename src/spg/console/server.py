@@ -438,6 +438,7 @@ class ConsoleServer:
         self.require(viewer, Permission.OPERATE, "camera controls")
         self.ctx.slot(name=camera)
         control = self.rig.set_control(camera, name, value)
+        self.treatment.command("control", {"camera": camera, "name": name, "value": control.value})
         self.audit(
             viewer,
             "live view: camera control set",
