@@ -31,7 +31,8 @@ the fourth-worst frame, which a single disturbance of a shared machine sets.  Ro
 order, a discarded warm-up and the per-round ratio remove the order and drift; the spread shows
 what is left.
 
-    uv run --frozen python benchmarks/bench_console.py [--beam-on 3] [--rounds 3] [--json]
+    uv run --frozen python benchmarks/bench_console.py [--beam-on 3] [--rounds 3]
+        [--scheduling fifo|rr|nice|none] [--json]
 """
 
 from __future__ import annotations
@@ -61,11 +62,15 @@ from spg.console.users import Role
 PASSWORD = "benchmark password"
 
 
-def _serve(tmp: Path, beam_on_s: float) -> tuple[ConsoleServer, uvicorn.Server, str]:
+def _serve(
+    tmp: Path, beam_on_s: float, scheduling: str | None
+) -> tuple[ConsoleServer, uvicorn.Server, str]:
     config = replace(
         default_config(),
         interlock=SimInterlockConfig(heartbeat_timeout_ms=2000.0, watchdog_ms=2000.0),
     )
+    if scheduling is not None:  # room.toml's [monitoring] scheduling for the loop's process
+        config = replace(config, monitoring=replace(config.monitoring, scheduling=scheduling))
     server = ConsoleServer(
         config,
         ConsoleSettings(
@@ -203,6 +208,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--beam-on", type=float, default=3.0, help="simulated seconds of beam")
     parser.add_argument("--rounds", type=int, default=3, help="rounds of the four conditions")
+    parser.add_argument(
+        "--scheduling",
+        choices=("fifo", "rr", "nice", "none"),
+        help="the monitoring process's scheduling (default: the room's, fifo)",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
@@ -214,9 +224,10 @@ def main() -> None:
     runs: list[dict[str, Any]] = []
     latency: dict[str, list[float]] = {"permit": [], "live": []}
     with tempfile.TemporaryDirectory() as tmp:
-        server, web, url = _serve(Path(tmp), args.beam_on)
+        server, web, url = _serve(Path(tmp), args.beam_on, args.scheduling)
         results: dict[str, Any] = {
             "machine": platform.platform(),
+            "scheduling": server.config.monitoring.scheduling,
             "beam_on_s": args.beam_on,
             "rounds": args.rounds,
         }
@@ -288,7 +299,8 @@ def main() -> None:
     print(
         f"console benchmark: {args.rounds} rounds of 0 browsers, 1 reader, 1 and 3 browsers "
         "(rotated), "
-        f"{args.beam_on:g} s of simulated beam per run — {results['machine']}"
+        f"{args.beam_on:g} s of simulated beam per run, monitoring process scheduling "
+        f"{results['scheduling']} — {results['machine']}"
     )
 
     def fmt(q: dict[str, float], d: int = 3) -> str:
