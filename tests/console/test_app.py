@@ -346,4 +346,3 @@ def test_closing_the_browser_while_the_beam_is_on_holds_the_beam(
         "connection was lost" in str(a.detail) for a in console.server.store.operator_actions()
     )
     assert store.permit_changes()[-1].state.value == "off" and store.verify().ok
-
