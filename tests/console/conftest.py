@@ -55,14 +55,15 @@ def serve(tmp: Path, **settings: Any) -> Iterator[Console]:
     """Serve a console on ``tmp`` until the generator is closed."""
     clock = MovableClock()
     # The permit's heartbeat allows for a test machine busy with other work (as the demo's tests).
-    # No real-time scheduling for the monitoring process: it renders the simulated cameras too,
-    # and at SCHED_FIFO it takes a core from the browsers these tests drive on a shared machine
-    # (docs/BENCHMARKS.md, console run 3); the tests check behaviour, not the loop's timing.
+    # The monitoring process at a nice value, not real time: it renders the simulated cameras too,
+    # and at SCHED_FIFO it takes a whole core from the browsers these tests drive on a shared
+    # machine (docs/BENCHMARKS.md, console run 3); without any priority a loaded machine starves
+    # its grabs past the loop's deadline.  The tests check behaviour, not the loop's timing.
     base = default_config()
     config = replace(
         base,
         interlock=SimInterlockConfig(heartbeat_timeout_ms=2000.0, watchdog_ms=2000.0),
-        monitoring=replace(base.monitoring, scheduling="none"),
+        monitoring=replace(base.monitoring, scheduling="nice"),
     )
     server = ConsoleServer(
         config,
