@@ -21,12 +21,8 @@ from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.protocols import Frame
 from spg.geometry.dlt import DLTCamera
-from spg.geometry.frames import RigidTransform
-from spg.imaging.threshold import suggest_threshold
 from spg.room.elements import THESIS_CAMERA
-from spg.room.model import standard_room
-from spg.room.presets import LayoutName, layout
-from spg.sim.cameras import SimulatedCameras, simulated_rig
+from spg.sim.cameras import SimulatedCameras
 from spg.sim.relay import ModbusRelaySimulator, RelayModule
 from spg.store import RecordStore
 from spg.workflow.monitoring.run import (
@@ -36,6 +32,7 @@ from spg.workflow.monitoring.run import (
     MonitoringSummary,
     run_monitoring,
 )
+from tests.workflow._sim_scene import positioned_scene
 
 #: The 1-based grab before which the fault is injected (frame index FAULT_AT_GRAB - 1).
 FAULT_AT_GRAB = 6
@@ -180,27 +177,9 @@ class FaultBench:
 
 def make_bench(directory: Path) -> FaultBench:
     """The NAC layout with thesis cameras, seed 0; still patient; the server started."""
-    room = standard_room(room_layout=layout(LayoutName.NAC, THESIS_CAMERA))
-    rig = simulated_rig(room, seed=0)
-    sim = rig.source
-    cameras = [DLTCamera.from_camera(sim.true_cameras[n]) for n in sim.cameras]
-    pose = room.beam_from_scan(RigidTransform.identity(source="patient", target="beam"))
-    head = room.head
-    first = sim.read()  # the end of positioning: thresholds and visibility as it had them
-    grab = sim.last
-    assert grab is not None
-    ids = head.reference.ids
-    seen = np.array([[i in grab.renders[n].ids for i in ids] for n in sim.cameras])
-    reference = MonitoringReference(
-        ids,
-        pose.apply(head.reference.points),
-        pose.apply(head.tumour[None])[0],
-        pose.apply(head.entries["E1"][None])[0],
-        head.reference.diameters_mm,
-        seen=seen,
-        neighbours_beam_mm=room.chair_targets.transformed(grab.beam_from_patient).points,
-    )
-    thresholds = [suggest_threshold(f.image).threshold for f in first]
+    scene = positioned_scene(THESIS_CAMERA, 0)
+    rig, sim = scene.rig, scene.sim
+    cameras, reference, thresholds = scene.cameras, scene.reference, scene.thresholds
     # Prepare the lights-off backgrounds now: a first switch costs a few hundred milliseconds of
     # rendering, which would otherwise fall inside the run and stall the heartbeat.
     sim.set_contents(replace(sim.contents, ring_lights=False))

@@ -10,42 +10,19 @@ import pytest
 
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.protocols import PermitState
-from spg.geometry.dlt import DLTCamera
-from spg.geometry.frames import RigidTransform
-from spg.imaging.threshold import suggest_threshold
 from spg.room.elements import MACHINE_VISION_CAMERA, THESIS_CAMERA, CameraModel
-from spg.room.model import standard_room
-from spg.room.presets import LayoutName, layout
-from spg.sim.cameras import simulated_rig
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.relay import RelayModule, SimulatedRelay
 from spg.sim.truth import SimulatorTruth
 from spg.store.db import MonitoringEnd
-from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
+from spg.workflow.monitoring.run import MonitoringSettings, run_monitoring
+from tests.workflow._sim_scene import positioned_scene
 
 
 def monitor(model: CameraModel, seed: int, motion: PatientMotionModel, beam_on_s: float):
-    room = standard_room(room_layout=layout(LayoutName.NAC, model))
-    rig = simulated_rig(room, seed=seed)
-    sim = rig.source
-    cameras = [DLTCamera.from_camera(sim.true_cameras[n]) for n in sim.cameras]
-    pose = room.beam_from_scan(RigidTransform.identity(source="patient", target="beam"))
-    head = room.head
-    first = sim.read()  # the end of positioning: thresholds and visibility as positioning had them
-    grab = sim.last
-    assert grab is not None
-    ids = head.reference.ids
-    seen = np.array([[i in grab.renders[n].ids for i in ids] for n in sim.cameras])
-    reference = MonitoringReference(
-        ids,
-        pose.apply(head.reference.points),
-        pose.apply(head.tumour[None])[0],
-        pose.apply(head.entries["E1"][None])[0],
-        head.reference.diameters_mm,
-        seen=seen,
-        neighbours_beam_mm=room.chair_targets.transformed(grab.beam_from_patient).points,
-    )
-    thresholds = [suggest_threshold(f.image).threshold for f in first]
+    scene = positioned_scene(model, seed)
+    rig, sim, cameras, pose = scene.rig, scene.sim, scene.cameras, scene.pose
+    reference, thresholds, head = scene.reference, scene.thresholds, scene.room.head
     sim.set_motion(motion)
     rig.guard.reset()
     truth = SimulatorTruth(
