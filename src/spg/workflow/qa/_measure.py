@@ -30,13 +30,34 @@ from spg.workflow.context import WorkflowContext
 from spg.workflow.monitoring.types import MonitoringReference
 
 __all__ = [
+    "LATENCY_ATTEMPTS",
+    "LATENCY_OPEN_WAIT_S",
+    "LATENCY_PRE_ROLL_S",
     "PhantomFix",
     "PhantomNotFound",
+    "ended_on_host",
     "locate_phantom",
     "monitoring_reference",
     "rotation_angle_deg",
     "track",
 ]
+
+# The beam-hold latency tests (simulated room: monthly; configured room: crossings).
+#: The phantom starts to move this long after monitoring began (plus a random part of a frame), s.
+LATENCY_PRE_ROLL_S = 0.4
+#: How long a latency test waits for the relay's read-back to show the contact open, s.
+LATENCY_OPEN_WAIT_S = 2.0
+#: A crossing whose monitoring ended on the host's load (a dropped or late frame, a missed
+#: heartbeat) before the phantom crossed measured the host, not the latency: it is repeated, at
+#: most this often, and the repetition reported.
+LATENCY_ATTEMPTS = 3
+_HOST_SIGNS = ("dropped", " ms old", "heartbeat missed")
+
+
+def ended_on_host(reason: str) -> bool:
+    """Whether a monitoring run's end reason is the host's load rather than the phantom."""
+    return any(sign in reason for sign in _HOST_SIGNS)
+
 
 _MIN_TARGETS = 4
 

@@ -35,7 +35,15 @@ from spg.geometry.validate import FloatArray
 from spg.room.chair import ChairAxes, beam_from_patient
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
 from spg.workflow.operator import Ask
-from spg.workflow.qa._measure import PhantomFix, locate_phantom, monitoring_reference
+from spg.workflow.qa._measure import (
+    LATENCY_ATTEMPTS,
+    LATENCY_OPEN_WAIT_S,
+    LATENCY_PRE_ROLL_S,
+    PhantomFix,
+    ended_on_host,
+    locate_phantom,
+    monitoring_reference,
+)
 from spg.workflow.qa.daily import place_phantom
 from spg.workflow.qa.environment import ChairKinematics, CheckedInterlock
 from spg.workflow.qa.types import QAContext, QAResult
@@ -43,17 +51,8 @@ from spg.workflow.qa.types import QAContext, QAResult
 __all__ = ["chair_crossings", "crossing_time_s"]
 
 _NAME = "beam-hold-latency"
-#: The chair starts to move this long after the permit came on (plus a random part of a frame).
-_PRE_ROLL_S = 0.4
-#: How long the test waits for the relay's read-back to show the contact open, s.
-_OPEN_WAIT_S = 2.0
 #: Pause between two chair position read-backs, s (the link's round trip comes on top).
 _CHAIR_POLL_S = 0.002
-#: A crossing whose monitoring ended on the host's load (a dropped or late frame, a missed
-#: heartbeat) before the chair crossed measured the host, not the latency: it is repeated, at
-#: most this often, and the repetition reported.
-_ATTEMPTS = 3
-_HOST_SIGNS = ("dropped", " ms old", "heartbeat missed")
 #: Pause between two relay read-backs, s: the loop and the interlock's keeper share the link.
 _RELAY_POLL_S = 0.001
 
@@ -138,7 +137,7 @@ class _Crossing:
     @property
     def host_too_slow(self) -> bool:
         """Monitoring ended on the host's load, not on the crossing."""
-        return self.latency_s is None and any(sign in self.note for sign in _HOST_SIGNS)
+        return self.latency_s is None and ended_on_host(self.note)
 
 
 def chair_crossings(qa: QAContext) -> QAResult:
@@ -172,7 +171,7 @@ def chair_crossings(qa: QAContext) -> QAResult:
     for run in range(count):
         motion = PatientMotion(distance * axes[run % 3])
         try:
-            for _attempt in range(_ATTEMPTS):
+            for _attempt in range(LATENCY_ATTEMPTS):
                 one = _one(
                     qa, chair, open_interlock, fix, reference, points, motion, phases.uniform()
                 )
@@ -232,7 +231,7 @@ def _one(
             waited += 0.002
         if interlock.state is not PermitState.ON:
             return
-        time.sleep(_PRE_ROLL_S + phase * dt)
+        time.sleep(LATENCY_PRE_ROLL_S + phase * dt)
         try:
             moved.append(ctx.chair.move(motion))
         except SPGError as exc:
@@ -254,12 +253,12 @@ def _one(
             settings=MonitoringSettings(
                 tolerance_mm=qa.env.monitoring_tolerance_mm,
                 frame_interval_s=dt,
-                max_frames=int((_PRE_ROLL_S + 2.0 * duration + 2.0) / dt),
+                max_frames=int((LATENCY_PRE_ROLL_S + 2.0 * duration + 2.0) / dt),
             ),
             camera_names=list(ctx.calibrated_cameras()),
         )
         thread.join(duration * 3.0 + 10.0)
-        deadline = time.monotonic() + _OPEN_WAIT_S
+        deadline = time.monotonic() + LATENCY_OPEN_WAIT_S
         while time.monotonic() < deadline and not any(v is False for *_, v in relay_reads.samples):
             time.sleep(0.005)
     finally:

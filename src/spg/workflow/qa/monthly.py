@@ -43,7 +43,15 @@ from spg.workflow._capture import capture, predict_facing
 from spg.workflow.context import SceneKind, WorkflowContext
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, run_monitoring
 from spg.workflow.operator import Ask
-from spg.workflow.qa._measure import PhantomFix, locate_phantom, track
+from spg.workflow.qa._measure import (
+    LATENCY_ATTEMPTS,
+    LATENCY_OPEN_WAIT_S,
+    LATENCY_PRE_ROLL_S,
+    PhantomFix,
+    ended_on_host,
+    locate_phantom,
+    track,
+)
 from spg.workflow.qa.crossings import chair_crossings
 from spg.workflow.qa.daily import mount_control_frame, place_phantom
 from spg.workflow.qa.environment import ChairKinematics, HoldWitness, MotionDrive
@@ -55,17 +63,8 @@ __all__ = ["beam_hold_latency", "camera_stability", "dynamic_localisation"]
 # takes longer to settle), plus a few frames.
 _RECORD_FACTOR = 1.6
 _EXTRA_FRAMES = 3
-# The latency test: the phantom starts to move this long after monitoring began, s.
-_PRE_ROLL_S = 0.4
-# A crossing whose monitoring ended on a dropped or over-age camera frame, or a missed heartbeat,
-# before the phantom crossed measured the host's load, not the latency (the simulated cameras
-# render on the same cores): it is repeated, at most this often, and the repetition reported.
-_ATTEMPTS = 3
-_HOST_SIGNS = ("dropped", " ms old", "heartbeat missed")
 # A frame older than this when it reaches the loop is a fault (it would hide latency).
 _MAX_FRAME_AGE_S = 0.25
-# How long the test waits for the relay to report its contact open after the loop ended, s.
-_OPEN_WAIT_S = 2.0
 _HOST_TOO_SLOW = "host too slow"
 
 
@@ -244,7 +243,7 @@ def beam_hold_latency(qa: QAContext) -> QAResult:
             u = directions[run % len(directions)]
             run += 1
             try:
-                for _attempt in range(_ATTEMPTS):
+                for _attempt in range(LATENCY_ATTEMPTS):
                     latency, note = _one_crossing(
                         qa,
                         motion,
@@ -307,7 +306,7 @@ def _one_crossing(
         try:
             drive.realtime(True)
             # The crossing falls anywhere between two frame triggers, as a real one does.
-            t_start = drive.clock() + _PRE_ROLL_S + float(phase) * qa.env.frame_interval_s
+            t_start = drive.clock() + LATENCY_PRE_ROLL_S + float(phase) * qa.env.frame_interval_s
             drive.start(velocity, t_start)
             dt = qa.env.frame_interval_s
             summary = run_monitoring(
@@ -321,7 +320,7 @@ def _one_crossing(
                     tolerance_mm=tolerance_mm,
                     frame_interval_s=dt,
                     max_frame_age_s=_MAX_FRAME_AGE_S,
-                    max_frames=int((_PRE_ROLL_S + 4.0 * tolerance_mm / speed + 1.0) / dt),
+                    max_frames=int((LATENCY_PRE_ROLL_S + 4.0 * tolerance_mm / speed + 1.0) / dt),
                 ),
                 camera_names=list(cameras),
                 frame_clock=drive.clock,
@@ -332,16 +331,16 @@ def _one_crossing(
             drive.realtime(False)
             interlock.close()
         # A slow contact opens after the loop has returned: wait for the relay's own record.
-        deadline = time.monotonic() + _OPEN_WAIT_S
+        deadline = time.monotonic() + LATENCY_OPEN_WAIT_S
         while True:
-            openings = [t for t in witness.openings() if t >= t_start - _PRE_ROLL_S]
+            openings = [t for t in witness.openings() if t >= t_start - LATENCY_PRE_ROLL_S]
             if openings or time.monotonic() > deadline:
                 break
             time.sleep(0.005)
     finally:
         witness.close()
     if summary.end.value != "movement":
-        if summary.reason and any(sign in summary.reason for sign in _HOST_SIGNS):
+        if summary.reason and ended_on_host(summary.reason):
             return None, f"{_HOST_TOO_SLOW}: {summary.reason}"
         return None, f"monitoring ended {summary.end.value}: {summary.reason}"
     if not openings:
