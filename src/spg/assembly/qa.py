@@ -11,10 +11,11 @@ takes the physicist's independent measurement (docs/QA.md, "A configured room").
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
-from spg.assembly.devices import open_interlock
-from spg.config import RoomConfig
+from spg.assembly.devices import open_interlock, open_relay
+from spg.config import ModbusInterlockConfig, RoomConfig, SerialInterlockConfig
 from spg.formats.plan import read_plan
 from spg.room.chair import ChairGeometry
 from spg.workflow.qa.environment import (
@@ -22,9 +23,10 @@ from spg.workflow.qa.environment import (
     PlacedPhantom,
     QAEnvironment,
     RealTimeClock,
+    RoomRelay,
 )
 
-__all__ = ["configured_qa_environment", "phantom_plan_path"]
+__all__ = ["configured_qa_environment", "phantom_plan_path", "room_relay"]
 
 
 def phantom_plan_path(config: RoomConfig) -> Path | None:
@@ -36,6 +38,28 @@ def phantom_plan_path(config: RoomConfig) -> Path | None:
     if path.is_absolute() or config.source.startswith("<"):
         return path
     return Path(config.source).parent / path
+
+
+def room_relay(config: RoomConfig) -> RoomRelay | None:
+    """The room's relay as a monitoring process of its own opens it (None: an in-process
+    simulated relay, which no other process can reach).
+    """
+    relay = config.interlock
+    if isinstance(relay, ModbusInterlockConfig):
+        where = f"modbus {relay.host}:{relay.port} unit {relay.unit} coil {relay.coil}"
+    elif isinstance(relay, SerialInterlockConfig):
+        where = f"the serial relay on {relay.port}"
+    else:
+        return None
+    watchdog = config.qa.relay_watchdog_ms
+    return RoomRelay(
+        open_relay=functools.partial(open_relay, relay),
+        description=where,
+        heartbeat_timeout_s=relay.heartbeat_timeout_ms / 1000.0,
+        timeout_s=relay.timeout_ms / 1000.0,
+        shared=isinstance(relay, ModbusInterlockConfig),
+        watchdog_s=None if watchdog is None else watchdog / 1000.0,
+    )
 
 
 def configured_qa_environment(config: RoomConfig, frame_interval_s: float | None) -> QAEnvironment:
@@ -61,6 +85,7 @@ def configured_qa_environment(config: RoomConfig, frame_interval_s: float | None
     return QAEnvironment(
         interlock=lambda: open_interlock(config.interlock),
         placed_phantom=phantom,
+        room_relay=room_relay(config),
         chair_clock=RealTimeClock() if chair is not None else None,
         chair=chair,
         frame_interval_s=frame_interval_s if frame_interval_s is not None else 0.04,

@@ -62,6 +62,10 @@ class QATolerances:
     chair_speed_mm_s, chair_speed_deg_s : float or None
         A real chair's axis speeds, for the dynamic test's known trajectory (the simulated
         chair's are its ``[chair]`` speeds).
+    relay_watchdog_ms : float or None
+        A real relay module's own watchdog time, as configured on the module: the annual
+        check's SIGSTOP case requires the contact open within it (unknown: within
+        :data:`~spg.workflow.qa.process_faults.UNKNOWN_WATCHDOG_S`, the time measured is reported).
     """
 
     calibration_rmse_mm: float = 0.5
@@ -80,6 +84,7 @@ class QATolerances:
     phantom_target_diameter_mm: float = 10.0
     chair_speed_mm_s: float | None = None
     chair_speed_deg_s: float | None = None
+    relay_watchdog_ms: float | None = None
 
 
 class _Table(Protocol):
@@ -127,6 +132,11 @@ def parse_qa(t: _Table) -> QATolerances:
         ),
         chair_speed_deg_s=(
             t.number("chair_speed_deg_s", 1.0, 0.01, 90.0) if t.has("chair_speed_deg_s") else None
+        ),
+        relay_watchdog_ms=(
+            t.number("relay_watchdog_ms", 100.0, 1.0, 60000.0)
+            if t.has("relay_watchdog_ms")
+            else None
         ),
     )
     t.done("qa")

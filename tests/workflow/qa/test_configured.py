@@ -244,6 +244,9 @@ def test_interlock_faults_in_a_configured_room(qa_bench, monkeypatch):
     physicist = _configured(bench)
     physicist.hands = _hands(bench.sim)
     monkeypatch.setattr(room_faults, "PHYSICAL_WINDOW_S", 5.0)  # the scripted hand acts at once
+    # SIGTERM and SIGSTOP need the room's relay on a link another process opens: they run on
+    # real transports in test_configured_process.py.
+    monkeypatch.setattr(room_faults, "ROOM_PROCESS_FAULTS", room_faults.RECORD_FAULTS)
     (faults,) = bench.run(Frequency.ANNUAL, "interlock-faults").results
     total = sum(map(len, (room_faults.SOFTWARE_FAULTS, room_faults.PHYSICAL_FAULTS,
                           room_faults.RECORD_FAULTS)))  # fmt: skip
@@ -265,7 +268,7 @@ def test_a_fault_the_loop_does_not_catch_fails_the_configured_check(qa_bench, mo
     physicist = _configured(bench, refuse={Ask.QA_COVER_TARGET})
     physicist.hands = {Ask.QA_UNPLUG_CAMERA: lambda _: None}  # said yes, never unplugged it
     monkeypatch.setattr(room_faults, "SOFTWARE_FAULTS", ("frozen-frame",))
-    monkeypatch.setattr(room_faults, "RECORD_FAULTS", ())
+    monkeypatch.setattr(room_faults, "ROOM_PROCESS_FAULTS", ())
     monkeypatch.setattr(room_faults, "PHYSICAL_WINDOW_S", 1.0)
     monkeypatch.setattr(  # lights off: only the one fault
         room_faults, "PHYSICAL_FAULTS",

@@ -209,11 +209,11 @@ def interlock_faults(qa: QAContext) -> QAResult:
     setup = ProcessFaultSetup(
         ctx, cameras, reference, thresholds, settings, open_interlock, bench.serve_relay
     )
-    for fault, why in run_process_faults(setup, PROCESS):
+    for fault, why, note in run_process_faults(setup, PROCESS):
         if why:
             failures.append(f"{fault}: {why}")
         else:
-            passed.append(f"{fault} pass")
+            passed.append(f"{fault} pass" + (f" ({note})" if note else ""))
     names = (*FAULTS, *PROCESS)
     detail = (
         f"{len(names) - len(failures)} of {len(names)} faults ended with the beam off "

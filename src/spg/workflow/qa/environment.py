@@ -21,7 +21,7 @@ from typing import Protocol, TypeVar
 
 import numpy as np
 
-from spg.devices.protocols import Interlock
+from spg.devices.protocols import Interlock, Relay
 from spg.errors import StageRefused
 from spg.geometry.frames import RigidTransform
 from spg.geometry.validate import FloatArray
@@ -40,6 +40,7 @@ __all__ = [
     "QANotRun",
     "QAUnavailable",
     "RealTimeClock",
+    "RoomRelay",
     "ServedRelay",
     "SteppedClock",
 ]
@@ -238,6 +239,40 @@ class ServedRelay(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class RoomRelay:
+    """The room's own permit relay as a monitoring process of its own opens it (the annual
+    check's SIGTERM and SIGSTOP cases in a configured room, docs/QA.md).
+
+    Parameters
+    ----------
+    open_relay : callable
+        Opens the relay's driver; opening sends no command.  It must pickle (a module-level
+        function with the room's relay configuration): the monitoring process opens the relay
+        with it, and the check opens its own read-back with it.
+    description : str
+        Where the relay is, for messages.
+    heartbeat_timeout_s : float
+        The heartbeat timeout of a permit on it (room.toml), s.
+    timeout_s : float
+        The driver's request timeout (one write opens the contact), s.
+    shared : bool
+        Its link takes a second client while the monitoring process holds it (Modbus TCP): the
+        check reads the relay back through its own connection during the fault.  A serial port
+        cannot be shared: the check reads it back only after the hand-over (the monitoring
+        process ended or killed, the port closed and reopened by the check).
+    watchdog_s : float, optional
+        The module's own watchdog time as room.toml states it (``[qa] relay_watchdog_ms``), s.
+    """
+
+    open_relay: Callable[[], Relay]
+    description: str
+    heartbeat_timeout_s: float
+    timeout_s: float
+    shared: bool
+    watchdog_s: float | None = None
+
+
 class SpawnedRelay(Protocol):
     """A relay module served by another process, which the check kills."""
 
@@ -369,6 +404,9 @@ class QAEnvironment:
     witness : callable, optional
         Opens a :class:`HoldWitness` (the relay on its real transport).
     faults : FaultBench, optional
+    room_relay : RoomRelay, optional
+        The room's own relay as another process opens it (a configured room's process-level
+        faults).
     chair : ChairKinematics, optional
         The chair's kinematics and speeds (the known trajectory of the dynamic test).
     frame_interval_s : float
@@ -387,6 +425,7 @@ class QAEnvironment:
     motion: MotionDrive | None = None
     witness: Callable[[], HoldWitness] | None = None
     faults: FaultBench | None = None
+    room_relay: RoomRelay | None = None
     chair: ChairKinematics | None = None
     frame_interval_s: float = 0.04
     monitoring_tolerance_mm: float = 2.0
@@ -423,6 +462,10 @@ class QAEnvironment:
         """The chair's kinematics, or :class:`QAUnavailable`."""
         return _need(self.chair, "chair", test)
 
+    def room_relay_for(self, test: str) -> RoomRelay:
+        """The room's relay for another process, or :class:`QAUnavailable`."""
+        return _need(self.room_relay, "room_relay", test)
+
     def faults_for(self, test: str) -> FaultBench:
         """The fault bench, or :class:`QAUnavailable`."""
         return _need(self.faults, "faults", test)
@@ -449,6 +492,8 @@ _WHAT = {
     "motion": "a phantom moved at a known speed with known truth",
     "witness": "the relay's own record of its openings over its real transport",
     "faults": "a fault-injection bench",
+    "room_relay": "the room's permit relay on a link a monitoring process of its own can open "
+    '(room.toml [interlock] kind = "modbus" or "serial")',
     "chair": "the chair's kinematics and speeds (room.toml [qa] chair_speed_mm_s and "
     "chair_speed_deg_s)",
 }

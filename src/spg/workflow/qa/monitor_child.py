@@ -4,9 +4,11 @@
 
 ``JOB`` is a :class:`MonitorJob` the check wrote (pickled, in its private temporary directory):
 frames recorded from the room's cameras (replayed in a loop at the frame rate), the calibrated
-cameras and the monitoring reference, the permit's relay module over Modbus TCP, and a copy of
-the records database.  The session prints ``frames N`` as its frames are committed and
-``end KIND ID REASON`` when it ends; SIGTERM is the operator's stop, as in ``spg monitor``.
+cameras and the monitoring reference, the permit's relay (opened by the job's picklable
+``open_relay``: a relay module the check serves over Modbus TCP, or the configured room's own
+relay through its driver), and a copy of the records database.  The session prints
+``frames N`` as its frames are committed and ``end KIND ID REASON`` when it ends; SIGTERM is
+the operator's stop, as in ``spg monitor``.
 """
 
 from __future__ import annotations
@@ -16,12 +18,12 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from spg.devices.interlock import HeartbeatInterlock
-from spg.devices.modbus_relay import ModbusRelay
-from spg.devices.protocols import Frame
+from spg.devices.protocols import Frame, Relay
 from spg.devices.recording import RecordingSource
 from spg.devices.rig import FrameSource, GuardedRig
 from spg.geometry.dlt import DLTCamera
@@ -35,7 +37,8 @@ from spg.workflow.monitoring.run import (
 
 __all__ = ["MonitorJob", "Paced", "main"]
 
-#: The Modbus driver's request timeout (one write opens the contact), s.
+#: The Modbus driver's request timeout on a relay module the check serves (one write opens the
+#: contact), s; a configured room's relay uses its own (room.toml).
 RELAY_TIMEOUT_S = 0.2
 
 
@@ -50,8 +53,8 @@ class MonitorJob:
     thresholds: tuple[int, ...]
     frame_interval_s: float
     tolerance_mm: float
-    relay_host: str
-    relay_port: int
+    open_relay: Callable[[], Relay]
+    """Opens the permit relay's driver (pickled with the job: a module-level callable)."""
     heartbeat_timeout_s: float
     records: str
     key: str
@@ -96,7 +99,7 @@ def main(job_path: Path) -> int:
     rig = GuardedRig(Paced(source, job.frame_interval_s))
     with RecordStore.open(job.records, key_path=job.key, anchor_path=job.anchor) as store:
         interlock = HeartbeatInterlock(
-            ModbusRelay(job.relay_host, job.relay_port, timeout_s=RELAY_TIMEOUT_S),
+            job.open_relay(),
             heartbeat_timeout_s=job.heartbeat_timeout_s,
         )
         try:

@@ -3,10 +3,10 @@ records failing (issue 13's fault matrix, as a product check).
 
 * **monitoring-sigterm**: a monitoring session in a process of its own
   (:mod:`~spg.workflow.qa.monitor_child`: the room's frames replayed at the frame rate, the permit
-  on a relay module the room serves over Modbus TCP, a copy of the records) is sent SIGTERM with
-  the permit on.  It must stop as an operator stop: the relay opened by SPG's command (not by
-  the module's watchdog) within a frame, the relay's time and a margin, the process ended
-  cleanly, the run closed in the records with the permit off.
+  on a relay, a copy of the records) is sent SIGTERM with the permit on.  It must stop as an
+  operator stop: the relay opened by SPG's command (not by the module's watchdog) within a
+  frame, the relay's time and a margin, the process ended cleanly, the run closed in the
+  records with the permit off.
 * **monitoring-sigstop**: the same session is stopped (SIGSTOP).  Nothing in SPG runs, so the
   relay module's own watchdog must open the contact within its timeout; on SIGCONT SPG finds its
   heartbeat missed, records the fault and ends, with the permit off in the record.
@@ -17,6 +17,19 @@ records failing (issue 13's fault matrix, as a product check).
 * **corrupt-database**: a copy of the database with one b-tree page overwritten.  Opening it for
   a stage must be refused as corrupt before any permit is raised, and the file left unchanged.
 
+The relay of the two process cases is, in the simulated room, a fresh relay module this process
+serves over Modbus TCP for each child (its own record of openings and watchdog trips judges
+them; the two children run at once).  In a configured room it is the room's own relay
+(:class:`~spg.workflow.qa.environment.RoomRelay`): the child opens it through the room's driver
+and the check judges by reading it back through a driver of its own, polled every
+:data:`READ_BACK_POLL_S` (the opening stamped with the reply of the first read that shows it
+open) — so the children run one after the other, and nothing of the check ever writes to it.
+That needs a link two clients can hold at once (Modbus TCP).  A serial relay's port cannot be
+shared; its hand-over (the check's port closed while the child holds it, the relay read back
+after the child ended — SIGTERM — or after it was killed once the watchdog time had passed —
+SIGSTOP —, the killed run closed by the next start's recovery) is not built yet, and the two
+cases say so.
+
 Each is judged pass or FAILED with its reason; nothing touches the room's own records.
 """
 
@@ -24,6 +37,8 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import functools
+import math
 import os
 import pickle
 import signal
@@ -40,7 +55,8 @@ from typing import Any
 
 import numpy as np
 
-from spg.devices.protocols import PermitState
+from spg.devices.modbus_relay import ModbusRelay
+from spg.devices.protocols import PermitState, Relay
 from spg.devices.recording import write_recording
 from spg.errors import InputError, SPGError
 from spg.geometry.dlt import DLTCamera
@@ -55,12 +71,19 @@ from spg.workflow.monitoring.run import (
     MonitoringSettings,
     run_monitoring,
 )
-from spg.workflow.qa.environment import CheckedInterlock, ServedRelay
+from spg.workflow.qa.environment import CheckedInterlock, RoomRelay, ServedRelay
 from spg.workflow.qa.monitor_child import RELAY_TIMEOUT_S, MonitorJob
 
-__all__ = ["CHILD_FAULTS", "PROCESS_FAULTS", "ProcessFaultSetup", "run_process_faults"]
+__all__ = [
+    "CHILD_FAULTS",
+    "PROCESS_FAULTS",
+    "READ_BACK_POLL_S",
+    "UNKNOWN_WATCHDOG_S",
+    "ProcessFaultSetup",
+    "run_process_faults",
+]
 
-#: The faults of SPG's own process (they need a relay module the room serves).
+#: The faults of SPG's own process (a relay another process drives: served, or the room's own).
 CHILD_FAULTS = ("monitoring-sigterm", "monitoring-sigstop")
 #: Every process-level fault, in order.
 PROCESS_FAULTS = (*CHILD_FAULTS, "disk-full", "corrupt-database")
@@ -77,6 +100,13 @@ _MARGIN_S = 0.25
 _FULL_AFTER_WRITES = 2
 #: The b-tree page overwritten in the corrupt copy, and the page size assumed.
 _PAGE = 4096
+#: Pause between two read-backs of a configured room's relay while a child is signalled, s
+#: (the link's round trip comes on top); before that the check reads it every tenth of a second.
+READ_BACK_POLL_S = 0.002
+_IDLE_POLL_S = 0.1
+#: The SIGSTOP case's limit where room.toml does not state the module's watchdog
+#: (``[qa] relay_watchdog_ms``), s: the time measured is reported.
+UNKNOWN_WATCHDOG_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -90,6 +120,8 @@ class ProcessFaultSetup:
     settings: MonitoringSettings
     open_interlock: Callable[[], CheckedInterlock]
     serve_relay: Callable[[], ServedRelay] | None
+    room_relay: RoomRelay | None = None
+    """A configured room's own relay (used where nothing is served)."""
 
 
 def _copy_records(store: RecordStore, directory: Path, name: str) -> tuple[Path, Path, Path]:
@@ -127,28 +159,37 @@ def _calibration_ids(setup: ProcessFaultSetup) -> list[int]:
     return [setup.ctx.session.calibrations[n] for n in setup.cameras]
 
 
-def run_process_faults(setup: ProcessFaultSetup, faults: Sequence[str]) -> list[tuple[str, str]]:
-    """Run ``faults`` (of :data:`PROCESS_FAULTS`); ``(fault, "")`` passed or ``(fault, why)``."""
-    out: list[tuple[str, str]] = []
+def run_process_faults(
+    setup: ProcessFaultSetup, faults: Sequence[str]
+) -> list[tuple[str, str, str]]:
+    """Run ``faults`` (of :data:`PROCESS_FAULTS`): ``(fault, "", note)`` passed, with what was
+    measured, or ``(fault, why, "")`` failed.
+    """
+    out: list[tuple[str, str, str]] = []
     with tempfile.TemporaryDirectory(prefix="spg-qa-process-") as tmp:
         directory = Path(tmp)
         children: dict[str, _Child] = {}
         try:
             wanted = [f for f in faults if f in CHILD_FAULTS]
-            if wanted and setup.serve_relay is None:
-                out += [
-                    (f, "needs a relay module the room serves (the simulated room)") for f in wanted
-                ]
+            unavailable = _unavailable(setup)
+            if wanted and unavailable:
+                out += [(f, unavailable, "") for f in wanted]
                 wanted = []
+            recording = directory / "frames"
             if wanted:
-                recording = directory / "frames"
                 write_recording(recording, (setup.ctx.rig.grab() for _ in range(_RECORDED_GRABS)))
-                for fault in wanted:  # started together: their start-up overlaps
+            if wanted and setup.serve_relay is not None:
+                for fault in wanted:  # each on its own module, started together: start-up overlaps
                     children[fault] = _Child.start(setup, directory, fault, recording)
             for fault in faults:
+                note = ""
                 try:
                     if fault in children:
-                        why = children[fault].judge(fault)
+                        why, note = children[fault].judge(fault)
+                    elif fault in wanted:  # the room's one relay: one child after the other
+                        child = children[fault] = _Child.start(setup, directory, fault, recording)
+                        why, note = child.judge(fault)
+                        child.close()
                     elif fault == "disk-full":
                         why = _disk_full(setup, directory)
                     elif fault == "corrupt-database":
@@ -159,63 +200,159 @@ def run_process_faults(setup: ProcessFaultSetup, faults: Sequence[str]) -> list[
                         raise InputError(f"unknown process-level fault {fault!r}", field="fault")
                 except SPGError as exc:
                     why = str(exc)
-                out.append((fault, why))
+                out.append((fault, why, "" if why else note))
         finally:
             for child in children.values():
                 child.close()
     return out
 
 
+def _unavailable(setup: ProcessFaultSetup) -> str:
+    """Why a monitoring child cannot run in this room ("" when it can)."""
+    if setup.serve_relay is not None:
+        return ""
+    relay = setup.room_relay
+    if relay is None:
+        return (
+            "needs the room's permit relay on a link a monitoring process of its own can open "
+            '(room.toml [interlock] kind = "modbus")'
+        )
+    if not relay.shared:
+        return (
+            f"not built for {relay.description}: a serial port cannot be shared with the "
+            "monitoring process, and the hand-over (docs/QA.md) is not built yet; run it "
+            'with the relay on Modbus TCP (room.toml [interlock] kind = "modbus")'
+        )
+    return ""
+
+
+class _RoomReadBack:
+    """A configured room's relay read back by the check through a driver of its own (never
+    written): the contact as last read, and when it was read open after reading closed.
+    """
+
+    heartbeat_timeout_s: float
+    watchdog_s: float | None
+    trips = None  # a real module does not tell
+
+    def __init__(self, room: RoomRelay) -> None:
+        self.heartbeat_timeout_s = room.heartbeat_timeout_s
+        self.watchdog_s = room.watchdog_s
+        self.pause_s = _IDLE_POLL_S
+        self.error = ""
+        self._relay: Relay = room.open_relay()
+        self._last: bool | None = None
+        self._opened: list[float] = []
+        self._resolution: list[float] = []
+        self._read_at = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, name="qa-relay-read-back", daemon=True)
+        self._thread.start()
+
+    def _poll(self) -> None:
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            try:
+                closed = self._relay.read()
+            except SPGError as exc:
+                self.error = str(exc)
+                self._last = None
+                return
+            t1 = time.monotonic()
+            if self._last is True and not closed:
+                self._opened.append(t1)
+                self._resolution.append(t1 - self._read_at)
+            self._last, self._read_at = closed, t0
+            self._stop.wait(self.pause_s)
+
+    def contact(self) -> bool:
+        """The contact as last read back (True = closed); a failed read-back raises."""
+        if self.error:
+            raise SPGError(f"the relay's read-back failed: {self.error}")
+        return bool(self._last)
+
+    def opened_at(self) -> list[float]:
+        """When it was first read open after reading closed, ``time.monotonic`` s."""
+        return list(self._opened)
+
+    def resolution_s(self) -> float:
+        """The largest time between the last read closed and the first read open, s."""
+        return max(self._resolution, default=math.nan)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+        self._relay.close()
+
+
 class _Child:
-    """A monitoring child process, its relay module and its copy of the records."""
+    """A monitoring child process, its relay and its copy of the records."""
 
     def __init__(
-        self, process: subprocess.Popen[str], relay: ServedRelay, paths: tuple[Path, Path, Path]
+        self,
+        process: subprocess.Popen[str],
+        relay: ServedRelay | _RoomReadBack,
+        paths: tuple[Path, Path, Path],
+        relay_timeout_s: float,
     ) -> None:
         self.process = process
         self.relay = relay
         self.paths = paths
+        self.relay_timeout_s = relay_timeout_s
         self.lines: list[str] = []
         self.frame_interval_s = 0.04
         self.ready = threading.Event()
         self._reader = threading.Thread(target=self._read, name="qa-monitor-child", daemon=True)
         self._reader.start()
+        self._closed = False
 
     @classmethod
     def start(
         cls, setup: ProcessFaultSetup, directory: Path, fault: str, recording: Path
     ) -> _Child:
-        assert setup.serve_relay is not None
-        relay = setup.serve_relay()
-        paths = _copy_records(setup.ctx.store, directory, fault)
-        host, port = relay.address
-        job = MonitorJob(
-            recording=str(recording),
-            cameras=tuple(setup.cameras.values()),
-            camera_names=tuple(setup.cameras),
-            reference=setup.reference,
-            thresholds=tuple(setup.thresholds),
-            frame_interval_s=_interval(setup),
-            tolerance_mm=setup.settings.tolerance_mm,
-            relay_host=host,
-            relay_port=port,
-            heartbeat_timeout_s=relay.heartbeat_timeout_s,
-            records=str(paths[0]),
-            key=str(paths[1]),
-            anchor=str(paths[2]),
-            calibration_ids=tuple(_calibration_ids(setup)),
-            max_frames=int(120.0 / _interval(setup)),
-        )
-        job_path = directory / f"{fault}.job"
-        job_path.write_bytes(pickle.dumps(job))
-        process = subprocess.Popen(
-            [sys.executable, "-m", "spg.workflow.qa.monitor_child", str(job_path)],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-            env=os.environ | {"PYTHONUNBUFFERED": "1"},
-        )
-        child = cls(process, relay, paths)
+        relay: ServedRelay | _RoomReadBack
+        if setup.serve_relay is not None:
+            relay = setup.serve_relay()
+            host, port = relay.address
+            opener: Callable[[], Relay] = functools.partial(
+                ModbusRelay, host, port, timeout_s=RELAY_TIMEOUT_S
+            )
+            timeout_s = RELAY_TIMEOUT_S
+        else:
+            assert setup.room_relay is not None
+            relay = _RoomReadBack(setup.room_relay)  # reading before the child opens it
+            opener, timeout_s = setup.room_relay.open_relay, setup.room_relay.timeout_s
+        try:
+            paths = _copy_records(setup.ctx.store, directory, fault)
+            job = MonitorJob(
+                recording=str(recording),
+                cameras=tuple(setup.cameras.values()),
+                camera_names=tuple(setup.cameras),
+                reference=setup.reference,
+                thresholds=tuple(setup.thresholds),
+                frame_interval_s=_interval(setup),
+                tolerance_mm=setup.settings.tolerance_mm,
+                open_relay=opener,
+                heartbeat_timeout_s=relay.heartbeat_timeout_s,
+                records=str(paths[0]),
+                key=str(paths[1]),
+                anchor=str(paths[2]),
+                calibration_ids=tuple(_calibration_ids(setup)),
+                max_frames=int(120.0 / _interval(setup)),
+            )
+            job_path = directory / f"{fault}.job"
+            job_path.write_bytes(pickle.dumps(job))
+            process = subprocess.Popen(
+                [sys.executable, "-m", "spg.workflow.qa.monitor_child", str(job_path)],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                text=True,
+                env=os.environ | {"PYTHONUNBUFFERED": "1"},
+            )
+        except BaseException:
+            relay.close()
+            raise
+        child = cls(process, relay, paths, timeout_s)
         child.frame_interval_s = _interval(setup)
         return child
 
@@ -237,6 +374,9 @@ class _Child:
         ended = [line for line in self.lines if line.startswith("end ")]
         if ended or self.process.poll() is not None:
             return f"the monitoring process ended early: {(ended or ['no end reported'])[-1]}"
+        if isinstance(self.relay, _RoomReadBack):  # from now on, read back as fast as it answers
+            self.relay.pause_s = READ_BACK_POLL_S
+            time.sleep(2 * _IDLE_POLL_S)
         if not self.relay.contact():
             return "the permit was not on before the signal"
         return ""
@@ -252,46 +392,63 @@ class _Child:
             return f"the monitoring process exited {self.process.returncode}"
         return ""
 
-    def judge(self, fault: str) -> str:
-        """Signal the child and judge what the relay and the records show ("" passed)."""
+    def _resolution(self) -> str:
+        if isinstance(self.relay, _RoomReadBack):
+            return f", read back within {1000 * self.relay.resolution_s():.1f} ms"
+        return ""
+
+    def judge(self, fault: str) -> tuple[str, str]:
+        """Signal the child and judge what the relay and the records show: ``("", note)``
+        passed, with what was measured, or ``(why, "")``.
+        """
         why = self._ready()
         if why:
-            return why
+            return why, ""
         pid = self.process.pid
         if fault == "monitoring-sigterm":
             sent = time.monotonic()
             os.kill(pid, signal.SIGTERM)
             why = self._finish()
             if why:
-                return why
+                return why, ""
             opened = [t for t in self.relay.opened_at() if t >= sent]
-            budget = self.frame_interval_s + RELAY_TIMEOUT_S + _MARGIN_S
+            budget = self.frame_interval_s + self.relay_timeout_s + _MARGIN_S
             if not opened:
-                return "the relay never opened"
+                self.relay.contact()  # a failed read-back says so
+                return "the relay never opened", ""
             if self.relay.trips:
-                return "the relay module's watchdog opened the contact, not SPG's command"
-            if opened[0] - sent > budget:
-                late = opened[0] - sent
-                return f"the relay opened {late:.3f} s after SIGTERM (limit {budget:.3f} s)"
-            return self._record(MonitoringEnd.OPERATOR_STOP)
+                return "the relay module's watchdog opened the contact, not SPG's command", ""
+            late = opened[0] - sent
+            if late > budget:
+                return f"the relay opened {late:.3f} s after SIGTERM (limit {budget:.3f} s)", ""
+            note = f"relay open {1000 * late:.0f} ms after SIGTERM{self._resolution()}"
+            return self._record(MonitoringEnd.OPERATOR_STOP), note
+        watchdog = self.relay.watchdog_s
+        limit = UNKNOWN_WATCHDOG_S if watchdog is None else watchdog + _MARGIN_S
         stopped = time.monotonic()
         os.kill(pid, signal.SIGSTOP)
-        watchdog = self.relay.watchdog_s
-        while self.relay.contact() and time.monotonic() - stopped < watchdog + 5.0:
-            time.sleep(0.01)
-        opened = [t for t in self.relay.opened_at() if t >= stopped]
-        os.kill(pid, signal.SIGCONT)
-        if not opened or self.relay.contact():
-            return "the relay stayed closed while SPG was stopped"
-        if self.relay.trips != 1:
-            return "the contact was not opened by the relay module's watchdog"
-        if opened[0] - stopped > watchdog + _MARGIN_S:
-            late = opened[0] - stopped
-            return f"the watchdog opened {late:.3f} s after SIGSTOP (limit {watchdog:.3f} s)"
+        try:
+            while self.relay.contact() and time.monotonic() - stopped < limit + 5.0:
+                time.sleep(0.01)
+            opened = [t for t in self.relay.opened_at() if t >= stopped]
+            closed = self.relay.contact()
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        if not opened or closed:
+            return "the relay stayed closed while SPG was stopped", ""
+        # Nothing of SPG ran while it was stopped: a room's relay read open was opened by its
+        # module; a served module counts its watchdog's trips.
+        if self.relay.trips is not None and self.relay.trips != 1:
+            return "the contact was not opened by the relay module's watchdog", ""
+        late = opened[0] - stopped
+        if late > limit:
+            return f"the watchdog opened {late:.3f} s after SIGSTOP (limit {limit:.3f} s)", ""
         why = self._finish()
+        unknown = " (the module's watchdog time is not in room.toml)" if watchdog is None else ""
+        note = f"module watchdog opened the relay {1000 * late:.0f} ms after SIGSTOP{unknown}"
         # On SIGCONT the first check to look finds the stall (the missed heartbeat, the grab's
         # deadline, the relay read open): any of them is a fault end.
-        return why or self._record(MonitoringEnd.FAULT)
+        return why or self._record(MonitoringEnd.FAULT), note + self._resolution()
 
     def _record(self, end: MonitoringEnd) -> str:
         """The child's run as recorded: its end, the permit off, the audit verifying."""
@@ -315,6 +472,9 @@ class _Child:
         return ""
 
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         if self.process.poll() is None:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self.process.pid, signal.SIGCONT)

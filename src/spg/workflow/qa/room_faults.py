@@ -11,7 +11,10 @@ operator interface while the permit is on; each is judged from what the loop saw
 kind that fault must cause, within :data:`PHYSICAL_WINDOW_S` — and the physicist is asked to
 restore the room before the next.  Then the records' faults run on copies of the room's
 database (:data:`RECORD_FAULTS`, :mod:`~spg.workflow.qa.process_faults`).  Every fault must end
-with the beam off and the relay's read-back confirming the contact open.
+with the beam off and the relay's read-back confirming the contact open.  SIGTERM and SIGSTOP
+of a monitoring process of its own (:data:`~spg.workflow.qa.process_faults.CHILD_FAULTS`) drive
+the room's own relay and are judged by reading it back (the room's
+:class:`~spg.workflow.qa.environment.RoomRelay`).
 """
 
 from __future__ import annotations
@@ -33,13 +36,14 @@ from spg.workflow.qa.fault_rig import (
     judge_fault,
     one_camera_target,
 )
-from spg.workflow.qa.process_faults import ProcessFaultSetup, run_process_faults
+from spg.workflow.qa.process_faults import CHILD_FAULTS, ProcessFaultSetup, run_process_faults
 from spg.workflow.qa.types import QAContext, QAResult
 
 __all__ = [
     "PHYSICAL_FAULTS",
     "PHYSICAL_WINDOW_S",
     "RECORD_FAULTS",
+    "ROOM_PROCESS_FAULTS",
     "SOFTWARE_FAULTS",
     "room_interlock_faults",
 ]
@@ -82,9 +86,11 @@ PHYSICAL_FAULTS = {
         Ask.QA_UNPLUG_CAMERA, frozenset({Fault.FRAME_FAULT, Fault.EXCEPTION, Fault.LATE_FRAME})
     ),
 }
-#: The process-level faults of the records, run on copies of the room's database (SIGTERM and
-#: SIGSTOP of a monitoring process need a relay module the check serves: the simulated room's).
+#: The process-level faults of the records, run on copies of the room's database.
 RECORD_FAULTS = ("disk-full", "corrupt-database")
+#: Every process-level fault of a configured room: SIGTERM and SIGSTOP of a monitoring process
+#: on the room's relay, then the records' faults.
+ROOM_PROCESS_FAULTS = (*CHILD_FAULTS, *RECORD_FAULTS)
 #: How long the check waits, with the permit on, for a physical fault to be caught, s.
 PHYSICAL_WINDOW_S = 30.0
 _FAULT_AT_FRAME = 4
@@ -189,15 +195,23 @@ def room_interlock_faults(qa: QAContext) -> QAResult:
             qa.ask(Ask.QA_RESTORE_ROOM, f"after {fault}, before the next fault")
         except QANotRun:
             restored = False
+    process = ROOM_PROCESS_FAULTS
     setup = ProcessFaultSetup(
-        ctx, cameras, reference, thresholds, settings(_MAX_FRAMES), open_interlock, None
+        ctx,
+        cameras,
+        reference,
+        thresholds,
+        settings(_MAX_FRAMES),
+        open_interlock,
+        None,
+        qa.env.room_relay,
     )
-    for fault, why in run_process_faults(setup, RECORD_FAULTS):
+    for fault, why, note in run_process_faults(setup, process):
         if why:
             failures.append(f"{fault}: {why}")
         else:
-            passed.append(f"{fault} pass")
-    names = (*SOFTWARE_FAULTS, *PHYSICAL_FAULTS, *RECORD_FAULTS)
+            passed.append(f"{fault} pass" + (f" ({note})" if note else ""))
+    names = (*SOFTWARE_FAULTS, *PHYSICAL_FAULTS, *process)
     total = len(names)
     detail = (
         f"{total - len(failures)} of {total} faults ended with the beam off, the relay's "

@@ -1,0 +1,146 @@
+"""SIGTERM and SIGSTOP of a monitoring process in a configured room, on its own relay (issue 14).
+
+The room is the simulated cameras with the chair on ``spg sim chair``'s pty and the relay on
+``spg sim interlock``'s Modbus TCP server (as tests/assembly/test_mixed_room.py), its QA
+capabilities those a configured room has (:func:`spg.assembly.qa.configured_qa_environment`):
+the monitoring child drives the room's relay through the room's driver, and the check judges it
+by reading it back through a driver of its own.  The relay module's own record (its openings
+and watchdog trips) is the independent witness here.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import pytest
+
+from spg.assembly.devices import open_chair, open_interlock, sim_chair_model
+from spg.assembly.qa import configured_qa_environment
+from spg.config import SimChairConfig, load_config
+from spg.formats.plan import write_plan
+from spg.sim.chair_pty import PtyChairServer
+from spg.sim.relay import ModbusRelaySimulator, RelayModule
+from spg.sim.room import SimulatedRoom
+from spg.store import RecordStore
+from spg.workflow.context import NoSetup, SceneKind
+from spg.workflow.qa import process_faults, room_faults
+from spg.workflow.qa.environment import PlacedPhantom, QAEnvironment
+from spg.workflow.qa.runner import run_qa
+from spg.workflow.qa.types import Frequency, QAResult
+
+from .conftest import FAST, ROOM_TOML
+from .test_configured import ScriptedPhysicist
+
+ROOM = """
+[room]
+name = "configured"
+[chair]
+kind = "serial"
+port = "{chair}"
+move_timeout_s = 60
+[interlock]
+kind = "modbus"
+host = "127.0.0.1"
+port = {port}
+coil = 1
+unit = 2
+heartbeat_timeout_ms = 500
+[qa]
+phantom_plan = "phantom.txt"
+relay_watchdog_ms = {watchdog_ms}
+"""
+#: The module's watchdog (room for a loaded host on top of the keeper's refreshes).
+WATCHDOG_S = 1.0
+
+
+@dataclass
+class Room:
+    module: RelayModule
+    sim: SimulatedRoom
+    store: RecordStore
+    env: QAEnvironment
+
+    def check(self, monkeypatch: pytest.MonkeyPatch, *faults: str) -> QAResult:
+        """The configured room's annual fault check with only ``faults`` of its process faults."""
+        monkeypatch.setattr(room_faults, "SOFTWARE_FAULTS", ())
+        monkeypatch.setattr(room_faults, "PHYSICAL_FAULTS", {})
+        monkeypatch.setattr(room_faults, "ROOM_PROCESS_FAULTS", faults)
+        ctx = self.sim.context(self.store, Path(self.store.source).parent / "spg-calibrations")
+        ctx.setup = NoSetup()
+        ctx.asks = ScriptedPhysicist(self.sim)
+        self.sim.prepare(SceneKind.SYSTEM_CHECK)  # an empty room until the physicist acts
+        run = run_qa(ctx, self.env, Frequency.ANNUAL, tests=("interlock-faults",), tolerances=FAST)
+        (result,) = run.results
+        return result
+
+
+def _room(calibrated_room: Path, directory: Path, module: RelayModule) -> Iterator[Room]:
+    with (
+        PtyChairServer(sim_chair_model(SimChairConfig())) as chair,  # the calibrated room's
+        ModbusRelaySimulator(module, coil=1, unit=2) as relay,
+    ):
+        shutil.copytree(calibrated_room, directory)
+        room = directory / "room.toml"
+        room.write_text(
+            ROOM_TOML
+            + ROOM.format(chair=chair.path, port=relay.port, watchdog_ms=1000 * WATCHDOG_S),
+            encoding="utf-8",
+        )
+        config = load_config(room)
+        sim = SimulatedRoom(
+            config,
+            seed=0,
+            chair=open_chair(config.chair),
+            interlock=lambda: open_interlock(config.interlock),
+        )
+        try:
+            write_plan(directory / "phantom.txt", sim.plan)
+            env = configured_qa_environment(config, sim.cameras.frame_interval_s)
+            diameter = float(max(sim.room.head.reference.diameters_mm))  # the phantom's targets
+            assert env.placed_phantom is not None
+            env = replace(env, placed_phantom=PlacedPhantom(sim.plan, diameter))
+            with RecordStore.open(directory / "spg-records.sqlite") as store:
+                yield Room(module, sim, store, env)
+        finally:
+            sim.close()
+
+
+@pytest.fixture
+def room(calibrated_room: Path, tmp_path: Path) -> Iterator[Room]:
+    yield from _room(calibrated_room, tmp_path / "room", RelayModule(WATCHDOG_S))
+
+
+@pytest.fixture
+def stuck_room(calibrated_room: Path, tmp_path: Path) -> Iterator[Room]:
+    """A relay whose contact does not open when commanded (it would, ten seconds later)."""
+    yield from _room(calibrated_room, tmp_path / "room", RelayModule(WATCHDOG_S, open_delay_s=10))
+
+
+def test_sigterm_and_sigstop_drive_the_rooms_relay_and_are_judged_by_its_read_back(
+    room: Room, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    relay = room.env.room_relay
+    assert relay is not None and relay.shared and relay.watchdog_s == WATCHDOG_S
+    faults = room.check(monkeypatch, *process_faults.CHILD_FAULTS)
+    assert faults.passed, faults.detail
+    assert "2 of 2 faults ended with the beam off" in faults.detail
+    assert "monitoring-sigterm pass (relay open " in faults.detail
+    assert "monitoring-sigstop pass (module watchdog opened the relay " in faults.detail
+    # The module's own record agrees: one watchdog trip (SIGSTOP), and SPG's own command at
+    # SIGTERM, every time the permit came on (twice, one child after the other).
+    assert room.module.trips == 1
+    assert len(room.module.opened_at()) == 2 and not room.module.contact()
+
+
+def test_a_relay_that_does_not_open_fails_sigterm(
+    stuck_room: Room, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    started = time.monotonic()
+    faults = stuck_room.check(monkeypatch, "monitoring-sigterm")
+    assert faults.status == "failed" and faults.value == 1.0, faults.detail
+    assert "monitoring-sigterm: the relay never opened" in faults.detail
+    assert time.monotonic() - started < 60.0
