@@ -7,8 +7,9 @@ the defect it wants, as ``spg qa … --sim-defect`` does in a later invocation.
 from __future__ import annotations
 
 import shutil
+import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -86,6 +87,56 @@ def qa_bench(calibrated_room: Path, tmp_path: Path) -> Iterator[Callable[..., QA
     for bench in made:
         bench.sim.close()
         bench.store.close()
+
+
+#: A frame the simulated cameras deliver this long after its trigger, in real time, shows a host
+#: too slow for them: the monitoring loop's frame-age limit and the simulated relay's heartbeat
+#: timeout are 250 and 100 ms.
+SLOW_HOST_LAG_S = 0.1
+
+
+@dataclass
+class HostWitness:
+    """The simulated cameras' own record, in real-time mode, of how late they delivered each
+    frame after its trigger and how many trigger times they skipped: the test's measure of the
+    host, independent of what the QA check concludes.
+    """
+
+    lags_s: list[float] = field(default_factory=list)
+    skipped: int = 0
+
+    @property
+    def slow(self) -> bool:
+        """Whether the host measurably could not keep up with the cameras in real time."""
+        return self.skipped > 0 or max(self.lags_s, default=0.0) > SLOW_HOST_LAG_S
+
+    def __str__(self) -> str:
+        worst = 1000 * max(self.lags_s, default=0.0)
+        late = f"worst {worst:.0f} ms late, {self.skipped} skipped"
+        return f"{len(self.lags_s)} real-time frames, {late}"
+
+
+def watch_host(bench: QABench) -> HostWitness:
+    """Record, from now on, how late the bench's simulated cameras deliver real-time frames."""
+    cameras = bench.sim.cameras
+    read = cameras.read
+    witness = HostWitness()
+    last: list[int] = []
+
+    def timed() -> tuple[object, ...]:
+        frames = read()
+        if getattr(cameras, "_clock", None) is not None and frames:  # real time: monotonic
+            witness.lags_s.append(time.monotonic() - frames[0].timestamp_s)
+            index = frames[0].frame_number
+            if last and index > last[-1] + 1:
+                witness.skipped += index - last[-1] - 1
+            last[:] = [index]
+        else:
+            last.clear()
+        return frames
+
+    cameras.read = timed  # type: ignore[method-assign]
+    return witness
 
 
 def by_name(run: QARun) -> dict[str, object]:

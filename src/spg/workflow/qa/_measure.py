@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from spg.config.qa import NOT_RUN
 from spg.devices.protocols import Frame
 from spg.errors import SPGError
 from spg.geometry.dlt import DLTCamera
@@ -28,14 +29,17 @@ from spg.room.plan import Plan
 from spg.workflow._capture import Capture, capture
 from spg.workflow.context import WorkflowContext
 from spg.workflow.monitoring.types import MonitoringReference
+from spg.workflow.qa.types import QAResult
 
 __all__ = [
+    "HOST_TOO_SLOW",
     "LATENCY_ATTEMPTS",
     "LATENCY_OPEN_WAIT_S",
     "LATENCY_PRE_ROLL_S",
     "PhantomFix",
     "PhantomNotFound",
     "ended_on_host",
+    "judge_latency",
     "locate_phantom",
     "monitoring_reference",
     "rotation_angle_deg",
@@ -51,12 +55,65 @@ LATENCY_OPEN_WAIT_S = 2.0
 #: heartbeat) before the phantom crossed measured the host, not the latency: it is repeated, at
 #: most this often, and the repetition reported.
 LATENCY_ATTEMPTS = 3
-_HOST_SIGNS = ("dropped", " ms old", "heartbeat missed")
+_HOST_SIGNS = ("dropped", " ms old", "heartbeat missed", "no heartbeat within")
+#: The relay not doing what it was commanded, in an end reason: never the host's load, whatever
+#: else the reason names.
+_RELAY_SIGNS = ("still reads CLOSED", "did not close on command")
+#: How the detail of a latency test begins, after "not run: ", when some crossing could not be
+#: judged because every attempt ended on the host's load and no crossing failed.
+HOST_TOO_SLOW = "not judged, the host was too slow for the cameras"
 
 
 def ended_on_host(reason: str) -> bool:
-    """Whether a monitoring run's end reason is the host's load rather than the phantom."""
-    return any(sign in reason for sign in _HOST_SIGNS)
+    """Whether a monitoring run's end reason is the host's load (a dropped or late frame, a
+    missed heartbeat, the permit refused for a late first heartbeat) rather than the phantom or
+    the relay.
+    """
+    return any(s in reason for s in _HOST_SIGNS) and not any(s in reason for s in _RELAY_SIGNS)
+
+
+def judge_latency(
+    name: str,
+    latencies_ms: list[float],
+    faults: list[str],
+    host: list[str],
+    tolerance_ms: float,
+    measured: str,
+) -> QAResult:
+    """The beam-hold latency test's decision on what its crossings measured.
+
+    Parameters
+    ----------
+    name : str
+        The test.
+    latencies_ms : list of float
+        The crossings measured, ms.
+    faults : list of str
+        What went wrong in crossings that measured nothing (the relay never opened, …).
+    host : list of str
+        Crossings not judged: every attempt ended on the host's load before the crossing.
+    tolerance_ms : float
+        ``latency_ms``.
+    measured : str
+        What was measured (median, p99, worst, …), for the detail.
+
+    Returns
+    -------
+    QAResult
+        Failed when a measured crossing is out of tolerance or a crossing went wrong; else
+        not run ("not judged") when a crossing could not be judged on the host's load — never
+        passed on the crossings that remained —; else judged on the worst crossing.
+    """
+    worst = max(latencies_ms) if latencies_ms else None
+    detail = "; ".join(p for p in (measured, *faults, *host) if p)
+    if faults or (worst is not None and worst > tolerance_ms):
+        return QAResult(name, False, worst, tolerance_ms, "ms", detail or "nothing measured")
+    if host:
+        why = f"{HOST_TOO_SLOW} ({len(host)} crossing(s) of {len(host) + len(latencies_ms)})"
+        return QAResult(name, False, worst, tolerance_ms, "ms", f"{NOT_RUN}{why}: {detail}")
+    if worst is None:
+        return QAResult.failed(name, tolerance_ms, "ms", "no crossing was measured")
+    return QAResult.judge(name, worst, tolerance_ms, "ms", detail)
 
 
 _MIN_TARGETS = 4

@@ -41,6 +41,7 @@ from spg.workflow.qa._measure import (
     LATENCY_PRE_ROLL_S,
     PhantomFix,
     ended_on_host,
+    judge_latency,
     locate_phantom,
     monitoring_reference,
 )
@@ -180,31 +181,34 @@ def chair_crossings(qa: QAContext) -> QAResult:
                 repeated += 1
         except SPGError as exc:
             return QAResult.failed(_NAME, tol, "ms", f"crossing {run + 1}: {exc}")
+        repeated -= one.host_too_slow  # its last attempt is reported as not judged
         results.append(one)
     return _judge(results, tolerance_mm, tol, repeated)
 
 
 def _judge(results: list[_Crossing], tolerance_mm: float, tol: float, repeated: int) -> QAResult:
-    latencies = [r.latency_s * 1000.0 for r in results if r.latency_s is not None]
-    notes = [f"crossing {k + 1}: {r.note}" for k, r in enumerate(results) if r.note]
-    if not latencies:
-        return QAResult.failed(_NAME, tol, "ms", "; ".join(notes) or "no crossing was measured")
     measured = [r for r in results if r.latency_s is not None]
-    a = np.asarray(latencies)
-    detail = (
-        f"{len(latencies)} crossings of {tolerance_mm:g} mm by the chair at "
-        f"{np.median([r.speed_mm_s for r in measured]):.1f} mm/s: median "
-        f"{np.percentile(a, 50):.1f} ms, p99 {np.percentile(a, 99):.1f} ms, worst {a.max():.1f} ms "
-        "(crossing from the chair's read-back → relay read-back open; host monotonic clock; "
-        f"resolution chair ≤ {1000 * max(r.chair_resolution_s for r in measured):.1f} ms, relay "
-        f"≤ {1000 * max(r.relay_resolution_s for r in measured):.1f} ms)"
-    )
-    if repeated:
-        detail += f"; {repeated} crossing(s) repeated: the host was too slow for the cameras"
-    if notes:
-        detail += "; " + "; ".join(notes)
-        return QAResult(_NAME, False, float(a.max()), tol, "ms", detail)
-    return QAResult.judge(_NAME, float(a.max()), tol, "ms", detail)
+    latencies = [1000.0 * r.latency_s for r in measured if r.latency_s is not None]
+    faults: list[str] = []
+    host: list[str] = []  # not judged: every attempt ended on the host's load
+    for k, r in enumerate(results):
+        if r.note:
+            (host if r.host_too_slow else faults).append(f"crossing {k + 1}: {r.note}")
+    detail = ""
+    if measured:
+        a = np.asarray(latencies)
+        detail = (
+            f"{len(latencies)} crossings of {tolerance_mm:g} mm by the chair at "
+            f"{np.median([r.speed_mm_s for r in measured]):.1f} mm/s: median "
+            f"{np.percentile(a, 50):.1f} ms, p99 {np.percentile(a, 99):.1f} ms, worst "
+            f"{a.max():.1f} ms (crossing from the chair's read-back → relay read-back open; host "
+            "monotonic clock; resolution chair ≤ "
+            f"{1000 * max(r.chair_resolution_s for r in measured):.1f} ms, relay "
+            f"≤ {1000 * max(r.relay_resolution_s for r in measured):.1f} ms)"
+        )
+        if repeated:
+            detail += f"; {repeated} crossing(s) repeated: the host was too slow for the cameras"
+    return judge_latency(_NAME, latencies, faults, host, tol, detail)
 
 
 def _one(

@@ -49,6 +49,7 @@ from spg.workflow.qa._measure import (
     LATENCY_PRE_ROLL_S,
     PhantomFix,
     ended_on_host,
+    judge_latency,
     locate_phantom,
     track,
 )
@@ -234,7 +235,8 @@ def beam_hold_latency(qa: QAContext) -> QAResult:
     points_scan = np.vstack([plan.references_scan[[index[i] for i in fix.ids]], extra])
     directions = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.6, -0.8, 0.0]])
     latencies: list[float] = []
-    notes: list[str] = []
+    faults: list[str] = []
+    host: list[str] = []
     run = 0
     retried = 0
     phases = np.random.default_rng(14)
@@ -261,28 +263,26 @@ def beam_hold_latency(qa: QAContext) -> QAResult:
                     retried += 1
             except SPGError as exc:
                 return QAResult.failed(name, tol, "ms", f"crossing {run} at {speed:g} mm/s: {exc}")
-            if note:
-                notes.append(f"crossing {run}: {note}")
+            if note.startswith(_HOST_TOO_SLOW):
+                retried -= 1  # the last attempt is reported as not judged, not as repeated
+                host.append(f"crossing {run}: {note}")
+            elif note:
+                faults.append(f"crossing {run}: {note}")
             if latency is not None:
                 latencies.append(latency * 1000.0)
-    if not latencies:
-        return QAResult.failed(name, tol, "ms", "; ".join(notes) or "no crossing was measured")
-    worst = max(latencies)
-    detail = (
-        f"{len(latencies)} crossings of {tolerance_mm:g} mm at "
-        f"{', '.join(f'{v:g}' for v in qa.tolerances.latency_speeds_mm_s)} mm/s: median "
-        f"{_percentile(latencies, 50):.1f} ms, p99 {_percentile(latencies, 99):.1f} ms, "
-        f"worst {worst:.1f} ms (true crossing → relay contact open)"
-    )
-    if retried:
-        detail += f"; {retried} crossing(s) repeated: the host was too slow for the cameras"
-    if notes:
-        detail += "; " + "; ".join(notes)
-    result = QAResult.judge(name, worst, tol, "ms", detail)
-    if notes and result.passed:
-        return QAResult(name, False, worst, tol, "ms", detail)
-    qa.memo["latencies_ms"] = latencies
-    return result
+    measured = ""
+    if latencies:
+        measured = (
+            f"{len(latencies)} crossings of {tolerance_mm:g} mm at "
+            f"{', '.join(f'{v:g}' for v in qa.tolerances.latency_speeds_mm_s)} mm/s: median "
+            f"{_percentile(latencies, 50):.1f} ms, p99 {_percentile(latencies, 99):.1f} ms, "
+            f"worst {max(latencies):.1f} ms (true crossing → relay contact open)"
+        )
+        if retried:
+            measured += f"; {retried} crossing(s) repeated: the host was too slow for the cameras"
+    if latencies:
+        qa.memo["latencies_ms"] = latencies
+    return judge_latency(name, latencies, faults, host, tol, measured)
 
 
 def _one_crossing(
