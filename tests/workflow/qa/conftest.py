@@ -20,9 +20,10 @@ from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.calibration import calibrate_room
 from spg.workflow.context import WorkflowContext
+from spg.workflow.qa._measure import HOST_TOO_SLOW
 from spg.workflow.qa.environment import QAEnvironment
 from spg.workflow.qa.runner import run_qa
-from spg.workflow.qa.types import Frequency, QARun
+from spg.workflow.qa.types import Frequency, QAResult, QARun
 
 ROOM_TOML = "".join(
     f'[[cameras]]\nname = "cam{i}"\nstation = {i}\nchannel = {i - 1}\nmodel = "thesis"\n'
@@ -137,6 +138,17 @@ def watch_host(bench: QABench) -> HostWitness:
 
     cameras.read = timed  # type: ignore[method-assign]
     return witness
+
+
+def not_judged(result: QAResult, host: HostWitness) -> bool:
+    """Whether the latency test said the host was too slow to judge it — accepted only when the
+    simulated cameras themselves measured the host too slow for real time.
+    """
+    if result.status != "not run":
+        return False
+    assert HOST_TOO_SLOW in result.detail, result.detail
+    assert host.slow, f"not judged on a host that kept up ({host}): {result.detail}"
+    return True
 
 
 def by_name(run: QARun) -> dict[str, object]:

@@ -11,7 +11,7 @@ from spg.sim.qa import FRAME_LATENCY_S, SLOW_RELAY_S
 from spg.workflow.qa._measure import HOST_TOO_SLOW, ended_on_host, judge_latency
 from spg.workflow.qa.types import Frequency, QAResult
 
-from .conftest import FAST, HostWitness, by_name, watch_host
+from .conftest import FAST, by_name, not_judged, watch_host
 
 #: The suite shares its cores with other work, and the simulated cameras render on them in real
 #: time: a loaded host lengthens the measured latency (late frames queue in the simulated
@@ -19,17 +19,6 @@ from .conftest import FAST, HostWitness, by_name, watch_host
 #: and the measured figures are in docs/BENCHMARKS.md (benchmarks/bench_qa.py), and the defects
 #: below are held to the default.
 LOADED_HOST = replace(FAST, latency_ms=300.0)
-
-
-def _not_judged(result: QAResult, host: HostWitness) -> bool:
-    """The latency test said the host was too slow to judge it — accepted only when the
-    simulated cameras themselves measured the host too slow for real time.
-    """
-    if result.status != "not run":
-        return False
-    assert HOST_TOO_SLOW in result.detail, result.detail
-    assert host.slow, f"not judged on a host that kept up ({host}): {result.detail}"
-    return True
 
 
 def test_monthly_passes_in_the_healthy_room(qa_bench):
@@ -40,7 +29,7 @@ def test_monthly_passes_in_the_healthy_room(qa_bench):
     latency = results["beam-hold-latency"]
     assert isinstance(latency, QAResult)
     assert all(r.passed for r in run.results if r is not latency), run.results
-    if not _not_judged(latency, host):
+    if not not_judged(latency, host):
         assert latency.passed and latency.value is not None, latency.detail
         assert 0.0 < latency.value < 300.0
         assert "true crossing → relay contact open" in latency.detail
@@ -62,7 +51,7 @@ def test_frame_latency_fails_the_beam_hold_latency(qa_bench):
     host = watch_host(bench)
     (result,) = bench.run(Frequency.MONTHLY, "beam-hold-latency").results
     assert result.name == "beam-hold-latency" and not result.passed
-    if not _not_judged(result, host):
+    if not not_judged(result, host):
         assert result.status == "failed", result.detail
         assert result.value is not None and result.value > 1000.0 * FRAME_LATENCY_S
 
@@ -73,7 +62,7 @@ def test_a_slow_relay_fails_the_beam_hold_latency(qa_bench):
     host = watch_host(bench)
     (result,) = bench.run(Frequency.MONTHLY, "beam-hold-latency", tolerances=slow).results
     assert not result.passed
-    if not _not_judged(result, host):
+    if not not_judged(result, host):
         assert result.status == "failed", result.detail
         if result.value is None:  # the hold came first (the host): the relay still seen slow
             assert "still reads CLOSED after the OFF command" in result.detail, result.detail
