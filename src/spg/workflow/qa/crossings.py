@@ -183,6 +183,11 @@ def chair_crossings(qa: QAContext) -> QAResult:
             return QAResult.failed(_NAME, tol, "ms", f"crossing {run + 1}: {exc}")
         repeated -= one.host_too_slow  # its last attempt is reported as not judged
         results.append(one)
+    measured = [r for r in results if r.latency_s is not None]
+    qa.memo["latencies_ms"] = [1000.0 * r.latency_s for r in measured if r.latency_s is not None]
+    qa.memo["resolutions_ms"] = [
+        (1000.0 * r.chair_resolution_s, 1000.0 * r.relay_resolution_s) for r in measured
+    ]
     return _judge(results, tolerance_mm, tol, repeated)
 
 
