@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 
 from spg.assembly.devices import open_chair, open_interlock, sim_chair_model
-from spg.assembly.qa import configured_qa_environment
-from spg.config import SimChairConfig, load_config
+from spg.assembly.qa import configured_qa_environment, room_relay
+from spg.config import SimChairConfig, load_config, parse_config
 from spg.formats.plan import write_plan
 from spg.sim.chair_pty import PtyChairServer
 from spg.sim.relay import ModbusRelaySimulator, RelayModule
@@ -144,3 +144,27 @@ def test_a_relay_that_does_not_open_fails_sigterm(
     assert faults.status == "failed" and faults.value == 1.0, faults.detail
     assert "monitoring-sigterm: the relay never opened" in faults.detail
     assert time.monotonic() - started < 60.0
+
+
+def test_which_relays_a_monitoring_process_can_share() -> None:
+    modbus = room_relay(parse_config({"interlock": {"kind": "modbus", "host": "10.0.0.5"}}))
+    assert modbus is not None and modbus.shared and modbus.watchdog_s is None
+    assert modbus.description == "modbus 10.0.0.5:502 unit 1 coil 0"
+    assert room_relay(parse_config({})) is None  # in-process: no other process reaches it
+    serial = room_relay(parse_config({"interlock": {"kind": "serial", "port": "/dev/ttyUSB0"}}))
+    assert serial is not None and not serial.shared
+    # Nothing of the room is touched when the relay cannot be shared: the cases say why.
+    setup = process_faults.ProcessFaultSetup(
+        None,
+        {},
+        None,
+        (),
+        None,
+        None,
+        None,
+        serial,  # type: ignore[arg-type]
+    )
+    out = process_faults.run_process_faults(setup, process_faults.CHILD_FAULTS)
+    assert [f for f, _, _ in out] == list(process_faults.CHILD_FAULTS)
+    for _, why, note in out:
+        assert "serial relay on /dev/ttyUSB0" in why and "hand-over" in why and not note
