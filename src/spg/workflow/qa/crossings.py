@@ -202,9 +202,12 @@ def _judge(results: list[_Crossing], tolerance_mm: float, tol: float, repeated: 
     detail = ""
     if measured:
         a = np.asarray(latencies)
+        # A crossing read back too coarsely (a loaded host) has no speed of its own.
+        speeds = [r.speed_mm_s for r in measured if math.isfinite(r.speed_mm_s)]
+        speed = f"{np.median(speeds):.1f}" if speeds else "(read back too coarsely for a speed)"
         detail = (
             f"{len(latencies)} crossings of {tolerance_mm:g} mm by the chair at "
-            f"{np.median([r.speed_mm_s for r in measured]):.1f} mm/s: median "
+            f"{speed} mm/s: median "
             f"{np.percentile(a, 50):.1f} ms, p99 {np.percentile(a, 99):.1f} ms, worst "
             f"{a.max():.1f} ms (crossing from the chair's read-back → relay read-back open; host "
             "monotonic clock; resolution chair ≤ "
