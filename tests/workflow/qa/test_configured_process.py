@@ -23,7 +23,7 @@ from spg.assembly.qa import configured_qa_environment, room_relay
 from spg.config import SimChairConfig, load_config, parse_config
 from spg.formats.plan import write_plan
 from spg.sim.chair_pty import PtyChairServer
-from spg.sim.relay import ModbusRelaySimulator, RelayModule
+from spg.sim.relay import DconRelaySimulator, ModbusRelaySimulator, RelayModule
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.context import NoSetup, SceneKind
@@ -42,12 +42,7 @@ name = "configured"
 kind = "serial"
 port = "{chair}"
 move_timeout_s = 60
-[interlock]
-kind = "modbus"
-host = "127.0.0.1"
-port = {port}
-coil = 1
-unit = 2
+{interlock}
 heartbeat_timeout_ms = 500
 [qa]
 phantom_plan = "phantom.txt"
@@ -78,16 +73,29 @@ class Room:
         return result
 
 
-def _room(calibrated_room: Path, directory: Path, module: RelayModule) -> Iterator[Room]:
-    with (
-        PtyChairServer(sim_chair_model(SimChairConfig())) as chair,  # the calibrated room's
-        ModbusRelaySimulator(module, coil=1, unit=2) as relay,
-    ):
+MODBUS = '[interlock]\nkind = "modbus"\nhost = "127.0.0.1"\nport = {port}\ncoil = 1\nunit = 2'
+SERIAL = '[interlock]\nkind = "serial"\nport = "{port}"\naddress = 3\nchannel = 2'
+
+
+def _room(
+    calibrated_room: Path, directory: Path, module: RelayModule, serial: bool = False
+) -> Iterator[Room]:
+    served = (
+        DconRelaySimulator(module, address=3, channel=2)
+        if serial
+        else ModbusRelaySimulator(module, coil=1, unit=2)
+    )
+    with PtyChairServer(sim_chair_model(SimChairConfig())) as chair, served:  # calibrated room's
         shutil.copytree(calibrated_room, directory)
         room = directory / "room.toml"
+        interlock = (
+            SERIAL.format(port=served.path)
+            if isinstance(served, DconRelaySimulator)
+            else MODBUS.format(port=served.port)
+        )
         room.write_text(
             ROOM_TOML
-            + ROOM.format(chair=chair.path, port=relay.port, watchdog_ms=1000 * WATCHDOG_S),
+            + ROOM.format(chair=chair.path, interlock=interlock, watchdog_ms=1000 * WATCHDOG_S),
             encoding="utf-8",
         )
         config = load_config(room)
@@ -136,6 +144,25 @@ def test_sigterm_and_sigstop_drive_the_rooms_relay_and_are_judged_by_its_read_ba
     assert len(room.module.opened_at()) == 2 and not room.module.contact()
 
 
+@pytest.fixture
+def serial_room(calibrated_room: Path, tmp_path: Path) -> Iterator[Room]:
+    """The relay a DCON module on a serial port (a pty): its port cannot be shared."""
+    yield from _room(calibrated_room, tmp_path / "room", RelayModule(WATCHDOG_S), serial=True)
+
+
+def test_a_serial_relay_is_handed_over_and_read_back_after_the_child(
+    serial_room: Room, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    relay = serial_room.env.room_relay
+    assert relay is not None and not relay.shared
+    faults = serial_room.check(monkeypatch, *process_faults.CHILD_FAULTS)
+    assert faults.passed, faults.detail
+    assert "monitoring-sigterm pass (the process ended " in faults.detail
+    assert "monitoring-sigstop pass (the relay read open 1250 ms after SIGSTOP" in faults.detail
+    # The module's own record: its watchdog opened it at SIGSTOP, SPG's command at SIGTERM.
+    assert serial_room.module.trips == 1 and len(serial_room.module.opened_at()) == 2
+
+
 def test_a_relay_that_does_not_open_fails_sigterm(
     stuck_room: Room, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -153,7 +180,7 @@ def test_which_relays_a_monitoring_process_can_share() -> None:
     assert room_relay(parse_config({})) is None  # in-process: no other process reaches it
     serial = room_relay(parse_config({"interlock": {"kind": "serial", "port": "/dev/ttyUSB0"}}))
     assert serial is not None and not serial.shared
-    # Nothing of the room is touched when the relay cannot be shared: the cases say why.
+    # An in-process relay: nothing of the room is touched, the cases say what is missing.
     setup = process_faults.ProcessFaultSetup(
         None,
         {},
@@ -162,9 +189,9 @@ def test_which_relays_a_monitoring_process_can_share() -> None:
         None,
         None,
         None,
-        serial,  # type: ignore[arg-type]
+        None,  # type: ignore[arg-type]
     )
     out = process_faults.run_process_faults(setup, process_faults.CHILD_FAULTS)
     assert [f for f, _, _ in out] == list(process_faults.CHILD_FAULTS)
     for _, why, note in out:
-        assert "serial relay on /dev/ttyUSB0" in why and "hand-over" in why and not note
+        assert 'kind = "modbus"' in why and not note

@@ -61,6 +61,9 @@ class MonitorJob:
     anchor: str
     calibration_ids: tuple[int, ...]
     max_frames: int
+    wait_for_go: bool = False
+    """Wait, once loaded, for a line on stdin before opening the relay and the records (the
+    room's one relay: the check starts its children together and lets them go one by one)."""
 
 
 class Paced:
@@ -96,6 +99,10 @@ def main(job_path: Path) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     source = RecordingSource(job.recording, loop=True)
     source.read()  # the image decoder loaded before the first frame counts against its deadline
+    if job.wait_for_go:
+        print("loaded", flush=True)
+        if not sys.stdin.readline():
+            return 1  # the check went away: nothing was opened
     rig = GuardedRig(Paced(source, job.frame_interval_s))
     with RecordStore.open(job.records, key_path=job.key, anchor_path=job.anchor) as store:
         interlock = HeartbeatInterlock(

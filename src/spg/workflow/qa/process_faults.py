@@ -178,18 +178,19 @@ def run_process_faults(
             recording = directory / "frames"
             if wanted:
                 write_recording(recording, (setup.ctx.rig.grab() for _ in range(_RECORDED_GRABS)))
-            if wanted and setup.serve_relay is not None:
-                for fault in wanted:  # each on its own module, started together: start-up overlaps
-                    children[fault] = _Child.start(setup, directory, fault, recording)
+            # Started together, so their start-up (imports: seconds) overlaps; on the room's one
+            # relay each waits, loaded, until it is let go (one after the other).
+            room = setup.serve_relay is None
+            for fault in wanted:
+                children[fault] = _Child.start(setup, directory, fault, recording, wait=room)
             for fault in faults:
                 note = ""
                 try:
                     if fault in children:
-                        why, note = children[fault].judge(fault)
-                    elif fault in wanted:  # the room's one relay: one child after the other
-                        child = children[fault] = _Child.start(setup, directory, fault, recording)
+                        child = children[fault]
+                        child.go()
                         why, note = child.judge(fault)
-                        child.close()
+                        child.close()  # the relay free for the next
                     elif fault == "disk-full":
                         why = _disk_full(setup, directory)
                     elif fault == "corrupt-database":
@@ -215,15 +216,34 @@ def _unavailable(setup: ProcessFaultSetup) -> str:
     if relay is None:
         return (
             "needs the room's permit relay on a link a monitoring process of its own can open "
-            '(room.toml [interlock] kind = "modbus")'
-        )
-    if not relay.shared:
-        return (
-            f"not built for {relay.description}: a serial port cannot be shared with the "
-            "monitoring process, and the hand-over (docs/QA.md) is not built yet; run it "
-            'with the relay on Modbus TCP (room.toml [interlock] kind = "modbus")'
+            '(room.toml [interlock] kind = "modbus" or "serial")'
         )
     return ""
+
+
+class _HandedOver:
+    """A configured room's relay on a link that cannot be shared (a serial port): the check
+    holds nothing while the child runs, and reads the relay back through a driver of its own
+    once the child has ended or been killed (the hand-over), never writing to it.
+    """
+
+    trips = None
+
+    def __init__(self, room: RoomRelay) -> None:
+        self._room = room
+        self.heartbeat_timeout_s = room.heartbeat_timeout_s
+        self.watchdog_s = room.watchdog_s
+
+    def read_after(self) -> bool:
+        """The contact as read back now, through the check's own driver (True = closed)."""
+        relay = self._room.open_relay()
+        try:
+            return relay.read()
+        finally:
+            relay.close()
+
+    def close(self) -> None:
+        """Nothing held."""
 
 
 class _RoomReadBack:
@@ -291,7 +311,7 @@ class _Child:
     def __init__(
         self,
         process: subprocess.Popen[str],
-        relay: ServedRelay | _RoomReadBack,
+        relay: ServedRelay | _RoomReadBack | _HandedOver,
         paths: tuple[Path, Path, Path],
         relay_timeout_s: float,
     ) -> None:
@@ -308,9 +328,15 @@ class _Child:
 
     @classmethod
     def start(
-        cls, setup: ProcessFaultSetup, directory: Path, fault: str, recording: Path
+        cls,
+        setup: ProcessFaultSetup,
+        directory: Path,
+        fault: str,
+        recording: Path,
+        *,
+        wait: bool = False,
     ) -> _Child:
-        relay: ServedRelay | _RoomReadBack
+        relay: ServedRelay | _RoomReadBack | _HandedOver
         if setup.serve_relay is not None:
             relay = setup.serve_relay()
             host, port = relay.address
@@ -320,7 +346,9 @@ class _Child:
             timeout_s = RELAY_TIMEOUT_S
         else:
             assert setup.room_relay is not None
-            relay = _RoomReadBack(setup.room_relay)  # reading before the child opens it
+            room = setup.room_relay
+            # Shared: reading before the child opens it; else nothing held until it is gone.
+            relay = _RoomReadBack(room) if room.shared else _HandedOver(room)
             opener, timeout_s = setup.room_relay.open_relay, setup.room_relay.timeout_s
         try:
             paths = _copy_records(setup.ctx.store, directory, fault)
@@ -339,11 +367,13 @@ class _Child:
                 anchor=str(paths[2]),
                 calibration_ids=tuple(_calibration_ids(setup)),
                 max_frames=int(120.0 / _interval(setup)),
+                wait_for_go=wait,
             )
             job_path = directory / f"{fault}.job"
             job_path.write_bytes(pickle.dumps(job))
             process = subprocess.Popen(
                 [sys.executable, "-m", "spg.workflow.qa.monitor_child", str(job_path)],
+                stdin=subprocess.PIPE if wait else subprocess.DEVNULL,
                 stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
                 text=True,
@@ -355,6 +385,14 @@ class _Child:
         child = cls(process, relay, paths, timeout_s)
         child.frame_interval_s = _interval(setup)
         return child
+
+    def go(self) -> None:
+        """Let a waiting child open the relay and start monitoring (nothing when not waiting)."""
+        stdin = self.process.stdin
+        if stdin is not None:
+            with contextlib.suppress(OSError):  # it ended: judged as ended early
+                stdin.write("go\n")
+                stdin.flush()
 
     def _read(self) -> None:
         """Collect the child's lines as they come (a thread: the pipe never fills)."""
@@ -374,6 +412,8 @@ class _Child:
         ended = [line for line in self.lines if line.startswith("end ")]
         if ended or self.process.poll() is not None:
             return f"the monitoring process ended early: {(ended or ['no end reported'])[-1]}"
+        if isinstance(self.relay, _HandedOver):
+            return ""  # nothing to read while the child holds the port: its record tells
         if isinstance(self.relay, _RoomReadBack):  # from now on, read back as fast as it answers
             self.relay.pause_s = READ_BACK_POLL_S
             time.sleep(2 * _IDLE_POLL_S)
@@ -404,6 +444,8 @@ class _Child:
         why = self._ready()
         if why:
             return why, ""
+        if isinstance(self.relay, _HandedOver):
+            return self._judge_handed_over(fault, self.relay)
         pid = self.process.pid
         if fault == "monitoring-sigterm":
             sent = time.monotonic()
@@ -450,6 +492,70 @@ class _Child:
         # deadline, the relay read open): any of them is a fault end.
         return why or self._record(MonitoringEnd.FAULT), note + self._resolution()
 
+    def _judge_handed_over(self, fault: str, relay: _HandedOver) -> tuple[str, str]:
+        """The hand-over of a relay that cannot be shared (docs/QA.md): SIGTERM — the child
+        ends, then the check opens the relay and reads it open; SIGSTOP — the watchdog time
+        waited out, the stopped child killed (nothing of SPG writes after the stop), then the
+        relay read open (only the module's watchdog can have opened it), the killed run closed
+        by the next start's recovery.
+        """
+        pid = self.process.pid
+        if fault == "monitoring-sigterm":
+            sent = time.monotonic()
+            os.kill(pid, signal.SIGTERM)
+            why = self._finish()
+            ended = time.monotonic() - sent
+            if why:
+                return why, ""
+            if relay.read_after():
+                return "the relay reads closed after the monitoring process ended", ""
+            why = self._record(MonitoringEnd.OPERATOR_STOP)
+            ends = [line.split() for line in self.lines if line.startswith("end ")]
+            if not why:
+                why = self._permit_was_on(int(ends[-1][2]))
+            note = (
+                f"the process ended {1000 * ended:.0f} ms after SIGTERM; the relay then read "
+                "open by the check (serial port handed over)"
+            )
+            return why, note
+        watchdog = relay.watchdog_s
+        limit = UNKNOWN_WATCHDOG_S if watchdog is None else watchdog + _MARGIN_S
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(limit)
+        self.process.kill()  # stopped: it writes nothing more, and the port is freed
+        self.process.wait(timeout=10)
+        self._reader.join(5.0)
+        if relay.read_after():
+            return f"the relay still read closed {limit:.3f} s after SIGSTOP", ""
+        unknown = " (the module's watchdog time is not in room.toml)" if watchdog is None else ""
+        note = (
+            f"the relay read open {1000 * limit:.0f} ms after SIGSTOP{unknown}, the stopped "
+            "process killed and the serial port handed over; the next start closed its run"
+        )
+        return self._recovered(), note
+
+    def _permit_was_on(self, run_id: int) -> str:
+        """The child's run shows the permit on before the signal (nothing read it then)."""
+        with _open_copy(self.paths) as store:
+            changes = store.permit_changes(monitoring_id=run_id)
+        if not any(c.state is StoredPermit.ON for c in changes):
+            return "the record never shows the permit on before the signal"
+        if changes[-1].state is StoredPermit.ON:
+            return "the record says the permit is still on"
+        return ""
+
+    def _recovered(self) -> str:
+        """The next start on the copy closes the killed run, the permit off in its record, the
+        records verifying; and the permit was on before the signal.
+        """
+        with _open_copy(self.paths) as store:
+            recovery = store.recover()
+            if len(recovery.monitoring_ids) != 1:
+                return "the next start did not find the killed run unfinished"
+            if not store.verify().ok:
+                return "the records do not verify after the next start"
+        return self._permit_was_on(recovery.monitoring_ids[0])
+
     def _record(self, end: MonitoringEnd) -> str:
         """The child's run as recorded: its end, the permit off, the audit verifying."""
         ends = [line.split(maxsplit=3) for line in self.lines if line.startswith("end ")]
@@ -481,8 +587,10 @@ class _Child:
             self.process.kill()
         self.process.wait(timeout=10)
         self._reader.join(5.0)
-        if self.process.stdout is not None:
-            self.process.stdout.close()
+        for pipe in (self.process.stdin, self.process.stdout):
+            if pipe is not None:
+                with contextlib.suppress(OSError):
+                    pipe.close()
         self.relay.close()
 
 
