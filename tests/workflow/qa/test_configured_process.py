@@ -55,6 +55,7 @@ WATCHDOG_S = 1.0
 @dataclass
 class Room:
     module: RelayModule
+    server: ModbusRelaySimulator | DconRelaySimulator
     sim: SimulatedRoom
     store: RecordStore
     env: QAEnvironment
@@ -112,7 +113,7 @@ def _room(
             assert env.placed_phantom is not None
             env = replace(env, placed_phantom=PlacedPhantom(sim.plan, diameter))
             with RecordStore.open(directory / "spg-records.sqlite") as store:
-                yield Room(module, sim, store, env)
+                yield Room(module, served, sim, store, env)
         finally:
             sim.close()
 
@@ -171,6 +172,19 @@ def test_a_relay_that_does_not_open_fails_sigterm(
     assert faults.status == "failed" and faults.value == 1.0, faults.detail
     assert "monitoring-sigterm: the relay never opened" in faults.detail
     assert time.monotonic() - started < 60.0
+
+
+def test_a_relay_that_cannot_be_reached_fails_both_cases_naming_it(
+    room: Room, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert isinstance(room.server, ModbusRelaySimulator)
+    room.server.stop()  # the module switched off: nothing answers
+    faults = room.check(monkeypatch, *process_faults.CHILD_FAULTS)
+    assert faults.status == "failed" and faults.value == 2.0, faults.detail
+    for fault in process_faults.CHILD_FAULTS:
+        assert f"{fault}: the monitoring process could not start: modbus 127.0.0.1:" in (
+            faults.detail
+        )
 
 
 def test_which_relays_a_monitoring_process_can_share() -> None:

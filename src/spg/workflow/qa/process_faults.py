@@ -96,16 +96,24 @@ def run_process_faults(
             # Started together, so their start-up (imports: seconds) overlaps; on the room's one
             # relay each waits, loaded, until it is let go (one after the other).
             room = setup.serve_relay is None
+            failed_start: dict[str, str] = {}
             for fault in wanted:
-                children[fault] = Child.start(setup, directory, fault, recording, wait=room)
+                try:
+                    children[fault] = Child.start(setup, directory, fault, recording, wait=room)
+                except SPGError as exc:  # the relay cannot be reached, …
+                    failed_start[fault] = f"the monitoring process could not start: {exc}"
             for fault in faults:
                 note = ""
                 try:
-                    if fault in children:
+                    if fault in failed_start:
+                        why = failed_start[fault]
+                    elif fault in children:
                         child = children[fault]
-                        child.go()
-                        why, note = child.judge(fault)
-                        child.close()  # the relay free for the next
+                        try:
+                            child.go()
+                            why, note = child.judge(fault)
+                        finally:
+                            child.close()  # the room's relay free for the next
                     elif fault == "disk-full":
                         why = _disk_full(setup, directory)
                     elif fault == "corrupt-database":
