@@ -6,6 +6,11 @@ a fresh relay module behind the same Modbus TCP server, a fresh heartbeat interl
 Modbus driver, and records in a fresh store.  A fault is injected just before grab
 :data:`FAULT_AT_GRAB`; the run then reports, besides the summary, when the faulty frame
 arrived and when the relay's contact opened, both on ``time.monotonic`` (the module's clock).
+
+Camera faults go in below the rig's frame guard, as the console's simulation panel puts them: a
+wrapper of the simulated cameras (``source``: e.g. :class:`~spg.sim.camera_faults.FaultyCameras`
+with the fault scheduled for that grab, or a driver that hangs or raises) whose frames the
+bench's guard then checks.
 """
 
 from __future__ import annotations
@@ -17,9 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from spg.devices.deadline import DEFAULT_GRAB_DEADLINE_S
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
 from spg.devices.protocols import Frame
+from spg.devices.rig import FrameSource
 from spg.geometry.dlt import DLTCamera
 from spg.room.elements import THESIS_CAMERA
 from spg.sim.cameras import SimulatedCameras
@@ -74,34 +81,54 @@ class FaultRun:
     store: RecordStore
     fault_arrived_s: float | None
     frame_interval_s: float
+    #: When the frame before the faulty one arrived (module clock), s: the faulty grab was asked
+    #: for after it (a hung grab never arrives; its deadline runs from the asking).
+    previous_arrived_s: float | None = None
+    #: Whether the store is this run's own (else the caller's, shared between runs).
+    owns_store: bool = True
 
     @property
     def opened_s(self) -> float:
         """When the contact opened after the fault (module clock), s."""
-        after = [t for t in self.module.opened_at() if t >= (self.fault_arrived_s or 0.0)]
+        since = (
+            self.fault_arrived_s if self.fault_arrived_s is not None else self.previous_arrived_s
+        )
+        after = [t for t in self.module.opened_at() if t >= (since or 0.0)]
         assert after, f"the relay never opened: {self.module.opened_at()}"
         return after[0]
 
 
 class _Injecting:
-    """The rig with a callable run just before one grab, and that grab's arrival time."""
+    """The rig with a callable run just before one grab, and when that grab and the one before
+    it arrived (returned or raised); with ``source``, the frames come from that wrapper of the
+    rig's cameras, through the rig's guard."""
 
-    def __init__(self, rig: object, inject: Callable[[], None], at: int) -> None:
+    def __init__(
+        self, rig: object, inject: Callable[[], None], at: int, source: FrameSource | None = None
+    ) -> None:
         self._rig = rig
         self._inject = inject
         self._at = at
+        self._source = source
         self._count = 0
         self.cameras = tuple(rig.cameras)  # type: ignore[attr-defined]
+        self.previous_arrived_s: float | None = None
         self.arrived_s: float | None = None
 
     def grab(self) -> tuple[Frame, ...]:
         self._count += 1
-        if self._count == self._at:
+        faulty = self._count == self._at
+        if faulty:
             self._inject()
-        frames = tuple(self._rig.grab())  # type: ignore[attr-defined]
-        if self._count == self._at:
-            self.arrived_s = time.monotonic()
-        return frames
+        try:
+            if self._source is None:
+                return tuple(self._rig.grab())  # type: ignore[attr-defined]
+            return tuple(self._rig.guard.validate(self._source.read()))  # type: ignore[attr-defined]
+        finally:
+            if faulty:
+                self.arrived_s = time.monotonic()
+            elif self._count == self._at - 1:
+                self.previous_arrived_s = time.monotonic()
 
     def close(self) -> None:
         """The bench's rig stays open."""
@@ -145,14 +172,23 @@ class FaultBench:
         max_frames: int = 40,
         at: int = FAULT_AT_GRAB,
         baseline_frames: int = 30,
+        source: Callable[[SimulatedCameras], FrameSource] | None = None,
+        grab_deadline_s: float = DEFAULT_GRAB_DEADLINE_S,
+        store: RecordStore | None = None,
     ) -> FaultRun:
         """Monitor with ``inject`` called before grab ``at`` (1-based), recording; a short
-        ray-consistency baseline (``baseline_frames``) lets a fault come after it cheaply."""
+        ray-consistency baseline (``baseline_frames``) lets a fault come after it cheaply.
+        ``source`` wraps the simulated cameras below the guard (a camera fault); a grab that
+        takes longer than ``grab_deadline_s`` is a fault (the loop's deadline).  The records go
+        to ``store`` when given (runs sharing one store save its creation), else to a new one."""
         self._runs += 1
         self.reset()
-        store = RecordStore.open(self.directory / f"records-{self._runs}.sqlite")
+        owned = store is None
+        if store is None:
+            store = RecordStore.open(self.directory / f"records-{self._runs}.sqlite")
         interlock, module = self.interlock()
-        rig = _Injecting(self.rig, inject, at)
+        wrapped = None if source is None else source(self.sim)
+        rig = _Injecting(self.rig, inject, at, wrapped)
         try:
             summary = run_monitoring(
                 rig,
@@ -168,11 +204,22 @@ class FaultBench:
                     consistency_baseline_frames=baseline_frames,
                 ),
                 records=MonitoringRecords(store, calibrations(store, self.sim.cameras)),
+                grab_deadline_s=grab_deadline_s,
             )
         finally:
             interlock.close()
             self.reset()
-        return FaultRun(summary, module, interlock, store, rig.arrived_s, self.sim.frame_interval_s)
+        interval = self.sim.frame_interval_s
+        return FaultRun(
+            summary,
+            module,
+            interlock,
+            store,
+            rig.arrived_s,
+            interval,
+            rig.previous_arrived_s,
+            owned,
+        )
 
 
 def make_bench(directory: Path) -> FaultBench:

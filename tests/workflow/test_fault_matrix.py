@@ -14,7 +14,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -23,11 +23,18 @@ import pytest
 
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.modbus_relay import ModbusRelay
-from spg.devices.protocols import PermitState
+from spg.devices.protocols import Frame, PermitState
+from spg.devices.rig import FrameSource
 from spg.devices.serial_chair import SerialChair
 from spg.errors import DeviceFault
 from spg.room.chair import PatientMotion
-from spg.sim.camera_faults import TargetFault, TargetFaultKind
+from spg.sim.camera_faults import (
+    CameraFault,
+    CameraFaultKind,
+    FaultyCameras,
+    TargetFault,
+    TargetFaultKind,
+)
 from spg.sim.relay import ModbusRelaySimulator, RelayModule, SimulatedRelay
 from spg.store import MonitoringEnd, RecordStore, StoreError
 from spg.store import PermitState as StoredPermit
@@ -95,19 +102,26 @@ def bench(tmp_path_factory: pytest.TempPathFactory, spawned: Spawned) -> Iterato
 
 
 def assert_beam_off_in_the_faulty_frame(
-    run: FaultRun, fault: Fault, reason: str, at: int = FAULT_AT_GRAB
+    run: FaultRun,
+    fault: Fault,
+    reason: str,
+    at: int = FAULT_AT_GRAB,
+    *,
+    known_s: float | None = None,
 ) -> None:
     """Off in the frame of the fault (injected before grab ``at``), the contact opened by
-    command within the relay's time, the reason recorded as shown, and every frame decided
-    recorded."""
+    command within the relay's time of the faulty frame's arrival (or of ``known_s``, when SPG
+    could know of a fault that never arrives: a hung grab's deadline), the reason recorded as
+    shown, and every frame decided recorded."""
     s = run.summary
     assert s.beam_on_frames >= at - 1, "the permit was on before the fault"
     assert run.interlock.state is not PermitState.ON and not run.module.contact()
     assert s.fault is fault and s.beam_off_frame == at - 1, s.reason
     assert reason in s.reason
-    assert run.fault_arrived_s is not None
+    since = run.fault_arrived_s if known_s is None else known_s
+    assert since is not None
     # One frame period (the frame carrying the fault is the one decided) plus the relay's time.
-    latency = run.opened_s - run.fault_arrived_s
+    latency = run.opened_s - since
     assert 0.0 <= latency <= run.frame_interval_s + RELAY_S, latency
     assert run.module.trips == 0  # opened by SPG's command, not by the module's watchdog
     stored = run.store.monitoring(s.monitoring_id)
@@ -118,7 +132,15 @@ def assert_beam_off_in_the_faulty_frame(
     assert len(run.store.frames(stored.id).frame) == s.frames
     assert run.store.permit_changes(monitoring_id=stored.id)[-1].state is not StoredPermit.ON
     assert run.store.verify().ok
-    run.store.close()
+    if run.owns_store:
+        run.store.close()
+
+
+@pytest.fixture(scope="module")
+def camera_records(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RecordStore]:
+    """One store for the camera faults' runs (each run's records are found by its id)."""
+    with RecordStore.open(tmp_path_factory.mktemp("camera") / "records.sqlite") as store:
+        yield store
 
 
 def test_lights_off(bench: FaultBench) -> None:
@@ -166,6 +188,108 @@ def test_a_stray_reflection_touching_a_target(
     run = bench.run(lambda: bench.sim.disturb(reflection), at=at, baseline_frames=SHORT_BASELINE)
     assert_beam_off_in_the_faulty_frame(run, fault, "target R5 in camera cam2", at)
     assert words in run.summary.reason
+
+
+class FailingDriver:
+    """A camera driver that fails from its ``at``-th read on (1-based), below the rig's guard:
+    ``hang`` blocks (until the test releases it, then raises, never reading again), ``raise``
+    raises an error of the driver's own kind, as a vendor library does."""
+
+    def __init__(self, source: FrameSource, at: int, how: str) -> None:
+        self.source = source
+        self._at = at
+        self._how = how
+        self._reads = 0
+        self.released = threading.Event()
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return self.source.cameras
+
+    def read(self) -> tuple[Frame, ...]:
+        self._reads += 1
+        if self._reads >= self._at:
+            if self._how == "hang":
+                self.released.wait(10.0)
+                raise OSError("cam1: the hung read was released after the test")
+            raise OSError(5, "cam1: USB bulk transfer failed (LIBUSB_ERROR_IO)")
+        return self.source.read()
+
+    def close(self) -> None:
+        pass
+
+
+def _scheduled(
+    kind: CameraFaultKind, count: int = 1, offset_s: float = 0.02
+) -> Callable[[FrameSource], FrameSource]:
+    """The console's simulation-panel fault on cam2 for the faulty grab and two after it."""
+    fault = CameraFault(kind, "cam2", FAULT_AT_GRAB - 1, 3, count, offset_s)
+    return lambda sim: FaultyCameras(sim, [fault])
+
+
+@pytest.mark.parametrize(
+    ("source", "words"),
+    [
+        # The camera returns nothing for the grab (the simulation panel's "drop").
+        (_scheduled(CameraFaultKind.MISSING), "camera cam2 delivered no frame"),
+        # Frames lost on the way: the counter and the capture time jump ahead.
+        (_scheduled(CameraFaultKind.DROP, count=2), "dropped"),
+        # A stuck image buffer (the panel's "freeze"); the same image and stamp repeated.
+        (_scheduled(CameraFaultKind.FREEZE), "repeats the image"),
+        (_scheduled(CameraFaultKind.DUPLICATE), "delivered twice"),
+        # The cameras' capture times disagree by 15 ms (the guard allows 5 ms; the panel's 20 ms
+        # at this room's 40 ms period also reads as a frame lost, which the guard names first).
+        (_scheduled(CameraFaultKind.DESYNC, offset_s=0.015), "out of sync"),
+    ],
+    ids=["drop", "frames-lost", "freeze", "duplicate", "desync"],
+)
+def test_a_camera_frame_fault(
+    bench: FaultBench,
+    camera_records: RecordStore,
+    source: Callable[[FrameSource], FrameSource],
+    words: str,
+) -> None:
+    run = bench.run(lambda: None, source=source, store=camera_records)
+    assert_beam_off_in_the_faulty_frame(run, Fault.FRAME_FAULT, words)
+
+
+#: The loop's grab deadline in the hang test: well inside the heartbeat timeout, so that SPG's
+#: own fault (not the keeper's missed heartbeat, nor the module's watchdog) opens the relay.
+HANG_DEADLINE_S = 0.3
+
+
+def test_a_camera_read_that_hangs(bench: FaultBench, camera_records: RecordStore) -> None:
+    """The grab blocks past the deadline: a recorded frame fault, the relay opened within one
+    frame period plus the relay's time of the deadline (counted from the previous frame)."""
+    drivers: list[FailingDriver] = []
+
+    def source(sim: FrameSource) -> FrameSource:
+        drivers.append(FailingDriver(sim, FAULT_AT_GRAB, "hang"))
+        return drivers[-1]
+
+    try:
+        run = bench.run(
+            lambda: None, source=source, grab_deadline_s=HANG_DEADLINE_S, store=camera_records
+        )
+        assert run.fault_arrived_s is None  # still hung
+        assert run.previous_arrived_s is not None
+        assert_beam_off_in_the_faulty_frame(
+            run,
+            Fault.FRAME_FAULT,
+            "no frame within 300 ms: the camera read hangs",
+            known_s=run.previous_arrived_s + HANG_DEADLINE_S,
+        )
+    finally:
+        for driver in drivers:
+            driver.released.set()
+
+
+def test_a_camera_driver_that_raises(bench: FaultBench, camera_records: RecordStore) -> None:
+    driver = lambda sim: FailingDriver(sim, FAULT_AT_GRAB, "raise")  # noqa: E731
+    run = bench.run(lambda: None, source=driver, store=camera_records)
+    assert_beam_off_in_the_faulty_frame(
+        run, Fault.EXCEPTION, "OSError: [Errno 5] cam1: USB bulk transfer failed"
+    )
 
 
 def test_a_healthy_run_on_the_bench_holds_nothing(bench: FaultBench) -> None:
