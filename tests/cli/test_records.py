@@ -10,7 +10,7 @@ import pytest
 
 from spg.cli import main
 from spg.store import RecordStore
-from tests.store.conftest import TickingClock, record_treatment
+from tests.store.conftest import TickingClock, record_treatment, tamper
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +126,8 @@ def test_session_report_html(
         '<dd class="bad">movement</dd>',
         "beam off at frame 29",
         "data:image/png;base64,",
-        '<dd class="ok">intact</dd>',
+        'data-audit="verified"',
+        "chain intact",
     ):
         assert expected in html, expected
     with RecordStore.open(treated, create=False, migrate=False) as store:
@@ -163,12 +164,34 @@ def test_session_report_pdf(
         "Field E - positioning run 1",
         "-4.00, +3.00, -2.00",  # the correction sent to the chair
         "beam off at frame 29",
-        "audit log : intact",
+        "audit : verified at",
+        "chain intact",
     ):
         assert expected in " ".join(text.split()), expected
     with RecordStore.open(treated, create=False, migrate=False) as store:
         head = store.audit_head()
     assert head is not None and head[1] in text.replace("\n", "")
+
+
+def test_the_treatment_report_of_a_tampered_store_says_so_and_shows_no_hash(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "records.sqlite"
+    with RecordStore.open(path, clock=TickingClock()) as store:
+        record_treatment(store, n_frames=5, room="G1")
+        head = store.audit_head()
+    assert head is not None
+    tamper(path, "UPDATE calibrations SET sigma0_mm = 0.0001 WHERE id = 1")
+    page, pdf = tmp_path / "session.html", tmp_path / "session.pdf"
+    for out in (page, pdf):
+        code, _, _ = run(capsys, "report", "session", "1", "--db", str(path), "--out", str(out))
+        assert code == 0
+    html = page.read_text(encoding="utf-8")
+    text = pdf_text(pdf.read_bytes())
+    assert 'data-audit="broken"' in html and "THESE RECORDS CANNOT BE TRUSTED" in html
+    assert "audit : BROKEN" in " ".join(text.split())
+    assert head[1] not in html and head[1] not in text.replace("\n", "")
+    assert "verified" not in " ".join(text.split()).replace("spg audit verify", "")
 
 
 def test_the_pdf_gives_a_recorded_move_in_iec_61217_terms() -> None:

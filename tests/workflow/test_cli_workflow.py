@@ -14,6 +14,7 @@ from spg.geometry.iec61217 import table_top_correction
 from spg.geometry.motion import PatientMotion
 from spg.room.head import make_plan, standard_head
 from spg.store import RecordStore
+from tests.store.conftest import tamper
 
 ROOM_TOML = """
 [room]
@@ -103,14 +104,29 @@ def test_stages_in_order_across_invocations(room, capsys):
         capsys, room, "monitor", "--plan", str(room["plan"]), "--yes", "--json", "--max-frames", "2"
     )
     assert "resumes where the last command left it" in err
-    run = json.loads(out)["positioning"]
+    summary = json.loads(out)
+    run = summary["positioning"]
     assert run["outcome"] == "aligned", err
     with RecordStore.open(room["db"]) as store:
         first = store.positioning(run["run_id"]).iterations[0]
+        head = store.audit_head()
     assert np.linalg.norm(first.tumour_beam_mm) < 0.5
     assert first.move_translation_mm is None or np.linalg.norm(first.move_translation_mm) < 0.5
+    # The summary ends with the records' audit status, verified after the run was recorded.
+    assert head is not None and summary["audit"]["status"] == "verified"
+    assert (summary["audit"]["head_index"], summary["audit"]["head_hash"]) == head
 
     assert main(["audit", "verify", "--db", str(room["db"])]) == 0
+    capsys.readouterr()
+
+    # Records altered behind SPG's back: the summary says the chain is broken, and keeps no hash.
+    tamper(room["db"], "UPDATE calibrations SET sigma0_mm = 0.0001 WHERE id = 1")
+    code, out, _ = _run(
+        capsys, room, "monitor", "--plan", str(room["plan"]), "--yes", "--max-frames", "2"
+    )
+    last = out.strip().splitlines()[-1]
+    assert "audit BROKEN" in last and "(no head hash to keep)" in last, out
+    assert head[1] not in out and "verified" not in last
 
 
 def test_operator_naming_on_the_command_line(room, capsys):

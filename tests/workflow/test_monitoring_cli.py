@@ -138,6 +138,7 @@ def test_monitor_holds_the_beam_on_movement(room, capsys):
     assert data["igtl"]["port"] == port and data["igtl"]["sent"] > 0
     assert m["end"] == "movement" and m["false_holds"] == 0, m
     assert m["beam_off_frame"] - m["movement_frame"] <= 1
+    assert data["audit"]["status"] == "verified" and data["audit"]["head_hash"]
     assert png.stat().st_size > 1000
     with RecordStore.open(room["db"], create=False) as store:
         rec = store.monitoring(m["monitoring_id"])

@@ -164,6 +164,7 @@ def monitor_command(
     from spg.config import load_config
     from spg.devices.igtl import DEFAULT_PORT, IGTLServer, MonitoringStream
     from spg.formats.plan import read_plan
+    from spg.report.audit import audit_json, audit_line, audit_status
     from spg.workflow.documents import monitor_stage_json
     from spg.workflow.monitoring.aids import SimulatedPatient
     from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings
@@ -256,6 +257,9 @@ def monitor_command(
                 )
             finally:
                 interlock.close()
+            # The summary ends with the records' audit status, verified now that the run is
+            # recorded (the beam is off): its head is what a printed summary keeps.
+            audit = audit_status(stage.context.store)
     finally:
         for stream in streams:
             stream.close()
@@ -279,9 +283,10 @@ def monitor_command(
         out = monitor_stage_json(result)
         if server is not None:
             out["igtl"] = {"port": server.port, "sent": server.sent, "dropped": server.dropped}
-        emit_json(out)
+        emit_json(out | {"audit": audit_json(audit)})
     else:
         _print(result)
+        console.print(audit_line(audit), soft_wrap=True, markup=False)
     if s is None:
         if result.positioning is None:
             err_console.print(

@@ -25,6 +25,7 @@ from spg.errors import InputError
 
 # The room, the records and the tests load SQLAlchemy, OpenCV, matplotlib …: inside the commands.
 if TYPE_CHECKING:
+    from spg.report.audit import AuditStatus
     from spg.store import RecordStore
     from spg.workflow.operator import Entry
     from spg.workflow.qa.types import Frequency, QARun, QATest
@@ -87,6 +88,7 @@ def _run(
 ) -> None:
     from spg.assembly.rooms import open_stage
     from spg.config import load_config
+    from spg.report.audit import audit_json, audit_line, audit_status
     from spg.workflow.qa.runner import run_qa
 
     room_config = load_config(config)
@@ -112,11 +114,14 @@ def _run(
             stage.context, env, frequency, tests=tests or [], tolerances=room_config.qa,
             progress=progress,
         )  # fmt: skip
-        written = _write_report(store, run.run_id, report) if report is not None else []
+        audit = audit_status(store)
+        written = _write_report(store, run.run_id, report, audit) if report is not None else []
     if json_output:
-        emit_json(run.to_json() | {"reports": [str(p) for p in written]})
+        reports = [str(p) for p in written]
+        emit_json(run.to_json() | {"reports": reports, "audit": audit_json(audit)})
     else:
         _print(run)
+        console.print(audit_line(audit), soft_wrap=True, markup=False)
         for path in written:
             console.print(f"report: {path}")
     raise typer.Exit(0 if run.passed else 1)
@@ -134,7 +139,9 @@ def _entries(measured_offset: str | None) -> dict[Entry, tuple[float, ...]]:
         raise InputError(str(exc), field="--measured-offset") from None
 
 
-def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path]:
+def _write_report(
+    store: RecordStore, run_id: int, directory: Path, audit: AuditStatus
+) -> list[Path]:
     from spg.outputs import write_private_text
     from spg.report.qa import qa_html_report, qa_pdf_report, qa_text_report
 
@@ -142,10 +149,10 @@ def _write_report(store: RecordStore, run_id: int, directory: Path) -> list[Path
     record = store.qa_run(run_id)
     acks = store.qa_acknowledgements(run_id)
     text_path = directory / f"qa-{run_id}.txt"
-    write_private_text(text_path, qa_text_report(record, acks))
+    write_private_text(text_path, qa_text_report(record, acks, audit))
     html_path = directory / f"qa-{run_id}.html"
-    write_private_text(html_path, qa_html_report(record, acks))
-    pdf_path = qa_pdf_report(record, directory / f"qa-{run_id}.pdf", acks)
+    write_private_text(html_path, qa_html_report(record, acks, audit=audit))
+    pdf_path = qa_pdf_report(record, directory / f"qa-{run_id}.pdf", acks, audit)
     return [text_path, html_path, pdf_path]
 
 
@@ -302,8 +309,9 @@ def report_command(
     out: Annotated[Path, typer.Option("--out", help="A .txt, .html or .pdf file.", dir_okay=False)],
     db: DbOption = None,
 ) -> None:
-    """Write a QA run's report as text, HTML or PDF."""
+    """Write a QA run's report as text, HTML or PDF, ending with the records' audit status."""
     from spg.outputs import write_private_text
+    from spg.report.audit import audit_status
     from spg.report.qa import qa_html_report, qa_pdf_report, qa_text_report
     from spg.store import RecordStore
 
@@ -313,11 +321,15 @@ def report_command(
     with RecordStore.open(_database(db), create=False) as store:
         record = store.qa_run(run)
         acks = store.qa_acknowledgements(run)
+        audit = audit_status(store)
     if suffix == ".pdf":
-        qa_pdf_report(record, out, acks)
+        qa_pdf_report(record, out, acks, audit)
         console.print(f"report: {out}")
         return
-    body = qa_text_report(record, acks) if suffix == ".txt" else qa_html_report(record, acks)
+    if suffix == ".txt":
+        body = qa_text_report(record, acks, audit)
+    else:
+        body = qa_html_report(record, acks, audit=audit)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_private_text(out, body)
     console.print(f"report: {out}")

@@ -240,11 +240,13 @@ def show_command(
 def _report(store: RecordStore, record_id: str) -> str | None:
     """The thesis-style report of a positioning or monitoring record, headed by its provenance."""
     from spg.report import monitoring_report, transformation_report
+    from spg.report.audit import audit_status
 
     kind, rest = _parse_id(record_id)
     if kind == "positioning":
         run = store.positioning(int(rest))
-        return transformation_report(run, store.plan(run.plan_id), store.provenance(run.id))
+        plan, where = store.plan(run.plan_id), store.provenance(run.id)
+        return transformation_report(run, plan, where, audit_status(store))
     if kind == "monitoring":
         record = store.monitoring(int(rest))
         return monitoring_report(
@@ -252,5 +254,6 @@ def _report(store: RecordStore, record_id: str) -> str | None:
             store.frames(record.id),
             store.permit_changes(monitoring_id=record.id),
             store.provenance(record.positioning_run_id),
+            audit_status(store),
         )
     return None

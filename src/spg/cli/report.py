@@ -2,8 +2,10 @@
 
 ``spg report calibration ID``, ``calibration-check [ID]``, ``system-check [ID]``,
 ``positioning ID`` (the scan → beam transformation), ``monitoring ID [--plot PNG]`` print plain
-text (or write it with ``--out``), ending with the audit head of the records (entry and hash:
-kept on paper, it lets ``spg audit verify --head`` prove nothing was removed since);
+text (or write it with ``--out``), ending with the records' audit status, verified as the report
+is made (:mod:`spg.report.audit`: the head entry and hash when the chain verifies — kept on
+paper, it lets ``spg audit verify --head`` prove nothing was removed since — else "BROKEN" and
+no hash);
 ``spg report session ID --out FILE.html`` writes the printable treatment report of one fraction;
 ``spg report residuals --out PNG [ID …]`` plots the residual
 vectors of calibrations (default: the latest accepted calibration of every camera).  The
@@ -58,19 +60,6 @@ def _store(db: str | None) -> RecordStore:
     )
 
 
-def _with_head(store: RecordStore, text: str) -> str:
-    """The report followed by the audit head: kept on paper, it shows any later truncation."""
-    head = store.audit_head()
-    if head is None:
-        return text
-    index, digest = head
-    return (
-        text.rstrip("\n")
-        + f"\n\nRecords {store.source}: audit head entry {index}, hash {digest}\n"
-        + "(spg audit verify finds any change made after this report was printed)\n"
-    )
-
-
 def _emit(text: str, out: Path | None) -> None:
     from spg.outputs import write_private_text
 
@@ -90,9 +79,10 @@ def calibration_command(
 ) -> None:
     """One DLT calibration: parameters, orientation, residuals, σ̂0 (§8.1.5, Appendix B)."""
     from spg.report import calibration_report
+    from spg.report.audit import audit_status
 
     with _store(db) as store:
-        text = _with_head(store, calibration_report(store.calibration(calibration_id)))
+        text = calibration_report(store.calibration(calibration_id), audit_status(store))
     _emit(text, out)
 
 
@@ -102,6 +92,7 @@ def calibration_check_command(
 ) -> None:
     """The control targets re-intersected from every camera (§8.1.5, Fig. 9.4)."""
     from spg.report import calibration_check_report
+    from spg.report.audit import audit_status
 
     with _store(db) as store:
         record = _chosen(
@@ -111,7 +102,7 @@ def calibration_check_command(
             "calibration check",
         )
         cals = {i: store.calibration(i) for i in record.calibration_ids}
-        text = _with_head(store, calibration_check_report(record, cals))
+        text = calibration_check_report(record, cals, audit_status(store))
     _emit(text, out)
 
 
@@ -121,13 +112,14 @@ def system_check_command(
 ) -> None:
     """The chair targets at chair zero against their survey (§8.3)."""
     from spg.report import system_check_report
+    from spg.report.audit import audit_status
 
     with _store(db) as store:
         record = _chosen(
             store.system_check(check_id) if check_id is not None else store.latest_system_check(),
             "system check",
         )
-        text = _with_head(store, system_check_report(record))
+        text = system_check_report(record, audit_status(store))
     _emit(text, out)
 
 
@@ -139,12 +131,12 @@ def positioning_command(
 ) -> None:
     """The scan → beam transformation of every determination, the moves and λ (§8.4)."""
     from spg.report import transformation_report
+    from spg.report.audit import audit_status
 
     with _store(db) as store:
         run = store.positioning(run_id)
-        text = _with_head(
-            store, transformation_report(run, store.plan(run.plan_id), store.provenance(run.id))
-        )
+        plan, where = store.plan(run.plan_id), store.provenance(run.id)
+        text = transformation_report(run, plan, where, audit_status(store))
     _emit(text, out)
 
 
@@ -159,18 +151,17 @@ def monitoring_command(
 ) -> None:
     """A monitoring run: end, processing times, events, permit changes (§8.5)."""
     from spg.report import monitoring_report
+    from spg.report.audit import audit_status
 
     with _store(db) as store:
         record = store.monitoring(monitoring_id)
         frames = store.frames(monitoring_id)
-        text = _with_head(
-            store,
-            monitoring_report(
-                record,
-                frames,
-                store.permit_changes(monitoring_id=monitoring_id),
-                store.provenance(record.positioning_run_id),
-            ),
+        text = monitoring_report(
+            record,
+            frames,
+            store.permit_changes(monitoring_id=monitoring_id),
+            store.provenance(record.positioning_run_id),
+            audit_status(store),
         )
         if plot is not None:
             from spg.report import monitoring_plot  # matplotlib: only for a plot

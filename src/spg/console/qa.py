@@ -20,6 +20,7 @@ from typing import Any
 
 from spg.config.qa import QATolerances
 from spg.errors import InputError
+from spg.report.audit import audit_status
 from spg.report.qa import qa_html_report
 from spg.store import RecordStore
 from spg.workflow.context import WorkflowContext
@@ -151,5 +152,8 @@ class ConsoleQA:
         }
 
     def report(self, run_id: int) -> str:
-        """Run ``run_id``'s HTML report (``spg qa report --out FILE.html``)."""
-        return qa_html_report(self.store.qa_run(run_id), self.store.qa_acknowledgements(run_id))
+        """Run ``run_id``'s HTML report (``spg qa report --out FILE.html``), with the records'
+        audit status verified as it is made.
+        """
+        run, acks = self.store.qa_run(run_id), self.store.qa_acknowledgements(run_id)
+        return qa_html_report(run, acks, audit=audit_status(self.store))

@@ -10,6 +10,7 @@ from typing import Any
 from sqlalchemy import select
 
 from spg.errors import InputError
+from spg.report.audit import audit_status
 from spg.report.monitoring import monitoring_report
 from spg.report.plots import monitoring_plot
 from spg.report.transformation import transformation_report
@@ -92,14 +93,17 @@ def records(store: RecordStore) -> dict[str, Any]:
 
 
 def report(store: RecordStore, kind: str, record_id: int) -> str:
-    """The text report of a positioning or monitoring run (as ``spg report``)."""
+    """The text report of a positioning or monitoring run (as ``spg report``, with the records'
+    audit status verified as it is made).
+    """
     if kind == "positioning":
         run = store.positioning(record_id)
-        return transformation_report(run, store.plan(run.plan_id))
+        return transformation_report(run, store.plan(run.plan_id), audit=audit_status(store))
     if kind == "monitoring":
         record = store.monitoring(record_id)
         frames = store.frames(record_id)
-        return monitoring_report(record, frames, store.permit_changes(monitoring_id=record_id))
+        permits = store.permit_changes(monitoring_id=record_id)
+        return monitoring_report(record, frames, permits, audit=audit_status(store))
     raise InputError(f"no report of kind {kind!r} (positioning, monitoring)", field="kind")
 
 

@@ -24,6 +24,7 @@ from spg.errors import SPGError
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import B_NAMES, DLTCamera
 from spg.report._text import Text, number, when
+from spg.report.audit import UNCHECKED, AuditStatus, add_audit_section
 from spg.store.records import CalibrationCheckRecord, CalibrationRecord, SystemCheckRecord
 
 __all__ = ["calibration_check_report", "calibration_report", "system_check_report"]
@@ -58,12 +59,15 @@ def _orientation(record: CalibrationRecord) -> list[tuple[str, str]]:
     ]
 
 
-def calibration_report(record: CalibrationRecord) -> str:
+def calibration_report(record: CalibrationRecord, audit: AuditStatus | None = None) -> str:
     """The report of one stored DLT calibration (§8.1.5, in the manner of Appendix B).
 
     Parameters
     ----------
     record : CalibrationRecord
+    audit : AuditStatus, optional
+        The records' audit status (:func:`spg.report.audit.audit_status`), printed at the end;
+        without it the report says its records were not verified.
 
     Returns
     -------
@@ -121,6 +125,7 @@ def calibration_report(record: CalibrationRecord) -> str:
             ("iterations", str(record.iterations)),
         ]
     )
+    add_audit_section(t, audit or UNCHECKED)
     return t.render()
 
 
@@ -137,6 +142,7 @@ def _discrepancies(t: Text, title: str, record: CalibrationCheckRecord | SystemC
 def calibration_check_report(
     record: CalibrationCheckRecord,
     calibrations: Mapping[int, CalibrationRecord] | None = None,
+    audit: AuditStatus | None = None,
 ) -> str:
     """The report of a calibration check: control targets re-intersected (§8.1.5, Fig. 9.4).
 
@@ -145,6 +151,9 @@ def calibration_check_report(
     record : CalibrationCheckRecord
     calibrations : mapping of int to CalibrationRecord, optional
         The calibrations checked, to name their cameras.
+    audit : AuditStatus, optional
+        The records' audit status (:func:`spg.report.audit.audit_status`), printed at the end;
+        without it the report says its records were not verified.
     """
     t = Text(f"Calibration check {record.id}")
     cams = ", ".join(
@@ -168,11 +177,14 @@ def calibration_check_report(
             ("limit", f"{number(record.limit_mm)} mm"),
         ]
     )
+    add_audit_section(t, audit or UNCHECKED)
     return t.render()
 
 
-def system_check_report(record: SystemCheckRecord) -> str:
-    """The report of a system check: chair targets at zero against their survey (§8.3)."""
+def system_check_report(record: SystemCheckRecord, audit: AuditStatus | None = None) -> str:
+    """The report of a system check: chair targets at zero against their survey (§8.3), ending
+    with the records' audit status (``audit``: see :func:`calibration_report`).
+    """
     t = Text(f"System check {record.id}")
     fields = [
         ("recorded", when(record.created_at)),
@@ -192,4 +204,5 @@ def system_check_report(record: SystemCheckRecord) -> str:
     if not record.passed:
         t.line()
         t.line("Recalibrate the cameras or re-initialise the chair before positioning (§8.3).")
+    add_audit_section(t, audit or UNCHECKED)
     return t.render()

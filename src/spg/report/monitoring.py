@@ -9,6 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from spg.report._text import Text, number, provenance_fields, when
+from spg.report.audit import UNCHECKED, AuditStatus, add_audit_section
 from spg.store.clinic import Provenance
 from spg.store.records import FrameTable, MonitoringRecord, PermitChangeRecord
 
@@ -25,6 +26,7 @@ def monitoring_report(
     frames: FrameTable,
     permits: Sequence[PermitChangeRecord] = (),
     where: Provenance | None = None,
+    audit: AuditStatus | None = None,
 ) -> str:
     """The report of one stored monitoring run.
 
@@ -38,6 +40,9 @@ def monitoring_report(
     where : Provenance, optional
         Patient, plan, field, fraction and operator
         (``RecordStore.provenance(record.positioning_run_id)``).
+    audit : AuditStatus, optional
+        The records' audit status (:func:`spg.report.audit.audit_status`), printed at the end;
+        without it the report says its records were not verified.
     """
     t = Text(f"Monitoring run {record.id} (§8.5)")
     t.fields(provenance_fields(where))
@@ -112,4 +117,5 @@ def monitoring_report(
             ],
             left=4,
         )
+    add_audit_section(t, audit or UNCHECKED)
     return t.render()

@@ -25,6 +25,7 @@ from spg.config.qa import qa_status
 from spg.errors import InputError
 from spg.outputs import private_file
 from spg.report._text import Text, number, when
+from spg.report.audit import UNCHECKED, AuditStatus, add_audit_section, audit_html
 from spg.report.pdf import write_text_pdf
 from spg.store.write_qa import QAAcknowledgementRecord, QAResultRecord, QARunRecord
 
@@ -46,18 +47,22 @@ def qa_pdf_report(
     run: QARunRecord,
     path: Path,
     acknowledgements: Sequence[QAAcknowledgementRecord] = (),
+    audit: AuditStatus | None = None,
 ) -> Path:
-    """Write the run's report as an A4 PDF (the text report's content)."""
+    """Write the run's report as an A4 PDF (the text report's content, its audit status too)."""
     title = f"SPG {run.frequency} QA, run {run.id} ({run.room})"
-    return write_text_pdf(
-        path, qa_text_report(run, acknowledgements), title=title, created=run.created_at
-    )
+    text = qa_text_report(run, acknowledgements, audit)
+    return write_text_pdf(path, text, title=title, created=run.created_at)
 
 
 def qa_text_report(
-    run: QARunRecord, acknowledgements: Sequence[QAAcknowledgementRecord] = ()
+    run: QARunRecord,
+    acknowledgements: Sequence[QAAcknowledgementRecord] = (),
+    audit: AuditStatus | None = None,
 ) -> str:
-    """The run as plain text."""
+    """The run as plain text, ending with the records' audit status (``audit``, from
+    :func:`spg.report.audit.audit_status`; without it the report says it was not verified).
+    """
     t = Text(f"SPG {run.frequency} QA, run {run.id}")
     t.fields(
         [
@@ -82,6 +87,7 @@ def qa_text_report(
     elif not run.passed:
         t.section("Not acknowledged")
         t.line(f"a physicist must review this run: spg qa acknowledge {run.id} --reason …")
+    add_audit_section(t, audit or UNCHECKED)
     return t.render()
 
 
@@ -89,8 +95,11 @@ def qa_html_report(
     run: QARunRecord,
     acknowledgements: Sequence[QAAcknowledgementRecord] = (),
     plots: Sequence[Path] = (),
+    audit: AuditStatus | None = None,
 ) -> str:
-    """The run as one self-contained HTML page (plots embedded as PNG data)."""
+    """The run as one self-contained HTML page (plots embedded as PNG data), ending with the
+    records' audit status (as :func:`qa_text_report`).
+    """
     e = html.escape
     rows = "\n".join(
         f'<tr class="{"pass" if r.passed else "fail"}"><td>{e(r.name)}</td>'
@@ -125,6 +134,7 @@ operator {e(run.operator)}.</p>
 </table>
 {acks}
 {images}
+{audit_html(audit or UNCHECKED)}
 </body></html>
 """
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from spg.report._text import Text, number, provenance_fields, when
+from spg.report.audit import UNCHECKED, AuditStatus, add_audit_section
 from spg.store.clinic import Provenance
 from spg.store.records import PlanRecord, PositioningIterationRecord, PositioningRecord
 
@@ -98,7 +99,10 @@ def _iteration(
 
 
 def transformation_report(
-    run: PositioningRecord, plan: PlanRecord | None = None, where: Provenance | None = None
+    run: PositioningRecord,
+    plan: PlanRecord | None = None,
+    where: Provenance | None = None,
+    audit: AuditStatus | None = None,
 ) -> str:
     """The report of one stored positioning run (§8.4).
 
@@ -109,6 +113,9 @@ def transformation_report(
         The plan, to list the plan's points.
     where : Provenance, optional
         Patient, plan, field, fraction and operator (``RecordStore.provenance(run.id)``).
+    audit : AuditStatus, optional
+        The records' audit status (:func:`spg.report.audit.audit_status`), printed at the end;
+        without it the report says its records were not verified.
 
     Returns
     -------
@@ -141,6 +148,7 @@ def transformation_report(
     r = run.result
     if r is None:
         t.line("the run has not finished (no result recorded)")
+        add_audit_section(t, audit or UNCHECKED)
         return t.render()
     fields = [
         ("outcome", r.outcome.value),
@@ -152,4 +160,5 @@ def transformation_report(
     if r.reason:
         fields.append(("reason", r.reason))
     t.fields(fields)
+    add_audit_section(t, audit or UNCHECKED)
     return t.render()

@@ -23,9 +23,10 @@ from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescap
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from spg.report._text import Text, number, when
+from spg.report.audit import add_audit_section, audit_html, audit_status
 from spg.report.pdf import write_text_pdf
 from spg.report.plots import monitoring_figure
-from spg.store import AuditReport, DeliveryRecord, FractionRecord, RecordStore
+from spg.store import DeliveryRecord, FractionRecord, RecordStore
 from spg.store.records import MonitoringRecord, PermitChangeRecord, PositioningRecord
 
 __all__ = ["fraction_report_html", "fraction_report_pdf", "fraction_report_text"]
@@ -65,8 +66,8 @@ def _plot(store: RecordStore, record: MonitoringRecord) -> str | None:
 
 def _gather(
     store: RecordStore, fraction_id: int, *, plots: bool = True
-) -> tuple[FractionRecord, list[_Field], AuditReport]:
-    """The fraction, its fields (positioning and monitoring records) and the audit status."""
+) -> tuple[FractionRecord, list[_Field]]:
+    """The fraction and its fields (positioning and monitoring records)."""
     fraction: FractionRecord = store.fraction(fraction_id)
     fields = []
     for delivery in fraction.deliveries:
@@ -82,8 +83,7 @@ def _gather(
                 )
             )
         fields.append(_Field(delivery, run, tuple(monitoring)))
-    audit: AuditReport = store.verify()
-    return fraction, fields, audit
+    return fraction, fields
 
 
 def fraction_report_html(
@@ -109,7 +109,7 @@ def fraction_report_html(
     InputError
         An unknown fraction.
     """
-    fraction, fields, audit = _gather(store, fraction_id)
+    fraction, fields = _gather(store, fraction_id)
     env = Environment(
         loader=PackageLoader("spg.report", "templates"),
         autoescape=select_autoescape(["html", "j2"]),
@@ -122,7 +122,7 @@ def fraction_report_html(
         f=fraction,
         plan_source=store.plan(fraction.plan_id).source,
         fields=fields,
-        audit=audit,
+        audit=audit_html(audit_status(store)),
         printed=printed or dt.datetime.now(dt.UTC),
         when=when,
         num=lambda v, digits=3: number(v, digits),
@@ -153,7 +153,7 @@ def fraction_report_text(
     InputError
         An unknown fraction.
     """
-    f, fields, audit = _gather(store, fraction_id, plots=False)
+    f, fields = _gather(store, fraction_id, plots=False)
     t = Text(f"Treatment report - fraction {f.number}")
     t.fields(
         [
@@ -235,19 +235,8 @@ def fraction_report_text(
             )  # fmt: skip
         if not d.monitoring:
             t.line("No monitoring recorded for this field.")
-    t.section("Audit")
-    t.fields(
-        [
-            ("audit log", "intact" if audit.ok else f"BROKEN: {audit.reason}"),
-            ("entries", str(audit.entries)),
-            ("head hash", audit.head_hash or "-"),
-            ("printed", when(printed or dt.datetime.now(dt.UTC))),
-        ]
-    )
-    t.line(
-        "Keep this page: a later `spg audit verify` must reach the head hash above at entry "
-        f"{audit.entries}, or the records were truncated after it was printed."
-    )
+    add_audit_section(t, audit_status(store))
+    t.fields([("printed", when(printed or dt.datetime.now(dt.UTC)))])
     t.line()
     t.line()
     t.line("Operator: ______________________        Physicist: ______________________")
@@ -265,7 +254,7 @@ def fraction_report_pdf(
         An unknown fraction.
     """
     text = fraction_report_text(store, fraction_id, printed=printed)
-    f, fields, _ = _gather(store, fraction_id, plots=False)
+    f, fields = _gather(store, fraction_id, plots=False)
     figures = []
     for d in fields:
         for m in d.monitoring:

@@ -44,6 +44,7 @@ from spg.report import (
     system_check_report,
     transformation_report,
 )
+from spg.report.audit import audit_status
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.room import ChairLink, SimulatedRoom
 from spg.sim.truth import SimulatorTruth
@@ -323,17 +324,18 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
     for any record); returns the files written.
     """
     directory.mkdir(parents=True, exist_ok=True)
+    audit = audit_status(store)  # every report of the run ends with it
     records = {c.calibration_id: store.calibration(c.calibration_id) for c in result.calibrations}
-    texts = {f"calibration-{r.camera}.txt": calibration_report(r) for r in records.values()}
+    texts = {f"calibration-{r.camera}.txt": calibration_report(r, audit) for r in records.values()}
     texts["calibration-check.txt"] = calibration_check_report(
-        store.calibration_check(result.calibration_check.check_id), records
+        store.calibration_check(result.calibration_check.check_id), records, audit
     )
     texts["system-check.txt"] = system_check_report(
-        store.system_check(result.system_check.check_id)
+        store.system_check(result.system_check.check_id), audit
     )
     run = store.positioning(result.positioning.run_id)
     texts["positioning.txt"] = transformation_report(
-        run, store.plan(run.plan_id), store.provenance(run.id)
+        run, store.plan(run.plan_id), store.provenance(run.id), audit
     )
     written = []
     for name, text in texts.items():
@@ -353,6 +355,7 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
                 frames,
                 store.permit_changes(monitoring_id=record.id),
                 store.provenance(record.positioning_run_id),
+                audit,
             ),
         )
         written.append(path)

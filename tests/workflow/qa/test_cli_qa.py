@@ -27,6 +27,7 @@ def test_spg_qa_from_a_defect_to_its_acknowledgement(qa_bench, capsys, tmp_path)
     assert code == 0
     data = json.loads(out)
     assert data["passed"] is True and data["frequency"] == "daily"
+    assert data["audit"]["status"] == "verified" and len(data["audit"]["head_hash"]) == 64
     assert set(data["tests"][0]) == {
         "name", "passed", "status", "value", "tolerance", "unit", "detail"
     }  # fmt: skip
@@ -39,7 +40,8 @@ def test_spg_qa_from_a_defect_to_its_acknowledgement(qa_bench, capsys, tmp_path)
     assert failed["passed"] is False and failed["tests"][0]["name"] == "calibration-rmse"
     run = failed["run_id"]
     assert (tmp_path / "rep" / f"qa-{run}.html").is_file()
-    assert "FAIL" in (tmp_path / "rep" / f"qa-{run}.txt").read_text(encoding="utf-8")
+    text = (tmp_path / "rep" / f"qa-{run}.txt").read_text(encoding="utf-8")
+    assert "FAIL" in text and failed["audit"]["head_hash"] in text.replace("\n", "")
 
     code, _, err = _run(capsys, bench, "system-check", *room, *db)
     assert f"daily QA run {run}" in err and "not acknowledged" in err
