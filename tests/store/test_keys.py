@@ -137,7 +137,7 @@ def test_reports_print_the_head_and_verify_checks_it(
         index, digest = store.audit_head() or (0, "")
     assert main(["report", "system-check", "--db", str(db_path)]) == 0
     out = capsys.readouterr().out
-    assert f"audit head entry {index}, hash {digest}" in out
+    assert f"spg audit verify --head {index}:{digest}" in out and "chain intact" in out
     assert main(["audit", "verify", "--db", str(db_path), "--head", f"{index}:{digest}"]) == 0
     assert "anchored up to entry 20" in capsys.readouterr().out
     assert main(["audit", "verify", "--db", str(db_path), "--head", f"{index + 1}:{digest}"]) == 1
