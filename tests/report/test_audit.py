@@ -158,7 +158,9 @@ def test_the_qa_reports_in_every_format(intact, tampered, capsys, tmp_path):
     assert "SPG daily QA, run 1" in good["txt"]
     assert f"head hash : {digest}" in " ".join(good["txt"].split())
     assert "audit : verified" in " ".join(good["pdf"].split())
-    assert digest in good["pdf"].replace("\n", "")
+    # The command to run later stays whole on a line of the printed page.
+    command = f"spg audit verify --head {index}:{digest}"
+    assert any(line.strip() == command for line in good["pdf"].splitlines())
     assert 'data-audit="verified"' in good["html"] and f"--head {index}:{digest}" in good["html"]
     bad = {s: _qa_report(tampered, "daily", s, tmp_path, capsys) for s in ("txt", "html", "pdf")}
     for suffix, text in bad.items():

@@ -143,8 +143,7 @@ def audit_status(store: RecordStore) -> AuditStatus:
 
 
 def _problem(status: AuditStatus) -> str:
-    where = "" if status.first_bad_index is None else f" at entry {status.first_bad_index}"
-    return f"BROKEN{where}: {status.reason}"
+    return f"BROKEN: {status.reason}"  # the reason names the entry, table and row
 
 
 def audit_fields(status: AuditStatus) -> list[tuple[str, str]]:
@@ -173,21 +172,21 @@ def audit_fields(status: AuditStatus) -> list[tuple[str, str]]:
     ]
 
 
-def _advice(status: AuditStatus) -> str:
+def _advice(status: AuditStatus) -> list[str]:
     if status.state is AuditState.VERIFIED:
         if status.head_hash is None:
-            return "The audit chain was empty when this report was made."
-        return (
-            "Keep this page: `spg audit verify --head "
-            f"{status.head_index}:{status.head_hash}` proves that nothing was removed or "
-            "altered after it was made."
-        )
+            return ["The audit chain was empty when this report was made."]
+        # The command on a line of its own: a printed page (100 characters) does not break it.
+        return [
+            "Keep this page: this command proves that nothing was removed or altered since:",
+            f"  spg audit verify --head {status.head_index}:{status.head_hash}",
+        ]
     if status.state is AuditState.BROKEN:
-        return (
+        return [
             "THESE RECORDS CANNOT BE TRUSTED: the report may not show what happened. Keep the "
             "database as it is and have a physicist run `spg audit verify`."
-        )
-    return "Run `spg audit verify` on the records before relying on this report."
+        ]
+    return ["Run `spg audit verify` on the records before relying on this report."]
 
 
 def add_audit_section(t: Text, status: AuditStatus) -> None:
@@ -196,7 +195,8 @@ def add_audit_section(t: Text, status: AuditStatus) -> None:
     t.fields(audit_fields(status))
     for note in status.notes:
         t.line(f"note: {note}")
-    t.line(_advice(status))
+    for line in _advice(status):
+        t.line(line)
 
 
 def audit_line(status: AuditStatus) -> str:
@@ -240,7 +240,8 @@ def audit_html(status: AuditStatus) -> str:
         for k, v in audit_fields(status)
     )
     notes = "".join(f"<p>note: {e(n)}</p>" for n in status.notes)
+    advice = "<br>".join(e(line.strip()) for line in _advice(status))
     return (
         f'<section class="audit" data-audit="{e(status.state.value)}">\n<h2>Audit</h2>\n'
-        f"<dl>\n{rows}\n</dl>\n{notes}<p>{e(_advice(status))}</p>\n</section>"
+        f"<dl>\n{rows}\n</dl>\n{notes}<p>{advice}</p>\n</section>"
     )
