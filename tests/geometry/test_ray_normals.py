@@ -62,11 +62,11 @@ def test_a_singular_system_gives_nan_rows_only() -> None:
     assert np.isnan(x[1]).all()
 
 
-def test_the_batch_intersections_target_major_equations_are_these() -> None:
-    # intersect() lays the same equations out target-major for matrix products
-    # (intersection._Rays): linear solution, residuals, normals and Jᵀv agree to rounding,
-    # also with an unseen ray.
-    from spg.geometry.intersection import _Rays
+def test_the_batch_intersections_kernel_equations_are_these() -> None:
+    # intersect() lays the same equations out component-major with the targets last
+    # (intersection_kernel.Kernel): linear solution, residuals, normals and Jᵀv agree to
+    # rounding, also with an unseen ray; the closed-form solve and condition numbers are LAPACK's.
+    from spg.geometry import intersection_kernel as kern
 
     rng = np.random.default_rng(8)
     moved = TARGETS + rng.normal(scale=1.0, size=TARGETS.shape)
@@ -74,14 +74,22 @@ def test_the_batch_intersections_target_major_equations_are_these() -> None:
     seen = SEEN.copy()
     seen[0, 1] = 0.0
     ideal[0, 1] = 0.0
-    rays = _Rays(P, ideal.transpose(1, 0, 2).copy(), seen.transpose(1, 0, 2).copy())
-    np.testing.assert_allclose(rays.linear(), linear_solution(P, ideal, seen), rtol=1e-12)
+    kernel = kern.Kernel(P, ideal.transpose(0, 2, 1).copy(), seen.transpose(0, 2, 1).copy())
+    np.testing.assert_allclose(kernel.linear().T, linear_solution(P, ideal, seen), rtol=1e-12)
     v, N, g = linearise(P, TARGETS, ideal, seen)
-    v_t, N_t, g_t = rays.linearise(TARGETS.copy())
-    np.testing.assert_allclose(v_t, v.transpose(1, 0, 2), rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(N_t, N, rtol=1e-12, atol=1e-12 * float(np.abs(N).max()))
-    np.testing.assert_allclose(g_t, g, rtol=1e-12, atol=1e-15)
+    M = kernel.linearise(TARGETS.T.copy())
+    N_k = M.reshape(4, 4, -1)[:3, :3].transpose(2, 0, 1)
+    np.testing.assert_allclose(N_k, N, rtol=1e-12, atol=1e-12 * float(np.abs(N).max()))
+    np.testing.assert_allclose(M.reshape(4, 4, -1)[:3, 3].T, g, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(M[15], np.einsum("cka,cka->k", v, v), rtol=1e-12, atol=1e-30)
     np.testing.assert_allclose(
-        rays.residuals(moved)[0], image_residuals(P, moved, ideal, seen).transpose(1, 0, 2),
+        kernel.residuals(moved.T.copy()).transpose(0, 2, 1), image_residuals(P, moved, ideal, seen),
         rtol=1e-12, atol=1e-15,
     )  # fmt: skip
+    adj, det = kern.adjugate(M)
+    np.testing.assert_allclose((adj / det).transpose(2, 0, 1), np.linalg.inv(N), rtol=1e-10, atol=0)
+    np.testing.assert_allclose(
+        kern.solve3(adj, det, M.reshape(4, 4, -1)[:3, 3]).T, solve_normals(N, g), rtol=1e-10
+    )
+    alive = np.ones(len(TARGETS), dtype=bool)
+    np.testing.assert_allclose(kern.condition_numbers(M, alive), condition_numbers(N), rtol=1e-12)

@@ -14,7 +14,8 @@ intersected in two steps:
 
 Why not :func:`spg.geometry.lsq.gauss_newton`?  The generic driver costs ~100 µs per target in
 Python overhead; the 3-unknown normal equations written out here are vectorised over all targets
-at once (:func:`intersect`), which positioning, the calibration and system checks and the
+at once (:func:`intersect`; the batched kernel, with closed-form 3 × 3 solves from the adjugate
+and no per-target loop, is :mod:`spg.geometry.intersection_kernel`), which positioning, the calibration and system checks and the
 bundle's provisional points all use.  The mathematics is Eq. 2.24-2.28 with unit weights; the
 linearised ray model and its normal equations are :mod:`spg.geometry.ray_normals`, which the
 monitoring loop (§8.5) shares: it does not call this module per frame but takes the first
@@ -37,8 +38,8 @@ from numpy.typing import ArrayLike
 
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError, ShapeError
 from spg.geometry.camera import ProjectiveCamera
+from spg.geometry.intersection_kernel import Kernel, condition_numbers
 from spg.geometry.lsq import DEFAULT_MAX_CONDITION
-from spg.geometry.ray_normals import condition_numbers, solve_normals
 from spg.geometry.validate import FloatArray, as_array
 
 __all__ = [
@@ -217,156 +218,40 @@ def _observations(observations: ArrayLike, n_cameras: int) -> tuple[FloatArray, 
     return obs, seen
 
 
-def _ideal(cameras: Sequence[ProjectiveCamera], obs: FloatArray, seen: np.ndarray) -> FloatArray:
-    """``(N, C, 2)`` distortion-corrected observations, target-major; 0 where unseen.
+def _ideal(
+    cameras: Sequence[ProjectiveCamera], obs: FloatArray, seen: np.ndarray, every: bool
+) -> FloatArray:
+    """``(C, 2, N)`` distortion-corrected observations, component-major; 0 where unseen.
 
     A camera whose ``distortion`` is ``None`` (a DLT without additional parameters) corrects
-    nothing: its observations are used as they are, without a call.
+    nothing: its observations are used as they are, without a call (and without a copy when
+    every camera is such and saw every target).
     """
-    n = obs.shape[1]
-    ideal = np.zeros((n, obs.shape[0], 2))
+    plain = [getattr(cam, "distortion", False) is None for cam in cameras]
+    if every and all(plain):
+        out: FloatArray = obs.transpose(0, 2, 1)
+        return out
+    C, n = obs.shape[:2]
+    ideal = np.zeros((C, 2, n))
     for c, cam in enumerate(cameras):
         rows = seen[c]
         if not rows.any():
             continue
-        every = bool(rows.all())
-        if getattr(cam, "distortion", False) is None:
-            ideal[:, c] = obs[c] if every else np.where(rows[:, None], obs[c], 0.0)
-        elif every:
-            ideal[:, c] = as_array(cam.undistort(obs[c]), (n, 2), f"camera {c} undistort")
+        all_rows = every or bool(rows.all())
+        if plain[c]:
+            ideal[c] = (obs[c] if all_rows else np.where(rows[:, None], obs[c], 0.0)).T
+        elif all_rows:
+            ideal[c] = as_array(cam.undistort(obs[c]), (n, 2), f"camera {c} undistort").T
         else:
-            ideal[rows, c] = as_array(
+            ideal[c][:, rows] = as_array(
                 cam.undistort(obs[c, rows]), (int(rows.sum()), 2), f"camera {c} undistort"
-            )
+            ).T
     return ideal
 
 
 # ---------------------------------------------------------------------------------------------
-# the iteration (the normal equations are :mod:`spg.geometry.ray_normals`)
-
-
-class _Rays:
-    """The cameras' pinhole model on ideal image mm, laid out target-major for matrix products.
-
-    ``A`` ``(C, 3, 3)`` and ``t`` ``(C, 3)`` are the parts of ``P = [A | t]``; a point's
-    homogeneous images are one ``(K, 3) @ (3, 3C)`` product.  ``ideal`` ``(K, C, 2)`` and
-    ``mask`` ``(K, C, 1)`` (1 seen, 0 not) are the observations of the targets being solved.
-    """
-
-    def __init__(self, P: FloatArray, ideal: FloatArray, mask: FloatArray) -> None:
-        self.C = P.shape[0]
-        self.A = P[:, :, :3]
-        self.t = P[:, :, 3]
-        self.AT = np.ascontiguousarray(self.A.reshape(3 * self.C, 3).T)  # (3, 3C)
-        self.tr = self.t.reshape(3 * self.C)
-        self.ideal = ideal
-        self.mask = mask
-
-    def subset(self, rows: np.ndarray) -> _Rays:
-        out = object.__new__(_Rays)
-        out.__dict__.update(self.__dict__)
-        out.ideal = self.ideal[rows]
-        out.mask = self.mask[rows]
-        return out
-
-    def linear(self) -> FloatArray:
-        """The linear intersection ``(K, 3)``; NaN rows where singular.
-
-        The equations of :func:`spg.geometry.ray_normals.linear_solution`, each row scaled to
-        unit length so that every ray counts equally whatever its distance.
-        """
-        ideal, A, t = self.ideal, self.A, self.t
-        a = ideal[..., None] * A[:, None, 2, :] - A[:, :2, :]  # (K, C, 2, 3)
-        b = t[:, :2] - ideal * t[:, None, 2]  # (K, C, 2)
-        scale = self.mask / np.sqrt(np.einsum("kcai,kcai->kca", a, a))
-        K = ideal.shape[0]
-        a = (a * scale[..., None]).reshape(K, 2 * self.C, 3)
-        aT = a.transpose(0, 2, 1)
-        return solve_normals(aT @ a, (aT @ (b * scale).reshape(K, 2 * self.C, 1))[..., 0])
-
-    def residuals(self, X: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``v = computed − observed`` ``(K, C, 2)`` at ``X``, the images and their depths."""
-        h = (X @ self.AT + self.tr).reshape(X.shape[0], self.C, 3)
-        w = h[..., 2:3]
-        uv = h[..., :2] / w
-        return (uv - self.ideal) * self.mask, uv, w
-
-    def linearise(self, X: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Residuals ``v`` ``(K, C, 2)``, normals ``N`` ``(K, 3, 3)`` and ``g = Jᵀv`` ``(K, 3)``.
-
-        The pinhole model linearised at ``X`` (Eq. 2.24-2.28), as
-        :func:`spg.geometry.ray_normals.linearise` but target-major.
-        """
-        v, uv, w = self.residuals(X)
-        A = self.A
-        # ∂(p_a·X̃ / p3·X̃)/∂X = (p_a − u_a·p3) / (p3·X̃), a = 1, 2.
-        J = (A[:, :2, :] - uv[..., None] * A[:, None, 2, :]) * (self.mask / w)[..., None]
-        K = X.shape[0]
-        Jr = J.reshape(K, 2 * self.C, 3)
-        JT = Jr.transpose(0, 2, 1)
-        return v, JT @ Jr, (JT @ v.reshape(K, 2 * self.C, 1))[..., 0]
-
-
-def _gauss_newton(
-    rays: _Rays,
-    X: FloatArray,
-    max_iterations: int,
-    tolerance: float,
-) -> tuple[FloatArray, np.ndarray, np.ndarray, np.ndarray, FloatArray]:
-    """Iterate K targets together from ``X``.
-
-    Returns ``X``, iterations, ``alive`` (finite throughout), ``converged`` and the normals
-    ``(K, 3, 3)`` of the last linearisation, one sub-tolerance step before the returned point
-    (they differ from the normals there by a relative O(step/distance), below 1e-9).
-    """
-    K = X.shape[0]
-    alive: np.ndarray = np.asarray(np.isfinite(X).all(axis=1))
-    converged = np.zeros(K, dtype=bool)
-    iterations = np.zeros(K, dtype=int)
-    previous = np.full(K, np.inf)  # the last step length per target
-    N_last = np.full((K, 3, 3), np.nan)
-    todo = np.flatnonzero(alive)
-    for _ in range(max_iterations):
-        if todo.size == 0:
-            break
-        whole = todo.size == K
-        v, N, g = rays.linearise(X) if whole else rays.subset(todo).linearise(X[todo])
-        delta = solve_normals(N, g)  # Eq. 2.25: N·δ = Aᵀ·v, x ← x − δ
-        finite = np.isfinite(delta).all(axis=1) & np.isfinite(v).all(axis=(1, 2))
-        if whole:
-            N_last = N
-            X -= delta
-            Xt = X
-        else:
-            N_last[todo] = N
-            X[todo] -= delta
-            Xt = X[todo]
-        iterations[todo] += 1
-        step = np.sqrt(np.einsum("ki,ki->k", delta, delta))
-        limit = tolerance * (1.0 + np.sqrt(np.einsum("ki,ki->k", Xt, Xt)))
-        done = finite & (_remaining(step, previous[todo]) <= limit)
-        converged[todo] = done
-        previous[todo] = step
-        if not finite.all():
-            alive[todo[~finite]] = False
-        todo = todo[finite & ~done]
-    return X, iterations, alive, converged, N_last
-
-
-def _remaining(step: FloatArray, previous: FloatArray) -> FloatArray:
-    """Estimated distance to the solution after a step of length ``step``.
-
-    Gauss-Newton steps contract geometrically near the solution (quadratically for zero
-    residuals), with ratio ``ρ = step/previous``; the error left after the step is then about
-    ``step·ρ/(1 − ρ)``.  Used as the convergence test it saves the final confirming iteration
-    that a plain ``step ≤ tolerance`` test needs (a third of the cost of an intersection),
-    while stating the same accuracy.  Without a contracting history the step itself is used.
-    """
-    rho = step / previous  # the caller ignores divisions by 0 and inf/inf (np.errstate)
-    estimate = step * rho / (1.0 - rho)
-    usable = (rho < 0.5) & np.isfinite(previous) & np.isfinite(estimate)
-    return np.where(usable, np.minimum(estimate, step), step)
-
+# the solver (the batched kernel is :mod:`spg.geometry.intersection_kernel`; the normal
+# equations are those of :mod:`spg.geometry.ray_normals`)
 
 # Integer codes used inside the vectorised solver, in TargetStatus order.
 _STATUS = tuple(TargetStatus)
@@ -420,44 +305,30 @@ def intersect(
         raise InputError(f"must be positive, got {a_priori_sigma}", field="a_priori_sigma")
     n = obs.shape[1]
     rays = seen.sum(axis=0)
-    code = np.full(n, _DEGENERATE)
-    code[rays == 0] = _NOT_SEEN
-    code[rays == 1] = _ONE_RAY
-    points = np.full((n, 3), np.nan)
-    cofactor = np.full((n, 3, 3), np.nan)
-    residuals = np.full((C, n, 2), np.nan)
-    iterations = np.zeros(n, dtype=int)
-    condition = np.full(n, np.nan)
-    sigma0 = np.full(n, np.nan)
-
     idx = np.flatnonzero(rays >= 2)
-    if idx.size:
-        all_seen = idx.size == n
-        ideal = _ideal(cameras, obs, seen)  # (N, C, 2)
-        sn = seen.T if all_seen else seen.T[idx]  # (K, C)
-        if not all_seen:
-            ideal = ideal[idx]
-        model = _Rays(P, ideal, sn[..., None].astype(np.float64))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            X = model.linear()
-            X, its, alive, converged, N = _gauss_newton(model, X, max_iterations, tolerance)
-        iterations[idx] = its
-        live = np.flatnonzero(alive)
-        if live.size:
-            cond = condition_numbers(N if live.size == idx.size else N[live])
-            condition[idx[live]] = cond
-            good = cond <= max_condition
-            sel = live[good]
-            if sel.size:
-                k = idx[sel]
-                every = sel.size == idx.size
-                part = model if every else model.subset(sel)
-                vs = part.residuals(X if every else X[sel])[0]  # (K', C, 2)
-                cofactor[k] = np.linalg.inv(N if every else N[sel])  # Eq. 2.26
-                sigma0[k] = np.sqrt(np.einsum("kca,kca->k", vs, vs) / (2 * rays[k] - 3))
-                residuals[:, k] = np.where(part.mask > 0, vs, np.nan).transpose(1, 0, 2)
-                points[k] = X if every else X[sel]
-                code[k] = np.where(converged[sel], _INTERSECTED, _NOT_CONVERGED)
+    whole = idx.size == n
+    if whole:
+        solved = _solve(
+            cameras, P, obs, seen, rays, False, max_iterations, tolerance, max_condition
+        )
+        code, points, cofactor, sigma0, residuals, iterations, condition = solved
+    else:
+        code = np.full(n, _DEGENERATE)
+        code[rays == 0] = _NOT_SEEN
+        code[rays == 1] = _ONE_RAY
+        points = np.full((n, 3), np.nan)
+        cofactor = np.full((n, 3, 3), np.nan)
+        residuals = np.full((C, n, 2), np.nan)
+        iterations = np.zeros(n, dtype=int)
+        condition = np.full(n, np.nan)
+        sigma0 = np.full(n, np.nan)
+        if idx.size:
+            part = _solve(
+                cameras, P, obs[:, idx], seen[:, idx], rays[idx], False,
+                max_iterations, tolerance, max_condition,
+            )  # fmt: skip
+            code[idx], points[idx], cofactor[idx], sigma0[idx] = part[:4]
+            residuals[:, idx], iterations[idx], condition[idx] = part[4:]
 
     valid = code == _INTERSECTED
     if not valid.all():
@@ -468,7 +339,7 @@ def intersect(
     dof = np.where(valid, 2 * rays - 3, 0)
     scale2 = sigma0**2 if a_priori_sigma is None else np.full(n, float(a_priori_sigma) ** 2)
     covariance = cofactor * scale2[:, None, None]
-    std = np.sqrt(np.einsum("kii->ki", covariance))
+    std = np.sqrt(covariance.reshape(n, 9)[:, ::4])  # the diagonals
     for a in (points, cofactor, covariance, std, sigma0, dof, rays, residuals, iterations):
         a.setflags(write=False)
     condition.setflags(write=False)
@@ -484,6 +355,51 @@ def intersect(
         iterations=iterations,
         condition=condition,
         status=tuple(map(_STATUS.__getitem__, code.tolist())),
+    )
+
+
+def _solve(
+    cameras: Sequence[ProjectiveCamera],
+    P: FloatArray,
+    obs: FloatArray,
+    seen: np.ndarray,
+    rays: np.ndarray,
+    every: bool,
+    max_iterations: int,
+    tolerance: float,
+    max_condition: float,
+) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray, FloatArray, np.ndarray, FloatArray]:
+    """Intersect K targets that have two rays or more, all at once.
+
+    ``obs`` ``(C, K, 2)`` and ``seen`` ``(C, K)`` are theirs; ``every`` says that every camera
+    saw every one.  Returns the status codes ``(K,)``, points ``(K, 3)``, cofactors
+    ``(K, 3, 3)``, σ̂0 ``(K,)``, residuals ``(C, K, 2)`` (NaN where unseen), iterations and
+    condition numbers ``(K,)``; the points and statistics of targets not INTERSECTED are
+    overwritten by the caller.
+    """
+    every = every or bool(seen.all())
+    ideal = _ideal(cameras, obs, seen, every)  # (C, 2, K)
+    mask = None if every else seen[:, None, :].astype(np.float64)
+    kernel = Kernel(P, ideal, mask)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        sol = kernel.iterate(kernel.linear(), max_iterations, tolerance)
+        condition = condition_numbers(sol.M, sol.alive)
+        cofactor = sol.adj / sol.det  # Eq. 2.26: Qxx = N⁻¹, (3, 3, K)
+        v = kernel.residuals(sol.X)  # (C, 2, K), Eq. 2.28
+        sigma0 = np.sqrt(np.einsum("cak,cak->k", v, v, optimize=False) / (2 * rays - 3))
+    code = np.full(condition.shape, _DEGENERATE)
+    code[sol.converged & (condition <= max_condition)] = _INTERSECTED
+    code[~sol.converged & (condition <= max_condition)] = _NOT_CONVERGED
+    if mask is not None:
+        v = np.where(mask > 0, v, np.nan)
+    return (
+        code,
+        np.ascontiguousarray(sol.X.T),
+        np.ascontiguousarray(cofactor.transpose(2, 0, 1)),
+        sigma0,
+        np.ascontiguousarray(v.transpose(0, 2, 1)),
+        sol.iterations,
+        condition,
     )
 
 
