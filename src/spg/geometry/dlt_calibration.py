@@ -226,9 +226,10 @@ def calibrate_dlt(
     active = list(range(n))
     removed: list[str] = []
     while True:
+        every = len(active) == n  # the first pass: no copies of the points
         outcome = _adjust(
-            X[active],
-            x[active],
+            X if every else X[active],
+            x if every else x[active],
             distortion,
             initial,
             pixel,
