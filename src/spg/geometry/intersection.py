@@ -15,12 +15,13 @@ intersected in two steps:
 Why not :func:`spg.geometry.lsq.gauss_newton`?  The generic driver costs ~100 µs per target in
 Python overhead; the 3-unknown normal equations written out here are vectorised over all targets
 at once (:func:`intersect`; the batched kernel, with closed-form 3 × 3 solves from the adjugate
-and no per-target loop, is :mod:`spg.geometry.intersection_kernel`), which positioning, the calibration and system checks and the
-bundle's provisional points all use.  The mathematics is Eq. 2.24-2.28 with unit weights; the
-linearised ray model and its normal equations are :mod:`spg.geometry.ray_normals`, which the
-monitoring loop (§8.5) shares: it does not call this module per frame but takes the first
-Gauss-Newton step of the same least squares from each target's desired position, with the step
-operator prepared once (:class:`spg.geometry.monitoring.LinearisedIntersections`).
+and no per-target loop, is :mod:`spg.geometry.intersection_kernel`), which positioning, the
+calibration and system checks and the bundle's provisional points all use.  The mathematics is
+Eq. 2.24-2.28 with unit weights; the linearised ray model and its normal equations are
+:mod:`spg.geometry.ray_normals`, which the monitoring loop (§8.5) shares: it does not call this
+module per frame but takes the first Gauss-Newton step of the same least squares from each
+target's desired position, with the step operator prepared once
+(:class:`spg.geometry.monitoring.LinearisedIntersections`).
 
 Frames: observations are *observed* image mm (pixel → image mm by Eq. 2.52-2.53 is the caller's
 job); points are in the object frame of the cameras' calibration (the beam frame in the clinic).
@@ -202,9 +203,14 @@ def _projection_matrices(cameras: Sequence[ProjectiveCamera]) -> FloatArray:
     return out
 
 
-def _observations(observations: ArrayLike, n_cameras: int) -> tuple[FloatArray, np.ndarray]:
-    """``(C, N, 2)`` observations and the ``(C, N)`` mask of those seen (NaN = not seen)."""
+def _observations(observations: ArrayLike, n_cameras: int) -> tuple[FloatArray, np.ndarray | None]:
+    """``(C, N, 2)`` observations and the ``(C, N)`` mask of those seen (NaN = not seen).
+
+    The mask is ``None`` when every camera saw every target (one finite sum tells).
+    """
     obs = as_array(observations, (n_cameras, None, 2), "observations", finite=False)
+    if math.isfinite(float(obs.sum())):
+        return obs, None
     finite = np.isfinite(obs)
     seen: np.ndarray = np.asarray(finite.all(axis=-1))
     if seen.all():
@@ -219,7 +225,7 @@ def _observations(observations: ArrayLike, n_cameras: int) -> tuple[FloatArray, 
 
 
 def _ideal(
-    cameras: Sequence[ProjectiveCamera], obs: FloatArray, seen: np.ndarray, every: bool
+    cameras: Sequence[ProjectiveCamera], obs: FloatArray, seen: np.ndarray | None
 ) -> FloatArray:
     """``(C, 2, N)`` distortion-corrected observations, component-major; 0 where unseen.
 
@@ -228,21 +234,21 @@ def _ideal(
     every camera is such and saw every target).
     """
     plain = [getattr(cam, "distortion", False) is None for cam in cameras]
-    if every and all(plain):
+    if seen is None and all(plain):
         out: FloatArray = obs.transpose(0, 2, 1)
         return out
     C, n = obs.shape[:2]
     ideal = np.zeros((C, 2, n))
     for c, cam in enumerate(cameras):
-        rows = seen[c]
-        if not rows.any():
+        rows = None if seen is None else seen[c]
+        if rows is not None and not rows.any():
             continue
-        all_rows = every or bool(rows.all())
+        all_rows = rows is None or bool(rows.all())
         if plain[c]:
-            ideal[c] = (obs[c] if all_rows else np.where(rows[:, None], obs[c], 0.0)).T
+            ideal[c] = (obs[c] if rows is None else np.where(rows[:, None], obs[c], 0.0)).T
         elif all_rows:
             ideal[c] = as_array(cam.undistort(obs[c]), (n, 2), f"camera {c} undistort").T
-        else:
+        elif rows is not None:
             ideal[c][:, rows] = as_array(
                 cam.undistort(obs[c, rows]), (int(rows.sum()), 2), f"camera {c} undistort"
             ).T
@@ -304,15 +310,13 @@ def intersect(
     if a_priori_sigma is not None and not (math.isfinite(a_priori_sigma) and a_priori_sigma > 0):
         raise InputError(f"must be positive, got {a_priori_sigma}", field="a_priori_sigma")
     n = obs.shape[1]
-    rays = seen.sum(axis=0)
-    idx = np.flatnonzero(rays >= 2)
-    whole = idx.size == n
-    if whole:
-        solved = _solve(
-            cameras, P, obs, seen, rays, False, max_iterations, tolerance, max_condition
-        )
+    rays = np.full(n, C) if seen is None else seen.sum(axis=0)
+    idx = None if seen is None else np.flatnonzero(rays >= 2)
+    if idx is None or idx.size == n:  # every target has two rays or more
+        solved = _solve(cameras, P, obs, seen, rays, max_iterations, tolerance, max_condition)
         code, points, cofactor, sigma0, residuals, iterations, condition = solved
     else:
+        assert seen is not None
         code = np.full(n, _DEGENERATE)
         code[rays == 0] = _NOT_SEEN
         code[rays == 1] = _ONE_RAY
@@ -324,19 +328,23 @@ def intersect(
         sigma0 = np.full(n, np.nan)
         if idx.size:
             part = _solve(
-                cameras, P, obs[:, idx], seen[:, idx], rays[idx], False,
+                cameras, P, obs[:, idx], seen[:, idx], rays[idx],
                 max_iterations, tolerance, max_condition,
             )  # fmt: skip
             code[idx], points[idx], cofactor[idx], sigma0[idx] = part[:4]
             residuals[:, idx], iterations[idx], condition[idx] = part[4:]
 
     valid = code == _INTERSECTED
-    if not valid.all():
+    if valid.all():
+        dof = 2 * rays - 3
+        status = (TargetStatus.INTERSECTED,) * n
+    else:
         points[~valid] = np.nan
         cofactor[~valid] = np.nan
         sigma0[~valid] = np.nan
         residuals[:, ~valid] = np.nan
-    dof = np.where(valid, 2 * rays - 3, 0)
+        dof = np.where(valid, 2 * rays - 3, 0)
+        status = tuple(map(_STATUS.__getitem__, code.tolist()))
     scale2 = sigma0**2 if a_priori_sigma is None else np.full(n, float(a_priori_sigma) ** 2)
     covariance = cofactor * scale2[:, None, None]
     std = np.sqrt(covariance.reshape(n, 9)[:, ::4])  # the diagonals
@@ -354,7 +362,7 @@ def intersect(
         residuals=residuals,
         iterations=iterations,
         condition=condition,
-        status=tuple(map(_STATUS.__getitem__, code.tolist())),
+        status=status,
     )
 
 
@@ -362,24 +370,24 @@ def _solve(
     cameras: Sequence[ProjectiveCamera],
     P: FloatArray,
     obs: FloatArray,
-    seen: np.ndarray,
+    seen: np.ndarray | None,
     rays: np.ndarray,
-    every: bool,
     max_iterations: int,
     tolerance: float,
     max_condition: float,
 ) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray, FloatArray, np.ndarray, FloatArray]:
     """Intersect K targets that have two rays or more, all at once.
 
-    ``obs`` ``(C, K, 2)`` and ``seen`` ``(C, K)`` are theirs; ``every`` says that every camera
-    saw every one.  Returns the status codes ``(K,)``, points ``(K, 3)``, cofactors
+    ``obs`` ``(C, K, 2)`` and ``seen`` ``(C, K)`` are theirs (``seen`` None: every camera saw
+    every one).  Returns the status codes ``(K,)``, points ``(K, 3)``, cofactors
     ``(K, 3, 3)``, σ̂0 ``(K,)``, residuals ``(C, K, 2)`` (NaN where unseen), iterations and
     condition numbers ``(K,)``; the points and statistics of targets not INTERSECTED are
     overwritten by the caller.
     """
-    every = every or bool(seen.all())
-    ideal = _ideal(cameras, obs, seen, every)  # (C, 2, K)
-    mask = None if every else seen[:, None, :].astype(np.float64)
+    if seen is not None and bool(seen.all()):
+        seen = None
+    ideal = _ideal(cameras, obs, seen)  # (C, 2, K)
+    mask = None if seen is None else seen[:, None, :].astype(np.float64)
     kernel = Kernel(P, ideal, mask)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         sol = kernel.iterate(kernel.linear(), max_iterations, tolerance)
@@ -387,9 +395,13 @@ def _solve(
         cofactor = sol.adj / sol.det  # Eq. 2.26: Qxx = N⁻¹, (3, 3, K)
         v = kernel.residuals(sol.X)  # (C, 2, K), Eq. 2.28
         sigma0 = np.sqrt(np.einsum("cak,cak->k", v, v, optimize=False) / (2 * rays - 3))
-    code = np.full(condition.shape, _DEGENERATE)
-    code[sol.converged & (condition <= max_condition)] = _INTERSECTED
-    code[~sol.converged & (condition <= max_condition)] = _NOT_CONVERGED
+    ok = condition <= max_condition  # False where NaN (not alive)
+    if ok.all() and sol.converged.all():
+        code = np.zeros(ok.shape, dtype=int)  # all _INTERSECTED
+    else:
+        code = np.full(ok.shape, _DEGENERATE)
+        code[ok & sol.converged] = _INTERSECTED
+        code[ok & ~sol.converged] = _NOT_CONVERGED
     if mask is not None:
         v = np.where(mask > 0, v, np.nan)
     return (
