@@ -210,9 +210,7 @@ def calibrate_dlt(
     X = as_array(control, (None, 3), "control")
     n = X.shape[0]
     x = as_array(image_mm, (n, 2), "image_mm")
-    point_ids = (
-        tuple(str(i) for i in ids) if ids is not None else tuple(str(i + 1) for i in range(n))
-    )
+    point_ids = tuple(map(str, ids if ids is not None else range(1, n + 1)))
     if len(point_ids) != n:
         raise InputError(f"{len(point_ids)} ids for {n} points", field="ids")
     if len(set(point_ids)) != n:
@@ -239,7 +237,7 @@ def calibrate_dlt(
             alpha=alpha,
             a_priori_sigma=a_priori_sigma,
         )
-        used = tuple(point_ids[i] for i in active)
+        used = point_ids if every else tuple(point_ids[i] for i in active)
         if isinstance(outcome, _Failure):
             reason = outcome.reason
             if removed:
@@ -258,9 +256,9 @@ def calibrate_dlt(
         worst_id = used[outcome.suspects[0][0]]
         gross = (*gross, worst_id) if worst_id not in gross else gross
     names = B_NAMES + distortion.names
-    std = np.sqrt(np.diag(outcome.covariance))
+    std = np.sqrt(outcome.covariance.diagonal())
     with np.errstate(invalid="ignore", divide="ignore"):
-        correlation = outcome.covariance / np.outer(std, std)
+        correlation = outcome.covariance / (std[:, None] * std)
     accepted, reason = True, ""
     if not outcome.sigma0 <= sigma0_limit:
         accepted = False
@@ -275,8 +273,8 @@ def calibrate_dlt(
         reason=reason,
         camera=outcome.camera,
         distortion=distortion,
-        parameters={k: float(v) for k, v in zip(names, outcome.values, strict=True)},
-        std={k: float(v) for k, v in zip(names, std, strict=True)},
+        parameters=dict(zip(names, outcome.values.tolist(), strict=True)),
+        std=dict(zip(names, std.tolist(), strict=True)),
         correlation=correlation,
         ids=used,
         residuals=outcome.residuals,
@@ -459,10 +457,11 @@ def _test_description(critical: float, alpha: float, a_priori_sigma: float | Non
 
 
 def _camera(values: FloatArray, model: DistortionModel, pixel: PixelGeometry | None) -> DLTCamera:
+    # DLTCamera keeps its own read-only copy of b.
     if not model.names:
-        return DLTCamera(values[:11].copy(), None, pixel)
-    coefficients = {k: float(v) for k, v in zip(model.names, values[11:], strict=True)}
-    return DLTCamera(values[:11].copy(), BrownDistortion(**coefficients), pixel)
+        return DLTCamera(values[:11], None, pixel)
+    coefficients = dict(zip(model.names, values[11:].tolist(), strict=True))
+    return DLTCamera(values[:11], BrownDistortion(**coefficients), pixel)
 
 
 def _degenerate_reason(X: FloatArray, condition: float, max_condition: float) -> str:

@@ -121,7 +121,7 @@ class DLTProblem:
             )
         b = q[:11] / q[11]
         G = np.zeros((11 + self.k, 11 + self.k))
-        G[:11, :11] = (K[:11, :11] - np.outer(b, K[11, :11])) / q[11]
+        G[:11, :11] = (K[:11, :11] - b[:, None] * K[11, :11]) / q[11]
         powers = np.array([float(self.s_img ** _POWER[n]) for n in self.names])
         G[11:, 11:] = np.diag(powers)
         return np.concatenate([b, theta[11:] * powers]), G
