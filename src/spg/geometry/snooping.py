@@ -167,10 +167,14 @@ def snoop(
         Q, _ = cofactor_of(Ns, d, math.inf)
     else:
         Q = as_array(cofactor, (u, u), "cofactor")
-    if W is None or W.ndim == 1:
-        p = np.ones(m) if W is None else W * W
+    if W is None:
+        # q_vv,ii = 1 − a_i·N⁻¹·a_iᵀ, without forming the M×M matrix; r_i = q_vv,ii (P = I).
+        q_vv = 1.0 - np.einsum("ij,ij->i", A @ Q, A)  # a BLAS product: 3× the 3-term einsum
+        redundancy = q_vv
+    elif W.ndim == 1:
+        p = W * W
         # q_vv,ii = 1/p_i − a_i·N⁻¹·a_iᵀ, without forming the M×M matrix.
-        q_vv = 1.0 / p - np.einsum("ij,ij->i", A @ Q, A)  # a BLAS product: 3× the 3-term einsum
+        q_vv = 1.0 / p - np.einsum("ij,ij->i", A @ Q, A)
         redundancy = q_vv * p
     else:
         P = W.T @ W
