@@ -12,8 +12,9 @@ Both intersection paths are built on these equations:
   system checks of :mod:`spg.geometry.control_check` and the bundle's provisional points use)
   linearises the pinhole model on ideal image mm at every iteration and solves ``N·δ = Jᵀv`` for
   all targets at once — the equations of :func:`linear_solution` and :func:`linearise`, laid out
-  target-major for batched matrix products (``intersection._Rays``; the tests hold the two
-  equal), with :func:`solve_normals` and :func:`condition_numbers`;
+  with the targets last and solved in closed form (:mod:`spg.geometry.intersection_kernel`; the
+  tests hold it equal to these functions and to :func:`solve_normals` and
+  :func:`condition_numbers`);
 * the monitoring path (:class:`spg.geometry.monitoring.LinearisedIntersections`) linearises once,
   at each target's desired position, on observed image mm, and keeps the step operator
   ``N⁻¹Jᵀ`` (:func:`step_operator`) so that a frame costs one ``3 × 2n`` product.
