@@ -15,6 +15,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -27,7 +28,7 @@ from spg.sim.relay import DconRelaySimulator, ModbusRelaySimulator, RelayModule
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.context import NoSetup, SceneKind
-from spg.workflow.qa import process_faults, room_faults
+from spg.workflow.qa import child_faults, process_faults, room_faults
 from spg.workflow.qa.environment import PlacedPhantom, QAEnvironment
 from spg.workflow.qa.runner import run_qa
 from spg.workflow.qa.types import Frequency, QAResult
@@ -209,3 +210,42 @@ def test_which_relays_a_monitoring_process_can_share() -> None:
     assert [f for f, _, _ in out] == list(process_faults.CHILD_FAULTS)
     for _, why, note in out:
         assert 'kind = "modbus"' in why and not note
+
+
+@pytest.mark.parametrize(("stalls", "passed"), [(0, True), (2, True), (3, False)])
+def test_a_child_held_on_the_hosts_load_before_the_signal_is_tried_again(
+    monkeypatch: pytest.MonkeyPatch, stalls: int, passed: bool
+) -> None:
+    judged: list[int] = []
+
+    @dataclass
+    class Judged:  # a child whose run the host held before the signal, ``stalls`` times
+        n: int
+
+        def go(self) -> None: ...
+
+        def close(self) -> None: ...
+
+        def judge(self, fault: str) -> tuple[str, str]:
+            judged.append(self.n)
+            if self.n < stalls:
+                return f"{child_faults.HOST_STALLED}: end fault 3 frame 4 is 300.1 ms old", ""
+            return "", "relay open 20 ms after SIGTERM"
+
+    started = iter(range(1, 10))
+    monkeypatch.setattr(
+        process_faults.Child, "start", classmethod(lambda cls, *a, **k: Judged(next(started)))
+    )
+    children = {"monitoring-sigterm": Judged(0)}
+    setup = SimpleNamespace(serve_relay=None)
+    why, note = process_faults._judge_child(
+        children,  # type: ignore[arg-type]
+        "monitoring-sigterm",
+        setup,  # type: ignore[arg-type]
+        Path(),
+        Path(),
+    )
+    assert judged == list(range(min(stalls + 1, 3)))
+    assert (why == "") is passed and (why.startswith(child_faults.HOST_STALLED)) is not passed
+    if passed and stalls:
+        assert note.endswith(f"; {stalls} attempt(s) repeated: the host was too slow")

@@ -47,11 +47,13 @@ from spg.store.anchor import anchor_path_for
 from spg.store.keys import key_path_for
 from spg.workflow.context import WorkflowContext
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings
+from spg.workflow.qa._measure import ended_on_host
 from spg.workflow.qa.environment import CheckedInterlock, RoomRelay, ServedRelay
 from spg.workflow.qa.monitor_child import RELAY_TIMEOUT_S, MonitorJob
 
 __all__ = [
     "CHILD_FAULTS",
+    "HOST_STALLED",
     "READ_BACK_POLL_S",
     "UNKNOWN_WATCHDOG_S",
     "Child",
@@ -65,6 +67,8 @@ __all__ = [
 
 #: The faults of SPG's own process (a relay another process drives: served, or the room's own).
 CHILD_FAULTS = ("monitoring-sigterm", "monitoring-sigstop")
+#: How a case begins whose child's run ended on the host's load before the signal (tried again).
+HOST_STALLED = "the monitoring process held the beam on the host's load before the signal"
 #: Frames the child commits before it is signalled (the permit is on by then).
 _READY_FRAMES = 10
 #: How long a child may take to start and commit those frames, s (its imports take seconds;
@@ -339,15 +343,31 @@ class Child:
             return f"the monitoring process did not start within {_START_S:g} s"
         ended = [line for line in self.lines if line.startswith("end ")]
         if ended or self.process.poll() is not None:
-            return f"the monitoring process ended early: {(ended or ['no end reported'])[-1]}"
+            return self._early(f"ended early: {(ended or ['no end reported'])[-1]}")
         if isinstance(self.relay, _HandedOver):
             return ""  # nothing to read while the child holds the port: its record tells
         if isinstance(self.relay, _RoomReadBack):  # from now on, read back as fast as it answers
             self.relay.pause_s = READ_BACK_POLL_S
             time.sleep(2 * _IDLE_POLL_S)
         if not self.relay.contact():
-            return "the permit was not on before the signal"
+            return self._early("the permit was not on before the signal")
         return ""
+
+    def _early(self, what: str) -> str:
+        """Why the child could not be signalled; marked :data:`HOST_STALLED` when its run had
+        ended on the host's load (a late or dropped frame, a missed heartbeat) before the
+        signal: that measured the host, not the fault, and the case is tried again.
+        """
+        deadline = time.monotonic() + 5.0  # a held run is still writing its end
+        while time.monotonic() < deadline and not any(x.startswith("end ") for x in self.lines):
+            if self.process.poll() is not None:
+                self._reader.join(1.0)
+                break
+            time.sleep(0.02)
+        ends = [line for line in self.lines if line.startswith("end ")]
+        if ends and ended_on_host(ends[-1]):
+            return f"{HOST_STALLED}: {ends[-1]}"
+        return f"the monitoring process {what}" if what.startswith("ended") else what
 
     def _finish(self) -> str:
         """Wait for the child's end ("" when it ended cleanly)."""

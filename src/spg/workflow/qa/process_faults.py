@@ -41,8 +41,10 @@ from spg.errors import InputError, SPGError
 from spg.store import PermitState as StoredPermit
 from spg.store import RecordStore, StoreError
 from spg.workflow.monitoring.run import MonitoringRecords, MonitoringSettings, run_monitoring
+from spg.workflow.qa._measure import LATENCY_ATTEMPTS
 from spg.workflow.qa.child_faults import (
     CHILD_FAULTS,
+    HOST_STALLED,
     READ_BACK_POLL_S,
     UNKNOWN_WATCHDOG_S,
     Child,
@@ -108,12 +110,7 @@ def run_process_faults(
                     if fault in failed_start:
                         why = failed_start[fault]
                     elif fault in children:
-                        child = children[fault]
-                        try:
-                            child.go()
-                            why, note = child.judge(fault)
-                        finally:
-                            child.close()  # the room's relay free for the next
+                        why, note = _judge_child(children, fault, setup, directory, recording)
                     elif fault == "disk-full":
                         why = _disk_full(setup, directory)
                     elif fault == "corrupt-database":
@@ -129,6 +126,30 @@ def run_process_faults(
             for child in children.values():
                 child.close()
     return out
+
+
+def _judge_child(
+    children: dict[str, Child], fault: str, setup: ProcessFaultSetup, directory: Path, frames: Path
+) -> tuple[str, str]:
+    """Let the fault's child go and judge it; a child whose run ended on the host's load before
+    the signal measured the host: a fresh one is tried, up to :data:`LATENCY_ATTEMPTS` in all.
+    """
+    for attempt in range(LATENCY_ATTEMPTS):
+        if attempt:
+            children[fault] = Child.start(
+                setup, directory, f"{fault}-{attempt}", frames, wait=setup.serve_relay is None
+            )
+        child = children[fault]
+        try:
+            child.go()
+            why, note = child.judge(fault)
+        finally:
+            child.close()  # the room's relay free for the next
+        if not why.startswith(HOST_STALLED):
+            break
+    if attempt and not why:
+        note += f"; {attempt} attempt(s) repeated: the host was too slow"
+    return why, note
 
 
 def _full_disk(store: RecordStore, after: int) -> Callable[[], None]:
