@@ -4,11 +4,12 @@
 The weight of a pixel is its grey value above the threshold, ``max(g − t, 0)``, and a window's
 centroid is ``Σw·x/Σw`` (§4.3.1).  All windows of all cameras are laid out once as ``(R, h, w)``
 blocks of the largest window's size.  Each frame then costs, per camera, one gather of whole
-blocks through a strided view of the image clipped at each pixel's threshold (a per-pixel
-threshold of 255 outside a ray's own window makes those pixels weigh nothing), then for all
-cameras together one matrix product for the integer moments, and one gather of the windows'
-border pixels with its sum (see :class:`WindowCentring`).  The centroid comes out directly as the
-*residual* observed − predicted in image mm, which is what the intersection needs.
+blocks through a strided view of the image clipped at each pixel's threshold in ``uint8`` (a
+per-pixel threshold of 255 outside a ray's own window makes those pixels weigh nothing), then
+for all cameras together one cast, one matrix product for the integer moments and one row-wise
+dot product with the windows' ring masks for the border weight (see :class:`WindowCentring`).
+The centroid comes out directly as the *residual* observed − predicted in image mm, which is
+what the intersection needs.
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ from spg.imaging.threshold import Polarity
 
 __all__ = ["CentringStatus", "WindowCentring", "ray_status"]
 
+_UINT8 = np.dtype(np.uint8)
+_largest = np.maximum.reduce
+_smallest = np.minimum.reduce
+
 
 class CentringStatus(enum.IntEnum):
     """What the centring of one ray found."""
@@ -42,9 +47,9 @@ class WindowCentring:
     """All trusted windows of a :class:`WindowLayout`, centred frame after frame (§8.5).
 
     Each frame (:meth:`compute`): per camera one strided gather of the window blocks clipped at
-    the threshold, ``max(g, t)`` (§4.3.1; the window mask is in the per-pixel ``t``), then one
-    matrix product over every block, and one gather of every window's border pixels with its
-    product, that give, per ray, the integer sums::
+    the threshold, ``max(g, t)`` (§4.3.1; the window mask is in the per-pixel ``t``), kept in
+    ``uint8``; then for every block at once one cast, one matrix product and one row-wise dot
+    product with each window's ring mask, that give, per ray, the integer sums::
 
         S0 = Σw,   S1 = Σw·j,   S2 = Σw·i,   m3 = Σw on the border
 
@@ -56,8 +61,9 @@ class WindowCentring:
     additions, and is the same as the thesis' double-precision sums.  From them
     :attr:`uv` is the centroid as observed − predicted image mm, ``(R, 2)``, with NaN in the
     rows of a ray that is absent (``S0 = 0``) or reaches its border (``m3 > 0``), so that the
-    displacement computed from it is NaN, i.e. a hold.  Every result goes into a buffer
-    allocated with the layout (only the gather's block copy is made per camera and frame).
+    displacement computed from it is NaN, i.e. a hold (a frame whose every ray is trusted, the
+    common case, skips the masked division).  Every result goes into a buffer allocated with
+    the layout (only the gather's block copy is made per camera and frame).
 
     Parameters
     ----------
@@ -167,8 +173,11 @@ class WindowCentring:
         M[:, 2] = np.repeat(ic, wb)
         M *= sign
         self._M = M.astype(dt)
-        self._border = border  # flat block cells; padding: the zero after the last block
-        self._ring_sum = np.full(n_border, sign, dtype=dt)
+        # The border weight m3 = Σw over each window's ring: one row-wise dot product of the
+        # blocks with a per-ray ring mask (signed like M for dark targets).
+        ring = np.zeros((R, P), dtype=dt)
+        ring.reshape(-1)[border[border < R * P]] = sign
+        self._ring_mask = ring
         # The block's centre relative to the predicted position, pixels (column, row).
         base = origin + np.array([wb // 2, hb // 2]) - predicted
         scale = np.array([layout.pixel_scales[r.camera] for r in rays], dtype=np.float64)
@@ -186,11 +195,24 @@ class WindowCentring:
         const[:, :3] = t_flat[:-1].reshape(R, P) @ M[:, :3]
         const[:, 3] = sign * t_flat[border].sum(axis=1)
         self._const = const.astype(dt)
-        # Preallocated buffers: nothing is allocated per frame.
-        self._X_flat = np.zeros(R * P + 1, dtype=dt)  # the last element: always 0 (padding)
-        self._X = self._X_flat[:-1].reshape(R, P)
+        # Preallocated buffers: nothing is allocated per frame but each camera's gathered
+        # blocks.  The clipped grey values stay uint8 per camera (no cast inside the gather)
+        # and are cast to the moments' type once, for every camera together.
+        self._clipped = np.empty((R, hb, wb), dtype=np.uint8)
+        self._X = np.zeros((R, P), dtype=dt)
         self._blocks = self._X.reshape(R, hb, wb)
-        self._ring = np.empty((R, n_border), dtype=dt)
+        self._per_camera = tuple(
+            (
+                c,
+                self._views[c][0],
+                self._views[c][1],
+                self._starts[s:e],
+                self._t[s:e],
+                self._clipped[s:e],
+            )
+            for c, (s, e) in enumerate(self._slices)
+            if s != e
+        )
         self._raw = np.empty((R, 4), dtype=dt)
         self._raw_m3 = self._raw[:, 3]
         self._window_shape = (hb, wb)
@@ -223,40 +245,38 @@ class WindowCentring:
         ShapeError
             An image of the wrong shape or type, or not C-contiguous.
         """
-        blocks_out = self._blocks
-        clip = np.maximum if self._bright else np.minimum
-        for c, (s, e) in enumerate(self._slices):
+        shapes = self._shapes
+        for c in range(len(shapes)):  # every camera's image, also one without a ray
             image = images[c]
-            if (
-                image.shape != self._shapes[c]
-                or image.dtype != np.uint8
-                or not image.flags.c_contiguous
-            ):
+            if image.shape != shapes[c] or image.dtype != _UINT8 or not image.flags.c_contiguous:
                 raise ShapeError(
                     f"camera {c} delivered a {image.shape} {image.dtype} image; "
-                    f"{self._shapes[c]} uint8 expected (C-contiguous)"
+                    f"{shapes[c]} uint8 expected (C-contiguous)"
                 )
-            if s != e:
-                shape, strides = self._views[c]
-                # Every block of this frame's pixels as one strided view (no copy), one gather
-                # of whole blocks, clipped at each pixel's threshold (§4.3.1): max(g, t) for
-                # bright targets.  Outside its window a pixel's threshold is 255 (bright) or 0
-                # (dark), so that it is clipped to a constant and weighs nothing.
-                blocks = np.ndarray(shape, np.uint8, image, 0, strides)
-                clip(blocks[self._starts[s:e]], self._t[s:e], out=blocks_out[s:e])
-        self._X_flat.take(self._border, out=self._ring)  # the border's pixels
-        np.matmul(self._X, self._M, out=self._raw)
-        np.matmul(self._ring, self._ring_sum, out=self._raw_m3)
+        clip = np.maximum if self._bright else np.minimum
+        for c, shape, strides, starts, t, out in self._per_camera:
+            # Every block of this frame's pixels as one strided view (no copy), one gather of
+            # whole blocks, clipped at each pixel's threshold (§4.3.1): max(g, t) for bright
+            # targets.  Outside its window a pixel's threshold is 255 (bright) or 0 (dark), so
+            # that it is clipped to a constant and weighs nothing.
+            clip(np.ndarray(shape, _UINT8, images[c], 0, strides)[starts], t, out=out)
+        X = self._X
+        np.copyto(self._blocks, self._clipped)  # exact: integers 0-255
+        np.matmul(X, self._M, out=self._raw)
+        np.vecdot(X, self._ring_mask, out=self._raw_m3)  # the border's weight
         # Σ(max(g, t) − t)·m = Σmax(g, t)·m − Σt·m: the threshold's part is a constant.
         sums = self.sums
         np.subtract(self._raw, self._const, out=sums)
-        # Trusted: S0 > 0 and no border weight (S0 ≤ 255·h·w ≪ 1e30, m3 ≥ 1 when not zero).
-        np.multiply(self._m3_view, 1e30, out=self._tmp)
-        np.greater(self._s0_view, self._tmp, out=self._ok)
-        inv = self._inv
-        inv.fill(math.nan)
-        np.divide(1.0, self._s0_column, out=inv, where=self._ok_column)
         uv = self._uv
+        inv = self._inv
+        if _largest(self._m3_view) == 0.0 and _smallest(self._s0_view) > 0.0:
+            np.divide(1.0, self._s0_column, out=inv)  # every ray trusted (the common frame)
+        else:
+            # Trusted: S0 > 0 and no border weight (S0 ≤ 255·h·w ≪ 1e30, m3 ≥ 1 when not 0).
+            np.multiply(self._m3_view, 1e30, out=self._tmp)
+            np.greater(self._s0_view, self._tmp, out=self._ok)
+            inv.fill(math.nan)
+            np.divide(1.0, self._s0_column, out=inv, where=self._ok_column)
         np.multiply(self._s12_view, inv, out=uv)  # the centroid from the block's centre, pixels
         uv += self._base
         uv *= self._scale
