@@ -30,6 +30,7 @@ __all__ = ["CentringStatus", "WindowCentring", "ray_status"]
 
 _UINT8 = np.dtype(np.uint8)
 _largest = np.maximum.reduce
+_MAX_RING_COLUMNS = 16  # distinct window rings put into the moments' product (see __init__)
 _smallest = np.minimum.reduce
 
 
@@ -120,9 +121,8 @@ class WindowCentring:
         # padded block of a small window near the edge may not): the window then sits off the
         # block's centre by `shift`.
         origin = np.empty((R, 2), dtype=np.int64)  # (column, row) of the block's first pixel
-        self._views: list[tuple[tuple[int, int, int], tuple[int, int, int]]] = [
-            ((0, hb, wb), (1, 1, 1))
-        ] * C
+        self._views: list[tuple[tuple[int, int], tuple[int, int]]] = [((0, hb), (1, 1))] * C
+        self._row_item = np.dtype(f"V{wb}")  # one block row of wb grey values
         starts = np.empty(R, dtype=np.intp)
         inside = np.zeros((R, hb, wb), dtype=np.uint8)
         n_border = 2 * (wb + hb)
@@ -153,8 +153,9 @@ class WindowCentring:
             if s == e:
                 continue
             h, w = self._shapes[c]
-            # Every (hb, wb) block of the image, by its first pixel's flat index.
-            self._views[c] = ((h * w - ((hb - 1) * w + wb) + 1, hb, wb), (1, w, 1))
+            # Every (hb, wb) block of the image, by its first pixel's flat index, as hb rows of
+            # one wb-byte item each (a gather then copies whole rows, not single pixels).
+            self._views[c] = ((h * w - ((hb - 1) * w + wb) + 1, hb), (1, w))
         self._starts = starts
         # Offsets from the block's centre: exact integer moments, then image mm per ray.
         jc = (jj - wb // 2).astype(np.float64)
@@ -163,8 +164,8 @@ class WindowCentring:
         self._dtype: type[np.floating[Any]] = np.float32 if bound < 2.0**24 else np.float64
         dt = self._dtype
         # The moments' operator on a block's clipped grey values: S0 = Σw, S1 = Σw·j,
-        # S2 = Σw·i (the fourth column, the border's, is a product of its own); for dark targets
-        # the weight is t − min(g, t), hence the sign.
+        # S2 = Σw·i, then the border's ring columns (below); for dark targets the weight is
+        # t − min(g, t), hence the sign.
         P = hb * wb
         sign = 1.0 if self._bright else -1.0
         M = np.zeros((P, 4))
@@ -172,12 +173,28 @@ class WindowCentring:
         M[:, 1] = np.tile(jc, hb)
         M[:, 2] = np.repeat(ic, wb)
         M *= sign
-        self._M = M.astype(dt)
-        # The border weight m3 = Σw over each window's ring: one row-wise dot product of the
-        # blocks with a per-ray ring mask (signed like M for dark targets).
-        ring = np.zeros((R, P), dtype=dt)
+        # The border weight m3 = Σw over each window's ring (signed like M for dark targets).
+        # Windows of one size at one place in their block share a ring: each distinct ring is
+        # a further column of the moments' operator, so that the one product gives the border
+        # weights too, and a gather picks each ray's own ring column (none when all rays share
+        # one).  Beyond _MAX_RING_COLUMNS distinct rings, a row-wise dot product with each
+        # ray's ring mask.
+        ring = np.zeros((R, P))
         ring.reshape(-1)[border[border < R * P]] = sign
-        self._ring_mask = ring
+        rings, ring_of = np.unique(ring, axis=0, return_inverse=True)
+        G = len(rings)
+        self._ring_mask: NDArray[Any] | None = None
+        self._pick: NDArray[np.intp] | None = None
+        if G > _MAX_RING_COLUMNS:
+            self._ring_mask = ring.astype(dt)
+            G = 1  # the operator's ring column stays zero; the dot product fills it
+        else:
+            M[:, 3] = rings[0]
+            M = np.hstack([M, rings[1:].T])
+            if G > 1:
+                columns = np.where(np.arange(4) < 3, np.arange(4), 3 + ring_of.reshape(-1, 1))
+                self._pick = (np.arange(R).reshape(-1, 1) * (3 + G) + columns).astype(np.intp)
+        self._M = M.astype(dt)
         # The block's centre relative to the predicted position, pixels (column, row).
         base = origin + np.array([wb // 2, hb // 2]) - predicted
         scale = np.array([layout.pixel_scales[r.camera] for r in rays], dtype=np.float64)
@@ -207,14 +224,15 @@ class WindowCentring:
                 self._views[c][0],
                 self._views[c][1],
                 self._starts[s:e],
-                self._t[s:e],
-                self._clipped[s:e],
+                self._t[s:e].reshape(e - s, P),
+                self._clipped[s:e].reshape(e - s, P),
             )
             for c, (s, e) in enumerate(self._slices)
             if s != e
         )
         self._raw = np.empty((R, 4), dtype=dt)
         self._raw_m3 = self._raw[:, 3]
+        self._product = self._raw if self._pick is None else np.empty((R, 3 + G), dtype=dt)
         self._window_shape = (hb, wb)
         self.sums = np.empty((R, 4))
         self._s0_view = self.sums[:, 0]  # views made once, not per frame
@@ -254,16 +272,21 @@ class WindowCentring:
                     f"{shapes[c]} uint8 expected (C-contiguous)"
                 )
         clip = np.maximum if self._bright else np.minimum
+        row = self._row_item
         for c, shape, strides, starts, t, out in self._per_camera:
             # Every block of this frame's pixels as one strided view (no copy), one gather of
-            # whole blocks, clipped at each pixel's threshold (§4.3.1): max(g, t) for bright
-            # targets.  Outside its window a pixel's threshold is 255 (bright) or 0 (dark), so
-            # that it is clipped to a constant and weighs nothing.
-            clip(np.ndarray(shape, _UINT8, images[c], 0, strides)[starts], t, out=out)
+            # whole blocks (their rows as items), clipped at each pixel's threshold (§4.3.1):
+            # max(g, t) for bright targets.  Outside its window a pixel's threshold is 255
+            # (bright) or 0 (dark), so that it is clipped to a constant and weighs nothing.
+            blocks = np.ndarray(shape, row, images[c], 0, strides)[starts]
+            clip(blocks.view(_UINT8), t, out=out)
         X = self._X
         np.copyto(self._blocks, self._clipped)  # exact: integers 0-255
-        np.matmul(X, self._M, out=self._raw)
-        np.vecdot(X, self._ring_mask, out=self._raw_m3)  # the border's weight
+        np.matmul(X, self._M, out=self._product)  # the moments and the border weights
+        if self._pick is not None:  # each ray's own ring column
+            self._product.take(self._pick, out=self._raw)
+        elif self._ring_mask is not None:  # many distinct rings: one dot product per ray
+            np.vecdot(X, self._ring_mask, out=self._raw_m3)
         # Σ(max(g, t) − t)·m = Σmax(g, t)·m − Σt·m: the threshold's part is a constant.
         sums = self.sums
         np.subtract(self._raw, self._const, out=sums)
