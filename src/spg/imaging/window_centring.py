@@ -190,10 +190,13 @@ class WindowCentring:
             G = 1  # the operator's ring column stays zero; the dot product fills it
         else:
             M[:, 3] = rings[0]
-            M = np.hstack([M, rings[1:].T])
+            # Zero columns up to a multiple of 4: BLAS kernels are several times slower on odd
+            # widths (7 columns took 2.4 times as long as 8 for 436 blocks of 25 × 25).
+            width = 4 * ((3 + G + 3) // 4)
+            M = np.hstack([M, rings[1:].T, np.zeros((P, width - 3 - G))])
             if G > 1:
                 columns = np.where(np.arange(4) < 3, np.arange(4), 3 + ring_of.reshape(-1, 1))
-                self._pick = (np.arange(R).reshape(-1, 1) * (3 + G) + columns).astype(np.intp)
+                self._pick = (np.arange(R).reshape(-1, 1) * width + columns).astype(np.intp)
         self._M = M.astype(dt)
         # The block's centre relative to the predicted position, pixels (column, row).
         base = origin + np.array([wb // 2, hb // 2]) - predicted
@@ -232,7 +235,7 @@ class WindowCentring:
         )
         self._raw = np.empty((R, 4), dtype=dt)
         self._raw_m3 = self._raw[:, 3]
-        self._product = self._raw if self._pick is None else np.empty((R, 3 + G), dtype=dt)
+        self._product = self._raw if self._pick is None else np.empty((R, M.shape[1]), dt)
         self._window_shape = (hb, wb)
         self.sums = np.empty((R, 4))
         self._s0_view = self.sums[:, 0]  # views made once, not per frame
