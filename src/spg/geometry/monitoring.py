@@ -389,6 +389,8 @@ class RayConsistency:
         self._sq_x = self._sq[:, :, 0]  # views made once, not per frame
         self._sq_y = self._sq[:, :, 1]
         self._score = np.empty((K, n))
+        self._source: FloatArray | None = None
+        self._source_view = self._d
         self.ready = False
 
     def add(self, residual: FloatArray) -> bool:
@@ -417,7 +419,10 @@ class RayConsistency:
         stays in :attr:`score` for :meth:`worst`.
         """
         d = self._d
-        np.subtract(residual.reshape(d.shape), self.baseline_mm, out=d)
+        if residual is not self._source:  # the same buffer frame after frame: its view once
+            self._source = residual
+            self._source_view = residual.reshape(d.shape)
+        np.subtract(self._source_view, self.baseline_mm, out=d)
         np.multiply(d, d, out=self._sq)
         np.add(self._sq_x, self._sq_y, out=self._score)
         self._score *= self._inv_gate_sq

@@ -43,6 +43,8 @@ from spg.workflow.monitoring.types import (
 
 __all__ = ["MonitoringLoop", "beyond", "describe_exception"]
 
+_largest = np.maximum.reduce
+
 
 class MonitoringLoop:
     """One monitoring run (see :mod:`spg.workflow.monitoring.run` for the notes).
@@ -116,6 +118,12 @@ class MonitoringLoop:
             settings.consistency_mass_floor,
         )
         self._by_mass = False
+        # The frame path's objects and views, looked up once (their buffers never move).
+        self._centring = prepared.centring
+        self._targets = prepared.targets
+        self._transfer = prepared.transfer
+        self._consistency = prepared.consistency
+        self._s0 = prepared.centring.sums[:, 0]
         # Outcome.
         self.end: MonitoringEnd | None = None
         self.reason = ""
@@ -189,27 +197,26 @@ class MonitoringLoop:
         self._last_frame_number = number
         self._last_timestamp_s = stamp
 
-        prepared = self.prepared
-        prepared.centring.compute(images)  # every window of every camera at once
-        targets = prepared.targets
-        targets.solve(prepared.centring.uv)  # every target's displacement and ray residuals
-        distance_sq = targets.distance_sq
+        centring = self._centring
+        centring.compute(images)  # every window of every camera at once
+        targets = self._targets
+        targets.solve(centring.uv)  # every target's displacement and ray residuals
         # One test of every target: the largest squared displacement; a NaN (an absent or edge
         # ray) propagates through the maximum and is not ≤ (a hold).
-        largest_sq = float(np.maximum.reduce(distance_sq))
+        largest_sq = float(_largest(targets.distance_sq))
         if not largest_sq <= self._tolerance_sq_mm2:
             fault = self._first_failure()
             return self._or_disturbed(fault) if fault is Fault.TARGET_MOVED else fault
         self._max_mm = math.sqrt(largest_sq)
-        tumour, entry = prepared.transfer.update(targets.displacement)
+        tumour, entry = self._transfer.update(targets.displacement)
         self._tumour_mm = tumour
         self._entry_mm = entry
         if not tumour <= self._tolerance_mm:  # NaN is a movement (see the targets' test)
             return self._or_disturbed(Fault.TUMOUR_MOVED)
         if not entry <= self._tolerance_mm:
             return self._or_disturbed(Fault.ENTRY_MOVED)
-        consistency = prepared.consistency
-        s0 = prepared.centring.sums[:, 0]
+        consistency = self._consistency
+        s0 = self._s0
         if consistency.ready:
             # The mass first: it names the disturbed camera where two rays cannot tell which.
             if not self._mass.consistent(s0):
