@@ -228,3 +228,31 @@ def test_centring_refusals():
     centring = WindowCentring(layout, (60, 60, 60))
     with pytest.raises(ShapeError, match="uint8 expected"):
         centring.measure([np.zeros((512, 512), np.uint8)] * 2 + [np.zeros((10, 10), np.uint8)])
+
+
+@pytest.mark.parametrize("polarity", [Polarity.BRIGHT, Polarity.DARK])
+def test_border_weights_alike_by_ring_columns_and_by_dot_product(monkeypatch, polarity):
+    """Windows of mixed sizes, with weight on some borders: the border weight from the ring
+    columns of the moments' product (the default) and from the per-ray dot product (beyond
+    the ring-column limit) are the same sums, bit for bit, as are the centroids."""
+    import spg.imaging.window_centring as window_centring
+
+    diameters = np.array([6.0, 8.0, 10.0, 8.0, 12.0, 8.0, 6.0, 9.0])
+    layout = plan_windows(CAMERAS, NAMES, TARGETS, diameters, 2.0)
+    thresholds = (60, 70, 80) if polarity is Polarity.BRIGHT else (195, 185, 175)
+    frames = [scene_images((0.4, -0.3)), scene_images((4.5, 0.0)), scene_images((0.0, -5.5))]
+    if polarity is Polarity.DARK:
+        frames = [[255 - image for image in frame] for frame in frames]
+    by_columns = WindowCentring(layout, thresholds, polarity)
+    assert by_columns._ring_mask is None and by_columns._pick is not None  # several rings
+    monkeypatch.setattr(window_centring, "_MAX_RING_COLUMNS", 1)
+    by_dot = WindowCentring(layout, thresholds, polarity)
+    assert by_dot._ring_mask is not None
+    statuses = set()
+    for images in frames:
+        a = np.array(by_columns.measure(images))
+        b = np.array(by_dot.measure(images))
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(by_columns.uv, by_dot.uv)
+        statuses |= {ray_status(m) for m in a}
+    assert {CentringStatus.OK, CentringStatus.AT_EDGE} <= statuses
