@@ -6,8 +6,8 @@ centroid is ``Σw·x/Σw`` (§4.3.1).  All windows of all cameras are laid out o
 blocks of the largest window's size.  Each frame then costs, per camera, one gather of whole
 blocks through a strided view of the image clipped at each pixel's threshold in ``uint8`` (a
 per-pixel threshold of 255 outside a ray's own window makes those pixels weigh nothing), then
-for all cameras together one cast, one matrix product for the integer moments and one row-wise
-dot product with the windows' ring masks for the border weight (see :class:`WindowCentring`).
+for all cameras together one cast and one matrix product for the integer moments and the
+windows' border weights (see :class:`WindowCentring`).
 The centroid comes out directly as the *residual* observed − predicted in image mm, which is
 what the intersection needs.
 """
@@ -49,8 +49,8 @@ class WindowCentring:
 
     Each frame (:meth:`compute`): per camera one strided gather of the window blocks clipped at
     the threshold, ``max(g, t)`` (§4.3.1; the window mask is in the per-pixel ``t``), kept in
-    ``uint8``; then for every block at once one cast, one matrix product and one row-wise dot
-    product with each window's ring mask, that give, per ray, the integer sums::
+    ``uint8``; then for every block at once one cast and one matrix product (its further
+    columns: each distinct window ring), that give, per ray, the integer sums::
 
         S0 = Σw,   S1 = Σw·j,   S2 = Σw·i,   m3 = Σw on the border
 
@@ -289,7 +289,7 @@ class WindowCentring:
         if self._pick is not None:  # each ray's own ring column
             self._product.take(self._pick, out=self._raw)
         elif self._ring_mask is not None:  # many distinct rings: one dot product per ray
-            np.vecdot(X, self._ring_mask, out=self._raw_m3)
+            np.einsum("rp,rp->r", X, self._ring_mask, out=self._raw_m3)
         # Σ(max(g, t) − t)·m = Σmax(g, t)·m − Σt·m: the threshold's part is a constant.
         sums = self.sums
         np.subtract(self._raw, self._const, out=sums)
