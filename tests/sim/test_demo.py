@@ -13,6 +13,7 @@ from spg.formats.plan import read_plan
 from spg.sim.demo import DemoResult, DemoSettings, DemoStage, run_demo
 from spg.sim.room import ChairLink
 from spg.store import RecordStore
+from spg.workflow.monitoring.run import MonitoringEnd
 
 #: The keys ``spg demo --json`` must have (issue 6).
 REQUIRED = {
@@ -55,6 +56,12 @@ def _check_figures(figures: dict) -> None:
     assert m["beam_off_frame"] is not None
     assert m["beam_off_frame"] <= m["movement_frame"] + 1
     assert m["false_holds"] == 0
+    # The loop ran as the room's [monitoring] table asks: the scheduling was applied to its
+    # threads (or its refusal recorded), never left as it was ("unchanged", 0 threads: the
+    # cause of the false hold at frame 1 under CPU load, docs/MONITORING.md "Real time").
+    realtime = m["realtime"]
+    assert realtime["threads"] >= 3, realtime  # the loop, its grab worker, the permit keeper
+    assert realtime["policy"] != "unchanged" or realtime["notes"], realtime
     assert figures["records"]["audit_ok"]
 
 
@@ -79,6 +86,20 @@ def test_demo_meets_the_figures_in_a_temporary_directory():
     assert result.shortfalls() == []
     assert result.database is None and result.audit.ok
     _check_figures(json.loads(json.dumps(result.figures(), default=float)))
+
+    # A fault before the movement is reported as what it is, with what the loop was refused.
+    assert result.monitoring is not None
+    held = replace(
+        result.monitoring,
+        end=MonitoringEnd.FAULT,
+        movement_frame=None,
+        beam_off_frame=1,
+        reason="the interlock dropped the permit: heartbeat missed by 8 ms",
+        realtime={**result.monitoring.realtime, "notes": ["SCHED_FIFO priority 50 not permitted"]},
+    )
+    (shortfall,) = replace(result, monitoring=held).shortfalls()
+    assert shortfall.startswith("monitoring held the beam at frame 1 before the movement: the ")
+    assert "heartbeat missed by 8 ms" in shortfall and "SCHED_FIFO priority 50" in shortfall
 
 
 @pytest.mark.slow

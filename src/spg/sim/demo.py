@@ -55,7 +55,12 @@ from spg.workflow.calibration import (
     check_calibrations,
 )
 from spg.workflow.context import WorkflowContext
-from spg.workflow.monitoring.run import MonitoringSettings, MonitoringSummary
+from spg.workflow.monitoring.run import (
+    MonitoringEnd,
+    MonitoringSettings,
+    MonitoringSummary,
+    RealtimeSettings,
+)
 from spg.workflow.monitoring.stage import monitor_positioned
 from spg.workflow.positioning import PositioningResult, position_patient
 from spg.workflow.references import identify_references
@@ -162,7 +167,9 @@ class DemoResult:
         if m is None:
             out.append("monitoring did not run")
         else:
-            if m.movement_frame is None:
+            if m.end is MonitoringEnd.FAULT and m.movement_frame is None:
+                out.append(_fault_before_movement(m))
+            elif m.movement_frame is None:
                 out.append("the patient never moved beyond the tolerance (max_frames too small?)")
             elif m.beam_off_frame is None or m.beam_off_frame > m.movement_frame + 1:
                 out.append(
@@ -224,6 +231,18 @@ class DemoResult:
                 "audit_head": self.audit.head_hash,
             },
         }
+
+
+def _fault_before_movement(m: MonitoringSummary) -> str:
+    """The shortfall of a run that a fault (not the patient) ended before the movement: what
+    held the beam, and what the operating system did not grant the loop, if anything (a loop
+    at normal priority on a CPU-saturated machine can miss its heartbeat: docs/MONITORING.md).
+    """
+    text = f"monitoring held the beam at frame {m.beam_off_frame} before the movement: {m.reason}"
+    notes = m.realtime.get("notes") or []
+    if notes:
+        text += f" (the loop ran without all it asked for: {'; '.join(notes)})"
+    return text
 
 
 def _motion(settings: DemoSettings, rng: np.random.Generator) -> PatientMotionModel:
@@ -434,7 +453,13 @@ def _monitor(
     positioned: PositioningResult,
     report: Progress,
 ) -> MonitoringSummary:
-    """§8.5 through the monitoring stage, with the simulator's truth for the figures."""
+    """§8.5 through the monitoring stage, with the simulator's truth for the figures.
+
+    The loop runs as the room's ``[monitoring]`` table asks (scheduling, CPUs, BLAS threads,
+    switch interval), as in ``spg monitor``: at normal priority, two CPU-bound processes on two
+    cores once stretched the 25 ms of work between its first two heartbeats past the 100 ms
+    limit (docs/MONITORING.md, "Real time").
+    """
     ids = positioned.reference_ids
     head = sim.room.head
     truth = SimulatorTruth(
@@ -456,6 +481,7 @@ def _monitor(
                 tolerance_mm=sim.config.tolerances.monitoring_mm,
                 frame_interval_s=sim.cameras.frame_interval_s,
                 max_frames=cfg.max_frames,
+                realtime=RealtimeSettings.from_config(sim.config.monitoring),
             ),
             permit_reason=(
                 f"spg demo: positioning run {positioned.run_id} aligned, "
