@@ -5,18 +5,25 @@ the simulated room (three 2048 × 1536 cameras, eight targets, breathing sway) p
 per second, the loop's per-frame processing time has p99 ≤ 1 ms, no frame takes more than one
 frame period, and there is no false hold, for 10 minutes (``--minutes 10``; the default is a
 short run).  The loop runs unchanged (``run_monitoring``, heartbeat interlock on a simulated
-relay with its keeper thread) under the real-time runner (:mod:`spg.workflow.monitoring.realtime`)
-with the scheduling asked for (``--scheduling``, default ``fifo``), and then, for comparison in
-the same load, without any scheduling change (``--no-compare`` skips it).
+relay with its keeper thread, at the production limits: a 100 ms heartbeat and module
+watchdog) under the real-time runner (:mod:`spg.workflow.monitoring.realtime`) with the
+scheduling asked for (``--scheduling``, default ``fifo``), and then, for comparison in the same
+load, without any scheduling change (``--no-compare`` skips it).
 
 Printed per pass: the scheduling granted (and any refusal), frames, processing p50 / p99 / p99.9
 / max, frames over 1 ms and over one period, the grabs that came late (the loop was not back in
 time for the next frame), how the run ended (``dose_complete`` = no hold; any hold of a still
-patient is a false hold) and the load average.
+patient is a false hold) and the load average, then the unscheduled pass's ratios to the
+scheduled one (its peer in the same load).  ``--attribute`` adds a scheduled pass that says, for
+each frame over 1 ms, whether the loop thread's own CPU time was over 1 ms (the kernel's cost),
+it blocked (another thread held the interpreter's lock) or it was preempted.
+
+Run time: set-up about 10 s (rendering the bank), then each pass its length: ``--minutes 10``
+takes about 21 minutes with the comparison, 11 with ``--no-compare``.
 
     uv run --frozen python benchmarks/bench_realtime.py [--seconds 20 | --minutes 10]
         [--scheduling fifo|rr|nice|none] [--priority 50] [--cpus 1] [--load N] [--bank 60]
-        [--no-compare] [--json]
+        [--no-compare] [--attribute] [--json]
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ import argparse
 import json
 import multiprocessing
 import os
+import resource
 import sys
 import time
 from typing import Any
@@ -33,12 +41,13 @@ import numpy as np
 
 from _monitoring_peer import Replay, ReplaySource
 from bench_monitoring import build, percentiles
-from spg.config import CameraPreset
+from spg.config import CameraPreset, SimInterlockConfig
 from spg.devices.frame_guard import GuardSettings
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.rig import GuardedRig
 from spg.devices.scheduling import SchedulingRequest
 from spg.sim.relay import RelayModule, SimulatedRelay
+from spg.workflow.monitoring.loop import MonitoringLoop
 from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings, run_monitoring
 
 RATE_HZ = 30.0
@@ -52,11 +61,19 @@ def _burn(stop: Any) -> None:
             x = (x * 31 + i) % 1_000_003
 
 
-def one_pass(replay: Replay, frames: int, realtime: RealtimeSettings) -> dict[str, Any]:
+def one_pass(
+    replay: Replay, frames: int, realtime: RealtimeSettings, *, attribute: bool = False
+) -> dict[str, Any]:
     """One paced run of ``frames`` frames; its figures."""
     source = ReplaySource(replay, paced=True)
     rig = GuardedRig(source, GuardSettings(frame_interval_s=replay.interval_s))
-    interlock = HeartbeatInterlock(SimulatedRelay(RelayModule(0.5)), heartbeat_timeout_s=0.5)
+    # The production limits (room.toml's defaults): a 100 ms heartbeat, the module's watchdog.
+    limits = SimInterlockConfig()
+    interlock = HeartbeatInterlock(
+        SimulatedRelay(RelayModule(limits.watchdog_ms / 1e3)),
+        heartbeat_timeout_s=limits.heartbeat_timeout_ms / 1e3,
+    )
+    attribution = _Attribution() if attribute else None
     t0 = time.perf_counter()
     try:
         summary = run_monitoring(
@@ -73,6 +90,8 @@ def one_pass(replay: Replay, frames: int, realtime: RealtimeSettings) -> dict[st
         )
     finally:
         interlock.close()
+        if attribution is not None:
+            attribution.remove()
     wall_s = time.perf_counter() - t0
     ms = np.asarray(summary.trace.processing_ms)
     period_ms = 1e3 * replay.interval_s
@@ -86,7 +105,58 @@ def one_pass(replay: Replay, frames: int, realtime: RealtimeSettings) -> dict[st
         "reason": summary.reason,
         "false_holds": int(summary.held),  # a still patient: any hold is false
         "wall_s": wall_s,
+        "attribution": None if attribution is None else attribution.figures(ms),
     }
+
+
+class _Attribution:
+    """Each frame's processing wrapped (``--attribute``): the loop thread's CPU time and its
+    voluntary and involuntary context switches (Linux ``getrusage(RUSAGE_THREAD)``), to tell
+    where a slow frame's time went: the processing itself (CPU time over 1 ms), another thread
+    holding the interpreter's lock (a voluntary switch: the loop blocked on it), or the
+    operating system running something else (an involuntary switch).  The wrapper costs a few
+    microseconds a frame, so the attributed pass is not the one to quote figures from.
+    """
+
+    def __init__(self) -> None:
+        self.original = MonitoringLoop._process
+        self.cpu_ms: list[float] = []
+        self.voluntary: list[int] = []
+        self.involuntary: list[int] = []
+        original = self.original
+
+        def wrapped(loop: Any, frames: Any) -> Any:
+            c0 = time.thread_time()
+            r0 = resource.getrusage(resource.RUSAGE_THREAD)
+            try:
+                return original(loop, frames)
+            finally:
+                r1 = resource.getrusage(resource.RUSAGE_THREAD)
+                self.cpu_ms.append((time.thread_time() - c0) * 1e3)
+                self.voluntary.append(r1.ru_nvcsw - r0.ru_nvcsw)
+                self.involuntary.append(r1.ru_nivcsw - r0.ru_nivcsw)
+
+        MonitoringLoop._process = wrapped  # type: ignore[method-assign]
+
+    def remove(self) -> None:
+        MonitoringLoop._process = self.original  # type: ignore[method-assign]
+
+    def figures(self, wall_ms: np.ndarray) -> dict[str, Any]:
+        n = min(len(wall_ms), len(self.cpu_ms))
+        wall, cpu = wall_ms[:n], np.asarray(self.cpu_ms[:n])
+        blocked = np.asarray(self.voluntary[:n]) > 0
+        preempted = np.asarray(self.involuntary[:n]) > 0
+        slow = wall > 1.0
+        return {
+            "cpu_ms": percentiles(cpu),
+            "slow_frames": int(slow.sum()),
+            "slow_cpu_bound": int((slow & (cpu > 1.0)).sum()),
+            "slow_blocked": int((slow & blocked).sum()),
+            "slow_preempted": int((slow & preempted).sum()),
+            "blocked_frames": int(blocked.sum()),
+            "preempted_frames": int(preempted.sum()),
+            "cpu_p99_over_wall_p99": float(np.percentile(cpu, 99) / np.percentile(wall, 99)),
+        }
 
 
 def main() -> int:
@@ -102,6 +172,11 @@ def main() -> int:
     parser.add_argument("--bank", type=int, default=60, help="rendered grabs replayed")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--no-compare", action="store_true", help="skip the unscheduled pass")
+    parser.add_argument(
+        "--attribute",
+        action="store_true",
+        help="a third pass, scheduled, attributing each slow frame (CPU, lock wait, preemption)",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     seconds = args.minutes * 60.0 if args.minutes is not None else args.seconds
@@ -119,6 +194,8 @@ def main() -> int:
     passes = [("scheduled", asked)]
     if not args.no_compare:
         passes.append(("unscheduled", RealtimeSettings(scheduling=None)))
+    if args.attribute:
+        passes.append(("attributed", asked))
 
     ctx = multiprocessing.get_context("spawn")
     stop = ctx.Event()
@@ -136,7 +213,9 @@ def main() -> int:
     }
     try:
         for name, realtime in passes:
-            results["passes"][name] = one_pass(replay, frames, realtime)
+            results["passes"][name] = one_pass(
+                replay, frames, realtime, attribute=name == "attributed"
+            )
             results["passes"][name]["load_average"] = list(os.getloadavg())
     finally:
         stop.set()
@@ -164,6 +243,22 @@ def main() -> int:
             f"{r['over_period']} over one period, {r['late_grabs']} late grabs; end {r['end']}"
             f"{'' if r['end'] == 'dose_complete' else ' (' + r['reason'] + ')'}; false holds "
             f"{r['false_holds']}; load {', '.join(f'{v:.2f}' for v in r['load_average'])}"
+        )
+        a = r["attribution"]
+        if a is not None:
+            print(
+                f"    attribution: {a['slow_frames']} frames over 1 ms: {a['slow_cpu_bound']} "
+                f"with over 1 ms of the loop thread's CPU, {a['slow_blocked']} blocked (lock or "
+                f"I/O wait), {a['slow_preempted']} preempted; CPU p99 {a['cpu_ms']['p99']:.3f} "
+                f"ms = {a['cpu_p99_over_wall_p99']:.2f} of the wall p99; all frames: "
+                f"{a['blocked_frames']} blocked, {a['preempted_frames']} preempted"
+            )
+    runs = results["passes"]
+    if "scheduled" in runs and "unscheduled" in runs:
+        s, u = runs["scheduled"]["processing_ms"], runs["unscheduled"]["processing_ms"]
+        print(
+            f"  unscheduled / scheduled: p50 {u['p50'] / s['p50']:.2f}x, p99 "
+            f"{u['p99'] / s['p99']:.2f}x, max {u['max'] / s['max']:.2f}x"
         )
     return 0
 
