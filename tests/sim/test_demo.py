@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import replace
 
 import pytest
@@ -124,6 +125,14 @@ def test_spg_demo_json_over_the_chair_protocol_keeps_its_records(tmp_path, capsy
         return result
 
     monkeypatch.setattr(spg.sim.demo, "run_demo", observed)
+
+    # A user the system grants no real-time scheduling nor a lower nice value: the demo still
+    # runs (the lenient heartbeat below) and says what the loop ran without, as `spg monitor`.
+    def refuse(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse, raising=False)
+    monkeypatch.setattr(os, "setpriority", refuse, raising=False)
     config = tmp_path / "room.toml"
     config.write_text(
         "[interlock]\nkind = 'sim'\nheartbeat_timeout_ms = 2000\nwatchdog_ms = 2000\n",
@@ -131,8 +140,11 @@ def test_spg_demo_json_over_the_chair_protocol_keeps_its_records(tmp_path, capsy
     )
     keep = tmp_path / "kept"
     code = main(["demo", "--seed", "3", "--json", "--keep", str(keep), "--config", str(config)])
-    figures = json.loads(capsys.readouterr().out)
+    out, err = capsys.readouterr()
+    figures = json.loads(out)
     assert code == 0, figures["shortfalls"]
+    assert "spg: note: monitoring loop scheduling: SCHED_FIFO priority 50 not permitted" in err
+    assert figures["monitoring"]["realtime"]["policy"] == "unchanged"
     assert figures["shortfalls"] == []
     _check_figures(figures)
     moves = figures["positioning"]["iterations"] - 1  # the last determination moves nothing

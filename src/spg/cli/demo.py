@@ -74,6 +74,9 @@ def demo_command(
         result = run_demo(settings, keep=keep, database=db, progress=progress)
     figures = result.figures()
     shortfalls = result.shortfalls()
+    # What the operating system did not grant the monitoring loop (as `spg monitor` says it).
+    for note in (figures["monitoring"] or {}).get("realtime", {}).get("notes", ()):
+        err_console.print(f"spg: note: monitoring loop scheduling: {note}", soft_wrap=True)
     if json_output:
         emit_json({**figures, "shortfalls": shortfalls})
     else:
