@@ -18,8 +18,9 @@ scheduled one (its peer in the same load).  ``--attribute`` adds a scheduled pas
 each frame over 1 ms, whether the loop thread's own CPU time was over 1 ms (the kernel's cost),
 it blocked (another thread held the interpreter's lock) or it was preempted.
 
-Run time: set-up about 10 s (rendering the bank), then each pass its length: ``--minutes 10``
-takes about 21 minutes with the comparison, 11 with ``--no-compare``.
+Run time: set-up 10-20 s (rendering the bank), then each pass its length: ``--minutes 10``
+takes 10.5 minutes with ``--no-compare``, and at most 21 with the comparison (the unscheduled
+pass ends at its first hold, under load often within a minute).
 
     uv run --frozen python benchmarks/bench_realtime.py [--seconds 20 | --minutes 10]
         [--scheduling fifo|rr|nice|none] [--priority 50] [--cpus 1] [--load N] [--bank 60]
