@@ -339,6 +339,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         if not server.rig.owner.acquire(timeout=30.0):
             raise StageRefused("the cameras are busy with another stage")
         try:
+            server.handover.require()  # the devices back from the last monitoring process
             server.ctx.operator = v.name
             st.start_positioning(body.entry, server.rig.owner.release)
         except BaseException as exc:

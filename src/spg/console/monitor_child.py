@@ -7,8 +7,9 @@ stages left, the monitoring settings (with ``room.toml``'s ``[monitoring]`` real
 and the simulated scene as the console left it — the chair where positioning left it
 (:class:`~spg.formats.sim_state.SimRoomState`), the scene's contents, occluders and the cameras'
 gain and offset.  :func:`build_run` opens the room from it in the child: its own cameras (with
-the console's fault injector, :class:`~spg.console.rig.ConsoleRig`), its own permit relay and
-its own record-store connection.
+the console's fault injector, :class:`~spg.console.rig.ConsoleRig`), its own chair and permit
+relay — real ones too, which the console has released (:mod:`spg.console.handover`) — and its
+own record-store connection.
 
 While the run lasts the simulation panel's actions reach the child's scene as commands
 (:func:`build_run`'s ``command``): ``motion`` (a :class:`~spg.sim.patient_motion.
@@ -28,6 +29,7 @@ from spg.config import RoomConfig
 from spg.console.rig import ConsoleRig, Occluder
 from spg.errors import InputError
 from spg.formats.sim_state import SimRoomState
+from spg.geometry.validate import FloatArray
 from spg.sim.cameras import SceneContents
 from spg.sim.patient_motion import PatientMotionModel
 from spg.sim.room import SimulatedRoom
@@ -36,7 +38,7 @@ from spg.workflow.monitoring.process import ChildRun
 from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.run import MonitoringSettings, MonitoringSummary
 from spg.workflow.monitoring.stage import monitor_positioned
-from spg.workflow.monitoring.types import Publisher
+from spg.workflow.monitoring.types import Publisher, TruthSource
 from spg.workflow.positioning import PositioningResult
 from spg.workflow.session import Session
 
@@ -68,26 +70,26 @@ class RunSpec:
 
 
 def build_run(spec: RunSpec) -> ChildRun:
-    """Open the simulated room of ``spec`` in this process and set its scene as the console left
-    it (runs in the monitoring process).
+    """Open the room of ``spec`` in this process and set its scene as the console left it
+    (runs in the monitoring process).
+
+    The room is opened from the validated configuration by the composition root
+    (:func:`~spg.assembly.rooms.open_room`), real devices included: in a room with devices of
+    its own the console has closed them before this process started
+    (:class:`~spg.console.handover.RoomHandover`).  The run is ``spg monitor``'s: the room's
+    monitoring aids (the simulated room's truth and target diameters) go to the same
+    :func:`~spg.workflow.monitoring.stage.monitor_positioned`.
 
     Raises
     ------
-    InputError
-        For a room whose devices are not all simulated (they stay with the console's process).
+    DeviceFault
+        A device of the room cannot be opened.
     """
-    if not spec.config.simulated:
-        raise InputError(
-            "monitoring from the console in its own process is built for the simulated room; "
-            "handing real cameras, chair or relay over to the monitoring process is not built "
-            "yet: monitor this room with spg monitor",
-            source=spec.config.source,
-        )
     room = open_room(spec.config, seed=spec.seed)
-    assert isinstance(room, SimulatedRoom)
+    sim = room if isinstance(room, SimulatedRoom) else None
     try:
-        if spec.chair is not None:
-            room.restore(spec.chair)
+        if sim is not None and spec.chair is not None:
+            sim.restore(spec.chair)
         store = RecordStore.open(spec.database)
     except BaseException:
         room.close()
@@ -96,15 +98,23 @@ def build_run(spec: RunSpec) -> ChildRun:
         ctx = room.context(store, spec.calibration_dir, operator=spec.operator)
         ctx.session = spec.session
         ctx.thresholds.update(spec.thresholds)
-        rig = ConsoleRig(ctx.rig, simulated=True)
+        rig = ConsoleRig(ctx.rig, simulated=sim is not None)
         ctx.rig = rig
         rig.occluders = tuple(spec.occluders)
-        if spec.contents is not None:
-            room.cameras.set_contents(spec.contents)
+        if sim is not None:
+            if spec.contents is not None:
+                sim.cameras.set_contents(spec.contents)
+            sim.cameras.set_motion(spec.motion)
         for camera, values in spec.controls.items():
             for name, value in values.items():
                 rig.set_control(camera, name, value)
-        room.cameras.set_motion(spec.motion)
+        aids = room.monitoring_aids()
+        positioned = spec.positioned
+        truth: TruthSource | None = None
+        diameters: FloatArray | float = 8.0
+        if aids.truth is not None:
+            truth = aids.truth.monitoring_truth(positioned.reference_ids, positioned.entry_id)
+            diameters = aids.truth.target_diameters_mm(positioned.reference_ids)
         # One grab before the loop: the first render of a fresh process builds the scene's
         # caches and takes longer than the loop's grab deadline.
         rig.grab()
@@ -114,15 +124,20 @@ def build_run(spec: RunSpec) -> ChildRun:
         store.close()
         raise
 
+    def scene() -> SimulatedRoom:
+        if sim is None:
+            raise InputError("the simulation panel exists only in the simulated room")
+        return sim
+
     def latest() -> Any:
         g = rig.latest
         return None if g is None else (g.frames, g.arrived_s)
 
     def command(name: str, args: dict[str, Any]) -> str:
         if name == "motion":
-            room.cameras.set_motion(args["motion"])
+            scene().cameras.set_motion(args["motion"])
         elif name == "contents":
-            room.cameras.set_contents(args["contents"])
+            scene().cameras.set_contents(args["contents"])
         elif name == "occluders":
             rig.occluders = tuple(args["occluders"])
         elif name == "fault":
@@ -137,7 +152,8 @@ def build_run(spec: RunSpec) -> ChildRun:
 
     def close() -> None:
         try:
-            room.cameras.set_motion(None)
+            if sim is not None:
+                sim.cameras.set_motion(None)
             room.close()
         finally:
             store.close()
@@ -147,11 +163,13 @@ def build_run(spec: RunSpec) -> ChildRun:
     ) -> tuple[MonitoringSummary, Session]:
         summary = monitor_positioned(
             ctx,
-            spec.positioned,
+            positioned,
             interlock,
             settings=spec.settings,
             permit_reason=spec.permit_reason,
             stop=stop,
+            truth=truth,
+            diameters_mm=diameters,
             publish=publish,
             publisher=publisher,
         )

@@ -67,13 +67,20 @@ class ConsoleRig:
     """
 
     def __init__(self, inner: CameraRig, *, simulated: bool = False) -> None:
-        self.inner = inner
         self.owner = threading.Lock()
+        self.occluders: tuple[Occluder, ...] = ()
+        self._simulated = simulated
+        self.rebind(inner)
+
+    def rebind(self, inner: CameraRig) -> None:
+        """Grab from ``inner`` from now on (the room's rig opened again after a monitoring run
+        in its own process had it); no fault stays injected, the occluders stay.
+        """
+        self.inner = inner
         self.latest: Grab | None = None
         self.faulty: FaultyCameras | None = None
-        if simulated and isinstance(inner, GuardedRig):
+        if self._simulated and isinstance(inner, GuardedRig):
             self.faulty = FaultyCameras(inner.source)
-        self.occluders: tuple[Occluder, ...] = ()
         self._reads = 0  # reads through the injector: its grab numbers
 
     @property

@@ -10,6 +10,7 @@ the console, so "Start monitoring" does not wait for SPG's imports.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import secrets
 import threading
@@ -23,6 +24,7 @@ import numpy as np
 from spg.assembly.rooms import OpenRoom, open_room
 from spg.config import IGTLConfig, RoomConfig
 from spg.console import records
+from spg.console.handover import RoomHandover
 from spg.console.live import CameraView, LiveFrame, LiveView
 from spg.console.monitor_child import PRELOAD, RunSpec, build_run
 from spg.console.qa import ConsoleQA
@@ -31,7 +33,7 @@ from spg.console.service import ConsoleStages
 from spg.console.treatment import DisconnectPolicy, Treatment
 from spg.console.users import Permission, Role, UserDirectory, Viewer
 from spg.devices.igtl import IGTLServer, MonitoringStream
-from spg.errors import InputError, StageRefused
+from spg.errors import InputError, SPGError, StageRefused
 from spg.formats.plan import read_plan
 from spg.room.elements import DistractorKind
 from spg.sim.camera_faults import CameraFaultKind
@@ -149,6 +151,7 @@ class ConsoleServer:
             on_disconnect=settings.on_disconnect,
             disconnect_grace_s=settings.disconnect_grace_s,
         )
+        self.handover = RoomHandover(self)
         # The monitoring processes' forkserver, started now (its imports take seconds).
         self._warm = threading.Thread(target=warm_up, args=(PRELOAD,), daemon=True)
         self._warm.start()
@@ -190,7 +193,8 @@ class ConsoleServer:
         if self.igtl is not None:
             self.igtl.close()
         try:
-            self.room.close()
+            if not self.handover.released:  # else the last monitoring process closed them
+                self.room.close()
         finally:
             self.store.close()
 
@@ -251,6 +255,7 @@ class ConsoleServer:
         if not self.rig.owner.acquire(timeout=30.0):
             raise StageRefused("the cameras are busy with another stage")
         try:
+            self.handover.require()  # the devices back from the last monitoring process
             self.ctx.operator = viewer.name
             try:
                 result = step()
@@ -291,13 +296,11 @@ class ConsoleServer:
         on_message: Callable[[tuple[Any, ...]], None],
         stream: bool,
     ) -> MonitoringProcess:
-        """The run's process, given the room and the scene as this console left them."""
-        if self.sim is None or not self.config.simulated:
-            raise StageRefused(
-                "monitoring from the console runs in its own process, which is built for the "
-                "simulated room; handing real cameras, chair or relay over to it is not built "
-                "yet: monitor this room with spg monitor"
-            )
+        """The run's process, given the room and the scene as this console left them.
+
+        In a room with devices of its own the console's room is closed first and opened again
+        when the process has ended (:class:`~spg.console.handover.RoomHandover`).
+        """
         if self.store.key_path is None:
             raise StageRefused(
                 "monitoring runs in its own process with its own connection to the records; an "
@@ -319,22 +322,53 @@ class ConsoleServer:
             settings=settings,
             permit_reason=reason,
             thresholds=dict(self.ctx.thresholds),
-            chair=sim.state(None),
-            contents=sim.cameras.contents,
-            motion=PatientMotionModel.breathing(self.settings.sway_mm),
+            chair=None if sim is None else sim.state(None),
+            contents=None if sim is None else sim.cameras.contents,
+            motion=None if sim is None else PatientMotionModel.breathing(self.settings.sway_mm),
             occluders=self.rig.occluders,
             controls={k: v for k, v in controls.items() if v},
         )
-        return MonitoringProcess(
-            build_run,
-            spec,
-            on_message,
-            preload=PRELOAD,
-            preview_width=self.live.width,
-            preview_hz=self.settings.live_rate_hz,
-            stop_grace_s=self.treatment.stop_grace_s,
-            stream=stream,
-        )
+        handover = self.handover
+
+        def relay(message: tuple[Any, ...]) -> None:
+            if message[0] == "closed" and handover.released:
+                # The process has ended and closed its devices: take them back before the
+                # owner lock is released (Treatment's "closed"), so no stage grabs in between.
+                try:
+                    handover.reopen()
+                except Exception as exc:
+                    self.treatment.log(
+                        "the room's devices could not be opened again after monitoring "
+                        f"({type(exc).__name__}: {exc}); the next stage tries again"
+                    )
+                else:
+                    self.treatment.log(
+                        "the monitoring process ended: the console took the room's devices back"
+                    )
+            on_message(message)
+
+        try:
+            if handover.needed:
+                handover.release()
+                self.treatment.log(
+                    "the room's devices (chair, relay, cameras) were closed here and handed to "
+                    "the monitoring process"
+                )
+            return MonitoringProcess(
+                build_run,
+                spec,
+                relay,
+                preload=PRELOAD,
+                preview_width=self.live.width,
+                preview_hz=self.settings.live_rate_hz,
+                stop_grace_s=self.treatment.stop_grace_s,
+                stream=stream,
+            )
+        except BaseException:
+            if handover.released:
+                with contextlib.suppress(SPGError):  # else the next stage tries again
+                    handover.reopen()
+            raise
 
     def _igtl_stream(self, positioned: PositioningResult) -> MonitoringStream | None:
         """The run's OpenIGTLink stream (as ``spg monitor --igtl``), or None when it is off."""
@@ -370,7 +404,7 @@ class ConsoleServer:
 
     # ------------------------------------------------------------------ live view
     def _live_grab(self) -> None:
-        if self.treatment.running:
+        if self.treatment.running or self.handover.released:
             return
         if self.rig.owner.acquire(blocking=False):
             try:

@@ -1,0 +1,134 @@
+"""Handing a room's real devices to the console's monitoring process and taking them back
+(docs/CONSOLE.md, "Real devices and the monitoring process").
+
+A serial chair, a Modbus TCP or serial permit relay and a live camera cannot be shared between
+two processes: two readers of one serial port steal each other's replies, and a relay driven
+from two connections has two heartbeats.  A monitoring run of the console is a process of its
+own (:mod:`spg.console.monitor_child`) that opens the room's devices itself from the validated
+room configuration, with the composition root's :func:`~spg.assembly.rooms.open_room`, exactly
+as ``spg monitor`` does.  So in a room whose devices are not all in-process simulators,
+:class:`RoomHandover` closes every device of the console's room before the child starts
+(:meth:`RoomHandover.release`) and opens the room again once the child has ended and its
+devices are closed (:meth:`RoomHandover.reopen`), before any stage may grab again.
+
+The console's objects keep their identity across the hand-over: the rig the stages grab from
+(:class:`~spg.console.rig.ConsoleRig`) is rebound to the new room's rig, the chair that waits
+for "Move chair" (:class:`~spg.console.service.ConfirmingChair`) to the new chair, the QA screen
+to the new room's QA environment; the simulated scene's contents and the cameras' gain and
+offset are carried over.  Should the room not open again (a chair switched off during the run),
+the event log says so and every stage first tries again, refused until it succeeds
+(:meth:`RoomHandover.require`).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from spg.assembly.rooms import OpenRoom, open_room
+from spg.errors import DeviceFault, SPGError
+from spg.sim.room import SimulatedRoom
+
+if TYPE_CHECKING:
+    from spg.console.server import ConsoleServer
+
+__all__ = ["RoomHandover"]
+
+
+@dataclass(frozen=True)
+class _Kept:
+    """What the console's room had set that the reopened room must have again."""
+
+    contents: Any
+    controls: dict[str, dict[str, float]]
+
+
+class RoomHandover:
+    """The console's room, closed while a monitoring process owns its devices (module notes).
+
+    Parameters
+    ----------
+    server : ConsoleServer
+        Its ``room``, ``sim``, ``rig``, ``ctx``, ``stages`` and ``qa`` are rebound on reopening.
+    """
+
+    def __init__(self, server: ConsoleServer) -> None:
+        self.server = server
+        self.released = False
+        self._kept: _Kept | None = None
+        self._lock = threading.Lock()
+
+    @property
+    def needed(self) -> bool:
+        """Whether the room has a device of its own (not an in-process simulator): a real or
+        separately simulated chair or relay, or a camera that is not simulated.
+        """
+        return not self.server.config.simulated
+
+    def release(self) -> None:
+        """Close the console's room (every device) so that the monitoring process can open it."""
+        s = self.server
+        with self._lock:
+            if self.released:
+                return
+            controls = {
+                camera: {c.name: c.value for c in s.rig.controls(camera)}
+                for camera in s.ctx.camera_names
+            }
+            contents = s.sim.cameras.contents if s.sim is not None else None
+            self._kept = _Kept(contents, {k: v for k, v in controls.items() if v})
+            self.released = True
+            s.room.close()
+
+    def reopen(self) -> None:
+        """Open the room again and rebind the console to it (after the monitoring process ended).
+
+        Raises
+        ------
+        DeviceFault
+            A device cannot be opened (the room stays released; :meth:`require` tries again).
+        """
+        s = self.server
+        with self._lock:
+            if not self.released:
+                return
+            room: OpenRoom = open_room(s.config, seed=s.settings.seed)
+            try:
+                fresh = room.context(s.store, s.settings.calibration_dir, operator=s.ctx.operator)
+                kept = self._kept
+                sim = room if isinstance(room, SimulatedRoom) else None
+                if sim is not None and kept is not None and kept.contents is not None:
+                    sim.cameras.set_contents(kept.contents)
+                s.rig.rebind(fresh.rig)
+                if kept is not None:
+                    for camera, values in kept.controls.items():
+                        for name, value in values.items():
+                            s.rig.set_control(camera, name, value)
+            except BaseException:
+                room.close()
+                raise
+            s.ctx.setup = fresh.setup
+            s.stages.chair.inner = fresh.chair
+            s.qa.chair = fresh.chair
+            s.qa.environment = room.qa_environment
+            s.room, s.sim = room, sim
+            self.released = False
+
+    def require(self) -> None:
+        """Make sure the console holds its devices (a stage is about to use them).
+
+        Raises
+        ------
+        DeviceFault
+            The room cannot be opened again, naming why.
+        """
+        if not self.released:
+            return
+        try:
+            self.reopen()
+        except SPGError as exc:
+            raise DeviceFault(
+                "the room's devices, handed to the last monitoring process, cannot be opened "
+                f"again: {exc}"
+            ) from exc
