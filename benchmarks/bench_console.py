@@ -23,7 +23,11 @@ Printed, with the median over the rounds and the spread (min-max):
 * the latency from a frame's capture (the wall-clock time its grab arrived in SPG, in the
   monitoring process) to the browser's handling of the monitoring state of that frame (the beam
   permit, ``Date.now()`` in the page), p50 and p99 over every browser run (goal ≤ 100 ms p99),
-  and the same for the live image.
+  and the same for the live image;
+* where that latency goes, hop by hop (each stamped with the wall clock on its way: the loop's
+  decision in the monitoring process, its reporter thread's send, the console's pipe reader,
+  the WebSocket push, the page's handling), p50 and p99 of each, and the mean of each hop over
+  the slowest 1 % of states: where the tail comes from.
 
 Why last session's ratio was contradictory (0.40-1.46): one run per condition, always in the
 order none → one → three, the first one straight after positioning, and a p99 over 401 frames —
@@ -39,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import socket
 import subprocess
@@ -60,6 +65,15 @@ from spg.console.server import ConsoleServer, ConsoleSettings
 from spg.console.users import Role
 
 PASSWORD = "benchmark password"
+
+#: The hops of a monitoring state's way to the browser (console.js ``spgLatency.hops``).
+HOPS = (
+    "capture → loop decision",
+    "decision → reporter sent",
+    "sent → console received",
+    "received → WebSocket push",
+    "push → browser handled",
+)
 
 
 def _serve(
@@ -223,6 +237,7 @@ def main() -> None:
     lost: list[str] = []
     runs: list[dict[str, Any]] = []
     latency: dict[str, list[float]] = {"permit": [], "live": []}
+    hops: list[list[float]] = []
     with tempfile.TemporaryDirectory() as tmp:
         server, web, url = _serve(Path(tmp), args.beam_on, args.scheduling)
         results: dict[str, Any] = {
@@ -230,6 +245,7 @@ def main() -> None:
             "scheduling": server.config.monitoring.scheduling,
             "beam_on_s": args.beam_on,
             "rounds": args.rounds,
+            "load_average_start": [round(v, 2) for v in os.getloadavg()],
         }
         try:
             with httpx.Client(base_url=url, timeout=300.0) as client, sync_playwright() as p:
@@ -255,12 +271,16 @@ def main() -> None:
                     for k in order:
                         _attach(pages, url, k, server, reader, cookie)
                         for page in pages[: max(k, 0)]:
-                            page.evaluate("() => { spgLatency.live = []; spgLatency.status = []; }")
+                            page.evaluate(
+                                "() => { spgLatency.live = []; spgLatency.status = []; "
+                                "spgLatency.hops = []; }"
+                            )
                         run = _monitor(client, server, lost) | {"round": r, "browsers": k}
                         if k > 0:
                             lat = pages[0].evaluate("() => spgLatency")
                             latency["permit"] += lat["status"]
                             latency["live"] += lat["live"]
+                            hops += lat["hops"]
                         runs.append(run)
                 _attach(pages, url, 0, server, reader, cookie)
                 browser.close()
@@ -290,9 +310,17 @@ def main() -> None:
     results["conditions"] = summary
     results["permit_latency"] = _percentiles(latency["permit"])
     results["live_latency"] = _percentiles(latency["live"])
+    h = np.asarray(hops, dtype=float).reshape(-1, len(HOPS))
+    results["permit_hops"] = {name: _percentiles(list(h[:, i])) for i, name in enumerate(HOPS)}
+    if len(h):  # which hop the slowest states (the total's top 1 %) spent their time in
+        slow = h[h.sum(axis=1) >= np.percentile(h.sum(axis=1), 99)]
+        results["permit_hops_of_slowest_1pct_ms"] = dict(
+            zip(HOPS, (float(v) for v in slow.mean(axis=0)), strict=True)
+        )
     results["runs"] = [{k: v for k, v in x.items() if k != "processing_ms"} for x in runs]
     results["lost_runs"] = lost
     results["wall_s"] = time.perf_counter() - began
+    results["load_average"] = [round(v, 2) for v in os.getloadavg()]
     if args.json:
         print(json.dumps(results, indent=2))
         return
@@ -323,6 +351,20 @@ def main() -> None:
                 f"{q['iqr_ms']:.1f} ms, p99 {q['p99_ms']:.1f} ms ({q['n']} samples)"
                 + (" (goal ≤ 100 ms p99)" if name == "permit_latency" else "")
             )
+    print("the permit's way, per hop (p50 / p99 ms):")
+    for name, q in results["permit_hops"].items():
+        if q["n"]:
+            print(f"  {name:>28}: {q['p50_ms']:7.1f} / {q['p99_ms']:7.1f}")
+    slowest = results.get("permit_hops_of_slowest_1pct_ms")
+    if slowest:
+        print(
+            "  the slowest 1 % of states spent (mean ms): "
+            + ", ".join(f"{k} {v:.1f}" for k, v in slowest.items())
+        )
+    print(
+        f"load average (1, 5, 15 min) at the start {results['load_average_start']}, "
+        f"at the end {results['load_average']}"
+    )
     for why in lost:
         print(f"a run ended early and was repeated after positioning again: {why}")
     print(f"run time {results['wall_s']:.0f} s")

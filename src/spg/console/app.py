@@ -17,6 +17,7 @@ import contextlib
 import json
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
@@ -463,6 +464,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                         "chair_move_pending": key[7],
                         "positioning_running": key[8],
                         "qa_notice": key[9],
+                        "pushed_at_ms": time.time() * 1e3,  # the hop before the browser
                     }
                 )
                 cache["key"] = key
@@ -491,22 +493,32 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
             closed.set()
 
         reader = asyncio.create_task(receive())
+        # A permit change or a decided frame wakes this sender at once (the monitoring
+        # process's pipe reader sets the event); the rest (live images, the event log) is
+        # looked at every 10 ms.  The state goes first: it never waits behind an image.
+        loop = asyncio.get_running_loop()
+        changed = asyncio.Event()
+        stop_waking = server.treatment.on_change(lambda: loop.call_soon_threadsafe(changed.set))
         try:
             live_version = 0
             last_status = ""
             while not closed.is_set():
-                version, message = server.live.slot.get()
-                if version != live_version and message is not None:
-                    live_version = version
-                    await websocket.send_text(message)
                 status = status_text()
                 if status != last_status:
                     last_status = status
                     await websocket.send_text(status)
-                await asyncio.sleep(0.01)
+                version, message = server.live.slot.get()
+                if version != live_version and message is not None:
+                    live_version = version
+                    await websocket.send_text(message)
+                    continue  # the state may have changed while the image went out
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(changed.wait(), 0.01)
+                changed.clear()
         except (WebSocketDisconnect, RuntimeError):
             pass  # the browser went away; ``finally`` applies the disconnect policy
         finally:
+            stop_waking()
             reader.cancel()
             server.treatment.disconnected()
 

@@ -24,6 +24,7 @@ permit and ends.
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import math
 import signal
@@ -143,6 +144,7 @@ class Treatment:
         self._publisher: MonitoringStream | None = None
         self._connections = 0
         self._lock = threading.Lock()
+        self._wakers: list[Callable[[], object]] = []
 
     # ------------------------------------------------------------------ state
     @property
@@ -166,15 +168,19 @@ class Treatment:
     def _message(self, message: tuple[Any, ...]) -> None:
         kind = message[0]
         if kind == "frame":
-            frame, arrived = message[1], message[2]
+            # (frame, captured, decided in the loop, sent by the reporter, received here): the
+            # hops of the permit's way to the browsers, wall-clock s (docs/CONSOLE.md).
+            frame = message[1]
             if frame.permit_on:
                 self._was_on = True
-            self.frames.put((frame, arrived))
+            self.frames.put((frame, *message[2:5], time.time()))
+            self._changed()
         elif kind == "permit":
             state = PermitState(message[1])
             if state is PermitState.ON:
                 self._was_on = True
             self._state = state
+            self._changed()
         elif kind == "preview":
             self.previews.put((message[1], message[2]))
         elif kind == "stream_start" and self._publisher is not None:
@@ -197,6 +203,21 @@ class Treatment:
             self._died(message[1])
         elif kind == "closed":
             self._closed()
+        if kind in ("end", "failed", "died", "closed"):
+            self._changed()
+
+    def _changed(self) -> None:
+        """Tell every browser connection's sender that the permit or the frame changed."""
+        for wake in list(self._wakers):
+            with contextlib.suppress(Exception):  # a connection closing meanwhile
+                wake()
+
+    def on_change(self, wake: Callable[[], object]) -> Callable[[], None]:
+        """Call ``wake`` (from the pipe's reader thread: it must return at once) at every
+        change of the permit or of the decided frame; returns the function that stops it.
+        """
+        self._wakers.append(wake)
+        return lambda: self._wakers.remove(wake)
 
     def _died(self, code: int | None) -> None:
         # The child ended without a result: its heartbeat stopped, the relay's watchdog opened.
@@ -385,7 +406,7 @@ class Treatment:
             "connections": self._connections,
         }
         if latest is not None:
-            f, published = latest
+            f, published, decided, sent, received = latest
             out["frame"] = {
                 "index": f.frame,
                 "processing_ms": round(f.processing_ms, 3),
@@ -399,6 +420,9 @@ class Treatment:
                 "permit_on": f.permit_on,
                 "fault": None if f.fault is None else f.fault.value,
                 "captured_at_ms": published * 1e3,
+                "decided_at_ms": decided * 1e3,
+                "sent_at_ms": sent * 1e3,
+                "received_at_ms": received * 1e3,
             }
         return out
 

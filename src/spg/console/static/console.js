@@ -6,7 +6,10 @@ const state = { user: null, csrf: null, simulated: false, live: null, ws: null, 
   calibration: null, positioning: null, selected: null, naming: null, trace: [], status: null,
   pending: false, positioningRunning: false };
 // Latencies measured here (ms, capture → shown), read by the benchmark.
-window.spgLatency = { live: [], permit: [], status: [] };
+// Capture → browser latencies, ms (benchmarks/bench_console.py reads them).  ``hops``: per
+// monitoring state, [capture → loop decision, → reporter sent, → console received, → pushed,
+// → handled here] — where the permit's time to the browser goes (docs/CONSOLE.md).
+window.spgLatency = { live: [], permit: [], status: [], hops: [] };
 
 function esc(v) {
   return String(v ?? "").replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
@@ -210,7 +213,13 @@ function showQANotice(notice) {
 }
 function onStatus(s) {
   showQANotice(s.qa_notice);
-  if (s.frame && s.frame.captured_at_ms && s.running) window.spgLatency.status.push(Date.now() - s.frame.captured_at_ms);
+  if (s.frame && s.frame.captured_at_ms && s.running) {
+    const now = Date.now(), f = s.frame;
+    if (window.spgLatency.hops.length > 50000) { window.spgLatency.hops = []; window.spgLatency.status = []; }
+    window.spgLatency.status.push(now - f.captured_at_ms);
+    window.spgLatency.hops.push([f.decided_at_ms - f.captured_at_ms, f.sent_at_ms - f.decided_at_ms,
+      f.received_at_ms - f.sent_at_ms, s.pushed_at_ms - f.received_at_ms, now - s.pushed_at_ms]);
+  }
   const el = $("permit");
   if (el.textContent !== s.permit) {
     el.textContent = s.permit; el.className = "permit " + s.permit;

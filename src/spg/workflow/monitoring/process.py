@@ -11,12 +11,16 @@ reads results, both through pipes:
 
 * parent → child: ``stop`` (hold now), ``watch`` (send live images or not) and ``command``
   (anything else the child's run understands: the simulation panel's actions), each answered;
-* child → parent: ``ready``, ``frame`` (every decided frame, latest first), ``permit`` (every
-  change of the interlock's state, as the child sees it), ``preview`` (the latest images,
-  downscaled, at most ``preview_hz`` and only while watched), ``stream_start`` and ``stream``
-  (the loop's :class:`~spg.workflow.monitoring.publish.FramePublisher` calls, for a live stream
-  the parent serves, such as OpenIGTLink), ``reply``, and at the end ``end`` (summary and
-  session) or ``failed``.
+* child → parent: ``ready``, ``frame`` (every decided frame, latest first, with the wall-clock
+  times it was captured, decided by the loop and sent), ``permit`` (every change of the
+  interlock's state, as the child sees it), ``stream_start`` and ``stream`` (the loop's
+  :class:`~spg.workflow.monitoring.publish.FramePublisher` calls, for a live stream the parent
+  serves, such as OpenIGTLink), ``reply``, and at the end ``end`` (summary and session) or
+  ``failed``;
+* child → parent through a pipe of their own: ``preview`` (the latest images, downscaled, at
+  most ``preview_hz`` and only while watched), sent by a thread of ordinary priority.  A permit
+  change never waits behind an image: last session the images (about 0.8 MB a message) shared
+  the results pipe, and a decided frame queued behind one until the console had read it all.
 
 **Start method: ``forkserver``.**  ``fork`` from a multi-threaded server copies locks that other
 threads may hold at that instant (logging, the record store's engine, the uvicorn loop's) into a
@@ -28,8 +32,8 @@ else from picklable state (room configuration, session, positioning result, scen
 database URL), as ``spg monitor`` does.  :func:`warm_up` starts the server ahead of time.
 
 **Safety.**  The child sends nothing from the loop's thread: the loop's ``publish`` hook stores
-the frame and wakes the child's reporter thread, which does the sending, so a parent that
-stops reading can stall only that thread.  The parent closing the pipe (its process died, or
+the frame and wakes the child's reporter thread, which does the sending at once, so a parent
+that stops reading can stall only that thread (and the images' thread).  The parent closing the pipe (its process died, or
 :meth:`MonitoringProcess.close`) makes the child drop the permit at once and end the run
 (``operator stop``).  The child dying ends its relay heartbeat, so the interlock's watchdog opens
 the permit; the parent sees the pipe close without an ``end`` and reports ``died`` with the
@@ -44,6 +48,7 @@ import itertools
 import multiprocessing
 import multiprocessing.connection
 import multiprocessing.forkserver
+import os
 import signal
 import threading
 import time
@@ -180,24 +185,40 @@ class MonitoringProcess:
         self._on_message = on_message
         cmd_r, self._cmd = mp.Pipe(duplex=False)
         self._res, res_w = mp.Pipe(duplex=False)
+        self._bulk, bulk_w = mp.Pipe(duplex=False)  # the live images: never ahead of a permit
         self._send_lock = threading.Lock()
         self._replies: dict[int, tuple[threading.Event, list[Any]]] = {}
         self._ids = itertools.count(1)
         self.process = mp.Process(
             target=_child_main,
-            args=(build, spec, cmd_r, res_w, preview_width, preview_hz, stop_grace_s, stream),
+            args=(
+                build,
+                spec,
+                cmd_r,
+                res_w,
+                bulk_w,
+                preview_width,
+                preview_hz,
+                stop_grace_s,
+                stream,
+            ),
             name="spg-monitoring-run",
             daemon=True,
         )
         self.process.start()
         cmd_r.close()
         res_w.close()
+        bulk_w.close()
         self.ended = threading.Event()
         """Set once the child's pipe closed and every message was handled."""
         self._reader = threading.Thread(
             target=self._read, name="spg-monitoring-reader", daemon=True
         )
         self._reader.start()
+        self._bulk_reader = threading.Thread(
+            target=self._read_bulk, name="spg-monitoring-images", daemon=True
+        )
+        self._bulk_reader.start()
 
     # ------------------------------------------------------------------ parent → child
     def _send(self, message: Message) -> bool:
@@ -294,6 +315,17 @@ class MonitoringProcess:
                 done.set()
             self.ended.set()
 
+    def _read_bulk(self) -> None:
+        try:
+            while not self.ended.is_set():
+                try:
+                    message = self._bulk.recv()
+                except (EOFError, OSError):
+                    return
+                self._deliver(message)
+        finally:
+            self._bulk.close()
+
     def _deliver(self, message: Message) -> None:
         with contextlib.suppress(Exception):  # an observer's bug must not stop the reader
             self._on_message(message)
@@ -360,6 +392,7 @@ def _child_main(
     spec: Any,
     commands: multiprocessing.connection.Connection,
     results: multiprocessing.connection.Connection,
+    images: multiprocessing.connection.Connection,
     preview_width: int,
     preview_hz: float,
     stop_grace_s: float,
@@ -368,6 +401,7 @@ def _child_main(
     """The monitoring process (see the module notes)."""
     signal.signal(signal.SIGTERM, _interrupt)
     out = _Out(results)
+    bulk = _Out(images)
     try:
         run = build(spec)
     except SPGError as exc:
@@ -380,7 +414,7 @@ def _child_main(
     finished = threading.Event()
     wake = threading.Event()
     watching = threading.Event()
-    box: list[tuple[FramePublication, float] | None] = [None]
+    box: list[tuple[FramePublication, float, float] | None] = [None]
     forward = _Forward(wake) if stream else None
 
     def arrival() -> float:
@@ -389,8 +423,11 @@ def _child_main(
 
     def publish(frame: FramePublication) -> None:
         # The loop's thread, after the frame's permit action: store and wake, nothing else.
-        box[0] = (frame, arrival())
+        box[0] = (frame, arrival(), time.time())
         wake.set()
+        if not images_started:
+            images_started.append(True)
+            threading.Thread(target=send_images, name="spg-monitoring-images", daemon=True).start()
 
     def drop(why: str) -> None:
         with contextlib.suppress(Exception):
@@ -425,10 +462,10 @@ def _child_main(
                     out.send(("reply", key, False, f"{type(exc).__name__}: {exc}"))
 
     def report() -> None:
+        # Small messages only (the permit, the decided frames, the stream), each sent as soon
+        # as the loop publishes it: the images go through their own pipe (send_images).
         last_frame: object = None
         last_state: PermitState | None = None
-        next_preview = 0.0
-        period = 1.0 / preview_hz
         while True:
             over = finished.is_set()  # one last pass after the run's end
             wake.wait(0.01)
@@ -437,21 +474,35 @@ def _child_main(
             if state is not last_state:
                 last_state = state
                 out.send(("permit", state.value, time.time()))
-            while forward is not None and forward.queue:
-                out.send(forward.queue.popleft())
             latest = box[0]
             if latest is not None and latest is not last_frame:
                 last_frame = latest
-                out.send(("frame", latest[0], latest[1]))
-            now = time.monotonic()
-            if watching.is_set() and now >= next_preview:
-                next_preview = now + period
+                frame, arrived, decided = latest
+                out.send(("frame", frame, arrived, decided, time.time()))
+            while forward is not None and forward.queue:
+                out.send(forward.queue.popleft())
+            if over:
+                return
+
+    images_started: list[bool] = []
+
+    def send_images() -> None:
+        # Started from the loop's thread once it runs, so the run's real-time scheduling (given
+        # to the threads alive at its start) is not this thread's: it gives itself the ordinary
+        # policy, and the live images wait for the processor behind the loop, the permit's
+        # messages and the console, never ahead of them.
+        with contextlib.suppress(Exception):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        period = 1.0 / preview_hz
+        next_at = time.monotonic()
+        while not finished.is_set() and not bulk.broken:
+            if watching.is_set():
                 with contextlib.suppress(Exception):  # the live view must never stop the run
                     message = _previews(run.latest(), preview_width)
                     if message is not None:
-                        out.send(message)
-            if over:
-                return
+                        bulk.send(message)
+            next_at = max(next_at + period, time.monotonic())
+            finished.wait(max(0.0, next_at - time.monotonic()))
 
     threading.Thread(target=listen, name="spg-monitoring-commands", daemon=True).start()
     reporter = threading.Thread(target=report, name="spg-monitoring-reporter", daemon=True)
@@ -478,3 +529,5 @@ def _child_main(
     out.send(final)
     with contextlib.suppress(Exception):
         results.close()
+    with contextlib.suppress(Exception):
+        images.close()
