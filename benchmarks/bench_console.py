@@ -184,8 +184,9 @@ _READER = """
 import sys
 from websockets.sync.client import connect
 with connect(sys.argv[1], additional_headers={"Cookie": sys.argv[2]}, max_size=None) as ws:
-    for _ in ws:
-        pass
+    for message in ws:  # acknowledged as the console's page does, after "drawing" it
+        if str(message).startswith('{"type": "live"'):
+            ws.send("live-ack")
 """
 
 

@@ -486,18 +486,26 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         server.treatment.connected()
         closed = asyncio.Event()
 
+        # A permit change or a decided frame wakes this sender at once (the monitoring
+        # process's pipe reader sets the event); the rest (live images, the event log) is
+        # looked at every 10 ms.  The state goes first, and a live image is sent only when the
+        # page has drawn the one before ("live-ack"): a page that draws slowly gets fewer
+        # images, never a queue of them in the connection ahead of a permit change.
+        loop = asyncio.get_running_loop()
+        changed = asyncio.Event()
+        acked = asyncio.Event()
+        acked.set()
+
         async def receive() -> None:
             with contextlib.suppress(WebSocketDisconnect, RuntimeError):
                 while True:
-                    await websocket.receive_text()
+                    if await websocket.receive_text() == "live-ack":
+                        acked.set()
+                        changed.set()
             closed.set()
+            changed.set()
 
         reader = asyncio.create_task(receive())
-        # A permit change or a decided frame wakes this sender at once (the monitoring
-        # process's pipe reader sets the event); the rest (live images, the event log) is
-        # looked at every 10 ms.  The state goes first: it never waits behind an image.
-        loop = asyncio.get_running_loop()
-        changed = asyncio.Event()
         stop_waking = server.treatment.on_change(lambda: loop.call_soon_threadsafe(changed.set))
         try:
             live_version = 0
@@ -508,8 +516,9 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                     last_status = status
                     await websocket.send_text(status)
                 version, message = server.live.slot.get()
-                if version != live_version and message is not None:
+                if version != live_version and message is not None and acked.is_set():
                     live_version = version
+                    acked.clear()
                     await websocket.send_text(message)
                     continue  # the state may have changed while the image went out
                 with contextlib.suppress(TimeoutError):

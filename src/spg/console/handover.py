@@ -24,16 +24,33 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from spg.assembly.rooms import OpenRoom, open_room
+from spg.config import RoomConfig
+from spg.console.qa import ConsoleQA
+from spg.console.rig import ConsoleRig
+from spg.console.service import ConsoleStages
 from spg.errors import DeviceFault, SPGError
 from spg.sim.room import SimulatedRoom
-
-if TYPE_CHECKING:
-    from spg.console.server import ConsoleServer
+from spg.store import RecordStore
+from spg.workflow.context import WorkflowContext
 
 __all__ = ["RoomHandover"]
+
+
+class _Console(Protocol):
+    """What the hand-over rebinds of :class:`~spg.console.server.ConsoleServer`."""
+
+    config: RoomConfig
+    settings: Any  # ConsoleSettings: its seed and calibration_dir
+    store: RecordStore
+    room: OpenRoom
+    sim: SimulatedRoom | None
+    rig: ConsoleRig
+    ctx: WorkflowContext
+    stages: ConsoleStages
+    qa: ConsoleQA
 
 
 @dataclass(frozen=True)
@@ -53,7 +70,7 @@ class RoomHandover:
         Its ``room``, ``sim``, ``rig``, ``ctx``, ``stages`` and ``qa`` are rebound on reopening.
     """
 
-    def __init__(self, server: ConsoleServer) -> None:
+    def __init__(self, server: _Console) -> None:
         self.server = server
         self.released = False
         self._kept: _Kept | None = None

@@ -6,9 +6,8 @@ const state = { user: null, csrf: null, simulated: false, live: null, ws: null, 
   calibration: null, positioning: null, selected: null, naming: null, trace: [], status: null,
   pending: false, positioningRunning: false };
 // Latencies measured here (ms, capture → shown), read by the benchmark.
-// Capture → browser latencies, ms (benchmarks/bench_console.py reads them).  ``hops``: per
-// monitoring state, [capture → loop decision, → reporter sent, → console received, → pushed,
-// → handled here] — where the permit's time to the browser goes (docs/CONSOLE.md).
+// ``hops``: per monitoring state, [capture → loop decision, → reporter sent, → console
+// received, → pushed, → handled here]: where the permit's time to the browser goes.
 window.spgLatency = { live: [], permit: [], status: [], hops: [] };
 
 function esc(v) {
@@ -200,7 +199,12 @@ function connect() {
     const msg = JSON.parse(e.data);
     if (msg.type === "live") {
       if (msg.captured_at_ms) window.spgLatency.live.push(Date.now() - msg.captured_at_ms);
-      state.live = msg; drawLive(msg);
+      state.live = msg;
+      // Drawn at the next animation frame, then acknowledged: the console sends the next image
+      // only after this ack, so images never pile up in the connection ahead of a permit change.
+      requestAnimationFrame(() => {
+        try { drawLive(msg); } finally { if (ws.readyState === WebSocket.OPEN) ws.send("live-ack"); }
+      });
     } else if (msg.type === "status") onStatus(msg);
   };
   ws.onclose = () => { state.ws = null; if (state.user) setTimeout(connect, 1000); };
@@ -221,12 +225,21 @@ function onStatus(s) {
       f.received_at_ms - f.sent_at_ms, s.pushed_at_ms - f.received_at_ms, now - s.pushed_at_ms]);
   }
   const el = $("permit");
-  if (el.textContent !== s.permit) {
+  if (el.textContent !== s.permit) {  // at once; the rest of the screen at the next animation frame
     el.textContent = s.permit; el.className = "permit " + s.permit;
     if (s.frame && s.frame.captured_at_ms) window.spgLatency.permit.push(Date.now() - s.frame.captured_at_ms);
   }
   state.status = s;
-  drawMonitoring(s);
+  const f = s.frame;
+  if (f) {  // every frame in the trace, even when several arrive between two animation frames
+    const now = f.captured_at_ms;
+    if (!state.trace.length || state.trace[state.trace.length - 1][0] !== now) state.trace.push([now, f.max_mm, f.tumour_mm, f.entry_mm]);
+    while (state.trace.length && now - state.trace[0][0] > 60000) state.trace.shift();
+  }
+  if (!state.drawPending) {
+    state.drawPending = true;
+    requestAnimationFrame(() => { state.drawPending = false; drawMonitoring(state.status); });
+  }
   if (s.chair_move_pending !== state.pending || s.positioning_running !== state.positioningRunning) {
     state.pending = s.chair_move_pending; state.positioningRunning = s.positioning_running;
     if (state.screen === "positioning") refreshPositioning();
@@ -408,10 +421,7 @@ function drawMonitoring(s) {
     for (const x of f.targets) t += row(x.id, x.d_mm);
     t += row("tumour", f.tumour_mm) + row("entry point", f.entry_mm);
     $("displacements").innerHTML = t;
-    const now = f.captured_at_ms;
-    if (!state.trace.length || state.trace[state.trace.length - 1][0] !== now) state.trace.push([now, f.max_mm, f.tumour_mm, f.entry_mm]);
-    while (state.trace.length && now - state.trace[0][0] > 60000) state.trace.shift();
-    if (state.screen === "monitoring") drawTrace(tol, now);
+    if (state.screen === "monitoring") drawTrace(tol, f.captured_at_ms);
   }
   $("events").innerHTML = s.events.map((e) => `<li>${new Date(e.at_ms).toLocaleTimeString()} ${esc(e.text)}</li>`).join("");
 }

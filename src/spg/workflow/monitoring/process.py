@@ -33,12 +33,13 @@ database URL), as ``spg monitor`` does.  :func:`warm_up` starts the server ahead
 
 **Safety.**  The child sends nothing from the loop's thread: the loop's ``publish`` hook stores
 the frame and wakes the child's reporter thread, which does the sending at once, so a parent
-that stops reading can stall only that thread (and the images' thread).  The parent closing the pipe (its process died, or
-:meth:`MonitoringProcess.close`) makes the child drop the permit at once and end the run
-(``operator stop``).  The child dying ends its relay heartbeat, so the interlock's watchdog opens
-the permit; the parent sees the pipe close without an ``end`` and reports ``died`` with the
-exit code.  ``stop`` sets the loop's stop flag (it ends before its next grab) and, should the
-loop not have ended ``stop_grace_s`` later, drops the permit from the child's command thread.
+that stops reading can stall only that thread (and the images' thread).  The parent closing
+the pipe (its process died, or :meth:`MonitoringProcess.close`) makes the child drop the permit
+at once and end the run (``operator stop``).  The child dying ends its relay heartbeat, so
+the interlock's watchdog opens the permit; the parent sees the pipe close without an ``end``
+and reports ``died`` with the exit code.  ``stop`` sets the loop's stop flag (it ends before
+its next grab) and, should the loop not have ended ``stop_grace_s`` later, drops the permit from
+the child's command thread.
 """
 
 from __future__ import annotations
