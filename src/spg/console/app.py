@@ -17,6 +17,7 @@ import contextlib
 import json
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
@@ -339,6 +340,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         if not server.rig.owner.acquire(timeout=30.0):
             raise StageRefused("the cameras are busy with another stage")
         try:
+            server.handover.require()  # the devices back from the last monitoring process
             server.ctx.operator = v.name
             st.start_positioning(body.entry, server.rig.owner.release)
         except BaseException as exc:
@@ -462,6 +464,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                         "chair_move_pending": key[7],
                         "positioning_running": key[8],
                         "qa_notice": key[9],
+                        "pushed_at_ms": time.time() * 1e3,  # the hop before the browser
                     }
                 )
                 cache["key"] = key
@@ -483,29 +486,48 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         server.treatment.connected()
         closed = asyncio.Event()
 
+        # A permit change or a decided frame wakes this sender at once (the monitoring
+        # process's pipe reader sets the event); the rest (live images, the event log) is
+        # looked at every 10 ms.  The state goes first, and a live image is sent only when the
+        # page has drawn the one before ("live-ack"): a page that draws slowly gets fewer
+        # images, never a queue of them in the connection ahead of a permit change.
+        loop = asyncio.get_running_loop()
+        changed = asyncio.Event()
+        acked = asyncio.Event()
+        acked.set()
+
         async def receive() -> None:
             with contextlib.suppress(WebSocketDisconnect, RuntimeError):
                 while True:
-                    await websocket.receive_text()
+                    if await websocket.receive_text() == "live-ack":
+                        acked.set()
+                        changed.set()
             closed.set()
+            changed.set()
 
         reader = asyncio.create_task(receive())
+        stop_waking = server.treatment.on_change(lambda: loop.call_soon_threadsafe(changed.set))
         try:
             live_version = 0
             last_status = ""
             while not closed.is_set():
-                version, message = server.live.slot.get()
-                if version != live_version and message is not None:
-                    live_version = version
-                    await websocket.send_text(message)
                 status = status_text()
                 if status != last_status:
                     last_status = status
                     await websocket.send_text(status)
-                await asyncio.sleep(0.01)
+                version, message = server.live.slot.get()
+                if version != live_version and message is not None and acked.is_set():
+                    live_version = version
+                    acked.clear()
+                    await websocket.send_text(message)
+                    continue  # the state may have changed while the image went out
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(changed.wait(), 0.01)
+                changed.clear()
         except (WebSocketDisconnect, RuntimeError):
             pass  # the browser went away; ``finally`` applies the disconnect policy
         finally:
+            stop_waking()
             reader.cancel()
             server.treatment.disconnected()
 

@@ -4,11 +4,12 @@
 The weight of a pixel is its grey value above the threshold, ``max(g − t, 0)``, and a window's
 centroid is ``Σw·x/Σw`` (§4.3.1).  All windows of all cameras are laid out once as ``(R, h, w)``
 blocks of the largest window's size.  Each frame then costs, per camera, one gather of whole
-blocks through a strided view of the image clipped at each pixel's threshold (a per-pixel
-threshold of 255 outside a ray's own window makes those pixels weigh nothing), then for all
-cameras together one matrix product for the integer moments, and one gather of the windows'
-border pixels with its sum (see :class:`WindowCentring`).  The centroid comes out directly as the
-*residual* observed − predicted in image mm, which is what the intersection needs.
+blocks through a strided view of the image clipped at each pixel's threshold in ``uint8`` (a
+per-pixel threshold of 255 outside a ray's own window makes those pixels weigh nothing), then
+for all cameras together one cast and one matrix product for the integer moments and the
+windows' border weights (see :class:`WindowCentring`).
+The centroid comes out directly as the *residual* observed − predicted in image mm, which is
+what the intersection needs.
 """
 
 from __future__ import annotations
@@ -27,6 +28,11 @@ from spg.imaging.threshold import Polarity
 
 __all__ = ["CentringStatus", "WindowCentring", "ray_status"]
 
+_UINT8 = np.dtype(np.uint8)
+_largest = np.maximum.reduce
+_MAX_RING_COLUMNS = 16  # distinct window rings put into the moments' product (see __init__)
+_smallest = np.minimum.reduce
+
 
 class CentringStatus(enum.IntEnum):
     """What the centring of one ray found."""
@@ -42,9 +48,9 @@ class WindowCentring:
     """All trusted windows of a :class:`WindowLayout`, centred frame after frame (§8.5).
 
     Each frame (:meth:`compute`): per camera one strided gather of the window blocks clipped at
-    the threshold, ``max(g, t)`` (§4.3.1; the window mask is in the per-pixel ``t``), then one
-    matrix product over every block, and one gather of every window's border pixels with its
-    product, that give, per ray, the integer sums::
+    the threshold, ``max(g, t)`` (§4.3.1; the window mask is in the per-pixel ``t``), kept in
+    ``uint8``; then for every block at once one cast and one matrix product (its further
+    columns: each distinct window ring), that give, per ray, the integer sums::
 
         S0 = Σw,   S1 = Σw·j,   S2 = Σw·i,   m3 = Σw on the border
 
@@ -56,8 +62,9 @@ class WindowCentring:
     additions, and is the same as the thesis' double-precision sums.  From them
     :attr:`uv` is the centroid as observed − predicted image mm, ``(R, 2)``, with NaN in the
     rows of a ray that is absent (``S0 = 0``) or reaches its border (``m3 > 0``), so that the
-    displacement computed from it is NaN, i.e. a hold.  Every result goes into a buffer
-    allocated with the layout (only the gather's block copy is made per camera and frame).
+    displacement computed from it is NaN, i.e. a hold (a frame whose every ray is trusted, the
+    common case, skips the masked division).  Every result goes into a buffer allocated with
+    the layout (only the gather's block copy is made per camera and frame).
 
     Parameters
     ----------
@@ -114,9 +121,8 @@ class WindowCentring:
         # padded block of a small window near the edge may not): the window then sits off the
         # block's centre by `shift`.
         origin = np.empty((R, 2), dtype=np.int64)  # (column, row) of the block's first pixel
-        self._views: list[tuple[tuple[int, int, int], tuple[int, int, int]]] = [
-            ((0, hb, wb), (1, 1, 1))
-        ] * C
+        self._views: list[tuple[tuple[int, int], tuple[int, int]]] = [((0, hb), (1, 1))] * C
+        self._row_item = np.dtype(f"V{wb}")  # one block row of wb grey values
         starts = np.empty(R, dtype=np.intp)
         inside = np.zeros((R, hb, wb), dtype=np.uint8)
         n_border = 2 * (wb + hb)
@@ -147,8 +153,9 @@ class WindowCentring:
             if s == e:
                 continue
             h, w = self._shapes[c]
-            # Every (hb, wb) block of the image, by its first pixel's flat index.
-            self._views[c] = ((h * w - ((hb - 1) * w + wb) + 1, hb, wb), (1, w, 1))
+            # Every (hb, wb) block of the image, by its first pixel's flat index, as hb rows of
+            # one wb-byte item each (a gather then copies whole rows, not single pixels).
+            self._views[c] = ((h * w - ((hb - 1) * w + wb) + 1, hb), (1, w))
         self._starts = starts
         # Offsets from the block's centre: exact integer moments, then image mm per ray.
         jc = (jj - wb // 2).astype(np.float64)
@@ -157,8 +164,8 @@ class WindowCentring:
         self._dtype: type[np.floating[Any]] = np.float32 if bound < 2.0**24 else np.float64
         dt = self._dtype
         # The moments' operator on a block's clipped grey values: S0 = Σw, S1 = Σw·j,
-        # S2 = Σw·i (the fourth column, the border's, is a product of its own); for dark targets
-        # the weight is t − min(g, t), hence the sign.
+        # S2 = Σw·i, then the border's ring columns (below); for dark targets the weight is
+        # t − min(g, t), hence the sign.
         P = hb * wb
         sign = 1.0 if self._bright else -1.0
         M = np.zeros((P, 4))
@@ -166,9 +173,31 @@ class WindowCentring:
         M[:, 1] = np.tile(jc, hb)
         M[:, 2] = np.repeat(ic, wb)
         M *= sign
+        # The border weight m3 = Σw over each window's ring (signed like M for dark targets).
+        # Windows of one size at one place in their block share a ring: each distinct ring is
+        # a further column of the moments' operator, so that the one product gives the border
+        # weights too, and a gather picks each ray's own ring column (none when all rays share
+        # one).  Beyond _MAX_RING_COLUMNS distinct rings, a row-wise dot product with each
+        # ray's ring mask.
+        ring = np.zeros((R, P))
+        ring.reshape(-1)[border[border < R * P]] = sign
+        rings, ring_of = np.unique(ring, axis=0, return_inverse=True)
+        G = len(rings)
+        self._ring_mask: NDArray[Any] | None = None
+        self._pick: NDArray[np.intp] | None = None
+        if G > _MAX_RING_COLUMNS:
+            self._ring_mask = ring.astype(dt)
+            G = 1  # the operator's ring column stays zero; the dot product fills it
+        else:
+            M[:, 3] = rings[0]
+            # Zero columns up to a multiple of 4: BLAS kernels are several times slower on odd
+            # widths (7 columns took 2.4 times as long as 8 for 436 blocks of 25 × 25).
+            width = 4 * ((3 + G + 3) // 4)
+            M = np.hstack([M, rings[1:].T, np.zeros((P, width - 3 - G))])
+            if G > 1:
+                columns = np.where(np.arange(4) < 3, np.arange(4), 3 + ring_of.reshape(-1, 1))
+                self._pick = (np.arange(R).reshape(-1, 1) * width + columns).astype(np.intp)
         self._M = M.astype(dt)
-        self._border = border  # flat block cells; padding: the zero after the last block
-        self._ring_sum = np.full(n_border, sign, dtype=dt)
         # The block's centre relative to the predicted position, pixels (column, row).
         base = origin + np.array([wb // 2, hb // 2]) - predicted
         scale = np.array([layout.pixel_scales[r.camera] for r in rays], dtype=np.float64)
@@ -186,13 +215,27 @@ class WindowCentring:
         const[:, :3] = t_flat[:-1].reshape(R, P) @ M[:, :3]
         const[:, 3] = sign * t_flat[border].sum(axis=1)
         self._const = const.astype(dt)
-        # Preallocated buffers: nothing is allocated per frame.
-        self._X_flat = np.zeros(R * P + 1, dtype=dt)  # the last element: always 0 (padding)
-        self._X = self._X_flat[:-1].reshape(R, P)
+        # Preallocated buffers: nothing is allocated per frame but each camera's gathered
+        # blocks.  The clipped grey values stay uint8 per camera (no cast inside the gather)
+        # and are cast to the moments' type once, for every camera together.
+        self._clipped = np.empty((R, hb, wb), dtype=np.uint8)
+        self._X = np.zeros((R, P), dtype=dt)
         self._blocks = self._X.reshape(R, hb, wb)
-        self._ring = np.empty((R, n_border), dtype=dt)
+        self._per_camera = tuple(
+            (
+                c,
+                self._views[c][0],
+                self._views[c][1],
+                self._starts[s:e],
+                self._t[s:e].reshape(e - s, P),
+                self._clipped[s:e].reshape(e - s, P),
+            )
+            for c, (s, e) in enumerate(self._slices)
+            if s != e
+        )
         self._raw = np.empty((R, 4), dtype=dt)
         self._raw_m3 = self._raw[:, 3]
+        self._product = self._raw if self._pick is None else np.empty((R, M.shape[1]), dt)
         self._window_shape = (hb, wb)
         self.sums = np.empty((R, 4))
         self._s0_view = self.sums[:, 0]  # views made once, not per frame
@@ -223,40 +266,43 @@ class WindowCentring:
         ShapeError
             An image of the wrong shape or type, or not C-contiguous.
         """
-        blocks_out = self._blocks
-        clip = np.maximum if self._bright else np.minimum
-        for c, (s, e) in enumerate(self._slices):
+        shapes = self._shapes
+        for c in range(len(shapes)):  # every camera's image, also one without a ray
             image = images[c]
-            if (
-                image.shape != self._shapes[c]
-                or image.dtype != np.uint8
-                or not image.flags.c_contiguous
-            ):
+            if image.shape != shapes[c] or image.dtype != _UINT8 or not image.flags.c_contiguous:
                 raise ShapeError(
                     f"camera {c} delivered a {image.shape} {image.dtype} image; "
-                    f"{self._shapes[c]} uint8 expected (C-contiguous)"
+                    f"{shapes[c]} uint8 expected (C-contiguous)"
                 )
-            if s != e:
-                shape, strides = self._views[c]
-                # Every block of this frame's pixels as one strided view (no copy), one gather
-                # of whole blocks, clipped at each pixel's threshold (§4.3.1): max(g, t) for
-                # bright targets.  Outside its window a pixel's threshold is 255 (bright) or 0
-                # (dark), so that it is clipped to a constant and weighs nothing.
-                blocks = np.ndarray(shape, np.uint8, image, 0, strides)
-                clip(blocks[self._starts[s:e]], self._t[s:e], out=blocks_out[s:e])
-        self._X_flat.take(self._border, out=self._ring)  # the border's pixels
-        np.matmul(self._X, self._M, out=self._raw)
-        np.matmul(self._ring, self._ring_sum, out=self._raw_m3)
+        clip = np.maximum if self._bright else np.minimum
+        row = self._row_item
+        for c, shape, strides, starts, t, out in self._per_camera:
+            # Every block of this frame's pixels as one strided view (no copy), one gather of
+            # whole blocks (their rows as items), clipped at each pixel's threshold (§4.3.1):
+            # max(g, t) for bright targets.  Outside its window a pixel's threshold is 255
+            # (bright) or 0 (dark), so that it is clipped to a constant and weighs nothing.
+            blocks = np.ndarray(shape, row, images[c], 0, strides)[starts]
+            clip(blocks.view(_UINT8), t, out=out)
+        X = self._X
+        np.copyto(self._blocks, self._clipped)  # exact: integers 0-255
+        np.matmul(X, self._M, out=self._product)  # the moments and the border weights
+        if self._pick is not None:  # each ray's own ring column
+            self._product.take(self._pick, out=self._raw)
+        elif self._ring_mask is not None:  # many distinct rings: one dot product per ray
+            np.einsum("rp,rp->r", X, self._ring_mask, out=self._raw_m3)
         # Σ(max(g, t) − t)·m = Σmax(g, t)·m − Σt·m: the threshold's part is a constant.
         sums = self.sums
         np.subtract(self._raw, self._const, out=sums)
-        # Trusted: S0 > 0 and no border weight (S0 ≤ 255·h·w ≪ 1e30, m3 ≥ 1 when not zero).
-        np.multiply(self._m3_view, 1e30, out=self._tmp)
-        np.greater(self._s0_view, self._tmp, out=self._ok)
-        inv = self._inv
-        inv.fill(math.nan)
-        np.divide(1.0, self._s0_column, out=inv, where=self._ok_column)
         uv = self._uv
+        inv = self._inv
+        if _largest(self._m3_view) == 0.0 and _smallest(self._s0_view) > 0.0:
+            np.divide(1.0, self._s0_column, out=inv)  # every ray trusted (the common frame)
+        else:
+            # Trusted: S0 > 0 and no border weight (S0 ≤ 255·h·w ≪ 1e30, m3 ≥ 1 when not 0).
+            np.multiply(self._m3_view, 1e30, out=self._tmp)
+            np.greater(self._s0_view, self._tmp, out=self._ok)
+            inv.fill(math.nan)
+            np.divide(1.0, self._s0_column, out=inv, where=self._ok_column)
         np.multiply(self._s12_view, inv, out=uv)  # the centroid from the block's centre, pixels
         uv += self._base
         uv *= self._scale
