@@ -58,3 +58,15 @@ def test_a_real_time_clock_waits_out_each_step() -> None:
     t0 = clock.hold()
     t1 = clock.step(0.02)
     assert t1 - t0 >= 0.02
+
+
+def test_the_qa_loop_runs_as_the_rooms_monitoring_table_asks(tmp_path: Path) -> None:
+    # The beam-hold latency and the fault checks run the monitoring loop as a treatment does:
+    # with the room's scheduling, not an unscheduled loop that CPU load stretches (the demo's
+    # false hold at frame 1, docs/MONITORING.md "Real time").
+    (tmp_path / "room.toml").write_text(
+        '[monitoring]\nscheduling = "rr"\npriority = 7\n', encoding="utf-8"
+    )
+    env = configured_qa_environment(load_config(tmp_path / "room.toml"), None)
+    request = env.realtime.scheduling
+    assert request is not None and (request.policy, request.priority) == ("rr", 7)

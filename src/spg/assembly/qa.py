@@ -18,6 +18,7 @@ from spg.assembly.devices import open_interlock, open_relay
 from spg.config import ModbusInterlockConfig, RoomConfig, SerialInterlockConfig
 from spg.formats.plan import read_plan
 from spg.room.chair import ChairGeometry
+from spg.workflow.monitoring.realtime import RealtimeSettings
 from spg.workflow.qa.environment import (
     ChairKinematics,
     PlacedPhantom,
@@ -92,4 +93,5 @@ def configured_qa_environment(config: RoomConfig, frame_interval_s: float | None
         monitoring_tolerance_mm=config.tolerances.monitoring_mm,
         simulated=False,
         room_name=config.name,
+        realtime=RealtimeSettings.from_config(config.monitoring),
     )

@@ -57,6 +57,7 @@ from spg.sim.chair import ChairModel
 from spg.sim.patient_motion import PatientMotionModel
 from spg.sim.relay import ModbusRelaySimulator, RelayModule
 from spg.workflow.context import SceneKind
+from spg.workflow.monitoring.realtime import RealtimeSettings
 from spg.workflow.qa.environment import (
     ChairKinematics,
     CheckedInterlock,
@@ -442,4 +443,5 @@ def qa_environment(sim: QARoom) -> QAEnvironment:
         monitoring_tolerance_mm=sim.config.tolerances.monitoring_mm,
         simulated=True,
         room_name=sim.config.name,
+        realtime=RealtimeSettings.from_config(sim.config.monitoring),
     )

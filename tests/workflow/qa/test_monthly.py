@@ -39,6 +39,14 @@ def test_monthly_passes_in_the_healthy_room(qa_bench):
     assert results["camera-stability"].value < 0.3  # type: ignore[attr-defined]
 
 
+def test_the_simulated_room_runs_the_qa_loop_with_its_scheduling(qa_bench):
+    bench = qa_bench()
+    request = bench.env.realtime.scheduling
+    monitoring = bench.config.monitoring
+    assert request is not None and request.policy == monitoring.scheduling
+    assert request.priority == monitoring.priority
+
+
 def test_an_overshooting_chair_fails_dynamic_localisation(qa_bench):
     run = qa_bench(["chair-overshoot"]).run(Frequency.MONTHLY, "dynamic-localisation")
     (result,) = run.results

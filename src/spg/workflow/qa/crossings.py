@@ -266,6 +266,7 @@ def _one(
                 tolerance_mm=qa.env.monitoring_tolerance_mm,
                 frame_interval_s=dt,
                 max_frames=int((LATENCY_PRE_ROLL_S + 2.0 * duration + 2.0) / dt),
+                realtime=qa.env.realtime,
             ),
             camera_names=list(ctx.calibrated_cameras()),
         )

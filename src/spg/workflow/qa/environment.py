@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol, TypeVar
 
 import numpy as np
@@ -27,6 +27,7 @@ from spg.geometry.frames import RigidTransform
 from spg.geometry.validate import FloatArray
 from spg.room.chair import ChairGeometry
 from spg.room.plan import Plan
+from spg.workflow.monitoring.realtime import RealtimeSettings
 
 __all__ = [
     "ChairKinematics",
@@ -416,6 +417,10 @@ class QAEnvironment:
     simulated : bool
         The room is simulated (QA refusal of patient stages applies to configured rooms).
     room_name : str
+    realtime : RealtimeSettings
+        How the room runs its monitoring loop (``[monitoring]`` of ``room.toml``: thread,
+        scheduling, affinity). The QA tests that monitor run the loop as a treatment does, so
+        the latency they measure is the treatment's, not that of an unscheduled loop.
     """
 
     interlock: Callable[[], CheckedInterlock] | None = None
@@ -431,6 +436,7 @@ class QAEnvironment:
     monitoring_tolerance_mm: float = 2.0
     simulated: bool = False
     room_name: str = "room"
+    realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     def phantom_for(self, test: str) -> PhantomTruth:
         """The phantom, or :class:`QAUnavailable` naming the test."""

@@ -321,6 +321,7 @@ def _one_crossing(
                     frame_interval_s=dt,
                     max_frame_age_s=_MAX_FRAME_AGE_S,
                     max_frames=int((LATENCY_PRE_ROLL_S + 4.0 * tolerance_mm / speed + 1.0) / dt),
+                    realtime=qa.env.realtime,
                 ),
                 camera_names=list(cameras),
                 frame_clock=drive.clock,

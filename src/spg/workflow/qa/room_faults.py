@@ -121,7 +121,10 @@ def room_interlock_faults(qa: QAContext) -> QAResult:
 
     def settings(frames: int) -> MonitoringSettings:
         return MonitoringSettings(
-            tolerance_mm=qa.env.monitoring_tolerance_mm, frame_interval_s=dt, max_frames=frames
+            tolerance_mm=qa.env.monitoring_tolerance_mm,
+            frame_interval_s=dt,
+            max_frames=frames,
+            realtime=qa.env.realtime,
         )
 
     try:
