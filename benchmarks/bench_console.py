@@ -131,14 +131,88 @@ def _position(client: httpx.Client) -> None:
         raise SystemExit(f"positioning failed: {p['result'] or p['error']}")
 
 
+#: Chrome's long tasks (main thread busy > 50 ms), recorded in the page: [start wall ms, ms].
+_LONGTASKS = """() => { window.spgLong = [];
+  new PerformanceObserver((l) => { for (const e of l.getEntries())
+    spgLong.push([performance.timeOrigin + e.startTime, e.duration]); })
+  .observe({ type: "longtask", buffered: true }); }"""
+
+_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_s(pid: int) -> float:
+    """Processor seconds (user + system) of a process, 0 when it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) * _TICK_S
+
+
+def _renderers() -> list[int]:
+    """The pids of Chromium's renderer processes."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if b"--type=renderer" in (d / "cmdline").read_bytes():
+                    pids.append(int(d.name))
+            except OSError:
+                continue
+    return pids
+
+
+def _machine_busy_s() -> float:
+    """Processor seconds the whole machine spent busy (every core; /proc/stat)."""
+    f = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return (sum(f) - f[3] - f[4]) * _TICK_S  # all but idle and iowait
+
+
+class _CpuShare:
+    """The share of the machine's processor (all cores = 1) that the monitoring process, the
+    browsers' renderers and the whole machine took during a run, sampled every 50 ms (the
+    monitoring process's counters are gone once it exits)."""
+
+    def __init__(self, server: ConsoleServer) -> None:
+        self._server = server
+        self._stop = threading.Event()
+        self.monitor_s = 0.0
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> _CpuShare:
+        self._began = time.monotonic()
+        self._renderer_pids = _renderers()
+        self._renderer0 = sum(_cpu_s(p) for p in self._renderer_pids)
+        self._busy0 = _machine_busy_s()
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.05):
+            mp = self._server.treatment.process
+            if mp is not None and mp.process.pid is not None:
+                self.monitor_s = max(self.monitor_s, _cpu_s(mp.process.pid))
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        wall = (time.monotonic() - self._began) * (os.cpu_count() or 1)
+        self.shares = {
+            "monitoring_process": self.monitor_s / wall,
+            "renderers": (sum(_cpu_s(p) for p in self._renderer_pids) - self._renderer0) / wall,
+            "machine": (_machine_busy_s() - self._busy0) / wall,
+        }
+
+
 def _monitor(client: httpx.Client, server: ConsoleServer, lost: list[str]) -> dict[str, Any]:
     """One monitoring run to the end of its dose.  A run that a loaded machine ends early (a
     hold: a late frame, a hung grab) is counted in ``lost``, the patient positioned again and the
     run repeated (at most three times)."""
     for _ in range(3):
-        client.post("/api/monitoring/start").raise_for_status()
-        time.sleep(0.2)
-        server.treatment.join()
+        with _CpuShare(server) as cpu:
+            client.post("/api/monitoring/start").raise_for_status()
+            time.sleep(0.2)
+            server.treatment.join()
         s = server.treatment.summary
         if s is not None and s.end.value == "dose_complete":
             break
@@ -154,6 +228,7 @@ def _monitor(client: httpx.Client, server: ConsoleServer, lost: list[str]) -> di
         "p99_ms": float(np.percentile(t, 99)),
         "fps": float(t.size / span) if span > 0 else 0.0,
         "processing_ms": t,
+        "cpu_share": cpu.shares,
     }
 
 
@@ -185,7 +260,7 @@ import sys
 from websockets.sync.client import connect
 with connect(sys.argv[1], additional_headers={"Cookie": sys.argv[2]}, max_size=None) as ws:
     for message in ws:  # acknowledged as the console's page does, after "drawing" it
-        if str(message).startswith('{"type": "live"'):
+        if isinstance(message, bytes):  # a live message is binary (spg.console.live.pack_live)
             ws.send("live-ack")
 """
 
@@ -209,6 +284,7 @@ def _attach(
         if i < k and not page.url.startswith(url):
             page.goto(url + "/#monitoring")
             page.get_by_text("bench (").wait_for()
+            page.evaluate(_LONGTASKS)
         elif i >= k and page.url.startswith(url):
             page.goto("about:blank")
     deadline = time.monotonic() + 30.0
@@ -237,8 +313,9 @@ def main() -> None:
     reader: list[subprocess.Popen[bytes]] = []
     lost: list[str] = []
     runs: list[dict[str, Any]] = []
-    latency: dict[str, list[float]] = {"permit": [], "live": []}
+    latency: dict[str, list[float]] = {"permit": [], "live": [], "permit 1": [], "permit 3": []}
     hops: list[list[float]] = []
+    longtasks: list[list[float]] = []  # [start wall ms, duration ms] of the first page
     with tempfile.TemporaryDirectory() as tmp:
         server, web, url = _serve(Path(tmp), args.beam_on, args.scheduling)
         results: dict[str, Any] = {
@@ -274,14 +351,16 @@ def main() -> None:
                         for page in pages[: max(k, 0)]:
                             page.evaluate(
                                 "() => { spgLatency.live = []; spgLatency.status = []; "
-                                "spgLatency.hops = []; }"
+                                "spgLatency.hops = []; spgLong = []; }"
                             )
                         run = _monitor(client, server, lost) | {"round": r, "browsers": k}
                         if k > 0:
                             lat = pages[0].evaluate("() => spgLatency")
                             latency["permit"] += lat["status"]
+                            latency[f"permit {k}"] += lat["status"]
                             latency["live"] += lat["live"]
                             hops += lat["hops"]
+                            longtasks += pages[0].evaluate("() => spgLong")
                         runs.append(run)
                 _attach(pages, url, 0, server, reader, cookie)
                 browser.close()
@@ -308,16 +387,36 @@ def main() -> None:
                 this = next(x for x in runs if x["round"] == r and x["browsers"] == k)
                 ratios.append(this["p99_ms"] / none["p99_ms"])
             summary[str(k)]["p99_ratio_vs_none"] = _spread(ratios)
+        summary[str(k)]["cpu_share"] = {
+            name: _spread([x["cpu_share"][name] for x in mine])
+            for name in ("monitoring_process", "renderers", "machine")
+        }
     results["conditions"] = summary
     results["permit_latency"] = _percentiles(latency["permit"])
+    results["permit_latency_1_browser"] = _percentiles(latency["permit 1"])
+    results["permit_latency_3_browsers"] = _percentiles(latency["permit 3"])
     results["live_latency"] = _percentiles(latency["live"])
-    h = np.asarray(hops, dtype=float).reshape(-1, len(HOPS))
+    lt = np.asarray(longtasks, dtype=float).reshape(-1, 2)
+    results["longtasks"] = {"count": len(lt)} | (
+        {"p50_ms": float(np.median(lt[:, 1])), "max_ms": float(lt[:, 1].max())} if len(lt) else {}
+    )
+    pushed = np.asarray(hops, dtype=float).reshape(-1, len(HOPS) + 1)
+    h = pushed[:, : len(HOPS)]
     results["permit_hops"] = {name: _percentiles(list(h[:, i])) for i, name in enumerate(HOPS)}
     if len(h):  # which hop the slowest states (the total's top 1 %) spent their time in
         slow = h[h.sum(axis=1) >= np.percentile(h.sum(axis=1), 99)]
         results["permit_hops_of_slowest_1pct_ms"] = dict(
             zip(HOPS, (float(v) for v in slow.mean(axis=0)), strict=True)
         )
+        # Of the slowest 1 % in push → browser (every state and long task is the first page's),
+        # how many waited while that page's main thread ran a long task.
+        tail = pushed[pushed[:, 4] >= np.percentile(pushed[:, 4], 99)]
+        at, handled = tail[:, 5], tail[:, 5] + tail[:, 4]
+        overlap = [
+            bool(np.any((lt[:, 0] < e) & (lt[:, 0] + lt[:, 1] > a))) if len(lt) else False
+            for a, e in zip(at, handled, strict=True)
+        ]
+        results["push_tail_during_longtask"] = {"states": len(tail), "in_longtask": sum(overlap)}
     results["runs"] = [{k: v for k, v in x.items() if k != "processing_ms"} for x in runs]
     results["lost_runs"] = lost
     results["wall_s"] = time.perf_counter() - began
@@ -344,7 +443,12 @@ def main() -> None:
         if "p99_ratio_vs_none" in c:
             line += f", p99 ÷ none (same round) {fmt(c['p99_ratio_vs_none'], 2)} (goal ≤ 1.10)"
         print(line)
-    for name in ("permit_latency", "live_latency"):
+    for name in (
+        "permit_latency",
+        "permit_latency_1_browser",
+        "permit_latency_3_browsers",
+        "live_latency",
+    ):
         q = results[name]
         if q["n"]:
             print(
@@ -361,6 +465,25 @@ def main() -> None:
         print(
             "  the slowest 1 % of states spent (mean ms): "
             + ", ".join(f"{k} {v:.1f}" for k, v in slowest.items())
+        )
+    lt, tail = results["longtasks"], results.get("push_tail_during_longtask")
+    print(
+        f"the first page's long tasks (main thread busy > 50 ms): {lt['count']}"
+        + (f", p50 {lt['p50_ms']:.0f} ms, max {lt['max_ms']:.0f} ms" if lt["count"] else "")
+        + (
+            f"; of the {tail['states']} slowest push → browser states, "
+            f"{tail['in_longtask']} waited on one"
+            if tail
+            else ""
+        )
+    )
+    print("processor share of the machine per run, median (min-max), all cores = 1:")
+    for key, c in summary.items():
+        name = "1 reader (no browser)" if key == "-1" else f"{key} browser(s)"
+        print(
+            f"{name:>23}: monitoring process {fmt(c['cpu_share']['monitoring_process'], 2)}, "
+            f"renderers {fmt(c['cpu_share']['renderers'], 2)}, "
+            f"machine {fmt(c['cpu_share']['machine'], 2)}"
         )
     print(
         f"load average (1, 5, 15 min) at the start {results['load_average_start']}, "

@@ -13,8 +13,11 @@ from typing import Any
 
 import httpx
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from playwright.sync_api import Page, expect
 
+from spg.console.live import pack_live, unpack_live
 from spg.workflow.qa_gate import qa_notice
 from tests.console.conftest import PASSWORD, Console, serve
 
@@ -61,6 +64,12 @@ def test_frozen_and_dropped_cameras_are_shown_in_red(fresh: Console, phyllis: Pa
     expect(cams).to_have_count(3, timeout=TIMEOUT_MS)
     healthy = page.locator("#live-cameras figure[data-camera=cam1]")
     expect(healthy).not_to_have_class("camera fault")
+    # The JPEGs of the binary live message are decoded and shown (grey and binary image).
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('#live-cameras figure[data-camera=cam1] img')]"
+        ".every((i) => i.complete && i.naturalWidth > 0 && i.src.startsWith('blob:'))",
+        timeout=TIMEOUT_MS,
+    )
     simulate(page, fresh, "Freeze camera", "cam2", 100_000)
     page.goto(fresh.url + "/#live")
     frozen = page.locator("#live-cameras figure[data-camera=cam2]")
@@ -195,3 +204,23 @@ def test_the_qa_screen_and_the_daily_qa_gate(fresh: Console, phyllis: Page) -> N
     ]
     r = httpx.get(fresh.url + "/api/qa/reports/1")
     assert r.status_code == 401  # the report needs a login
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.binary(max_size=64), st.binary(max_size=64)), max_size=3))
+def test_a_live_frame_round_trips_and_a_short_one_is_refused(jpegs: list[Any]) -> None:
+    cameras = [
+        {"name": f"cam{i}", "image_bytes": len(a), "binary_bytes": len(b)}
+        for i, (a, b) in enumerate(jpegs, 1)
+    ]
+    images = [x for pair in jpegs for x in pair]
+    message = {"type": "live", "cameras": cameras, "faults": {}}
+    data = pack_live(message, images)
+    assert unpack_live(data) == (message, images)
+    if images and any(images):
+        with pytest.raises(ValueError, match="short of camera"):
+            unpack_live(data[:-1])
+    with pytest.raises(ValueError, match="after its images"):
+        unpack_live(data + b"x")
+    with pytest.raises(ValueError, match="shorter than its header"):
+        unpack_live(data[:5])

@@ -519,7 +519,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                 if version != live_version and message is not None and acked.is_set():
                     live_version = version
                     acked.clear()
-                    await websocket.send_text(message)
+                    await websocket.send_bytes(message)  # binary: JSON header + JPEGs
                     continue  # the state may have changed while the image went out
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(changed.wait(), 0.01)

@@ -10,12 +10,20 @@ for a reader, so a stalled or closed browser delays nothing.
 it grabs by itself when no stage owns the rig (otherwise it shows the frames the stage or the
 monitoring loop grabbed), and encodes each camera's image downscaled to ``width`` pixels as JPEG,
 with the binary view at the camera's threshold and the suggested (Otsu) threshold (§4.2.3).
+
+A live message is one binary WebSocket frame (:func:`pack_live`): a 4-byte big-endian length,
+that many bytes of UTF-8 JSON (the cameras, their overlays, the faults; each camera's
+``image_bytes`` and ``binary_bytes``), then the JPEGs themselves, each camera's grey and binary
+image in the order of ``cameras``.  The page hands the JPEGs to the browser's image decoder as
+blobs, so it parses only the small JSON on its main thread (no base64 text of the images), and a
+permit state never waits behind a large parse (docs/CONSOLE.md, "The permit's way to the
+browser").
 """
 
 from __future__ import annotations
 
-import base64
 import json
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -31,7 +39,7 @@ from spg.errors import DeviceFault
 from spg.imaging.detect import DetectOptions, SizeGate, detect
 from spg.imaging.threshold import ThresholdMethod
 
-__all__ = ["LatestSlot", "LiveFrame", "LiveView", "encode_camera"]
+__all__ = ["LatestSlot", "LiveFrame", "LiveView", "encode_camera", "pack_live", "unpack_live"]
 
 
 class LatestSlot:
@@ -79,11 +87,52 @@ class LiveFrame:
         return cls(frame.camera, frame.frame_number, frame.image, (w, h))
 
 
-def _jpeg(image: np.ndarray, quality: int = 70) -> str:
+def _jpeg(image: np.ndarray, quality: int = 70) -> bytes:
     ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:  # pragma: no cover - cv2 encodes every uint8 image
         raise DeviceFault("the live view could not encode an image")
-    return base64.b64encode(data.tobytes()).decode("ascii")
+    return data.tobytes()
+
+
+def pack_live(message: dict[str, Any], images: list[bytes]) -> bytes:
+    """One live message as a binary WebSocket frame (see the module notes).
+
+    Parameters
+    ----------
+    message : dict
+        The JSON part; each of its ``cameras`` has ``image_bytes`` and ``binary_bytes``.
+    images : list of bytes
+        The JPEGs, each camera's grey then binary image, in the order of ``cameras``.
+    """
+    header = json.dumps(message).encode("utf-8")
+    return struct.pack(">I", len(header)) + header + b"".join(images)
+
+
+def unpack_live(data: bytes) -> tuple[dict[str, Any], list[bytes]]:
+    """The JSON part and the JPEGs of a frame made by :func:`pack_live` (what the page does).
+
+    Raises
+    ------
+    ValueError
+        For a frame whose lengths do not add up (naming which part is short).
+    """
+    if len(data) < 4:
+        raise ValueError(f"live frame of {len(data)} bytes has no header length")
+    (n,) = struct.unpack(">I", data[:4])
+    if len(data) < 4 + n:
+        raise ValueError(f"live frame of {len(data)} bytes is shorter than its header ({n} bytes)")
+    message = json.loads(data[4 : 4 + n].decode("utf-8"))
+    images, at = [], 4 + n
+    for camera in message.get("cameras", []):
+        for key in ("image_bytes", "binary_bytes"):
+            size = int(camera[key])
+            if at + size > len(data):
+                raise ValueError(f"live frame is short of camera {camera['name']}'s {key}")
+            images.append(data[at : at + size])
+            at += size
+    if at != len(data):
+        raise ValueError(f"live frame has {len(data) - at} bytes after its images")
+    return message, images
 
 
 @dataclass(frozen=True)
@@ -117,7 +166,7 @@ def encode_camera(
     Returns
     -------
     dict
-        ``image`` and ``binary`` (base64 JPEG), ``scale`` (downscaled/full), ``suggested``
+        ``image`` and ``binary`` (JPEG bytes), ``scale`` (downscaled/full), ``suggested``
         (Otsu's threshold, §4.2.3) and ``threshold`` (the one the binary view used).
     """
     grey = np.asarray(image, dtype=np.uint8)
@@ -160,7 +209,7 @@ def search_targets(
 
 class LiveView:
     """The thread that makes the live-view messages (see the module notes); its :attr:`slot`
-    holds the newest message as JSON text.
+    holds the newest message as a binary frame (:func:`pack_live`).
 
     Parameters
     ----------
@@ -261,7 +310,7 @@ class LiveView:
         latest = self._latest()
         if latest is None:
             if self.faults:
-                self.slot.put(json.dumps({"type": "live", "cameras": [], "faults": self.faults}))
+                self.slot.put(pack_live({"type": "live", "cameras": [], "faults": self.faults}, []))
             return
         frames, arrived = latest
         key = (arrived, tuple(f.frame_number for f in frames))
@@ -270,9 +319,11 @@ class LiveView:
         self._last = key
         search = self._searching() and time.monotonic() - self._searched_at > self.search_period_s
         cameras = []
+        images: list[bytes] = []
         for f in frames:
             view = self._views(f.camera)
             encoded = encode_camera(f.image, self.width, view.threshold, f.full_size)
+            images += [encoded.pop("image"), encoded.pop("binary")]
             if search:
                 self._found[f.camera] = search_targets(f.image, view.threshold, self.size_px)
             found = view.found or [[x, y, None, "found"] for x, y in self._found.get(f.camera, [])]
@@ -281,6 +332,8 @@ class LiveView:
                     "name": f.camera,
                     "frame": f.frame_number,
                     **encoded,
+                    "image_bytes": len(images[-2]),
+                    "binary_bytes": len(images[-1]),
                     "found": found,
                     "expected": view.expected,
                     "windows": view.windows,
@@ -296,4 +349,4 @@ class LiveView:
             "cameras": cameras,
             "faults": self.faults,
         }
-        self.slot.put(json.dumps(message))  # encoded once for every browser
+        self.slot.put(pack_live(message, images))  # encoded once for every browser

@@ -7,7 +7,8 @@ const state = { user: null, csrf: null, simulated: false, live: null, ws: null, 
   pending: false, positioningRunning: false };
 // Latencies measured here (ms, capture → shown), read by the benchmark.
 // ``hops``: per monitoring state, [capture → loop decision, → reporter sent, → console
-// received, → pushed, → handled here]: where the permit's time to the browser goes.
+// received, → pushed, → handled here, and the push's wall-clock time]: where the permit's time to
+// the browser goes.
 window.spgLatency = { live: [], permit: [], status: [], hops: [] };
 
 function esc(v) {
@@ -48,6 +49,7 @@ function show(screen) {
     if (a.getAttribute("href") === "#" + screen) a.setAttribute("aria-current", "page"); else a.removeAttribute("aria-current");
   }
   state.screen = screen;
+  if (screen === "live" && state.live) drawLive(state.live);
   if (screen === "calibration") refreshCalibration();
   if (screen === "system") refreshSystem();
   if (screen === "positioning") refreshPositioning();
@@ -114,17 +116,32 @@ function panel(container, name, withBinary) {
     fig = document.createElement("figure");
     fig.className = "camera"; fig.dataset.camera = name;
     fig.innerHTML = `<figcaption><span>${esc(name)}</span><span class="fault-text"></span></figcaption>
-      <div class="${withBinary ? "pair" : ""}"><div class="view"><img alt="${esc(name)} grey image"><svg></svg></div>
-      ${withBinary ? `<div class="view"><img class="binary" alt="${esc(name)} binary image"></div>` : ""}</div>`;
+      <div class="${withBinary ? "pair" : ""}"><div class="view"><img decoding="async" alt="${esc(name)} grey image"><svg></svg></div>
+      ${withBinary ? `<div class="view"><img class="binary" decoding="async" alt="${esc(name)} binary image"></div>` : ""}</div>`;
     container.appendChild(fig);
   }
   return fig;
 }
+// Each <img> shows a JPEG blob of the live message by its own object URL (the browser decodes it
+// off this thread); the URL it showed before is revoked.
+function showBlob(img, blob) {
+  if (!blob || img.spgBlob === blob) return;
+  const url = URL.createObjectURL(blob);
+  if (img.spgUrl) URL.revokeObjectURL(img.spgUrl);
+  img.spgBlob = blob; img.spgUrl = url; img.src = url;
+}
+// The overlays are rewritten only when they changed (no DOM work for an unchanged overlay).
+function setSvg(fig, svg) {
+  const el = fig.querySelector("svg");
+  if (el.spgHtml !== svg) { el.spgHtml = svg; el.innerHTML = svg; }
+}
 function drawImage(fig, cam) {
-  fig.querySelector("img").src = "data:image/jpeg;base64," + cam.image;
+  showBlob(fig.querySelector("img"), cam.image);
   const b = fig.querySelector("img.binary");
-  if (b) b.src = "data:image/jpeg;base64," + cam.binary;
-  fig.querySelector("svg").setAttribute("viewBox", `0 0 ${cam.width} ${cam.height}`);
+  if (b) showBlob(b, cam.binary);
+  const box = `0 0 ${cam.width} ${cam.height}`;
+  const svg = fig.querySelector("svg");
+  if (svg.getAttribute("viewBox") !== box) svg.setAttribute("viewBox", box);
   fig.classList.toggle("fault", !!cam.fault);
   fig.querySelector(".fault-text").textContent = cam.fault ? "FAULT: " + cam.fault : "";
 }
@@ -143,6 +160,10 @@ function bindClicks(fig, handler) {
 }
 
 function drawLive(msg) {
+  for (const s of [$("sim-camera")]) for (const cam of msg.cameras) if (![...s.options].some((o) => o.value === cam.name)) s.add(new Option(cam.name, cam.name));
+  if (state.screen === "calibration") drawCalibrationImages(msg);
+  if (state.screen === "positioning") drawNamingImages(msg);
+  if (state.screen !== "live") return;  // drawn when the live screen is shown (no hidden work)
   const box = $("live-cameras");
   const sel = $("threshold-camera");
   for (const cam of msg.cameras) {
@@ -152,7 +173,7 @@ function drawLive(msg) {
     for (const [x, y, n] of cam.expected) svg += circle(x, y, 18, "expected") + text(x, y, n);
     for (const [x, y, w, h] of cam.windows) svg += `<rect class="window" x="${x}" y="${y}" width="${w}" height="${h}"></rect>`;
     for (const [x, y, n, kind] of cam.found) svg += circle(x, y, 14, kind === "found" ? "found" : kind) + text(x, y, n);
-    fig.querySelector("svg").innerHTML = svg;
+    setSvg(fig, svg);
     if (![...sel.options].some((o) => o.value === cam.name)) sel.add(new Option(cam.name, cam.name));
     if (sel.value === cam.name) {
       drawCameraControls(cam);
@@ -160,9 +181,6 @@ function drawLive(msg) {
       if (document.activeElement !== $("threshold")) { $("threshold").value = cam.threshold; $("threshold-value").textContent = cam.threshold; }
     }
   }
-  for (const s of [$("sim-camera")]) for (const cam of msg.cameras) if (![...s.options].some((o) => o.value === cam.name)) s.add(new Option(cam.name, cam.name));
-  if (state.screen === "calibration") drawCalibrationImages(msg);
-  if (state.screen === "positioning") drawNamingImages(msg);
 }
 // Gain and offset, only for a camera that supports them (the live message lists its controls).
 function drawCameraControls(cam) {
@@ -191,12 +209,23 @@ $("threshold").addEventListener("change", () => act(() => api("POST", "/api/thre
 $("threshold-suggest").addEventListener("click", () => act(() => api("POST", "/api/threshold", { camera: $("threshold-camera").value, threshold: null })));
 
 // ------------------------------------------------------------------ live connection
+// A live message is binary (docs/CONSOLE.md): a 4-byte big-endian length, that much JSON, then
+// each camera's grey and binary JPEG; the JPEGs become blobs, never text on this thread.
+function unpackLive(buf) {
+  const n = new DataView(buf).getUint32(0);
+  const msg = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
+  let at = 4 + n;
+  const blob = (size) => { const b = new Blob([new Uint8Array(buf, at, size)], { type: "image/jpeg" }); at += size; return b; };
+  for (const cam of msg.cameras) { cam.image = blob(cam.image_bytes); cam.binary = blob(cam.binary_bytes); }
+  return msg;
+}
 function connect() {
   if (state.ws) return;
   const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
+  ws.binaryType = "arraybuffer";
   state.ws = ws;
   ws.onmessage = (e) => {
-    const msg = JSON.parse(e.data);
+    const msg = typeof e.data === "string" ? JSON.parse(e.data) : unpackLive(e.data);
     if (msg.type === "live") {
       if (msg.captured_at_ms) window.spgLatency.live.push(Date.now() - msg.captured_at_ms);
       state.live = msg;
@@ -222,7 +251,7 @@ function onStatus(s) {
     if (window.spgLatency.hops.length > 50000) { window.spgLatency.hops = []; window.spgLatency.status = []; }
     window.spgLatency.status.push(now - f.captured_at_ms);
     window.spgLatency.hops.push([f.decided_at_ms - f.captured_at_ms, f.sent_at_ms - f.decided_at_ms,
-      f.received_at_ms - f.sent_at_ms, s.pushed_at_ms - f.received_at_ms, now - s.pushed_at_ms]);
+      f.received_at_ms - f.sent_at_ms, s.pushed_at_ms - f.received_at_ms, now - s.pushed_at_ms, s.pushed_at_ms]);
   }
   const el = $("permit");
   if (el.textContent !== s.permit) {  // at once; the rest of the screen at the next animation frame
@@ -236,9 +265,12 @@ function onStatus(s) {
     if (!state.trace.length || state.trace[state.trace.length - 1][0] !== now) state.trace.push([now, f.max_mm, f.tumour_mm, f.entry_mm]);
     while (state.trace.length && now - state.trace[0][0] > 60000) state.trace.shift();
   }
-  if (!state.drawPending) {
+  if (!state.drawPending) {  // the table and the trace at most every 100 ms (the permit: above)
     state.drawPending = true;
-    requestAnimationFrame(() => { state.drawPending = false; drawMonitoring(state.status); });
+    const wait = Math.max(0, 100 - (performance.now() - (state.drawnAt || 0)));
+    setTimeout(() => requestAnimationFrame(() => {
+      state.drawPending = false; state.drawnAt = performance.now(); drawMonitoring(state.status);
+    }), wait);
   }
   if (s.chair_move_pending !== state.pending || s.positioning_running !== state.positioningRunning) {
     state.pending = s.chair_move_pending; state.positioningRunning = s.positioning_running;
@@ -294,7 +326,7 @@ function drawCalibrationImages(msg) {
         svg += `<line class="residual" x1="${v.xy[0]}" y1="${v.xy[1]}" x2="${v.xy[0] + f * v.v_px[0]}" y2="${v.xy[1] + f * v.v_px[1]}"></line>`;
       }
     }
-    fig.querySelector("svg").innerHTML = svg;
+    setSvg(fig, svg);
     bindClicks(fig, (key) => {
       const [camera, index] = key.split("|");
       state.selected = { camera, index: Number(index) };
@@ -382,7 +414,7 @@ function drawNamingImages(msg) {
       const sel = state.naming && state.naming.camera === cam.name && state.naming.index === d.index ? " selected" : "";
       svg += circle(d.xy[0], d.xy[1], 16, (d.name ? "named" : "distractor") + sel, `${cam.name} detection ${d.index}${d.name ? " " + d.name : ""}`, `${cam.name}|${d.index}`) + text(d.xy[0], d.xy[1], d.name);
     }
-    fig.querySelector("svg").innerHTML = svg;
+    setSvg(fig, svg);
     bindClicks(fig, (key) => {
       const [camera, index] = key.split("|");
       state.naming = { camera, index: Number(index) };
