@@ -398,7 +398,13 @@ def main() -> None:
     results["live_latency"] = _percentiles(latency["live"])
     lt = np.asarray(longtasks, dtype=float).reshape(-1, 2)
     results["longtasks"] = {"count": len(lt)} | (
-        {"p50_ms": float(np.median(lt[:, 1])), "max_ms": float(lt[:, 1].max())} if len(lt) else {}
+        {
+            "p50_ms": float(np.median(lt[:, 1])),
+            "max_ms": float(lt[:, 1].max()),
+            "total_s": float(lt[:, 1].sum() / 1e3),
+        }
+        if len(lt)
+        else {}
     )
     pushed = np.asarray(hops, dtype=float).reshape(-1, len(HOPS) + 1)
     h = pushed[:, : len(HOPS)]
@@ -469,7 +475,11 @@ def main() -> None:
     lt, tail = results["longtasks"], results.get("push_tail_during_longtask")
     print(
         f"the first page's long tasks (main thread busy > 50 ms): {lt['count']}"
-        + (f", p50 {lt['p50_ms']:.0f} ms, max {lt['max_ms']:.0f} ms" if lt["count"] else "")
+        + (
+            f", p50 {lt['p50_ms']:.0f} ms, max {lt['max_ms']:.0f} ms, {lt['total_s']:.2f} s in all"
+            if lt["count"]
+            else ""
+        )
         + (
             f"; of the {tail['states']} slowest push → browser states, "
             f"{tail['in_longtask']} waited on one"
@@ -477,7 +487,12 @@ def main() -> None:
             else ""
         )
     )
-    print("processor share of the machine per run, median (min-max), all cores = 1:")
+    # A long task's duration is wall time: one longer than the renderers' processor time could
+    # fill was a main thread waiting for a core (starved), not one with that much work.
+    print(
+        "processor share of the machine per run, median (min-max), all cores = 1 "
+        f"({os.cpu_count()} cores):"
+    )
     for key, c in summary.items():
         name = "1 reader (no browser)" if key == "-1" else f"{key} browser(s)"
         print(
