@@ -129,6 +129,11 @@ class Simulation(BaseModel):
     amount: float | None = None
 
 
+#: The shortest interval between two monitoring states sent to one page when only the frame
+#: changed (s): 25 a second; a change of the permit, the run or the events goes at once.
+STATE_PERIOD_S = 0.04
+
+
 def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAPI:
     """The FastAPI application of ``server``.
 
@@ -439,8 +444,10 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
     cache: dict[str, Any] = {"key": None, "text": ""}
     cache_lock = threading.Lock()
 
-    def status_text() -> str:
-        """The monitoring state as JSON, built once per change for every browser."""
+    def status_text() -> tuple[str, tuple[Any, ...]]:
+        """The monitoring state as JSON, built once per change for every browser, and what in
+        it is urgent (all but the frame: the permit, the run, the events, ...).
+        """
         tr = server.treatment
         version, _ = tr.frames.get()
         key = (
@@ -468,7 +475,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                     }
                 )
                 cache["key"] = key
-            return str(cache["text"])
+            return str(cache["text"]), key[:1] + key[2:]
 
     @app.websocket("/ws")
     async def live(websocket: WebSocket) -> None:
@@ -490,7 +497,10 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         # process's pipe reader sets the event); the rest (live images, the event log) is
         # looked at every 10 ms.  The state goes first, and a live image is sent only when the
         # page has drawn the one before ("live-ack"): a page that draws slowly gets fewer
-        # images, never a queue of them in the connection ahead of a permit change.
+        # images, never a queue of them in the connection ahead of a permit change.  A state
+        # that differs from the last one sent only by its frame (the permit, the run, the
+        # events unchanged) waits for the next STATE_PERIOD_S tick and goes as the newest
+        # then: a page is woken at most 25 times a second by frames, at once by a change.
         loop = asyncio.get_running_loop()
         changed = asyncio.Event()
         acked = asyncio.Event()
@@ -509,11 +519,14 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         stop_waking = server.treatment.on_change(lambda: loop.call_soon_threadsafe(changed.set))
         try:
             live_version = 0
-            last_status = ""
+            last_status, last_urgent, last_sent = "", (), -STATE_PERIOD_S
             while not closed.is_set():
-                status = status_text()
-                if status != last_status:
-                    last_status = status
+                status, urgent = status_text()
+                now = loop.time()
+                if status != last_status and (
+                    urgent != last_urgent or now - last_sent >= STATE_PERIOD_S
+                ):
+                    last_status, last_urgent, last_sent = status, urgent, now
                     await websocket.send_text(status)
                 version, message = server.live.slot.get()
                 if version != live_version and message is not None and acked.is_set():
