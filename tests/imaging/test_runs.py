@@ -85,6 +85,43 @@ def test_a_u_shape_joins_its_branches_into_one_component() -> None:
     assert label_components(np.zeros((3, 3), np.uint8)).boxes.shape == (0, 4)
 
 
+def _edge_scenes() -> dict[str, np.ndarray]:
+    """Grey images whose foreground sits where a labelling's bookkeeping is likeliest to slip."""
+    edges = np.full((9, 12), 20, np.uint8)
+    edges[0, 0] = edges[0, 11] = edges[8, 0] = edges[8, 11] = 60  # one pixel in each corner,
+    edges[4, 0:2] = 255  # saturated, on the left border,
+    edges[3:6, 11] = 61  # on the right border,
+    edges[0, 4:8] = 200  # along the top
+    edges[8, 3:9] = 60  # and the bottom, exactly at the threshold,
+    edges[4, 5] = 60  # a lone pixel inside
+    return {
+        "edges": edges,
+        "one pixel": np.where(np.arange(35).reshape(5, 7) == 17, 255, 0).astype(np.uint8),
+        "all foreground": np.full((6, 10), 60, np.uint8),
+        "all saturated, one row": np.full((1, 13), 255, np.uint8),
+        "one column": np.where(np.arange(8) % 3 == 0, 90, 10).astype(np.uint8).reshape(8, 1),
+    }
+
+
+@pytest.mark.parametrize("dense_runs", [10**9, 1], ids=["runs", "opencv"])
+@pytest.mark.parametrize("scene", list(_edge_scenes()))
+def test_labels_and_sums_at_the_edges(
+    scene: str, dense_runs: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Borders, corners, one-pixel targets, g == t, saturation, all and no foreground."""
+    monkeypatch.setattr(runs, "_DENSE_RUNS", dense_runs)
+    grey = _edge_scenes()[scene]
+    for polarity, image, t in ((Polarity.BRIGHT, grey, 60), (Polarity.DARK, 255 - grey, 195)):
+        binary = binary_view(image, t, polarity)
+        found = label_components(binary, image, t, polarity)
+        want = _reference(binary, image, t, polarity)
+        assert want["area"], scene
+        for name, values in want.items():
+            np.testing.assert_array_equal(getattr(found, name), values, err_msg=name)
+        none = label_components(np.zeros_like(binary), image, t, polarity)
+        assert none.area.size == 0 and none.sum is not None and none.sum.size == 0
+
+
 def _crowded_scene() -> np.ndarray:
     rng = np.random.default_rng(7)
     grey = rng.integers(0, 40, (90, 120), dtype=np.uint8)
