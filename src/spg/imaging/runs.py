@@ -7,7 +7,10 @@ pixel of its own (8-connectivity); the connected groups of runs are the componen
 after the pixel scan works on arrays of runs or pixels with no Python loop per target, so the cost
 is that of the scan plus a few vector passes over the foreground; no label image is written (the
 plain ``cv2.connectedComponents`` writes one of 4 bytes a pixel, and its ``WithStats`` variant is
-pathologically slow in the OpenCV build we use).
+pathologically slow in the OpenCV build we use).  ``cv2.findNonZero`` stays the front end:
+sparse ones that skip the background (packed bits, 4-byte words, run ends by XOR, 8 × 8 block
+maxima, ``np.flatnonzero``) cost 1.3× (the run ends alone, before the pixels between them are
+rebuilt) to 27× as much from 512² to 4096² (``benchmarks/bench_search_front.py``).
 
 Given the grey image as well, the same pass adds up, per component and over its own pixels, the
 §4.3.1 centring sums ``Σw``, ``Σw·column``, ``Σw·row`` with ``w = max(g − t, 0)``
