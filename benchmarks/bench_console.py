@@ -27,7 +27,13 @@ Printed, with the median over the rounds and the spread (min-max):
 * where that latency goes, hop by hop (each stamped with the wall clock on its way: the loop's
   decision in the monitoring process, its reporter thread's send, the console's pipe reader,
   the WebSocket push, the page's handling), p50 and p99 of each, and the mean of each hop over
-  the slowest 1 % of states: where the tail comes from.
+  the slowest 1 % of states: where the tail comes from;
+* the permit latency with one and with three browsers apart, the first page's long tasks
+  (Chrome's PerformanceObserver ``longtask``: main thread busy > 50 ms, wall time) and how many
+  of the slowest push → browser states waited on one, and per condition the share of the
+  machine's processor (all cores = 1) that the monitoring process, the Chromium renderers and
+  the whole machine took: a page with much work shows a large renderer share, a starved one long
+  tasks with a small share.
 
 Why last session's ratio was contradictory (0.40-1.46): one run per condition, always in the
 order none → one → three, the first one straight after positioning, and a p99 over 401 frames —
