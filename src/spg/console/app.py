@@ -444,13 +444,11 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
     cache: dict[str, Any] = {"key": None, "text": ""}
     cache_lock = threading.Lock()
 
-    def status_text() -> tuple[str, tuple[Any, ...]]:
-        """The monitoring state as JSON, built once per change for every browser, and what in
-        it is urgent (all but the frame: the permit, the run, the events, ...).
-        """
+    def status_key() -> tuple[Any, ...]:
+        """What the monitoring state's JSON depends on; ``urgent(key)`` is all but the frame."""
         tr = server.treatment
         version, _ = tr.frames.get()
-        key = (
+        return (
             id(tr.frames),
             version,
             tr.permit(),
@@ -462,6 +460,15 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
             st.positioning_running(),
             server.qa.notice,
         )
+
+    def urgent(key: tuple[Any, ...]) -> tuple[Any, ...]:
+        return key[:1] + key[2:]  # the permit, the run, the events, ...: not the frame
+
+    def status_text(key: tuple[Any, ...]) -> str:
+        """The monitoring state as JSON, built once per key for every browser, when the first
+        page's sender is about to send it (so ``pushed_at_ms`` is the push).
+        """
+        tr = server.treatment
         with cache_lock:
             if cache["key"] != key:
                 cache["text"] = json.dumps(
@@ -475,7 +482,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                     }
                 )
                 cache["key"] = key
-            return str(cache["text"]), key[:1] + key[2:]
+            return str(cache["text"])
 
     @app.websocket("/ws")
     async def live(websocket: WebSocket) -> None:
@@ -499,8 +506,9 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         # page has drawn the one before ("live-ack"): a page that draws slowly gets fewer
         # images, never a queue of them in the connection ahead of a permit change.  A state
         # that differs from the last one sent only by its frame (the permit, the run, the
-        # events unchanged) waits for the next STATE_PERIOD_S tick and goes as the newest
-        # then: a page is woken at most 25 times a second by frames, at once by a change.
+        # events unchanged) waits for the next STATE_PERIOD_S slot of the clock (the same
+        # slots for every page, so they share one JSON) and goes as the newest then: a page is
+        # woken at most 25 times a second by frames, at once by a change.
         loop = asyncio.get_running_loop()
         changed = asyncio.Event()
         acked = asyncio.Event()
@@ -519,15 +527,16 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         stop_waking = server.treatment.on_change(lambda: loop.call_soon_threadsafe(changed.set))
         try:
             live_version = 0
-            last_status, last_urgent, last_sent = "", (), -STATE_PERIOD_S
+            last_key: tuple[Any, ...] | None = None
+            last_slot = -1
             while not closed.is_set():
-                status, urgent = status_text()
-                now = loop.time()
-                if status != last_status and (
-                    urgent != last_urgent or now - last_sent >= STATE_PERIOD_S
+                key = status_key()
+                slot = int(loop.time() // STATE_PERIOD_S)
+                if key != last_key and (
+                    last_key is None or urgent(key) != urgent(last_key) or slot != last_slot
                 ):
-                    last_status, last_urgent, last_sent = status, urgent, now
-                    await websocket.send_text(status)
+                    last_key, last_slot = key, slot
+                    await websocket.send_text(status_text(key))
                 version, message = server.live.slot.get()
                 if version != live_version and message is not None and acked.is_set():
                     live_version = version
