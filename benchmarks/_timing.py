@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import time
 from collections.abc import Callable
 
@@ -28,3 +29,22 @@ def timeit(fn: Callable[[], object], repeat: int, warmup: int | None = None) -> 
         "p95_us": float(q95),
         "runs": repeat,
     }
+
+
+def repeat_argument(doc: str | None, default: int) -> int:
+    """The benchmark's one optional argument, the number of timed runs (``--help`` explains it).
+
+    A value that is not a positive integer is refused by argparse with a one-line error.
+    """
+
+    def positive(text: str) -> int:
+        value = int(text)
+        if value < 1:
+            raise ValueError(text)
+        return value
+
+    parser = argparse.ArgumentParser(description=(doc or "").strip().splitlines()[0])
+    parser.add_argument(
+        "repeat", nargs="?", type=positive, default=default, help=f"timed runs (default {default})"
+    )
+    return int(parser.parse_args().repeat)

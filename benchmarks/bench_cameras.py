@@ -23,7 +23,7 @@ import zlib
 
 import numpy as np
 
-from _timing import timeit
+from _timing import repeat_argument, timeit
 from spg.devices.frame_guard import FrameGuard, GuardSettings
 from spg.devices.protocols import Frame
 from spg.room.model import SceneContents, standard_room
@@ -51,7 +51,7 @@ def _guard_case(shape: tuple[int, int], repeat: int) -> tuple[dict[str, float], 
 
 
 def main() -> None:
-    repeat = int(sys.argv[1]) if len(sys.argv) > 1 else 300
+    repeat = repeat_argument(__doc__, 300)
     room = standard_room()
     results: dict[str, object] = {}
     treat = simulated_rig(room, seed=1, motion=PatientMotionModel.breathing(0.2))

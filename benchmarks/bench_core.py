@@ -40,7 +40,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import sys
 from collections.abc import Callable
 
 import cv2
@@ -50,7 +49,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from _paired import paired, ratio
-from _timing import timeit
+from _timing import repeat_argument, timeit
 from spg.geometry import similarity_fit as sim
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
@@ -212,7 +211,7 @@ def similarity_cases(repeat: int) -> tuple[dict[str, dict], float]:
 
 
 def main() -> None:
-    repeat = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
+    repeat = repeat_argument(__doc__, 2000)
     results: dict[str, dict] = {}
     ideal, agree_i = intersection_cases(repeat, distortion=False)
     lens, agree_k = intersection_cases(repeat, distortion=True)

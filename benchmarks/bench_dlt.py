@@ -25,7 +25,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import sys
 from importlib.resources import files
 
 import cv2
@@ -34,7 +33,7 @@ import scipy
 from scipy.optimize import least_squares
 
 from _paired import paired, ratio
-from _timing import timeit
+from _timing import repeat_argument, timeit
 from spg.formats.points import parse_points
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
@@ -103,7 +102,7 @@ TWELVE = ["1", "2", "3", "4", "11", "12", "13", "14", "31", "32", "33", "34"]
 
 
 def main() -> None:
-    repeat = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
+    repeat = repeat_argument(__doc__, 2000)
     frame = parse_points(files("spg.data").joinpath("control_frame_40.txt").read_text(), 3)
     centre = frame.values.mean(axis=0)
     table = frame.subset(TWELVE)
