@@ -260,39 +260,63 @@ def monitor_once(bench: Bench, frames: int, movement: PatientMotionModel) -> Mon
         bench.sim.set_motion(PatientMotionModel.breathing(0.3, period_s=4.0, phase_rad=0.7))
 
 
+class FrameCost:
+    """Each frame's processing wrapped while it is installed: the loop thread's CPU time and its
+    voluntary and involuntary context switches (Linux ``getrusage(RUSAGE_THREAD)``), to tell
+    where a slow frame's time went: the processing itself, another thread holding the
+    interpreter's lock (a voluntary switch: the loop blocked on it), or the operating system
+    running something else (an involuntary switch).  The wrapper costs a few microseconds a
+    frame, so a wrapped run is not the one to quote figures from.  Used by ``bench_realtime``
+    (``--attribute``) too.
+    """
+
+    def __init__(self) -> None:
+        self.original = MonitoringLoop._process
+        self.cpu_ms: list[float] = []
+        self.voluntary: list[int] = []
+        self.involuntary: list[int] = []
+        original = self.original
+
+        def wrapped(loop: Any, frames: Any) -> Any:
+            c0 = time.thread_time()
+            r0 = resource.getrusage(resource.RUSAGE_THREAD)
+            try:
+                return original(loop, frames)
+            finally:
+                r1 = resource.getrusage(resource.RUSAGE_THREAD)
+                self.cpu_ms.append((time.thread_time() - c0) * 1e3)
+                self.voluntary.append(r1.ru_nvcsw - r0.ru_nvcsw)
+                self.involuntary.append(r1.ru_nivcsw - r0.ru_nivcsw)
+
+        MonitoringLoop._process = wrapped  # type: ignore[method-assign]
+
+    def remove(self) -> None:
+        """Put the loop's own processing back."""
+        MonitoringLoop._process = self.original  # type: ignore[method-assign]
+
+    def aligned(self, wall_ms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Wall time, CPU time, blocked and preempted frames, cut to the frames both have."""
+        n = min(len(wall_ms), len(self.cpu_ms))
+        return (
+            wall_ms[:n],
+            np.asarray(self.cpu_ms[:n]),
+            np.asarray(self.voluntary[:n]) > 0,
+            np.asarray(self.involuntary[:n]) > 0,
+        )
+
+
 def preemption_attribution(
     bench: Bench, frames: int, movement: PatientMotionModel
 ) -> dict[str, Any]:
-    """A second run with each frame's processing wrapped: thread CPU time and involuntary
-    context switches (Linux ``getrusage(RUSAGE_THREAD)``), to tell the loop's own cost from
-    the time the operating system gave the CPU to another process.  The wrapper costs a few
-    microseconds, so the first run's figures are the ones reported."""
-    original = MonitoringLoop._process
-    cpu: list[float] = []
-    switches: list[int] = []
-    waits: list[int] = []
-
-    def wrapped(self: Any, frames_: Any) -> Any:
-        c0 = time.thread_time()
-        r0 = resource.getrusage(resource.RUSAGE_THREAD)
-        try:
-            return original(self, frames_)
-        finally:
-            r1 = resource.getrusage(resource.RUSAGE_THREAD)
-            switches.append(r1.ru_nivcsw - r0.ru_nivcsw)
-            waits.append(r1.ru_nvcsw - r0.ru_nvcsw)  # blocked: e.g. waiting for the GIL
-            cpu.append((time.thread_time() - c0) * 1e3)
-
-    MonitoringLoop._process = wrapped  # type: ignore[method-assign]
+    """A second run with each frame's processing wrapped (:class:`FrameCost`), to tell the
+    loop's own cost from the time the operating system gave the CPU to another process; the
+    first run's figures are the ones reported."""
+    cost = FrameCost()
     try:
         summary = monitor_once(bench, frames, movement)
     finally:
-        MonitoringLoop._process = original  # type: ignore[method-assign]
-    wall = np.asarray(summary.trace.processing_ms)
-    n = min(len(wall), len(cpu))
-    wall, cpu_ms = wall[:n], np.array(cpu[:n])
-    preempted = np.array(switches[:n]) > 0
-    blocked = np.array(waits[:n]) > 0
+        cost.remove()
+    wall, cpu_ms, blocked, preempted = cost.aligned(np.asarray(summary.trace.processing_ms))
     undisturbed = ~preempted & ~blocked
     slow = wall > 1.0
     return {

@@ -33,7 +33,6 @@ import argparse
 import json
 import multiprocessing
 import os
-import resource
 import sys
 import time
 from typing import Any
@@ -41,14 +40,13 @@ from typing import Any
 import numpy as np
 
 from _monitoring_peer import Replay, ReplaySource
-from bench_monitoring import build, percentiles
+from bench_monitoring import FrameCost, build, percentiles
 from spg.config import CameraPreset, SimInterlockConfig
 from spg.devices.frame_guard import GuardSettings
 from spg.devices.interlock import HeartbeatInterlock
 from spg.devices.rig import GuardedRig
 from spg.devices.scheduling import SchedulingRequest
 from spg.sim.relay import RelayModule, SimulatedRelay
-from spg.workflow.monitoring.loop import MonitoringLoop
 from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings, run_monitoring
 
 RATE_HZ = 30.0
@@ -74,7 +72,7 @@ def one_pass(
         SimulatedRelay(RelayModule(limits.watchdog_ms / 1e3)),
         heartbeat_timeout_s=limits.heartbeat_timeout_ms / 1e3,
     )
-    attribution = _Attribution() if attribute else None
+    attribution = FrameCost() if attribute else None
     t0 = time.perf_counter()
     try:
         summary = run_monitoring(
@@ -106,58 +104,24 @@ def one_pass(
         "reason": summary.reason,
         "false_holds": int(summary.held),  # a still patient: any hold is false
         "wall_s": wall_s,
-        "attribution": None if attribution is None else attribution.figures(ms),
+        "attribution": None if attribution is None else _attribution_figures(attribution, ms),
     }
 
 
-class _Attribution:
-    """Each frame's processing wrapped (``--attribute``): the loop thread's CPU time and its
-    voluntary and involuntary context switches (Linux ``getrusage(RUSAGE_THREAD)``), to tell
-    where a slow frame's time went: the processing itself (CPU time over 1 ms), another thread
-    holding the interpreter's lock (a voluntary switch: the loop blocked on it), or the
-    operating system running something else (an involuntary switch).  The wrapper costs a few
-    microseconds a frame, so the attributed pass is not the one to quote figures from.
-    """
-
-    def __init__(self) -> None:
-        self.original = MonitoringLoop._process
-        self.cpu_ms: list[float] = []
-        self.voluntary: list[int] = []
-        self.involuntary: list[int] = []
-        original = self.original
-
-        def wrapped(loop: Any, frames: Any) -> Any:
-            c0 = time.thread_time()
-            r0 = resource.getrusage(resource.RUSAGE_THREAD)
-            try:
-                return original(loop, frames)
-            finally:
-                r1 = resource.getrusage(resource.RUSAGE_THREAD)
-                self.cpu_ms.append((time.thread_time() - c0) * 1e3)
-                self.voluntary.append(r1.ru_nvcsw - r0.ru_nvcsw)
-                self.involuntary.append(r1.ru_nivcsw - r0.ru_nivcsw)
-
-        MonitoringLoop._process = wrapped  # type: ignore[method-assign]
-
-    def remove(self) -> None:
-        MonitoringLoop._process = self.original  # type: ignore[method-assign]
-
-    def figures(self, wall_ms: np.ndarray) -> dict[str, Any]:
-        n = min(len(wall_ms), len(self.cpu_ms))
-        wall, cpu = wall_ms[:n], np.asarray(self.cpu_ms[:n])
-        blocked = np.asarray(self.voluntary[:n]) > 0
-        preempted = np.asarray(self.involuntary[:n]) > 0
-        slow = wall > 1.0
-        return {
-            "cpu_ms": percentiles(cpu),
-            "slow_frames": int(slow.sum()),
-            "slow_cpu_bound": int((slow & (cpu > 1.0)).sum()),
-            "slow_blocked": int((slow & blocked).sum()),
-            "slow_preempted": int((slow & preempted).sum()),
-            "blocked_frames": int(blocked.sum()),
-            "preempted_frames": int(preempted.sum()),
-            "cpu_p99_over_wall_p99": float(np.percentile(cpu, 99) / np.percentile(wall, 99)),
-        }
+def _attribution_figures(cost: FrameCost, wall_ms: np.ndarray) -> dict[str, Any]:
+    """Where each slow frame's time went (``--attribute``; see :class:`FrameCost`)."""
+    wall, cpu, blocked, preempted = cost.aligned(wall_ms)
+    slow = wall > 1.0
+    return {
+        "cpu_ms": percentiles(cpu),
+        "slow_frames": int(slow.sum()),
+        "slow_cpu_bound": int((slow & (cpu > 1.0)).sum()),
+        "slow_blocked": int((slow & blocked).sum()),
+        "slow_preempted": int((slow & preempted).sum()),
+        "blocked_frames": int(blocked.sum()),
+        "preempted_frames": int(preempted.sum()),
+        "cpu_p99_over_wall_p99": float(np.percentile(cpu, 99) / np.percentile(wall, 99)),
+    }
 
 
 def main() -> int:
