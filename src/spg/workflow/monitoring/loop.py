@@ -235,7 +235,7 @@ class MonitoringLoop:
         naming the window (off the common path; before the baseline, the movement stands).
         """
         mass = self._mass
-        if mass.ready and not mass.consistent(self.prepared.centring.sums[:, 0]):
+        if mass.ready and not mass.consistent(self._s0):
             self._by_mass = True
             return Fault.RAY_INCONSISTENT
         return fault
