@@ -9,6 +9,7 @@ console's tests run the real loop in the simulated room).
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import threading
 import time
@@ -150,3 +151,35 @@ def test_a_build_that_fails_is_reported() -> None:
     failed = r.wait("failed")
     assert failed[2:] == ("refused", "room: no room here")
     assert r.process.join(10.0) and "died" not in r.kinds()
+
+
+def test_an_unreadable_result_ends_the_child_before_closed() -> None:
+    # A message that cannot be read stops the reader while the child still runs with the permit
+    # on: the child is ended before "closed" lets the console reopen its devices, never left
+    # running unread.
+    seen: list[str] = []
+    closed = threading.Event()
+
+    def on(message: tuple[Any, ...]) -> None:
+        seen.append(message[0])
+        if message[0] == "closed":
+            closed.set()
+
+    process = MonitoringProcess(build, {}, on, preload=PRELOAD, preview_width=64)
+    receive = process._res.recv
+
+    def garbled() -> Any:
+        message = receive()
+        if message[0] == "permit" and message[1] == "on":
+            raise pickle.UnpicklingError("a garbled message")
+        return message
+
+    process._res.recv = garbled  # type: ignore[method-assign]
+    try:
+        assert closed.wait(30.0)
+        assert not process.process.is_alive()
+        assert process.process.exitcode == -signal.SIGKILL
+        assert seen[-2:] == ["died", "closed"]
+    finally:
+        process.kill()
+        process.join(10.0)

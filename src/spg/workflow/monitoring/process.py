@@ -292,7 +292,10 @@ class MonitoringProcess:
             while True:
                 try:
                     message = self._res.recv()
-                except (EOFError, OSError):
+                except (EOFError, OSError):  # the child's end closed the pipe
+                    break
+                except Exception:  # a message that cannot be read: nobody reads the run now
+                    self.process.kill()
                     break
                 kind = message[0]
                 if kind == "reply":
@@ -307,6 +310,12 @@ class MonitoringProcess:
         finally:
             self._res.close()
             self.process.join(5.0)
+            if self.process.is_alive():
+                # The results stopped for another reason than the child's end (an unreadable
+                # message, a handler that raised): a child nobody reads may still hold the
+                # permit, so it is ended before "closed" lets its devices be reopened.
+                self.process.kill()
+                self.process.join(5.0)
             code = self.process.exitcode
             if not finished:
                 self._deliver(("died", code))
