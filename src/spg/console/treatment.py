@@ -144,6 +144,10 @@ class Treatment:
         self._publisher: MonitoringStream | None = None
         self._connections = 0
         self._lock = threading.Lock()
+        # A Stop pressed while a run's process is being launched (hand-over, fork) is kept
+        # here and sent the moment the process exists.
+        self._launch_lock = threading.Lock()
+        self._stop_pending: str | None = None
         self._wakers: list[Callable[[], object]] = []
 
     # ------------------------------------------------------------------ state
@@ -293,10 +297,18 @@ class Treatment:
                 f"{positioned.plan_id}, entry {positioned.entry_id}"
             )
             self._publisher = stream(positioned) if stream is not None else None
+            with self._launch_lock:
+                self.process = None  # not the previous run's: a Stop now waits for this one
+                self._stop_pending = None
             self._active.set()
-            self.process = self.launch(
+            process = self.launch(
                 positioned, settings, reason, self._message, self._publisher is not None
             )
+            with self._launch_lock:
+                self.process = process
+                pending, self._stop_pending = self._stop_pending, None
+            if pending is not None:
+                self._hold(process, pending)
         except BaseException:
             self._active.clear()
             if self._publisher is not None:
@@ -305,15 +317,18 @@ class Treatment:
             self.owner.release()
             raise
         if self._watching:
-            self.process.watch(True)
+            process.watch(True)
 
     def stop(self, by: str, why: str = "Stop pressed") -> None:
         """Hold the beam now (§8.5): the loop stops before its next grab; the child drops the
         permit itself after ``stop_grace_s``, and is killed after ``kill_after_s`` more.
         Always allowed, audited.
         """
-        process = self.process
-        running = self.running
+        with self._launch_lock:
+            process = self.process
+            running = self.running
+            if running and process is None:
+                self._stop_pending = why  # still launching: sent as soon as it exists
         if running and process is not None:
             process.stop(why)
         self.store.record_operator_action(
@@ -321,12 +336,21 @@ class Treatment:
         )
         self.log(f"{by}: {why}")
         if running and process is not None:
-            self._held = self._held or self._was_on
-            timer = threading.Timer(
-                self.stop_grace_s + self.kill_after_s, self._kill_if_running, args=(process,)
-            )
-            timer.daemon = True
-            timer.start()
+            self._kill_later(process)
+
+    def _hold(self, process: MonitoringProcess, why: str) -> None:
+        """Send a Stop that came while ``process`` was being launched."""
+        process.stop(why)
+        self._kill_later(process)
+
+    def _kill_later(self, process: MonitoringProcess) -> None:
+        """The beam shown held, and the process killed if it has not ended in time."""
+        self._held = self._held or self._was_on
+        timer = threading.Timer(
+            self.stop_grace_s + self.kill_after_s, self._kill_if_running, args=(process,)
+        )
+        timer.daemon = True
+        timer.start()
 
     def _kill_if_running(self, process: MonitoringProcess) -> None:
         if process.alive:
