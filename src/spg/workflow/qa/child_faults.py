@@ -53,6 +53,7 @@ from spg.workflow.qa.monitor_child import RELAY_TIMEOUT_S, MonitorJob
 
 __all__ = [
     "CHILD_FAULTS",
+    "ENDED_TOO_LATE",
     "HOST_STALLED",
     "READ_BACK_POLL_S",
     "UNKNOWN_WATCHDOG_S",
@@ -69,6 +70,11 @@ __all__ = [
 CHILD_FAULTS = ("monitoring-sigterm", "monitoring-sigstop")
 #: How a case begins whose child's run ended on the host's load before the signal (tried again).
 HOST_STALLED = "the monitoring process held the beam on the host's load before the signal"
+#: A handed-over relay read open after a child that took so long to end that the module's
+#: watchdog may have opened it: not SPG's opening shown (the fault is tried again).
+ENDED_TOO_LATE = (
+    "the monitoring process ended too late to tell SPG's opening from the module's watchdog's"
+)
 #: Frames the child commits before it is signalled (the permit is on by then).
 _READY_FRAMES = 10
 #: How long a child may take to start and commit those frames, s (its imports take seconds;
@@ -455,6 +461,21 @@ class Child:
             ended = time.monotonic() - sent
             if why:
                 return why, ""
+            # Read only after the end, an open contact is SPG's command only while the module's
+            # watchdog (counting from the last heartbeat, at most a frame before the signal)
+            # cannot have opened it yet.
+            watchdog_s = relay.watchdog_s
+            if watchdog_s is None:
+                return (
+                    "the relay module's watchdog time is not configured ([qa] relay_watchdog_ms): "
+                    "a contact read open after the process ended cannot be told from the "
+                    "watchdog's opening"
+                ), ""
+            if ended + self.frame_interval_s >= watchdog_s:
+                return (
+                    f"{ENDED_TOO_LATE}: {ended:.3f} s after SIGTERM, against the module's "
+                    f"watchdog of {watchdog_s:.3f} s"
+                ), ""
             if relay.read_after():
                 return "the relay reads closed after the monitoring process ended", ""
             why = self._record(MonitoringEnd.OPERATOR_STOP)

@@ -44,6 +44,7 @@ from spg.workflow.monitoring.run import MonitoringRecords, MonitoringSettings, r
 from spg.workflow.qa._measure import LATENCY_ATTEMPTS
 from spg.workflow.qa.child_faults import (
     CHILD_FAULTS,
+    ENDED_TOO_LATE,
     HOST_STALLED,
     READ_BACK_POLL_S,
     UNKNOWN_WATCHDOG_S,
@@ -132,7 +133,8 @@ def _judge_child(
     children: dict[str, Child], fault: str, setup: ProcessFaultSetup, directory: Path, frames: Path
 ) -> tuple[str, str]:
     """Let the fault's child go and judge it; a child whose run ended on the host's load before
-    the signal measured the host: a fresh one is tried, up to :data:`LATENCY_ATTEMPTS` in all.
+    the signal measured the host, and one that ended too late after SIGTERM for a handed-over
+    relay to be judged, is tried afresh, up to :data:`LATENCY_ATTEMPTS` in all.
     """
     for attempt in range(LATENCY_ATTEMPTS):
         if attempt:
@@ -145,7 +147,7 @@ def _judge_child(
             why, note = child.judge(fault)
         finally:
             child.close()  # the room's relay free for the next
-        if not why.startswith(HOST_STALLED):
+        if not why.startswith((HOST_STALLED, ENDED_TOO_LATE)):
             break
     if attempt and not why:
         note += f"; {attempt} attempt(s) repeated: the host was too slow"
