@@ -158,7 +158,6 @@ def interlock_faults(qa: QAContext) -> QAResult:
         tolerance_mm=qa.env.monitoring_tolerance_mm,
         frame_interval_s=qa.env.frame_interval_s,
         max_frames=_MAX_FRAMES,
-        realtime=qa.env.realtime,
     )
     calibrated = list(cameras.values())
     thresholds = [fix.thresholds[n] for n in cameras]

@@ -419,8 +419,10 @@ class QAEnvironment:
     room_name : str
     realtime : RealtimeSettings
         How the room runs its monitoring loop (``[monitoring]`` of ``room.toml``: thread,
-        scheduling, affinity). The QA tests that monitor run the loop as a treatment does, so
-        the latency they measure is the treatment's, not that of an unscheduled loop.
+        scheduling, affinity). The beam-hold latency tests run the loop as a treatment does, so
+        the latency they measure is the treatment's, not that of an unscheduled loop (the fault
+        checks judge the outcome, not the time, and their timed faults need the 60 frames to
+        outlast the heartbeat timeout: they keep the plain loop).
     """
 
     interlock: Callable[[], CheckedInterlock] | None = None

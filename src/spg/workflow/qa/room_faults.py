@@ -124,7 +124,6 @@ def room_interlock_faults(qa: QAContext) -> QAResult:
             tolerance_mm=qa.env.monitoring_tolerance_mm,
             frame_interval_s=dt,
             max_frames=frames,
-            realtime=qa.env.realtime,
         )
 
     try:
