@@ -18,6 +18,7 @@ from spg.room.presets import LayoutName, layout
 from spg.sim.camera_faults import CameraFault, CameraFaultKind, FaultyCameras
 from spg.sim.cameras import SimulatedCameras, simulated_rig
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
+from tests.devices.test_ordinary import in_raised_thread
 
 OPTIONS = DetectOptions(threshold=40, gate=SizeGate(2, 2, 20, 20))
 
@@ -285,3 +286,19 @@ def test_lens_distortion_is_rendered_and_calibrated(room):
     assert bent.accepted, bent.reason
     assert bent.sigma0 < 0.3 * plain.sigma0
     assert bent.parameters["k1"] == pytest.approx(2e-3, rel=0.15)
+
+
+def test_frames_are_the_same_wherever_they_render(room) -> None:
+    # A grab from a thread raised for real time renders on the sensor's ordinary thread.
+    a = SimulatedCameras(room, seed=11)
+    b = SimulatedCameras(room, seed=11)
+    inline = [a.read() for _ in range(2)]
+    raised = in_raised_thread(lambda: [b.read() for _ in range(2)])
+    assert b._sensor.native_id is not None  # rendered on the sensor's thread
+    for fa, fb in zip(inline, raised, strict=True):
+        for x, y in zip(fa, fb, strict=True):
+            assert (x.camera, x.frame_number) == (y.camera, y.frame_number)
+            np.testing.assert_array_equal(x.image, y.image)
+    assert not np.array_equal(inline[0][0].image, inline[1][0].image)  # its own noise each
+    a.close()
+    b.close()

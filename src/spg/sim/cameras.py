@@ -31,6 +31,9 @@ Speed: each camera's background (ambient light, distractors, vignetting and a fe
 noise realisations) is prepared once (:class:`~spg.imaging.synth.FrameRenderer`); a frame then
 costs only the targets' neighbourhoods.  Consecutive frames never reuse a noise realisation, so an
 honest simulated frame never looks frozen to the guard.  Everything is deterministic for a seed.
+The render is the cameras' work, not the grabbing thread's: a grab from a thread raised for real
+time (the monitoring loop's) renders on a thread of the process's ordinary scheduling
+(:mod:`spg.devices.ordinary`), as a real camera exposes in its own hardware while the grab waits.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spg.devices.frame_guard import GuardSettings
+from spg.devices.ordinary import OrdinaryWorker
 from spg.devices.protocols import CameraControl, Frame
 from spg.devices.rig import GuardedRig, checked_setting, no_control
 from spg.errors import InputError
@@ -220,6 +224,9 @@ class SimulatedCameras:
         self._buffer_frames = 0
         self._target_faults: tuple[TargetFault, ...] = ()
         self._settings_by_camera: dict[str, dict[str, float]] = {}  # gain/offset (set_control)
+        # Rendering is the camera's work, not the grabbing thread's: a grab from a thread raised
+        # for real time renders at the process's ordinary scheduling (spg.devices.ordinary).
+        self._sensor = OrdinaryWorker("simulated camera sensor")
 
     # ------------------------------------------------------------------ control
     @property
@@ -436,7 +443,12 @@ class SimulatedCameras:
         return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
 
     def read(self) -> tuple[Frame, ...]:
-        """Render one synchronised frame per camera."""
+        """Render one synchronised frame per camera (at ordinary priority when the grabbing
+        thread is raised for real time: :mod:`spg.devices.ordinary`).
+        """
+        return self._sensor.call(self._render)
+
+    def _render(self) -> tuple[Frame, ...]:
         index, stamp = self._next_time()
         if self._clock is not None:
             wait = stamp - self._clock()
@@ -484,8 +496,9 @@ class SimulatedCameras:
         return tuple(frames)
 
     def close(self) -> None:
-        """Drop the prepared backgrounds."""
+        """Drop the prepared backgrounds and end the sensor's thread."""
         self._renderers.clear()
+        self._sensor.close()
 
 
 def _distractor_key(d: synth_distractors.Distractor) -> tuple[object, ...]:

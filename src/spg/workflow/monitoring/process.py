@@ -49,7 +49,6 @@ import itertools
 import multiprocessing
 import multiprocessing.connection
 import multiprocessing.forkserver
-import os
 import signal
 import threading
 import time
@@ -58,11 +57,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 
+from spg.devices.ordinary import become_ordinary, thread_scheduling
 from spg.devices.protocols import Frame, Interlock, PermitState
 from spg.errors import DeviceFault, SPGError
+from spg.workflow.monitoring.preview import Preview
 from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.types import FramePublication, Publisher
 
@@ -79,26 +79,6 @@ __all__ = [
 START_METHOD = "forkserver"
 
 Message = tuple[Any, ...]
-
-
-@dataclass(frozen=True)
-class Preview:
-    """One camera's latest image for the live view, downscaled in the monitoring process.
-
-    Attributes
-    ----------
-    camera : str
-    frame_number : int
-    image : (h, w) ndarray of uint8
-        The downscaled image.
-    full_size : (int, int)
-        The camera's full ``(width, height)``, pixels.
-    """
-
-    camera: str
-    frame_number: int
-    image: np.ndarray
-    full_size: tuple[int, int]
 
 
 #: The run itself, called in the child's main thread with the loop's ``stop`` flag, its
@@ -364,14 +344,7 @@ def _previews(latest: tuple[Sequence[Frame], float] | None, width: int) -> Messa
     if latest is None:
         return None
     frames, arrived = latest
-    out = []
-    for f in frames:
-        h, w = f.image.shape[:2]
-        scale = min(1.0, width / w)
-        size = (max(1, round(w * scale)), max(1, round(h * scale)))
-        small = cv2.resize(np.asarray(f.image), size, interpolation=cv2.INTER_AREA)
-        out.append(Preview(f.camera, int(f.frame_number), small, (w, h)))
-    return ("preview", tuple(out), arrived)
+    return ("preview", tuple(Preview.of(f, width) for f in frames), arrived)
 
 
 class _Forward:
@@ -410,6 +383,7 @@ def _child_main(
 ) -> None:
     """The monitoring process (see the module notes)."""
     signal.signal(signal.SIGTERM, _interrupt)
+    home = thread_scheduling()  # the process's own, before the run raises its threads
     out = _Out(results)
     bulk = _Out(images)
     try:
@@ -498,11 +472,11 @@ def _child_main(
 
     def send_images() -> None:
         # Started from the loop's thread once it runs, so the run's real-time scheduling (given
-        # to the threads alive at its start) is not this thread's: it gives itself the ordinary
-        # policy, and the live images wait for the processor behind the loop, the permit's
-        # messages and the console, never ahead of them.
-        with contextlib.suppress(Exception):
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        # to the threads alive at its start) is not this thread's, but it inherits the loop
+        # thread's: it gives itself back the process's own (the ordinary policy, its nice value
+        # and all its CPUs, not the loop's pinned one), and the live images wait for the
+        # processor behind the loop, the permit's messages and the console, never ahead of them.
+        become_ordinary(home)
         period = 1.0 / preview_hz
         next_at = time.monotonic()
         while not finished.is_set() and not bulk.broken:

@@ -1,0 +1,147 @@
+"""Threads at the process's ordinary scheduling, for work that must not run at the monitoring
+loop's real-time priority (docs/CONSOLE.md, "Where the monitoring process's core went").
+
+The loop's threads are raised for real time (:mod:`spg.devices.scheduling`: ``SCHED_FIFO`` at a
+high priority, a lower nice value, pinned CPUs), and a thread inherits its creator's scheduling.
+Work the loop does not wait on, or waits on as on a device, must not inherit it: on two cores a
+``SCHED_FIFO`` thread that computes runs ahead of every ordinary process, and the console, the
+browsers and the rest of the machine share the one core it leaves.  Two such pieces of work:
+
+* the simulated cameras' render (:class:`~spg.sim.cameras.SimulatedCameras`): a real camera
+  exposes and digitises in its own hardware while the grab waits; the simulator renders on the
+  grabbing thread — 95 % of the console's monitoring process on the simulated room
+  (docs/BENCHMARKS.md, "Operator console", run 6);
+* the live view's images in the monitoring process (:mod:`spg.workflow.monitoring.process`).
+
+:func:`become_ordinary` gives the calling thread a home scheduling back (policy
+``SCHED_OTHER``, the home's nice value and CPUs).  :class:`OrdinaryWorker` runs a call from a
+thread raised above its home on a worker thread at the home's scheduling while the caller waits
+for the result; a call from an ordinary thread runs where it is called.  Its calls are
+serialised, so what they compute does not depend on where they ran.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+__all__ = ["OrdinaryWorker", "Scheduling", "become_ordinary", "thread_scheduling"]
+
+_T = TypeVar("_T")
+
+_REALTIME = frozenset(getattr(os, name) for name in ("SCHED_FIFO", "SCHED_RR") if hasattr(os, name))
+
+
+@dataclass(frozen=True)
+class Scheduling:
+    """A thread's scheduling, as far as the platform tells it (None: not offered).
+
+    Attributes
+    ----------
+    policy : int or None
+        ``os.SCHED_*``.
+    nice : int or None
+    cpus : frozenset of int or None
+        The CPUs it may run on.
+    """
+
+    policy: int | None
+    nice: int | None
+    cpus: frozenset[int] | None
+
+    def raised_above(self, home: Scheduling) -> bool:
+        """Whether this is scheduled ahead of ``home`` (real time, lower nice, fewer CPUs)."""
+        if self.policy in _REALTIME and home.policy not in _REALTIME:
+            return True
+        if self.nice is not None and home.nice is not None and self.nice < home.nice:
+            return True
+        return self.cpus is not None and home.cpus is not None and self.cpus < home.cpus
+
+
+def thread_scheduling(tid: int | None = None) -> Scheduling:
+    """The scheduling of thread ``tid`` (default the calling thread; Linux thread ids)."""
+    tid = threading.get_native_id() if tid is None else tid
+    policy = nice = None
+    cpus: frozenset[int] | None = None
+    with contextlib.suppress(AttributeError, OSError):
+        policy = os.sched_getscheduler(tid)
+    with contextlib.suppress(AttributeError, OSError):
+        nice = os.getpriority(os.PRIO_PROCESS, tid)
+    with contextlib.suppress(AttributeError, OSError):
+        cpus = frozenset(os.sched_getaffinity(tid))
+    return Scheduling(policy, nice, cpus)
+
+
+def become_ordinary(home: Scheduling) -> None:
+    """Give the calling thread ``home``'s nice value and CPUs, with the ordinary policy
+    ``SCHED_OTHER`` (best effort: lowering a thread's priority needs no privilege; what the
+    platform does not offer is left as it is).
+    """
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    tid = threading.get_native_id()
+    if home.nice is not None:
+        with contextlib.suppress(AttributeError, OSError):
+            os.setpriority(os.PRIO_PROCESS, tid, home.nice)
+    if home.cpus is not None:
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setaffinity(0, home.cpus)
+
+
+class OrdinaryWorker:
+    """Runs calls from raised threads on a thread of the process's ordinary scheduling (see the
+    module notes).
+
+    Parameters
+    ----------
+    name : str
+        The worker thread's name.
+    home : Scheduling, optional
+        The ordinary scheduling (default the creating thread's, which should be an ordinary one:
+        the simulated cameras are made before a monitoring run raises its threads).
+    """
+
+    def __init__(self, name: str, home: Scheduling | None = None) -> None:
+        self.name = name
+        self.home = thread_scheduling() if home is None else home
+        self._lock = threading.Lock()
+        self._requests: queue.SimpleQueue[Callable[[], Any] | None] = queue.SimpleQueue()
+        self._results: queue.SimpleQueue[tuple[bool, Any]] = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
+        self.native_id: int | None = None
+        """The worker thread's id, once it runs."""
+
+    def call(self, fn: Callable[[], _T]) -> _T:
+        """``fn()`` — on the worker when the calling thread is raised, else right here."""
+        with self._lock:
+            if not thread_scheduling().raised_above(self.home):
+                return fn()
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._work, name=self.name, daemon=True)
+                self._thread.start()
+            self._requests.put(fn)
+            ok, value = self._results.get()
+        if ok:
+            return value  # type: ignore[no-any-return]
+        raise value
+
+    def _work(self) -> None:
+        become_ordinary(self.home)
+        self.native_id = threading.get_native_id()
+        while (fn := self._requests.get()) is not None:
+            try:
+                self._results.put((True, fn()))
+            except BaseException as exc:  # handed to the caller
+                self._results.put((False, exc))
+
+    def close(self) -> None:
+        """End the worker thread (a later raised call starts a new one)."""
+        with self._lock:
+            if self._thread is not None:
+                self._requests.put(None)
+                self._thread = None
