@@ -265,6 +265,7 @@ _READER = """
 import sys
 from websockets.sync.client import connect
 with connect(sys.argv[1], additional_headers={"Cookie": sys.argv[2]}, max_size=None) as ws:
+    ws.send("images on")  # as a page showing the live views says
     for message in ws:  # acknowledged as the console's page does, after "drawing" it
         if isinstance(message, bytes):  # a live message is binary (spg.console.live.pack_live)
             ws.send("live-ack")
@@ -279,16 +280,19 @@ def _attach(
     reader: list[subprocess.Popen[bytes]],
     cookie: str,
 ) -> None:
-    """Put ``k`` pages on the monitoring screen and the others on about:blank; ``k == -1``: no
-    page but one WebSocket reader process."""
+    """Put ``k`` pages on the console and the others on about:blank; ``k == -1``: no page but
+    one WebSocket reader process.  With three pages the third shows the live views (the
+    cameras: a room's third screen), the others the monitoring screen; with one, it shows the
+    monitoring screen (no camera images are sent to it)."""
     if k != -1 and reader:
         reader.pop().terminate()
     if k == -1 and not reader:
         ws = "ws://" + url.split("://", 1)[1] + "/ws"
         reader.append(subprocess.Popen([sys.executable, "-c", _READER, ws, cookie]))
     for i, page in enumerate(pages):
-        if i < k and not page.url.startswith(url):
-            page.goto(url + "/#monitoring")
+        screen = "#live" if i == 2 else "#monitoring"
+        if i < k and page.url != url + "/" + screen:
+            page.goto(url + "/" + screen)
             page.get_by_text("bench (").wait_for()
             page.evaluate(_LONGTASKS)
         elif i >= k and page.url.startswith(url):
@@ -364,7 +368,8 @@ def main() -> None:
                             lat = pages[0].evaluate("() => spgLatency")
                             latency["permit"] += lat["status"]
                             latency[f"permit {k}"] += lat["status"]
-                            latency["live"] += lat["live"]
+                            if k == 3:  # the page showing the live views
+                                latency["live"] += pages[2].evaluate("() => spgLatency.live")
                             hops += lat["hops"]
                             longtasks += pages[0].evaluate("() => spgLong")
                         runs.append(run)

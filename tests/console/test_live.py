@@ -8,6 +8,8 @@ The tests of this module share one fresh console (no calibration yet) and run in
 from __future__ import annotations
 
 import contextlib
+import json
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -64,10 +66,12 @@ def test_frozen_and_dropped_cameras_are_shown_in_red(fresh: Console, phyllis: Pa
     expect(cams).to_have_count(3, timeout=TIMEOUT_MS)
     healthy = page.locator("#live-cameras figure[data-camera=cam1]")
     expect(healthy).not_to_have_class("camera fault")
-    # The JPEGs of the binary live message are decoded and shown (grey and binary image).
+    # The JPEGs of the binary live message are decoded (off the main thread) and drawn: the
+    # grey and the binary image, each a canvas of the downscaled size with its frame's number.
     page.wait_for_function(
-        "() => [...document.querySelectorAll('#live-cameras figure[data-camera=cam1] img')]"
-        ".every((i) => i.complete && i.naturalWidth > 0 && i.src.startsWith('blob:'))",
+        "() => { const c = [...document.querySelectorAll("
+        "'#live-cameras figure[data-camera=cam1] canvas')]; return c.length === 2 && "
+        "c.every((x) => x.width > 0 && x.width <= 512 && x.dataset.frame !== undefined); }",
         timeout=TIMEOUT_MS,
     )
     simulate(page, fresh, "Freeze camera", "cam2", 100_000)
@@ -207,6 +211,45 @@ def test_the_qa_screen_and_the_daily_qa_gate(fresh: Console, phyllis: Page) -> N
 
 
 @settings(max_examples=30, deadline=None)
+def test_live_images_go_only_to_a_page_that_shows_them(fresh: Console) -> None:
+    # A page on a screen without cameras (monitoring, records; or hidden) gets the states but
+    # no live image: the console makes and sends them only while some page says it shows them.
+    from websockets.sync.client import connect
+
+    with httpx.Client(base_url=fresh.url) as client:
+        client.post("/api/login", json={"name": "terry", "password": PASSWORD}).raise_for_status()
+        cookie = f"spg_session={client.cookies['spg_session']}"
+    treatment = fresh.server.treatment
+    before = treatment.viewers
+    url = "ws://" + fresh.url.split("://", 1)[1] + "/ws"
+    with connect(url, additional_headers={"Cookie": cookie}, max_size=None) as ws:
+        first = ws.recv(timeout=20)
+        assert isinstance(first, str) and json.loads(first)["type"] == "status"
+        until = time.monotonic() + 1.0
+        while (left := until - time.monotonic()) > 0:
+            with contextlib.suppress(TimeoutError):
+                assert isinstance(ws.recv(timeout=left), str)  # states only, no image
+        assert treatment.viewers == before
+        ws.send("images on")
+        until = time.monotonic() + 30.0
+        data: str | bytes = ""
+        while isinstance(data, str):
+            data = ws.recv(timeout=max(0.0, until - time.monotonic()))
+        message, images = unpack_live(data)
+        assert message["type"] == "live" and len(images) == 2 * len(message["cameras"]) == 6
+        assert treatment.viewers == before + 1
+        ws.send("images off")
+        until = time.monotonic() + 10.0
+        while treatment.viewers != before and time.monotonic() < until:
+            with contextlib.suppress(TimeoutError):
+                ws.recv(timeout=0.05)
+        assert treatment.viewers == before
+    until = time.monotonic() + 10.0  # the connection's end counts too (nothing left on)
+    while treatment.viewers != before and time.monotonic() < until:
+        time.sleep(0.05)
+    assert treatment.viewers == before
+
+
 @given(st.lists(st.tuples(st.binary(max_size=64), st.binary(max_size=64)), max_size=3))
 def test_a_live_frame_round_trips_and_a_short_one_is_refused(jpegs: list[Any]) -> None:
     cameras = [

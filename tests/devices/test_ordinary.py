@@ -39,7 +39,7 @@ def in_raised_thread(fn):  # type: ignore[no-untyped-def]
 def test_raised_above() -> None:
     home = Scheduling(os.SCHED_OTHER, 0, frozenset({0, 1}))
     assert Scheduling(os.SCHED_FIFO, 0, frozenset({0, 1})).raised_above(home)
-    assert Scheduling(os.SCHED_OTHER, -5, frozenset({0, 1})).raised_above(home)
+    assert not Scheduling(os.SCHED_OTHER, -5, frozenset({0, 1})).raised_above(home)  # a share
     assert Scheduling(os.SCHED_OTHER, 0, frozenset({1})).raised_above(home)
     assert not Scheduling(os.SCHED_OTHER, 5, frozenset({0, 1})).raised_above(home)
     assert not home.raised_above(home)

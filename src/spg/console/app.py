@@ -198,6 +198,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
             if v is None
             else {"name": v.name, "role": v.role.value, "csrf": v.csrf_token},
             "simulated": server.sim is not None,
+            "cameras": list(server.ctx.camera_names),
         }
 
     @app.post("/api/setup", summary="Create the first admin with the one-time setup token")
@@ -514,11 +515,24 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         acked = asyncio.Event()
         acked.set()
 
+        # The page says whether it shows camera images ("images on"/"images off": its screen
+        # and visibility); live images are made and sent only while some page does.
+        viewing = [False]
+
+        def view(on: bool) -> None:
+            if on != viewing[0]:
+                viewing[0] = on
+                server.treatment.viewing(on)
+
         async def receive() -> None:
             with contextlib.suppress(WebSocketDisconnect, RuntimeError):
                 while True:
-                    if await websocket.receive_text() == "live-ack":
+                    text = await websocket.receive_text()
+                    if text == "live-ack":
                         acked.set()
+                        changed.set()
+                    elif text in ("images on", "images off"):
+                        view(text == "images on")
                         changed.set()
             closed.set()
             changed.set()
@@ -538,7 +552,12 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
                     last_key, last_slot = key, slot
                     await websocket.send_text(status_text(key))
                 version, message = server.live.slot.get()
-                if version != live_version and message is not None and acked.is_set():
+                if (
+                    viewing[0]
+                    and version != live_version
+                    and message is not None
+                    and acked.is_set()
+                ):
                     live_version = version
                     acked.clear()
                     await websocket.send_bytes(message)  # binary: JSON header + JPEGs
@@ -551,6 +570,7 @@ def create_app(server: ConsoleServer, *, secure_cookies: bool = False) -> FastAP
         finally:
             stop_waking()
             reader.cancel()
+            view(False)
             server.treatment.disconnected()
 
     return app

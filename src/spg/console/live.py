@@ -26,7 +26,7 @@ import json
 import struct
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,8 +38,9 @@ from spg.devices.protocols import Frame
 from spg.errors import DeviceFault
 from spg.imaging.detect import DetectOptions, SizeGate, detect
 from spg.imaging.threshold import ThresholdMethod
+from spg.workflow.monitoring.preview import Preview
 
-__all__ = ["LatestSlot", "LiveFrame", "LiveView", "encode_camera", "pack_live", "unpack_live"]
+__all__ = ["LatestSlot", "LiveView", "encode_camera", "pack_live", "unpack_live"]
 
 
 class LatestSlot:
@@ -60,31 +61,6 @@ class LatestSlot:
         """The version and the newest value (version 0: nothing yet)."""
         with self._lock:
             return self._version, self._value
-
-
-@dataclass(frozen=True)
-class LiveFrame:
-    """An image for the live view: a camera's frame, or one the monitoring process downscaled.
-
-    Attributes
-    ----------
-    camera : str
-    frame_number : int
-    image : (h, w) ndarray of uint8
-    full_size : (int, int)
-        The camera's full ``(width, height)``, pixels (larger than ``image`` when downscaled).
-    """
-
-    camera: str
-    frame_number: int
-    image: np.ndarray
-    full_size: tuple[int, int]
-
-    @classmethod
-    def of(cls, frame: Frame) -> LiveFrame:
-        """A full-size camera frame."""
-        h, w = frame.image.shape[:2]
-        return cls(frame.camera, frame.frame_number, frame.image, (w, h))
 
 
 def _jpeg(image: np.ndarray, quality: int = 70) -> bytes:
@@ -145,48 +121,33 @@ class CameraView:
     windows: list[list[float]]
 
 
-def encode_camera(
-    image: np.ndarray,
-    width: int,
-    threshold: int | None,
-    full_size: tuple[int, int] | None = None,
-) -> dict[str, Any]:
-    """The downscaled grey and binary JPEGs of one image and its suggested threshold.
+def encode_camera(preview: Preview, threshold: int | None) -> dict[str, Any]:
+    """The grey and binary JPEGs of one downscaled image and its suggested threshold.
 
     Parameters
     ----------
-    image : (H, W) uint8
-    width : int
-        Width of the downscaled image, pixels.
+    preview : Preview
+        The camera's image, downscaled (:meth:`~spg.workflow.monitoring.preview.Preview.of`).
     threshold : int or None
         The binary view's threshold; None uses the suggestion.
-    full_size : (int, int), optional
-        The camera's full ``(width, height)`` when ``image`` is already downscaled.
 
     Returns
     -------
     dict
-        ``image`` and ``binary`` (JPEG bytes), ``scale`` (downscaled/full), ``suggested``
-        (Otsu's threshold, §4.2.3) and ``threshold`` (the one the binary view used).
+        ``image`` and ``binary`` (JPEG bytes), ``width`` and ``height`` (the camera's full
+        size, pixels: the overlays' coordinates), ``scale`` (downscaled/full), ``suggested``
+        (Otsu's threshold of the downscaled image, §4.2.3) and ``threshold`` (the one the binary
+        view used).
     """
-    grey = np.asarray(image, dtype=np.uint8)
-    h, w = grey.shape[:2]
-    small: np.ndarray
-    if full_size is not None and full_size[0] > w:
-        small = grey  # downscaled already (by the monitoring process)
-        scale = w / full_size[0]
-        w, h = full_size
-    else:
-        scale = min(1.0, width / w)
-        size = (round(w * scale), round(h * scale))
-        small = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+    small = preview.image
     suggested, _ = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     t = int(suggested) if threshold is None else int(threshold)
     _, binary = cv2.threshold(small, t - 1, 255, cv2.THRESH_BINARY)
+    w, h = preview.full_size
     return {
         "width": w,
         "height": h,
-        "scale": scale,
+        "scale": preview.scale,
         "image": _jpeg(small),
         "binary": _jpeg(binary, 50),
         "suggested": int(suggested),
@@ -217,7 +178,10 @@ class LiveView:
         Grabs now if the rig is free (returns without grabbing otherwise); raises
         :class:`~spg.errors.DeviceFault` for a faulty grab.
     latest : callable
-        The latest images as ``(live frames, arrived_s)`` or None.
+        The latest images as ``(images, arrived_s)`` or None: each a camera's full
+        :class:`~spg.devices.protocols.Frame` (the console's own rig: downscaled here, searched
+        at full size) or a :class:`~spg.workflow.monitoring.preview.Preview` the monitoring
+        process downscaled.
     views : callable
         Camera name → :class:`CameraView` (overlays and threshold) for the current stage.
     watching : callable
@@ -235,7 +199,7 @@ class LiveView:
         self,
         *,
         grab: Callable[[], None],
-        latest: Callable[[], tuple[tuple[LiveFrame, ...], float] | None],
+        latest: Callable[[], tuple[Sequence[Frame | Preview], float] | None],
         views: Callable[[str], CameraView],
         watching: Callable[[], bool],
         searching: Callable[[], bool],
@@ -322,9 +286,10 @@ class LiveView:
         images: list[bytes] = []
         for f in frames:
             view = self._views(f.camera)
-            encoded = encode_camera(f.image, self.width, view.threshold, f.full_size)
+            preview = f if isinstance(f, Preview) else Preview.of(f, self.width)
+            encoded = encode_camera(preview, view.threshold)
             images += [encoded.pop("image"), encoded.pop("binary")]
-            if search:
+            if search and isinstance(f, Frame):  # at full size, as the stages search
                 self._found[f.camera] = search_targets(f.image, view.threshold, self.size_px)
             found = view.found or [[x, y, None, "found"] for x, y in self._found.get(f.camera, [])]
             cameras.append(

@@ -25,7 +25,7 @@ from spg.assembly.rooms import OpenRoom, open_room
 from spg.config import IGTLConfig, RoomConfig
 from spg.console import records
 from spg.console.handover import RoomHandover
-from spg.console.live import CameraView, LiveFrame, LiveView
+from spg.console.live import CameraView, LiveView
 from spg.console.monitor_child import PRELOAD, RunSpec, build_run
 from spg.console.qa import ConsoleQA
 from spg.console.rig import ConsoleRig, Occluder
@@ -33,6 +33,7 @@ from spg.console.service import ConsoleStages
 from spg.console.treatment import DisconnectPolicy, Treatment
 from spg.console.users import Permission, Role, UserDirectory, Viewer
 from spg.devices.igtl import IGTLServer, MonitoringStream
+from spg.devices.protocols import Frame
 from spg.errors import InputError, SPGError, StageRefused
 from spg.formats.plan import read_plan
 from spg.room.elements import DistractorKind
@@ -40,6 +41,7 @@ from spg.sim.camera_faults import CameraFaultKind
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
+from spg.workflow.monitoring.preview import Preview
 from spg.workflow.monitoring.process import MonitoringProcess, warm_up
 from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings
 from spg.workflow.monitoring.stage import room_frame_interval_s
@@ -163,7 +165,7 @@ class ConsoleServer:
             grab=self._live_grab,
             latest=self._latest,
             views=self._camera_view,
-            watching=lambda: self.treatment.connections > 0,
+            watching=lambda: self.treatment.viewers > 0,
             searching=lambda: not self.treatment.running,
             size_px=self.ctx.settings.target_size_px,
             rate_hz=settings.live_rate_hz,
@@ -412,19 +414,17 @@ class ConsoleServer:
             finally:
                 self.rig.owner.release()
 
-    def _latest(self) -> tuple[tuple[LiveFrame, ...], float] | None:
+    def _latest(self) -> tuple[tuple[Frame | Preview, ...], float] | None:
         if self.treatment.running:  # the monitoring process's images, downscaled there
             _, previews = self.treatment.previews.get()
             if previews is None:
                 return None
             shown, arrived = previews
-            return tuple(
-                LiveFrame(p.camera, p.frame_number, p.image, p.full_size) for p in shown
-            ), arrived
+            return tuple(shown), arrived
         g = self.rig.latest
         if g is None:
             return None
-        return tuple(LiveFrame.of(f) for f in g.frames), g.arrived_s
+        return tuple(g.frames), g.arrived_s
 
     def _camera_view(self, camera: str) -> CameraView:
         threshold = self.thresholds.get(camera, self.ctx.threshold(camera))

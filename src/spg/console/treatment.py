@@ -143,6 +143,7 @@ class Treatment:
         self._watching = False
         self._publisher: MonitoringStream | None = None
         self._connections = 0
+        self._viewers = 0
         self._lock = threading.Lock()
         # A Stop pressed while a run's process is being launched (hand-over, fork) is kept
         # here and sent the moment the process exists.
@@ -389,19 +390,30 @@ class Treatment:
             if self.running and process is not None:
                 process.watch(on)
 
+    def viewing(self, on: bool) -> None:
+        """A page began (True) or ceased to show camera images (its screen and visibility): the
+        live images are made, here and in the monitoring process, only while one does.
+        """
+        with self._lock:
+            self._viewers = max(0, self._viewers + (1 if on else -1))
+            watched = self._viewers > 0
+        self.watch(watched)
+
+    @property
+    def viewers(self) -> int:
+        """How many pages show camera images now."""
+        return self._viewers
+
     def connected(self) -> None:
         """A console connection opened."""
         with self._lock:
             self._connections += 1
-        self.watch(True)
 
     def disconnected(self) -> None:
         """A console connection closed; the last one while the beam is on holds it."""
         with self._lock:
             self._connections -= 1
             last = self._connections <= 0
-        if last:
-            self.watch(False)
         if last and self.running and self.on_disconnect is DisconnectPolicy.HOLD:
             timer = threading.Timer(self.disconnect_grace_s, self._check_connections)
             timer.daemon = True

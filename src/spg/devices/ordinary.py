@@ -15,8 +15,10 @@ browsers and the rest of the machine share the one core it leaves.  Two such pie
 
 :func:`become_ordinary` gives the calling thread a home scheduling back (policy
 ``SCHED_OTHER``, the home's nice value and CPUs).  :class:`OrdinaryWorker` runs a call from a
-thread raised above its home on a worker thread at the home's scheduling while the caller waits
-for the result; a call from an ordinary thread runs where it is called.  Its calls are
+thread raised above its home (a real-time policy, or fewer CPUs; not a lower nice value, which
+only weighs a fair share: :meth:`Scheduling.raised_above`) on a worker thread at the home's
+scheduling while the caller waits for the result; a call from any other thread runs where it is
+called.  Its calls are
 serialised, so what they compute does not depend on where they ran.
 """
 
@@ -55,10 +57,12 @@ class Scheduling:
     cpus: frozenset[int] | None
 
     def raised_above(self, home: Scheduling) -> bool:
-        """Whether this is scheduled ahead of ``home`` (real time, lower nice, fewer CPUs)."""
+        """Whether work on this thread would take the processor from ``home``'s: a real-time
+        policy (it runs before every ordinary thread, for as long as it computes) or fewer CPUs
+        (pinned to the loop's).  A lower nice value is not: it only weighs the thread's fair
+        share, and an ordinary thread that wakes still gets the processor soon.
+        """
         if self.policy in _REALTIME and home.policy not in _REALTIME:
-            return True
-        if self.nice is not None and home.nice is not None and self.nice < home.nice:
             return True
         return self.cpus is not None and home.cpus is not None and self.cpus < home.cpus
 
@@ -127,7 +131,7 @@ class OrdinaryWorker:
             self._requests.put(fn)
             ok, value = self._results.get()
         if ok:
-            return value  # type: ignore[no-any-return]
+            return value
         raise value
 
     def _work(self) -> None:

@@ -49,6 +49,7 @@ function show(screen) {
     if (a.getAttribute("href") === "#" + screen) a.setAttribute("aria-current", "page"); else a.removeAttribute("aria-current");
   }
   state.screen = screen;
+  viewImages();
   if (screen === "live" && state.live) drawLive(state.live);
   if (screen === "calibration") refreshCalibration();
   if (screen === "system") refreshSystem();
@@ -87,6 +88,8 @@ function loggedIn(user) {
 async function start() {
   const s = await api("GET", "/api/state");
   state.simulated = s.simulated; state.setupNeeded = s.setup_needed;
+  const sim = $("sim-camera");
+  for (const name of s.cameras || []) if (![...sim.options].some((o) => o.value === name)) sim.add(new Option(name, name));
   if (s.user) loggedIn(s.user); else showLogin();
 }
 $("login-form").addEventListener("submit", (e) => {
@@ -116,19 +119,20 @@ function panel(container, name, withBinary) {
     fig = document.createElement("figure");
     fig.className = "camera"; fig.dataset.camera = name;
     fig.innerHTML = `<figcaption><span>${esc(name)}</span><span class="fault-text"></span></figcaption>
-      <div class="${withBinary ? "pair" : ""}"><div class="view"><img decoding="async" alt="${esc(name)} grey image"><svg></svg></div>
-      ${withBinary ? `<div class="view"><img class="binary" decoding="async" alt="${esc(name)} binary image"></div>` : ""}</div>`;
+      <div class="${withBinary ? "pair" : ""}"><div class="view"><canvas class="grey" role="img" aria-label="${esc(name)} grey image"></canvas><svg></svg></div>
+      ${withBinary ? `<div class="view"><canvas class="binary" role="img" aria-label="${esc(name)} binary image"></canvas></div>` : ""}</div>`;
     container.appendChild(fig);
   }
   return fig;
 }
-// Each <img> shows a JPEG blob of the live message by its own object URL (the browser decodes it
-// off this thread); the URL it showed before is revoked.
-function showBlob(img, blob) {
-  if (!blob || img.spgBlob === blob) return;
-  const url = URL.createObjectURL(blob);
-  if (img.spgUrl) URL.revokeObjectURL(img.spgUrl);
-  img.spgBlob = blob; img.spgUrl = url; img.src = url;
+// Each canvas shows an image the browser decoded off this thread (createImageBitmap on the
+// JPEG's blob, see decodeLive); drawing a decoded bitmap is a copy.
+function showBitmap(canvas, bitmap, frame) {
+  if (!bitmap || canvas.spgBitmap === bitmap) return;
+  if (canvas.width !== bitmap.width) canvas.width = bitmap.width;
+  if (canvas.height !== bitmap.height) canvas.height = bitmap.height;
+  canvas.getContext("2d").drawImage(bitmap, 0, 0);
+  canvas.spgBitmap = bitmap; canvas.dataset.frame = frame;
 }
 // The overlays are rewritten only when they changed (no DOM work for an unchanged overlay).
 function setSvg(fig, svg) {
@@ -136,9 +140,9 @@ function setSvg(fig, svg) {
   if (el.spgHtml !== svg) { el.spgHtml = svg; el.innerHTML = svg; }
 }
 function drawImage(fig, cam) {
-  showBlob(fig.querySelector("img"), cam.image);
-  const b = fig.querySelector("img.binary");
-  if (b) showBlob(b, cam.binary);
+  showBitmap(fig.querySelector("canvas.grey"), cam.image, cam.frame);
+  const b = fig.querySelector("canvas.binary");
+  if (b) showBitmap(b, cam.binary, cam.frame);
   const box = `0 0 ${cam.width} ${cam.height}`;
   const svg = fig.querySelector("svg");
   if (svg.getAttribute("viewBox") !== box) svg.setAttribute("viewBox", box);
@@ -160,7 +164,6 @@ function bindClicks(fig, handler) {
 }
 
 function drawLive(msg) {
-  for (const s of [$("sim-camera")]) for (const cam of msg.cameras) if (![...s.options].some((o) => o.value === cam.name)) s.add(new Option(cam.name, cam.name));
   if (state.screen === "calibration") drawCalibrationImages(msg);
   if (state.screen === "positioning") drawNamingImages(msg);
   if (state.screen !== "live") return;  // drawn when the live screen is shown (no hidden work)
@@ -210,31 +213,60 @@ $("threshold-suggest").addEventListener("click", () => act(() => api("POST", "/a
 
 // ------------------------------------------------------------------ live connection
 // A live message is binary (docs/CONSOLE.md): a 4-byte big-endian length, that much JSON, then
-// each camera's grey and binary JPEG; the JPEGs become blobs, never text on this thread.
+// each camera's grey and binary JPEG.  Only the small JSON is parsed on this thread; the JPEGs
+// become blobs that the browser decodes off it (createImageBitmap), and they are drawn at the
+// next animation frame.  A state message is handled as it arrives, ahead of any image work.
 function unpackLive(buf) {
   const n = new DataView(buf).getUint32(0);
   const msg = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
   let at = 4 + n;
   const blob = (size) => { const b = new Blob([new Uint8Array(buf, at, size)], { type: "image/jpeg" }); at += size; return b; };
-  for (const cam of msg.cameras) { cam.image = blob(cam.image_bytes); cam.binary = blob(cam.binary_bytes); }
+  for (const cam of msg.cameras) { cam.imageBlob = blob(cam.image_bytes); cam.binaryBlob = blob(cam.binary_bytes); }
   return msg;
+}
+// The screens that show camera images, and whether this page shows one now; the console makes
+// and sends live images only while some page does ("images on" / "images off").
+const IMAGE_SCREENS = { live: true, calibration: false, positioning: false };  // value: binary view too
+function showsImages() { return document.visibilityState === "visible" && state.screen in IMAGE_SCREENS; }
+function viewImages() {
+  const on = showsImages();
+  if (state.ws && state.ws.readyState === WebSocket.OPEN && state.ws.spgImages !== on) {
+    state.ws.spgImages = on; state.ws.send(on ? "images on" : "images off");
+  }
+}
+document.addEventListener("visibilitychange", viewImages);
+async function decodeLive(msg) {
+  const binary = IMAGE_SCREENS[state.screen] === true;
+  await Promise.all(msg.cameras.map(async (cam) => {
+    cam.image = await createImageBitmap(cam.imageBlob);
+    cam.binary = binary ? await createImageBitmap(cam.binaryBlob) : null;
+  }));
+}
+function release(msg) {
+  if (!msg) return;
+  for (const cam of msg.cameras) { if (cam.image) cam.image.close(); if (cam.binary) cam.binary.close(); }
 }
 function connect() {
   if (state.ws) return;
   const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
   ws.binaryType = "arraybuffer";
   state.ws = ws;
+  ws.onopen = viewImages;
+  const ack = () => { if (ws.readyState === WebSocket.OPEN) ws.send("live-ack"); };
   ws.onmessage = (e) => {
-    const msg = typeof e.data === "string" ? JSON.parse(e.data) : unpackLive(e.data);
-    if (msg.type === "live") {
-      if (msg.captured_at_ms) window.spgLatency.live.push(Date.now() - msg.captured_at_ms);
-      state.live = msg;
-      // Drawn at the next animation frame, then acknowledged: the console sends the next image
-      // only after this ack, so images never pile up in the connection ahead of a permit change.
-      requestAnimationFrame(() => {
-        try { drawLive(msg); } finally { if (ws.readyState === WebSocket.OPEN) ws.send("live-ack"); }
-      });
-    } else if (msg.type === "status") onStatus(msg);
+    if (typeof e.data === "string") {
+      const msg = JSON.parse(e.data);
+      if (msg.type === "status") onStatus(msg);
+      return;
+    }
+    const msg = unpackLive(e.data);
+    if (msg.captured_at_ms) window.spgLatency.live.push(Date.now() - msg.captured_at_ms);
+    if (!showsImages()) { ack(); return; }
+    // Decoded off this thread, drawn at the next animation frame, then acknowledged: the console
+    // sends the next image only after this ack, so images never pile up in the connection.
+    decodeLive(msg).then(() => new Promise((done) => requestAnimationFrame(() => {
+      try { const old = state.live; state.live = msg; drawLive(msg); if (old !== msg) release(old); } finally { done(); }
+    }))).catch((err) => { release(msg); say("live view: " + err.message); }).finally(ack);
   };
   ws.onclose = () => { state.ws = null; if (state.user) setTimeout(connect, 1000); };
 }
@@ -455,7 +487,12 @@ function drawMonitoring(s) {
     $("displacements").innerHTML = t;
     if (state.screen === "monitoring") drawTrace(tol, f.captured_at_ms);
   }
-  $("events").innerHTML = s.events.map((e) => `<li>${new Date(e.at_ms).toLocaleTimeString()} ${esc(e.text)}</li>`).join("");
+  const last = s.events.length ? s.events[s.events.length - 1].at_ms : 0;
+  const key = `${s.events.length}|${last}`;  // the event log rewritten only when it changed
+  if ($("events").dataset.key !== key) {
+    $("events").dataset.key = key;
+    $("events").innerHTML = s.events.map((e) => `<li>${new Date(e.at_ms).toLocaleTimeString()} ${esc(e.text)}</li>`).join("");
+  }
 }
 function drawTrace(tol, now) {
   const cv = $("trace"); const g = cv.getContext("2d");

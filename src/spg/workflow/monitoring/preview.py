@@ -52,7 +52,7 @@ class Preview:
         """
         if width < 1:
             raise ValueError(f"a live image must be at least 1 pixel wide, got {width}")
-        image = np.asarray(frame.image, dtype=np.uint8)
+        image: np.ndarray = np.asarray(frame.image, dtype=np.uint8)
         h, w = image.shape[:2]
         scale = min(1.0, width / w)
         if scale < 1.0:
