@@ -4,8 +4,11 @@ loop's per-frame time with 0, 1 and 3 browsers attached, in the same run.
 The console is served by uvicorn in-process on the simulated room; the stages are taken through
 its HTTP API (calibrate, accept, system check, position with every chair move confirmed).  Three
 Chromium pages (Playwright, Debian's ``/usr/bin/chromium``) are logged in; a condition with *k*
-browsers has *k* of them on the monitoring screen (WebSocket open) and the others on
-``about:blank`` (WebSocket closed; the console counts the connections before the run starts).
+browsers has *k* of them open (WebSocket open) and the others on ``about:blank`` (WebSocket
+closed; the console counts the connections before the run starts): with one browser it shows the
+monitoring screen, with three the first two show the monitoring screen and the third the live
+views (a room's screen of camera images; the console sends live images only to a page that shows
+them).
 A fourth condition is a diagnostic: no browser, but one WebSocket reader in its own process (the
 console's whole server-side work for one connection — live images encoded and sent, the state
 sent — without a browser renderer's processor load on the same machine).  After one discarded
@@ -22,8 +25,8 @@ Printed, with the median over the rounds and the spread (min-max):
   loop without browsers, measured beside it: there is no independent peer for this figure;
 * the latency from a frame's capture (the wall-clock time its grab arrived in SPG, in the
   monitoring process) to the browser's handling of the monitoring state of that frame (the beam
-  permit, ``Date.now()`` in the page), p50 and p99 over every browser run (goal ≤ 100 ms p99),
-  and the same for the live image;
+  permit, ``Date.now()`` in the page), p50 and p99 over every browser run of the first page
+  (goal ≤ 100 ms p99), and the same for the live image on the live-views page;
 * where that latency goes, hop by hop (each stamped with the wall clock on its way: the loop's
   decision in the monitoring process, its reporter thread's send, the console's pipe reader,
   the WebSocket push, the page's handling), p50 and p99 of each, and the mean of each hop over

@@ -210,7 +210,6 @@ def test_the_qa_screen_and_the_daily_qa_gate(fresh: Console, phyllis: Page) -> N
     assert r.status_code == 401  # the report needs a login
 
 
-@settings(max_examples=30, deadline=None)
 def test_live_images_go_only_to_a_page_that_shows_them(fresh: Console) -> None:
     # A page on a screen without cameras (monitoring, records; or hidden) gets the states but
     # no live image: the console makes and sends them only while some page says it shows them.
@@ -250,6 +249,7 @@ def test_live_images_go_only_to_a_page_that_shows_them(fresh: Console) -> None:
     assert treatment.viewers == before
 
 
+@settings(max_examples=30, deadline=None)
 @given(st.lists(st.tuples(st.binary(max_size=64), st.binary(max_size=64)), max_size=3))
 def test_a_live_frame_round_trips_and_a_short_one_is_refused(jpegs: list[Any]) -> None:
     cameras = [
