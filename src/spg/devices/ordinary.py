@@ -9,7 +9,7 @@ browsers and the rest of the machine share the one core it leaves.  Two such pie
 
 * the simulated cameras' render (:class:`~spg.sim.cameras.SimulatedCameras`): a real camera
   exposes and digitises in its own hardware while the grab waits; the simulator renders on the
-  grabbing thread — 95 % of the console's monitoring process on the simulated room
+  grabbing thread — 83-87 % of the console's monitoring process on the simulated room
   (docs/BENCHMARKS.md, "Operator console", run 6);
 * the live view's images in the monitoring process (:mod:`spg.workflow.monitoring.process`).
 
