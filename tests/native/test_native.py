@@ -1,0 +1,74 @@
+"""The native library: built at install, loaded only when current, refused honestly otherwise."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+import spg.native as native
+from spg.native.build import NATIVE_DIR, build, library_name, sources_digest
+
+
+def _copy_sources(into: Path) -> Path:
+    for path in [*NATIVE_DIR.glob("*.c"), *NATIVE_DIR.glob("*.h")]:
+        shutil.copy(path, into / path.name)
+    return into
+
+
+def test_the_installed_library_is_built_and_current() -> None:
+    # The development environment and CI build it (`uv sync` runs hatch_build.py; .ci/run installs
+    # a C compiler): a missing compiler must show here, not as silently slower kernels.
+    state = native.status()
+    if os.environ.get("SPG_NATIVE", "1").strip() == "0":
+        assert not state.available and state.reason == "disabled by SPG_NATIVE=0"
+    else:
+        assert state.available, state.reason
+        assert native.library() is not None
+        assert state.path == NATIVE_DIR / library_name()
+
+
+def test_a_library_built_here_loads_and_names_its_sources(tmp_path: Path) -> None:
+    library = build(_copy_sources(tmp_path))
+    assert library == tmp_path / library_name()
+    lib, state = native.load(tmp_path)
+    assert lib is not None and state.available and state.reason == "loaded"
+    assert lib.spg_native_sources().decode() == sources_digest(tmp_path)
+    assert lib.spg_native_abi() == native.ABI
+
+
+def test_a_library_from_other_sources_is_not_loaded(tmp_path: Path) -> None:
+    build(_copy_sources(tmp_path))
+    with (tmp_path / "abi.c").open("a") as source:
+        source.write("/* changed after the build */\n")
+    lib, state = native.load(tmp_path)
+    assert lib is None and not state.available
+    assert state.reason.startswith("built from other sources; rebuild it with `uv sync")
+
+
+def test_a_missing_library_is_reported_with_the_remedy(tmp_path: Path) -> None:
+    lib, state = native.load(_copy_sources(tmp_path))
+    assert lib is None
+    assert state.reason.startswith("not built; rebuild it with")
+    assert state.path == tmp_path / library_name()
+
+
+def test_spg_native_0_disables_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    build(_copy_sources(tmp_path))
+    monkeypatch.setenv("SPG_NATIVE", "0")
+    lib, state = native.load(tmp_path)
+    assert lib is None and state.reason == "disabled by SPG_NATIVE=0"
+
+
+def test_a_failing_compile_raises_with_the_compiler_output(tmp_path: Path) -> None:
+    (tmp_path / "broken.c").write_text("int f(void) { return undeclared; }\n")
+    with pytest.raises(RuntimeError, match="undeclared"):
+        build(tmp_path)
+    assert not (tmp_path / library_name()).exists()
+
+
+def test_no_compiler_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(RuntimeError, match="no C compiler"):
+        build(_copy_sources(tmp_path), compiler="spg-no-such-compiler")
