@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike
 
 from spg.errors import ConvergenceError, DegenerateGeometry, InputError, ShapeError
 from spg.geometry.camera import ProjectiveCamera
-from spg.geometry.intersection_kernel import Kernel, condition_numbers
+from spg.geometry.intersection_kernel import Kernel, NativeBatch, condition_numbers, native_batch
 from spg.geometry.lsq import DEFAULT_MAX_CONDITION
 from spg.geometry.validate import FloatArray, as_array
 
@@ -304,11 +304,32 @@ def intersect(
     ShapeError
         Wrong shapes, infinite values or an observation with one NaN coordinate.
     """
+    return _intersect(
+        cameras, observations, a_priori_sigma, max_iterations, tolerance, max_condition,
+        native_batch(),
+    )  # fmt: skip
+
+
+def _intersect(
+    cameras: Sequence[ProjectiveCamera],
+    observations: ArrayLike,
+    a_priori_sigma: float | None,
+    max_iterations: int,
+    tolerance: float,
+    max_condition: float,
+    batch: NativeBatch | None,
+) -> Intersections:
+    """:func:`intersect` on the compiled kernel ``batch``, or on numpy when it is None."""
     P = _projection_matrices(cameras)
     C = P.shape[0]
     obs, seen = _observations(observations, C)
     if a_priori_sigma is not None and not (math.isfinite(a_priori_sigma) and a_priori_sigma > 0):
         raise InputError(f"must be positive, got {a_priori_sigma}", field="a_priori_sigma")
+    if batch is not None:
+        return _intersect_native(
+            batch, cameras, P, obs, seen, a_priori_sigma, max_iterations, tolerance,
+            max_condition,
+        )  # fmt: skip
     n = obs.shape[1]
     rays = np.full(n, C) if seen is None else seen.sum(axis=0)
     idx = None if seen is None else np.flatnonzero(rays >= 2)
@@ -413,6 +434,79 @@ def _solve(
         sol.iterations,
         condition,
     )
+
+
+def _intersect_native(
+    batch: NativeBatch,
+    cameras: Sequence[ProjectiveCamera],
+    P: FloatArray,
+    obs: FloatArray,
+    seen: np.ndarray | None,
+    a_priori_sigma: float | None,
+    max_iterations: int,
+    tolerance: float,
+    max_condition: float,
+) -> Intersections:
+    """:func:`intersect`'s results from one call of the compiled kernel (``intersect.c``).
+
+    The same equations as :func:`_solve` and :mod:`spg.geometry.intersection_kernel`, per target
+    in C; the statuses, statistics and the rows of rejected targets follow :func:`intersect`.
+    """
+    C, n = obs.shape[:2]
+    out, iout = batch(
+        P, _ideal_rows(cameras, obs, seen), seen, max_iterations, tolerance, max_condition,
+        a_priori_sigma,
+    )  # fmt: skip
+    out.setflags(write=False)  # and so every view of it below
+    iout.setflags(write=False)
+    code, dof, rays, iterations = iout.reshape(4, n)
+    status = (
+        (TargetStatus.INTERSECTED,) * n
+        if not code.any()
+        else tuple(map(_STATUS.__getitem__, code.tolist()))
+    )
+    return Intersections(
+        points=out[: 3 * n].reshape(n, 3),
+        cofactor=out[3 * n : 12 * n].reshape(n, 3, 3),
+        covariance=out[12 * n : 21 * n].reshape(n, 3, 3),
+        std=out[21 * n : 24 * n].reshape(n, 3),
+        sigma0=out[24 * n : 25 * n],
+        dof=dof,
+        rays=rays,
+        residuals=out[26 * n :].reshape(C, n, 2),
+        iterations=iterations,
+        condition=out[25 * n : 26 * n],
+        status=status,
+    )
+
+
+def _ideal_rows(
+    cameras: Sequence[ProjectiveCamera], obs: FloatArray, seen: np.ndarray | None
+) -> FloatArray:
+    """``(C, N, 2)`` C-contiguous distortion-corrected observations for the compiled kernel.
+
+    Unseen entries are left as they are (the kernel reads only what was seen).  Each camera
+    with distortion undistorts the observations of the targets it saw that have two rays or
+    more — the same rows, in the same order, as :func:`_ideal` on the numpy path, so that the
+    results and any error raised by ``undistort`` are the same.
+    """
+    plain = [getattr(cam, "distortion", False) is None for cam in cameras]
+    if all(plain):
+        out: FloatArray = obs if obs.flags.c_contiguous else np.ascontiguousarray(obs)
+        return out
+    ideal = np.array(obs, dtype=np.float64, order="C")
+    use = None if seen is None else seen & (seen.sum(axis=0) >= 2)
+    for c, cam in enumerate(cameras):
+        if plain[c]:
+            continue
+        rows = None if use is None else use[c]
+        if rows is None or bool(rows.all()):
+            ideal[c] = as_array(cam.undistort(obs[c]), obs.shape[1:], f"camera {c} undistort")
+        elif rows.any():
+            ideal[c, rows] = as_array(
+                cam.undistort(obs[c, rows]), (int(rows.sum()), 2), f"camera {c} undistort"
+            )
+    return ideal
 
 
 def intersect_target(

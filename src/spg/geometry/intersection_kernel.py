@@ -15,15 +15,35 @@ determinant is zero gives non-finite rows, which the callers treat as singular.
 
 Targets that have converged are frozen (their point, normals and iteration count no longer
 change) while the others go on, so every target's result is what it would be alone.
+
+The same equations, in the same order, are compiled as ``spg_intersect_batch`` in
+``src/spg/native/intersect.c``: one call per batch that also gives the statistics
+(:class:`NativeBatch`, used by :func:`~spg.geometry.intersection.intersect` whenever
+:func:`spg.native.library` is loaded).  This numpy kernel stays the reference the tests hold it
+to and the fallback without the library.
 """
 
 from __future__ import annotations
 
+import ctypes
+from functools import cache
+
 import numpy as np
 
+from spg import native
+from spg.errors import ShapeError
 from spg.geometry.validate import FloatArray
 
-__all__ = ["Kernel", "Solution", "adjugate", "condition_numbers", "remaining", "solve3"]
+__all__ = [
+    "Kernel",
+    "NativeBatch",
+    "Solution",
+    "adjugate",
+    "condition_numbers",
+    "native_batch",
+    "remaining",
+    "solve3",
+]
 
 # The normals are built as one (4, 4, K) moment matrix M = Σ_rays [J | v]ᵀ[J | v]: N = M[:3, :3],
 # Jᵀv = M[:3, 3] and vᵀv = M[3, 3].  Flat indices into its (16, K) view:
@@ -288,3 +308,112 @@ def remaining(step: FloatArray, previous: FloatArray) -> FloatArray:
     out: FloatArray = np.minimum(estimate, step)
     np.copyto(out, step, where=~((rho < 0.5) & np.isfinite(estimate) & np.isfinite(previous)))
     return out
+
+
+class NativeBatch:
+    """The compiled batch intersection with statistics (``spg_intersect_batch``, intersect.c).
+
+    One call intersects every target: the linear solution, Gauss-Newton with this module's
+    convergence test (Eq. 2.24-2.25, 2.28), ``Qxx = N⁻¹`` (Eq. 2.26), σ̂0 (Eq. 2.27), the
+    covariance and standard deviations, the residuals and the condition number, in the operation
+    order of :class:`Kernel` (equal to about 1e-15 relative; the condition numbers to about
+    ``eps·condition``, the accuracy of any eigensolver, since numpy's are LAPACK's).
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The loaded native library (:func:`spg.native.library`).
+    """
+
+    __slots__ = ("_fn",)
+
+    def __init__(self, lib: ctypes.CDLL) -> None:
+        fn = lib.spg_intersect_batch
+        i64, f64, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
+        fn.argtypes = [i64, i64, ptr, ptr, ptr, i64, f64, f64, f64, ptr, ptr, ptr]
+        fn.restype = ctypes.c_int
+        self._fn = fn
+
+    def __call__(
+        self,
+        P: FloatArray,
+        ideal: FloatArray,
+        seen: np.ndarray | None,
+        max_iterations: int,
+        tolerance: float,
+        max_condition: float,
+        a_priori_sigma: float | None,
+    ) -> tuple[FloatArray, np.ndarray]:
+        """Intersect; the results packed as ``intersect.c`` describes them.
+
+        Parameters
+        ----------
+        P : (C, 3, 4) ndarray of float64, C-contiguous
+        ideal : (C, K, 2) ndarray of float64, C-contiguous
+            Distortion-corrected observations, image mm; read only where ``seen``.
+        seen : (C, K) ndarray of bool, C-contiguous, or None
+            Which camera saw which target; None when every camera saw every target.
+        max_iterations, tolerance, max_condition : as :func:`~spg.geometry.intersection.intersect`
+        a_priori_sigma : float or None
+            The image σ for the covariance; None: each target's σ̂0.
+
+        Returns
+        -------
+        out : (K·(26 + 2C),) ndarray of float64
+            points (K, 3), cofactor (K, 3, 3), covariance (K, 3, 3), std (K, 3), σ̂0 (K),
+            condition (K), residuals (C, K, 2), one after the other.
+        iout : (4·K,) ndarray of int64
+            status code (TargetStatus order), dof, rays, iterations, (K) each.
+
+        Raises
+        ------
+        ShapeError
+            An array of the wrong dtype, shape or layout (it would be read out of bounds).
+        """
+        C, K = ideal.shape[0], ideal.shape[1]
+        _check(P, np.float64, (C, 3, 4), "P")
+        _check(ideal, np.float64, (C, K, 2), "ideal")
+        if seen is not None:
+            _check(seen, np.bool_, (C, K), "seen")
+        if C < 2:
+            raise ShapeError(f"intersection needs at least 2 cameras, got {C}")
+        out = np.empty(K * (26 + 2 * C) + 5 * C)  # the results, then the kernel's scratch
+        iout = np.empty(4 * K, dtype=np.int64)
+        base = out.ctypes.data
+        rc = self._fn(
+            C,
+            K,
+            P.ctypes.data,
+            ideal.ctypes.data,
+            None if seen is None else seen.ctypes.data,
+            int(max_iterations),
+            float(tolerance),
+            float(max_condition),
+            0.0 if a_priori_sigma is None else float(a_priori_sigma),
+            base + 8 * K * (26 + 2 * C),
+            base,
+            iout.ctypes.data,
+        )
+        if rc != 0:  # pragma: no cover - the checks above exclude every refused argument
+            raise RuntimeError(f"spg_intersect_batch refused its arguments ({rc})")
+        return out[: K * (26 + 2 * C)], iout
+
+
+def _check(a: np.ndarray, dtype: type, shape: tuple[int, ...], name: str) -> None:
+    if a.dtype != dtype or a.shape != shape or not a.flags.c_contiguous:
+        raise ShapeError(
+            f"native intersection: {name} must be a C-contiguous {np.dtype(dtype).name} array "
+            f"of shape {shape}, got {a.dtype.name} {a.shape}"
+            f"{'' if a.flags.c_contiguous else ' (not C-contiguous)'}"
+        )
+
+
+@cache
+def _binding(lib: ctypes.CDLL) -> NativeBatch:
+    return NativeBatch(lib)
+
+
+def native_batch() -> NativeBatch | None:
+    """The compiled batch intersection, or None when the native library is not loaded."""
+    lib = native.library()
+    return None if lib is None else _binding(lib)
