@@ -15,7 +15,9 @@ Intersection of 40 targets with full statistics against the independent peers (i
 in turn in the same rounds (``benchmarks/_paired.py``), the ratios per round:
 
 * ``intersect`` 40 × 3 cameras (point, covariance, σ̂0, residuals, condition, status per target)
-  and 40 × 2;
+  and 40 × 2, on the kernel it runs (the compiled one of ``src/spg/native/intersect.c`` when
+  ``spg.native.status()`` says "loaded", printed with the figures), and 40 × 3 on the numpy
+  reference path as well;
 * a vectorised numpy N-view triangulation as its best user would write it (the homogeneous
   ``(x·p3 − p1, y·p3 − p2)`` rows of every view stacked per target, one batched SVD, no
   statistics), 40 × 3;
@@ -50,12 +52,14 @@ from scipy.spatial.transform import Rotation
 
 from _paired import paired, ratio
 from _timing import repeat_argument, timeit
+from spg import native
+from spg.geometry import intersection as intersection_module
 from spg.geometry import similarity_fit as sim
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import DLTCamera
-from spg.geometry.intersection import intersect
-from spg.geometry.lsq import gauss_newton
+from spg.geometry.intersection import Intersections, intersect
+from spg.geometry.lsq import DEFAULT_MAX_CONDITION, gauss_newton
 from spg.geometry.ray_normals import linear_solution
 from spg.geometry.rotation import matrix_from_axis_angle
 from spg.geometry.similarity import similarity_closed_form, umeyama
@@ -121,7 +125,9 @@ def numpy_triangulate(P: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return h[:, :3] / h[:, 3:]
 
 
-def peer_intersection_cases(rounds: int) -> tuple[dict[str, dict], dict[str, float], float]:
+def peer_intersection_cases(
+    rounds: int,
+) -> tuple[dict[str, dict], dict[str, float], float, float]:
     """40 targets, 3 cameras: ``intersect`` with statistics against numpy and OpenCV."""
     rng = np.random.default_rng(2)
     cams = [
@@ -149,8 +155,22 @@ def peer_intersection_cases(rounds: int) -> tuple[dict[str, dict], dict[str, flo
         float(np.max(np.abs(numpy_triangulate(P, obs) - ours3.points))),
         float(np.max(np.abs(cv2_two() - ours2.points))),
     )
+
+    def numpy_path() -> Intersections:
+        return intersection_module._intersect(
+            cams, obs, None, 10, 1e-10, DEFAULT_MAX_CONDITION, None
+        )
+
+    # The kernel that ran against the numpy reference path: the same results to rounding.
+    reference = numpy_path()
+    paths = max(
+        float(np.max(np.abs(reference.points - ours3.points))),
+        float(np.max(np.abs(reference.covariance - ours3.covariance) / reference.covariance.max())),
+    )
+
     cases = {
         "intersect_stats_40x3": lambda: intersect(cams, obs),
+        "intersect_stats_40x3_numpy": numpy_path,
         "numpy_svd_triangulation_40x3": lambda: numpy_triangulate(P, obs),
         "intersect_stats_40x2": lambda: intersect(two, obs2),
         "cv2_triangulatePoints_40x2": cv2_two,
@@ -160,6 +180,9 @@ def peer_intersection_cases(rounds: int) -> tuple[dict[str, dict], dict[str, flo
         "intersect 40x3 / numpy SVD 40x3": ratio(
             samples, "intersect_stats_40x3", "numpy_svd_triangulation_40x3"
         ),
+        "intersect 40x3 numpy path / numpy SVD 40x3": ratio(
+            samples, "intersect_stats_40x3_numpy", "numpy_svd_triangulation_40x3"
+        ),
         "intersect 40x2 / cv2.triangulatePoints 40x2": ratio(
             samples, "intersect_stats_40x2", "cv2_triangulatePoints_40x2"
         ),
@@ -167,7 +190,7 @@ def peer_intersection_cases(rounds: int) -> tuple[dict[str, dict], dict[str, flo
             samples, "intersect_stats_40x3", "cv2_triangulatePoints_40x2"
         ),
     }
-    return stats, ratios, agree
+    return stats, ratios, agree, paths
 
 
 def similarity_cases(repeat: int) -> tuple[dict[str, dict], float]:
@@ -216,7 +239,7 @@ def main() -> None:
     ideal, agree_i = intersection_cases(repeat, distortion=False)
     lens, agree_k = intersection_cases(repeat, distortion=True)
     simil, agree_s = similarity_cases(repeat)
-    peers, peer_ratios, agree_p = peer_intersection_cases(repeat)
+    peers, peer_ratios, agree_p, paths = peer_intersection_cases(repeat)
     results.update(ideal)
     results.update(lens)
     results.update(simil)
@@ -245,10 +268,14 @@ def main() -> None:
         )
     for name, value in ratios.items():
         print(f"{name:40s} {value:6.2f}x")
+    state = native.status()
+    kernel = "native (intersect.c)" if state.available else f"numpy ({state.reason})"
+    print(f"intersect ran on the {kernel} kernel")
     print("ours / peer, median of the per-round ratios (below 1: SPG faster; goal <= 1):")
     for name, value in peer_ratios.items():
         print(f"  {name:46s} {value:6.2f}")
     print(f"  peers' points within {agree_p:.1e} mm of intersect's")
+    print(f"  numpy path within {paths:.1e} (points mm, covariances relative) of the kernel run")
     print(
         f"same solutions: intersection {max(agree_i, agree_k):.1e} mm, "
         f"similarity parameters {agree_s:.1e}"
@@ -262,6 +289,7 @@ def main() -> None:
     }
     load = os.getloadavg()[0]
     meta["load_1min"] = load
+    meta["native"] = state.reason
     print(f"load average (1 min) {load:.1f} on {os.cpu_count()} cores")
     out = {"results": results, "ratios": ratios, "peer_ratios": peer_ratios, "meta": meta}
     print(json.dumps({"benchmark": "core", **out}))
