@@ -101,14 +101,17 @@ def assert_same(ref: Intersections, got: Intersections, a_priori: bool = False) 
         np.testing.assert_array_equal(b, a, err_msg=name)
     cond = np.where(np.isfinite(ref.condition), ref.condition, 1.0)
     rtol = 1e-9 + 1e-14 * cond  # (K,)
-    noise = 0.0 if a_priori else 2e-12 / np.where(ref.sigma0 > 0, ref.sigma0, np.inf)
-    for name, atol, extra in (
-        ("points", 1e-10, 0.0),  # mm
-        ("cofactor", 0.0, 0.0),
-        ("sigma0", 1e-12, 0.0),  # image mm
-        ("covariance", 0.0, 2 * noise),
-        ("std", 0.0, noise),
-        ("residuals", 1e-12, 0.0),
+    # What σ̂0's 1e-12 mm does to σ̂0²·Qxx and to the stds (nothing with an a-priori σ).
+    s = np.nan_to_num(ref.sigma0)
+    q = np.nan_to_num(np.abs(ref.cofactor)).reshape(len(s), 9).max(axis=1, initial=0.0)
+    var = 0.0 if a_priori else q * ((s + 1e-12) ** 2 - s**2)
+    for name, atol in (
+        ("points", 1e-10),  # mm
+        ("cofactor", 0.0),
+        ("sigma0", 1e-12),  # image mm
+        ("covariance", var),
+        ("std", 0.0 if a_priori else np.sqrt(q) * 1e-12),
+        ("residuals", 1e-12),
     ):
         a, b = getattr(ref, name), getattr(got, name)
         assert b.dtype == a.dtype and b.shape == a.shape, name
@@ -120,15 +123,15 @@ def assert_same(ref: Intersections, got: Intersections, a_priori: bool = False) 
             .reshape(len(a), a[0].size if len(a) else 0)
             .max(axis=1, initial=0.0)
         )
-        tol = ((rtol + extra) * scale + atol * (1 + 1e-5 * cond)).reshape(
-            (-1,) + (1,) * (a.ndim - 1)
-        )
+        tol = (rtol * scale + atol * (1 + 1e-5 * cond)).reshape((-1,) + (1,) * (a.ndim - 1))
         err = np.nan_to_num(np.abs(b - a))
         assert (err <= tol).all(), f"{name}: {err.max()} > {tol.min()}"
     finite = np.isfinite(ref.condition)
     np.testing.assert_array_equal(np.isnan(got.condition), np.isnan(ref.condition))
     np.testing.assert_array_equal(np.isinf(got.condition), np.isinf(ref.condition))
-    np.testing.assert_allclose(got.condition[finite], ref.condition[finite], rtol=rtol.max(initial=0.0))
+    np.testing.assert_allclose(
+        got.condition[finite], ref.condition[finite], rtol=rtol.max(initial=0.0)
+    )
     for name in ("points", "cofactor", "covariance", "std", "sigma0", "residuals", "condition"):
         assert not getattr(got, name).flags.writeable, name
 
