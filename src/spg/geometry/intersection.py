@@ -16,7 +16,12 @@ Why not :func:`spg.geometry.lsq.gauss_newton`?  The generic driver costs ~100 µ
 Python overhead; the 3-unknown normal equations written out here are vectorised over all targets
 at once (:func:`intersect`; the batched kernel, with closed-form 3 × 3 solves from the adjugate
 and no per-target loop, is :mod:`spg.geometry.intersection_kernel`), which positioning, the
-calibration and system checks and the bundle's provisional points all use.  The mathematics is
+calibration and system checks and the bundle's provisional points all use.  Where the native
+library is loaded (:func:`spg.native.status`) the same equations run as one compiled call that
+also gives the statistics (``src/spg/native/intersect.c``, bound by
+:class:`~spg.geometry.intersection_kernel.NativeBatch`): at 40 targets the numpy kernel's cost
+is its ~120 array calls, not their arithmetic.  The numpy kernel stays the reference the tests
+hold the compiled one to, and the fallback.  The mathematics is
 Eq. 2.24-2.28 with unit weights; the linearised ray model and its normal equations are
 :mod:`spg.geometry.ray_normals`, which the monitoring loop (§8.5) shares: it does not call this
 module per frame but takes the first Gauss-Newton step of the same least squares from each

@@ -377,9 +377,11 @@ class NativeBatch:
             _check(seen, np.bool_, (C, K), "seen")
         if C < 2:
             raise ShapeError(f"intersection needs at least 2 cameras, got {C}")
-        out = np.empty(K * (26 + 2 * C) + 5 * C)  # the results, then the kernel's scratch
-        iout = np.empty(4 * K, dtype=np.int64)
-        base = out.ctypes.data
+        # One buffer, so one address look-up (each costs microseconds): the results, the
+        # int64 results, then the kernel's scratch.
+        size = K * (26 + 2 * C)
+        buffer = np.empty(size + 4 * K + 5 * C)
+        base = buffer.ctypes.data
         rc = self._fn(
             C,
             K,
@@ -390,13 +392,13 @@ class NativeBatch:
             float(tolerance),
             float(max_condition),
             0.0 if a_priori_sigma is None else float(a_priori_sigma),
-            base + 8 * K * (26 + 2 * C),
+            base + 8 * (size + 4 * K),
             base,
-            iout.ctypes.data,
+            base + 8 * size,
         )
         if rc != 0:  # pragma: no cover - the checks above exclude every refused argument
             raise RuntimeError(f"spg_intersect_batch refused its arguments ({rc})")
-        return out[: K * (26 + 2 * C)], iout
+        return buffer[:size], buffer[size : size + 4 * K].view(np.int64)
 
 
 def _check(a: np.ndarray, dtype: type, shape: tuple[int, ...], name: str) -> None:

@@ -94,8 +94,8 @@ static int eigenvalues3(double a[3][3], double ev[3])
         for (int r = 0; r < 3; r++) {
             int p = P[r], q = Q[r], o = 3 - p - q;
             double apq = a[p][q];
-            /* negligible against the diagonal: |apq| ≤ (eps/2)·sqrt(|app·aqq|), squared */
-            if (apq * apq <= 0.25 * DBL_EPSILON * DBL_EPSILON * fabs(a[p][p] * a[q][q]))
+            /* negligible against the diagonal: |apq| ≤ eps·sqrt(|app·aqq|), squared */
+            if (apq * apq <= DBL_EPSILON * DBL_EPSILON * fabs(a[p][p] * a[q][q]))
                 continue;
             settled = 0;
             double theta = (a[q][q] - a[p][p]) / (2.0 * apq);
