@@ -263,9 +263,15 @@ def test_the_same_errors(batch: NativeBatch, bad: np.ndarray) -> None:
             intersection._intersect(cams, bad, None, 10, 1e-10, DEFAULT_MAX_CONDITION, kernel)
         messages.append(str(error.value))
     assert messages[0] == messages[1]
+    obs = np.stack([c.project(np.zeros((1, 3))) for c in cams])
     for kernel in (None, batch):
         with pytest.raises(InputError, match="a_priori_sigma"):
-            intersection._intersect(cams, np.zeros((3, 1, 2)), -1.0, 10, 1e-10, 1e12, kernel)
+            intersection._intersect(cams, obs, -1.0, 10, 1e-10, 1e12, kernel)
+        with pytest.raises(TypeError, match="'float' object cannot be interpreted as an integer"):
+            intersection._intersect(cams, obs, None, 10.0, 1e-10, 1e12, kernel)  # type: ignore[arg-type]
+    # Negative and huge iteration limits: none, and as many as needed.
+    for limit in (-3, 2**80):
+        assert_same(*both(cams, obs, batch, max_iterations=limit))
 
 
 def test_intersect_runs_the_native_kernel_when_loaded(

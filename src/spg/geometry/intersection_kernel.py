@@ -26,6 +26,7 @@ to and the fallback without the library.
 from __future__ import annotations
 
 import ctypes
+import operator
 from functools import cache
 
 import numpy as np
@@ -388,7 +389,7 @@ class NativeBatch:
             P.ctypes.data,
             ideal.ctypes.data,
             None if seen is None else seen.ctypes.data,
-            int(max_iterations),
+            min(operator.index(max_iterations), 1 << 62),  # range()'s TypeError for a float
             float(tolerance),
             float(max_condition),
             0.0 if a_priori_sigma is None else float(a_priori_sigma),
