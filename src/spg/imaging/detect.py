@@ -20,7 +20,7 @@ from spg.imaging._checks import GreyImage, as_grey, check_threshold
 from spg.imaging._pairs import touching_pairs
 from spg.imaging.centroid import BlockMoments, block_moments
 from spg.imaging.refine import NoiseModel, RefineMethod, refine_gaussian
-from spg.imaging.runs import label_components, overlapping
+from spg.imaging.runs import label_image, overlapping
 from spg.imaging.search import Extents, SearchMethod, SizeGate, search, select_components
 from spg.imaging.targets import FlagRules, TargetList, flag_targets
 from spg.imaging.threshold import Polarity, ThresholdMethod, binary_view, suggest_threshold
@@ -137,12 +137,11 @@ def detect(image: GreyImage, options: DetectOptions | None = None) -> Detection:
         t, source = suggestion.threshold, opts.auto.value
     else:
         t, source = opts.threshold, "given"
-    binary = binary_view(grey, t, opts.polarity)
     touching = None
     if opts.method is SearchMethod.COMPONENTS:
-        extents, moments, touching = _labelled(grey, binary, t, opts.polarity, opts.gate)
+        extents, moments, touching = _labelled(grey, t, opts.polarity, opts.gate)
     else:
-        extents = search(binary, opts.method, opts.gate)
+        extents = search(binary_view(grey, t, opts.polarity), opts.method, opts.gate)
         moments = _moments(grey, extents.boxes, t, opts.polarity)
     boxes = extents.boxes
     saturated_level = 255 if opts.polarity is Polarity.BRIGHT else 0
@@ -227,12 +226,13 @@ def _moments(grey: GreyImage, boxes: NDArray[np.int64], t: int, polarity: Polari
 
 
 def _labelled(
-    grey: GreyImage, binary: NDArray[np.uint8], t: int, polarity: Polarity, gate: SizeGate
+    grey: GreyImage, t: int, polarity: Polarity, gate: SizeGate
 ) -> tuple[Extents, BlockMoments, NDArray[np.bool_]]:
     """Search and centre in one pass over the target pixels (the COMPONENTS path).
 
     The labelling adds up each component's centring sums over its own pixels
-    (:func:`~spg.imaging.runs.label_components`).  Over a target's extent that is the §4.3.1
+    (:func:`~spg.imaging.runs.label_image`: the native one-pass kernel, or thresholding and
+    :func:`~spg.imaging.runs.label_components`).  Over a target's extent that is the §4.3.1
     block sum whenever no other component has pixels there, which only a component whose
     extent overlaps another's can have: those targets alone are centred on their blocks
     (:func:`~spg.imaging.centroid.block_moments`).  Both are exact sums of whole numbers, so
@@ -240,7 +240,7 @@ def _labelled(
     extents serves the nesting, the overlaps and the MERGED flag (returned: which accepted
     extents touch another).
     """
-    comps = label_components(binary, grey, t, polarity)
+    comps = label_image(grey, t, polarity)
     pairs = touching_pairs(comps.boxes)
     extents, accepted = select_components(comps, gate, pairs)
     if (

@@ -18,6 +18,12 @@ Given the grey image as well, the same pass adds up, per component and over its 
 They are sums of whole numbers, exact in float64, so a centre taken from them is bit for bit the
 one :func:`spg.imaging.centroid.block_moments` computes over the component's extent whenever no
 other component's pixels lie in that extent.
+
+:func:`label_image` is the search's entry point from a grey image: the native one-pass kernel
+(``src/spg/native/search.c`` through :mod:`spg.imaging._runs_native`: threshold, runs, union and
+sums in one pass over the rows, no binary image or pixel list) where the library is loaded, else
+:func:`~spg.imaging.threshold.binary_view` and :func:`label_components`, which stay the reference
+the tests compare it with.  Both give the same components and the same sums, bit for bit.
 """
 
 from __future__ import annotations
@@ -29,10 +35,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from spg.imaging import _runs_native
 from spg.imaging._checks import GreyImage
 from spg.imaging.methods import Polarity
+from spg.imaging.threshold import binary_view
 
-__all__ = ["Components", "label_components", "overlapping"]
+__all__ = ["Components", "label_components", "label_image", "overlapping"]
 
 IntArray = NDArray[np.int64]
 FloatArray = NDArray[np.float64]
@@ -156,6 +164,42 @@ def _pixel_keys(points: NDArray[np.int32]) -> IntArray:
     if sys.byteorder == "little":  # the int32 pair (column, row) read as one int64 is the key
         return points.reshape(-1).view(np.int64)
     return (points[:, 1].astype(np.int64) << 32) | points[:, 0]
+
+
+def label_image(grey: GreyImage, threshold: int, polarity: Polarity = Polarity.BRIGHT) -> Components:
+    """Label the 8-connected target components of a grey image, with their centring sums.
+
+    Target pixels are ``g ≥ t`` (bright) or ``g ≤ t`` (dark), as
+    :func:`~spg.imaging.threshold.binary_view` makes them; the result is
+    :func:`label_components` of that binary with ``grey``, from the native kernel when the
+    library is loaded (:func:`spg.native.status`), else from exactly that numpy path.
+
+    Parameters
+    ----------
+    grey : (H, W) uint8
+    threshold : int
+        t, 0-255.
+    polarity : Polarity
+
+    Returns
+    -------
+    Components
+        With the sums (``sum`` … ``peak`` not None).
+    """
+    table = _runs_native.label_table(grey, threshold, polarity is Polarity.DARK)
+    if table is None:
+        return label_components(binary_view(grey, threshold, polarity), grey, threshold, polarity)
+    sums = np.ascontiguousarray(table[:, 5:10].T, dtype=np.float64)
+    return Components(
+        boxes=table[:, 0:4].copy(),
+        area=table[:, 4].copy(),
+        sum=sums[0],
+        sum_x=sums[1],
+        sum_y=sums[2],
+        plain_x=sums[3],
+        plain_y=sums[4],
+        peak=table[:, 10].copy(),
+    )
 
 
 def label_components(

@@ -15,10 +15,11 @@ The thesis routine (:func:`search_chaincode`)
 
 The fast paths
     :func:`search_components` labels the 8-connected components by runs
-    (:func:`spg.imaging.runs.label_components`: the foreground pixels cut into row runs, runs
+    (:func:`spg.imaging.runs.label_image`: the foreground pixels cut into row runs, runs
     joined to the runs they touch in the row above, with no label image and no Python work per
-    target; OpenCV's own labelling with statistics only for binaries with very many runs, where
-    it is cheaper) and takes each component's bounding box.  :func:`spg.imaging.detect.detect`
+    target — in one native pass over the rows where the library is loaded, else in numpy, with
+    OpenCV's own labelling with statistics only for binaries with very many runs, where it is
+    cheaper) and takes each component's bounding box.  :func:`spg.imaging.detect.detect`
     gets the targets' centring sums from the same pass, which makes it the default and the
     fastest path.  :func:`search_contours` follows the components' outer borders with
     ``cv2.findContours`` — chain coding again, in a well-kept library.  (In the OpenCV build we
@@ -48,7 +49,7 @@ from numpy.typing import NDArray
 from spg.errors import InputError, ShapeError
 from spg.imaging._pairs import pairs_by_column
 from spg.imaging.methods import SearchMethod
-from spg.imaging.runs import Components, label_components
+from spg.imaging.runs import Components, label_image
 
 __all__ = [
     "EdgeTrace",
@@ -298,7 +299,8 @@ def search_components(binary: NDArray[np.generic], gate: SizeGate | None = None)
 
     Components are reported in the thesis' scan order; a component lying wholly inside the
     bounding block of an earlier one is dropped, as the thesis' block erasure would drop it.
-    The labelling is :func:`spg.imaging.runs.label_components`.
+    The labelling is :func:`spg.imaging.runs.label_image` at threshold 1 (non-zero): the
+    native one-pass kernel, or :func:`spg.imaging.runs.label_components` without the library.
 
     Parameters
     ----------
@@ -310,7 +312,7 @@ def search_components(binary: NDArray[np.generic], gate: SizeGate | None = None)
     -------
     Extents
     """
-    return select_components(label_components(_as_binary(binary)), gate)[0]
+    return select_components(label_image(_as_binary(binary), 1), gate)[0]
 
 
 def select_components(

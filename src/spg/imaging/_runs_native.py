@@ -1,0 +1,180 @@
+"""The native one-pass search (``src/spg/native/search.c``): threshold, runs, union, sums.
+
+The C kernel reads the grey image once, row by row: it thresholds, cuts the target pixels into
+runs, joins them into 8-connected components by union-find and adds up every component's
+§4.3.1 centring sums, without a binary image, a pixel list or a label image.  Its table of components
+(:func:`label_table`) becomes :func:`spg.imaging.runs.label_image`'s
+:class:`~spg.imaging.runs.Components`, the same as :func:`spg.imaging.runs.label_components`
+gives on the thresholded image (the numpy reference; the tests compare the two): every sum is of
+whole numbers, exact in int64 and converted once to float64, so the figures are equal bit for bit.
+
+Buffers: two rows of runs, the union-find parents and the per-label table, kept per thread and
+per image width.  An image needing more labels than the table holds (noise, a very low
+threshold) is reported by the kernel with the count it needs, and labelled again with buffers of
+that size up to :data:`MAX_LABELS`; beyond that :func:`label_table` returns None and the caller
+uses the numpy path.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import numpy as np
+from numpy.typing import NDArray
+
+from spg import native
+
+__all__ = ["COLUMNS", "MAX_LABELS", "available", "label_table"]
+
+#: The most labels a retry allocates for (88 bytes each: about 92 MB).
+MAX_LABELS = 1 << 20
+
+#: Labels the per-thread table holds before a retry: one per this many pixels, at least 4096.
+_PIXELS_PER_LABEL = 256
+
+#: The table's columns, in order.
+COLUMNS = ("left", "top", "width", "height", "area", "sum", "sum_x", "sum_y", "plain_x", "plain_y", "peak")
+_COLUMNS = len(COLUMNS)
+_OVERFLOW, _BAD_ARGS = -1, -2
+
+_c_int64_p = ctypes.POINTER(ctypes.c_int64)
+
+
+class _Kernel:
+    """The bound C function, its argument types declared once."""
+
+    def __init__(self, lib: ctypes.CDLL) -> None:
+        lib.spg_search_columns.restype = ctypes.c_int
+        lib.spg_search_columns.argtypes = []
+        if lib.spg_search_columns() != _COLUMNS:
+            raise RuntimeError("the native search kernel's table layout differs from this module's")
+        lib.spg_search_scratch.restype = ctypes.c_int64
+        lib.spg_search_scratch.argtypes = [ctypes.c_int64]
+        fn = lib.spg_search_label
+        fn.restype = ctypes.c_int64
+        fn.argtypes = [
+            ctypes.c_void_p,  # grey
+            ctypes.c_int64,  # height
+            ctypes.c_int64,  # width
+            ctypes.c_int64,  # stride
+            ctypes.c_int,  # threshold
+            ctypes.c_int,  # dark
+            ctypes.c_void_p,  # scratch (int32)
+            ctypes.c_int64,  # scratch length
+            ctypes.c_void_p,  # parent (int32)
+            ctypes.c_void_p,  # table (int64, capacity × 11)
+            ctypes.c_int64,  # capacity
+            ctypes.c_void_p,  # needed (int64)
+        ]
+        self.label = fn
+        self.scratch_len = lib.spg_search_scratch
+
+
+class _Buffers:
+    """Pre-allocated buffers for one image width and label capacity, their pointers cached."""
+
+    def __init__(self, kernel: _Kernel, width: int, capacity: int) -> None:
+        self.width = width
+        self.capacity = capacity
+        self.scratch = np.empty(max(int(kernel.scratch_len(width)), 1), dtype=np.int32)
+        self.parent = np.empty(max(capacity, 1), dtype=np.int32)
+        self.table = np.empty((max(capacity, 1), _COLUMNS), dtype=np.int64)
+        self.needed = np.zeros(1, dtype=np.int64)
+        self.pointers = (
+            self.scratch.ctypes.data,
+            self.scratch.size,
+            self.parent.ctypes.data,
+            self.table.ctypes.data,
+            capacity,
+            self.needed.ctypes.data,
+        )
+
+
+_kernel: _Kernel | None = None
+_kernel_lock = threading.Lock()
+_local = threading.local()
+
+
+def _bound() -> _Kernel | None:
+    global _kernel
+    if _kernel is None:
+        lib = native.library()
+        if lib is None:
+            return None
+        with _kernel_lock:
+            if _kernel is None:
+                _kernel = _Kernel(lib)
+    return _kernel
+
+
+def available() -> bool:
+    """Whether the native search runs in this process (see :func:`spg.native.status`)."""
+    return _bound() is not None
+
+
+def _buffers(kernel: _Kernel, width: int, capacity: int) -> _Buffers:
+    cached: _Buffers | None = getattr(_local, "buffers", None)
+    if cached is None or cached.width != width or cached.capacity < capacity:
+        cached = _Buffers(kernel, width, capacity)
+        _local.buffers = cached
+    return cached
+
+
+def _run(
+    kernel: _Kernel, grey: NDArray[np.uint8], t: int, dark: bool, buffers: _Buffers
+) -> tuple[int, int]:
+    height, width = grey.shape
+    count = int(
+        kernel.label(grey.ctypes.data, height, width, grey.strides[0], t, int(dark), *buffers.pointers)
+    )
+    return count, int(buffers.needed[0])
+
+
+def label_table(grey: NDArray[np.uint8], threshold: int, dark: bool) -> NDArray[np.int64] | None:
+    """Every component of ``grey ≥ t`` (``≤ t`` when ``dark``) with its sums, in scan order.
+
+    Parameters
+    ----------
+    grey : (H, W) uint8
+        Rows may be strided (a crop); any other layout is copied first.
+    threshold : int
+        t, 0-255.
+    dark : bool
+        Dark targets: ``g ≤ t`` with weights ``t − g`` and the minimum as the peak.
+
+    Returns
+    -------
+    (K, 11) int64 or None
+        One row per component, the columns :data:`COLUMNS` (a view of this thread's buffer,
+        valid until its next call); None when the library is absent or the image needs more
+        than :data:`MAX_LABELS` labels.
+
+    Raises
+    ------
+    ValueError
+        For an array that is not a non-empty 2-D uint8 image, or a threshold outside 0-255.
+    """
+    kernel = _bound()
+    if kernel is None:
+        return None
+    if not isinstance(grey, np.ndarray) or grey.dtype != np.uint8 or grey.ndim != 2:
+        raise ValueError("the native search needs a 2-D uint8 array")
+    if grey.size == 0:
+        raise ValueError(f"the native search needs a non-empty image, got shape {grey.shape}")
+    if not 0 <= threshold <= 255:
+        raise ValueError(f"threshold must be 0-255, got {threshold}")
+    if grey.strides[1] != 1 or grey.strides[0] < grey.shape[1]:
+        grey = np.ascontiguousarray(grey)
+    height, width = grey.shape
+    capacity = max(4096, height * width // _PIXELS_PER_LABEL)
+    buffers = _buffers(kernel, width, capacity)
+    count, needed = _run(kernel, grey, threshold, dark, buffers)
+    if count == _OVERFLOW:
+        if needed > MAX_LABELS:
+            return None
+        buffers = _Buffers(kernel, width, needed)  # once, for this image: not kept
+        count, needed = _run(kernel, grey, threshold, dark, buffers)
+    if count < 0:
+        raise RuntimeError(f"the native search kernel refused its arguments (code {count})")
+    return buffers.table[:count]
