@@ -5,7 +5,10 @@ same rounds, in turn (``benchmarks/_paired.py``), so that a change of load hits 
 
 * SPG: :func:`spg.imaging.detect.detect` with the threshold given, the default search
   (component labelling by runs, the §4.3.1 weighted centres taken in the same pass) and the
-  size gate;
+  size gate — with the native one-pass kernel when the library is loaded (the header prints
+  :func:`spg.native.status`);
+* SPG's numpy path (``spg numpy``: the same ``detect`` with the native kernel withheld), the
+  reference the kernel replaces;
 * SPG's ``CONTOURS`` path (``cv2.findContours`` borders, then each extent centred), for
   comparison with the default;
 * the peer: ``cv2.threshold`` + ``cv2.connectedComponents`` + ``np.bincount`` weighted centroids
@@ -14,8 +17,8 @@ same rounds, in turn (``benchmarks/_paired.py``), so that a change of load hits 
   is why SPG avoids it; the row shows if that changes.
 
 Each prints the median and interquartile range (ms), the RMSE of the centres against the truth
-(px), the peer ÷ SPG time ratio (median of the per-round ratios) and, for SPG, the time per
-megapixel (linear cost means a flat column).
+(px), the peer ÷ SPG and numpy ÷ SPG time ratios (medians of the per-round ratios) and, for SPG,
+the time per megapixel (linear cost means a flat column).
 Run: ``uv run python benchmarks/bench_search.py [--repeat N] [--sizes 512,2048]``.
 """
 
@@ -31,8 +34,10 @@ import numpy as np
 
 from _paired import paired, ratio
 from bench_imaging import nearest, scatter
+from spg import native
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.pixel import PixelGeometry
+from spg.imaging import _runs_native
 from spg.imaging.detect import DetectOptions, detect
 from spg.imaging.search import SearchMethod, SizeGate
 from spg.imaging.synth import RenderQuality, RenderSettings, render
@@ -75,6 +80,20 @@ def _peer(grey: np.ndarray, min_area: int) -> Callable[[], np.ndarray]:
     return run
 
 
+def _numpy_detect(grey: np.ndarray, opts: DetectOptions) -> Callable[[], np.ndarray]:
+    """``detect`` with the native kernel withheld: SPG's numpy labelling."""
+
+    def run() -> np.ndarray:
+        bound = _runs_native._bound
+        _runs_native._bound = lambda: None
+        try:
+            return detect(grey, opts).targets.xy
+        finally:
+            _runs_native._bound = bound
+
+    return run
+
+
 def _with_stats(grey: np.ndarray) -> Callable[[], np.ndarray]:
     def run() -> np.ndarray:
         _, binary = cv2.threshold(grey, THRESHOLD - 1, 255, cv2.THRESH_BINARY)
@@ -97,13 +116,17 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     rows = []
+    state = native.status()
+    kernel = "native one-pass kernel" if state.available else f"numpy (native: {state.reason})"
     print(f"bench_search: OpenCV {cv2.__version__}, {os.cpu_count()} CPUs, threshold {THRESHOLD}")
+    print(f"  SPG's search: {kernel}")
     for size in (int(s) for s in args.sizes.split(",")):
         grey, truth, gate = _scene(size)
         opts = DetectOptions(threshold=THRESHOLD, gate=gate)
         contours = DetectOptions(threshold=THRESHOLD, gate=gate, method=SearchMethod.CONTOURS)
         cases: dict[str, Callable[[], np.ndarray]] = {
             "spg": lambda g=grey, o=opts: detect(g, o).targets.xy,
+            "spg numpy": _numpy_detect(grey, opts),
             "contours": lambda g=grey, o=contours: detect(g, o).targets.xy,
             "peer": _peer(grey, 4),
             "withStats": _with_stats(grey),
@@ -121,7 +144,9 @@ def main() -> None:
         # Median of the per-round ratios: the cases ran in turn, so a load change hits both.
         row["peer_over_spg"] = 1.0 / ratio(samples, "spg", "peer")
         row["contours_over_spg"] = 1.0 / ratio(samples, "spg", "contours")
+        row["numpy_over_spg"] = 1.0 / ratio(samples, "spg", "spg numpy")
         row["spg_ms_per_mpx"] = row["median_ms"]["spg"] / (size * size / 1e6)
+        row["numpy_identical"] = bool(np.array_equal(found["spg"], found["spg numpy"]))
         rows.append(row)
         print(f"\n{size}² with {row['targets']} targets (found {row['found']})")
         for name in cases:
@@ -135,8 +160,10 @@ def main() -> None:
         print(
             f"  peer ÷ SPG {row['peer_over_spg']:.2f} (goal >= 1)   "
             f"contours ÷ SPG {row['contours_over_spg']:.2f}   "
+            f"numpy ÷ SPG {row['numpy_over_spg']:.2f}   "
             f"SPG {row['spg_ms_per_mpx']:.3f} ms per megapixel{goal}"
         )
+        print(f"  SPG's centres equal the numpy path's bit for bit: {row['numpy_identical']}")
     print(f"\nload average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     if args.json:
         print(json.dumps(rows, indent=2))

@@ -2,8 +2,8 @@
 
 The C kernel reads the grey image once, row by row: it thresholds, cuts the target pixels into
 runs, joins them into 8-connected components by union-find and adds up every component's
-§4.3.1 centring sums, without a binary image, a pixel list or a label image.  Its table of components
-(:func:`label_table`) becomes :func:`spg.imaging.runs.label_image`'s
+§4.3.1 centring sums, without a binary image, a pixel list or a label image.  Its table of
+components (:func:`label_table`) becomes :func:`spg.imaging.runs.label_image`'s
 :class:`~spg.imaging.runs.Components`, the same as :func:`spg.imaging.runs.label_components`
 gives on the thresholded image (the numpy reference; the tests compare the two): every sum is of
 whole numbers, exact in int64 and converted once to float64, so the figures are equal bit for bit.
@@ -30,11 +30,25 @@ __all__ = ["COLUMNS", "MAX_LABELS", "available", "label_table"]
 #: The most labels a retry allocates for (88 bytes each: about 92 MB).
 MAX_LABELS = 1 << 20
 
-#: Labels the per-thread table holds before a retry: one per this many pixels, at least 4096.
+#: Labels the per-thread table holds before a retry: one per this many pixels, at least
+#: :data:`_MIN_LABELS`.
 _PIXELS_PER_LABEL = 256
+_MIN_LABELS = 4096
 
 #: The table's columns, in order.
-COLUMNS = ("left", "top", "width", "height", "area", "sum", "sum_x", "sum_y", "plain_x", "plain_y", "peak")
+COLUMNS = (
+    "left",
+    "top",
+    "width",
+    "height",
+    "area",
+    "sum",
+    "sum_x",
+    "sum_y",
+    "plain_x",
+    "plain_y",
+    "peak",
+)
 _COLUMNS = len(COLUMNS)
 _OVERFLOW, _BAD_ARGS = -1, -2
 
@@ -126,7 +140,9 @@ def _run(
 ) -> tuple[int, int]:
     height, width = grey.shape
     count = int(
-        kernel.label(grey.ctypes.data, height, width, grey.strides[0], t, int(dark), *buffers.pointers)
+        kernel.label(
+            grey.ctypes.data, height, width, grey.strides[0], t, int(dark), *buffers.pointers
+        )
     )
     return count, int(buffers.needed[0])
 
@@ -167,7 +183,7 @@ def label_table(grey: NDArray[np.uint8], threshold: int, dark: bool) -> NDArray[
     if grey.strides[1] != 1 or grey.strides[0] < grey.shape[1]:
         grey = np.ascontiguousarray(grey)
     height, width = grey.shape
-    capacity = max(4096, height * width // _PIXELS_PER_LABEL)
+    capacity = max(_MIN_LABELS, height * width // _PIXELS_PER_LABEL)
     buffers = _buffers(kernel, width, capacity)
     count, needed = _run(kernel, grey, threshold, dark, buffers)
     if count == _OVERFLOW:

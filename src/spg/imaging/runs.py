@@ -166,7 +166,9 @@ def _pixel_keys(points: NDArray[np.int32]) -> IntArray:
     return (points[:, 1].astype(np.int64) << 32) | points[:, 0]
 
 
-def label_image(grey: GreyImage, threshold: int, polarity: Polarity = Polarity.BRIGHT) -> Components:
+def label_image(
+    grey: GreyImage, threshold: int, polarity: Polarity = Polarity.BRIGHT
+) -> Components:
     """Label the 8-connected target components of a grey image, with their centring sums.
 
     Target pixels are ``g ≥ t`` (bright) or ``g ≤ t`` (dark), as
