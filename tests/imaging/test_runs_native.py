@@ -13,6 +13,7 @@ from hypothesis.extra.numpy import arrays
 
 import spg.native as native
 from spg.imaging import _runs_native
+from spg.imaging._pairs import touching_pairs, touching_pairs_numpy
 from spg.imaging.detect import DetectOptions, detect
 from spg.imaging.runs import Components, label_components, label_image
 from spg.imaging.search import SizeGate
@@ -222,3 +223,31 @@ def test_detect_gives_the_same_targets_with_and_without_the_library(
     np.testing.assert_array_equal(fast.targets.flags, slow.targets.flags)
     np.testing.assert_array_equal(fast.targets.boxes, slow.targets.boxes)
     np.testing.assert_array_equal(fast.rejected, slow.rejected)
+
+
+def _pair_set(pairs: tuple[np.ndarray, np.ndarray]) -> list[tuple[int, int]]:
+    return sorted(zip(pairs[0].tolist(), pairs[1].tolist(), strict=True))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_touching_pairs_by_the_sweep_equal_the_numpy_search(
+    kernel: _runs_native._Kernel, seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Blocks that overlap, touch at an edge or a corner, nest, share a left column, or not."""
+    rng = np.random.default_rng(seed)
+    k = 300
+    boxes = np.column_stack(
+        [rng.integers(0, 60, k), np.sort(rng.integers(0, 60, k)), rng.integers(1, 8, (k, 2))]
+    ).astype(np.int64)
+    want = _pair_set(touching_pairs_numpy(boxes))
+    assert len(want) > 100
+    assert _pair_set(touching_pairs(boxes)) == want
+    monkeypatch.setattr(_runs_native, "_PAIRS_PER_BOX", 0)  # no room at first: retried
+    assert _pair_set(touching_pairs(boxes)) == want
+    monkeypatch.setattr(_runs_native, "MAX_PAIRS", 10)  # too many: the numpy path
+    assert _runs_native.touching_table(boxes) is None
+    assert _pair_set(touching_pairs(boxes)) == want
+    shuffled = boxes[rng.permutation(k)]  # tops out of order: refused, the numpy path
+    assert _runs_native.touching_table(shuffled) is None
+    assert _pair_set(touching_pairs(shuffled)) == _pair_set(touching_pairs_numpy(shuffled))
+    assert _runs_native.touching_table(np.zeros((0, 4), np.int64)) is not None

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from spg.imaging import _runs_native
+
 IntArray = NDArray[np.int64]
 
 
@@ -47,8 +49,16 @@ def touching_pairs(boxes: IntArray) -> tuple[IntArray, IntArray]:
 
     Every such pair appears at least once, as ``(i, j)`` with ``left[i] ≤ left[j]`` (both ways
     round where the left columns are equal); the pairs that overlap, or where one block holds
-    the other, are among them.
+    the other, are among them.  For blocks in scan order (the labelling's) the native sweep
+    down their tops finds them (:func:`spg.imaging._runs_native.touching_table`) where the
+    library is loaded; this numpy search by columns is its reference and fallback.
     """
+    native = _runs_native.touching_table(boxes)
+    return touching_pairs_numpy(boxes) if native is None else native
+
+
+def touching_pairs_numpy(boxes: IntArray) -> tuple[IntArray, IntArray]:
+    """:func:`touching_pairs` by columns in numpy (the reference; any order of blocks)."""
     k = boxes.shape[0]
     x0, y0, h = boxes[:, 0], boxes[:, 1], boxes[:, 3]
     i, j = pairs_by_column(x0, np.arange(k), x0, x0 + boxes[:, 2])

@@ -25,10 +25,14 @@ from numpy.typing import NDArray
 
 from spg import native
 
-__all__ = ["COLUMNS", "MAX_LABELS", "available", "label_table"]
+__all__ = ["COLUMNS", "MAX_LABELS", "MAX_PAIRS", "available", "label_table", "touching_table"]
 
 #: The most labels a retry allocates for (88 bytes each: about 92 MB).
 MAX_LABELS = 1 << 20
+
+#: The most touching pairs :func:`touching_table` allocates for before leaving them to numpy.
+MAX_PAIRS = 1 << 22
+_PAIRS_PER_BOX = 4  # the first try's room
 
 #: Labels the per-thread table holds before a retry: one per this many pixels, at least
 #: :data:`_MIN_LABELS`.
@@ -83,6 +87,17 @@ class _Kernel:
         ]
         self.label = fn
         self.scratch_len = lib.spg_search_scratch
+        pairs = lib.spg_search_touching
+        pairs.restype = ctypes.c_int64
+        pairs.argtypes = [
+            ctypes.c_void_p,  # boxes (int64, count × 4)
+            ctypes.c_int64,  # count
+            ctypes.c_void_p,  # out_i (int64)
+            ctypes.c_void_p,  # out_j (int64)
+            ctypes.c_int64,  # capacity
+            ctypes.c_void_p,  # needed (int64)
+        ]
+        self.touching = pairs
 
 
 class _Buffers:
@@ -194,3 +209,42 @@ def label_table(grey: NDArray[np.uint8], threshold: int, dark: bool) -> NDArray[
     if count < 0:
         raise RuntimeError(f"the native search kernel refused its arguments (code {count})")
     return buffers.table[:count]
+
+
+def touching_table(boxes: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+    """The blocks' touching pairs by a sweep down their tops, or None for the numpy path.
+
+    The same pairs as :func:`spg.imaging._pairs.touching_pairs` (perhaps in another order), for
+    blocks in scan order (tops non-decreasing); None when the library is absent, the tops are
+    out of order, or there are more than :data:`MAX_PAIRS` pairs.
+
+    Parameters
+    ----------
+    boxes : (K, 4) int64
+        Blocks ``(left, top, width, height)``.
+    """
+    kernel = _bound()
+    if kernel is None:
+        return None
+    if boxes.dtype != np.int64 or boxes.ndim != 2 or boxes.shape[1] != 4:
+        raise ValueError(
+            f"the native pairs need (K, 4) int64 blocks, got {boxes.dtype} {boxes.shape}"
+        )
+    boxes = np.ascontiguousarray(boxes)
+    count = boxes.shape[0]
+    needed = np.zeros(1, dtype=np.int64)
+    capacity = _PAIRS_PER_BOX * count + 64
+    for _ in range(2):
+        out = np.empty((2, capacity), dtype=np.int64)
+        found = int(
+            kernel.touching(
+                boxes.ctypes.data, count, out[0].ctypes.data, out[1].ctypes.data, capacity,
+                needed.ctypes.data,
+            )
+        )  # fmt: skip
+        if found >= 0:
+            return out[0, :found], out[1, :found]
+        if found != _OVERFLOW or int(needed[0]) > MAX_PAIRS:
+            return None
+        capacity = int(needed[0])
+    return None

@@ -218,3 +218,40 @@ int64_t spg_search_label(const uint8_t *grey, int64_t height, int64_t width, int
     }
     return k;
 }
+
+/* The pairs of blocks (left, top, width, height) that overlap or touch, for blocks in scan order
+ * (tops non-decreasing, as spg_search_label gives them): the same pairs as the numpy
+ * spg.imaging._pairs.touching_pairs, each as (i, j) with left[i] ≤ left[j] and both ways round
+ * where the lefts are equal.  A sweep down the tops: block j can touch block i < j only while
+ * top[j] ≤ top[i] + height[i], so the work is the pairs of blocks sharing a band of rows.
+ *
+ * boxes (count, 4) int64;  out_i, out_j int64 × capacity;  needed out: the pairs found.
+ * Returns the number of pairs, SPG_SEARCH_OVERFLOW (more than capacity; *needed set, nothing
+ * written past capacity) or SPG_SEARCH_BAD_ARGS (also for tops out of order). */
+int64_t spg_search_touching(const int64_t *boxes, int64_t count, int64_t *out_i, int64_t *out_j,
+                            int64_t capacity, int64_t *needed) {
+    if (count < 0 || capacity < 0 || needed == NULL || (count > 0 && boxes == NULL) ||
+        (capacity > 0 && (out_i == NULL || out_j == NULL)))
+        return SPG_SEARCH_BAD_ARGS;
+    for (int64_t i = 1; i < count; i++)
+        if (boxes[4 * i + 1] < boxes[4 * (i - 1) + 1]) return SPG_SEARCH_BAD_ARGS;
+    int64_t n = 0;
+    for (int64_t i = 0; i < count; i++) {
+        const int64_t *a = boxes + 4 * i;
+        for (int64_t j = i + 1; j < count; j++) {
+            const int64_t *b = boxes + 4 * j;
+            if (b[1] > a[1] + a[3]) break;
+            if (b[0] > a[0] + a[2] || a[0] > b[0] + b[2]) continue;
+            if (a[0] <= b[0]) {
+                if (n < capacity) out_i[n] = i, out_j[n] = j;
+                n++;
+            }
+            if (b[0] <= a[0]) {
+                if (n < capacity) out_i[n] = j, out_j[n] = i;
+                n++;
+            }
+        }
+    }
+    *needed = n;
+    return n > capacity ? SPG_SEARCH_OVERFLOW : n;
+}
