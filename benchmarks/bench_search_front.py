@@ -13,7 +13,10 @@ tried for issue 15; each of the first four must give exactly the same ``(column,
 * ``xor ends`` (a lower bound: only the run ends, which still lack the pixels between them):
   ``cv2.bitwise_xor`` of neighbouring columns, then ``cv2.findNonZero``;
 * ``8x8 blocks`` (a lower bound: only which blocks hold foreground): ``cv2.resize`` with
-  ``INTER_AREA`` to an eighth, then ``cv2.findNonZero``.
+  ``INTER_AREA`` to an eighth, then ``cv2.findNonZero``;
+* ``native search`` (not a front end, for scale: the whole labelling with every sum, from the
+  grey image): :func:`spg.imaging.runs.label_image` with the native one-pass kernel, which
+  replaced this front end and everything after it where the library is loaded.
 
 Each prints the median and interquartile range (ms) and its time ÷ ``findNonZero``'s (median of
 the per-round ratios).
@@ -31,10 +34,12 @@ import numpy as np
 
 from _paired import paired, ratio
 from bench_search import THRESHOLD, _scene
+from spg import native
+from spg.imaging.runs import label_image
 from spg.imaging.threshold import binary_view
 
 
-def _cases(binary: np.ndarray) -> dict[str, Callable[[], np.ndarray]]:
+def _cases(binary: np.ndarray, grey: np.ndarray) -> dict[str, Callable[[], object]]:
     height, width = binary.shape
 
     def find_non_zero() -> np.ndarray:
@@ -70,6 +75,8 @@ def _cases(binary: np.ndarray) -> dict[str, Callable[[], np.ndarray]]:
     cases.update({"packbits": packed_bits, "xor ends": xor_ends, "8x8 blocks": blocks})
     if width % 4 == 0:
         cases["words32"] = words32
+    if native.status().available:
+        cases["native search"] = lambda: label_image(grey, THRESHOLD)
     return cases
 
 
@@ -79,10 +86,11 @@ def main() -> None:
     parser.add_argument("--sizes", default="512,1024,2048,4096")
     args = parser.parse_args()
     print(f"bench_search_front: OpenCV {cv2.__version__}, {os.cpu_count()} CPUs")
+    print(f"  native library: {native.status().reason}")
     for size in (int(s) for s in args.sizes.split(",")):
         grey, _, _ = _scene(size)
         binary = binary_view(grey, THRESHOLD)
-        cases = _cases(binary)
+        cases = _cases(binary, grey)
         want = cases["findNonZero"]()
         for name in ("flatnonzero", "packbits", "words32"):
             if name in cases and not np.array_equal(cases[name](), want):
