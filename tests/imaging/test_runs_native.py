@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import spg.native as native
-from spg.imaging import _runs_native
+from spg.imaging import _runs_native, runs
 from spg.imaging._pairs import touching_pairs, touching_pairs_numpy
 from spg.imaging.detect import DetectOptions, detect
 from spg.imaging.runs import Components, label_components, label_image
@@ -251,3 +251,21 @@ def test_touching_pairs_by_the_sweep_equal_the_numpy_search(
     assert _runs_native.touching_table(shuffled) is None
     assert _pair_set(touching_pairs(shuffled)) == _pair_set(touching_pairs_numpy(shuffled))
     assert _runs_native.touching_table(np.zeros((0, 4), np.int64)) is not None
+
+
+def test_the_fallback_thresholds_as_binary_view() -> None:
+    """runs cannot import spg.imaging.threshold (it imports the search): the same mapping."""
+    ramp = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    for polarity in Polarity:
+        for t in range(256):
+            np.testing.assert_array_equal(
+                runs._binary(ramp, t, polarity), binary_view(ramp, t, polarity), f"{polarity} {t}"
+            )
+    # Without the library label_image is exactly the numpy labelling of that binary.
+    grey = cv2.GaussianBlur(
+        np.random.default_rng(2).integers(0, 256, (30, 41), np.uint8), (5, 5), 1
+    )
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_runs_native, "_bound", lambda: None)
+        for polarity, t in ((Polarity.BRIGHT, 140), (Polarity.DARK, 110)):
+            _assert_same(label_image(grey, t, polarity), _numpy(grey, t, polarity))

@@ -22,8 +22,8 @@ other component's pixels lie in that extent.
 :func:`label_image` is the search's entry point from a grey image: the native one-pass kernel
 (``src/spg/native/search.c`` through :mod:`spg.imaging._runs_native`: threshold, runs, union and
 sums in one pass over the rows, no binary image or pixel list) where the library is loaded, else
-:func:`~spg.imaging.threshold.binary_view` and :func:`label_components`, which stay the reference
-the tests compare it with.  Both give the same components and the same sums, bit for bit.
+:func:`~spg.imaging.threshold.binary_view`'s thresholding and :func:`label_components`, the
+reference the tests compare it with.  Both give the same components and the same sums, bit for bit.
 """
 
 from __future__ import annotations
@@ -38,7 +38,6 @@ from numpy.typing import NDArray
 from spg.imaging import _runs_native
 from spg.imaging._checks import GreyImage
 from spg.imaging.methods import Polarity
-from spg.imaging.threshold import binary_view
 
 __all__ = ["Components", "label_components", "label_image", "overlapping"]
 
@@ -190,7 +189,7 @@ def label_image(
     """
     table = _runs_native.label_table(grey, threshold, polarity is Polarity.DARK)
     if table is None:
-        return label_components(binary_view(grey, threshold, polarity), grey, threshold, polarity)
+        return label_components(_binary(grey, threshold, polarity), grey, threshold, polarity)
     sums = np.ascontiguousarray(table[:, 5:10].T, dtype=np.float64)
     return Components(
         boxes=table[:, 0:4].copy(),
@@ -202,6 +201,19 @@ def label_image(
         plain_y=sums[4],
         peak=table[:, 10].copy(),
     )
+
+
+def _binary(grey: GreyImage, threshold: int, polarity: Polarity) -> NDArray[np.uint8]:
+    """:func:`spg.imaging.threshold.binary_view`'s mapping (which imports the search lazily,
+    so it cannot be imported here): ``g ≥ t`` (bright) or ``g ≤ t`` (dark) → 255, else 0.
+    """
+    if not 0 <= threshold <= 255:
+        raise ValueError(f"threshold must be 0-255, got {threshold}")
+    if polarity is Polarity.BRIGHT:
+        _, out = cv2.threshold(grey, threshold - 1, 255, cv2.THRESH_BINARY)
+    else:
+        _, out = cv2.threshold(grey, threshold, 255, cv2.THRESH_BINARY_INV)
+    return np.asarray(out, dtype=np.uint8)
 
 
 def label_components(
