@@ -30,6 +30,13 @@ def test_the_installed_library_is_built_and_current() -> None:
         assert state.path == NATIVE_DIR / library_name()
 
 
+@pytest.fixture(autouse=True)
+def _enabled(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The build-and-load tests judge the loader itself: they hold under SPG_NATIVE=0 in the shell.
+    if request.node.name != "test_the_installed_library_is_built_and_current":
+        monkeypatch.delenv("SPG_NATIVE", raising=False)
+
+
 def test_a_library_built_here_loads_and_names_its_sources(tmp_path: Path) -> None:
     library = build(_copy_sources(tmp_path))
     assert library == tmp_path / library_name()
