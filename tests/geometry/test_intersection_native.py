@@ -12,10 +12,6 @@ come from LAPACK's ``eigvalsh`` and from Jacobi rotations, which agree to about
 
 from __future__ import annotations
 
-import os
-import shutil
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -28,9 +24,8 @@ from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.intersection import Intersections, TargetStatus, intersect
-from spg.geometry.intersection_kernel import NativeBatch, native_batch
+from spg.geometry.intersection_kernel import NativeBatch
 from spg.geometry.lsq import DEFAULT_MAX_CONDITION
-from spg.native.build import NATIVE_DIR, build
 
 CENTRES = (
     [0.0, 2121.0, 2121.0],
@@ -42,22 +37,13 @@ UPS = ((0.0, 0.0, -1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
 
 
 @pytest.fixture(scope="module")
-def batch(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NativeBatch]:
-    """The installed kernel; where it is disabled (SPG_NATIVE=0), one built here."""
-    found = native_batch()
-    if found is not None:
-        yield found
-        return
-    assert os.environ.get("SPG_NATIVE", "1").strip() == "0", native.status().reason
-    folder = tmp_path_factory.mktemp("native")
-    for path in [*NATIVE_DIR.glob("*.c"), *NATIVE_DIR.glob("*.h")]:
-        shutil.copy(path, folder / path.name)
-    build(folder)
+def batch() -> NativeBatch:
+    """The compiled kernel, bound even where SPG_NATIVE=0 disabled it for the rest of the suite."""
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("SPG_NATIVE", "1")
-        lib, state = native.load(folder)
+        lib, state = native.load()
     assert lib is not None, state.reason
-    yield NativeBatch(lib)
+    return NativeBatch(lib)
 
 
 def cameras(n: int, rng: np.random.Generator, distortion: float = 0.0) -> list:
