@@ -239,21 +239,7 @@ def show_command(
 
 def _report(store: RecordStore, record_id: str) -> str | None:
     """The thesis-style report of a positioning or monitoring record, headed by its provenance."""
-    from spg.report import monitoring_report, transformation_report
-    from spg.report.audit import audit_status
+    from spg.report.runs import RUN_KINDS, run_report
 
     kind, rest = _parse_id(record_id)
-    if kind == "positioning":
-        run = store.positioning(int(rest))
-        plan, where = store.plan(run.plan_id), store.provenance(run.id)
-        return transformation_report(run, plan, where, audit_status(store))
-    if kind == "monitoring":
-        record = store.monitoring(int(rest))
-        return monitoring_report(
-            record,
-            store.frames(record.id),
-            store.permit_changes(monitoring_id=record.id),
-            store.provenance(record.positioning_run_id),
-            audit_status(store),
-        )
-    return None
+    return run_report(store, kind, int(rest)) if kind in RUN_KINDS else None

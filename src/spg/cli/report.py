@@ -130,13 +130,10 @@ def positioning_command(
     out: OutOption = None,
 ) -> None:
     """The scan → beam transformation of every determination, the moves and λ (§8.4)."""
-    from spg.report import transformation_report
-    from spg.report.audit import audit_status
+    from spg.report.runs import positioning_run_report
 
     with _store(db) as store:
-        run = store.positioning(run_id)
-        plan, where = store.plan(run.plan_id), store.provenance(run.id)
-        text = transformation_report(run, plan, where, audit_status(store))
+        text = positioning_run_report(store, run_id)
     _emit(text, out)
 
 
@@ -150,30 +147,10 @@ def monitoring_command(
     out: OutOption = None,
 ) -> None:
     """A monitoring run: end, processing times, events, permit changes (§8.5)."""
-    from spg.report import monitoring_report
-    from spg.report.audit import audit_status
+    from spg.report.runs import monitoring_run_report
 
     with _store(db) as store:
-        record = store.monitoring(monitoring_id)
-        frames = store.frames(monitoring_id)
-        text = monitoring_report(
-            record,
-            frames,
-            store.permit_changes(monitoring_id=monitoring_id),
-            store.provenance(record.positioning_run_id),
-            audit_status(store),
-        )
-        if plot is not None:
-            from spg.report import monitoring_plot  # matplotlib: only for a plot
-
-            beam_off = None if record.summary is None else record.summary.beam_off_frame
-            monitoring_plot(
-                frames,
-                record.tolerance_mm,
-                plot,
-                beam_off_frame=beam_off,
-                title=f"Monitoring run {monitoring_id}",
-            )
+        text = monitoring_run_report(store, monitoring_id, plot=plot)
     _emit(text, out)
     if plot is not None:
         typer.echo(f"wrote {plot}")

@@ -9,11 +9,7 @@ from typing import Any
 
 from sqlalchemy import select
 
-from spg.errors import InputError
-from spg.report.audit import audit_status
-from spg.report.monitoring import monitoring_report
-from spg.report.plots import monitoring_plot
-from spg.report.transformation import transformation_report
+from spg.report.runs import monitoring_run_plot, run_report
 from spg.store import RecordStore, db
 
 __all__ = ["monitoring_png", "records", "report"]
@@ -93,24 +89,13 @@ def records(store: RecordStore) -> dict[str, Any]:
 
 
 def report(store: RecordStore, kind: str, record_id: int) -> str:
-    """The text report of a positioning or monitoring run (as ``spg report``, with the records'
-    audit status verified as it is made).
+    """The text report of a positioning or monitoring run, headed by its provenance (as
+    ``spg report``, with the records' audit status verified as it is made).
     """
-    if kind == "positioning":
-        run = store.positioning(record_id)
-        return transformation_report(run, store.plan(run.plan_id), audit=audit_status(store))
-    if kind == "monitoring":
-        record = store.monitoring(record_id)
-        frames = store.frames(record_id)
-        permits = store.permit_changes(monitoring_id=record_id)
-        return monitoring_report(record, frames, permits, audit=audit_status(store))
-    raise InputError(f"no report of kind {kind!r} (positioning, monitoring)", field="kind")
+    return run_report(store, kind, record_id)
 
 
 def monitoring_png(store: RecordStore, record_id: int, directory: Path) -> bytes:
     """The monitoring trace plot (as ``spg report monitoring --plot``) as PNG bytes."""
-    record = store.monitoring(record_id)
-    frames = store.frames(record_id)
     path = directory / f"monitoring-{record_id}.png"
-    monitoring_plot(frames, record.tolerance_mm, path)
-    return path.read_bytes()
+    return monitoring_run_plot(store, record_id, path).read_bytes()
