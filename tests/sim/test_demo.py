@@ -167,6 +167,10 @@ def test_spg_demo_json_over_the_chair_protocol_keeps_its_records(tmp_path, capsy
     reports = {p.name for p in (keep / "reports").iterdir()}
     assert {"positioning.txt", "monitoring.txt", "residuals.png", "monitoring.png"} <= reports
     assert "Determination 1" in (keep / "reports" / "positioning.txt").read_text()
+    # Every report ends with the run's one verification, the head its result carries.
+    head = f"spg audit verify --head {result.audit.head_index}:{result.audit.head_hash}"
+    for name in ("positioning.txt", "monitoring.txt", "system-check.txt"):
+        assert head in (keep / "reports" / name).read_text(), name
     assert main(["audit", "verify", "--db", str(result.database)]) == 0
 
 

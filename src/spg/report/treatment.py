@@ -154,6 +154,13 @@ def fraction_report_text(
         An unknown fraction.
     """
     f, fields = _gather(store, fraction_id, plots=False)
+    return _text(store, f, fields, printed)
+
+
+def _text(
+    store: RecordStore, f: FractionRecord, fields: Sequence[_Field], printed: dt.datetime | None
+) -> str:
+    """The text report of a gathered fraction (:func:`_gather`)."""
     t = Text(f"Treatment report - fraction {f.number}")
     t.fields(
         [
@@ -253,8 +260,8 @@ def fraction_report_pdf(
     InputError
         An unknown fraction.
     """
-    text = fraction_report_text(store, fraction_id, printed=printed)
-    f, fields = _gather(store, fraction_id, plots=False)
+    f, fields = _gather(store, fraction_id, plots=False)  # once, for the text and the figures
+    text = _text(store, f, fields, printed)
     figures = []
     for d in fields:
         for m in d.monitoring:

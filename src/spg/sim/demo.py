@@ -39,12 +39,11 @@ from spg.report import (
     calibration_check_report,
     calibration_report,
     monitoring_plot,
-    monitoring_report,
     residual_plot,
     system_check_report,
-    transformation_report,
 )
-from spg.report.audit import audit_status
+from spg.report.audit import AuditStatus
+from spg.report.runs import monitoring_run_report, positioning_run_report
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.room import ChairLink, SimulatedRoom
 from spg.sim.truth import SimulatorTruth
@@ -140,6 +139,7 @@ class DemoResult:
     true_entry_axis_error_deg: float
     monitoring: MonitoringSummary | None
     audit: AuditReport
+    audit_status: AuditStatus
 
     def shortfalls(self, *, tolerance_mm: float = 0.5, tolerance_deg: float = 0.5) -> list[str]:
         """The issue's required figures that this run missed (empty when all are met).
@@ -343,7 +343,7 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
     for any record); returns the files written.
     """
     directory.mkdir(parents=True, exist_ok=True)
-    audit = audit_status(store)  # every report of the run ends with it
+    audit = result.audit_status  # every report of the run ends with the run's one verification
     records = {c.calibration_id: store.calibration(c.calibration_id) for c in result.calibrations}
     texts = {f"calibration-{r.camera}.txt": calibration_report(r, audit) for r in records.values()}
     texts["calibration-check.txt"] = calibration_check_report(
@@ -352,10 +352,7 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
     texts["system-check.txt"] = system_check_report(
         store.system_check(result.system_check.check_id), audit
     )
-    run = store.positioning(result.positioning.run_id)
-    texts["positioning.txt"] = transformation_report(
-        run, store.plan(run.plan_id), store.provenance(run.id), audit
-    )
+    texts["positioning.txt"] = positioning_run_report(store, result.positioning.run_id, audit=audit)
     written = []
     for name, text in texts.items():
         path = directory / name
@@ -364,24 +361,13 @@ def write_reports(store: RecordStore, result: DemoResult, directory: Path) -> li
     written.append(residual_plot(list(records.values()), directory / "residuals.png"))
     m = result.monitoring
     if m is not None and m.monitoring_id is not None:
-        record = store.monitoring(m.monitoring_id)
-        frames = store.frames(m.monitoring_id)
         path = directory / "monitoring.txt"
-        write_private_text(
-            path,
-            monitoring_report(
-                record,
-                frames,
-                store.permit_changes(monitoring_id=record.id),
-                store.provenance(record.positioning_run_id),
-                audit,
-            ),
-        )
+        write_private_text(path, monitoring_run_report(store, m.monitoring_id, audit=audit))
         written.append(path)
         written.append(
             monitoring_plot(
                 m.trace,
-                record.tolerance_mm,
+                store.monitoring(m.monitoring_id).tolerance_mm,  # as recorded
                 directory / "monitoring.png",
                 beam_off_frame=m.beam_off_frame,
                 movement_frame=m.movement_frame,
@@ -435,6 +421,7 @@ def _treat(
     summary: MonitoringSummary | None = None
     if positioned.aligned:
         summary = _monitor(cfg, sim, ctx, positioned, report)
+    verified = store.verify()  # once: the result and every report of the run carry it
     return DemoResult(
         seed=cfg.seed,
         database=database,
@@ -445,7 +432,8 @@ def _treat(
         true_tumour_error_mm=tumour_error,
         true_entry_axis_error_deg=axis_error,
         monitoring=summary,
-        audit=store.verify(),
+        audit=verified,
+        audit_status=AuditStatus.from_report(verified, str(store.source)),
     )
 
 
