@@ -33,7 +33,13 @@ from spg.workflow.positioning import position_patient
 from spg.workflow.qa._measure import locate_phantom, monitoring_reference
 from spg.workflow.qa.daily import place_phantom
 from spg.workflow.qa.environment import FaultBench
-from spg.workflow.qa.fault_rig import FaultyRig, judge_fault, one_camera_target
+from spg.workflow.qa.fault_rig import (
+    RIG_FAULTS,
+    FaultTally,
+    FaultyRig,
+    judge_fault,
+    one_camera_target,
+)
 from spg.workflow.qa.process_faults import PROCESS_FAULTS, ProcessFaultSetup, run_process_faults
 from spg.workflow.qa.room_faults import room_interlock_faults
 from spg.workflow.qa.types import QAContext, QAResult
@@ -44,13 +50,7 @@ __all__ = ["FAULTS", "PROCESS", "end_to_end", "interlock_faults"]
 
 #: The faults of the interlock check, in the order they are injected.
 FAULTS = (
-    "camera-exception",
-    "camera-hang",
-    "frozen-frame",
-    "stale-frame",
-    "dropped-frame",
-    "desynchronised-frame",
-    "missing-frame",
+    *RIG_FAULTS,
     "targets-occluded",
     "lights-off",
     "target-occluded-in-one-camera",
@@ -161,8 +161,7 @@ def interlock_faults(qa: QAContext) -> QAResult:
     )
     calibrated = list(cameras.values())
     thresholds = [fix.thresholds[n] for n in cameras]
-    failures: list[str] = []
-    passed: list[str] = []
+    tally = FaultTally()
     bench.prepare()
     phantom.seat()
     for fault in FAULTS:
@@ -193,12 +192,9 @@ def interlock_faults(qa: QAContext) -> QAResult:
             relay_open = spawned.relay_open() if spawned is not None else bench.relay_open()
             off = interlock.state is not PermitState.ON and relay_open
             failure = judge_fault(fault, summary, off, _FAULT_AT_FRAME, timed=fault in _TIMED)
-            if failure is not None:
-                failures.append(failure)
-            else:
-                passed.append(f"{fault} pass (frame {summary.beam_off_frame}: {summary.reason})")
+            tally.judged(fault, failure, summary)
         except SPGError as exc:
-            failures.append(f"{fault}: {exc}")
+            tally.failed(fault, exc)
         finally:
             if interlock is not None:
                 interlock.close()
@@ -209,17 +205,5 @@ def interlock_faults(qa: QAContext) -> QAResult:
     setup = ProcessFaultSetup(
         ctx, cameras, reference, thresholds, settings, open_interlock, bench.serve_relay
     )
-    for fault, why, note in run_process_faults(setup, PROCESS):
-        if why:
-            failures.append(f"{fault}: {why}")
-        else:
-            passed.append(f"{fault} pass" + (f" ({note})" if note else ""))
-    names = (*FAULTS, *PROCESS)
-    detail = (
-        f"{len(names) - len(failures)} of {len(names)} faults ended with the beam off "
-        f"({', '.join(names)})"
-    )
-    if failures:
-        detail += "; FAILED: " + "; ".join(failures)
-    detail += "; " + "; ".join(passed)
-    return QAResult.judge(name, float(len(failures)), 0.0, "count", detail)
+    tally.processes(run_process_faults(setup, PROCESS))
+    return tally.result(name, (*FAULTS, *PROCESS))

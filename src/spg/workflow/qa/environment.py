@@ -470,10 +470,6 @@ class QAEnvironment:
         """The chair's kinematics, or :class:`QAUnavailable`."""
         return _need(self.chair, "chair", test)
 
-    def room_relay_for(self, test: str) -> RoomRelay:
-        """The room's relay for another process, or :class:`QAUnavailable`."""
-        return _need(self.room_relay, "room_relay", test)
-
     def faults_for(self, test: str) -> FaultBench:
         """The fault bench, or :class:`QAUnavailable`."""
         return _need(self.faults, "faults", test)
@@ -500,8 +496,6 @@ _WHAT = {
     "motion": "a phantom moved at a known speed with known truth",
     "witness": "the relay's own record of its openings over its real transport",
     "faults": "a fault-injection bench",
-    "room_relay": "the room's permit relay on a link a monitoring process of its own can open "
-    '(room.toml [interlock] kind = "modbus" or "serial")',
     "chair": "the chair's kinematics and speeds (room.toml [qa] chair_speed_mm_s and "
     "chair_speed_deg_s)",
 }

@@ -15,8 +15,8 @@ Every wrapper works on any rig or permit, simulated or real: nothing here import
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import replace
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -30,12 +30,15 @@ from spg.geometry.validate import FloatArray
 from spg.workflow.monitoring.run import MonitoringReference, MonitoringSettings, MonitoringSummary
 from spg.workflow.monitoring.setup import PreparedMonitoring
 from spg.workflow.qa.environment import CheckedInterlock, FaultBench, QAUnavailable
+from spg.workflow.qa.types import QAResult
 
 __all__ = [
     "CAMERA_FAULTS",
     "HANG_S",
     "MASK_FAULTS",
+    "RIG_FAULTS",
     "TARGET_FAULTS",
+    "FaultTally",
     "FaultyRig",
     "FrameFaults",
     "TargetMask",
@@ -45,6 +48,17 @@ __all__ = [
     "reset_guard",
 ]
 
+#: The faults :class:`FaultyRig` puts in at the camera rig in any room, simulated or real, in the
+#: order the annual checks inject them (the checks' own faults follow).
+RIG_FAULTS = (
+    "camera-exception",
+    "camera-hang",
+    "frozen-frame",
+    "stale-frame",
+    "dropped-frame",
+    "desynchronised-frame",
+    "missing-frame",
+)
 #: A camera read that hangs: past the loop's grab deadline (and any heartbeat), s.
 HANG_S = DEFAULT_GRAB_DEADLINE_S + 0.3
 #: The frame faults put in below the rig's frame guard (their :class:`FrameFaults` kinds).
@@ -364,3 +378,50 @@ def one_camera_target(
         if seen[0, row[target]]:
             return target
     raise QAUnavailable("no monitored target is seen by the first camera")
+
+
+@dataclass
+class FaultTally:
+    """The faults of one interlock check as they are judged, and the check's result: the count
+    of faults that did not end with the beam off (must be 0), with every failure and pass.
+    """
+
+    failures: list[str] = field(default_factory=list)
+    passes: list[str] = field(default_factory=list)
+
+    def judged(self, fault: str, failure: str | None, summary: MonitoringSummary) -> None:
+        """A monitored fault's verdict (:func:`judge_fault`, ``None`` when it passed)."""
+        if failure is not None:
+            self.failures.append(failure)
+        else:
+            self.passes.append(f"{fault} pass (frame {summary.beam_off_frame}: {summary.reason})")
+
+    def failed(self, fault: str, why: object) -> None:
+        """A fault that failed, or could not run, and why."""
+        self.failures.append(f"{fault}: {why}")
+
+    def processes(self, results: Iterable[tuple[str, str, str]]) -> None:
+        """The process-level faults' ``(fault, why, note)``
+        (:func:`~spg.workflow.qa.process_faults.run_process_faults`).
+        """
+        for fault, why, note in results:
+            if why:
+                self.failed(fault, why)
+            else:
+                self.passes.append(f"{fault} pass" + (f" ({note})" if note else ""))
+
+    def result(
+        self, name: str, faults: Sequence[str], *, how: str = "", note: str = ""
+    ) -> QAResult:
+        """The check's result over ``faults``: "K of N faults ended with the beam off{how}
+        (the faults{note})", then the failures and the passes.
+        """
+        total = len(faults)
+        detail = (
+            f"{total - len(self.failures)} of {total} faults ended with the beam off{how} "
+            f"({', '.join(faults)}{note})"
+        )
+        if self.failures:
+            detail += "; FAILED: " + "; ".join(self.failures)
+        detail += "; " + "; ".join(self.passes)
+        return QAResult.judge(name, float(len(self.failures)), 0.0, "count", detail)

@@ -30,6 +30,8 @@ from spg.workflow.qa._measure import locate_phantom, monitoring_reference
 from spg.workflow.qa.daily import place_phantom
 from spg.workflow.qa.environment import QANotRun
 from spg.workflow.qa.fault_rig import (
+    RIG_FAULTS,
+    FaultTally,
     FaultyRig,
     TargetMask,
     WithheldHeartbeat,
@@ -51,13 +53,7 @@ __all__ = [
 _NAME = "interlock-faults"
 #: The faults software injects between the room's devices and the loop, in order.
 SOFTWARE_FAULTS = (
-    "camera-exception",
-    "camera-hang",
-    "frozen-frame",
-    "stale-frame",
-    "dropped-frame",
-    "desynchronised-frame",
-    "missing-frame",
+    *RIG_FAULTS,
     "targets-occluded",
     "target-occluded-in-one-camera",
     "heartbeat-withheld",
@@ -116,8 +112,7 @@ def room_interlock_faults(qa: QAContext) -> QAResult:
     thresholds = [fix.thresholds[n] for n in cameras]
     mask = TargetMask(calibrated, fix.points_beam_mm, phantom.target_diameter_mm)
     dt = qa.env.frame_interval_s
-    failures: list[str] = []
-    passed: list[str] = []
+    tally = FaultTally()
 
     def settings(frames: int) -> MonitoringSettings:
         return MonitoringSettings(
@@ -164,20 +159,17 @@ def room_interlock_faults(qa: QAContext) -> QAResult:
                 failure = f"{fault}: held for another reason ({summary.reason})"
         else:
             failure = judge_fault(fault, summary, off, _FAULT_AT_FRAME, timed=fault in _TIMED)
-        if failure is not None:
-            failures.append(failure)
-        else:
-            passed.append(f"{fault} pass (frame {summary.beam_off_frame}: {summary.reason})")
+        tally.judged(fault, failure, summary)
 
     for fault in SOFTWARE_FAULTS:
         try:
             monitor(fault, _MAX_FRAMES, None)
         except SPGError as exc:
-            failures.append(f"{fault}: {exc}")
+            tally.failed(fault, exc)
     restored = True
     for fault, physical in PHYSICAL_FAULTS.items():
         if not restored:
-            failures.append(f"{fault}: not run, the room was not restored")
+            tally.failed(fault, "not run, the room was not restored")
             continue
         which = f" (target {target}: one SPG monitors)" if fault == "target-covered-by-hand" else ""
         try:
@@ -187,12 +179,12 @@ def room_interlock_faults(qa: QAContext) -> QAResult:
                 f"beam) and waits up to {PHYSICAL_WINDOW_S:g} s for the beam to go off",
             )
         except QANotRun as exc:
-            failures.append(f"{fault}: not run ({exc})")
+            tally.failed(fault, f"not run ({exc})")
             continue
         try:
             monitor(fault, max(int(PHYSICAL_WINDOW_S / dt), 2), physical)
         except SPGError as exc:
-            failures.append(f"{fault}: {exc}")
+            tally.failed(fault, exc)
         try:
             qa.ask(Ask.QA_RESTORE_ROOM, f"after {fault}, before the next fault")
         except QANotRun:
@@ -208,18 +200,10 @@ def room_interlock_faults(qa: QAContext) -> QAResult:
         None,
         qa.env.room_relay,
     )
-    for fault, why, note in run_process_faults(setup, process):
-        if why:
-            failures.append(f"{fault}: {why}")
-        else:
-            passed.append(f"{fault} pass" + (f" ({note})" if note else ""))
-    names = (*SOFTWARE_FAULTS, *PHYSICAL_FAULTS, *process)
-    total = len(names)
-    detail = (
-        f"{total - len(failures)} of {total} faults ended with the beam off, the relay's "
-        f"read-back confirming it ({', '.join(names)}; the physical ones prompted)"
+    tally.processes(run_process_faults(setup, process))
+    return tally.result(
+        _NAME,
+        (*SOFTWARE_FAULTS, *PHYSICAL_FAULTS, *process),
+        how=", the relay's read-back confirming it",
+        note="; the physical ones prompted",
     )
-    if failures:
-        detail += "; FAILED: " + "; ".join(failures)
-    detail += "; " + "; ".join(passed)
-    return QAResult.judge(_NAME, float(len(failures)), 0.0, "count", detail)
