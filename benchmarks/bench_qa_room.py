@@ -34,8 +34,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from bench_qa import _calibrated, _config, _modbus_round_trip_ms, _summary
-from spg.assembly.devices import open_chair, open_interlock, sim_chair_model
-from spg.assembly.qa import configured_qa_environment
+from spg.assembly.devices import sim_chair_model
+from spg.assembly.qa import configured_simulator_room
 from spg.config import (
     ModbusInterlockConfig,
     RoomConfig,
@@ -43,7 +43,6 @@ from spg.config import (
     SimChairConfig,
 )
 from spg.config.qa import QATolerances
-from spg.formats.plan import write_plan
 from spg.sim.chair_pty import PtyChairServer
 from spg.sim.relay import ModbusRelaySimulator, RelayModule
 from spg.sim.room import SimulatedRoom
@@ -51,7 +50,6 @@ from spg.store import RecordStore
 from spg.workflow.context import NoSetup, SceneKind
 from spg.workflow.operator import Ask
 from spg.workflow.qa import crossings
-from spg.workflow.qa.environment import PlacedPhantom
 from spg.workflow.qa.types import QAContext
 
 
@@ -96,17 +94,8 @@ def main() -> None:
             ModbusRelaySimulator(RelayModule(1.0)) as relay,
         ):
             config = _room(chair.path, relay.port, args.speed, directory / "phantom.txt")
-            sim = SimulatedRoom(
-                config,
-                seed=0,
-                chair=open_chair(config.chair),
-                interlock=lambda: open_interlock(config.interlock),
-            )
+            sim, env = configured_simulator_room(config)
             try:
-                write_plan(directory / "phantom.txt", sim.plan)
-                env = configured_qa_environment(config, sim.cameras.frame_interval_s)
-                diameter = float(max(sim.room.head.reference.diameters_mm))
-                env = replace(env, placed_phantom=PlacedPhantom(sim.plan, diameter))
                 with RecordStore.open(directory / "r.sqlite") as store:
                     ctx = sim.context(store, directory / "cal", operator="benchmark")
                     ctx.setup = NoSetup()

@@ -12,11 +12,14 @@ takes the physicist's independent measurement (docs/QA.md, "A configured room").
 from __future__ import annotations
 
 import functools
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from spg.assembly.devices import open_interlock, open_relay
+from spg.assembly.devices import open_chair, open_interlock, open_relay
 from spg.config import ModbusInterlockConfig, RoomConfig, SerialInterlockConfig
-from spg.formats.plan import read_plan
+from spg.errors import InputError
+from spg.formats.plan import read_plan, write_plan
 from spg.room.chair import ChairGeometry
 from spg.workflow.monitoring.realtime import RealtimeSettings
 from spg.workflow.qa.environment import (
@@ -27,7 +30,15 @@ from spg.workflow.qa.environment import (
     RoomRelay,
 )
 
-__all__ = ["configured_qa_environment", "phantom_plan_path", "room_relay"]
+if TYPE_CHECKING:
+    from spg.sim.room import SimulatedRoom
+
+__all__ = [
+    "configured_qa_environment",
+    "configured_simulator_room",
+    "phantom_plan_path",
+    "room_relay",
+]
 
 
 def phantom_plan_path(config: RoomConfig) -> Path | None:
@@ -95,3 +106,48 @@ def configured_qa_environment(config: RoomConfig, frame_interval_s: float | None
         room_name=config.name,
         realtime=RealtimeSettings.from_config(config.monitoring),
     )
+
+
+def configured_simulator_room(
+    config: RoomConfig, *, seed: int = 0
+) -> tuple[SimulatedRoom, QAEnvironment]:
+    """The simulated cameras with the chair and the relay ``config`` names (``spg sim chair``,
+    ``spg sim interlock`` or real ones, on their transports), and the QA capabilities a
+    configured room has (:func:`configured_qa_environment`), its placed phantom the simulated
+    room's patient: the plan written to ``[qa] phantom_plan``, its targets' diameter.
+
+    The benchmark and the tests of a configured room's QA run on it; the caller closes the room.
+
+    Raises
+    ------
+    InputError
+        ``config`` has a simulated chair, or no ``[qa] phantom_plan``.
+    DeviceFault
+        The chair or the relay cannot be opened.
+    """
+    from spg.sim.room import SimulatedRoom  # the simulator: only for a simulator room
+
+    path = phantom_plan_path(config)
+    if path is None:
+        raise InputError(
+            "a configured simulator room needs [qa] phantom_plan: the file its phantom's plan "
+            "is written to",
+            source=config.source,
+            field="qa.phantom_plan",
+        )
+    chair = open_chair(config.chair)
+    try:
+        sim = SimulatedRoom(
+            config, seed=seed, chair=chair, interlock=lambda: open_interlock(config.interlock)
+        )
+    except BaseException:
+        chair.close()
+        raise
+    try:
+        write_plan(path, sim.plan)
+        env = configured_qa_environment(config, sim.cameras.frame_interval_s)
+        diameter = float(max(sim.room.head.reference.diameters_mm))  # the phantom's targets
+        return sim, replace(env, placed_phantom=PlacedPhantom(sim.plan, diameter))
+    except BaseException:
+        sim.close()
+        raise

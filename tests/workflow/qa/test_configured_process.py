@@ -13,23 +13,22 @@ from __future__ import annotations
 import shutil
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
-from spg.assembly.devices import open_chair, open_interlock, sim_chair_model
-from spg.assembly.qa import configured_qa_environment, room_relay
+from spg.assembly.devices import sim_chair_model
+from spg.assembly.qa import configured_simulator_room, room_relay
 from spg.config import SimChairConfig, load_config, parse_config
-from spg.formats.plan import write_plan
 from spg.sim.chair_pty import PtyChairServer
 from spg.sim.relay import DconRelaySimulator, ModbusRelaySimulator, RelayModule
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.context import NoSetup, SceneKind
 from spg.workflow.qa import child_faults, process_faults, room_faults
-from spg.workflow.qa.environment import PlacedPhantom, QAEnvironment
+from spg.workflow.qa.environment import QAEnvironment
 from spg.workflow.qa.runner import run_qa
 from spg.workflow.qa.types import Frequency, QAResult
 
@@ -100,19 +99,9 @@ def _room(
             + ROOM.format(chair=chair.path, interlock=interlock, watchdog_ms=1000 * WATCHDOG_S),
             encoding="utf-8",
         )
-        config = load_config(room)
-        sim = SimulatedRoom(
-            config,
-            seed=0,
-            chair=open_chair(config.chair),
-            interlock=lambda: open_interlock(config.interlock),
-        )
+        sim, env = configured_simulator_room(load_config(room))
         try:
-            write_plan(directory / "phantom.txt", sim.plan)
-            env = configured_qa_environment(config, sim.cameras.frame_interval_s)
-            diameter = float(max(sim.room.head.reference.diameters_mm))  # the phantom's targets
             assert env.placed_phantom is not None
-            env = replace(env, placed_phantom=PlacedPhantom(sim.plan, diameter))
             with RecordStore.open(directory / "spg-records.sqlite") as store:
                 yield Room(module, served, sim, store, env)
         finally:
