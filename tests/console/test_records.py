@@ -12,22 +12,18 @@ from spg.cli import main
 from spg.console import records
 from spg.errors import InputError
 from spg.store import RecordStore
-from tests.store.conftest import TickingClock, record_treatment
+from tests.cli import test_records as cli
 
 # The one line that differs between two reports of the same records: when each verified them.
 CHECKED = re.compile(r"verified at \d{4}-\d\d-\d\d \d\d:\d\d:\d\d UTC")
 
 
+#: The recorded fraction the CLI's records tests read (a module fixture of its own here).
+treated = cli.treated
+
+
 def _same(text: str) -> str:
     return CHECKED.sub("verified at <time>", text)
-
-
-@pytest.fixture(scope="module")
-def treated(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("records") / "records.sqlite"
-    with RecordStore.open(path, clock=TickingClock()) as store:
-        record_treatment(store, n_frames=30, room="G1")
-    return path
 
 
 @pytest.mark.parametrize("kind", ["positioning", "monitoring"])
