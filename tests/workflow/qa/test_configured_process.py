@@ -10,6 +10,7 @@ and watchdog trips) is the independent witness here.
 
 from __future__ import annotations
 
+import re
 import shutil
 import time
 from collections.abc import Iterator
@@ -150,8 +151,11 @@ def test_a_serial_relay_is_handed_over_and_read_back_after_the_child(
     assert faults.passed, faults.detail
     assert "monitoring-sigterm pass (the process ended " in faults.detail
     assert "monitoring-sigstop pass (the relay read open 1250 ms after SIGSTOP" in faults.detail
-    # The module's own record: its watchdog opened it at SIGSTOP, SPG's command at SIGTERM.
-    assert serial_room.module.trips == 1 and len(serial_room.module.opened_at()) == 2
+    # The module's own record: its watchdog opened it at SIGSTOP, SPG's command at SIGTERM; a
+    # case retried on a slow host ("N attempt(s) repeated") opened it once more per try.
+    repeats = sum(int(n) for n in re.findall(r"(\d+) attempt\(s\) repeated", faults.detail))
+    assert 1 <= serial_room.module.trips <= 1 + repeats
+    assert len(serial_room.module.opened_at()) == 2 + repeats
 
 
 def test_a_relay_that_does_not_open_fails_sigterm(
