@@ -74,3 +74,14 @@ class DeviceFault(SPGError):
 
 class StageRefused(SPGError):
     """The session state machine refused an action; the message names the missing step."""
+
+
+def describe_exception(exc: BaseException) -> str:
+    """``Type: message`` of an exception (``Type`` alone when it has no message), for the
+    reasons in records, event logs and replies: the one way SPG names an unexpected error.
+
+    >>> describe_exception(ValueError("bad")), describe_exception(KeyboardInterrupt())
+    ('ValueError: bad', 'KeyboardInterrupt')
+    """
+    text = str(exc)
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -35,7 +35,7 @@ import numpy as np
 
 from spg.devices.frame_guard import FrameFaultError
 from spg.devices.protocols import Frame
-from spg.errors import DeviceFault
+from spg.errors import DeviceFault, describe_exception
 from spg.imaging.detect import DetectOptions, SizeGate, detect
 from spg.imaging.threshold import ThresholdMethod
 
@@ -282,7 +282,7 @@ class LiveView:
                 try:
                     self.tick()
                 except Exception as exc:  # the live view must never stop: show the problem
-                    self.faults = {"rig": f"live view: {type(exc).__name__}: {exc}"}
+                    self.faults = {"rig": f"live view: {describe_exception(exc)}"}
             next_at = max(next_at + self.period_s, time.monotonic())
             self._stop.wait(max(0.0, next_at - time.monotonic()))
 

@@ -33,7 +33,7 @@ from spg.console.service import ConsoleStages
 from spg.console.treatment import DisconnectPolicy, Treatment
 from spg.console.users import Permission, Role, UserDirectory, Viewer
 from spg.devices.igtl import IGTLServer, MonitoringStream
-from spg.errors import InputError, SPGError, StageRefused
+from spg.errors import InputError, SPGError, StageRefused, describe_exception
 from spg.formats.plan import read_plan
 from spg.room.elements import DistractorKind
 from spg.sim.camera_faults import CameraFaultKind
@@ -339,7 +339,7 @@ class ConsoleServer:
                 except Exception as exc:
                     self.treatment.log(
                         "the room's devices could not be opened again after monitoring "
-                        f"({type(exc).__name__}: {exc}); the next stage tries again"
+                        f"({describe_exception(exc)}); the next stage tries again"
                     )
                 else:
                     self.treatment.log(

@@ -38,7 +38,7 @@ from typing import Any
 from spg.console.live import LatestSlot
 from spg.devices.igtl import MonitoringStream
 from spg.devices.protocols import PermitState
-from spg.errors import StageRefused
+from spg.errors import StageRefused, describe_exception
 from spg.store import RecordStore
 from spg.workflow.context import WorkflowContext
 from spg.workflow.monitoring.process import MonitoringProcess
@@ -234,7 +234,7 @@ class Treatment:
         try:  # the owner lock is still held: no live run owns the unfinished record
             recovery = self.store.recover()
         except Exception as exc:
-            self.log(f"the records could not be reconciled: {type(exc).__name__}: {exc}")
+            self.log(f"the records could not be reconciled: {describe_exception(exc)}")
             return
         for note in recovery.notes:
             self.log(note)

@@ -33,7 +33,7 @@ import time
 from collections.abc import Callable
 
 from spg.devices.protocols import PermitChange, PermitState, Relay
-from spg.errors import DeviceFault, InputError, StageRefused
+from spg.errors import DeviceFault, InputError, StageRefused, describe_exception
 
 __all__ = ["DEFAULT_HEARTBEAT_TIMEOUT_S", "HeartbeatInterlock", "InterlockFault"]
 
@@ -321,7 +321,7 @@ class HeartbeatInterlock:
         try:
             self._service()
         except Exception as exc:  # the keeper must never die with the permit on
-            self._fault(f"permit keeper failed: {type(exc).__name__}: {exc}")
+            self._fault(f"permit keeper failed: {describe_exception(exc)}")
 
     def _watch_off(self) -> None:
         """Permit OFF: read the relay back; one found CLOSED after SPG opened it is an alarm."""
@@ -384,4 +384,4 @@ def _describe(exc: BaseException) -> str:
     """A relay error for a reason: the message of a DeviceFault, ``Type: message`` otherwise."""
     if isinstance(exc, DeviceFault):
         return str(exc)
-    return f"{type(exc).__name__}: {exc}"
+    return describe_exception(exc)

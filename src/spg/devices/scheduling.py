@@ -27,6 +27,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from spg.errors import describe_exception
+
 __all__ = ["SchedulingOutcome", "SchedulingRequest", "apply_scheduling", "restore", "snapshot"]
 
 _POLICIES = {"fifo": "SCHED_FIFO", "rr": "SCHED_RR"}
@@ -92,10 +94,6 @@ class SchedulingOutcome:
         }
 
 
-def _why(exc: BaseException) -> str:
-    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-
-
 def _realtime(tid: int, request: SchedulingRequest) -> str | None:
     """Set the real-time policy of one thread; the refusal's reason, or None."""
     name = _POLICIES[request.policy]
@@ -105,7 +103,7 @@ def _realtime(tid: int, request: SchedulingRequest) -> str | None:
     try:
         setter(tid, getattr(os, name), os.sched_param(request.priority))
     except OSError as exc:
-        return f"{name} priority {request.priority} not permitted ({_why(exc)})"
+        return f"{name} priority {request.priority} not permitted ({describe_exception(exc)})"
     return None
 
 
@@ -117,7 +115,7 @@ def _nice(tid: int, value: int) -> str | None:
     try:
         setter(os.PRIO_PROCESS, tid, value)
     except OSError as exc:
-        return f"nice {value} not permitted ({_why(exc)})"
+        return f"nice {value} not permitted ({describe_exception(exc)})"
     return None
 
 
@@ -128,7 +126,7 @@ def _affinity(tid: int, cpus: tuple[int, ...]) -> str | None:
     try:
         setter(tid, set(cpus))
     except OSError as exc:
-        return f"CPU affinity {sorted(cpus)} not permitted ({_why(exc)})"
+        return f"CPU affinity {sorted(cpus)} not permitted ({describe_exception(exc)})"
     return None
 
 

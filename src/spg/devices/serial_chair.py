@@ -49,7 +49,7 @@ from spg.devices.chair_protocol import (
     move_from_motion,
 )
 from spg.devices.protocols import ChairMoveResult, ChairStatus
-from spg.errors import DeviceFault
+from spg.errors import DeviceFault, describe_exception
 from spg.geometry.motion import PatientMotion
 from spg.room.chair import ChairAxes
 
@@ -167,7 +167,7 @@ class SerialChair:
                 chunk = self._link.read_until(b"\n")
             except (serial.SerialException, OSError, TypeError, ValueError) as exc:
                 if not self._closing.is_set():
-                    self._fail_all(_LinkLost(f"{type(exc).__name__}: {exc}"))
+                    self._fail_all(_LinkLost(describe_exception(exc)))
                 return
             if not chunk:
                 continue

@@ -14,14 +14,13 @@ from typing import Any
 import numpy as np
 
 from spg.devices.protocols import CameraRig, Interlock, PermitState
-from spg.errors import DeviceFault, InputError
+from spg.errors import DeviceFault, InputError, describe_exception
 from spg.imaging.window_mass import WindowMass
 from spg.store import StoreError
 from spg.store.db import MonitoringEnd
 from spg.workflow.monitoring.log import FrameLog, MonitoringRecorder
 from spg.workflow.monitoring.messages import (
     beyond,
-    describe_exception,
     inconsistency,
     mass_change,
     moved,
@@ -41,7 +40,7 @@ from spg.workflow.monitoring.types import (
     TruthSource,
 )
 
-__all__ = ["MonitoringLoop", "beyond", "describe_exception"]
+__all__ = ["MonitoringLoop", "beyond"]
 
 _largest = np.maximum.reduce
 

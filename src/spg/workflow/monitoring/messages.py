@@ -19,7 +19,6 @@ if TYPE_CHECKING:
 
 __all__ = [
     "beyond",
-    "describe_exception",
     "inconsistency",
     "mass_change",
     "moved",
@@ -92,12 +91,6 @@ def stamp_not_after(number: int, last: int | None, stamp: float, previous: float
         f"frame {number} was captured {1e3 * (previous - stamp):.1f} ms before frame {last}: "
         "its capture time went back (a stale frame, or the capture clock was set back)"
     )
-
-
-def describe_exception(exc: BaseException) -> str:
-    """``Type: message`` of an exception, for reasons and records."""
-    text = str(exc)
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def beyond(value_mm: float, tolerance_mm: float) -> str:

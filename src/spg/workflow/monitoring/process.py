@@ -62,7 +62,7 @@ import cv2
 import numpy as np
 
 from spg.devices.protocols import Frame, Interlock, PermitState
-from spg.errors import DeviceFault, SPGError
+from spg.errors import DeviceFault, SPGError, describe_exception
 from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.types import FramePublication, Publisher
 
@@ -418,7 +418,7 @@ def _child_main(
         out.send(("failed", "refused", str(exc)))
         return
     except Exception as exc:
-        out.send(("failed", "error", f"{type(exc).__name__}: {exc}"))
+        out.send(("failed", "error", describe_exception(exc)))
         return
     stop = threading.Event()
     finished = threading.Event()
@@ -469,7 +469,7 @@ def _child_main(
                 except SPGError as exc:
                     out.send(("reply", key, False, str(exc)))
                 except Exception as exc:
-                    out.send(("reply", key, False, f"{type(exc).__name__}: {exc}"))
+                    out.send(("reply", key, False, describe_exception(exc)))
 
     def report() -> None:
         # Small messages only (the permit, the decided frames, the stream), each sent as soon
@@ -524,7 +524,7 @@ def _child_main(
     except SPGError as exc:
         final = ("failed", "refused", str(exc))
     except BaseException as exc:  # the loop dropped the permit on its way out; say why
-        final = ("failed", "error", f"{type(exc).__name__}: {exc}")
+        final = ("failed", "error", describe_exception(exc))
     finally:
         drop("the monitoring run ended")
         try:
