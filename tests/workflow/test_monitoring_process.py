@@ -8,6 +8,7 @@ console's tests run the real loop in the simulated room).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import signal
@@ -56,6 +57,8 @@ def build(spec: dict[str, Any]) -> ChildRun:
     def command(name: str, args: dict[str, Any]) -> str:
         if name == "refuse":
             raise InputError("refused here", field="x")
+        if name == "block":  # a command that takes long (a camera slow to set its gain)
+            time.sleep(float(args["s"]))
         return f"did {name} {args}"
 
     return ChildRun(interlock, run, latest, command, close=lambda: None)
@@ -144,6 +147,26 @@ def test_commands_and_live_images(run: Run) -> None:
     assert shown.image.shape == (48, 64) and shown.full_size == (128, 96)
     assert run.process.stop("done")
     run.wait("end")
+
+
+def test_a_blocking_command_does_not_delay_stop(run: Run) -> None:
+    run.wait("permit", "on")
+
+    def slow() -> None:
+        with contextlib.suppress(SPGError):  # answered "the monitoring run has ended"
+            run.process.command("block", {"s": 3.0}, timeout_s=10.0)
+
+    blocked = threading.Thread(target=slow)
+    blocked.start()
+    time.sleep(0.3)  # the child is running the command
+    pressed = time.monotonic()
+    assert run.process.stop("Stop pressed")
+    off = run.wait("permit", "off")
+    end = run.wait("end")
+    # Before, the listener ran the command itself and read the Stop only after it: 3 s.
+    assert off[0] - pressed < 0.5 and end[0] - pressed < 1.5
+    assert run.process.join(10.0) and run.process.process.exitcode == 0
+    blocked.join(10.0)
 
 
 def test_a_build_that_fails_is_reported() -> None:

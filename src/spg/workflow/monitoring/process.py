@@ -10,7 +10,9 @@ record-store connection — and decides the permit by itself.  The parent only s
 reads results, both through pipes:
 
 * parent → child: ``stop`` (hold now), ``watch`` (send live images or not) and ``command``
-  (anything else the child's run understands: the simulation panel's actions), each answered;
+  (anything else the child's run understands: the simulation panel's actions), each answered.
+  The child's listener handles ``stop`` and ``watch`` itself and only queues a ``command`` for
+  a worker thread, in order: a command that blocks never keeps a ``stop`` waiting in the pipe;
 * child → parent: ``ready``, ``frame`` (every decided frame, latest first, with the wall-clock
   times it was captured, decided by the loop and sent), ``permit`` (every change of the
   interlock's state, as the child sees it), ``stream_start`` and ``stream`` (the loop's
@@ -39,7 +41,7 @@ at once and end the run (``operator stop``).  The child dying ends its relay hea
 the interlock's watchdog opens the permit; the parent sees the pipe close without an ``end``
 and reports ``died`` with the exit code.  ``stop`` sets the loop's stop flag (it ends before
 its next grab) and, should the loop not have ended ``stop_grace_s`` later, drops the permit from
-the child's command thread.
+a timer the listener starts.
 """
 
 from __future__ import annotations
@@ -444,7 +446,15 @@ def _child_main(
             if run.interlock.state is PermitState.ON:
                 run.interlock.drop(why)
 
+    # The run's other commands (the simulation panel's, a camera's gain) wait here for the
+    # command worker: the listener never runs one, so a command that blocks (a camera that
+    # takes seconds to set its gain) cannot keep a Stop behind it in the pipe.
+    pending: deque[tuple[Any, str, dict[str, Any]]] = deque()
+    queued = threading.Condition()
+
     def listen() -> None:
+        # Reads the pipe and nothing else: a Stop sets the loop's flag (and the permit drop's
+        # timer) the moment it arrives, whatever command is queued or running.
         while True:
             try:
                 message = commands.recv()
@@ -463,13 +473,35 @@ def _child_main(
             elif kind == "watch":
                 (watching.set if message[1] else watching.clear)()
             elif kind == "command":
-                key, name, args = message[1:]
-                try:
-                    out.send(("reply", key, True, run.command(name, args)))
-                except SPGError as exc:
-                    out.send(("reply", key, False, str(exc)))
-                except Exception as exc:
-                    out.send(("reply", key, False, describe_exception(exc)))
+                with queued:
+                    if not workers:
+                        worker = threading.Thread(
+                            target=work, name="spg-monitoring-run-commands", daemon=True
+                        )
+                        worker.start()
+                        workers.append(worker)
+                    pending.append(message[1:])
+                    queued.notify()
+
+    workers: list[threading.Thread] = []
+
+    def work() -> None:
+        # The commands in the order they came, off the listener's thread and at the ordinary
+        # policy (a thread inherits its creator's, the listener's real-time one): a simulation
+        # command never competes with the loop for the processor.
+        with contextlib.suppress(Exception):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        while True:
+            with queued:
+                while not pending:
+                    queued.wait()
+                key, name, args = pending.popleft()
+            try:
+                out.send(("reply", key, True, run.command(name, args)))
+            except SPGError as exc:
+                out.send(("reply", key, False, str(exc)))
+            except Exception as exc:
+                out.send(("reply", key, False, describe_exception(exc)))
 
     def report() -> None:
         # Small messages only (the permit, the decided frames, the stream), each sent as soon
