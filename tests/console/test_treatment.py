@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-from spg.console.treatment import Treatment
+import numpy as np
+import pytest
+
+from spg.console.treatment import BeamPermit, Treatment
+from spg.store import MonitoringEnd, PermitState, RecordStore
 from spg.workflow.monitoring.run import MonitoringSettings
+from tests.store.conftest import calibrate
 
 
 class _Process:
@@ -60,3 +66,57 @@ def test_a_stop_pressed_while_the_process_is_launched_reaches_it() -> None:
     assert process.stopped == ["Stop pressed"]  # sent the moment it existed
     assert store.actions[-1]["action"] == "monitoring: stop pressed"
     assert store.actions[-1]["detail"]["running"] is True
+
+
+class _Ending(_Process):
+    """A process whose run ends as ``final`` (then its pipe closes), once launched."""
+
+    def __init__(self, on_message: Any, final: tuple[Any, ...]) -> None:
+        super().__init__()
+        self.on_message, self.final = on_message, final
+
+    def finish(self) -> None:
+        self.on_message(("permit", "on", 0.0))
+        self.on_message(self.final)
+        self.alive = False
+        self.on_message(("closed", 0))
+
+
+@pytest.mark.parametrize(
+    "final",
+    [
+        ("failed", "refused", "store: the records are locked"),
+        ("failed", "error", "KeyboardInterrupt"),
+        ("died", -9),
+    ],
+)
+def test_an_abnormal_end_leaves_the_records_as_after_a_kill(
+    tmp_path: Path, final: tuple[Any, ...]
+) -> None:
+    # The run's process started its record and raised the permit, then ended without a summary:
+    # the console closes the record as ended abnormally and records the permit off, as the next
+    # stage after a kill -9 would (RecordStore.recover).
+    with RecordStore.open(tmp_path / "records.sqlite") as store:
+        rng = np.random.default_rng(0)
+        cals = [calibrate(store, f"cam{i}", str(i), rng) for i in range(3)]
+        launched: list[_Ending] = []
+
+        def launch(positioned: Any, settings: Any, reason: str, on_message: Any, _: bool) -> Any:
+            mid = store.start_monitoring(calibration_ids=cals, targets=["1"], tolerance_mm=2.0)
+            store.record_permit_change(state=PermitState.ON, reason=reason, monitoring_id=mid)
+            launched.append(_Ending(on_message, final))
+            return launched[-1]
+
+        ctx = SimpleNamespace(session=SimpleNamespace(require=lambda *_: None))
+        owner = threading.Lock()
+        treatment = Treatment(ctx, owner, store, launch)  # type: ignore[arg-type]
+        positioned = SimpleNamespace(run_id=1, plan_id=2, entry_id=3)
+        treatment.start(positioned, MonitoringSettings(), "therapist")  # type: ignore[arg-type]
+        launched[0].finish()
+        assert not treatment.running and not owner.locked()
+        assert treatment.permit() is BeamPermit.HELD
+        (run,) = [store.monitoring(i) for i in (1,)]
+        assert run.summary is not None and run.summary.end is MonitoringEnd.ENDED_ABNORMALLY
+        assert store.permit_changes()[-1].state is PermitState.OFF
+        assert any("closed as ended abnormally" in e.text for e in treatment.events)
+        assert store.recover().notes == ()  # nothing left open

@@ -14,12 +14,13 @@ images and the run's end — into latest-value slots on the pipe's reader thread
 should the loop not have ended ``stop_grace_s`` later, and should the child not have ended
 ``kill_after_s`` after that, this process kills it: its relay heartbeat stops and the relay's
 watchdog opens the permit.  A child that dies (killed, crashed) is shown HELD with the exit
-code, and its unfinished monitoring record is closed as ended abnormally by the record store's
-recovery (:meth:`~spg.store.RecordStore.recover`), with the permit recorded off.  When the last
-console connection closes while the beam is on, the treatment is held the same way after
-``disconnect_grace_s`` (``on_disconnect = "hold"``, the default), because nobody could press
-Stop any more; and when this process itself dies the child sees its pipe close, drops the
-permit and ends.
+code; its unfinished monitoring record is closed as ended abnormally by the record store's
+recovery (:meth:`~spg.store.RecordStore.recover`), with the permit recorded off — and so is
+the record of a run whose process ended ``failed`` (refused or an error) without a summary.
+When the last console connection closes while the beam is on, the treatment is held the same
+way after ``disconnect_grace_s`` (``on_disconnect = "hold"``, the default), because nobody
+could press Stop any more; and when this process itself dies the child sees its pipe close,
+drops the permit and ends.
 """
 
 from __future__ import annotations
@@ -140,6 +141,7 @@ class Treatment:
         self._state = PermitState.OFF
         self._held = False
         self._was_on = False
+        self._abnormal = False  # the run ended without its summary: recover at its close
         self._watching = False
         self._publisher: MonitoringStream | None = None
         self._connections = 0
@@ -203,6 +205,9 @@ class Treatment:
             self._held = self._was_on or message[1] != "refused"
             what = "could not run" if message[1] == "refused" else "failed"
             self.log(f"monitoring {what}: {message[2]}")
+            # No summary came: the run's record may be left open with the permit recorded on.
+            # Reconciled once the process has ended (at "closed"), as after a kill.
+            self._abnormal = True
         elif kind == "died":
             self._died(message[1])
         elif kind == "closed":
@@ -231,7 +236,15 @@ class Treatment:
             f"the monitoring process ended without a result ({_signal_name(code)}): its relay "
             "heartbeat stopped and the relay's watchdog opened the beam permit"
         )
-        try:  # the owner lock is still held: no live run owns the unfinished record
+        self._abnormal = True
+
+    def _recover(self) -> None:
+        """Close the run's record as the next start after a kill would (``spg``'s stages run
+        :meth:`~spg.store.RecordStore.recover` first): an unfinished monitoring run ends
+        abnormally and a permit recorded on is recorded off.  Called once the process has
+        ended, before the owner lock is released: no live run owns the unfinished record.
+        """
+        try:
             recovery = self.store.recover()
         except Exception as exc:
             self.log(f"the records could not be reconciled: {describe_exception(exc)}")
@@ -243,6 +256,9 @@ class Treatment:
         self._state = PermitState.OFF
         publisher, self._publisher = self._publisher, None
         try:
+            if self._abnormal:  # "failed" or "died": no summary was recorded by the run
+                self._abnormal = False
+                self._recover()
             if publisher is not None:
                 publisher.close()
         finally:
@@ -281,6 +297,7 @@ class Treatment:
         try:
             self._held = False
             self._was_on = False
+            self._abnormal = False
             self._state = PermitState.OFF
             self.summary = None
             self.tolerance_mm = settings.tolerance_mm
