@@ -1,13 +1,17 @@
-"""The console's composition without a browser: the one-time setup token for the first admin."""
+"""The console's composition without a browser: the one-time setup token for the first admin,
+and the records reconciled when the console starts again."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from spg.config import default_config
 from spg.console.server import ConsoleServer, ConsoleSettings, Refused
+from spg.store import MonitoringEnd, PermitState, RecordStore
+from tests.store.conftest import calibrate
 
 
 def test_first_admin_by_the_setup_token(tmp_path: Path) -> None:
@@ -29,9 +33,19 @@ def test_first_admin_by_the_setup_token(tmp_path: Path) -> None:
         assert ("root", "console: first admin created") in done
     finally:
         server.close()
+    # A console and its monitoring process killed mid-run left the run open, the permit on.
+    with RecordStore.open(settings.database) as store:
+        cals = [calibrate(store, f"cam{i}", str(i), np.random.default_rng(i)) for i in range(3)]
+        mid = store.start_monitoring(calibration_ids=cals, targets=["1"], tolerance_mm=2.0)
+        store.record_permit_change(state=PermitState.ON, reason="requested", monitoring_id=mid)
     again = ConsoleServer(default_config(), settings)  # users exist: no token is offered
     try:
         assert again.setup_token is None
+        # Started again, the console reconciles the records as every spg stage does first.
+        summary = again.store.monitoring(mid).summary
+        assert summary is not None and summary.end is MonitoringEnd.ENDED_ABNORMALLY
+        assert again.store.permit_changes()[-1].state is PermitState.OFF
+        assert any("closed as ended abnormally" in e.text for e in again.treatment.events)
     finally:
         again.close()
 

@@ -23,7 +23,7 @@ the event log says so and every stage first tries again, refused until it succee
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Any, Protocol
 
 from spg.assembly.rooms import OpenRoom, open_room
@@ -31,6 +31,8 @@ from spg.config import RoomConfig
 from spg.console.qa import ConsoleQA
 from spg.console.rig import ConsoleRig
 from spg.console.service import ConsoleStages
+from spg.devices.protocols import AdjustableCameras, CameraControl
+from spg.devices.rig import no_control
 from spg.errors import DeviceFault, SPGError
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
@@ -53,14 +55,6 @@ class _Console(Protocol):
     qa: ConsoleQA
 
 
-@dataclass(frozen=True)
-class _Kept:
-    """What the console's room had set that the reopened room must have again."""
-
-    contents: Any
-    controls: dict[str, dict[str, float]]
-
-
 class RoomHandover:
     """The console's room, closed while a monitoring process owns its devices (module notes).
 
@@ -73,7 +67,7 @@ class RoomHandover:
     def __init__(self, server: _Console) -> None:
         self.server = server
         self.released = False
-        self._kept: _Kept | None = None
+        self.closed = False
         self._lock = threading.Lock()
 
     @property
@@ -84,53 +78,100 @@ class RoomHandover:
         return not self.server.config.simulated
 
     def release(self) -> None:
-        """Close the console's room (every device) so that the monitoring process can open it."""
-        s = self.server
-        with self._lock:
-            if self.released:
-                return
-            controls = {
-                camera: {c.name: c.value for c in s.rig.controls(camera)}
-                for camera in s.ctx.camera_names
-            }
-            contents = s.sim.cameras.contents if s.sim is not None else None
-            self._kept = _Kept(contents, {k: v for k, v in controls.items() if v})
-            self.released = True
-            s.room.close()
+        """Close the console's room (every device) so that the monitoring process can open it.
 
-    def reopen(self) -> None:
-        """Open the room again and rebind the console to it (after the monitoring process ended).
+        The cameras' gain and offset are kept by the rig (:meth:`~spg.console.rig.ConsoleRig.
+        hand_over`); what the operator changes while the run lasts — a control set in the
+        monitoring process (:meth:`keep_control`), the simulated scene's contents, the
+        occluders — is kept on the console's objects and is the reopened room's too.
 
         Raises
         ------
         DeviceFault
-            A device cannot be opened (the room stays released; :meth:`require` tries again).
+            The console is closing (:meth:`close`): no run is handed its devices.
         """
         s = self.server
         with self._lock:
-            if not self.released:
+            if self.closed:
+                raise DeviceFault("the console is closing: no monitoring run can start")
+            if self.released:
                 return
+            s.rig.hand_over()
+            self.released = True
+            s.room.close()
+
+    def reopen(self) -> None:
+        """Open the room again and rebind the console to it (after the monitoring process ended);
+        nothing once the console is closing (:meth:`close`).
+
+        Raises
+        ------
+        DeviceFault
+            A device cannot be opened (the room stays released, with everything kept;
+            :meth:`require` tries again).
+        """
+        s = self.server
+        with self._lock:
+            if not self.released or self.closed:
+                return
+            # Read now, not at the release: changed during the run, they are kept too.
+            controls = s.rig.kept_controls()
+            contents = s.sim.cameras.contents if s.sim is not None else None
             room: OpenRoom = open_room(s.config, seed=s.settings.seed)
             try:
                 fresh = room.context(s.store, s.settings.calibration_dir, operator=s.ctx.operator)
-                kept = self._kept
                 sim = room if isinstance(room, SimulatedRoom) else None
-                if sim is not None and kept is not None and kept.contents is not None:
-                    sim.cameras.set_contents(kept.contents)
-                s.rig.rebind(fresh.rig)
-                if kept is not None:
-                    for camera, values in kept.controls.items():
-                        for name, value in values.items():
-                            s.rig.set_control(camera, name, value)
+                if sim is not None and contents is not None:
+                    sim.cameras.set_contents(contents)
+                # Set on the new rig before the console's is rebound to it: a camera that
+                # refuses leaves the console as it was (released, the values still kept).
+                for camera, values in controls.items():
+                    for name, value in values.items():
+                        if not isinstance(fresh.rig, AdjustableCameras):
+                            raise no_control(camera, name)
+                        fresh.rig.set_control(camera, name, value)
             except BaseException:
                 room.close()
                 raise
+            s.rig.rebind(fresh.rig)
             s.ctx.setup = fresh.setup
             s.stages.chair.inner = fresh.chair
             s.qa.chair = fresh.chair
             s.qa.environment = room.qa_environment
             s.room, s.sim = room, sim
             self.released = False
+
+    def keep_control(
+        self, camera: str, name: str, value: float, send: Callable[[], bool]
+    ) -> CameraControl:
+        """Set a camera's control while a monitoring process holds the cameras: checked here,
+        set there by ``send`` (False: no run holds them any more) and kept for the reopened
+        room — or, should the room be back by then, set on it directly.
+
+        Raises
+        ------
+        InputError
+            No such control, or a value out of its range.
+        SPGError
+            The monitoring process refused it (its message).
+        DeviceFault
+            The room's devices cannot be opened again (the run has ended meanwhile).
+        """
+        rig = self.server.rig
+        rig.check_control(camera, name, value)
+        sent = send()
+        with self._lock:
+            if sent and rig.handed_over:
+                return rig.keep_control(camera, name, value)
+        self.require()  # the run ended meanwhile: the devices are (or come) back here
+        return rig.set_control(camera, name, value)
+
+    def close(self) -> None:
+        """The console is closing: a room handed to a monitoring process is not opened again
+        (the console closes the room it holds itself); waits for a reopening in progress.
+        """
+        with self._lock:
+            self.closed = True
 
     def require(self) -> None:
         """Make sure the console holds its devices (a stage is about to use them).
@@ -142,6 +183,8 @@ class RoomHandover:
         """
         if not self.released:
             return
+        if self.closed:
+            raise DeviceFault("the console is closing: the room's devices stay closed")
         try:
             self.reopen()
         except SPGError as exc:

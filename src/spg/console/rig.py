@@ -23,8 +23,8 @@ import cv2
 import numpy as np
 
 from spg.devices.protocols import AdjustableCameras, CameraControl, CameraRig, Frame
-from spg.devices.rig import GuardedRig, no_control
-from spg.errors import InputError
+from spg.devices.rig import GuardedRig, checked_setting, no_control
+from spg.errors import InputError, StageRefused
 from spg.sim.camera_faults import CameraFault, CameraFaultKind, FaultyCameras
 
 __all__ = ["ConsoleRig", "Grab", "Occluder"]
@@ -74,7 +74,8 @@ class ConsoleRig:
 
     def rebind(self, inner: CameraRig) -> None:
         """Grab from ``inner`` from now on (the room's rig opened again after a monitoring run
-        in its own process had it); no fault stays injected, the occluders stay.
+        in its own process had it); no fault stays injected, the occluders stay.  The controls
+        kept while the rig was handed over (:meth:`kept_controls`) are the caller's to apply.
         """
         self.inner = inner
         self.latest: Grab | None = None
@@ -82,6 +83,60 @@ class ConsoleRig:
         if self._simulated and isinstance(inner, GuardedRig):
             self.faulty = FaultyCameras(inner.source)
         self._reads = 0  # reads through the injector: its grab numbers
+        self._handed: dict[str, tuple[CameraControl, ...]] | None = None
+
+    # ------------------------------------------------------------------ the hand-over
+    def hand_over(self) -> None:
+        """Keep every camera's gain and offset as they are now: the room's rig is about to be
+        closed and its cameras opened by a monitoring process (:mod:`spg.console.handover`).
+
+        Until :meth:`rebind`, :meth:`controls` shows the kept values, :meth:`set_control`
+        refuses (the cameras are not this process's), and :meth:`keep_control` records a
+        value set in the process that holds them.
+        """
+        if self._handed is None:
+            self._handed = {camera: self.controls(camera) for camera in self.cameras}
+
+    @property
+    def handed_over(self) -> bool:
+        """Whether the cameras are held by a monitoring process (:meth:`hand_over`)."""
+        return self._handed is not None
+
+    def kept_controls(self) -> dict[str, dict[str, float]]:
+        """The kept gain/offset values by camera (empty while the rig is not handed over)."""
+        handed = self._handed or {}
+        return {cam: {c.name: c.value for c in cs} for cam, cs in handed.items() if cs}
+
+    def _kept(self, camera: str, name: str) -> CameraControl:
+        handed = self._handed or {}
+        if camera not in handed:
+            raise InputError(f"no camera {camera!r}; cameras: {', '.join(handed)}", field="camera")
+        for control in handed[camera]:
+            if control.name == name:
+                return control
+        raise no_control(camera, name)
+
+    def check_control(self, camera: str, name: str, value: float) -> None:
+        """Refuse (InputError) a value the handed-over camera's control does not accept."""
+        checked_setting(camera, self._kept(camera, name), value)
+
+    def keep_control(self, camera: str, name: str, value: float) -> CameraControl:
+        """Record ``value``, set in the monitoring process that holds the cameras, so that it
+        is the camera's again when the rig comes back.
+
+        Raises
+        ------
+        InputError
+            The camera has no such control, or the value is out of its range.
+        StageRefused
+            The rig is not handed over (set it with :meth:`set_control`).
+        """
+        if self._handed is None:
+            raise StageRefused("the console holds the cameras: set the control directly")
+        kept = self._kept(camera, name)
+        control = replace(kept, value=checked_setting(camera, kept, value))
+        self._handed[camera] = tuple(control if c.name == name else c for c in self._handed[camera])
+        return control
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -130,12 +185,27 @@ class ConsoleRig:
         self.faulty.inject(CameraFault(kind, camera, at_grab=self._reads, grabs=grabs))
 
     def controls(self, camera: str) -> tuple[CameraControl, ...]:
-        """The gain/offset ``camera`` supports (empty where the room's cameras have none)."""
+        """The gain/offset ``camera`` supports (empty where the room's cameras have none); the
+        kept values while the rig is handed over.
+        """
+        if self._handed is not None:
+            return self._handed.get(camera, ())
         inner = self.inner
         return inner.controls(camera) if isinstance(inner, AdjustableCameras) else ()
 
     def set_control(self, camera: str, name: str, value: float) -> CameraControl:
-        """Set the gain or offset of ``camera`` (InputError where it has none)."""
+        """Set the gain or offset of ``camera`` (InputError where it has none).
+
+        Raises
+        ------
+        StageRefused
+            While the rig is handed over: the cameras are the monitoring process's.
+        """
+        if self._handed is not None:
+            raise StageRefused(
+                f"camera {camera} is held by the monitoring process: its {name} can be set only "
+                "there while the run lasts"
+            )
         inner = self.inner
         if not isinstance(inner, AdjustableCameras):
             raise no_control(camera, name)

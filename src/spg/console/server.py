@@ -40,6 +40,7 @@ from spg.sim.camera_faults import CameraFaultKind
 from spg.sim.patient_motion import PatientMotionModel, SuddenMovement
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
+from spg.workflow.locks import stage_locks
 from spg.workflow.monitoring.process import MonitoringProcess, warm_up
 from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings
 from spg.workflow.monitoring.stage import room_frame_interval_s
@@ -138,6 +139,7 @@ class ConsoleServer:
         except BaseException:
             self.room.close()
             raise
+        notes = self._reconcile()
         self.ctx = self.room.context(self.store, settings.calibration_dir, operator="console")
         self.rig = ConsoleRig(self.ctx.rig, simulated=self.sim is not None)
         self.ctx.rig = self.rig
@@ -152,6 +154,8 @@ class ConsoleServer:
             disconnect_grace_s=settings.disconnect_grace_s,
         )
         self.handover = RoomHandover(self)
+        for note in notes:
+            self.treatment.log(note)
         # The monitoring processes' forkserver, started now (its imports take seconds).
         self._warm = threading.Thread(target=warm_up, args=(PRELOAD,), daemon=True)
         self._warm.start()
@@ -182,11 +186,29 @@ class ConsoleServer:
         self._closed = False
 
     # ------------------------------------------------------------------ life
+    def _reconcile(self) -> list[str]:
+        """The records as every ``spg`` stage leaves them at its start: a monitoring run left
+        open by a console (and its monitoring process) that ended abnormally is closed as ended
+        abnormally, with the permit recorded off (:meth:`~spg.store.RecordStore.recover`) —
+        while holding the room's locks, so a live ``spg`` session's run is never closed.
+        """
+        try:
+            with stage_locks(self.config, self.settings.database):
+                return list(self.store.recover().notes)
+        except SPGError as exc:  # a live session holds the room: its runs are not unfinished
+            return [f"the records were not reconciled at the console's start: {exc}"]
+
     def close(self) -> None:
-        """Hold any beam, stop the threads, release the devices and the records."""
+        """Hold any beam, stop the threads, release the devices and the records.
+
+        A room handed to a running monitoring process is not opened again when the process
+        ends (:meth:`~spg.console.handover.RoomHandover.close`): its devices stay closed for
+        the next program (or console) to open.
+        """
         if self._closed:
             return
         self._closed = True
+        self.handover.close()
         self.treatment.close()
         self.stages.chair.release()
         self.live.close()
@@ -331,7 +353,12 @@ class ConsoleServer:
         handover = self.handover
 
         def relay(message: tuple[Any, ...]) -> None:
-            if message[0] == "closed" and handover.released:
+            if message[0] == "closed" and handover.released and handover.closed:
+                self.treatment.log(
+                    "the monitoring process ended while the console closes: the room's devices "
+                    "stay closed"
+                )
+            elif message[0] == "closed" and handover.released:
                 # The process has ended and closed its devices: take them back before the
                 # owner lock is released (Treatment's "closed"), so no stage grabs in between.
                 try:
@@ -468,11 +495,30 @@ class ConsoleServer:
     def set_camera_control(
         self, viewer: Viewer, camera: str, name: str, value: float
     ) -> dict[str, Any]:
-        """Set a camera's gain or offset where the camera supports it; audited."""
+        """Set a camera's gain or offset where the camera supports it; audited.
+
+        During a monitoring run the control is set where the cameras are: in the run's process
+        (which holds them in a room with devices of its own, and is the one whose images count
+        in the simulated room too); a room handed over keeps the value for when its devices
+        come back (:meth:`~spg.console.handover.RoomHandover.keep_control`).
+        """
         self.require(viewer, Permission.OPERATE, "camera controls")
         self.ctx.slot(name=camera)
-        control = self.rig.set_control(camera, name, value)
-        self.treatment.command("control", {"camera": camera, "name": name, "value": control.value})
+        args = {"camera": camera, "name": name, "value": float(value)}
+
+        def send() -> bool:
+            try:
+                return self.treatment.command("control", args)
+            except SPGError:
+                if self.treatment.running:
+                    raise
+                return False  # the run ended meanwhile: the room's devices are back here
+
+        if self.rig.handed_over:
+            control = self.handover.keep_control(camera, name, value, send)
+        else:
+            control = self.rig.set_control(camera, name, value)
+            send()
         self.audit(
             viewer,
             "live view: camera control set",
