@@ -178,10 +178,13 @@ def test_console_monitoring_hands_the_devices_to_its_process(mixed: MixedRoom, c
         server.start_monitoring(terry)
         _wait("permit ON on the relay", lambda: tr.permit() is BeamPermit.ON and contact())
         assert server.handover.released  # the console holds neither the chair nor the relay
+        # A gain set now goes to the process holding the cameras and comes back with them.
+        assert server.set_camera_control(terry, "cam1", "gain", 1.5)["value"] == 1.5
         tr.stop(terry.name)
         _wait("the run's end", lambda: not tr.running)
         assert not contact() and tr.permit() is BeamPermit.HELD
         assert not server.handover.released  # taken back before the next stage
+        assert {c.name: c.value for c in server.rig.controls("cam1")}["gain"] == 1.5
         assert any("took the room's devices back" in e.text for e in tr.events)
         stopped = tr.summary
         assert stopped is not None and stopped.end.value == "operator_stop"
