@@ -96,7 +96,7 @@ class RoomHandover:
                 raise DeviceFault("the console is closing: no monitoring run can start")
             if self.released:
                 return
-            s.rig.hand_over()
+            s.rig.hand_over(s.ctx.camera_names)
             self.released = True
             s.room.close()
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import cv2
@@ -86,16 +87,16 @@ class ConsoleRig:
         self._handed: dict[str, tuple[CameraControl, ...]] | None = None
 
     # ------------------------------------------------------------------ the hand-over
-    def hand_over(self) -> None:
-        """Keep every camera's gain and offset as they are now: the room's rig is about to be
-        closed and its cameras opened by a monitoring process (:mod:`spg.console.handover`).
+    def hand_over(self, cameras: Sequence[str]) -> None:
+        """Keep the gain and offset of ``cameras`` as they are now: the room's rig is about to
+        be closed and its cameras opened by a monitoring process (:mod:`spg.console.handover`).
 
         Until :meth:`rebind`, :meth:`controls` shows the kept values, :meth:`set_control`
         refuses (the cameras are not this process's), and :meth:`keep_control` records a
         value set in the process that holds them.
         """
         if self._handed is None:
-            self._handed = {camera: self.controls(camera) for camera in self.cameras}
+            self._handed = {camera: self.controls(camera) for camera in cameras}
 
     @property
     def handed_over(self) -> bool:

@@ -487,15 +487,16 @@ def _child_main(
 
     def work() -> None:
         # The commands in the order they came, off the listener's thread and at the ordinary
-        # policy (a thread inherits its creator's, the listener's real-time one): a simulation
-        # command never competes with the loop for the processor.
-        with contextlib.suppress(Exception):
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        # policy, set again before each (the thread inherits the listener's real-time policy,
+        # and the loop's start gives it to every thread alive then): a simulation command
+        # never competes with the loop for the processor.
         while True:
             with queued:
                 while not pending:
                     queued.wait()
                 key, name, args = pending.popleft()
+            with contextlib.suppress(Exception):
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
             try:
                 out.send(("reply", key, True, run.command(name, args)))
             except SPGError as exc:
