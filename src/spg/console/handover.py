@@ -15,9 +15,11 @@ The console's objects keep their identity across the hand-over: the rig the stag
 (:class:`~spg.console.rig.ConsoleRig`) is rebound to the new room's rig, the chair that waits
 for "Move chair" (:class:`~spg.console.service.ConfirmingChair`) to the new chair, the QA screen
 to the new room's QA environment; the simulated scene's contents and the cameras' gain and
-offset are carried over.  Should the room not open again (a chair switched off during the run),
-the event log says so and every stage first tries again, refused until it succeeds
-(:meth:`RoomHandover.require`).
+offset are carried over as they are at the run's end — a gain set during the run goes to the
+process that holds the cameras and is kept for their return (:meth:`RoomHandover.keep_control`).
+Should the room not open again (a chair switched off during the run), the event log says so and
+every stage first tries again, refused until it succeeds (:meth:`RoomHandover.require`).  A
+console that closes during a run does not open the room again (:meth:`RoomHandover.close`).
 """
 
 from __future__ import annotations
