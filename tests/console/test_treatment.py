@@ -8,7 +8,6 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
-import pytest
 
 from spg.console.treatment import BeamPermit, Treatment
 from spg.store import MonitoringEnd, PermitState, RecordStore
@@ -82,41 +81,40 @@ class _Ending(_Process):
         self.on_message(("closed", 0))
 
 
-@pytest.mark.parametrize(
-    "final",
-    [
+def test_an_abnormal_end_leaves_the_records_as_after_a_kill(tmp_path: Path) -> None:
+    # The run's process started its record and raised the permit, then ended without a summary
+    # (its run refused, raised, or the process was killed): the console closes the record as
+    # ended abnormally and records the permit off, as the next stage after a kill -9 would
+    # (RecordStore.recover).  Before, only the killed process's record was closed.
+    ends = [
         ("failed", "refused", "store: the records are locked"),
         ("failed", "error", "KeyboardInterrupt"),
         ("died", -9),
-    ],
-)
-def test_an_abnormal_end_leaves_the_records_as_after_a_kill(
-    tmp_path: Path, final: tuple[Any, ...]
-) -> None:
-    # The run's process started its record and raised the permit, then ended without a summary:
-    # the console closes the record as ended abnormally and records the permit off, as the next
-    # stage after a kill -9 would (RecordStore.recover).
+    ]
     with RecordStore.open(tmp_path / "records.sqlite") as store:
         rng = np.random.default_rng(0)
         cals = [calibrate(store, f"cam{i}", str(i), rng) for i in range(3)]
         launched: list[_Ending] = []
+        runs: list[int] = []
 
         def launch(positioned: Any, settings: Any, reason: str, on_message: Any, _: bool) -> Any:
             mid = store.start_monitoring(calibration_ids=cals, targets=["1"], tolerance_mm=2.0)
             store.record_permit_change(state=PermitState.ON, reason=reason, monitoring_id=mid)
-            launched.append(_Ending(on_message, final))
+            runs.append(mid)
+            launched.append(_Ending(on_message, ends[len(launched)]))
             return launched[-1]
 
         ctx = SimpleNamespace(session=SimpleNamespace(require=lambda *_: None))
         owner = threading.Lock()
         treatment = Treatment(ctx, owner, store, launch)  # type: ignore[arg-type]
         positioned = SimpleNamespace(run_id=1, plan_id=2, entry_id=3)
-        treatment.start(positioned, MonitoringSettings(), "therapist")  # type: ignore[arg-type]
-        launched[0].finish()
-        assert not treatment.running and not owner.locked()
-        assert treatment.permit() is BeamPermit.HELD
-        (run,) = [store.monitoring(i) for i in (1,)]
-        assert run.summary is not None and run.summary.end is MonitoringEnd.ENDED_ABNORMALLY
-        assert store.permit_changes()[-1].state is PermitState.OFF
-        assert any("closed as ended abnormally" in e.text for e in treatment.events)
+        for final in ends:
+            treatment.start(positioned, MonitoringSettings(), "therapist")  # type: ignore[arg-type]
+            launched[-1].finish()
+            assert not treatment.running and not owner.locked()
+            assert treatment.permit() is BeamPermit.HELD
+            summary = store.monitoring(runs[-1]).summary
+            assert summary is not None and summary.end is MonitoringEnd.ENDED_ABNORMALLY, final
+            assert store.permit_changes()[-1].state is PermitState.OFF
+            assert "closed as ended abnormally" in treatment.events[-1].text
         assert store.recover().notes == ()  # nothing left open
