@@ -289,12 +289,14 @@ def test_lens_distortion_is_rendered_and_calibrated(room):
 
 
 def test_frames_are_the_same_wherever_they_render(room) -> None:
-    # A grab from a thread raised for real time renders on the sensor's ordinary thread.
+    # In the console's monitoring process a grab from a thread raised for real time renders on
+    # the sensor's ordinary thread; without that, on the grabbing thread.
     a = SimulatedCameras(room, seed=11)
     b = SimulatedCameras(room, seed=11)
+    b.render_at_ordinary_priority()
     inline = [a.read() for _ in range(2)]
     raised = in_raised_thread(lambda: [b.read() for _ in range(2)])
-    assert b._sensor.native_id is not None  # rendered on the sensor's thread
+    assert b._sensor is not None and b._sensor.native_id is not None  # on the sensor's thread
     for fa, fb in zip(inline, raised, strict=True):
         for x, y in zip(fa, fb, strict=True):
             assert (x.camera, x.frame_number) == (y.camera, y.frame_number)

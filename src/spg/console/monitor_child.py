@@ -102,6 +102,9 @@ def build_run(spec: RunSpec) -> ChildRun:
         ctx.rig = rig
         rig.occluders = tuple(spec.occluders)
         if sim is not None:
+            # The render off the loop's real-time priority, beside the console and the browsers
+            # (docs/CONSOLE.md, "Where the monitoring process's core went").
+            sim.cameras.render_at_ordinary_priority()
             if spec.contents is not None:
                 sim.cameras.set_contents(spec.contents)
             sim.cameras.set_motion(spec.motion)

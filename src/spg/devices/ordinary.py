@@ -7,7 +7,8 @@ Work the loop does not wait on, or waits on as on a device, must not inherit it:
 ``SCHED_FIFO`` thread that computes runs ahead of every ordinary process, and the console, the
 browsers and the rest of the machine share the one core it leaves.  Two such pieces of work:
 
-* the simulated cameras' render (:class:`~spg.sim.cameras.SimulatedCameras`): a real camera
+* the simulated cameras' render in the console's monitoring process
+  (:meth:`~spg.sim.cameras.SimulatedCameras.render_at_ordinary_priority`): a real camera
   exposes and digitises in its own hardware while the grab waits; the simulator renders on the
   grabbing thread — 83-87 % of the console's monitoring process on the simulated room
   (docs/BENCHMARKS.md, "Operator console", run 6);

@@ -31,9 +31,10 @@ Speed: each camera's background (ambient light, distractors, vignetting and a fe
 noise realisations) is prepared once (:class:`~spg.imaging.synth.FrameRenderer`); a frame then
 costs only the targets' neighbourhoods.  Consecutive frames never reuse a noise realisation, so an
 honest simulated frame never looks frozen to the guard.  Everything is deterministic for a seed.
-The render is the cameras' work, not the grabbing thread's: a grab from a thread raised for real
-time (the monitoring loop's) renders on a thread of the process's ordinary scheduling
-(:mod:`spg.devices.ordinary`), as a real camera exposes in its own hardware while the grab waits.
+In the console's monitoring process the render is the cameras' work, not the grabbing thread's:
+a grab from the loop's real-time thread renders on a thread of the process's ordinary scheduling
+(:meth:`SimulatedCameras.render_at_ordinary_priority`, :mod:`spg.devices.ordinary`), as a real
+camera exposes in its own hardware while the grab waits.
 """
 
 from __future__ import annotations
@@ -224,9 +225,9 @@ class SimulatedCameras:
         self._buffer_frames = 0
         self._target_faults: tuple[TargetFault, ...] = ()
         self._settings_by_camera: dict[str, dict[str, float]] = {}  # gain/offset (set_control)
-        # Rendering is the camera's work, not the grabbing thread's: a grab from a thread raised
-        # for real time renders at the process's ordinary scheduling (spg.devices.ordinary).
-        self._sensor = OrdinaryWorker("simulated camera sensor")
+        # Where a grab from a thread raised for real time renders (render_at_ordinary_priority):
+        # None, on the grabbing thread.
+        self._sensor: OrdinaryWorker | None = None
 
     # ------------------------------------------------------------------ control
     @property
@@ -442,10 +443,22 @@ class SimulatedCameras:
         grey = image.astype(np.float32) * now.get("gain", 1.0) + now.get("offset", 0.0)
         return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
 
-    def read(self) -> tuple[Frame, ...]:
-        """Render one synchronised frame per camera (at ordinary priority when the grabbing
-        thread is raised for real time: :mod:`spg.devices.ordinary`).
+    def render_at_ordinary_priority(self) -> None:
+        """From now on a grab from a thread raised for real time renders on a thread of this
+        thread's (ordinary) scheduling, while the grab waits (:mod:`spg.devices.ordinary`), as a
+        real camera exposes in its own hardware.  The console's monitoring process asks for
+        it, so that the render does not hold a core at ``SCHED_FIFO`` ahead of the console and
+        the browsers on the same machine; ``spg demo`` and ``spg monitor`` keep the render on the
+        loop's thread, where other load on the machine cannot slow the frames (their heartbeat
+        is 100 ms).  The images are the same, frame for frame, wherever they render.
         """
+        if self._sensor is None:
+            self._sensor = OrdinaryWorker("simulated camera sensor")
+
+    def read(self) -> tuple[Frame, ...]:
+        """Render one synchronised frame per camera (see :meth:`render_at_ordinary_priority`)."""
+        if self._sensor is None:
+            return self._render()
         return self._sensor.call(self._render)
 
     def _render(self) -> tuple[Frame, ...]:
@@ -498,7 +511,8 @@ class SimulatedCameras:
     def close(self) -> None:
         """Drop the prepared backgrounds and end the sensor's thread."""
         self._renderers.clear()
-        self._sensor.close()
+        if self._sensor is not None:
+            self._sensor.close()
 
 
 def _distractor_key(d: synth_distractors.Distractor) -> tuple[object, ...]:
