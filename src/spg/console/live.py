@@ -6,9 +6,9 @@ assignment under a lock that nobody holds for longer than that), each WebSocket 
 value when it is ready for one, and whatever it missed is simply dropped.  No writer ever waits
 for a reader, so a stalled or closed browser delays nothing.
 
-:class:`LiveView` runs at ``rate_hz`` (10 Hz by default) while at least one browser watches:
-it grabs by itself when no stage owns the rig (otherwise it shows the frames the stage or the
-monitoring loop grabbed), and encodes each camera's image downscaled to ``width`` pixels as JPEG,
+:class:`LiveView` runs at ``rate_hz`` (10 Hz by default) while at least one page shows camera
+images: it grabs by itself when no stage owns the rig (otherwise it shows the frames the stage
+or the monitoring loop grabbed), and encodes each camera's image downscaled to ``width`` pixels as JPEG,
 with the binary view at the camera's threshold and the suggested (Otsu) threshold (§4.2.3).
 
 A live message is one binary WebSocket frame (:func:`pack_live`): a 4-byte big-endian length,

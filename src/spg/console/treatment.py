@@ -400,7 +400,7 @@ class Treatment:
 
     # ------------------------------------------------------------------ connections
     def watch(self, on: bool) -> None:
-        """Whether a browser watches the live view (the child then sends its images)."""
+        """Whether a page shows camera images (the child then sends its images)."""
         if on != self._watching:
             self._watching = on
             process = self.process

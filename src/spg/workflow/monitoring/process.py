@@ -218,7 +218,7 @@ class MonitoringProcess:
         return self._send(("stop", why))
 
     def watch(self, on: bool) -> None:
-        """Send live images (while a browser watches) or not."""
+        """Send live images (while a page shows camera images) or not."""
         self._send(("watch", bool(on)))
 
     def command(self, name: str, args: dict[str, Any], timeout_s: float = 5.0) -> str:
