@@ -8,8 +8,9 @@ for a reader, so a stalled or closed browser delays nothing.
 
 :class:`LiveView` runs at ``rate_hz`` (10 Hz by default) while at least one page shows camera
 images: it grabs by itself when no stage owns the rig (otherwise it shows the frames the stage
-or the monitoring loop grabbed), and encodes each camera's image downscaled to ``width`` pixels as JPEG,
-with the binary view at the camera's threshold and the suggested (Otsu) threshold (§4.2.3).
+or the monitoring loop grabbed), and encodes each camera's image downscaled to ``width`` pixels
+as JPEG, with the binary view at the camera's threshold and the suggested (Otsu) threshold
+(§4.2.3).
 
 A live message is one binary WebSocket frame (:func:`pack_live`): a 4-byte big-endian length,
 that many bytes of UTF-8 JSON (the cameras, their overlays, the faults; each camera's
