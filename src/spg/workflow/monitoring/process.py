@@ -401,6 +401,7 @@ def _child_main(
     finished = threading.Event()
     wake = threading.Event()
     watching = threading.Event()
+    decided = threading.Event()  # a frame was just decided: the loop now waits for its grab
     box: list[tuple[FramePublication, float, float] | None] = [None]
     forward = _Forward(wake) if stream else None
 
@@ -412,6 +413,7 @@ def _child_main(
         # The loop's thread, after the frame's permit action: store and wake, nothing else.
         box[0] = (frame, arrival(), time.time())
         wake.set()
+        decided.set()
         if not images_started:
             images_started.append(True)
             threading.Thread(target=send_images, name="spg-monitoring-images", daemon=True).start()
@@ -510,11 +512,17 @@ def _child_main(
         # thread's: it gives itself back the process's own (the ordinary policy, its nice value
         # and all its CPUs, not the loop's pinned one), and the live images wait for the
         # processor behind the loop, the permit's messages and the console, never ahead of them.
+        # Each image is taken just after the loop decided a frame, while the loop waits for its
+        # next grab (a camera's exposure, the simulator's render): what little of the
+        # downscaling and pickling holds the interpreter's lock then delays no frame's
+        # processing.
         become_ordinary(home)
         period = 1.0 / preview_hz
         next_at = time.monotonic()
         while not finished.is_set() and not bulk.broken:
             if watching.is_set():
+                decided.clear()
+                decided.wait(period)
                 with contextlib.suppress(Exception):  # the live view must never stop the run
                     message = _previews(run.latest(), preview_width)
                     if message is not None:
