@@ -269,3 +269,23 @@ def test_the_fallback_thresholds_as_binary_view() -> None:
         mp.setattr(_runs_native, "_bound", lambda: None)
         for polarity, t in ((Polarity.BRIGHT, 140), (Polarity.DARK, 110)):
             _assert_same(label_image(grey, t, polarity), _numpy(grey, t, polarity))
+
+
+def test_a_table_kept_by_the_caller_does_not_change_on_the_next_call(
+    kernel: _runs_native._Kernel,
+) -> None:
+    # The kernel writes into this thread's reused buffer: what label_table hands out must not be
+    # a view of it, or the next image would silently rewrite the targets a caller still holds.
+    first = np.zeros((20, 20), np.uint8)
+    first[2:5, 2:5] = 200
+    second = np.zeros((20, 20), np.uint8)
+    second[10:15, 1:3] = 250
+    second[0, 19] = 255
+    kept = _runs_native.label_table(first, 100, False)
+    assert kept is not None
+    before = kept.copy()
+    again = _runs_native.label_table(second, 100, False)
+    assert again is not None and again.shape[0] == 2
+    np.testing.assert_array_equal(kept, before)
+    kept[0, 0] = -1  # and the caller's copy is its own: the next call is unaffected
+    np.testing.assert_array_equal(_runs_native.label_table(first, 100, False), before)

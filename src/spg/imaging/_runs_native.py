@@ -177,9 +177,10 @@ def label_table(grey: NDArray[np.uint8], threshold: int, dark: bool) -> NDArray[
     Returns
     -------
     (K, 11) int64 or None
-        One row per component, the columns :data:`COLUMNS` (a view of this thread's buffer,
-        valid until its next call); None when the library is absent or the image needs more
-        than :data:`MAX_LABELS` labels.
+        One row per component, the columns :data:`COLUMNS`: the caller's own copy (the kernel
+        writes into a buffer this thread reuses on its next call, so a view of it would change
+        under a caller keeping the result); None when the library is absent or the image needs
+        more than :data:`MAX_LABELS` labels.
 
     Raises
     ------
@@ -208,7 +209,7 @@ def label_table(grey: NDArray[np.uint8], threshold: int, dark: bool) -> NDArray[
         count, needed = _run(kernel, grey, threshold, dark, buffers)
     if count < 0:
         raise RuntimeError(f"the native search kernel refused its arguments (code {count})")
-    return buffers.table[:count]
+    return buffers.table[:count].copy()
 
 
 def touching_table(boxes: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
