@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import cv2
 import numpy as np
@@ -289,3 +290,45 @@ def test_a_table_kept_by_the_caller_does_not_change_on_the_next_call(
     np.testing.assert_array_equal(kept, before)
     kept[0, 0] = -1  # and the caller's copy is its own: the next call is unaffected
     np.testing.assert_array_equal(_runs_native.label_table(first, 100, False), before)
+
+
+def test_an_image_rewritten_by_another_thread_never_overruns_the_run_scratch(
+    kernel: _runs_native._Kernel,
+) -> None:
+    # A camera thread may write a frame buffer while the search (GIL released) reads it.  The
+    # result is then torn, but a pixel read as target and then as background must not make a
+    # run of no pixels, nor two runs without a gap: the scratch holds ⌈W/2⌉ runs a row.
+    height, width, guard = 16, 4096, 64
+    grey = np.zeros((height, width), np.uint8)
+    grey[:, ::2] = 200  # ⌈W/2⌉ runs a row already: any extra run writes past the scratch
+    size = int(kernel.scratch_len(width))
+    scratch = np.full(size + guard, 0x5A5A5A5A, np.int32)
+    capacity = height * width
+    parent = np.empty(capacity, np.int32)
+    table = np.empty((capacity, 11), np.int64)
+    needed = np.zeros(1, np.int64)
+    stop = threading.Event()
+
+    def rewrite() -> None:
+        while not stop.is_set():
+            np.bitwise_xor(grey, 200, out=grey)  # ufuncs release the GIL too
+
+    writer = threading.Thread(target=rewrite)
+    writer.start()
+    found: list[int] = []
+    try:
+        deadline = time.perf_counter() + 0.4
+        while time.perf_counter() < deadline:
+            found.append(
+                int(
+                    kernel.label(
+                        grey.ctypes.data, height, width, width, 100, 0, scratch.ctypes.data, size,
+                        parent.ctypes.data, table.ctypes.data, capacity, needed.ctypes.data,
+                    )
+                )
+            )  # fmt: skip
+            assert np.all(scratch[size:] == 0x5A5A5A5A), "the kernel wrote past its run scratch"
+    finally:
+        stop.set()
+        writer.join()
+    assert found and all(0 <= count <= capacity for count in found)

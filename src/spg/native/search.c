@@ -16,6 +16,10 @@
  * Dark targets are bright ones of the inverted image: g ≤ t  ⟺  255 − g ≥ 255 − t, with the same
  * weight t − g = (255 − g) − (255 − t) and the peak 255 − max(255 − g).
  *
+ * Every pixel is judged target or background once: a pixel that another thread changes while
+ * the kernel runs gives a wrong (torn) result for that frame, never a run of no pixels or two
+ * runs without a gap, which would write past the scratch for runs.
+ *
  * Memory: nothing is allocated.  The caller passes the scratch for two rows of runs, the
  * union-find parents and the per-label table (capacity labels); more labels than that is
  * reported (with the count needed) and nothing is written past any buffer.
@@ -142,6 +146,12 @@ int64_t spg_search_label(const uint8_t *grey, int64_t height, int64_t width, int
                 most = v > most ? v : most;
                 x++;
             }
+            if (x == x0) {
+                /* The pixel next_target found is background now: another thread is writing the
+                 * image.  Skip it, so that every run keeps at least one pixel. */
+                x++;
+                continue;
+            }
             const int64_t x1 = x - 1, len = x - x0;
             /* Runs above touching [x0, x1] within one column: from the first ending at or after
              * x0 − 1, while they start at or before x1 + 1.  The first of them may touch the next
@@ -195,6 +205,7 @@ int64_t spg_search_label(const uint8_t *grey, int64_t height, int64_t width, int
             cur_e[n_cur] = (int32_t)x1;
             cur_l[n_cur] = label;
             n_cur++; /* runs are ≥ 1 pixel with a gap between: at most per_row of them */
+            x++;     /* row[x] was read as background (or x = width): the gap, never re-read */
         }
         int32_t *swap;
         swap = prev_s, prev_s = cur_s, cur_s = swap;
