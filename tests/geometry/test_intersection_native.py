@@ -296,3 +296,23 @@ def test_the_binding_refuses_arrays_it_would_misread(batch: NativeBatch) -> None
         batch(P, ideal, seen[:, :4], 10, 1e-10, 1e12, None)
     with pytest.raises(ShapeError, match="at least 2 cameras"):
         batch(P[:1], ideal[:1], None, 10, 1e-10, 1e12, None)
+
+
+def _unaligned(shape: tuple[int, ...]) -> np.ndarray:
+    """A C-contiguous float64 array one byte off its alignment (a view into a byte buffer)."""
+    raw = np.zeros(8 * int(np.prod(shape)) + 1, np.uint8)
+    out = np.frombuffer(raw.data, dtype=np.float64, offset=1).reshape(shape)
+    assert out.flags.c_contiguous and not out.flags.aligned
+    return out
+
+
+def test_the_binding_refuses_misaligned_and_malformed_arrays(batch: NativeBatch) -> None:
+    # C reads a misaligned double* with undefined behaviour (UBSan stops there); numpy makes
+    # such arrays from any byte buffer at an odd offset, C-contiguous all the same.
+    ideal = np.zeros((3, 5, 2))
+    with pytest.raises(ShapeError, match=r"P must be .*\(not aligned\)"):
+        batch(_unaligned((3, 3, 4)), ideal, None, 10, 1e-10, 1e12, None)
+    with pytest.raises(ShapeError, match=r"ideal must be .*\(not aligned\)"):
+        batch(np.zeros((3, 3, 4)), _unaligned((3, 5, 2)), None, 10, 1e-10, 1e12, None)
+    with pytest.raises(ShapeError, match=r"ideal must be .* of shape \(C, K, 2\)"):
+        batch(np.zeros((3, 3, 4)), np.zeros(6), None, 10, 1e-10, 1e12, None)

@@ -369,8 +369,14 @@ class NativeBatch:
         Raises
         ------
         ShapeError
-            An array of the wrong dtype, shape or layout (it would be read out of bounds).
+            An array of the wrong dtype, shape or layout: not C-contiguous or not aligned (it
+            would be read out of bounds, or through a misaligned pointer).
         """
+        if ideal.ndim != 3 or ideal.shape[2] != 2:
+            raise ShapeError(
+                "native intersection: ideal must be a C-contiguous float64 array of shape "
+                f"(C, K, 2), got {ideal.dtype.name} {ideal.shape}"
+            )
         C, K = ideal.shape[0], ideal.shape[1]
         _check(P, np.float64, (C, 3, 4), "P")
         _check(ideal, np.float64, (C, K, 2), "ideal")
@@ -403,11 +409,12 @@ class NativeBatch:
 
 
 def _check(a: np.ndarray, dtype: type, shape: tuple[int, ...], name: str) -> None:
-    if a.dtype != dtype or a.shape != shape or not a.flags.c_contiguous:
+    if a.dtype != dtype or a.shape != shape or not (a.flags.c_contiguous and a.flags.aligned):
         raise ShapeError(
             f"native intersection: {name} must be a C-contiguous {np.dtype(dtype).name} array "
             f"of shape {shape}, got {a.dtype.name} {a.shape}"
             f"{'' if a.flags.c_contiguous else ' (not C-contiguous)'}"
+            f"{'' if a.flags.aligned else ' (not aligned)'}"
         )
 
 
