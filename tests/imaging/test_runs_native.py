@@ -332,3 +332,25 @@ def test_an_image_rewritten_by_another_thread_never_overruns_the_run_scratch(
         stop.set()
         writer.join()
     assert found and all(0 <= count <= capacity for count in found)
+
+
+def test_the_pairs_binding_passes_aligned_blocks_and_refuses_overflowing_ones(
+    kernel: _runs_native._Kernel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    raw = np.zeros(8 * 8 + 1, np.uint8)
+    boxes = np.frombuffer(raw.data, dtype=np.int64, offset=1).reshape(2, 4)
+    boxes[:] = [[0, 0, 3, 3], [2, 1, 3, 3]]
+    assert boxes.flags.c_contiguous and not boxes.flags.aligned
+    passed: list[int] = []
+    touching = kernel.touching
+
+    def record(*args: object) -> object:
+        passed.append(int(args[0]))  # type: ignore[call-overload]
+        return touching(*args)
+
+    monkeypatch.setattr(kernel, "touching", record)
+    assert _pair_set(_runs_native.touching_table(boxes)) == [(0, 1)]  # type: ignore[arg-type]
+    assert passed and all(address % 8 == 0 for address in passed), "a misaligned int64*"
+    # Blocks whose right or bottom edge would overflow int64 in C: the numpy path instead.
+    huge = np.array([[0, 2**62, 2**62, 2**62], [1, 2**62 + 1, 2**62, 2**62]], np.int64)
+    assert _runs_native.touching_table(huge) is None

@@ -217,7 +217,8 @@ def touching_table(boxes: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray
 
     The same pairs as :func:`spg.imaging._pairs.touching_pairs` (perhaps in another order), for
     blocks in scan order (tops non-decreasing); None when the library is absent, the tops are
-    out of order, or there are more than :data:`MAX_PAIRS` pairs.
+    out of order, a coordinate is beyond ±2⁶¹ (the kernel's sums would overflow), or there are
+    more than :data:`MAX_PAIRS` pairs.
 
     Parameters
     ----------
@@ -231,7 +232,7 @@ def touching_table(boxes: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray
         raise ValueError(
             f"the native pairs need (K, 4) int64 blocks, got {boxes.dtype} {boxes.shape}"
         )
-    boxes = np.ascontiguousarray(boxes)
+    boxes = np.require(boxes, requirements=["C", "A"])  # C reads an aligned int64*
     count = boxes.shape[0]
     needed = np.zeros(1, dtype=np.int64)
     capacity = _PAIRS_PER_BOX * count + 64

@@ -52,6 +52,9 @@ enum {
 #define MAX_SIDE ((int64_t)1 << 20)
 #define MAX_PIXELS ((int64_t)1 << 34)
 
+/* Block coordinates whose sums of two stay inside int64. */
+#define MAX_BOX ((int64_t)1 << 61)
+
 /* Background is skipped this many bytes at a time (a max reduction the compiler vectorises). */
 #define SKIP 32
 
@@ -238,12 +241,16 @@ int64_t spg_search_label(const uint8_t *grey, int64_t height, int64_t width, int
  *
  * boxes (count, 4) int64;  out_i, out_j int64 × capacity;  needed out: the pairs found.
  * Returns the number of pairs, SPG_SEARCH_OVERFLOW (more than capacity; *needed set, nothing
- * written past capacity) or SPG_SEARCH_BAD_ARGS (also for tops out of order). */
+ * written past capacity) or SPG_SEARCH_BAD_ARGS (also for tops out of order, and for a value
+ * beyond ±MAX_BOX, where left + width or top + height could overflow). */
 int64_t spg_search_touching(const int64_t *boxes, int64_t count, int64_t *out_i, int64_t *out_j,
                             int64_t capacity, int64_t *needed) {
-    if (count < 0 || capacity < 0 || needed == NULL || (count > 0 && boxes == NULL) ||
+    if (count < 0 || count > INT64_MAX / 4 || capacity < 0 || needed == NULL ||
+        (count > 0 && boxes == NULL) ||
         (capacity > 0 && (out_i == NULL || out_j == NULL)))
         return SPG_SEARCH_BAD_ARGS;
+    for (int64_t i = 0; i < 4 * count; i++)
+        if (boxes[i] > MAX_BOX || boxes[i] < -MAX_BOX) return SPG_SEARCH_BAD_ARGS;
     for (int64_t i = 1; i < count; i++)
         if (boxes[4 * i + 1] < boxes[4 * (i - 1) + 1]) return SPG_SEARCH_BAD_ARGS;
     int64_t n = 0;
