@@ -354,3 +354,16 @@ def test_the_pairs_binding_passes_aligned_blocks_and_refuses_overflowing_ones(
     # Blocks whose right or bottom edge would overflow int64 in C: the numpy path instead.
     huge = np.array([[0, 2**62, 2**62, 2**62], [1, 2**62 + 1, 2**62, 2**62]], np.int64)
     assert _runs_native.touching_table(huge) is None
+
+
+def test_an_image_beyond_the_kernels_limits_takes_the_numpy_path(
+    kernel: _runs_native._Kernel,
+) -> None:
+    # search.c keeps its sums exact up to 2^20 pixels a side; a longer line (a line-scan strip)
+    # is labelled by numpy instead of failing with "the kernel refused its arguments".
+    grey = np.zeros((1, (1 << 20) + 1), np.uint8)
+    grey[0, 5:9] = 200
+    grey[0, -3:] = 255
+    assert _runs_native.label_table(grey, 100, False) is None
+    _assert_same(label_image(grey, 100), _numpy(grey, 100, Polarity.BRIGHT))
+    assert label_image(grey, 100).area.tolist() == [4, 3]

@@ -25,7 +25,16 @@ from numpy.typing import NDArray
 
 from spg import native
 
-__all__ = ["COLUMNS", "MAX_LABELS", "MAX_PAIRS", "available", "label_table", "touching_table"]
+__all__ = [
+    "COLUMNS",
+    "MAX_LABELS",
+    "MAX_PAIRS",
+    "MAX_PIXELS",
+    "MAX_SIDE",
+    "available",
+    "label_table",
+    "touching_table",
+]
 
 #: The most labels a retry allocates for (88 bytes each: about 92 MB).
 MAX_LABELS = 1 << 20
@@ -38,6 +47,11 @@ _PAIRS_PER_BOX = 4  # the first try's room
 #: :data:`_MIN_LABELS`.
 _PIXELS_PER_LABEL = 256
 _MIN_LABELS = 4096
+
+#: The largest image the kernel labels (search.c's MAX_SIDE and MAX_PIXELS, which keep its sums
+#: exact in int64); a larger one takes the numpy path.
+MAX_SIDE = 1 << 20
+MAX_PIXELS = 1 << 34
 
 #: The table's columns, in order.
 COLUMNS = (
@@ -179,8 +193,9 @@ def label_table(grey: NDArray[np.uint8], threshold: int, dark: bool) -> NDArray[
     (K, 11) int64 or None
         One row per component, the columns :data:`COLUMNS`: the caller's own copy (the kernel
         writes into a buffer this thread reuses on its next call, so a view of it would change
-        under a caller keeping the result); None when the library is absent or the image needs
-        more than :data:`MAX_LABELS` labels.
+        under a caller keeping the result); None when the library is absent, the image is
+        larger than :data:`MAX_SIDE` a side or :data:`MAX_PIXELS`, or it needs more than
+        :data:`MAX_LABELS` labels.
 
     Raises
     ------
@@ -196,9 +211,11 @@ def label_table(grey: NDArray[np.uint8], threshold: int, dark: bool) -> NDArray[
         raise ValueError(f"the native search needs a non-empty image, got shape {grey.shape}")
     if not 0 <= threshold <= 255:
         raise ValueError(f"threshold must be 0-255, got {threshold}")
+    height, width = grey.shape
+    if height > MAX_SIDE or width > MAX_SIDE or height * width > MAX_PIXELS:
+        return None
     if grey.strides[1] != 1 or grey.strides[0] < grey.shape[1]:
         grey = np.ascontiguousarray(grey)
-    height, width = grey.shape
     capacity = max(_MIN_LABELS, height * width // _PIXELS_PER_LABEL)
     buffers = _buffers(kernel, width, capacity)
     count, needed = _run(kernel, grey, threshold, dark, buffers)
