@@ -316,3 +316,24 @@ def test_the_binding_refuses_misaligned_and_malformed_arrays(batch: NativeBatch)
         batch(np.zeros((3, 3, 4)), _unaligned((3, 5, 2)), None, 10, 1e-10, 1e12, None)
     with pytest.raises(ShapeError, match=r"ideal must be .* of shape \(C, K, 2\)"):
         batch(np.zeros((3, 3, 4)), np.zeros(6), None, 10, 1e-10, 1e12, None)
+
+
+def test_a_result_kept_across_calls_never_changes(batch: NativeBatch) -> None:
+    # Each call packs its results into a buffer of its own (no per-thread buffer is reused):
+    # a caller holding a frame's intersections sees them unchanged after the next frames.
+    rng = np.random.default_rng(3)
+    cams = cameras(3, rng)
+    first = intersection._intersect(
+        cams, np.stack([c.project(rng.normal(0, 50, (4, 3))) for c in cams]),
+        None, 10, 1e-10, DEFAULT_MAX_CONDITION, batch,
+    )  # fmt: skip
+    kept = {name: getattr(first, name).copy() for name in ("points", "covariance", "residuals")}
+    for _ in range(3):
+        intersection._intersect(
+            cams, np.stack([c.project(rng.normal(0, 50, (4, 3))) for c in cams]),
+            None, 10, 1e-10, DEFAULT_MAX_CONDITION, batch,
+        )  # fmt: skip
+    for name, value in kept.items():
+        np.testing.assert_array_equal(getattr(first, name), value, err_msg=name)
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(first, name)[...] = 0.0
