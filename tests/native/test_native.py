@@ -22,8 +22,9 @@ def test_the_installed_library_is_built_and_current() -> None:
     # The development environment and CI build it (`uv sync` runs hatch_build.py; .ci/run installs
     # a C compiler): a missing compiler must show here, not as silently slower kernels.
     state = native.status()
-    if os.environ.get("SPG_NATIVE", "1").strip() == "0":
-        assert not state.available and state.reason == "disabled by SPG_NATIVE=0"
+    switch = os.environ.get("SPG_NATIVE", "1").strip()
+    if switch.lower() in native._OFF:
+        assert not state.available and state.reason == f"disabled by SPG_NATIVE={switch}"
     else:
         assert state.available, state.reason
         assert native.library() is not None
@@ -79,3 +80,14 @@ def test_a_failing_compile_raises_with_the_compiler_output(tmp_path: Path) -> No
 def test_no_compiler_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(RuntimeError, match="no C compiler"):
         build(_copy_sources(tmp_path), compiler="spg-no-such-compiler")
+
+
+def test_every_usual_off_value_disables_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # An operator ruling the native kernels out (SPG_NATIVE=off) must not get them silently.
+    build(_copy_sources(tmp_path))
+    for value in ("off", "false", "No", " 0 "):
+        monkeypatch.setenv("SPG_NATIVE", value)
+        lib, state = native.load(tmp_path)
+        assert lib is None and state.reason == f"disabled by SPG_NATIVE={value.strip()}", value
+    monkeypatch.setenv("SPG_NATIVE", "1")
+    assert native.load(tmp_path)[0] is not None

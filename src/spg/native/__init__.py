@@ -4,8 +4,9 @@ The library (``libspgnative.so``, plain C99, C ABI) is compiled from the ``*.c``
 package when the package is installed (``hatch_build.py``, run by ``uv sync``), and loaded here
 with :mod:`ctypes`.  Every kernel has a numpy implementation that stays the reference: the tests
 compare the two, and the numpy one runs wherever the library is absent — no C compiler at install
-time, a library built from other sources, or ``SPG_NATIVE=0`` in the environment.  Which one ran
-is visible to the user through :func:`status` (the benchmarks and the run records name it).
+time, a library built from other sources, or ``SPG_NATIVE=0`` (or ``off``, ``false``, ``no``) in
+the environment.  Which one ran is visible to the user through :func:`status` (the benchmarks
+and the run records name it).
 
 Layer: below :mod:`spg.geometry`; imports only the standard library.
 """
@@ -21,6 +22,9 @@ from pathlib import Path
 from spg.native.build import NATIVE_DIR, library_name, sources_digest
 
 __all__ = ["ABI", "NativeStatus", "library", "load", "status"]
+
+#: Values of ``SPG_NATIVE`` (any case) that disable the library: the numpy paths run.
+_OFF = frozenset({"0", "false", "no", "off"})
 
 #: The calling conventions this module and its users expect (``SPG_NATIVE_ABI`` in abi.c).
 ABI = 1
@@ -52,8 +56,9 @@ def load(directory: Path = NATIVE_DIR) -> tuple[ctypes.CDLL | None, NativeStatus
     callers use their numpy implementations.
     """
     path = directory / library_name()
-    if os.environ.get("SPG_NATIVE", "1").strip() == "0":
-        return None, NativeStatus(False, path, "disabled by SPG_NATIVE=0")
+    switch = os.environ.get("SPG_NATIVE", "1").strip()
+    if switch.lower() in _OFF:
+        return None, NativeStatus(False, path, f"disabled by SPG_NATIVE={switch}")
     rebuild = "rebuild it with `uv sync --reinstall-package spg-positioning` (needs a C compiler)"
     if not path.exists():
         return None, NativeStatus(False, path, f"not built; {rebuild}")
