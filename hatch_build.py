@@ -31,7 +31,7 @@ class NativeBuildHook(BuildHookInterface):  # type: ignore[misc]
         spec.loader.exec_module(module)
         try:
             library = module.build()
-        except RuntimeError as error:
+        except (RuntimeError, OSError) as error:  # no compiler, a read-only or full disk
             print(f"spg: warning: native kernels not built, numpy used: {error}", file=sys.stderr)
             return
         relative = library.relative_to(Path(self.root)).as_posix()
