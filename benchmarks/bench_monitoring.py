@@ -9,6 +9,8 @@ and capture times through the rig's frame guard; the frames of the movement are 
 The loop itself (``run_monitoring``) runs unchanged, with the heartbeat interlock on a simulated
 relay and its keeper thread.
 
+Each loop runs with the native frame kernel (``spg/native/monitor.c``, when the library is
+loaded: ``spg.native.status()`` is printed) and again with the numpy one, on the same frames.
 Printed: the monitoring figures of the issue (frames, processing p50 / p99, movement frame,
 beam-off frame, false holds) and the spread of the processing time (quartiles, p99.9, max,
 frames over 1 ms), with the ratio against an independent numpy implementation of the same
@@ -25,6 +27,7 @@ runs scales the scene: six 2048 × 1536 cameras and 128 synthetic targets (``--s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import json
 import os
@@ -32,11 +35,13 @@ import platform
 import resource
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+import spg.native
 from _monitoring_peer import Replay, peer_times, scaled_scene
 from _monitoring_peer import ReplaySource as BankSource
 from spg.config import CameraConfig, CameraPreset, RoomConfig
@@ -162,6 +167,21 @@ class ReplaySource:
         pass
 
 
+@contextlib.contextmanager
+def frame_kernel(which: str) -> Iterator[None]:
+    """Run the loop with the ``native`` frame kernel (when the library is loaded) or the
+    ``numpy`` one (the library hidden from :mod:`spg.imaging.monitor_kernel`)."""
+    if which == "native":
+        yield
+        return
+    original = spg.native.library
+    spg.native.library = lambda: None  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        spg.native.library = original  # type: ignore[assignment]
+
+
 def percentiles(ms: np.ndarray) -> dict[str, float]:
     q = np.percentile(ms, [25, 50, 75, 90, 99, 99.9])
     return {
@@ -191,25 +211,34 @@ def as_replay(bench: Bench) -> Replay:
 
 
 def scaled_run(n_cameras: int, n_targets: int, frames: int, peer_frames: int) -> dict[str, Any]:
-    """The loop and the peer on a synthetic scene of ``n_cameras`` × ``n_targets``."""
+    """The loop (with each frame kernel available) and the peer on a synthetic scene of
+    ``n_cameras`` × ``n_targets``; ``processing_ms`` is the default kernel's."""
     replay = scaled_scene(n_cameras, n_targets, bank=6)
-    source = BankSource(replay)
-    rig = GuardedRig(source, GuardSettings(frame_interval_s=replay.interval_s))
-    interlock = HeartbeatInterlock(SimulatedRelay(RelayModule(0.5)), heartbeat_timeout_s=0.5)
-    gc.collect()
-    try:
-        summary = run_monitoring(
-            rig,
-            interlock,
-            replay.cameras,
-            replay.reference,
-            replay.thresholds,
-            permit_reason="benchmark",
-            settings=MonitoringSettings(frame_interval_s=replay.interval_s, max_frames=frames),
-        )
-    finally:
-        interlock.close()
-    ours = percentiles(np.asarray(summary.trace.processing_ms))
+    runs: dict[str, dict[str, float]] = {}
+    summary = None
+    for which in kernels():
+        source = BankSource(replay)
+        rig = GuardedRig(source, GuardSettings(frame_interval_s=replay.interval_s))
+        interlock = HeartbeatInterlock(SimulatedRelay(RelayModule(0.5)), heartbeat_timeout_s=0.5)
+        gc.collect()
+        try:
+            with frame_kernel(which):
+                summary = run_monitoring(
+                    rig,
+                    interlock,
+                    replay.cameras,
+                    replay.reference,
+                    replay.thresholds,
+                    permit_reason="benchmark",
+                    settings=MonitoringSettings(
+                        frame_interval_s=replay.interval_s, max_frames=frames
+                    ),
+                )
+        finally:
+            interlock.close()
+        runs[which] = percentiles(np.asarray(summary.trace.processing_ms))
+    assert summary is not None
+    ours = runs[kernels()[0]]
     peer = percentiles(peer_times(replay, peer_frames))
     return {
         "cameras": n_cameras,
@@ -217,10 +246,16 @@ def scaled_run(n_cameras: int, n_targets: int, frames: int, peer_frames: int) ->
         "targets_monitored": len(summary.monitored),
         "end": summary.end.value,
         "processing_ms": ours,
+        "processing_ms_by_kernel": runs,
         "peer_numpy_ms": peer,
         "ratio_peer_over_loop_p50": peer["p50"] / ours["p50"],
         "ratio_peer_over_loop_p99": peer["p99"] / ours["p99"],
     }
+
+
+def kernels() -> tuple[str, ...]:
+    """The frame kernels to run: the default one first (native when loaded), then numpy."""
+    return ("native", "numpy") if spg.native.library() is not None else ("numpy",)
 
 
 def guard_cost(bench: Bench, frames: int) -> np.ndarray:
@@ -359,6 +394,19 @@ def main() -> int:
         )
     )
     summary = monitor_once(bench, args.frames, movement)
+    by_kernel: dict[str, dict[str, Any]] = {
+        kernels()[0]: {
+            **percentiles(np.asarray(summary.trace.processing_ms)),
+            "beam_off_frame": summary.beam_off_frame,
+            "false_holds": summary.false_holds,
+        }
+    }
+    for which in kernels()[1:]:
+        with frame_kernel(which):
+            other = monitor_once(bench, args.frames, movement)
+        by_kernel[which] = percentiles(np.asarray(other.trace.processing_ms))
+        by_kernel[which]["beam_off_frame"] = other.beam_off_frame
+        by_kernel[which]["false_holds"] = other.false_holds
     attribution = preemption_attribution(bench, args.frames, movement)
     room.close()
     ms = np.asarray(summary.trace.processing_ms)
@@ -374,7 +422,10 @@ def main() -> int:
         "cameras": len(bench.cameras),
         "targets_monitored": len(summary.monitored),
         "monitoring": summary.figures(),
+        "frame_kernel": kernels()[0],
+        "native_status": spg.native.status().reason,
         "processing_ms": ours,
+        "processing_ms_by_kernel": by_kernel,
         "peer_numpy_ms": peers,
         "ratio_peer_over_loop_p50": peers["p50"] / ours["p50"],
         "ratio_peer_over_loop_p99": peers["p99"] / ours["p99"],
@@ -412,6 +463,14 @@ def main() -> int:
         f"{results['ratio_peer_over_loop_p50']:.1f}× the loop's p50, "
         f"{results['ratio_peer_over_loop_p99']:.1f}× its p99"
     )
+    print(f"  frame kernel: {kernels()[0]} (native library: {spg.native.status().reason})")
+    for which, k in by_kernel.items():
+        print(
+            f"    {which:6s} kernel: p50 {k['p50']:.3f} (IQR {k['iqr']:.3f}), p99 {k['p99']:.3f}, "
+            f"max {k['max']:.3f} ms; peer ÷ loop {peers['p50'] / k['p50']:.1f}× (p50), "
+            f"{peers['p99'] / k['p99']:.1f}× (p99); beam off at frame {k['beam_off_frame']}, "
+            f"{k['false_holds']} false holds"
+        )
     sc = results["scaled_6x128"]
     print(
         f"  6 cameras × 128 targets ({sc['targets_monitored']} monitored, synthetic): loop p50 "
@@ -420,6 +479,13 @@ def main() -> int:
         f"{sc['peer_numpy_ms']['p99']:.3f} ms — {sc['ratio_peer_over_loop_p50']:.1f}× (p50), "
         f"{sc['ratio_peer_over_loop_p99']:.1f}× (p99)"
     )
+    for which, k in sc["processing_ms_by_kernel"].items():
+        print(
+            f"    {which:6s} kernel: p50 {k['p50']:.3f} (IQR {k['iqr']:.3f}), "
+            f"p99 {k['p99']:.3f} ms; peer ÷ loop "
+            f"{sc['peer_numpy_ms']['p50'] / k['p50']:.1f}× (p50), "
+            f"{sc['peer_numpy_ms']['p99'] / k['p99']:.1f}× (p99)"
+        )
     g = results["frame_guard_ms_per_grab"]
     print(f"  frame guard (inside grab): p50 {g['p50']:.3f} ms, p99 {g['p99']:.3f} ms per grab")
     print(

@@ -95,6 +95,7 @@ class LinearisedIntersections:
         "dx",
         "dy",
         "dz",
+        "kernel_uv",
         "ray_slots",
         "residual",
         "targets",
@@ -161,9 +162,27 @@ class LinearisedIntersections:
         self.distance_sq = np.empty(K)
         """``(K,)`` after :meth:`solve`: squared displacement lengths, mm²."""
         self._sq = np.empty((K, 3))
+        self.kernel_uv: FloatArray | None = None
+        """The ``uv`` buffer a native frame kernel has just solved for (its results are in
+        the buffers), or None: :meth:`solve` of that very buffer then only consumes the mark
+        (:mod:`spg.imaging.monitor_kernel`)."""
 
     def __len__(self) -> int:
         return len(self._rows)
+
+    @property
+    def operators(self) -> FloatArray:
+        """``(K, 3 + 2n, 2n)`` per target ``[M; I − J·M]`` (:meth:`solve`'s operator; the
+        array itself, for a native kernel that writes :attr:`stacked`).
+        """
+        return self._Q
+
+    @property
+    def stacked(self) -> FloatArray:
+        """``(K, 3 + 2n, 1)`` the buffer that :attr:`displacement` (its first 3 rows) and
+        :attr:`residual` (the rest) view; the array itself.
+        """
+        return self._y
 
     def solve(self, uv: FloatArray) -> None:
         """Every monitored target's displacement at once (§8.5 (iii), vectorised).
@@ -182,7 +201,12 @@ class LinearisedIntersections:
         Notes
         -----
         Fills :attr:`displacement`, :attr:`distance_sq` and :attr:`residual`; allocates nothing.
+        When a native frame kernel has already done so for this very ``uv`` buffer
+        (:attr:`kernel_uv`), the mark is consumed and nothing is recomputed.
         """
+        if uv is self.kernel_uv:
+            self.kernel_uv = None
+            return
         uv.take(self.ray_slots, axis=0, out=self._x)  # the methods, not np.take: no wrapper
         np.matmul(self._Q, self._x_column, out=self._y)
         np.multiply(self.displacement, self.displacement, out=self._sq)
@@ -273,6 +297,21 @@ class PointTransfer:
         self._r: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
         self.mean_mm = (0.0, 0.0, 0.0)
         """The last :meth:`update`'s mean displacement of the targets ``(x, y, z)``, mm."""
+        self.kernel_fit: tuple[FloatArray, FloatArray] | None = None
+        """``(displacement buffer, fit)`` a native frame kernel has just fitted (the fit:
+        fitted?, R by rows, mean, the points' lengths), or None: :meth:`update` of that very
+        buffer then takes it (:mod:`spg.imaging.monitor_kernel`)."""
+
+    @property
+    def plan(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """What a native kernel needs to do :meth:`update`: ``(K, 4)`` ``[ref⁰ | 1/K]``,
+        ``(10,)`` ``H₀`` by rows then its trace, ``(P, 3)`` the points' ``p⁰`` (new arrays).
+        """
+        return (
+            np.ascontiguousarray(self._A),
+            np.array([*self._H0_rows, self._trace_H0]),
+            np.array(self._p0, dtype=np.float64).reshape(-1, 3),
+        )
 
     @property
     def rotation(self) -> FloatArray:
@@ -296,6 +335,15 @@ class PointTransfer:
         list of float
             ``(P,)`` displacement lengths of the points, mm.
         """
+        fit = self.kernel_fit
+        if fit is not None:
+            self.kernel_fit = None
+            if displacement_mm is fit[0]:  # fitted by the native kernel for this frame
+                values = fit[1].tolist()
+                if values[0] == 1.0:  # else Horn's form declined: the SVD below
+                    self._r = tuple(values[1:10])
+                    self.mean_mm = (values[10], values[11], values[12])
+                    return values[13:]
         # Cross-covariance new⁰ᵀ·old⁰ = H₀ + Dᵀ·ref⁰ (Umeyama 1991) and the mean d̄.
         (h0, h1, h2, mean_x), (h3, h4, h5, mean_y), (h6, h7, h8, mean_z) = np.matmul(
             displacement_mm.T, self._A, out=self._HM

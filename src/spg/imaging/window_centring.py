@@ -23,7 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spg.errors import InputError, ShapeError
+from spg.geometry.monitoring import LinearisedIntersections, PointTransfer
 from spg.geometry.windows import WindowLayout
+from spg.imaging.monitor_kernel import NativeFrame, native_frame
 from spg.imaging.threshold import Polarity
 
 __all__ = ["CentringStatus", "WindowCentring", "ray_status"]
@@ -205,6 +207,34 @@ class WindowCentring:
         # predicted offset is (Δcolumn·sh, −Δrow·sv).
         self._base = base
         self._scale = scale * np.array([1.0, -1.0])
+        # The same plan for the native kernel (spg/native/monitor.c, :mod:`monitor_kernel`):
+        # per ray its camera, its window clipped to its block (image rows and columns,
+        # inclusive), the block's centre, the window's centre and half sizes, the threshold.
+        lo_row = np.maximum(centre[:, 1] - half[:, 1], origin[:, 1])
+        hi_row = np.minimum(centre[:, 1] + half[:, 1], origin[:, 1] + hb - 1)
+        lo_col = np.maximum(centre[:, 0] - half[:, 0], origin[:, 0])
+        hi_col = np.minimum(centre[:, 0] + half[:, 0], origin[:, 0] + wb - 1)
+        self.native_rays = np.column_stack(
+            [
+                [r.camera for r in rays],
+                lo_row,
+                hi_row,
+                lo_col,
+                hi_col,
+                origin[:, 1] + hb // 2,
+                origin[:, 0] + wb // 2,
+                centre[:, 1],
+                centre[:, 0],
+                half[:, 1],
+                half[:, 0],
+                [int(thresholds[r.camera]) for r in rays],
+            ]
+        ).astype(np.int64)
+        """``(R, 12)`` int64: the native kernel's ray table (``RAY_*`` in monitor.c)."""
+        self.native_geometry = np.ascontiguousarray(np.column_stack([base, self._scale]))
+        """``(R, 4)``: per ray the block centre's offset from the prediction (column, row,
+        pixels) and the image mm per pixel (x, −y), as :meth:`compute` applies them."""
+        self.bright = self._bright
         per_ray = np.array([thresholds[r.camera] for r in rays], dtype=np.uint8).reshape(R, 1, 1)
         outside = np.uint8(255 if self._bright else 0)
         self._t = np.where(inside.astype(bool), per_ray, outside).astype(np.uint8)  # (R, hb, wb)
@@ -250,6 +280,30 @@ class WindowCentring:
         self._uv = self.uv[:R]
         self.moments_array = np.empty((R, 4))
         """``(R, 4)`` moments of the last :meth:`measure` (see there)."""
+        self._native: NativeFrame | None = None
+
+    def attach_native(self, targets: LinearisedIntersections, transfer: PointTransfer) -> bool:
+        """Let :meth:`compute` run the native frame kernel (:mod:`spg.imaging.monitor_kernel`)
+        for these targets and this point transfer, when the library is loaded.
+
+        Returns
+        -------
+        bool
+            True when the native kernel is attached, False when the numpy path stays
+            (:func:`spg.native.status` says why).
+        """
+        self._native = native_frame(self, targets, transfer)
+        return self._native is not None
+
+    @property
+    def native(self) -> bool:
+        """Whether :meth:`compute` runs the native frame kernel."""
+        return self._native is not None
+
+    @property
+    def image_shapes(self) -> tuple[tuple[int, int], ...]:
+        """``(rows, columns)`` of each camera's image, rig order."""
+        return tuple(self._shapes)
 
     @property
     def window_shape(self) -> tuple[int, int]:
@@ -259,13 +313,20 @@ class WindowCentring:
     def compute(self, images: Sequence[NDArray[np.uint8]]) -> None:
         """Centre every trusted window of one frame (one image per camera, rig order).
 
-        Fills :attr:`sums` and :attr:`uv` (see the class notes).
+        Fills :attr:`sums` and :attr:`uv` (see the class notes).  With the native kernel
+        attached (:meth:`attach_native`) one call does this frame's intersection and point
+        transfer too; :meth:`LinearisedIntersections.solve` and :meth:`PointTransfer.update`
+        then hand its results on.
 
         Raises
         ------
         ShapeError
             An image of the wrong shape or type, or not C-contiguous.
         """
+        kernel = self._native
+        if kernel is not None:
+            kernel(images)
+            return
         shapes = self._shapes
         for c in range(len(shapes)):  # every camera's image, also one without a ray
             image = images[c]

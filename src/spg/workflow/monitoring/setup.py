@@ -88,6 +88,9 @@ class PreparedMonitoring:
             reference.targets_beam_mm[list(monitored)],
             np.vstack([reference.tumour_beam_mm, reference.entry_beam_mm]),
         )
+        # The frame's centring, intersection and point transfer in one native call where the
+        # library is loaded (spg.imaging.monitor_kernel), else numpy.
+        self.native = self.centring.attach_native(self.targets, self.transfer)
         self.monitored_ids = ids_of(reference, monitored)
         K = len(reference.target_ids)
         # Rows of a truth vector (targets, tumour, entry) that this run monitors.
@@ -121,6 +124,7 @@ class PreparedMonitoring:
             "consistency_baseline_frames": settings.consistency_baseline_frames,
             "consistency_gate_sigma": settings.consistency_gate_sigma,
             "consistency_floor_px": settings.consistency_floor_px,
+            "frame_kernel": "native" if self.native else "numpy",
         }
 
 
