@@ -1,0 +1,232 @@
+"""The native frame kernel (spg/native/monitor.c) against the numpy path it replaces: the same
+sums and centroids bit for bit, the same intersections and point transfer to the last bits,
+on seeded frames with moving, absent, edge-touching, saturated and shifted-block windows,
+bright and dark; and every refusal of the binding."""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+
+import numpy as np
+import pytest
+
+import spg.native
+from spg.errors import ShapeError
+from spg.geometry.monitoring import LinearisedIntersections, PointTransfer
+from spg.geometry.windows import WindowSettings, plan_windows
+from spg.imaging.monitor_kernel import NativeFrame, native_frame
+from spg.imaging.threshold import Polarity
+from spg.imaging.window_centring import WindowCentring
+from spg.native.build import NATIVE_DIR, build
+from tests.workflow.test_monitoring_scene import ENTRY, NAMES, TARGETS, TUMOUR, make_cameras
+
+CAMERAS = make_cameras()
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
+    """The installed library; under SPG_NATIVE=0 (the numpy run) one built here, so that the
+    comparison runs on both."""
+    loaded = spg.native.library()
+    if loaded is not None:
+        return loaded
+    assert spg.native.status().reason == "disabled by SPG_NATIVE=0", spg.native.status().reason
+    directory = tmp_path_factory.mktemp("native")
+    for path in [*NATIVE_DIR.glob("*.c"), *NATIVE_DIR.glob("*.h")]:
+        shutil.copy(path, directory / path.name)
+    build(directory)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("SPG_NATIVE", "1")
+        lib, state = spg.native.load(directory)
+    assert lib is not None, state.reason
+    return lib
+
+
+@pytest.fixture
+def lib(library: ctypes.CDLL, monkeypatch: pytest.MonkeyPatch) -> ctypes.CDLL:
+    monkeypatch.setattr(spg.native, "library", lambda: library)
+    return library
+
+
+# A ninth target near camera 3's left edge: its small window fits, but the block (sized by
+# the 20 mm target R1) is clamped at the image edge, so that the window sits off its centre.
+EDGE_TARGET = np.array([[-300.0, -100.0, 0.0]])
+
+
+def scene(diameters: np.ndarray, points: np.ndarray, **settings: float) -> tuple:
+    layout = plan_windows(
+        CAMERAS,
+        NAMES,
+        points,
+        diameters,
+        2.0,
+        settings=WindowSettings(**settings) if settings else None,
+    )
+    return layout, layout.monitored
+
+
+def solvers(layout, monitored, points, thresholds, polarity):
+    centring = WindowCentring(layout, thresholds, polarity)
+    targets = LinearisedIntersections(CAMERAS, points, centring.rays, monitored)
+    transfer = PointTransfer(points[list(monitored)], np.vstack([TUMOUR, ENTRY]))
+    return centring, targets, transfer
+
+
+def frame_images(rng, points, shift_px, peak=180.0, saturate=False):
+    """Blobs at each target's projection moved by ``shift_px`` (per target), sensor noise."""
+    out = []
+    for cam in CAMERAS:
+        image = np.full((512, 512), 20.0)
+        for (u, v), (du, dv) in zip(cam.project_pixel(points), shift_px, strict=True):
+            c0, r0 = int(u + du) - 16, int(v + dv) - 16  # the blob's 33 × 33 patch
+            rows, cols = np.mgrid[max(r0, 0) : min(r0 + 33, 512), max(c0, 0) : min(c0 + 33, 512)]
+            image[rows, cols] += peak * np.exp(
+                -0.5 * (((cols - u - du) / 1.6) ** 2 + ((rows - v - dv) / 2.1) ** 2)
+            )
+        image += rng.normal(0.0, 3.0, image.shape)
+        if saturate:  # clipped highlights
+            image[rng.random(image.shape) < 0.002] = 400.0
+        out.append(np.clip(np.rint(image), 0, 255).astype(np.uint8))
+    return out
+
+
+def run_both(numpy_side, native_side, images):
+    results = []
+    for centring, targets, transfer in (numpy_side, native_side):
+        centring.compute(images)
+        targets.solve(centring.uv)
+        # The loop fits the point transfer only to a frame whose targets are all located.
+        finite = np.isfinite(targets.distance_sq).all()
+        results.append(transfer.update(targets.displacement) if finite else [np.nan, np.nan])
+    return results
+
+
+def assert_same(numpy_side, native_side, points_a, points_b):
+    (ca, ta, pa), (cb, tb, pb) = numpy_side, native_side
+    np.testing.assert_array_equal(ca.sums, cb.sums)  # exact integer sums on both
+    np.testing.assert_array_equal(ca.uv, cb.uv)  # the same operations in the same order
+    np.testing.assert_array_equal(np.isnan(ta.stacked), np.isnan(tb.stacked))
+    np.testing.assert_allclose(tb.stacked, ta.stacked, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(tb.distance_sq, ta.distance_sq, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(points_b, points_a, rtol=1e-9, atol=1e-15)
+    if np.isfinite(points_a).all():
+        np.testing.assert_allclose(pb.rotation, pa.rotation, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(pb.mean_mm, pa.mean_mm, rtol=1e-12, atol=1e-18)
+
+
+@pytest.mark.parametrize("polarity", [Polarity.BRIGHT, Polarity.DARK])
+def test_native_frames_equal_the_numpy_path(lib, polarity):
+    points = np.vstack([TARGETS, EDGE_TARGET])
+    diameters = np.array([20.0, 8.0, 10.0, 8.0, 12.0, 8.0, 6.0, 9.0, 8.0])
+    layout, monitored = scene(diameters, points)
+    assert 8 in monitored
+    thresholds = (60, 70, 80) if polarity is Polarity.BRIGHT else (195, 185, 175)
+    numpy_side = solvers(layout, monitored, points, thresholds, polarity)
+    native_side = solvers(layout, monitored, points, thresholds, polarity)
+    assert native_side[0].attach_native(native_side[1], native_side[2])
+    assert not numpy_side[0].native and native_side[0].native
+    rays = native_side[0].native_rays
+    assert ((rays[:, 5] != rays[:, 7]) | (rays[:, 6] != rays[:, 8])).any()  # an off-centre block
+    rng = np.random.default_rng(15)
+    n = len(points)
+    statuses = set()
+    frames = [
+        *(rng.normal(0.0, 0.6, (n, 2)) for _ in range(6)),  # sway within the windows
+        np.tile([4.5, 0.0], (n, 1)),  # onto the borders
+        np.tile([0.0, -5.5], (n, 1)),
+        np.vstack([np.zeros((n - 1, 2)), [[40.0, 40.0]]]),  # one target gone from its window
+    ]
+    for k, shift in enumerate(frames):
+        images = frame_images(rng, points, shift, saturate=k % 2 == 1)
+        if polarity is Polarity.DARK:
+            images = [255 - image for image in images]
+        a, b = run_both(numpy_side, native_side, images)
+        assert_same(numpy_side, native_side, a, b)
+        sums = numpy_side[0].sums
+        statuses |= {"absent" if s[0] == 0 else "edge" if s[3] > 0 else "ok" for s in sums}
+    # Absent and empty images: every ray NaN, every displacement NaN, the fit declined on both.
+    blank = [np.full((512, 512), 20 if polarity is Polarity.BRIGHT else 235, np.uint8)] * 3
+    a, b = run_both(numpy_side, native_side, blank)
+    assert_same(numpy_side, native_side, a, b)
+    assert np.isnan(native_side[1].distance_sq).all() and np.isnan(b).all()
+    assert statuses == {"ok", "edge", "absent"}
+
+
+def test_large_windows_and_a_three_target_scene_equal_the_numpy_path(lib):
+    """Windows whose sums pass 2²⁴ (float64 on the numpy path), and the fewest targets a point
+    transfer takes."""
+    points = np.array([[0.0, 0.0, 10.0], [120.0, 20.0, 0.0], [-110.0, 90.0, 0.0]])
+    layout, monitored = scene(np.full(3, 8.0), points, margin_px=20)
+    numpy_side = solvers(layout, monitored, points, (60, 60, 60), Polarity.BRIGHT)
+    native_side = solvers(layout, monitored, points, (60, 60, 60), Polarity.BRIGHT)
+    assert native_side[0].attach_native(native_side[1], native_side[2])
+    assert numpy_side[0]._dtype is np.float64
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        images = frame_images(rng, points, rng.normal(0.0, 1.0, (3, 2)), peak=235.0)
+        a, b = run_both(numpy_side, native_side, images)
+        assert_same(numpy_side, native_side, a, b)
+
+
+def test_the_kernel_results_are_consumed_once_and_only_for_their_own_buffers(lib):
+    layout, monitored = scene(np.full(8, 8.0), TARGETS)
+    centring, targets, transfer = solvers(layout, monitored, TARGETS, (60, 60, 60), Polarity.BRIGHT)
+    assert centring.attach_native(targets, transfer)
+    rng = np.random.default_rng(3)
+    centring.compute(frame_images(rng, TARGETS, np.zeros((8, 2))))
+    assert targets.kernel_uv is centring.uv and transfer.kernel_fit is not None
+    # Another uv buffer is solved by numpy; the mark is left for the kernel's own.
+    other = np.zeros_like(centring.uv)
+    targets.solve(other)
+    assert np.all(targets.displacement == 0.0) and targets.kernel_uv is centring.uv
+    centring.compute(frame_images(rng, TARGETS, np.zeros((8, 2))))
+    targets.solve(centring.uv)
+    assert targets.kernel_uv is None
+    kept = targets.displacement.copy()
+    targets.solve(centring.uv)  # a second solve computes (the same values, by numpy)
+    np.testing.assert_allclose(targets.displacement, kept, rtol=1e-12, atol=1e-18)
+    # A displacement array that is not the kernel's is fitted by numpy, and the mark dropped.
+    assert transfer.kernel_fit is not None
+    assert transfer.update(np.zeros((8, 3))) == pytest.approx([0.0, 0.0], abs=1e-12)
+    assert transfer.kernel_fit is None
+
+
+def test_refusals(lib):
+    layout, monitored = scene(np.full(8, 8.0), TARGETS)
+    centring, targets, transfer = solvers(layout, monitored, TARGETS, (60, 60, 60), Polarity.BRIGHT)
+    kernel = NativeFrame(centring, targets, transfer, lib)
+    good = [np.zeros((512, 512), np.uint8)] * 3
+    with pytest.raises(ShapeError, match="camera 2 delivered"):
+        kernel([*good[:2], np.zeros((512, 511), np.uint8)])
+    with pytest.raises(ShapeError, match="camera 0 delivered"):
+        kernel([np.zeros((512, 512), np.uint16), *good[1:]])
+    with pytest.raises(ShapeError, match="C-contiguous"):
+        kernel([np.zeros((512, 1024), np.uint8)[:, ::2], *good[1:]])
+    assert targets.kernel_uv is None  # nothing marked after a refused frame
+    # A window outside its image, a slot out of range: refused before any pointer is used.
+    row_hi = int(centring.native_rays[0, 2])
+    centring.native_rays[0, 2] = 512
+    with pytest.raises(ShapeError, match="outside its image"):
+        NativeFrame(centring, targets, transfer, lib)
+    centring.native_rays[0, 2] = row_hi
+    targets.ray_slots[0, 0] = len(centring.rays) + 1
+    with pytest.raises(ShapeError, match="ray slot"):
+        NativeFrame(centring, targets, transfer, lib)
+    targets.ray_slots[0, 0] = 0
+    # The kernel checks its plan again: a table corrupted after the binding's checks.
+    centring.native_rays[0, 4] = 4096
+    with pytest.raises(RuntimeError, match="outside its camera's image"):
+        kernel(good)
+
+
+def test_without_the_library_the_numpy_path_stays(monkeypatch):
+    monkeypatch.setattr(spg.native, "library", lambda: None)
+    layout, monitored = scene(np.full(8, 8.0), TARGETS)
+    centring, targets, transfer = solvers(layout, monitored, TARGETS, (60, 60, 60), Polarity.BRIGHT)
+    assert native_frame(centring, targets, transfer) is None
+    assert not centring.attach_native(targets, transfer) and not centring.native
+    centring.compute(frame_images(np.random.default_rng(1), TARGETS, np.zeros((8, 2))))
+    assert targets.kernel_uv is None
+    targets.solve(centring.uv)
+    assert np.isfinite(targets.distance_sq).all()
