@@ -141,6 +141,9 @@ def test_native_frames_equal_the_numpy_path(lib, polarity):
         images = frame_images(rng, points, shift, saturate=k % 2 == 1)
         if polarity is Polarity.DARK:
             images = [255 - image for image in images]
+        if k % 3 == 2:  # read-only images (a camera's own buffers) are read alike
+            for image in images:
+                image.flags.writeable = False
         a, b = run_both(numpy_side, native_side, images)
         assert_same(numpy_side, native_side, a, b)
         sums = numpy_side[0].sums
