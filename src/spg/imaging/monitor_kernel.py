@@ -176,8 +176,14 @@ class NativeFrame:
             or (rays[:, 4] >= widths[np.clip(cameras, 0, C - 1)]).any()
             or (rays[:, 11] < 0).any()
             or (rays[:, 11] > 255).any()
+            or (rays[:, 2] - rays[:, 1] >= 1024).any()  # the kernel's 16-bit offsets
+            or (rays[:, 4] - rays[:, 3] >= 1024).any()
+            or (np.abs(rays[:, 3:5] - rays[:, 6:7]) >= 1024).any()
         ):
-            raise ShapeError("native monitoring kernel: a window lies outside its image")
+            raise ShapeError(
+                "native monitoring kernel: a window lies outside its image "
+                "(or is 1024 pixels or more)"
+            )
         if (slots < 0).any() or (slots > R).any():
             raise ShapeError("native monitoring kernel: a ray slot is out of range")
         # Every array the plan points at is kept here, so that its buffer lives as long as the plan.

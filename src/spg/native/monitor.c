@@ -90,23 +90,25 @@ static int32_t weight(int32_t g, int32_t t, int bright) {
     return w > 0 ? w : 0;
 }
 
-/* Sum and first moment of one window row's weights (a loop the compiler vectorises). */
-static void row_moments(const uint8_t *line, int64_t n, int32_t t, int bright, int32_t first,
+/* Sum and first moment of one window row's weights: 16-bit lanes (a weight is at most 255, an
+ * offset at most 1024 in size: ray_fits), which the compiler turns into SIMD max and
+ * multiply-add instructions even for the platform's baseline (SSE2: pmaxsw, pmaddwd). */
+static void row_moments(const uint8_t *line, int64_t n, int16_t t, int bright, int16_t first,
                         int32_t *sum, int32_t *moment) {
     int32_t s = 0, m = 0;
     if (bright) {
         for (int64_t j = 0; j < n; ++j) {
-            const int32_t d = (int32_t)line[j] - t;
-            const int32_t w = d > 0 ? d : 0;
+            int16_t w = (int16_t)((int16_t)line[j] - t);
+            w = w > 0 ? w : 0;
             s += w;
-            m += w * (first + (int32_t)j);
+            m += (int32_t)w * (int32_t)(int16_t)(first + (int16_t)j);
         }
     } else {
         for (int64_t j = 0; j < n; ++j) {
-            const int32_t d = t - (int32_t)line[j];
-            const int32_t w = d > 0 ? d : 0;
+            int16_t w = (int16_t)(t - (int16_t)line[j]);
+            w = w > 0 ? w : 0;
             s += w;
-            m += w * (first + (int32_t)j);
+            m += (int32_t)w * (int32_t)(int16_t)(first + (int16_t)j);
         }
     }
     *sum = s;
@@ -121,8 +123,8 @@ static int ray_fits(const spg_monitor_plan *plan, const int64_t *ray) {
     }
     const int64_t r_lo = ray[RAY_ROW_LO], r_hi = ray[RAY_ROW_HI];
     const int64_t c_lo = ray[RAY_COL_LO], c_hi = ray[RAY_COL_HI];
-    /* Window sizes and offsets are bounded so that a row's int32 moments cannot overflow:
-     * 255 * 4096 * 4096 < 2^32 is not, so bound the window at 1024 pixels a side. */
+    /* Windows under 1024 pixels a side and offsets from the block's centre under 1024, so
+     * that an offset fits 16 bits and a row's moment (< 1024 * 255 * 1024) 32 bits. */
     return r_lo >= 0 && r_lo <= r_hi && r_hi < plan->heights[c] && c_lo >= 0 && c_lo <= c_hi &&
            c_hi < plan->widths[c] && c_hi - c_lo < 1024 && r_hi - r_lo < 1024 &&
            distance(c_lo, ray[RAY_BLOCK_COL]) < 1024 && distance(c_hi, ray[RAY_BLOCK_COL]) < 1024 &&
@@ -136,9 +138,9 @@ static void centre_ray(const spg_monitor_plan *plan, const int64_t *ray, double 
     const uint8_t *image = plan->images[c];
     const int64_t r_lo = ray[RAY_ROW_LO], r_hi = ray[RAY_ROW_HI];
     const int64_t c_lo = ray[RAY_COL_LO], c_hi = ray[RAY_COL_HI];
-    const int32_t t = (int32_t)ray[RAY_THRESHOLD];
+    const int16_t t = (int16_t)ray[RAY_THRESHOLD];
     const int64_t block_row = ray[RAY_BLOCK_ROW];
-    const int32_t first = (int32_t)(c_lo - ray[RAY_BLOCK_COL]);
+    const int16_t first = (int16_t)(c_lo - ray[RAY_BLOCK_COL]);
     const int64_t win_row = ray[RAY_WIN_ROW], win_col = ray[RAY_WIN_COL];
     const int64_t hh = ray[RAY_HALF_ROWS], hw = ray[RAY_HALF_COLS];
     const int bright = plan->bright != 0;
