@@ -10,26 +10,26 @@ and watchdog trips) is the independent witness here.
 
 from __future__ import annotations
 
+import re
 import shutil
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
-from spg.assembly.devices import open_chair, open_interlock, sim_chair_model
-from spg.assembly.qa import configured_qa_environment, room_relay
+from spg.assembly.devices import sim_chair_model
+from spg.assembly.qa import configured_simulator_room, room_relay
 from spg.config import SimChairConfig, load_config, parse_config
-from spg.formats.plan import write_plan
 from spg.sim.chair_pty import PtyChairServer
 from spg.sim.relay import DconRelaySimulator, ModbusRelaySimulator, RelayModule
 from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.context import NoSetup, SceneKind
 from spg.workflow.qa import child_faults, process_faults, room_faults
-from spg.workflow.qa.environment import PlacedPhantom, QAEnvironment
+from spg.workflow.qa.environment import QAEnvironment
 from spg.workflow.qa.runner import run_qa
 from spg.workflow.qa.types import Frequency, QAResult
 
@@ -100,19 +100,9 @@ def _room(
             + ROOM.format(chair=chair.path, interlock=interlock, watchdog_ms=1000 * WATCHDOG_S),
             encoding="utf-8",
         )
-        config = load_config(room)
-        sim = SimulatedRoom(
-            config,
-            seed=0,
-            chair=open_chair(config.chair),
-            interlock=lambda: open_interlock(config.interlock),
-        )
+        sim, env = configured_simulator_room(load_config(room))
         try:
-            write_plan(directory / "phantom.txt", sim.plan)
-            env = configured_qa_environment(config, sim.cameras.frame_interval_s)
-            diameter = float(max(sim.room.head.reference.diameters_mm))  # the phantom's targets
             assert env.placed_phantom is not None
-            env = replace(env, placed_phantom=PlacedPhantom(sim.plan, diameter))
             with RecordStore.open(directory / "spg-records.sqlite") as store:
                 yield Room(module, served, sim, store, env)
         finally:
@@ -161,8 +151,11 @@ def test_a_serial_relay_is_handed_over_and_read_back_after_the_child(
     assert faults.passed, faults.detail
     assert "monitoring-sigterm pass (the process ended " in faults.detail
     assert "monitoring-sigstop pass (the relay read open 1250 ms after SIGSTOP" in faults.detail
-    # The module's own record: its watchdog opened it at SIGSTOP, SPG's command at SIGTERM.
-    assert serial_room.module.trips == 1 and len(serial_room.module.opened_at()) == 2
+    # The module's own record: its watchdog opened it at SIGSTOP, SPG's command at SIGTERM; a
+    # case retried on a slow host ("N attempt(s) repeated") opened it once more per try.
+    repeats = sum(int(n) for n in re.findall(r"(\d+) attempt\(s\) repeated", faults.detail))
+    assert 1 <= serial_room.module.trips <= 1 + repeats
+    assert len(serial_room.module.opened_at()) == 2 + repeats
 
 
 def test_a_relay_that_does_not_open_fails_sigterm(
