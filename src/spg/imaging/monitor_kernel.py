@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,8 +42,22 @@ from spg import native
 from spg.errors import ShapeError
 from spg.geometry.monitoring import LinearisedIntersections, PointTransfer
 
-if TYPE_CHECKING:
-    from spg.imaging.window_centring import WindowCentring
+
+class CentringBuffers(Protocol):
+    """What the kernel reads of :class:`spg.imaging.window_centring.WindowCentring` (a
+    protocol, so that the centring can import this module).
+    """
+
+    rays: tuple[Any, ...]
+    native_rays: NDArray[np.int64]
+    native_geometry: NDArray[np.float64]
+    sums: NDArray[np.float64]
+    uv: NDArray[np.float64]
+    bright: bool
+
+    @property
+    def image_shapes(self) -> tuple[tuple[int, int], ...]: ...
+
 
 __all__ = ["NativeFrame", "native_frame"]
 
@@ -140,7 +154,7 @@ class NativeFrame:
 
     def __init__(
         self,
-        centring: WindowCentring,
+        centring: CentringBuffers,
         targets: LinearisedIntersections,
         transfer: PointTransfer,
         lib: ctypes.CDLL,
@@ -244,7 +258,7 @@ class NativeFrame:
             if image.shape != shapes[c] or image.dtype != _UINT8 or not image.flags.c_contiguous:
                 _check_images(images, shapes)  # raises, naming the camera
             try:  # the address of a writable image's first byte, 4 times quicker than .ctypes
-                pointers[c] = _address(_first_byte(image))
+                pointers[c] = _address(_first_byte(cast(Any, image)))
             except TypeError:  # a read-only image
                 pointers[c] = image.ctypes.data
         largest = self._frame(self._plan_address)
@@ -256,7 +270,7 @@ class NativeFrame:
 
 
 def native_frame(
-    centring: WindowCentring, targets: LinearisedIntersections, transfer: PointTransfer
+    centring: CentringBuffers, targets: LinearisedIntersections, transfer: PointTransfer
 ) -> NativeFrame | None:
     """The native frame kernel for these objects, or None when :func:`spg.native.library` is
     not loaded (``spg.native.status()`` says why; the numpy path then runs).
