@@ -309,7 +309,7 @@ static void transfer_points(const spg_monitor_plan *plan) {
 
 double spg_monitor_frame(const spg_monitor_plan *plan) {
     if (plan == NULL || plan->n_rays < 1 || plan->n_targets < 1 || plan->n_slots < 1 ||
-        plan->n_cameras < 1) {
+        plan->n_cameras < 1 || plan->n_points < 0) {
         return SPG_MONITOR_BAD_PLAN;
     }
     const int64_t R = plan->n_rays;
