@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import cv2
 import numpy as np
@@ -269,3 +270,100 @@ def test_the_fallback_thresholds_as_binary_view() -> None:
         mp.setattr(_runs_native, "_bound", lambda: None)
         for polarity, t in ((Polarity.BRIGHT, 140), (Polarity.DARK, 110)):
             _assert_same(label_image(grey, t, polarity), _numpy(grey, t, polarity))
+
+
+def test_a_table_kept_by_the_caller_does_not_change_on_the_next_call(
+    kernel: _runs_native._Kernel,
+) -> None:
+    # The kernel writes into this thread's reused buffer: what label_table hands out must not be
+    # a view of it, or the next image would silently rewrite the targets a caller still holds.
+    first = np.zeros((20, 20), np.uint8)
+    first[2:5, 2:5] = 200
+    second = np.zeros((20, 20), np.uint8)
+    second[10:15, 1:3] = 250
+    second[0, 19] = 255
+    kept = _runs_native.label_table(first, 100, False)
+    assert kept is not None
+    before = kept.copy()
+    again = _runs_native.label_table(second, 100, False)
+    assert again is not None and again.shape[0] == 2
+    np.testing.assert_array_equal(kept, before)
+    kept[0, 0] = -1  # and the caller's copy is its own: the next call is unaffected
+    np.testing.assert_array_equal(_runs_native.label_table(first, 100, False), before)
+
+
+def test_an_image_rewritten_by_another_thread_never_overruns_the_run_scratch(
+    kernel: _runs_native._Kernel,
+) -> None:
+    # A camera thread may write a frame buffer while the search (GIL released) reads it.  The
+    # result is then torn, but a pixel read as target and then as background must not make a
+    # run of no pixels, nor two runs without a gap: the scratch holds ⌈W/2⌉ runs a row.
+    height, width, guard = 16, 4096, 64
+    grey = np.zeros((height, width), np.uint8)
+    grey[:, ::2] = 200  # ⌈W/2⌉ runs a row already: any extra run writes past the scratch
+    size = int(kernel.scratch_len(width))
+    scratch = np.full(size + guard, 0x5A5A5A5A, np.int32)
+    capacity = height * width
+    parent = np.empty(capacity, np.int32)
+    table = np.empty((capacity, 11), np.int64)
+    needed = np.zeros(1, np.int64)
+    stop = threading.Event()
+
+    def rewrite() -> None:
+        while not stop.is_set():
+            np.bitwise_xor(grey, 200, out=grey)  # ufuncs release the GIL too
+
+    writer = threading.Thread(target=rewrite)
+    writer.start()
+    found: list[int] = []
+    try:
+        deadline = time.perf_counter() + 0.4
+        while time.perf_counter() < deadline:
+            found.append(
+                int(
+                    kernel.label(
+                        grey.ctypes.data, height, width, width, 100, 0, scratch.ctypes.data, size,
+                        parent.ctypes.data, table.ctypes.data, capacity, needed.ctypes.data,
+                    )
+                )
+            )  # fmt: skip
+            assert np.all(scratch[size:] == 0x5A5A5A5A), "the kernel wrote past its run scratch"
+    finally:
+        stop.set()
+        writer.join()
+    assert found and all(0 <= count <= capacity for count in found)
+
+
+def test_the_pairs_binding_passes_aligned_blocks_and_refuses_overflowing_ones(
+    kernel: _runs_native._Kernel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    raw = np.zeros(8 * 8 + 1, np.uint8)
+    boxes = np.frombuffer(raw.data, dtype=np.int64, offset=1).reshape(2, 4)
+    boxes[:] = [[0, 0, 3, 3], [2, 1, 3, 3]]
+    assert boxes.flags.c_contiguous and not boxes.flags.aligned
+    passed: list[int] = []
+    touching = kernel.touching
+
+    def record(*args: object) -> object:
+        passed.append(int(args[0]))  # type: ignore[call-overload]
+        return touching(*args)
+
+    monkeypatch.setattr(kernel, "touching", record)
+    assert _pair_set(_runs_native.touching_table(boxes)) == [(0, 1)]  # type: ignore[arg-type]
+    assert passed and all(address % 8 == 0 for address in passed), "a misaligned int64*"
+    # Blocks whose right or bottom edge would overflow int64 in C: the numpy path instead.
+    huge = np.array([[0, 2**62, 2**62, 2**62], [1, 2**62 + 1, 2**62, 2**62]], np.int64)
+    assert _runs_native.touching_table(huge) is None
+
+
+def test_an_image_beyond_the_kernels_limits_takes_the_numpy_path(
+    kernel: _runs_native._Kernel,
+) -> None:
+    # search.c keeps its sums exact up to 2^20 pixels a side; a longer line (a line-scan strip)
+    # is labelled by numpy instead of failing with "the kernel refused its arguments".
+    grey = np.zeros((1, (1 << 20) + 1), np.uint8)
+    grey[0, 5:9] = 200
+    grey[0, -3:] = 255
+    assert _runs_native.label_table(grey, 100, False) is None
+    _assert_same(label_image(grey, 100), _numpy(grey, 100, Polarity.BRIGHT))
+    assert label_image(grey, 100).area.tolist() == [4, 3]

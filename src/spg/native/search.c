@@ -16,6 +16,10 @@
  * Dark targets are bright ones of the inverted image: g ≤ t  ⟺  255 − g ≥ 255 − t, with the same
  * weight t − g = (255 − g) − (255 − t) and the peak 255 − max(255 − g).
  *
+ * Every pixel is judged target or background once: a pixel that another thread changes while
+ * the kernel runs gives a wrong (torn) result for that frame, never a run of no pixels or two
+ * runs without a gap, which would write past the scratch for runs.
+ *
  * Memory: nothing is allocated.  The caller passes the scratch for two rows of runs, the
  * union-find parents and the per-label table (capacity labels); more labels than that is
  * reported (with the count needed) and nothing is written past any buffer.
@@ -47,6 +51,9 @@ enum {
 /* Image limits that keep every sum exact in int64: Σw·column ≤ 255 · pixels · side < 2⁶³. */
 #define MAX_SIDE ((int64_t)1 << 20)
 #define MAX_PIXELS ((int64_t)1 << 34)
+
+/* Block coordinates whose sums of two stay inside int64. */
+#define MAX_BOX ((int64_t)1 << 61)
 
 /* Background is skipped this many bytes at a time (a max reduction the compiler vectorises). */
 #define SKIP 32
@@ -142,6 +149,12 @@ int64_t spg_search_label(const uint8_t *grey, int64_t height, int64_t width, int
                 most = v > most ? v : most;
                 x++;
             }
+            if (x == x0) {
+                /* The pixel next_target found is background now: another thread is writing the
+                 * image.  Skip it, so that every run keeps at least one pixel. */
+                x++;
+                continue;
+            }
             const int64_t x1 = x - 1, len = x - x0;
             /* Runs above touching [x0, x1] within one column: from the first ending at or after
              * x0 − 1, while they start at or before x1 + 1.  The first of them may touch the next
@@ -195,6 +208,7 @@ int64_t spg_search_label(const uint8_t *grey, int64_t height, int64_t width, int
             cur_e[n_cur] = (int32_t)x1;
             cur_l[n_cur] = label;
             n_cur++; /* runs are ≥ 1 pixel with a gap between: at most per_row of them */
+            x++;     /* row[x] was read as background (or x = width): the gap, never re-read */
         }
         int32_t *swap;
         swap = prev_s, prev_s = cur_s, cur_s = swap;
@@ -227,12 +241,16 @@ int64_t spg_search_label(const uint8_t *grey, int64_t height, int64_t width, int
  *
  * boxes (count, 4) int64;  out_i, out_j int64 × capacity;  needed out: the pairs found.
  * Returns the number of pairs, SPG_SEARCH_OVERFLOW (more than capacity; *needed set, nothing
- * written past capacity) or SPG_SEARCH_BAD_ARGS (also for tops out of order). */
+ * written past capacity) or SPG_SEARCH_BAD_ARGS (also for tops out of order, and for a value
+ * beyond ±MAX_BOX, where left + width or top + height could overflow). */
 int64_t spg_search_touching(const int64_t *boxes, int64_t count, int64_t *out_i, int64_t *out_j,
                             int64_t capacity, int64_t *needed) {
-    if (count < 0 || capacity < 0 || needed == NULL || (count > 0 && boxes == NULL) ||
+    if (count < 0 || count > INT64_MAX / 4 || capacity < 0 || needed == NULL ||
+        (count > 0 && boxes == NULL) ||
         (capacity > 0 && (out_i == NULL || out_j == NULL)))
         return SPG_SEARCH_BAD_ARGS;
+    for (int64_t i = 0; i < 4 * count; i++)
+        if (boxes[i] > MAX_BOX || boxes[i] < -MAX_BOX) return SPG_SEARCH_BAD_ARGS;
     for (int64_t i = 1; i < count; i++)
         if (boxes[4 * i + 1] < boxes[4 * (i - 1) + 1]) return SPG_SEARCH_BAD_ARGS;
     int64_t n = 0;
