@@ -59,6 +59,10 @@ def build(spec: dict[str, Any]) -> ChildRun:
             raise InputError("refused here", field="x")
         if name == "block":  # a command that takes long (a camera slow to set its gain)
             time.sleep(float(args["s"]))
+        if name == "pin":  # a command that leaves its thread on one CPU
+            os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        if name == "cpus":
+            return repr(sorted(os.sched_getaffinity(0)))
         return f"did {name} {args}"
 
     return ChildRun(interlock, run, latest, command, close=lambda: None)
@@ -167,6 +171,17 @@ def test_a_blocking_command_does_not_delay_stop(run: Run) -> None:
     assert off[0] - pressed < 0.5 and end[0] - pressed < 1.5
     assert run.process.join(10.0) and run.process.process.exitcode == 0
     blocked.join(10.0)
+
+
+def test_each_command_runs_at_the_process_own_scheduling(run: Run) -> None:
+    # The worker inherits the loop's pinned CPU in a real run; every command gets the process's
+    # own CPUs back before it runs (here a command pins the worker and the next must not see it).
+    run.wait("permit", "on")
+    everywhere = repr(sorted(os.sched_getaffinity(0)))
+    run.process.command("pin", {})
+    assert run.process.command("cpus", {}) == everywhere
+    assert run.process.stop("done")
+    run.wait("end")
 
 
 def test_a_build_that_fails_is_reported() -> None:

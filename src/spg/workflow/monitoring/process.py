@@ -51,7 +51,6 @@ import itertools
 import multiprocessing
 import multiprocessing.connection
 import multiprocessing.forkserver
-import os
 import signal
 import threading
 import time
@@ -463,17 +462,17 @@ def _child_main(
     workers: list[threading.Thread] = []
 
     def work() -> None:
-        # The commands in the order they came, off the listener's thread and at the ordinary
-        # policy, set again before each (the thread inherits the listener's real-time policy,
-        # and the loop's start gives it to every thread alive then): a simulation command
-        # never competes with the loop for the processor.
+        # The commands in the order they came, off the listener's thread and at the process's
+        # own scheduling (the ordinary policy, its nice value and all its CPUs, not the loop's
+        # pinned one), set again before each (the thread inherits the listener's real-time
+        # policy, and the loop's start gives it to every thread alive then): a simulation
+        # command never competes with the loop for the processor.
         while True:
             with queued:
                 while not pending:
                     queued.wait()
                 key, name, args = pending.popleft()
-            with contextlib.suppress(Exception):
-                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            become_ordinary(home)
             try:
                 out.send(("reply", key, True, run.command(name, args)))
             except SPGError as exc:
