@@ -177,7 +177,13 @@ def interlock_faults(qa: QAContext) -> QAResult:
             else:
                 interlock = open_interlock()
             rig = FaultyRig(
-                ctx.rig, fault, _FAULT_AT_FRAME, bench=bench, target=target, inject=inject
+                ctx.rig,
+                fault,
+                _FAULT_AT_FRAME,
+                bench=bench,
+                target=target,
+                inject=inject,
+                pace_s=qa.env.frame_interval_s if fault in _TIMED else 0.0,
             )
             summary = run_monitoring(
                 rig,

@@ -195,6 +195,12 @@ class FaultyRig:
         The target the one-camera faults disturb (its index for a mask, its id for a bench).
     inject : callable, optional
         A fault of the check's own, called at the fault's grab.
+    pace_s : float
+        For a fault that acts through time (a keeper's heartbeat timeout, a relay module's
+        watchdog): every grab after the fault's takes at least this long, the room's frame
+        interval, s, as the room's cameras do.  Simulated frames come as fast as the host makes
+        them; on a fast host the check's frames ended before a 100 ms timeout and it read "not
+        detected".  0 (the default) leaves the grabs as they come.
     """
 
     def __init__(
@@ -209,8 +215,11 @@ class FaultyRig:
         target_index: int = 0,
         inject: Callable[[], None] | None = None,
         hang_s: float = HANG_S,
+        pace_s: float = 0.0,
     ) -> None:
         self._rig = rig
+        self._pace_s = pace_s
+        self._grabbed_at = 0.0
         self._fault = fault
         self._bench = bench
         self._mask = mask
@@ -258,6 +267,9 @@ class FaultyRig:
         """The room's grab, with the fault at its grab."""
         self._count += 1
         injecting = self._count == self._at
+        if self._pace_s > 0.0 and self._count > self._at:
+            time.sleep(max(0.0, self._grabbed_at + self._pace_s - time.monotonic()))
+        self._grabbed_at = time.monotonic()
         if injecting:
             again = self._before()
             if again is not None:

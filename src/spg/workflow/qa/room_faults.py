@@ -135,6 +135,7 @@ def room_interlock_faults(qa: QAContext) -> QAResult:
             _FAULT_AT_FRAME,
             mask=mask,
             target_index=reference.target_ids.index(target),
+            pace_s=dt if fault in _TIMED else 0.0,
         )
         try:
             summary = run_monitoring(
