@@ -6,7 +6,9 @@ bright and dark; and every refusal of the binding."""
 from __future__ import annotations
 
 import ctypes
+import gc
 import shutil
+import weakref
 
 import numpy as np
 import pytest
@@ -217,10 +219,68 @@ def test_refusals(lib):
     with pytest.raises(ShapeError, match="ray slot"):
         NativeFrame(centring, targets, transfer, lib)
     targets.ray_slots[0, 0] = 0
-    # The kernel checks its plan again: a table corrupted after the binding's checks.
-    centring.native_rays[0, 4] = 4096
+    # The kernel checks its plan again: its own table corrupted after the binding's checks.
+    kernel._rays.flags.writeable = True
+    kernel._rays[0, 4] = 4096
     with pytest.raises(RuntimeError, match="outside its camera's image"):
         kernel(good)
+
+
+def _kernel_and_frame(lib, seed=5):
+    layout, monitored = scene(np.full(8, 8.0), TARGETS)
+    sides = solvers(layout, monitored, TARGETS, (60, 60, 60), Polarity.BRIGHT)
+    kernel = NativeFrame(*sides, lib)
+    images = frame_images(np.random.default_rng(seed), TARGETS, np.zeros((8, 2)))
+    return sides, kernel, images
+
+
+def test_a_kernel_keeps_every_buffer_it_points_at(lib):
+    # native_frame hands the kernel out: with the centring that made it gone, its sums, uv and
+    # geometry must live on (the kernel writes them), not be freed under the plan's pointers.
+    (centring, targets, transfer), kernel, images = _kernel_and_frame(lib)
+    buffers = [weakref.ref(a) for a in (centring.sums, centring.uv, centring.native_geometry)]
+    buffers += [weakref.ref(a) for a in (targets.operators, targets.stacked, targets.distance_sq)]
+    del centring, targets, transfer
+    gc.collect()
+    assert all(b() is not None for b in buffers)
+    assert np.isfinite(kernel(images))
+
+
+def test_tables_changed_after_set_up_do_not_reach_the_kernel(lib):
+    # The ray table and the slots were checked once: the kernel reads its own copies of them.
+    (centring, targets, transfer), kernel, images = _kernel_and_frame(lib)
+    expected = kernel(images)
+    sums = centring.sums.copy()
+    centring.native_rays[0, 4] = 1 << 40
+    centring.native_rays[0, 10] = (1 << 63) - 1
+    targets.ray_slots[0, 0] = 1 << 40
+    assert kernel(images) == expected
+    np.testing.assert_array_equal(centring.sums, sums)
+
+
+@pytest.mark.parametrize(
+    ("table", "index", "value", "message"),
+    [
+        ("_slots", (1, 1), 1 << 40, "ray slot"),
+        ("_slots", (7, 0), -1, "ray slot"),
+        ("_rays", (0, 10), (1 << 63) - 1, "outside"),  # win_col + hw overflowed int64
+        ("_rays", (0, 9), -1, "outside"),
+        ("_rays", (3, 5), -(1 << 62), "outside"),  # (row - block_row) * sum overflowed
+        ("_rays", (2, 8), 1 << 62, "outside"),
+    ],
+)
+def test_a_refused_plan_writes_nothing(lib, table, index, value, message):
+    (centring, targets, _), kernel, images = _kernel_and_frame(lib)
+    for buffer in (centring.sums, centring.uv, targets.stacked, targets.distance_sq):
+        buffer.fill(7.0)
+    corrupt = getattr(kernel, table)
+    corrupt.flags.writeable = True
+    corrupt[index] = value
+    with pytest.raises(RuntimeError, match=message):
+        kernel(images)
+    for buffer in (centring.sums, centring.uv, targets.stacked, targets.distance_sq):
+        assert np.all(buffer == 7.0)
+    assert targets.kernel_uv is None
 
 
 def test_without_the_library_the_numpy_path_stays(monkeypatch):

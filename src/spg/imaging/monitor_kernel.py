@@ -68,7 +68,7 @@ _first_byte = ctypes.c_char.from_buffer
 _ERRORS = {
     -1.0: "a window lies outside its camera's image",
     -2.0: "a target's ray slot is out of range",
-    -3.0: "the plan is empty",
+    -3.0: "the plan is empty or beyond its sizes",
 }
 
 
@@ -174,7 +174,12 @@ class NativeFrame:
         n = slots.shape[1]
         self._shapes = shapes
         self._n_cameras = C
-        rays = centring.native_rays
+        # Private, read-only copies of the tables that hold indices: the kernel reads exactly
+        # what was checked here, whatever happens later to the centring's or the targets' own.
+        rays = np.array(centring.native_rays, dtype=np.int64, order="C")
+        rays.flags.writeable = False
+        slots = np.array(slots, dtype=np.intp, order="C")
+        slots.flags.writeable = False
         heights = np.array([h for h, _ in shapes], dtype=np.int64)
         widths = np.array([w for _, w in shapes], dtype=np.int64)
         cameras = rays[:, 0]
@@ -193,6 +198,11 @@ class NativeFrame:
             or (rays[:, 2] - rays[:, 1] >= 1024).any()  # the kernel's 16-bit offsets
             or (rays[:, 4] - rays[:, 3] >= 1024).any()
             or (np.abs(rays[:, 3:5] - rays[:, 6:7]) >= 1024).any()
+            # centres and half sizes near the window (monitor.c's overflow bounds)
+            or (np.abs(rays[:, 1:2] - rays[:, [5, 7]]) >= 2**20).any()
+            or (np.abs(rays[:, 3] - rays[:, 8]) >= 2**20).any()
+            or (rays[:, 9:11] < 0).any()
+            or (rays[:, 9:11] >= 2**20).any()
         ):
             raise ShapeError(
                 "native monitoring kernel: a window lies outside its image "
@@ -200,8 +210,20 @@ class NativeFrame:
             )
         if (slots < 0).any() or (slots > R).any():
             raise ShapeError("native monitoring kernel: a ray slot is out of range")
-        # Every array the plan points at is kept here, so that its buffer lives as long as the plan.
-        self._keep = (heights, widths, rays, slots)
+        # Every array the plan points at is kept here, so that its buffer lives as long as the
+        # plan (also when the centring that made it is gone: native_frame returns the kernel).
+        self._rays = rays
+        self._slots = slots
+        self._keep = (
+            heights,
+            widths,
+            centring.native_geometry,
+            centring.sums,
+            centring.uv,
+            targets.operators,
+            targets.stacked,
+            targets.distance_sq,
+        )
         self._pointers = (ctypes.c_void_p * C)()
         plan = _Plan()
         plan.n_cameras = C

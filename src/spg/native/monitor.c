@@ -124,11 +124,17 @@ static int ray_fits(const spg_monitor_plan *plan, const int64_t *ray) {
     const int64_t r_lo = ray[RAY_ROW_LO], r_hi = ray[RAY_ROW_HI];
     const int64_t c_lo = ray[RAY_COL_LO], c_hi = ray[RAY_COL_HI];
     /* Windows under 1024 pixels a side and offsets from the block's centre under 1024, so
-     * that an offset fits 16 bits and a row's moment (< 1024 * 255 * 1024) 32 bits. */
+     * that an offset fits 16 bits and a row's moment (< 1024 * 255 * 1024) 32 bits.  The
+     * block's and the window's centres and the half sizes are bounded too (within 2^20 of the
+     * window), so that no difference or sum of them in centre_ray can overflow. */
+    const int64_t near = (int64_t)1 << 20;
+    const int64_t hh = ray[RAY_HALF_ROWS], hw = ray[RAY_HALF_COLS];
     return r_lo >= 0 && r_lo <= r_hi && r_hi < plan->heights[c] && c_lo >= 0 && c_lo <= c_hi &&
            c_hi < plan->widths[c] && c_hi - c_lo < 1024 && r_hi - r_lo < 1024 &&
            distance(c_lo, ray[RAY_BLOCK_COL]) < 1024 && distance(c_hi, ray[RAY_BLOCK_COL]) < 1024 &&
-           ray[RAY_THRESHOLD] >= 0 && ray[RAY_THRESHOLD] <= 255;
+           distance(r_lo, ray[RAY_BLOCK_ROW]) < near && distance(r_lo, ray[RAY_WIN_ROW]) < near &&
+           distance(c_lo, ray[RAY_WIN_COL]) < near && hh >= 0 && hh < near && hw >= 0 &&
+           hw < near && ray[RAY_THRESHOLD] >= 0 && ray[RAY_THRESHOLD] <= 255;
 }
 
 /* One ray's moments S0, S1, S2, m3 (the caller has checked ray_fits). */
@@ -309,13 +315,21 @@ static void transfer_points(const spg_monitor_plan *plan) {
 
 double spg_monitor_frame(const spg_monitor_plan *plan) {
     if (plan == NULL || plan->n_rays < 1 || plan->n_targets < 1 || plan->n_slots < 1 ||
-        plan->n_cameras < 1 || plan->n_points < 0) {
+        plan->n_cameras < 1 || plan->n_points < 0 || plan->n_rays > INT32_MAX ||
+        plan->n_targets > INT32_MAX || plan->n_slots > INT32_MAX) {
         return SPG_MONITOR_BAD_PLAN;
     }
     const int64_t R = plan->n_rays;
     for (int64_t r = 0; r < R; ++r) {
         if (!ray_fits(plan, plan->rays + r * RAY_COLUMNS)) {
             return SPG_MONITOR_BAD_RAY;
+        }
+    }
+    /* Every slot before any write: a refused plan leaves every buffer as it was. */
+    const int64_t n = plan->n_slots;
+    for (int64_t i = 0; i < plan->n_targets * n; ++i) {
+        if (plan->slots[i] < 0 || plan->slots[i] > R) {
+            return SPG_MONITOR_BAD_SLOT;
         }
     }
     for (int64_t r = 0; r < R; ++r) {
@@ -335,18 +349,12 @@ double spg_monitor_frame(const spg_monitor_plan *plan) {
     plan->uv[2 * R] = 0.0;
     plan->uv[2 * R + 1] = 0.0;
 
-    const int64_t n = plan->n_slots;
     const int64_t cols = 2 * n;
     const int64_t rows = 3 + cols;
     double largest = 0.0;
     int any_nan = 0;
     for (int64_t k = 0; k < plan->n_targets; ++k) {
         const int64_t *slots = plan->slots + k * n;
-        for (int64_t s = 0; s < n; ++s) {
-            if (slots[s] < 0 || slots[s] > R) {
-                return SPG_MONITOR_BAD_SLOT;
-            }
-        }
         const double *Q = plan->operators + k * rows * cols;
         double *y = plan->y + k * rows;
         for (int64_t i = 0; i < rows; ++i) {
