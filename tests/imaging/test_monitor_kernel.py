@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import spg.native
+from spg.devices.rig import GuardedRig
 from spg.errors import ShapeError
 from spg.geometry.monitoring import LinearisedIntersections, PointTransfer
 from spg.geometry.windows import WindowSettings, plan_windows
@@ -21,7 +22,22 @@ from spg.imaging.monitor_kernel import NativeFrame, native_frame
 from spg.imaging.threshold import Polarity
 from spg.imaging.window_centring import WindowCentring
 from spg.native.build import NATIVE_DIR, build
-from tests.workflow.test_monitoring_scene import ENTRY, NAMES, TARGETS, TUMOUR, make_cameras
+from spg.workflow.monitoring.run import Fault, MonitoringSettings, run_monitoring
+from tests.workflow.test_monitoring_scene import (
+    ENTRY,
+    INTERVAL_S,
+    NAMES,
+    TARGETS,
+    THRESHOLDS,
+    TUMOUR,
+    Script,
+    SpyInterlock,
+    SyntheticSource,
+    make_cameras,
+    reference,
+    sway,
+)
+from tests.workflow.test_monitoring_scene import shift as shift_by
 
 CAMERAS = make_cameras()
 
@@ -248,7 +264,7 @@ def test_a_kernel_keeps_every_buffer_it_points_at(lib):
 
 def test_tables_changed_after_set_up_do_not_reach_the_kernel(lib):
     # The ray table and the slots were checked once: the kernel reads its own copies of them.
-    (centring, targets, transfer), kernel, images = _kernel_and_frame(lib)
+    (centring, targets, _), kernel, images = _kernel_and_frame(lib)
     expected = kernel(images)
     sums = centring.sums.copy()
     centring.native_rays[0, 4] = 1 << 40
@@ -293,3 +309,104 @@ def test_without_the_library_the_numpy_path_stays(monkeypatch):
     assert targets.kernel_uv is None
     targets.solve(centring.uv)
     assert np.isfinite(targets.distance_sq).all()
+
+
+class _Reflecting(SyntheticSource):
+    """The scene with a saturated stray reflection (a 5 × 5 patch of 255) next to target
+    ``k`` in camera ``c`` from grab ``start`` on (it merges into that window: its mass jumps)."""
+
+    def __init__(self, c, k, start, **kw):
+        super().__init__(CAMERAS, **kw)
+        self._stray = (c, k, start)
+        self._grab = 0
+
+    def _render(self, c, cam, targets, i):
+        image = super()._render(c, cam, targets, i)
+        cs, k, start = self._stray
+        if c == cs and i >= start:
+            u, v = np.rint(cam.project_pixel(targets[k : k + 1])[0]).astype(int)
+            image[v - 2 : v + 3, u + 2 : u + 7] = 255
+        return image
+
+
+def _monitor(source, frames):
+    published = []
+    summary = run_monitoring(
+        GuardedRig(source),
+        SpyInterlock(),
+        CAMERAS,
+        reference(),
+        THRESHOLDS,
+        permit_reason="test: operator confirmed",
+        settings=MonitoringSettings(max_frames=frames, frame_interval_s=INTERVAL_S),
+        truth=source.truth,
+        publish=published.append,
+    )
+    return summary, published
+
+
+_SEQUENCES = {
+    "sway": (lambda: SyntheticSource(CAMERAS, sway(0.3, 16), seed=11), 20),
+    "patient movement": (
+        lambda: SyntheticSource(CAMERAS, shift_by(np.array([2.5, 0.5, 0.5]), 10, 3)),
+        20,
+    ),
+    "occlusion": (lambda: SyntheticSource(CAMERAS, script=Script(hide={12: (1, 3)})), 20),
+    "one-camera slip": (  # after the consistency baseline: held on the ray residual
+        lambda: SyntheticSource(CAMERAS, script=Script(offset_px={34: (1, 4, 0.0, 1.0)})),
+        40,
+    ),
+    "edge": (lambda: SyntheticSource(CAMERAS, script=Script(offset_px={9: (0, 2, 7.0, 0.0)})), 20),
+    "stray reflection": (lambda: _Reflecting(1, 5, 11), 20),
+    "frozen camera": (lambda: SyntheticSource(CAMERAS, script=Script(freeze=frozenset({8}))), 20),
+    "saturated": (lambda: SyntheticSource(CAMERAS, sway(0.3, 12), peak=400.0), 16),
+}
+
+
+@pytest.mark.parametrize("name", list(_SEQUENCES))
+def test_the_loop_decides_every_frame_alike_on_both_kernels(library, monkeypatch, name):
+    make, frames = _SEQUENCES[name]
+    calls = []
+    real_call = NativeFrame.__call__
+
+    def counted(self, images):
+        calls.append(1)
+        return real_call(self, images)
+
+    monkeypatch.setattr(NativeFrame, "__call__", counted)
+    runs = []
+    for loaded in (None, library):
+        monkeypatch.setattr(spg.native, "library", lambda loaded=loaded: loaded)
+        calls.clear()
+        runs.append(_monitor(make(), frames))
+        assert bool(calls) is (loaded is not None)  # which kernel ran
+    (numpy_summary, numpy_frames), (native_summary, native_frames) = runs
+    assert len(native_frames) == len(numpy_frames) > 0
+    for a, b in zip(numpy_frames, native_frames, strict=True):
+        assert (b.frame, b.camera_frame, b.permit_on, b.fault) == (
+            a.frame,
+            a.camera_frame,
+            a.permit_on,
+            a.fault,
+        )
+        np.testing.assert_allclose(
+            [b.max_mm, b.tumour_mm, b.entry_mm], [a.max_mm, a.tumour_mm, a.entry_mm], rtol=1e-9
+        )
+        np.testing.assert_allclose(b.displacements_mm, a.displacements_mm, rtol=1e-9, atol=1e-12)
+    for field in ("end", "reason", "fault", "frames", "beam_on_frames", "beam_off_frame"):
+        assert getattr(native_summary, field) == getattr(numpy_summary, field), field
+    assert [(e.frame, e.kind, e.message) for e in native_summary.events] == [
+        (e.frame, e.kind, e.message) for e in numpy_summary.events
+    ]
+    assert [c.state for c in native_summary.permit_changes] == [
+        c.state for c in numpy_summary.permit_changes
+    ]
+    expected = {
+        "patient movement": Fault.TARGET_MOVED,
+        "occlusion": Fault.TARGET_ABSENT,
+        "one-camera slip": Fault.RAY_INCONSISTENT,
+        "edge": Fault.TARGET_AT_EDGE,
+        "stray reflection": Fault.TARGET_MOVED,
+        "frozen camera": Fault.FRAME_FAULT,
+    }
+    assert numpy_summary.fault is expected.get(name)  # each sequence reaches its fault
