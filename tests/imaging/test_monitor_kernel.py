@@ -9,15 +9,16 @@ import ctypes
 import gc
 import shutil
 import weakref
+from typing import Any, cast
 
 import numpy as np
 import pytest
 
 import spg.native
 from spg.devices.rig import GuardedRig
-from spg.errors import ShapeError
+from spg.errors import InputError, ShapeError
 from spg.geometry.monitoring import LinearisedIntersections, PointTransfer
-from spg.geometry.windows import WindowSettings, plan_windows
+from spg.geometry.windows import RayWindow, WindowLayout, WindowSettings, plan_windows
 from spg.imaging.monitor_kernel import NativeFrame, native_frame
 from spg.imaging.threshold import Polarity
 from spg.imaging.window_centring import WindowCentring
@@ -410,3 +411,120 @@ def test_the_loop_decides_every_frame_alike_on_both_kernels(library, monkeypatch
         "frozen camera": Fault.FRAME_FAULT,
     }
     assert numpy_summary.fault is expected.get(name)  # each sequence reaches its fault
+
+
+class _Targets:
+    """What the kernel reads of LinearisedIntersections, with random operators (a stress
+    without cameras: any image sizes, targets absent from some cameras)."""
+
+    def __init__(self, rng, R, K, n, slots):
+        self.ray_slots = slots
+        self.operators = rng.normal(0.0, 1.0, (K, 3 + 2 * n, 2 * n))
+        self.stacked = np.zeros((K, 3 + 2 * n, 1))
+        self.displacement = self.stacked[:, :3, 0]
+        self.distance_sq = np.zeros(K)
+        self.kernel_uv = None
+
+    def __len__(self):
+        return len(self.ray_slots)
+
+
+def random_case(seed):
+    """A random layout over cameras of different image sizes, its centring on both paths, its
+    frames (noise, blank, saturated), the expected intersections by numpy."""
+    rng = np.random.default_rng(seed)
+    C = int(rng.integers(1, 5))
+    shapes = tuple((int(rng.integers(24, 200)), int(rng.integers(24, 200))) for _ in range(C))
+    K = int(rng.integers(3, 7))
+    rays = []
+    for c in range(C):
+        h, w = shapes[c]
+        for k in range(K):
+            if rng.random() < 0.3:
+                continue  # the target is not seen by this camera
+            hx, hy = int(rng.integers(1, 11)), int(rng.integers(1, 11))
+            u = rng.uniform(hx, w - 1 - hx) if rng.random() < 0.6 else [hx, w - 1 - hx][k % 2]
+            v = rng.uniform(hy, h - 1 - hy) if rng.random() < 0.6 else [hy, h - 1 - hy][c % 2]
+            zero = np.zeros(2)
+            rays.append(
+                RayWindow(c, k, np.array([u, v]), zero, zero, zero, np.array([hx, hy]), True)
+            )
+    if not rays:
+        return None
+    scales = tuple(
+        (float(rng.choice([0.0123, np.nan])), 0.011)
+        if rng.random() < 0.2
+        else (float(rng.uniform(0.005, 0.02)), float(rng.uniform(0.005, 0.02)))
+        for _ in range(C)
+    )
+    layout = WindowLayout(tuple(rays), shapes, scales, tuple(range(K)), ())
+    try:
+        thresholds = [int(t) for t in rng.integers(0, 256, C)]
+        polarity = Polarity.BRIGHT if rng.random() < 0.5 else Polarity.DARK
+        numpy_side = WindowCentring(layout, thresholds, polarity)
+        native_side = WindowCentring(layout, thresholds, polarity)
+    except InputError:  # an image smaller than the largest window's block
+        return None
+    R = len(numpy_side.rays)
+    mine = [[i for i, r in enumerate(numpy_side.rays) if r.target == k] for k in range(K)]
+    n = max(1, *(len(m) for m in mine))
+    slots = np.full((K, n), R, dtype=np.intp)
+    for k, m in enumerate(mine):
+        slots[k, : len(m)] = m
+    targets = _Targets(rng, R, K, n, slots)
+    reference = rng.normal(0.0, 100.0, (K, 3))
+    transfer = PointTransfer(reference, rng.normal(0.0, 50.0, (2, 3)))
+    frames = []
+    for kind in ("blobs", "blobs", "noise", "blank", "saturated", "sparse"):
+        images = []
+        for c, (h, w) in enumerate(shapes):
+            if kind == "blobs":  # a blob off the ring of each window, nothing elsewhere
+                image = np.full((h, w), 0 if polarity is Polarity.BRIGHT else 255, np.uint8)
+                for ray in numpy_side.rays:
+                    if ray.camera == c:
+                        (u, v), (hx, hy) = np.rint(ray.predicted_px).astype(int), ray.half_px
+                        du, dv = (int(rng.integers(-d + 1, d)) if d > 1 else 0 for d in (hx, hy))
+                        image[v + dv, u + du] = rng.integers(0, 256)
+                        image[v, u] = rng.integers(0, 256)
+                images.append(image)
+            elif kind == "blank":
+                images.append(np.full((h, w), int(rng.integers(0, 256)), np.uint8))
+            elif kind == "saturated":
+                images.append(np.where(rng.random((h, w)) < 0.5, 255, 0).astype(np.uint8))
+            elif kind == "sparse":
+                images.append((rng.random((h, w)) < 0.02).astype(np.uint8) * 200)
+            else:
+                images.append(rng.integers(0, 256, (h, w), dtype=np.uint8))
+        frames.append(images)
+    return numpy_side, native_side, targets, transfer, frames
+
+
+def check_random_case(lib, seed):
+    case = random_case(seed)
+    if case is None:
+        return False
+    numpy_side, native_side, targets, transfer, frames = case
+    kernel = NativeFrame(native_side, cast(Any, targets), transfer, lib)
+    for images in frames:
+        numpy_side.compute(images)
+        largest = kernel(images)
+        np.testing.assert_array_equal(native_side.sums, numpy_side.sums)
+        np.testing.assert_array_equal(native_side.uv, numpy_side.uv)
+        x = numpy_side.uv.take(targets.ray_slots, axis=0).reshape(len(targets), -1, 1)
+        y = targets.operators @ x
+        np.testing.assert_array_equal(np.isnan(targets.stacked), np.isnan(y))
+        np.testing.assert_allclose(targets.stacked, y, rtol=1e-12, atol=1e-12)
+        d2 = (y[:, :3, 0] ** 2).sum(axis=1)
+        assert (np.isnan(largest) and np.isnan(d2).any()) or largest == pytest.approx(
+            d2.max(), rel=1e-12
+        )
+        if np.isfinite(d2).all():
+            native_points = transfer.update(targets.displacement)  # the kernel's fit
+            assert transfer.kernel_fit is None
+            numpy_points = transfer.update(targets.displacement.copy())
+            np.testing.assert_allclose(native_points, numpy_points, rtol=1e-9, atol=1e-9)
+    return True
+
+
+def test_random_layouts_over_cameras_of_different_sizes_equal_the_numpy_path(lib):
+    assert sum(check_random_case(lib, seed) for seed in range(12)) >= 8
