@@ -8,6 +8,7 @@ from __future__ import annotations
 import ctypes
 import gc
 import shutil
+import threading
 import weakref
 from typing import Any, cast
 
@@ -241,6 +242,35 @@ def test_refusals(lib):
     kernel._rays[0, 4] = 4096
     with pytest.raises(RuntimeError, match="outside its camera's image"):
         kernel(good)
+
+
+def test_a_second_thread_is_refused_while_a_frame_is_in_the_kernel(lib):
+    # The call releases the GIL: a second caller would repoint the plan's image table (and
+    # rewrite the buffers) under the first.  It is refused, and the first frame completes.
+    (centring, targets, _), kernel, images = _kernel_and_frame(lib)
+    expected = kernel(images)
+    inside, release = threading.Event(), threading.Event()
+    real = kernel._frame
+
+    def slow(address):
+        inside.set()
+        release.wait(5.0)
+        return real(address)
+
+    kernel._frame = slow
+    results = []
+    first = threading.Thread(target=lambda: results.append(kernel(images)))
+    first.start()
+    assert inside.wait(5.0)
+    kernel._frame = real
+    others = [np.zeros_like(image) for image in images]
+    with pytest.raises(RuntimeError, match="another thread"):
+        kernel(others)
+    release.set()
+    first.join(5.0)
+    assert results == [expected]
+    assert targets.kernel_uv is centring.uv  # the first frame's results, marked
+    assert kernel(images) == expected  # usable again once the first call has returned
 
 
 def _kernel_and_frame(lib, seed=5):

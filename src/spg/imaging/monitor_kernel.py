@@ -32,6 +32,7 @@ operation on a cross-covariance summed in another order than numpy's product: eq
 from __future__ import annotations
 
 import ctypes
+import threading
 from collections.abc import Sequence
 from typing import Any, Protocol, cast
 
@@ -147,7 +148,8 @@ class NativeFrame:
         inside its image or a ray slot is out of range; per frame, when an image is not the
         camera's shape, ``uint8`` and C-contiguous.
     RuntimeError
-        When the library's plan layout is not this binding's (a library from other sources).
+        When the library's plan layout is not this binding's (a library from other sources);
+        per frame, when the kernel refuses its plan or another thread is in a call.
     """
 
     native = True
@@ -259,6 +261,7 @@ class NativeFrame:
             raise RuntimeError("native monitoring kernel: needs a 64-bit platform")
         self._plan = plan
         self._plan_address = ctypes.addressof(plan)
+        self._busy = threading.Lock()
 
     def __call__(self, images: Sequence[NDArray[np.uint8]]) -> float:
         """Centre, intersect and transfer one frame; the largest squared displacement, mm²
@@ -269,26 +272,39 @@ class NativeFrame:
         ShapeError
             An image of the wrong shape or type, or not C-contiguous.
         """
-        targets = self._targets
-        transfer = self._transfer
-        targets.kernel_uv = None  # nothing of this frame is trusted until the kernel returned
-        transfer.kernel_fit = None
-        shapes = self._shapes
-        pointers = self._pointers
-        for c in range(self._n_cameras):
-            image = images[c]
-            if image.shape != shapes[c] or image.dtype != _UINT8 or not image.flags.c_contiguous:
-                _check_images(images, shapes)  # raises, naming the camera
-            try:  # the address of a writable image's first byte, 4 times quicker than .ctypes
-                pointers[c] = _address(_first_byte(cast(Any, image)))
-            except TypeError:  # a read-only image
-                pointers[c] = image.ctypes.data
-        largest = self._frame(self._plan_address)
-        if largest < 0.0:
-            raise RuntimeError(f"native monitoring kernel: {_ERRORS.get(largest, largest)}")
-        targets.kernel_uv = self._uv  # solve(uv) of this uv is done: see there
-        transfer.kernel_fit = self._fit  # update(displacement) likewise
-        return float(largest)
+        # The call releases the GIL: a second caller meanwhile would repoint the image table
+        # and rewrite the buffers under the first, so it is refused (never waited for).
+        if not self._busy.acquire(blocking=False):
+            raise RuntimeError(
+                "native monitoring kernel: called from another thread while a frame is in it"
+            )
+        try:
+            targets = self._targets
+            transfer = self._transfer
+            targets.kernel_uv = None  # nothing of this frame is trusted until the kernel returned
+            transfer.kernel_fit = None
+            shapes = self._shapes
+            pointers = self._pointers
+            for c in range(self._n_cameras):
+                image = images[c]
+                if (
+                    image.shape != shapes[c]
+                    or image.dtype != _UINT8
+                    or not image.flags.c_contiguous
+                ):
+                    _check_images(images, shapes)  # raises, naming the camera
+                try:  # the address of a writable image's first byte, 4 times quicker than .ctypes
+                    pointers[c] = _address(_first_byte(cast(Any, image)))
+                except TypeError:  # a read-only image
+                    pointers[c] = image.ctypes.data
+            largest = self._frame(self._plan_address)
+            if largest < 0.0:
+                raise RuntimeError(f"native monitoring kernel: {_ERRORS.get(largest, largest)}")
+            targets.kernel_uv = self._uv  # solve(uv) of this uv is done: see there
+            transfer.kernel_fit = self._fit  # update(displacement) likewise
+            return float(largest)
+        finally:
+            self._busy.release()
 
 
 def native_frame(
