@@ -108,6 +108,24 @@ class WindowCentring:
         self._bright = polarity is Polarity.BRIGHT
         R = len(rays)
         half = np.array([r.half_px for r in rays], dtype=np.int64)  # (R, 2): columns, rows
+        for ray in rays:  # a trusted window lies wholly inside its image (plan_windows' rule)
+            h, w = self._shapes[ray.camera]
+            p = np.asarray(ray.predicted_px, dtype=np.float64)
+            hx, hy = (int(v) for v in ray.half_px)
+            if not (
+                np.isfinite(p).all()
+                and hx >= 0
+                and hy >= 0
+                and 0 <= round(p[0]) - hx
+                and round(p[0]) + hx < w
+                and 0 <= round(p[1]) - hy
+                and round(p[1]) + hy < h
+            ):
+                raise InputError(
+                    f"camera {ray.camera}'s window on target {ray.target} (centre {p.tolist()} px, "
+                    f"half size {hx}×{hy}) is not wholly inside its {w}×{h} image",
+                    field="layout",
+                )
         wb = 2 * int(half[:, 0].max()) + 1  # the block: the largest window, every ray
         hb = 2 * int(half[:, 1].max()) + 1
         centre = np.rint(np.array([r.predicted_px for r in rays])).astype(np.int64)
