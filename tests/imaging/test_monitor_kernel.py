@@ -482,10 +482,7 @@ def random_case(seed):
     if not rays:
         return None
     scales = tuple(
-        (float(rng.choice([0.0123, np.nan])), 0.011)
-        if rng.random() < 0.2
-        else (float(rng.uniform(0.005, 0.02)), float(rng.uniform(0.005, 0.02)))
-        for _ in range(C)
+        (float(rng.uniform(0.005, 0.02)), float(rng.uniform(0.005, 0.02))) for _ in shapes
     )
     layout = WindowLayout(tuple(rays), shapes, scales, tuple(range(K)), ())
     try:

@@ -10,13 +10,13 @@ from spg.geometry.windows import RayWindow, WindowLayout
 from spg.imaging.window_centring import WindowCentring
 
 
-def layout(predicted_px, half_px=(4, 4), shape=(64, 80)):
+def layout(predicted_px, half_px=(4, 4), shape=(64, 80), scales=(0.01, 0.01)):
     zero = np.zeros(2)
     rays = (
         RayWindow(0, 0, np.array(predicted_px), zero, zero, zero, np.array(half_px), True),
         RayWindow(0, 1, np.array([30.0, 30.0]), zero, zero, zero, np.array([4, 4]), True),
     )
-    return WindowLayout(rays, (shape,), ((0.01, 0.01),), (0, 1), ())
+    return WindowLayout(rays, (shape,), (scales,), (0, 1), ())
 
 
 @pytest.mark.parametrize(
@@ -42,3 +42,10 @@ def test_windows_touching_the_image_edge_from_inside_are_kept():
         centring = WindowCentring(layout(predicted_px), [100])
         centring.compute([np.zeros((64, 80), np.uint8)])
         assert np.all(centring.sums == 0.0)
+
+
+@pytest.mark.parametrize("scales", [(0.0, 0.01), (0.01, -0.01), (np.nan, 0.01), (0.01, np.inf)])
+def test_pixel_scales_that_are_not_positive_and_finite_are_refused(scales):
+    # A zero scale made every centroid 0 mm (the loop blind to any movement), NaN held forever.
+    with pytest.raises(InputError, match="camera 0's pixel scales"):
+        WindowCentring(layout([30.0, 30.0], scales=scales), [100])

@@ -107,6 +107,13 @@ class WindowCentring:
         self._shapes = layout.image_shapes
         self._bright = polarity is Polarity.BRIGHT
         R = len(rays)
+        for c, scales in enumerate(layout.pixel_scales):
+            # A zero scale would make every centroid 0 mm: a monitoring blind to any movement.
+            if len(scales) != 2 or not all(math.isfinite(v) and v > 0.0 for v in scales):
+                raise InputError(
+                    f"camera {c}'s pixel scales {tuple(scales)} must be two positive finite mm",
+                    field="layout",
+                )
         half = np.array([r.half_px for r in rays], dtype=np.int64)  # (R, 2): columns, rows
         for ray in rays:  # a trusted window lies wholly inside its image (plan_windows' rule)
             h, w = self._shapes[ray.camera]
