@@ -4,8 +4,11 @@ loop's per-frame time with 0, 1 and 3 browsers attached, in the same run.
 The console is served by uvicorn in-process on the simulated room; the stages are taken through
 its HTTP API (calibrate, accept, system check, position with every chair move confirmed).  Three
 Chromium pages (Playwright, Debian's ``/usr/bin/chromium``) are logged in; a condition with *k*
-browsers has *k* of them on the monitoring screen (WebSocket open) and the others on
-``about:blank`` (WebSocket closed; the console counts the connections before the run starts).
+browsers has *k* of them open (WebSocket open) and the others on ``about:blank`` (WebSocket
+closed; the console counts the connections before the run starts): with one browser it shows the
+monitoring screen, with three the first two show the monitoring screen and the third the live
+views (a room's screen of camera images; the console sends live images only to a page that shows
+them).
 A fourth condition is a diagnostic: no browser, but one WebSocket reader in its own process (the
 console's whole server-side work for one connection — live images encoded and sent, the state
 sent — without a browser renderer's processor load on the same machine).  After one discarded
@@ -22,8 +25,8 @@ Printed, with the median over the rounds and the spread (min-max):
   loop without browsers, measured beside it: there is no independent peer for this figure;
 * the latency from a frame's capture (the wall-clock time its grab arrived in SPG, in the
   monitoring process) to the browser's handling of the monitoring state of that frame (the beam
-  permit, ``Date.now()`` in the page), p50 and p99 over every browser run (goal ≤ 100 ms p99),
-  and the same for the live image;
+  permit, ``Date.now()`` in the page), p50 and p99 over every browser run of the first page
+  (goal ≤ 100 ms p99), and the same for the live image on the live-views page;
 * where that latency goes, hop by hop (each stamped with the wall clock on its way: the loop's
   decision in the monitoring process, its reporter thread's send, the console's pipe reader,
   the WebSocket push, the page's handling), p50 and p99 of each, and the mean of each hop over
@@ -265,6 +268,7 @@ _READER = """
 import sys
 from websockets.sync.client import connect
 with connect(sys.argv[1], additional_headers={"Cookie": sys.argv[2]}, max_size=None) as ws:
+    ws.send("images on")  # as a page showing the live views says
     for message in ws:  # acknowledged as the console's page does, after "drawing" it
         if isinstance(message, bytes):  # a live message is binary (spg.console.live.pack_live)
             ws.send("live-ack")
@@ -279,16 +283,19 @@ def _attach(
     reader: list[subprocess.Popen[bytes]],
     cookie: str,
 ) -> None:
-    """Put ``k`` pages on the monitoring screen and the others on about:blank; ``k == -1``: no
-    page but one WebSocket reader process."""
+    """Put ``k`` pages on the console and the others on about:blank; ``k == -1``: no page but
+    one WebSocket reader process.  With three pages the third shows the live views (the
+    cameras: a room's third screen), the others the monitoring screen; with one, it shows the
+    monitoring screen (no camera images are sent to it)."""
     if k != -1 and reader:
         reader.pop().terminate()
     if k == -1 and not reader:
         ws = "ws://" + url.split("://", 1)[1] + "/ws"
         reader.append(subprocess.Popen([sys.executable, "-c", _READER, ws, cookie]))
     for i, page in enumerate(pages):
-        if i < k and not page.url.startswith(url):
-            page.goto(url + "/#monitoring")
+        screen = "#live" if i == 2 else "#monitoring"
+        if i < k and page.url != url + "/" + screen:
+            page.goto(url + "/" + screen)
             page.get_by_text("bench (").wait_for()
             page.evaluate(_LONGTASKS)
         elif i >= k and page.url.startswith(url):
@@ -364,7 +371,8 @@ def main() -> None:
                             lat = pages[0].evaluate("() => spgLatency")
                             latency["permit"] += lat["status"]
                             latency[f"permit {k}"] += lat["status"]
-                            latency["live"] += lat["live"]
+                            if k == 3:  # the page showing the live views
+                                latency["live"] += pages[2].evaluate("() => spgLatency.live")
                             hops += lat["hops"]
                             longtasks += pages[0].evaluate("() => spgLong")
                         runs.append(run)

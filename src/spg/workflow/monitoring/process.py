@@ -60,11 +60,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 
+from spg.devices.ordinary import become_ordinary, thread_scheduling
 from spg.devices.protocols import Frame, Interlock, PermitState
 from spg.errors import DeviceFault, SPGError, describe_exception
+from spg.workflow.monitoring.preview import Preview
 from spg.workflow.monitoring.publish import FramePublisher
 from spg.workflow.monitoring.types import FramePublication, Publisher
 
@@ -81,26 +82,6 @@ __all__ = [
 START_METHOD = "forkserver"
 
 Message = tuple[Any, ...]
-
-
-@dataclass(frozen=True)
-class Preview:
-    """One camera's latest image for the live view, downscaled in the monitoring process.
-
-    Attributes
-    ----------
-    camera : str
-    frame_number : int
-    image : (h, w) ndarray of uint8
-        The downscaled image.
-    full_size : (int, int)
-        The camera's full ``(width, height)``, pixels.
-    """
-
-    camera: str
-    frame_number: int
-    image: np.ndarray
-    full_size: tuple[int, int]
 
 
 #: The run itself, called in the child's main thread with the loop's ``stop`` flag, its
@@ -237,7 +218,7 @@ class MonitoringProcess:
         return self._send(("stop", why))
 
     def watch(self, on: bool) -> None:
-        """Send live images (while a browser watches) or not."""
+        """Send live images (while a page shows camera images) or not."""
         self._send(("watch", bool(on)))
 
     def command(self, name: str, args: dict[str, Any], timeout_s: float = 5.0) -> str:
@@ -366,14 +347,7 @@ def _previews(latest: tuple[Sequence[Frame], float] | None, width: int) -> Messa
     if latest is None:
         return None
     frames, arrived = latest
-    out = []
-    for f in frames:
-        h, w = f.image.shape[:2]
-        scale = min(1.0, width / w)
-        size = (max(1, round(w * scale)), max(1, round(h * scale)))
-        small = cv2.resize(np.asarray(f.image), size, interpolation=cv2.INTER_AREA)
-        out.append(Preview(f.camera, int(f.frame_number), small, (w, h)))
-    return ("preview", tuple(out), arrived)
+    return ("preview", tuple(Preview.of(f, width) for f in frames), arrived)
 
 
 class _Forward:
@@ -412,6 +386,7 @@ def _child_main(
 ) -> None:
     """The monitoring process (see the module notes)."""
     signal.signal(signal.SIGTERM, _interrupt)
+    home = thread_scheduling()  # the process's own, before the run raises its threads
     out = _Out(results)
     bulk = _Out(images)
     try:
@@ -426,6 +401,7 @@ def _child_main(
     finished = threading.Event()
     wake = threading.Event()
     watching = threading.Event()
+    decided = threading.Event()  # a frame was just decided: the loop now waits for its grab
     box: list[tuple[FramePublication, float, float] | None] = [None]
     forward = _Forward(wake) if stream else None
 
@@ -437,6 +413,7 @@ def _child_main(
         # The loop's thread, after the frame's permit action: store and wake, nothing else.
         box[0] = (frame, arrival(), time.time())
         wake.set()
+        decided.set()
         if not images_started:
             images_started.append(True)
             threading.Thread(target=send_images, name="spg-monitoring-images", daemon=True).start()
@@ -531,15 +508,21 @@ def _child_main(
 
     def send_images() -> None:
         # Started from the loop's thread once it runs, so the run's real-time scheduling (given
-        # to the threads alive at its start) is not this thread's: it gives itself the ordinary
-        # policy, and the live images wait for the processor behind the loop, the permit's
-        # messages and the console, never ahead of them.
-        with contextlib.suppress(Exception):
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        # to the threads alive at its start) is not this thread's, but it inherits the loop
+        # thread's: it gives itself back the process's own (the ordinary policy, its nice value
+        # and all its CPUs, not the loop's pinned one), and the live images wait for the
+        # processor behind the loop, the permit's messages and the console, never ahead of them.
+        # Each image is taken just after the loop decided a frame, while the loop waits for its
+        # next grab (a camera's exposure, the simulator's render): what little of the
+        # downscaling and pickling holds the interpreter's lock then delays no frame's
+        # processing.
+        become_ordinary(home)
         period = 1.0 / preview_hz
         next_at = time.monotonic()
         while not finished.is_set() and not bulk.broken:
             if watching.is_set():
+                decided.clear()
+                decided.wait(period)
                 with contextlib.suppress(Exception):  # the live view must never stop the run
                     message = _previews(run.latest(), preview_width)
                     if message is not None:
