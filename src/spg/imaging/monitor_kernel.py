@@ -5,11 +5,14 @@
 :class:`~spg.imaging.window_centring.WindowCentring`, a
 :class:`~spg.geometry.monitoring.LinearisedIntersections` and a
 :class:`~spg.geometry.monitoring.PointTransfer`, each checked once for dtype, C-contiguity,
-shape and index bounds — then per frame checks the images (shape, ``uint8``, C-contiguous),
-sets their pointers and makes one call of ``spg_monitor_frame`` (``spg/native/monitor.c``,
-no allocation).  The loop keeps its three steps: :meth:`WindowCentring.compute` runs the
-kernel when one is attached (:meth:`WindowCentring.attach_native`, done by the monitoring
-set-up when :func:`spg.native.library` is loaded); :meth:`LinearisedIntersections.solve` and
+shape and index bounds (the ray table and the slots as private read-only copies, so that what
+C indexes by is what was checked; every array pointed at kept alive by the kernel) — then per
+frame checks the images (shape, ``uint8``, C-contiguous), sets their pointers and makes one
+call of ``spg_monitor_frame`` (``spg/native/monitor.c``, no allocation; a second thread
+calling while a frame is in the GIL-free call is refused).  The loop keeps its three steps:
+:meth:`WindowCentring.compute` runs the kernel when one is attached
+(:meth:`WindowCentring.attach_native`, done by the monitoring set-up when
+:func:`spg.native.library` is loaded); :meth:`LinearisedIntersections.solve` and
 :meth:`PointTransfer.update` then find their results made for this very frame (the kernel's
 buffers, marked after a successful call and consumed once) and only hand them on.  The kernel
 writes the buffers the numpy path writes — ``sums``, ``uv``, ``displacement``, ``residual``,
