@@ -5,11 +5,14 @@
 :class:`~spg.imaging.window_centring.WindowCentring`, a
 :class:`~spg.geometry.monitoring.LinearisedIntersections` and a
 :class:`~spg.geometry.monitoring.PointTransfer`, each checked once for dtype, C-contiguity,
-shape and index bounds — then per frame checks the images (shape, ``uint8``, C-contiguous),
-sets their pointers and makes one call of ``spg_monitor_frame`` (``spg/native/monitor.c``,
-no allocation).  The loop keeps its three steps: :meth:`WindowCentring.compute` runs the
-kernel when one is attached (:meth:`WindowCentring.attach_native`, done by the monitoring
-set-up when :func:`spg.native.library` is loaded); :meth:`LinearisedIntersections.solve` and
+shape and index bounds (the ray table and the slots as private read-only copies, so that what
+C indexes by is what was checked; every array pointed at kept alive by the kernel) — then per
+frame checks the images (shape, ``uint8``, C-contiguous), sets their pointers and makes one
+call of ``spg_monitor_frame`` (``spg/native/monitor.c``, no allocation; a second thread
+calling while a frame is in the GIL-free call is refused).  The loop keeps its three steps:
+:meth:`WindowCentring.compute` runs the kernel when one is attached
+(:meth:`WindowCentring.attach_native`, done by the monitoring set-up when
+:func:`spg.native.library` is loaded); :meth:`LinearisedIntersections.solve` and
 :meth:`PointTransfer.update` then find their results made for this very frame (the kernel's
 buffers, marked after a successful call and consumed once) and only hand them on.  The kernel
 writes the buffers the numpy path writes — ``sums``, ``uv``, ``displacement``, ``residual``,
@@ -32,6 +35,7 @@ operation on a cross-covariance summed in another order than numpy's product: eq
 from __future__ import annotations
 
 import ctypes
+import threading
 from collections.abc import Sequence
 from typing import Any, Protocol, cast
 
@@ -68,7 +72,7 @@ _first_byte = ctypes.c_char.from_buffer
 _ERRORS = {
     -1.0: "a window lies outside its camera's image",
     -2.0: "a target's ray slot is out of range",
-    -3.0: "the plan is empty",
+    -3.0: "the plan is empty or beyond its sizes",
 }
 
 
@@ -147,7 +151,8 @@ class NativeFrame:
         inside its image or a ray slot is out of range; per frame, when an image is not the
         camera's shape, ``uint8`` and C-contiguous.
     RuntimeError
-        When the library's plan layout is not this binding's (a library from other sources).
+        When the library's plan layout is not this binding's (a library from other sources);
+        per frame, when the kernel refuses its plan or another thread is in a call.
     """
 
     native = True
@@ -174,7 +179,12 @@ class NativeFrame:
         n = slots.shape[1]
         self._shapes = shapes
         self._n_cameras = C
-        rays = centring.native_rays
+        # Private, read-only copies of the tables that hold indices: the kernel reads exactly
+        # what was checked here, whatever happens later to the centring's or the targets' own.
+        rays = np.array(centring.native_rays, dtype=np.int64, order="C")
+        rays.flags.writeable = False
+        slots = np.array(slots, dtype=np.intp, order="C")
+        slots.flags.writeable = False
         heights = np.array([h for h, _ in shapes], dtype=np.int64)
         widths = np.array([w for _, w in shapes], dtype=np.int64)
         cameras = rays[:, 0]
@@ -193,6 +203,11 @@ class NativeFrame:
             or (rays[:, 2] - rays[:, 1] >= 1024).any()  # the kernel's 16-bit offsets
             or (rays[:, 4] - rays[:, 3] >= 1024).any()
             or (np.abs(rays[:, 3:5] - rays[:, 6:7]) >= 1024).any()
+            # centres and half sizes near the window (monitor.c's overflow bounds)
+            or (np.abs(rays[:, 1:2] - rays[:, [5, 7]]) >= 2**20).any()
+            or (np.abs(rays[:, 3] - rays[:, 8]) >= 2**20).any()
+            or (rays[:, 9:11] < 0).any()
+            or (rays[:, 9:11] >= 2**20).any()
         ):
             raise ShapeError(
                 "native monitoring kernel: a window lies outside its image "
@@ -200,8 +215,20 @@ class NativeFrame:
             )
         if (slots < 0).any() or (slots > R).any():
             raise ShapeError("native monitoring kernel: a ray slot is out of range")
-        # Every array the plan points at is kept here, so that its buffer lives as long as the plan.
-        self._keep = (heights, widths, rays, slots)
+        # Every array the plan points at is kept here, so that its buffer lives as long as the
+        # plan (also when the centring that made it is gone: native_frame returns the kernel).
+        self._rays = rays
+        self._slots = slots
+        self._keep = (
+            heights,
+            widths,
+            centring.native_geometry,
+            centring.sums,
+            centring.uv,
+            targets.operators,
+            targets.stacked,
+            targets.distance_sq,
+        )
         self._pointers = (ctypes.c_void_p * C)()
         plan = _Plan()
         plan.n_cameras = C
@@ -237,6 +264,7 @@ class NativeFrame:
             raise RuntimeError("native monitoring kernel: needs a 64-bit platform")
         self._plan = plan
         self._plan_address = ctypes.addressof(plan)
+        self._busy = threading.Lock()
 
     def __call__(self, images: Sequence[NDArray[np.uint8]]) -> float:
         """Centre, intersect and transfer one frame; the largest squared displacement, mm²
@@ -247,26 +275,39 @@ class NativeFrame:
         ShapeError
             An image of the wrong shape or type, or not C-contiguous.
         """
-        targets = self._targets
-        transfer = self._transfer
-        targets.kernel_uv = None  # nothing of this frame is trusted until the kernel returned
-        transfer.kernel_fit = None
-        shapes = self._shapes
-        pointers = self._pointers
-        for c in range(self._n_cameras):
-            image = images[c]
-            if image.shape != shapes[c] or image.dtype != _UINT8 or not image.flags.c_contiguous:
-                _check_images(images, shapes)  # raises, naming the camera
-            try:  # the address of a writable image's first byte, 4 times quicker than .ctypes
-                pointers[c] = _address(_first_byte(cast(Any, image)))
-            except TypeError:  # a read-only image
-                pointers[c] = image.ctypes.data
-        largest = self._frame(self._plan_address)
-        if largest < 0.0:
-            raise RuntimeError(f"native monitoring kernel: {_ERRORS.get(largest, largest)}")
-        targets.kernel_uv = self._uv  # solve(uv) of this uv is done: see there
-        transfer.kernel_fit = self._fit  # update(displacement) likewise
-        return float(largest)
+        # The call releases the GIL: a second caller meanwhile would repoint the image table
+        # and rewrite the buffers under the first, so it is refused (never waited for).
+        if not self._busy.acquire(blocking=False):
+            raise RuntimeError(
+                "native monitoring kernel: called from another thread while a frame is in it"
+            )
+        try:
+            targets = self._targets
+            transfer = self._transfer
+            targets.kernel_uv = None  # nothing of this frame is trusted until the kernel returned
+            transfer.kernel_fit = None
+            shapes = self._shapes
+            pointers = self._pointers
+            for c in range(self._n_cameras):
+                image = images[c]
+                if (
+                    image.shape != shapes[c]
+                    or image.dtype != _UINT8
+                    or not image.flags.c_contiguous
+                ):
+                    _check_images(images, shapes)  # raises, naming the camera
+                try:  # the address of a writable image's first byte, 4 times quicker than .ctypes
+                    pointers[c] = _address(_first_byte(cast(Any, image)))
+                except TypeError:  # a read-only image
+                    pointers[c] = image.ctypes.data
+            largest = self._frame(self._plan_address)
+            if largest < 0.0:
+                raise RuntimeError(f"native monitoring kernel: {_ERRORS.get(largest, largest)}")
+            targets.kernel_uv = self._uv  # solve(uv) of this uv is done: see there
+            transfer.kernel_fit = self._fit  # update(displacement) likewise
+            return float(largest)
+        finally:
+            self._busy.release()
 
 
 def native_frame(
