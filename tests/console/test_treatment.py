@@ -118,3 +118,41 @@ def test_an_abnormal_end_leaves_the_records_as_after_a_kill(tmp_path: Path) -> N
             assert store.permit_changes()[-1].state is PermitState.OFF
             assert "closed as ended abnormally" in treatment.events[-1].text
         assert store.recover().notes == ()  # nothing left open
+
+
+def test_a_stop_pressed_while_the_run_is_recorded_reaches_its_process() -> None:
+    # Between taking the cameras and the launch the run is recorded and its stream made; a Stop
+    # pressed then was logged with "running": False and lost, and the run began.
+    process = _Process()
+    ctx = SimpleNamespace(session=SimpleNamespace(require=lambda *_: None))
+    store = _Store()
+    treatment = Treatment(ctx, threading.Lock(), store, lambda *_: process, kill_after_s=60.0)  # type: ignore[arg-type]
+
+    def stream(_: Any) -> None:
+        treatment.stop("therapist")  # while the run is being set up, before the launch
+        return None
+
+    positioned = SimpleNamespace(run_id=1, plan_id=2, entry_id=3)
+    treatment.start(positioned, MonitoringSettings(), "therapist", stream=stream)  # type: ignore[arg-type]
+    assert process.stopped == ["Stop pressed"]
+    assert store.actions[-1]["detail"]["running"] is True
+
+
+def test_an_abnormal_end_is_reconciled_by_the_console_reconcile() -> None:
+    # The console's reconcile holds the room's locks (a live spg session's run is never closed);
+    # the controller calls it, not the store's recovery bare.
+    calls: list[str] = []
+    process = _Ending(lambda m: treatment._message(m), ("died", -9))
+    ctx = SimpleNamespace(session=SimpleNamespace(require=lambda *_: None))
+    store = _Store()
+
+    def reconcile() -> list[str]:
+        calls.append("reconcile")
+        return ["the records were not reconciled: a live session holds the room"]
+
+    treatment = Treatment(ctx, threading.Lock(), store, lambda *_: process, reconcile=reconcile)  # type: ignore[arg-type]
+    positioned = SimpleNamespace(run_id=1, plan_id=2, entry_id=3)
+    treatment.start(positioned, MonitoringSettings(), "therapist")  # type: ignore[arg-type]
+    process.finish()
+    assert calls == ["reconcile"] and not treatment.running
+    assert treatment.events[-1].text.startswith("the records were not reconciled")

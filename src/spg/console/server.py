@@ -154,6 +154,7 @@ class ConsoleServer:
             self._launch,
             on_disconnect=settings.on_disconnect,
             disconnect_grace_s=settings.disconnect_grace_s,
+            reconcile=self._reconcile,
         )
         self.handover = RoomHandover(self)
         for note in notes:

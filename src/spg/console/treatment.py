@@ -122,8 +122,13 @@ class Treatment:
         disconnect_grace_s: float = 1.0,
         stop_grace_s: float = 0.25,
         kill_after_s: float = 3.0,
+        reconcile: Callable[[], list[str]] | None = None,
     ) -> None:
         self.ctx = ctx
+        # How the records are reconciled after a run that ended without its summary: the
+        # console's (under the room's locks, so that a live ``spg`` session's run is never
+        # closed); by default the store's recovery as it is (a console-less test).
+        self._reconcile = reconcile or (lambda: list(store.recover().notes))
         self.owner = owner
         self.store = store
         self.launch = launch
@@ -243,14 +248,16 @@ class Treatment:
         """Close the run's record as the next start after a kill would (``spg``'s stages run
         :meth:`~spg.store.RecordStore.recover` first): an unfinished monitoring run ends
         abnormally and a permit recorded on is recorded off.  Called once the process has
-        ended, before the owner lock is released: no live run owns the unfinished record.
+        ended, before the owner lock is released: no live run of this console owns the
+        unfinished record, and the console's ``reconcile`` holds the room's locks, so that no
+        live ``spg`` session's does either.
         """
         try:
-            recovery = self.store.recover()
+            notes = self._reconcile()
         except Exception as exc:
             self.log(f"the records could not be reconciled: {describe_exception(exc)}")
             return
-        for note in recovery.notes:
+        for note in notes:
             self.log(note)
 
     def _closed(self) -> None:
@@ -296,6 +303,12 @@ class Treatment:
         if not self.owner.acquire(timeout=5.0):
             raise StageRefused("the cameras are busy with another stage")
         try:
+            # Running from here on: a Stop pressed from now (while the run is recorded, its
+            # stream made and its process launched) is kept and sent the moment it exists.
+            with self._launch_lock:
+                self.process = None  # not the previous run's: a Stop now waits for this one
+                self._stop_pending = None
+                self._active.set()
             self._held = False
             self._was_on = False
             self._abnormal = False
@@ -315,10 +328,6 @@ class Treatment:
                 f"{positioned.plan_id}, entry {positioned.entry_id}"
             )
             self._publisher = stream(positioned) if stream is not None else None
-            with self._launch_lock:
-                self.process = None  # not the previous run's: a Stop now waits for this one
-                self._stop_pending = None
-            self._active.set()
             process = self.launch(
                 positioned, settings, reason, self._message, self._publisher is not None
             )
