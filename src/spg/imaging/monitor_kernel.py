@@ -63,7 +63,7 @@ class CentringBuffers(Protocol):
     def image_shapes(self) -> tuple[tuple[int, int], ...]: ...
 
 
-__all__ = ["NativeFrame", "native_frame"]
+__all__ = ["NativeFrame", "check_images", "native_frame"]
 
 _UINT8 = np.dtype(np.uint8)
 _RAY_COLUMNS = 12
@@ -130,7 +130,15 @@ def _pointer(array: NDArray[Any], dtype: Any, shape: tuple[int, ...], name: str)
     return int(array.ctypes.data)
 
 
-def _check_images(images: Sequence[NDArray[np.uint8]], shapes: Sequence[tuple[int, int]]) -> None:
+def check_images(images: Sequence[NDArray[np.uint8]], shapes: Sequence[tuple[int, int]]) -> None:
+    """Refuse a frame whose camera ``c`` image is not ``shapes[c]`` C-contiguous uint8 (both
+    kernels' per-frame check).
+
+    Raises
+    ------
+    ShapeError
+        Naming the first such camera.
+    """
     for c in range(len(shapes)):
         image = images[c]
         if image.shape != shapes[c] or image.dtype != _UINT8 or not image.flags.c_contiguous:
@@ -200,9 +208,7 @@ class NativeFrame:
             or (rays[:, 4] >= widths[np.clip(cameras, 0, C - 1)]).any()
             or (rays[:, 11] < 0).any()
             or (rays[:, 11] > 255).any()
-            or (rays[:, 2] - rays[:, 1] >= 1024).any()  # the kernel's 16-bit offsets
-            or (rays[:, 4] - rays[:, 3] >= 1024).any()
-            or (np.abs(rays[:, 3:5] - rays[:, 6:7]) >= 1024).any()
+            or _beyond_limits(rays)
             # centres and half sizes near the window (monitor.c's overflow bounds)
             or (np.abs(rays[:, 1:2] - rays[:, [5, 7]]) >= 2**20).any()
             or (np.abs(rays[:, 3] - rays[:, 8]) >= 2**20).any()
@@ -295,7 +301,7 @@ class NativeFrame:
                     or image.dtype != _UINT8
                     or not image.flags.c_contiguous
                 ):
-                    _check_images(images, shapes)  # raises, naming the camera
+                    check_images(images, shapes)  # raises, naming the camera
                 try:  # the address of a writable image's first byte, 4 times quicker than .ctypes
                     pointers[c] = _address(_first_byte(cast(Any, image)))
                 except TypeError:  # a read-only image
@@ -310,13 +316,23 @@ class NativeFrame:
             self._busy.release()
 
 
+def _beyond_limits(rays: NDArray[np.int64]) -> bool:
+    """Whether a window of the ray table is 1024 pixels or more (the kernel's 16-bit offsets)."""
+    return bool(
+        (rays[:, 2] - rays[:, 1] >= 1024).any()
+        or (rays[:, 4] - rays[:, 3] >= 1024).any()
+        or (np.abs(rays[:, 3:5] - rays[:, 6:7]) >= 1024).any()
+    )
+
+
 def native_frame(
     centring: CentringBuffers, targets: LinearisedIntersections, transfer: PointTransfer
 ) -> NativeFrame | None:
     """The native frame kernel for these objects, or None when :func:`spg.native.library` is
-    not loaded (``spg.native.status()`` says why; the numpy path then runs).
+    not loaded (``spg.native.status()`` says why) or a window is beyond the kernel's limits
+    (1024 pixels or more, ``WindowConfig.max_half_px`` ≥ 512): the numpy path then runs.
     """
     lib = native.library()
-    if lib is None:
+    if lib is None or _beyond_limits(np.asarray(centring.native_rays, dtype=np.int64)):
         return None
     return NativeFrame(centring, targets, transfer, lib)

@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from spg.errors import InputError, ShapeError
+from spg.errors import InputError
 from spg.geometry.monitoring import LinearisedIntersections, PointTransfer
 from spg.geometry.windows import WindowLayout
-from spg.imaging.monitor_kernel import NativeFrame, native_frame
+from spg.imaging.monitor_kernel import NativeFrame, check_images, native_frame
 from spg.imaging.threshold import Polarity
 
 __all__ = ["CentringStatus", "WindowCentring", "ray_status"]
@@ -352,14 +352,7 @@ class WindowCentring:
         if kernel is not None:
             kernel(images)
             return
-        shapes = self._shapes
-        for c in range(len(shapes)):  # every camera's image, also one without a ray
-            image = images[c]
-            if image.shape != shapes[c] or image.dtype != _UINT8 or not image.flags.c_contiguous:
-                raise ShapeError(
-                    f"camera {c} delivered a {image.shape} {image.dtype} image; "
-                    f"{shapes[c]} uint8 expected (C-contiguous)"
-                )
+        check_images(images, self._shapes)  # every camera's image, also one without a ray
         clip = np.maximum if self._bright else np.minimum
         row = self._row_item
         for c, shape, strides, starts, t, out in self._per_camera:
