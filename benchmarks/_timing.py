@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -48,3 +49,21 @@ def repeat_argument(doc: str | None, default: int) -> int:
         "repeat", nargs="?", type=positive, default=default, help=f"timed runs (default {default})"
     )
     return int(parser.parse_args().repeat)
+
+
+@contextlib.contextmanager
+def numpy_kernels() -> Iterator[None]:
+    """Run SPG's numpy reference paths: the native library hidden from every kernel binding
+    (:func:`spg.native.library`, and the search's binding, which keeps its kernel once bound),
+    restored afterwards."""
+    import spg.native
+    from spg.imaging import _runs_native
+
+    library, bound = spg.native.library, _runs_native._bound
+    spg.native.library = lambda: None  # type: ignore[assignment]
+    _runs_native._bound = lambda: None  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        spg.native.library = library  # type: ignore[assignment]
+        _runs_native._bound = bound  # type: ignore[assignment]

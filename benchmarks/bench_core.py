@@ -51,15 +51,14 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from _paired import paired, ratio
-from _timing import repeat_argument, timeit
+from _timing import numpy_kernels, repeat_argument, timeit
 from spg import native
-from spg.geometry import intersection as intersection_module
 from spg.geometry import similarity_fit as sim
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.distortion import BrownDistortion
 from spg.geometry.dlt import DLTCamera
 from spg.geometry.intersection import Intersections, intersect
-from spg.geometry.lsq import DEFAULT_MAX_CONDITION, gauss_newton
+from spg.geometry.lsq import gauss_newton
 from spg.geometry.ray_normals import linear_solution
 from spg.geometry.rotation import matrix_from_axis_angle
 from spg.geometry.similarity import similarity_closed_form, umeyama
@@ -157,9 +156,8 @@ def peer_intersection_cases(
     )
 
     def numpy_path() -> Intersections:
-        return intersection_module._intersect(
-            cams, obs, None, 10, 1e-10, DEFAULT_MAX_CONDITION, None
-        )
+        with numpy_kernels():
+            return intersect(cams, obs)
 
     # The kernel that ran against the numpy reference path: the same results to rounding.
     reference = numpy_path()

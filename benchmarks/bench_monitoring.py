@@ -44,6 +44,7 @@ import numpy as np
 import spg.native
 from _monitoring_peer import Replay, peer_times, scaled_scene
 from _monitoring_peer import ReplaySource as BankSource
+from _timing import numpy_kernels
 from spg.config import CameraConfig, CameraPreset, RoomConfig
 from spg.devices.frame_guard import FrameGuard, GuardSettings
 from spg.devices.interlock import HeartbeatInterlock
@@ -174,12 +175,8 @@ def frame_kernel(which: str) -> Iterator[None]:
     if which == "native":
         yield
         return
-    original = spg.native.library
-    spg.native.library = lambda: None  # type: ignore[assignment]
-    try:
+    with numpy_kernels():
         yield
-    finally:
-        spg.native.library = original  # type: ignore[assignment]
 
 
 def percentiles(ms: np.ndarray) -> dict[str, float]:
@@ -215,7 +212,7 @@ def scaled_run(n_cameras: int, n_targets: int, frames: int, peer_frames: int) ->
     ``n_cameras`` × ``n_targets``; ``processing_ms`` is the default kernel's."""
     replay = scaled_scene(n_cameras, n_targets, bank=6)
     runs: dict[str, dict[str, float]] = {}
-    summary = None
+    summaries: dict[str, MonitoringSummary] = {}
     for which in kernels():
         source = BankSource(replay)
         rig = GuardedRig(source, GuardSettings(frame_interval_s=replay.interval_s))
@@ -236,8 +233,9 @@ def scaled_run(n_cameras: int, n_targets: int, frames: int, peer_frames: int) ->
                 )
         finally:
             interlock.close()
+        summaries[which] = summary
         runs[which] = percentiles(np.asarray(summary.trace.processing_ms))
-    assert summary is not None
+    summary = summaries[kernels()[0]]  # the default kernel's run, as processing_ms
     ours = runs[kernels()[0]]
     peer = percentiles(peer_times(replay, peer_frames))
     return {

@@ -33,11 +33,11 @@ import cv2
 import numpy as np
 
 from _paired import paired, ratio
+from _timing import numpy_kernels
 from bench_imaging import nearest, scatter
 from spg import native
 from spg.geometry.camera import Camera, Exterior, Interior
 from spg.geometry.pixel import PixelGeometry
-from spg.imaging import _runs_native
 from spg.imaging.detect import DetectOptions, detect
 from spg.imaging.search import SearchMethod, SizeGate
 from spg.imaging.synth import RenderQuality, RenderSettings, render
@@ -84,12 +84,8 @@ def _numpy_detect(grey: np.ndarray, opts: DetectOptions) -> Callable[[], np.ndar
     """``detect`` with the native kernel withheld: SPG's numpy labelling."""
 
     def run() -> np.ndarray:
-        bound = _runs_native._bound
-        _runs_native._bound = lambda: None
-        try:
+        with numpy_kernels():
             return detect(grey, opts).targets.xy
-        finally:
-            _runs_native._bound = bound
 
     return run
 
