@@ -68,9 +68,15 @@ class RoomHandover:
 
     def __init__(self, server: _Console) -> None:
         self.server = server
-        self.released = False
         self.closed = False
         self._lock = threading.Lock()
+
+    @property
+    def released(self) -> bool:
+        """Whether the room is closed for a monitoring process: the console's rig is handed
+        over (:attr:`~spg.console.rig.ConsoleRig.handed_over`), the one record of it.
+        """
+        return self.server.rig.handed_over
 
     @property
     def needed(self) -> bool:
@@ -99,7 +105,6 @@ class RoomHandover:
             if self.released:
                 return
             s.rig.hand_over(s.ctx.camera_names)
-            self.released = True
             s.room.close()
 
     def reopen(self) -> None:
@@ -135,13 +140,12 @@ class RoomHandover:
             except BaseException:
                 room.close()
                 raise
-            s.rig.rebind(fresh.rig)
             s.ctx.setup = fresh.setup
             s.stages.chair.inner = fresh.chair
             s.qa.chair = fresh.chair
             s.qa.environment = room.qa_environment
             s.room, s.sim = room, sim
-            self.released = False
+            s.rig.rebind(fresh.rig)  # last: the room counts as released until it is all bound
 
     def keep_control(
         self, camera: str, name: str, value: float, send: Callable[[], bool]
@@ -160,6 +164,9 @@ class RoomHandover:
             The room's devices cannot be opened again (the run has ended meanwhile).
         """
         rig = self.server.rig
+        if not rig.handed_over:  # the run ended since the caller looked: set here
+            self.require()
+            return rig.set_control(camera, name, value)
         rig.check_control(camera, name, value)
         sent = send()
         with self._lock:
