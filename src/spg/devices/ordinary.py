@@ -33,6 +33,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+from spg.devices.scheduling import snapshot
+
 __all__ = ["OrdinaryWorker", "Scheduling", "become_ordinary", "thread_scheduling"]
 
 _T = TypeVar("_T")
@@ -70,16 +72,8 @@ class Scheduling:
 
 def thread_scheduling(tid: int | None = None) -> Scheduling:
     """The scheduling of thread ``tid`` (default the calling thread; Linux thread ids)."""
-    tid = threading.get_native_id() if tid is None else tid
-    policy = nice = None
-    cpus: frozenset[int] | None = None
-    with contextlib.suppress(AttributeError, OSError):
-        policy = os.sched_getscheduler(tid)
-    with contextlib.suppress(AttributeError, OSError):
-        nice = os.getpriority(os.PRIO_PROCESS, tid)
-    with contextlib.suppress(AttributeError, OSError):
-        cpus = frozenset(os.sched_getaffinity(tid))
-    return Scheduling(policy, nice, cpus)
+    (state,) = snapshot([threading.get_native_id() if tid is None else tid])
+    return Scheduling(state.policy, state.nice, state.cpus)
 
 
 def become_ordinary(home: Scheduling) -> None:
