@@ -121,7 +121,7 @@ def configured_simulator_room(
     Raises
     ------
     InputError
-        ``config`` has a simulated chair, or no ``[qa] phantom_plan``.
+        ``config`` has no ``[qa] phantom_plan``.
     DeviceFault
         The chair or the relay cannot be opened.
     """
