@@ -86,7 +86,7 @@ HOPS = (
 
 
 def _serve(
-    tmp: Path, beam_on_s: float, scheduling: str | None
+    tmp: Path, beam_on_s: float, scheduling: str | None, cpus: tuple[int, ...] | None
 ) -> tuple[ConsoleServer, uvicorn.Server, str]:
     config = replace(
         default_config(),
@@ -94,6 +94,8 @@ def _serve(
     )
     if scheduling is not None:  # room.toml's [monitoring] scheduling for the loop's process
         config = replace(config, monitoring=replace(config.monitoring, scheduling=scheduling))
+    if cpus is not None:  # room.toml's [monitoring] cpus: the loop's CPU affinity
+        config = replace(config, monitoring=replace(config.monitoring, cpus=cpus))
     server = ConsoleServer(
         config,
         ConsoleSettings(
@@ -238,6 +240,7 @@ def _monitor(client: httpx.Client, server: ConsoleServer, lost: list[str]) -> di
         "fps": float(t.size / span) if span > 0 else 0.0,
         "processing_ms": t,
         "cpu_share": cpu.shares,
+        "loop_cpus": s.realtime.get("cpus"),  # as granted to the loop's threads
     }
 
 
@@ -317,12 +320,30 @@ def main() -> None:
         choices=("fifo", "rr", "nice", "none"),
         help="the monitoring process's scheduling (default: the room's, fifo)",
     )
+    parser.add_argument(
+        "--cpus",
+        help="the loop's CPUs, comma-separated (room.toml [monitoring] cpus; default: the room's)",
+    )
+    parser.add_argument(
+        "--conditions",
+        default="0,-1,1,3",
+        help="browsers per condition, comma-separated (-1: one WebSocket reader, no browser); "
+        "0 is always run, the reference of every ratio",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    try:
+        chosen = tuple(int(c) for c in args.conditions.split(","))
+        cpus = None if args.cpus is None else tuple(int(c) for c in args.cpus.split(",") if c)
+    except ValueError as exc:
+        parser.error(f"--conditions and --cpus take comma-separated integers: {exc}")
+    if not set(chosen) <= {0, -1, 1, 3}:
+        parser.error(f"--conditions: each must be 0, -1, 1 or 3, got {args.conditions}")
     from playwright.sync_api import sync_playwright
 
     began = time.perf_counter()
-    conditions = (0, -1, 1, 3)  # browsers; -1: one WebSocket reader process, no browser
+    # browsers; -1: one WebSocket reader process, no browser
+    conditions = (0, *(k for k in (-1, 1, 3) if k in chosen))
     reader: list[subprocess.Popen[bytes]] = []
     lost: list[str] = []
     runs: list[dict[str, Any]] = []
@@ -330,10 +351,11 @@ def main() -> None:
     hops: list[list[float]] = []
     longtasks: list[list[float]] = []  # [start wall ms, duration ms] of the first page
     with tempfile.TemporaryDirectory() as tmp:
-        server, web, url = _serve(Path(tmp), args.beam_on, args.scheduling)
+        server, web, url = _serve(Path(tmp), args.beam_on, args.scheduling, cpus)
         results: dict[str, Any] = {
             "machine": platform.platform(),
             "scheduling": server.config.monitoring.scheduling,
+            "cpus": list(server.config.monitoring.cpus),
             "beam_on_s": args.beam_on,
             "rounds": args.rounds,
             "load_average_start": [round(v, 2) for v in os.getloadavg()],
@@ -437,6 +459,8 @@ def main() -> None:
             for a, e in zip(at, handled, strict=True)
         ]
         results["push_tail_during_longtask"] = {"states": len(tail), "in_longtask": sum(overlap)}
+    granted = sorted({str(x["loop_cpus"] or "any") for x in runs})
+    results["loop_cpus_granted"] = granted
     results["runs"] = [{k: v for k, v in x.items() if k != "processing_ms"} for x in runs]
     results["lost_runs"] = lost
     results["wall_s"] = time.perf_counter() - began
@@ -444,11 +468,14 @@ def main() -> None:
     if args.json:
         print(json.dumps(results, indent=2))
         return
+    named = {0: "0 browsers", -1: "1 reader", 1: "1 browser", 3: "3 browsers"}
     print(
-        f"console benchmark: {args.rounds} rounds of 0 browsers, 1 reader, 1 and 3 browsers "
-        "(rotated), "
+        f"console benchmark: {args.rounds} rounds of "
+        + ", ".join(named[k] for k in conditions)
+        + " (rotated), "
         f"{args.beam_on:g} s of simulated beam per run, monitoring process scheduling "
-        f"{results['scheduling']} — {results['machine']}"
+        f"{results['scheduling']}, loop CPUs {', '.join(results['loop_cpus_granted'])} (granted) "
+        f"— {results['machine']}"
     )
 
     def fmt(q: dict[str, float], d: int = 3) -> str:
