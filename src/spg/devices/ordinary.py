@@ -26,6 +26,8 @@ serialised, so what they compute does not depend on where they ran.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import functools
 import os
 import queue
 import threading
@@ -35,7 +37,13 @@ from typing import Any, TypeVar
 
 from spg.devices.scheduling import snapshot
 
-__all__ = ["OrdinaryWorker", "Scheduling", "become_ordinary", "thread_scheduling"]
+__all__ = [
+    "OrdinaryWorker",
+    "Scheduling",
+    "become_ordinary",
+    "current_cpu",
+    "thread_scheduling",
+]
 
 _T = TypeVar("_T")
 
@@ -76,10 +84,13 @@ def thread_scheduling(tid: int | None = None) -> Scheduling:
     return Scheduling(state.policy, state.nice, state.cpus)
 
 
-def become_ordinary(home: Scheduling) -> None:
+def become_ordinary(home: Scheduling, avoid: frozenset[int] | None = None) -> None:
     """Give the calling thread ``home``'s nice value and CPUs, with the ordinary policy
     ``SCHED_OTHER`` (best effort: lowering a thread's priority needs no privilege; what the
     platform does not offer is left as it is).
+
+    ``avoid``: CPUs to keep off — the loop's, where it is pinned to some of the home's — as long
+    as that leaves the thread a CPU of its home.
     """
     with contextlib.suppress(AttributeError, OSError):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -88,8 +99,9 @@ def become_ordinary(home: Scheduling) -> None:
         with contextlib.suppress(AttributeError, OSError):
             os.setpriority(os.PRIO_PROCESS, tid, home.nice)
     if home.cpus is not None:
+        cpus = home.cpus - avoid if avoid else home.cpus
         with contextlib.suppress(AttributeError, OSError):
-            os.sched_setaffinity(0, home.cpus)
+            os.sched_setaffinity(0, cpus or home.cpus)
 
 
 class OrdinaryWorker:
@@ -103,13 +115,21 @@ class OrdinaryWorker:
     home : Scheduling, optional
         The ordinary scheduling (default the creating thread's, which should be an ordinary one:
         the simulated cameras are made before a monitoring run raises its threads).
+    follow : bool
+        Run each call on the CPU its caller is on at the call (at the home's policy and nice
+        value), instead of on the home's CPUs: work the caller waits for, done on the CPU the
+        caller leaves idle while it waits — never on the other CPUs, which the console and the
+        browsers use.  Where the platform does not tell the caller's CPU, on the caller's CPUs.
     """
 
-    def __init__(self, name: str, home: Scheduling | None = None) -> None:
+    def __init__(self, name: str, home: Scheduling | None = None, *, follow: bool = False) -> None:
         self.name = name
         self.home = thread_scheduling() if home is None else home
+        self.follow = follow
         self._lock = threading.Lock()
-        self._requests: queue.SimpleQueue[Callable[[], Any] | None] = queue.SimpleQueue()
+        self._requests: queue.SimpleQueue[
+            tuple[Callable[[], Any], frozenset[int] | None] | None
+        ] = queue.SimpleQueue()
         self._results: queue.SimpleQueue[tuple[bool, Any]] = queue.SimpleQueue()
         self._thread: threading.Thread | None = None
         self.native_id: int | None = None
@@ -118,12 +138,17 @@ class OrdinaryWorker:
     def call(self, fn: Callable[[], _T]) -> _T:
         """``fn()`` — on the worker when the calling thread is raised, else right here."""
         with self._lock:
-            if not thread_scheduling().raised_above(self.home):
+            caller = thread_scheduling()
+            if not caller.raised_above(self.home):
                 return fn()
             if self._thread is None:
                 self._thread = threading.Thread(target=self._work, name=self.name, daemon=True)
                 self._thread.start()
-            self._requests.put(fn)
+            cpus = None
+            if self.follow:
+                cpu = current_cpu()
+                cpus = frozenset({cpu}) if cpu is not None else caller.cpus
+            self._requests.put((fn, cpus))
             ok, value = self._results.get()
         if ok:
             return value
@@ -132,7 +157,13 @@ class OrdinaryWorker:
     def _work(self) -> None:
         become_ordinary(self.home)
         self.native_id = threading.get_native_id()
-        while (fn := self._requests.get()) is not None:
+        on = self.home.cpus
+        while (request := self._requests.get()) is not None:
+            fn, cpus = request
+            if cpus is not None and cpus != on:
+                with contextlib.suppress(AttributeError, OSError):  # best effort, as above
+                    os.sched_setaffinity(0, cpus)
+                    on = cpus
             try:
                 self._results.put((True, fn()))
             except BaseException as exc:  # handed to the caller
@@ -144,3 +175,23 @@ class OrdinaryWorker:
             if self._thread is not None:
                 self._requests.put(None)
                 self._thread = None
+
+
+@functools.cache
+def _sched_getcpu() -> Callable[[], int] | None:
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).sched_getcpu
+    except (AttributeError, OSError, TypeError):  # not glibc/musl, or not Linux
+        return None
+    fn.restype = ctypes.c_int
+    fn.argtypes = []
+    return fn
+
+
+def current_cpu() -> int | None:
+    """The CPU the calling thread runs on now (``sched_getcpu``), or None where not told."""
+    fn = _sched_getcpu()
+    if fn is None:
+        return None
+    cpu = int(fn())
+    return cpu if cpu >= 0 else None

@@ -453,7 +453,7 @@ class SimulatedCameras:
         is 100 ms).  The images are the same, frame for frame, wherever they render.
         """
         if self._sensor is None:
-            self._sensor = OrdinaryWorker("simulated camera sensor")
+            self._sensor = OrdinaryWorker("simulated camera sensor", follow=True)
 
     def read(self) -> tuple[Frame, ...]:
         """Render one synchronised frame per camera (see :meth:`render_at_ordinary_priority`)."""
