@@ -515,7 +515,10 @@ def _child_main(
         # next grab (a camera's exposure, the simulator's render): what little of the
         # downscaling and pickling holds the interpreter's lock then delays no frame's
         # processing.
-        become_ordinary(home)
+        # Started from the loop's thread, it has the loop's CPUs until now: the live view's
+        # work goes to the others (where the loop is pinned to some), one thread of it.
+        become_ordinary(home, avoid=thread_scheduling().cpus)
+        Preview.on_calling_thread()
         period = 1.0 / preview_hz
         next_at = time.monotonic()
         while not finished.is_set() and not bulk.broken:
