@@ -19,13 +19,15 @@ PatientMotionModel`), ``contents``, ``occluders``, ``fault``, ``clear_faults`` a
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from spg.assembly.rooms import open_room
 from spg.config import RoomConfig
+from spg.config.monitoring import MonitoringConfig
 from spg.console.rig import ConsoleRig, Occluder
 from spg.errors import InputError
 from spg.formats.sim_state import SimRoomState
@@ -36,16 +38,40 @@ from spg.sim.room import SimulatedRoom
 from spg.store import RecordStore
 from spg.workflow.monitoring.process import ChildRun
 from spg.workflow.monitoring.publish import FramePublisher
-from spg.workflow.monitoring.run import MonitoringSettings, MonitoringSummary
+from spg.workflow.monitoring.run import MonitoringSettings, MonitoringSummary, RealtimeSettings
 from spg.workflow.monitoring.stage import monitor_positioned
 from spg.workflow.monitoring.types import Publisher, TruthSource
 from spg.workflow.positioning import PositioningResult
 from spg.workflow.session import Session
 
-__all__ = ["PRELOAD", "RunSpec", "build_run"]
+__all__ = ["PRELOAD", "RunSpec", "build_run", "loop_realtime"]
 
 #: What the forkserver imports once for every monitoring process.
 PRELOAD = ("spg.console.monitor_child",)
+
+
+def loop_realtime(config: MonitoringConfig) -> RealtimeSettings:
+    """The loop's real-time settings in the console's monitoring process: ``room.toml``'s
+    ``[monitoring]``, with a real-time loop (``fifo``, ``rr``) on a CPU of its own — the last of
+    the console's — where the room names none and there are two or more.
+
+    The console shares its machine with the web server and the browsers.  Pinned, the loop keeps
+    its CPU and its caches; the simulated cameras render on the same CPU at the ordinary policy
+    while the loop waits for the frame (:meth:`~spg.sim.cameras.SimulatedCameras.
+    render_at_ordinary_priority`), and the live view's work keeps off it
+    (:mod:`spg.workflow.monitoring.process`): the console and the browsers have the other CPUs
+    (docs/CONSOLE.md, "Where the monitoring process's core went").  ``spg monitor`` and
+    ``spg demo`` take ``[monitoring]`` as it is.
+    """
+    cpus = config.cpus
+    if not cpus and config.scheduling in ("fifo", "rr"):
+        try:
+            mine = sorted(os.sched_getaffinity(0))
+        except (AttributeError, OSError):  # not offered here: as the room says
+            mine = []
+        if len(mine) >= 2:
+            cpus = (mine[-1],)
+    return RealtimeSettings.from_config(replace(config, cpus=cpus))
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from spg.config import IGTLConfig, RoomConfig
 from spg.console import records
 from spg.console.handover import RoomHandover
 from spg.console.live import CameraView, LiveView
-from spg.console.monitor_child import PRELOAD, RunSpec, build_run
+from spg.console.monitor_child import PRELOAD, RunSpec, build_run, loop_realtime
 from spg.console.qa import ConsoleQA
 from spg.console.rig import ConsoleRig, Occluder
 from spg.console.service import ConsoleStages
@@ -44,7 +44,7 @@ from spg.store import RecordStore
 from spg.workflow.locks import stage_locks
 from spg.workflow.monitoring.preview import Preview
 from spg.workflow.monitoring.process import MonitoringProcess, warm_up
-from spg.workflow.monitoring.run import MonitoringSettings, RealtimeSettings
+from spg.workflow.monitoring.run import MonitoringSettings
 from spg.workflow.monitoring.stage import room_frame_interval_s
 from spg.workflow.positioning import PositioningResult
 from spg.workflow.qa_gate import require_daily_qa
@@ -303,7 +303,7 @@ class ConsoleServer:
             tolerance_mm=self.config.tolerances.monitoring_mm,
             beam_on_s=self.settings.beam_on_s,
             frame_interval_s=interval,
-            realtime=RealtimeSettings.from_config(self.config.monitoring),
+            realtime=loop_realtime(self.config.monitoring),
         )
         self.ctx.operator = viewer.name
         try:
