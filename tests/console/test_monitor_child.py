@@ -18,17 +18,21 @@ MINE = sorted(os.sched_getaffinity(0))
 def test_a_real_time_loop_gets_a_cpu_of_its_own(policy: str) -> None:
     settings = loop_realtime(MonitoringConfig(scheduling=policy))
     assert settings.scheduling is not None
-    assert settings.scheduling.cpus == (MINE[-1],)
+    # Applied only once real time is granted (devices.scheduling.apply_scheduling).
+    assert settings.scheduling.realtime_cpus == (MINE[-1],)
+    assert settings.scheduling.cpus == ()
     assert settings.scheduling.policy == policy
 
 
 def test_the_rooms_cpus_and_other_policies_are_kept() -> None:
     named = loop_realtime(MonitoringConfig(cpus=(MINE[0],)))
     assert named.scheduling is not None and named.scheduling.cpus == (MINE[0],)
+    assert named.scheduling.realtime_cpus == ()
     for policy in ("nice", "none"):
         config = replace(MonitoringConfig(), scheduling=policy)
         settings = loop_realtime(config)
-        assert settings.scheduling is not None and settings.scheduling.cpus == ()
+        assert settings.scheduling is not None
+        assert (settings.scheduling.cpus, settings.scheduling.realtime_cpus) == ((), ())
     # Everything else is the room's [monitoring], as spg monitor takes it.
     config = MonitoringConfig(priority=70, nice=-5, blas_threads=2, switch_interval_ms=1.0)
     settings = loop_realtime(config)

@@ -73,3 +73,23 @@ def test_an_impossible_cpu_is_a_note_not_an_error():
     if hasattr(os, "sched_setaffinity"):
         assert outcome.cpus is None and "4095" in outcome.notes[0]
     assert scheduling.SchedulingOutcome("x", None, 0).degraded is False
+
+
+def test_realtime_cpus_only_once_real_time_is_granted(monkeypatch):
+    # The console's own-CPU default: a loop refused real time stays free to move off a busy CPU.
+    cpu = min(os.sched_getaffinity(0))
+    monkeypatch.setattr(os, "sched_setscheduler", lambda *a: None, raising=False)
+    pinned = []
+    monkeypatch.setattr(os, "sched_setaffinity", lambda tid, c: pinned.append(c), raising=False)
+    granted = apply_scheduling(SchedulingRequest("fifo", realtime_cpus=(cpu,)), [0, 7])
+    assert granted.policy == "SCHED_FIFO" and granted.cpus == (cpu,) and not granted.degraded
+    assert pinned == [{cpu}, {cpu}]
+    pinned.clear()
+    monkeypatch.setattr(os, "sched_setscheduler", _refuse, raising=False)
+    monkeypatch.setattr(os, "setpriority", lambda *a: None, raising=False)
+    refused = apply_scheduling(SchedulingRequest("fifo", realtime_cpus=(cpu,)))
+    assert refused.policy == "nice -10" and refused.cpus is None and pinned == []
+    nice = apply_scheduling(SchedulingRequest("nice", realtime_cpus=(cpu,)))
+    assert nice.cpus is None and pinned == []
+    named = apply_scheduling(SchedulingRequest("nice", cpus=(cpu,), realtime_cpus=(cpu + 1,)))
+    assert named.cpus == (cpu,) and pinned == [{cpu}]  # the room's own CPUs win

@@ -19,9 +19,10 @@ PatientMotionModel`), ``contents``, ``occluders``, ``fault``, ``clear_faults`` a
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,26 +53,32 @@ PRELOAD = ("spg.console.monitor_child",)
 
 def loop_realtime(config: MonitoringConfig) -> RealtimeSettings:
     """The loop's real-time settings in the console's monitoring process: ``room.toml``'s
-    ``[monitoring]``, with a real-time loop (``fifo``, ``rr``) on a CPU of its own — the last of
-    the console's — where the room names none and there are two or more.
+    ``[monitoring]``, and, where it names no CPUs, the last CPU of the console's (of two or more)
+    for the loop once its real-time policy (``fifo``, ``rr``) is granted
+    (:attr:`~spg.devices.scheduling.SchedulingRequest.realtime_cpus`).
 
     The console shares its machine with the web server and the browsers.  Pinned, the loop keeps
     its CPU and its caches; the simulated cameras render on the same CPU at the ordinary policy
     while the loop waits for the frame (:meth:`~spg.sim.cameras.SimulatedCameras.
     render_at_ordinary_priority`), and the live view's work keeps off it
-    (:mod:`spg.workflow.monitoring.process`): the console and the browsers have the other CPUs
-    (docs/CONSOLE.md, "Where the monitoring process's core went").  ``spg monitor`` and
-    ``spg demo`` take ``[monitoring]`` as it is.
+    (:mod:`spg.workflow.monitoring.process`), so the rest of the machine's work goes to the other
+    CPUs (docs/CONSOLE.md, "The loop on a CPU of its own").  A loop refused real time is not
+    pinned: at an ordinary priority it must stay free to move off a busy CPU.  ``spg monitor``
+    and ``spg demo`` take ``[monitoring]`` as it is.
     """
-    cpus = config.cpus
-    if not cpus and config.scheduling in ("fifo", "rr"):
-        try:
-            mine = sorted(os.sched_getaffinity(0))
-        except (AttributeError, OSError):  # not offered here: as the room says
-            mine = []
-        if len(mine) >= 2:
-            cpus = (mine[-1],)
-    return RealtimeSettings.from_config(replace(config, cpus=cpus))
+    settings = RealtimeSettings.from_config(config)
+    request = settings.scheduling
+    if request is None or config.cpus or config.scheduling not in ("fifo", "rr"):
+        return settings
+    try:
+        mine = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not offered here: as the room says
+        return settings
+    if len(mine) < 2:
+        return settings
+    return dataclasses.replace(
+        settings, scheduling=dataclasses.replace(request, realtime_cpus=(mine[-1],))
+    )
 
 
 @dataclass(frozen=True)
@@ -128,8 +135,8 @@ def build_run(spec: RunSpec) -> ChildRun:
         ctx.rig = rig
         rig.occluders = tuple(spec.occluders)
         if sim is not None:
-            # The render off the loop's real-time priority, beside the console and the browsers
-            # (docs/CONSOLE.md, "Where the monitoring process's core went").
+            # The render at the ordinary policy, on the loop's CPU while the loop waits for the
+            # frame (docs/CONSOLE.md, "The loop on a CPU of its own").
             sim.cameras.render_at_ordinary_priority()
             if spec.contents is not None:
                 sim.cameras.set_contents(spec.contents)

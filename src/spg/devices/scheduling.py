@@ -49,12 +49,17 @@ class SchedulingRequest:
         Nice value −20..19 for ``nice``, and the fallback when a real-time policy is refused.
     cpus : tuple of int
         CPUs the threads may run on; empty leaves the affinity alone.
+    realtime_cpus : tuple of int
+        Where ``cpus`` is empty: CPUs for the threads only once the real-time policy is granted
+        (the console's loop on a CPU of its own); a loop refused real time keeps any CPU, free
+        to move off a busy one.
     """
 
     policy: str = "fifo"
     priority: int = 50
     nice: int = -10
     cpus: tuple[int, ...] = ()
+    realtime_cpus: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -160,10 +165,13 @@ def apply_scheduling(
         else:
             notes.append(f"{failed}: running at normal priority")
     cpus: tuple[int, ...] | None = None
-    if request.cpus:
-        failed = next((f for f in (_affinity(tid, request.cpus) for tid in threads) if f), None)
+    wanted = request.cpus
+    if not wanted and policy in _POLICIES.values():
+        wanted = request.realtime_cpus
+    if wanted:
+        failed = next((f for f in (_affinity(tid, wanted) for tid in threads) if f), None)
         if failed is None:
-            cpus = tuple(sorted(request.cpus))
+            cpus = tuple(sorted(wanted))
         else:
             notes.append(f"{failed}: running on any CPU")
     return SchedulingOutcome(policy, cpus, len(threads), tuple(notes))

@@ -41,13 +41,6 @@ class Preview:
         """Downscaled width ÷ full width (1 when not downscaled)."""
         return self.image.shape[1] / self.full_size[0]
 
-    @staticmethod
-    def on_calling_thread() -> None:
-        """Downscale on the calling thread only, in this process (OpenCV's worker pool would
-        spread the work over every CPU, the monitoring loop's included).
-        """
-        cv2.setNumThreads(0)
-
     @classmethod
     def of(cls, frame: Frame, width: int) -> Preview:
         """``frame`` downscaled to at most ``width`` pixels wide (never enlarged).

@@ -59,6 +59,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 
 from spg.devices.ordinary import become_ordinary, thread_scheduling
@@ -385,6 +386,10 @@ def _child_main(
 ) -> None:
     """The monitoring process (see the module notes)."""
     signal.signal(signal.SIGTERM, _interrupt)
+    # OpenCV on the calling thread only, in this whole process: its worker pool runs at the
+    # ordinary policy on any CPU, so a real-time loop calling OpenCV would wait on threads that
+    # the browsers' work delays, and the live view's resize would spread onto the loop's CPU.
+    cv2.setNumThreads(0)
     home = thread_scheduling()  # the process's own, before the run raises its threads
     out = _Out(results)
     bulk = _Out(images)
@@ -415,6 +420,7 @@ def _child_main(
         decided.set()
         if not images_started:
             images_started.append(True)
+            loop_cpus[0] = thread_scheduling().cpus
             threading.Thread(target=send_images, name="spg-monitoring-images", daemon=True).start()
 
     def drop(why: str) -> None:
@@ -472,7 +478,7 @@ def _child_main(
                 while not pending:
                     queued.wait()
                 key, name, args = pending.popleft()
-            become_ordinary(home)
+            become_ordinary(home, avoid=loop_cpus[0])
             try:
                 out.send(("reply", key, True, run.command(name, args)))
             except SPGError as exc:
@@ -504,6 +510,9 @@ def _child_main(
                 return
 
     images_started: list[bool] = []
+    # The loop's CPUs, read on the loop's thread at its first frame: the image thread and the
+    # command worker keep off them (where the loop is pinned to some of the process's).
+    loop_cpus: list[frozenset[int] | None] = [None]
 
     def send_images() -> None:
         # Started from the loop's thread once it runs, so the run's real-time scheduling (given
@@ -515,10 +524,7 @@ def _child_main(
         # next grab (a camera's exposure, the simulator's render): what little of the
         # downscaling and pickling holds the interpreter's lock then delays no frame's
         # processing.
-        # Started from the loop's thread, it has the loop's CPUs until now: the live view's
-        # work goes to the others (where the loop is pinned to some), one thread of it.
-        become_ordinary(home, avoid=thread_scheduling().cpus)
-        Preview.on_calling_thread()
+        become_ordinary(home, avoid=loop_cpus[0])  # off the loop's CPUs, where it has its own
         period = 1.0 / preview_hz
         next_at = time.monotonic()
         while not finished.is_set() and not bulk.broken:
