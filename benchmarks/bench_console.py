@@ -348,6 +348,7 @@ def main() -> None:
     lost: list[str] = []
     runs: list[dict[str, Any]] = []
     latency: dict[str, list[float]] = {"permit": [], "live": [], "permit 1": [], "permit 3": []}
+    live_hz: list[float] = []  # live messages a second on the live-views page, per run
     hops: list[list[float]] = []
     longtasks: list[list[float]] = []  # [start wall ms, duration ms] of the first page
     with tempfile.TemporaryDirectory() as tmp:
@@ -385,8 +386,8 @@ def main() -> None:
                         _attach(pages, url, k, server, reader, cookie)
                         for page in pages[: max(k, 0)]:
                             page.evaluate(
-                                "() => { spgLatency.live = []; spgLatency.status = []; "
-                                "spgLatency.hops = []; spgLong = []; }"
+                                "() => { spgLatency.live = []; spgLatency.liveAt = []; "
+                                "spgLatency.status = []; spgLatency.hops = []; spgLong = []; }"
                             )
                         run = _monitor(client, server, lost) | {"round": r, "browsers": k}
                         if k > 0:
@@ -395,6 +396,12 @@ def main() -> None:
                             latency[f"permit {k}"] += lat["status"]
                             if k == 3:  # the page showing the live views
                                 latency["live"] += pages[2].evaluate("() => spgLatency.live")
+                                # One message carries every camera's image; the rate while
+                                # images flow (gaps over 1 s: the run's start and end).
+                                at = np.diff(pages[2].evaluate("() => spgLatency.liveAt"))
+                                flowing = at[at <= 1000.0]
+                                if flowing.size:
+                                    live_hz.append(1e3 * flowing.size / float(flowing.sum()))
                             hops += lat["hops"]
                             longtasks += pages[0].evaluate("() => spgLong")
                         runs.append(run)
@@ -432,6 +439,7 @@ def main() -> None:
     results["permit_latency_1_browser"] = _percentiles(latency["permit 1"])
     results["permit_latency_3_browsers"] = _percentiles(latency["permit 3"])
     results["live_latency"] = _percentiles(latency["live"])
+    results["live_rate_hz"] = _spread(live_hz) if live_hz else None
     lt = np.asarray(longtasks, dtype=float).reshape(-1, 2)
     results["longtasks"] = {"count": len(lt)} | (
         {
@@ -503,6 +511,13 @@ def main() -> None:
                 f"{q['iqr_ms']:.1f} ms, p99 {q['p99_ms']:.1f} ms ({q['n']} samples)"
                 + (" (goal ≤ 100 ms p99)" if name == "permit_latency" else "")
             )
+    rate = results["live_rate_hz"]
+    if rate is not None:
+        print(
+            "live images on the live-views page while monitoring (while they flow), every "
+            "camera in each: "
+            f"{fmt(rate, 1)} a second per run (goal ≥ 10)"
+        )
     print("the permit's way, per hop (p50 / p99 ms):")
     for name, q in results["permit_hops"].items():
         if q["n"]:

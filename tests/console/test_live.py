@@ -14,12 +14,14 @@ from collections.abc import Iterator
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from playwright.sync_api import Page, expect
 
-from spg.console.live import pack_live, unpack_live
+from spg.console.live import CameraView, LiveView, pack_live, unpack_live
+from spg.workflow.monitoring.preview import Preview
 from spg.workflow.qa_gate import qa_notice
 from tests.console.conftest import PASSWORD, Console, serve
 
@@ -267,3 +269,41 @@ def test_a_live_frame_round_trips_and_a_short_one_is_refused(jpegs: list[Any]) -
         unpack_live(data + b"x")
     with pytest.raises(ValueError, match="shorter than its header"):
         unpack_live(data[:5])
+
+
+def test_images_made_elsewhere_are_encoded_at_once_not_at_the_next_tick() -> None:
+    # The monitoring process sends its previews at the view's rate; a view on its own clock of
+    # the same rate beat with it (a tick just before an image found nothing new), so 10 Hz
+    # images reached the page at 6-7 Hz.  Woken by each, the view encodes it at once.
+    rng = np.random.default_rng(3)
+    box: list[tuple[tuple[Preview, ...], float]] = []
+
+    def make(n: int) -> None:
+        image = rng.integers(0, 255, (48, 64), dtype=np.uint8)
+        box.append(((Preview("cam1", n, image, (64, 48)),), time.time()))
+
+    view = LiveView(
+        grab=lambda: None,
+        latest=lambda: box[-1] if box else None,
+        views=lambda camera: CameraView(None, [], [], []),
+        watching=lambda: True,
+        searching=lambda: False,
+        rate_hz=0.2,  # a tick every 5 s: only a wake can be this quick
+    )
+    view.start()
+    try:
+        time.sleep(0.2)  # the first tick, at the start: nothing to show yet
+        assert view.slot.get()[0] == 0
+        for n in range(1, 4):
+            before = view.slot.get()[0]
+            make(n)
+            began = time.monotonic()
+            view.wake.set()
+            while view.slot.get()[0] == before and time.monotonic() - began < 2.0:
+                time.sleep(0.005)
+            assert time.monotonic() - began < 1.0
+            _, data = view.slot.get()
+            message, _ = unpack_live(data)
+            assert [c["frame"] for c in message["cameras"]] == [n]
+    finally:
+        view.close()

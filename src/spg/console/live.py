@@ -6,7 +6,7 @@ assignment under a lock that nobody holds for longer than that), each WebSocket 
 value when it is ready for one, and whatever it missed is simply dropped.  No writer ever waits
 for a reader, so a stalled or closed browser delays nothing.
 
-:class:`LiveView` runs at ``rate_hz`` (10 Hz by default) while at least one page shows camera
+:class:`LiveView` runs at ``rate_hz`` (the console's 12 Hz) while at least one page shows camera
 images: it grabs by itself when no stage owns the rig (otherwise it shows the frames the stage
 or the monitoring loop grabbed), and encodes each camera's image downscaled to ``width`` pixels
 as JPEG, with the binary view at the camera's threshold and the suggested (Otsu) threshold
@@ -228,6 +228,9 @@ class LiveView:
         self._last: object = None
         self._next_grab = 0.0
         self._stop = threading.Event()
+        self.wake = threading.Event()
+        """Set when new images are ready elsewhere (a monitoring process's previews, which it
+        sends at this view's rate): the next message is made at once, not at the next tick."""
         self._thread = threading.Thread(target=self._run, name="spg-live-view", daemon=True)
 
     def start(self) -> None:
@@ -237,10 +240,15 @@ class LiveView:
     def close(self) -> None:
         """Stop the thread."""
         self._stop.set()
+        self.wake.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
 
     def _run(self) -> None:
+        # Its own clock for the console's own grabs; woken at once by images made elsewhere.
+        # Two clocks of the same rate beat: a tick just before the monitoring process's image
+        # found nothing new and the next took it a period late, so 10 Hz images reached the page
+        # at 6-7 Hz (docs/BENCHMARKS.md, "Operator console", run 7).
         next_at = time.monotonic()
         while not self._stop.is_set():
             if self._watching():
@@ -249,7 +257,9 @@ class LiveView:
                 except Exception as exc:  # the live view must never stop: show the problem
                     self.faults = {"rig": f"live view: {describe_exception(exc)}"}
             next_at = max(next_at + self.period_s, time.monotonic())
-            self._stop.wait(max(0.0, next_at - time.monotonic()))
+            if self.wake.wait(max(0.0, next_at - time.monotonic())):
+                self.wake.clear()
+                next_at = time.monotonic()
 
     def tick(self) -> None:
         """Grab (if the rig is free), encode and publish one live-view message.

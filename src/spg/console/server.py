@@ -86,7 +86,9 @@ class ConsoleSettings:
     sway_mm : float
         The simulated patient's breathing sway, mm.
     live_rate_hz : float
-        Live-view rate.
+        Live-view rate, messages (every camera's image) a second: 12 by default, so that a page
+        gets at least the issue's 10 a second with the jitter of a loaded machine (9.9 measured
+        at 10; docs/BENCHMARKS.md, "Operator console", run 7).
     igtl : IGTLConfig or None
         Serve OpenIGTLink while monitoring on this port and interface (``room.toml``'s
         ``[igtl]``, as ``spg monitor --igtl``); None (the default) is off.
@@ -101,7 +103,7 @@ class ConsoleSettings:
     disconnect_grace_s: float = 1.0
     beam_on_s: float = 600.0
     sway_mm: float = 0.2
-    live_rate_hz: float = 10.0
+    live_rate_hz: float = 12.0
     igtl: IGTLConfig | None = None
 
 
@@ -176,6 +178,7 @@ class ConsoleServer:
             rate_hz=settings.live_rate_hz,
             controls=self._controls,
         )
+        self.treatment.on_preview = self.live.wake.set
         self.igtl: IGTLServer | None = None
         if settings.igtl is not None:
             try:

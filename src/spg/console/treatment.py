@@ -157,6 +157,9 @@ class Treatment:
         self._launch_lock = threading.Lock()
         self._stop_pending: str | None = None
         self._wakers: list[Callable[[], object]] = []
+        self.on_preview: Callable[[], object] | None = None
+        """Called (on the images' reader thread; it must return at once) at every new preview:
+        the live view encodes it at once instead of at its next tick."""
 
     # ------------------------------------------------------------------ state
     @property
@@ -195,6 +198,8 @@ class Treatment:
             self._changed()
         elif kind == "preview":
             self.previews.put((message[1], message[2]))
+            if self.on_preview is not None:
+                self.on_preview()
         elif kind == "stream_start" and self._publisher is not None:
             self._publisher.start(message[1], message[2])
         elif kind == "stream" and self._publisher is not None:

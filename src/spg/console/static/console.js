@@ -9,7 +9,7 @@ const state = { user: null, csrf: null, simulated: false, live: null, ws: null, 
 // ``hops``: per monitoring state, [capture → loop decision, → reporter sent, → console
 // received, → pushed, → handled here, and the push's wall-clock time]: where the permit's time to
 // the browser goes.
-window.spgLatency = { live: [], permit: [], status: [], hops: [] };
+window.spgLatency = { live: [], liveAt: [], permit: [], status: [], hops: [] };
 
 function esc(v) {
   return String(v ?? "").replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
@@ -260,7 +260,10 @@ function connect() {
       return;
     }
     const msg = unpackLive(e.data);
-    if (msg.captured_at_ms) window.spgLatency.live.push(Date.now() - msg.captured_at_ms);
+    if (msg.captured_at_ms) {
+      window.spgLatency.live.push(Date.now() - msg.captured_at_ms);
+      window.spgLatency.liveAt.push(Date.now());
+    }
     if (!showsImages()) { ack(); return; }
     // Decoded off this thread, drawn at the next animation frame, then acknowledged: the console
     // sends the next image only after this ack, so images never pile up in the connection.
