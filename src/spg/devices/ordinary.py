@@ -19,8 +19,11 @@ browsers and the rest of the machine share the one core it leaves.  Two such pie
 thread raised above its home (a real-time policy, or fewer CPUs; not a lower nice value, which
 only weighs a fair share: :meth:`Scheduling.raised_above`) on a worker thread at the home's
 scheduling while the caller waits for the result; a call from any other thread runs where it is
-called.  Its calls are
-serialised, so what they compute does not depend on where they ran.
+called.  Its calls are serialised, so what they compute does not depend on where they ran.  With
+``follow`` (the simulated render) each call runs on the CPU its caller is on
+(:func:`current_cpu`): the CPU a pinned loop leaves idle while it waits, not the others, which
+the console and the browsers use; :func:`become_ordinary`'s ``avoid`` keeps the live view's
+threads off the loop's CPUs (docs/CONSOLE.md, "The loop on a CPU of its own").
 """
 
 from __future__ import annotations

@@ -32,9 +32,9 @@ noise realisations) is prepared once (:class:`~spg.imaging.synth.FrameRenderer`)
 costs only the targets' neighbourhoods.  Consecutive frames never reuse a noise realisation, so an
 honest simulated frame never looks frozen to the guard.  Everything is deterministic for a seed.
 In the console's monitoring process the render is the cameras' work, not the grabbing thread's:
-a grab from the loop's real-time thread renders on a thread of the process's ordinary scheduling
-(:meth:`SimulatedCameras.render_at_ordinary_priority`, :mod:`spg.devices.ordinary`), as a real
-camera exposes in its own hardware while the grab waits.
+a grab from the loop's real-time thread renders on a thread of the process's ordinary scheduling,
+on the loop's CPU (:meth:`SimulatedCameras.render_at_ordinary_priority`,
+:mod:`spg.devices.ordinary`), as a real camera exposes in its own hardware while the grab waits.
 """
 
 from __future__ import annotations
@@ -445,12 +445,15 @@ class SimulatedCameras:
 
     def render_at_ordinary_priority(self) -> None:
         """From now on a grab from a thread raised for real time renders on a thread of this
-        thread's (ordinary) scheduling, while the grab waits (:mod:`spg.devices.ordinary`), as a
-        real camera exposes in its own hardware.  The console's monitoring process asks for
-        it, so that the render does not hold a core at ``SCHED_FIFO`` ahead of the console and
-        the browsers on the same machine; ``spg demo`` and ``spg monitor`` keep the render on the
-        loop's thread, where other load on the machine cannot slow the frames (their heartbeat
-        is 100 ms).  The images are the same, frame for frame, wherever they render.
+        thread's (ordinary) scheduling, on the CPU the grabbing thread is on, while the grab
+        waits (:class:`~spg.devices.ordinary.OrdinaryWorker` with ``follow``), as a real camera
+        exposes in its own hardware.  The console's monitoring process asks for it, so that the
+        render neither holds a core at ``SCHED_FIFO`` ahead of the console and the browsers nor
+        competes with them on the other CPUs: it takes the loop's CPU while the loop waits
+        (docs/CONSOLE.md, "The loop on a CPU of its own").  ``spg demo`` and ``spg monitor`` keep
+        the render on the loop's thread, where other load on the machine cannot slow the frames
+        (their heartbeat is 100 ms).  The images are the same, frame for frame, wherever they
+        render.
         """
         if self._sensor is None:
             self._sensor = OrdinaryWorker("simulated camera sensor", follow=True)

@@ -20,7 +20,8 @@ reads results, both through pipes:
   serves, such as OpenIGTLink), ``reply``, and at the end ``end`` (summary and session) or
   ``failed``;
 * child → parent through a pipe of their own: ``preview`` (the latest images, downscaled, at
-  most ``preview_hz`` and only while watched), sent by a thread of ordinary priority.  A permit
+  most ``preview_hz`` and only while watched), sent by a thread of ordinary priority, off the
+  loop's CPUs where the loop has its own.  A permit
   change never waits behind an image: last session the images (about 0.8 MB a message) shared
   the results pipe, and a decided frame queued behind one until the console had read it all.
 
